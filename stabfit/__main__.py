@@ -1,0 +1,5 @@
+import sys
+
+from stabfit.cli import main
+
+sys.exit(main())

@@ -1,0 +1,585 @@
+"""Rig geometry: the camera, the gimbal, the marks on the model and the tunnel fiducials.
+
+This is the geometry part of rig.toml (docs/rig.md): the ``[camera]``, ``[gimbal]``,
+``[[marks.model]]`` and ``[[marks.fiducial]]`` tables. Frames and signs follow DESIGN.md:
+tunnel frame T (x upstream, y starboard, z down, origin at the pivot), body frame B (x nose,
+y right wing, z down), gimbal order "yaw-pitch" with ``R_TB = Rz(psi) Ry(theta)``,
+``alpha = theta`` and ``beta = -psi``.
+
+The gimbal readings that the rig's zero angles refer to are ``theta = alpha + zero_alpha``
+and ``-psi = beta + zero_beta``: the marks are fixed in the frame the gimbal carries, and
+``zero_alpha`` / ``zero_beta`` are the readings at which the model is at zero incidence.
+"""
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tracking._camera import Camera
+from tracking._errors import InputError
+
+GIMBAL_ORDERS = ("yaw-pitch",)
+POLARITIES = ("light", "dark")
+
+_CAMERA_KEYS = ("width", "height", "matrix", "distortion", "frame_rate", "mirrored", "rvec", "tvec")
+_GIMBAL_KEYS = ("order", "pivot", "zero_alpha", "zero_beta")
+_MARK_KEYS = ("name", "position", "radius", "polarity")
+
+
+@dataclass(frozen=True, eq=False)
+class Mark:
+    """A circular reference mark.
+
+    Parameters
+    ----------
+    name : str
+        Unique name of the mark.
+    position : array_like of shape (3,)
+        Centre, in the body frame B relative to the pivot for a model mark, in the tunnel
+        frame T for a fiducial [length].
+    radius : float
+        Radius of the mark [length].
+    polarity : {"light", "dark"}
+        "light" on a darker surround or "dark" on a lighter one.
+    """
+
+    name: str
+    position: np.ndarray
+    radius: float
+    polarity: str = "light"
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError(f"mark name: expected a non-empty string, got {self.name!r}")
+        pos = _vector(self.position, f"mark {self.name!r} position")
+        object.__setattr__(self, "position", pos)
+        radius = _number(self.radius, f"mark {self.name!r} radius")
+        if radius <= 0:
+            raise InputError(f"mark {self.name!r} radius: must be positive, got {radius!r}")
+        object.__setattr__(self, "radius", radius)
+        if self.polarity not in POLARITIES:
+            raise InputError(
+                f"mark {self.name!r} polarity: expected 'light' or 'dark', got {self.polarity!r}"
+            )
+
+    def __eq__(self, other):
+        if not isinstance(other, Mark):
+            return NotImplemented
+        return (
+            self.name == other.name
+            and np.array_equal(self.position, other.position)
+            and self.radius == other.radius
+            and self.polarity == other.polarity
+        )
+
+    __hash__ = None
+
+    def to_dict(self):
+        """The mark as a rig.toml table."""
+        return {
+            "name": self.name,
+            "position": self.position.tolist(),
+            "radius": self.radius,
+            "polarity": self.polarity,
+        }
+
+
+def _number(value, label):
+    if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+        raise InputError(f"{label}: expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{label}: expected a finite number, got {value!r}")
+    return value
+
+
+def _vector(value, label):
+    if not isinstance(value, list | tuple | np.ndarray) or len(value) != 3:
+        raise InputError(f"{label}: expected a list of 3 numbers [x, y, z], got {value!r}")
+    array = np.array([_number(v, label) for v in value])
+    array.flags.writeable = False
+    return array
+
+
+def body_to_tunnel(alpha, beta, order="yaw-pitch"):
+    """Rotation from the body frame to the tunnel frame.
+
+    Parameters
+    ----------
+    alpha, beta : float or array_like of shape (...)
+        Gimbal angles [rad]; for order "yaw-pitch" ``theta = alpha`` and ``psi = -beta``.
+    order : {"yaw-pitch"}
+        Gimbal order: outer yaw about z_T, inner pitch about the yawed y axis.
+
+    Returns
+    -------
+    ndarray of shape (..., 3, 3)
+        ``R_TB = Rz(psi) Ry(theta)``, so that ``X_T = R_TB X_B``.
+    """
+    if order not in GIMBAL_ORDERS:
+        raise InputError(f"gimbal order: {order!r} is not supported; use one of {GIMBAL_ORDERS}")
+    theta = np.asarray(alpha, dtype=float)
+    psi = -np.asarray(beta, dtype=float)
+    theta, psi = np.broadcast_arrays(theta, psi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    zero = np.zeros_like(ct)
+    # Rz(psi) @ Ry(theta) written out.
+    rows = [
+        [cp * ct, -sp, cp * st],
+        [sp * ct, cp, sp * st],
+        [-st, zero, ct],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _body_to_tunnel_derivatives(alpha, beta):
+    """Derivatives of ``R_TB`` with respect to alpha and beta, each (..., 3, 3)."""
+    theta = np.asarray(alpha, dtype=float)
+    psi = -np.asarray(beta, dtype=float)
+    theta, psi = np.broadcast_arrays(theta, psi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    zero = np.zeros_like(ct)
+    d_theta = [[-cp * st, zero, cp * ct], [-sp * st, zero, sp * ct], [-ct, zero, -st]]
+    d_psi = [[-sp * ct, -cp, -sp * st], [cp * ct, -sp, cp * st], [zero, zero, zero]]
+    d_alpha = np.stack([np.stack(r, axis=-1) for r in d_theta], axis=-2)
+    d_beta = -np.stack([np.stack(r, axis=-1) for r in d_psi], axis=-2)
+    return d_alpha, d_beta
+
+
+@dataclass(frozen=True, eq=False)
+class RigGeometry:
+    """Everything the tracker and the renderer need to know about where things are.
+
+    Parameters
+    ----------
+    camera : Camera
+        The (virtual) camera.
+    model_marks : tuple of Mark
+        Marks on the model, positions in B relative to the pivot [length].
+    fiducials : tuple of Mark
+        Fixed marks on the tunnel, positions in T [length].
+    gimbal_order : str
+        "yaw-pitch" (the only order supported).
+    pivot : ndarray of shape (3,)
+        Gimbal pivot in T [length].
+    zero_alpha, zero_beta : float
+        Gimbal readings at zero incidence [rad].
+    """
+
+    camera: Camera
+    model_marks: tuple
+    fiducials: tuple = ()
+    gimbal_order: str = "yaw-pitch"
+    pivot: np.ndarray = (0.0, 0.0, 0.0)
+    zero_alpha: float = 0.0
+    zero_beta: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.camera, Camera):
+            raise InputError(
+                f"geometry camera: expected a Camera, got {type(self.camera).__name__}"
+            )
+        marks = tuple(self.model_marks)
+        fiducials = tuple(self.fiducials)
+        if not marks:
+            raise InputError("geometry: no [[marks.model]] entries; add at least one model mark")
+        for m in marks + fiducials:
+            if not isinstance(m, Mark):
+                raise InputError(f"geometry marks: expected Mark objects, got {type(m).__name__}")
+        names = [m.name for m in marks + fiducials]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise InputError(
+                f"geometry marks: duplicate mark names {duplicates}; names must be unique"
+            )
+        object.__setattr__(self, "model_marks", marks)
+        object.__setattr__(self, "fiducials", fiducials)
+        if self.gimbal_order not in GIMBAL_ORDERS:
+            raise InputError(
+                f"[gimbal] order: {self.gimbal_order!r} is not supported; "
+                f"use one of {GIMBAL_ORDERS}"
+            )
+        object.__setattr__(self, "pivot", _vector(self.pivot, "[gimbal] pivot"))
+        object.__setattr__(self, "zero_alpha", _number(self.zero_alpha, "[gimbal] zero_alpha"))
+        object.__setattr__(self, "zero_beta", _number(self.zero_beta, "[gimbal] zero_beta"))
+        body = np.array([m.position for m in marks])
+        body.flags.writeable = False
+        object.__setattr__(self, "_marks_B", body)
+
+    def __eq__(self, other):
+        if not isinstance(other, RigGeometry):
+            return NotImplemented
+        return (
+            self.camera == other.camera
+            and self.model_marks == other.model_marks
+            and self.fiducials == other.fiducials
+            and self.gimbal_order == other.gimbal_order
+            and np.array_equal(self.pivot, other.pivot)
+            and self.zero_alpha == other.zero_alpha
+            and self.zero_beta == other.zero_beta
+        )
+
+    __hash__ = None
+
+    @property
+    def mark_names(self):
+        """Names of the model marks, in order."""
+        return tuple(m.name for m in self.model_marks)
+
+    @property
+    def marks_B(self):
+        """Model-mark centres in B relative to the pivot, shape (M, 3) [length]."""
+        return self._marks_B
+
+    @property
+    def fiducials_T(self):
+        """Fiducial centres in T, shape (F, 3) [length]."""
+        return np.array([m.position for m in self.fiducials]).reshape(-1, 3)
+
+    def body_to_tunnel(self, alpha, beta):
+        """``R_TB`` at incidence ``(alpha, beta)`` [rad], zero readings included; (..., 3, 3)."""
+        return body_to_tunnel(alpha + self.zero_alpha, beta + self.zero_beta, self.gimbal_order)
+
+    def to_tunnel(self, points_B, alpha, beta):
+        """Body-frame points (relative to the pivot) in the tunnel frame.
+
+        Parameters
+        ----------
+        points_B : array_like of shape (N, 3)
+            Points in B relative to the pivot [length].
+        alpha, beta : float or array_like of shape (...)
+            Incidence [rad].
+
+        Returns
+        -------
+        ndarray of shape (..., N, 3)
+            Points in T [length].
+        """
+        rotation = self.body_to_tunnel(alpha, beta)
+        points = np.asarray(points_B, dtype=float)
+        return np.einsum("...ij,nj->...ni", rotation, points) + self.pivot
+
+    def mark_positions_T(self, alpha, beta):
+        """Model-mark centres in the tunnel frame, shape (..., M, 3) [length]."""
+        return self.to_tunnel(self._marks_B, alpha, beta)
+
+    def project_marks(self, alpha, beta, jacobian=False):
+        """Recorded pixel positions of the model marks.
+
+        Parameters
+        ----------
+        alpha, beta : float
+            Incidence [rad].
+        jacobian : bool
+            Also return the derivatives with respect to ``(alpha, beta)``.
+
+        Returns
+        -------
+        pixels : ndarray of shape (M, 2)
+            Mark centres in the recorded image [px].
+        d_angles : ndarray of shape (M, 2, 2), only if ``jacobian``
+            ``d_angles[m, i, j] = d pixels[m, i] / d (alpha, beta)[j]`` [px / rad].
+        """
+        points = self.mark_positions_T(alpha, beta)
+        if not jacobian:
+            return self.camera.project(points)
+        pixels, d_points, _ = self.camera.project_with_jacobian(points)
+        d_alpha, d_beta = _body_to_tunnel_derivatives(
+            alpha + self.zero_alpha, beta + self.zero_beta
+        )
+        d_x = np.stack([self._marks_B @ d_alpha.T, self._marks_B @ d_beta.T], axis=-1)  # (M, 3, 2)
+        return pixels, d_points @ d_x
+
+    def project_fiducials(self):
+        """Recorded pixel positions of the fiducials, shape (F, 2) [px]."""
+        return self.camera.project(self.fiducials_T)
+
+    def replace(self, **changes):
+        """Return a copy with the given fields replaced."""
+        fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        fields.update(changes)
+        return RigGeometry(**fields)
+
+    def to_dict(self):
+        """The geometry tables of rig.toml as plain Python values."""
+        return {
+            "camera": self.camera.to_dict(),
+            "gimbal": {
+                "order": self.gimbal_order,
+                "pivot": self.pivot.tolist(),
+                "zero_alpha": self.zero_alpha,
+                "zero_beta": self.zero_beta,
+            },
+            "marks": {
+                "model": [m.to_dict() for m in self.model_marks],
+                "fiducial": [m.to_dict() for m in self.fiducials],
+            },
+        }
+
+
+# ---------------------------------------------------------------- reading and writing
+
+
+def _read_toml(source):
+    if isinstance(source, dict):
+        return source, "rig"
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(
+            f"{path}: rig file not found; give the path of an existing rig.toml"
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read the rig file ({exc})") from None
+    try:
+        return tomllib.loads(text), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+
+
+def _table(data, key, label):
+    if key not in data:
+        raise InputError(f"{label}: missing table [{key}]; see docs/rig.md for its keys")
+    table = data[key]
+    if not isinstance(table, dict):
+        raise InputError(f"{label}: [{key}] must be a table; see docs/rig.md")
+    return table
+
+
+def _check_keys(table, allowed, required, where):
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r}; allowed keys are {list(allowed)}")
+    for key in required:
+        if key not in table:
+            raise InputError(f"{where}: missing key {key!r}; see docs/rig.md")
+
+
+def _parse_marks(entries, where):
+    if not isinstance(entries, list):
+        raise InputError(f"{where}: expected an array of tables [[{where.split(': ')[-1]}]]")
+    marks = []
+    for i, entry in enumerate(entries):
+        at = f"{where} entry {i + 1}"
+        if not isinstance(entry, dict):
+            raise InputError(f"{at}: expected a table with keys {list(_MARK_KEYS)}")
+        _check_keys(entry, _MARK_KEYS, ("name", "position", "radius"), at)
+        try:
+            marks.append(
+                Mark(
+                    entry["name"],
+                    entry["position"],
+                    entry["radius"],
+                    entry.get("polarity", "light"),
+                )
+            )
+        except InputError as exc:
+            raise InputError(f"{at}: {exc}") from None
+    return tuple(marks)
+
+
+def load_geometry(source):
+    """Read the geometry tables of a rig.toml.
+
+    Parameters
+    ----------
+    source : path-like or dict
+        A rig.toml file, or its already-parsed contents.
+
+    Returns
+    -------
+    RigGeometry
+
+    Raises
+    ------
+    InputError
+        One line naming the file, the table or key, and what would fix it.
+    """
+    data, label = _read_toml(source)
+    cam = _table(data, "camera", label)
+    _check_keys(cam, _CAMERA_KEYS, _CAMERA_KEYS, f"{label}: [camera]")
+    try:
+        camera = Camera(**{k: cam[k] for k in _CAMERA_KEYS})
+    except InputError as exc:
+        raise InputError(f"{label}: [{exc}".replace("[camera ", "[camera] ", 1)) from None
+    gimbal = data.get("gimbal", {})
+    if not isinstance(gimbal, dict):
+        raise InputError(f"{label}: [gimbal] must be a table; see docs/rig.md")
+    _check_keys(gimbal, _GIMBAL_KEYS, ("order",), f"{label}: [gimbal]")
+    marks = _table(data, "marks", label)
+    _check_keys(marks, ("model", "fiducial"), ("model",), f"{label}: [marks]")
+    model_marks = _parse_marks(marks["model"], f"{label}: marks.model")
+    fiducials = _parse_marks(marks.get("fiducial", []), f"{label}: marks.fiducial")
+    try:
+        return RigGeometry(
+            camera=camera,
+            model_marks=model_marks,
+            fiducials=fiducials,
+            gimbal_order=gimbal["order"],
+            pivot=gimbal.get("pivot", (0.0, 0.0, 0.0)),
+            zero_alpha=gimbal.get("zero_alpha", 0.0),
+            zero_beta=gimbal.get("zero_beta", 0.0),
+        )
+    except InputError as exc:
+        raise InputError(f"{label}: {exc}") from None
+
+
+def toml_value(value):
+    """A Python value as a TOML literal (floats round-trip exactly)."""
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        text = repr(float(value))
+        if not math.isfinite(value):
+            raise ValueError(f"cannot write a non-finite number {value!r} to TOML")
+        return text
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+_CAMERA_COMMENTS = {
+    "width": "[px]",
+    "height": "[px]",
+    "matrix": "OpenCV K [px]: [[fx, s, cx], [0, fy, cy], [0, 0, 1]]",
+    "distortion": "OpenCV k1 k2 p1 p2 k3",
+    "frame_rate": "[frames/s], used when the source carries no timing",
+    "mirrored": "recorded image = the virtual camera's image flipped left-right",
+    "rvec": "x_cam = R(rvec) x_T + tvec (Rodrigues) [rad]",
+    "tvec": "[length]",
+}
+
+
+def geometry_to_toml(geometry, header=True):
+    """The geometry tables of rig.toml, with comments, as text.
+
+    Parameters
+    ----------
+    geometry : RigGeometry
+    header : bool
+        Start with a comment line naming the section.
+
+    Returns
+    -------
+    str
+        TOML text that :func:`load_geometry` reads back to an equal ``RigGeometry``.
+    """
+    d = geometry.to_dict()
+    lines = ["# ---- geometry (tracking, synth): see docs/rig.md ----", ""] if header else []
+    lines.append("[camera]                     # the virtual camera seen through the mirror")
+    for key in _CAMERA_KEYS:
+        lines.append(f"{key} = {toml_value(d['camera'][key])}  # {_CAMERA_COMMENTS[key]}")
+    lines += ["", "[gimbal]"]
+    lines.append(f"order = {toml_value(d['gimbal']['order'])}  # R_TB = Rz(psi) Ry(theta)")
+    lines.append(f"pivot = {toml_value(d['gimbal']['pivot'])}  # pivot in T [length]")
+    lines.append(f"zero_alpha = {toml_value(d['gimbal']['zero_alpha'])}  # reading at alpha = 0")
+    lines.append(f"zero_beta = {toml_value(d['gimbal']['zero_beta'])}  # reading at beta = 0")
+    for kind, comment in (("model", "in B, relative to the pivot"), ("fiducial", "in T")):
+        for mark in d["marks"][kind]:
+            lines += ["", f"[[marks.{kind}]]  # position {comment} [length]"]
+            for key in _MARK_KEYS:
+                lines.append(f"{key} = {toml_value(mark[key])}")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- the seed rig
+
+#: Body diameter of the seed-rig model, d = 1 in [ft].
+SEED_DIAMETER = 1.0 / 12.0
+
+
+def _seed_camera():
+    # A virtual camera on the tunnel axis, 1.4 ft behind the pivot, looking upstream: camera x
+    # is starboard (y_T), camera y is down (z_T), the optical axis is upstream (x_T). A small
+    # misalignment makes the default realistic rather than ideal.
+    look_upstream = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    tilt = _rotation_from_rvec([0.006, -0.004, 0.003])
+    rotation = tilt @ look_upstream
+    centre_T = np.array([-1.4, 0.004, -0.003])
+    rvec = _rvec_from_rotation(rotation)
+    tvec = -rotation @ centre_T
+    return Camera(
+        width=640,
+        height=480,
+        matrix=[[800.0, 0.0, 322.4], [0.0, 800.0, 236.8], [0.0, 0.0, 1.0]],
+        distortion=[-0.08, 0.05, 0.0004, -0.0003, 0.0],
+        mirrored=True,
+        rvec=np.round(rvec, 12),
+        tvec=np.round(tvec, 12),
+        frame_rate=250.0,
+    )
+
+
+def _rotation_from_rvec(rvec):
+    import cv2
+
+    rotation, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
+    return rotation
+
+
+def _rvec_from_rotation(rotation):
+    import cv2
+
+    rvec, _ = cv2.Rodrigues(np.asarray(rotation, dtype=float))
+    return rvec.ravel()
+
+
+# Model marks of the seed rig in units of d (B frame, relative to the pivot): beads on the
+# base and on the fin tips of the default model of synth (body base at x = -3 d, fins with
+# chord 2.5 d and trailing edge on the base, horizontal pair spanning 2.5 d tip to tip,
+# vertical pair 3.75 d). Several x stations and off-axis positions make the pattern
+# sensitive to both angles and unambiguous under the mirror flip.
+_SEED_MARKS_D = (
+    ("base_centre", (-3.0, 0.0, 0.0)),
+    ("base_offset", (-3.0, 0.28, -0.22)),
+    ("fin_top_tip", (-3.0, 0.0, -1.875)),
+    ("fin_bottom_tip", (-1.75, 0.0, 1.875)),
+    ("fin_starboard_tip", (-3.0, 1.25, 0.0)),
+    ("fin_port_tip", (-1.75, -1.25, 0.0)),
+    ("base_low_port", (-3.0, -0.25, 0.3)),
+)
+_SEED_MARK_RADIUS_D = 0.06
+
+# Tunnel fiducials of the seed rig [ft, T frame]: marks on the test-section window frame,
+# 0.9 ft upstream of the pivot, one near each corner of the image.
+_SEED_FIDUCIALS = (
+    ("fid_port_upper", (0.9, -0.78, -0.56)),
+    ("fid_starboard_upper", (0.9, 0.78, -0.56)),
+    ("fid_starboard_lower", (0.9, 0.78, 0.56)),
+    ("fid_port_lower", (0.9, -0.78, 0.56)),
+    ("fid_upper_centre", (0.9, 0.0, -0.6)),
+)
+_SEED_FIDUCIAL_RADIUS = 0.012
+
+
+def default_geometry():
+    """Geometry of the default ("seed") rig, an assumption documented in docs/rig.md.
+
+    A virtual camera (640 x 480, f = 800 px, small barrel distortion, mirrored) 1.4 ft behind
+    the pivot looking upstream at the 1-inch model, seven marks on the model's base and fin
+    tips, five fiducials on the tunnel window frame.
+
+    Returns
+    -------
+    RigGeometry
+    """
+    d = SEED_DIAMETER
+    marks = tuple(
+        Mark(name, np.array(pos) * d, _SEED_MARK_RADIUS_D * d, "light")
+        for name, pos in _SEED_MARKS_D
+    )
+    fiducials = tuple(
+        Mark(name, pos, _SEED_FIDUCIAL_RADIUS, "light") for name, pos in _SEED_FIDUCIALS
+    )
+    return RigGeometry(camera=_seed_camera(), model_marks=marks, fiducials=fiducials)

@@ -102,6 +102,12 @@ def test_default_geometry_keeps_marks_in_frame_and_sensitive():
             assert s[-1] > 100.0
             worst_condition = max(worst_condition, s[0] / s[-1])
     assert worst_condition < 5.0
+    # Marks never merge: the closest pair stays > 4 mark radii (~14 px) apart.
+    for alpha in grid:
+        for beta in grid:
+            p = g.project_marks(alpha, beta)
+            gaps = np.linalg.norm(p[:, None] - p[None], axis=-1) + 1e9 * np.eye(len(p))
+            assert gaps.min() > 14.0
     fid = g.project_fiducials()
     assert np.all((fid > 20) & (fid < [cam.width - 21, cam.height - 21]))
     # The model fills a good part of the frame: base-to-fin-tip spans > 100 px at zero.
@@ -154,19 +160,19 @@ def _set(path, value):
         ),
         (
             lambda d: d["marks"]["model"][0].update(radius=-1.0),
-            "marks.model entry 1: mark 'base_centre' radius: must be positive",
+            "marks.model entry 1: mark 'base_starboard' radius: must be positive",
         ),
         (
             lambda d: d["marks"]["model"][0].update(position=[1, 2]),
-            "mark 'base_centre' position: expected a list of 3 numbers",
+            "mark 'base_starboard' position: expected a list of 3 numbers",
         ),
         (
             lambda d: d["marks"]["fiducial"][0].update(polarity="bright"),
             "polarity: expected 'light' or 'dark'",
         ),
         (
-            lambda d: d["marks"]["model"][1].update(name="base_centre"),
-            "duplicate mark names ['base_centre']",
+            lambda d: d["marks"]["model"][1].update(name="base_starboard"),
+            "duplicate mark names ['base_starboard']",
         ),
     ],
 )

@@ -536,18 +536,22 @@ def _rvec_from_rotation(rotation):
 
 
 # Model marks of the seed rig in units of d (B frame, relative to the pivot): beads on the
-# base and on the fin tips of the default model of synth (body base at x = -3 d, fins with
-# chord 2.5 d and trailing edge on the base, horizontal pair spanning 2.5 d tip to tip,
-# vertical pair 3.75 d). Several x stations and off-axis positions make the pattern
-# sensitive to both angles and unambiguous under the mirror flip.
+# base (a triangle of side 0.57 d, so that marks stay apart when the base is foreshortened
+# at 55 deg total incidence) and on the fin tips of the default model of synth (base at
+# x = -3 d, fins of chord 2.5 d with the trailing edge on the base, horizontal pair 2.5 d
+# tip to tip, vertical pair 3.75 d): three at trailing-edge tips and the top one 0.75 d
+# ahead of the trailing edge, a second x station that no other mark crosses within
+# +-40 deg (the marks stay >= 15 px apart).
+# Off-axis positions make the pattern sensitive to both angles and unambiguous under the
+# mirror flip.
 _SEED_MARKS_D = (
-    ("base_centre", (-3.0, 0.0, 0.0)),
-    ("base_offset", (-3.0, 0.28, -0.22)),
-    ("fin_top_tip", (-3.0, 0.0, -1.875)),
-    ("fin_bottom_tip", (-1.75, 0.0, 1.875)),
+    ("base_starboard", (-3.0, 0.31, 0.11)),
+    ("base_top", (-3.0, -0.06, -0.33)),
+    ("base_port", (-3.0, -0.25, 0.21)),
+    ("fin_top_tip", (-2.25, 0.0, -1.875)),
+    ("fin_bottom_tip", (-3.0, 0.0, 1.875)),
     ("fin_starboard_tip", (-3.0, 1.25, 0.0)),
-    ("fin_port_tip", (-1.75, -1.25, 0.0)),
-    ("base_low_port", (-3.0, -0.25, 0.3)),
+    ("fin_port_tip", (-3.0, -1.25, 0.0)),
 )
 _SEED_MARK_RADIUS_D = 0.06
 

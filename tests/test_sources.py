@@ -316,6 +316,14 @@ def test_folder_natural_sort_numbers_and_times(tmp_path):
             np.testing.assert_array_equal(f.image, ramp_image(f.number))
 
 
+def test_folder_numbers_from_the_varying_digit_run(tmp_path):
+    for n in (12, 3, 100):
+        cv2.imwrite(str(tmp_path / f"run7_img_{n:04d}_8bit.png"), ramp_image(n))
+    with open_source(tmp_path, frame_rate=1000) as src:
+        np.testing.assert_array_equal(src.frame_numbers, [3, 12, 100])
+        assert [f.image[0, f.number % 32] for f in src] == [255, 255, 255]
+
+
 def test_folder_without_numbers_uses_natural_order(tmp_path):
     for k, name in enumerate(["b.png", "a.png", "c.png"]):
         cv2.imwrite(str(tmp_path / name), ramp_image(k))
@@ -488,9 +496,10 @@ def _mixed_formats(d):
     cv2.imwrite(str(d / "f1.tif"), ramp_image(1))
 
 
-def _duplicate_numbers(d):
-    cv2.imwrite(str(d / "cam1_0007.png"), ramp_image(0))
-    cv2.imwrite(str(d / "cam2_0007.png"), ramp_image(1))
+def _duplicate_numbers(d):  # two cameras' frames in one folder
+    for cam in (1, 2):
+        for n in (7, 8):
+            cv2.imwrite(str(d / f"cam{cam}_{n:04d}.png"), ramp_image(n))
 
 
 def _unnumbered(d):

@@ -4,8 +4,9 @@ Which files are frames: every file with an image suffix (``.png``, ``.tif``/``.t
 ``.jpg``/``.jpeg``, ``.bmp``, any case) whose name does not start with a dot; other files are
 ignored. One image format per folder.
 
-Order and numbers: the frame number is the last run of digits in the file name
-(``run3_frame0012.png`` -> 12) and frames are ordered by it, so ``frame2`` comes before
+Order and numbers: the frame number is the last run of digits in the file name that varies
+from file to file (``run3_frame0012.png`` -> 12, ``img_0012_8bit.png`` -> 12) and frames are
+ordered by it, so ``frame2`` comes before
 ``frame10``; gaps in the numbering are kept (they are gaps in time). If no name has digits the
 frames are numbered 0, 1, ... in natural-sort order. Two files with one number, or a mix of
 numbered and unnumbered names, is an error (two recordings in one folder).
@@ -124,6 +125,20 @@ _HEADER_READERS = {
 }
 
 
+def _numbering_run(digits):
+    """Which digit run (counted from the end) numbers the frames.
+
+    The last run that varies between files, so ``img_0001_8bit.png`` is numbered by 0001;
+    the last run if none varies or the names have different run counts.
+    """
+    counts = {len(d) for d in digits}
+    if len(counts) == 1:
+        for k in range(-1, -counts.pop() - 1, -1):
+            if len({int(d[k]) for d in digits}) > 1:
+                return k
+    return -1
+
+
 def list_frames(folder):
     """The frame files of a folder, in frame order, with their frame numbers.
 
@@ -163,7 +178,7 @@ def list_frames(folder):
             f"{folder}: {lone} has no frame number in its name but {sum(numbered)} other frames"
             " do; move it out of the folder"
         )
-    numbers = [int(d[-1]) for d in digits]
+    numbers = [int(d[_numbering_run(digits)]) for d in digits]
     seen = {}
     for p, number in zip(files, numbers, strict=True):
         if number in seen:

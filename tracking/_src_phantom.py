@@ -26,6 +26,7 @@ Timing: frame ``i`` is camera image number ``FirstImageNo + i`` (0 = trigger) at
 real sample file the last stamp is garbage (and that frame is empty).
 """
 
+import math
 import struct
 from pathlib import Path
 
@@ -102,8 +103,9 @@ class CineSource(FrameSource):
                 f"{path}: cine compression {compression} (JPEG or raw colour) is not supported;"
                 " re-save it from PCC as an uncompressed or packed grey cine"
             )
-        setup_length = struct.unpack_from("<H", setup, _SETUP_LENGTH)[0] if len(setup) > 144 else 0
-        usable = setup[: max(setup_length, 0)] if setup_length else b""
+        # Fields beyond the SETUP's stated length belong to a newer version than the file's.
+        setup_length = struct.unpack_from("<H", setup, _SETUP_LENGTH)[0] if len(setup) >= 144 else 0
+        usable = setup[:setup_length]
         frame_rate = _u32(usable, _SETUP_FRAMERATE) or 0
         if not frame_rate and len(setup) >= 2:
             frame_rate = struct.unpack_from("<H", setup, _SETUP_FRAMERATE16)[0]
@@ -125,6 +127,11 @@ class CineSource(FrameSource):
             raise InputError(
                 f"{path}: raw colour-sensor data (CFA code {cfa}) is not supported; re-save it"
                 " from PCC as a grey cine"
+            )
+        if packed_bits and (width * abs(height)) % (8 // math.gcd(8, packed_bits)):
+            raise InputError(
+                f"{path}: a {packed_bits}-bit packed image of {width}x{abs(height)} px is not a"
+                " whole number of bytes; the header is damaged"
             )
         self._rows_flipped = height > 0 and packed_bits is None
         height = abs(height)

@@ -2,8 +2,9 @@
 
 Each sub-command lives in its own ``stabfit/_cmd_*.py`` module exposing
 ``register(subparsers)`` (found by name, so adding a command touches no other file); the
-handler it sets with ``set_defaults(handler=...)`` returns an exit code. Expected failures (bad input, an existing
-output) are reported as one line on stderr with exit code 2, never as a traceback.
+handler it sets with ``set_defaults(handler=...)`` returns an exit code. Expected failures
+(bad input, an existing output) are reported as one line on stderr with exit code 2, never
+as a traceback.
 """
 
 import argparse
@@ -17,7 +18,6 @@ import stabfit
 
 def _expected_errors():
     import fitting
-
     from stabfit._io import OutputExists
 
     errors = [fitting.InputError, OutputExists, FileNotFoundError, PermissionError]

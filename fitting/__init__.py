@@ -1,0 +1,42 @@
+"""Equations of motion fitted to measured angles, and what they fail to explain."""
+
+from fitting._errors import InputError
+from fitting._estimate import NOISE_MODES, Options, fit
+from fitting._model import accelerations, build_model
+from fitting._records import Record, load_record, record_csv, record_from_arrays
+from fitting._result import FailedFit, FitResult
+from fitting._rig import (
+    COEFFICIENT_NAMES,
+    K_NAMES,
+    K_to_coefficients,
+    Rig,
+    coefficients_to_K,
+    default_rig,
+    load_rig,
+    rig_from_dict,
+)
+from fitting._terms import EFFECTS
+
+__all__ = [
+    "COEFFICIENT_NAMES",
+    "EFFECTS",
+    "FailedFit",
+    "FitResult",
+    "InputError",
+    "K_NAMES",
+    "NOISE_MODES",
+    "K_to_coefficients",
+    "Options",
+    "Record",
+    "Rig",
+    "accelerations",
+    "build_model",
+    "coefficients_to_K",
+    "default_rig",
+    "fit",
+    "load_record",
+    "load_rig",
+    "record_csv",
+    "record_from_arrays",
+    "rig_from_dict",
+]

@@ -1,0 +1,2 @@
+class InputError(ValueError):
+    """Bad input to fitting: the message names the file, row or key and what would fix it."""

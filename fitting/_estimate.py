@@ -1,0 +1,312 @@
+"""Output-error estimation: Gauss-Newton with Levenberg-Marquardt safeguarding.
+
+Unknowns: the global model parameters (K1..K10 and effect parameters) shared by all
+records, and four initial conditions per record. Per-channel noise variances are estimated
+from the residuals at every iteration (relaxation); the objective is then the concentrated
+likelihood ``sum_c N_c ln SRSQ_c``, whose Gauss-Newton step is the weighted least-squares
+step with weights 1/R_c. With ``noise="sigma"`` the records' sigma columns are the weights
+as given and the objective is chi-square.
+"""
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+from fitting._errors import InputError
+from fitting._initial import equation_error, initial_state, smooth
+from fitting._model import build_model
+from fitting._records import Record, load_record
+from fitting._result import FitResult
+from fitting._rig import Rig, load_rig
+
+NOISE_MODES = ("auto", "estimate", "sigma")
+# Residuals this small relative to the data are floating-point rounding: exact data.
+NUMERICAL_FLOOR = 1e-9
+# The Coulomb smooth-sign width relative to the record's peak angular rate.
+COULOMB_WIDTH_FRACTION = 2e-3
+
+
+@dataclass(frozen=True)
+class Options:
+    """Estimator settings (all have working defaults).
+
+    Attributes
+    ----------
+    max_iterations : int
+        Accepted-or-rejected LM iterations before giving up.
+    tolerance : float
+        Converged when the Gauss-Newton step would lower the objective by less than this
+        (in chi-square units: the step is then under sqrt(tolerance) standard deviations).
+    noise : {"auto", "estimate", "sigma"}
+        "auto": sigma columns (when every record has them) as relative weights with a
+        per-channel scale estimated from the residuals; "estimate": ignore sigma columns;
+        "sigma": sigma columns as absolute weights.
+    coloured : bool
+        Apply the coloured-residual correction to the Cramer-Rao bounds.
+    hmax : float or None
+        Longest RK4 substep [s]; None chooses it from the model's fastest eigenvalue.
+    """
+
+    max_iterations: int = 60
+    tolerance: float = 1e-6
+    noise: str = "auto"
+    coloured: bool = True
+    hmax: float | None = None
+
+
+class _Problem:
+    """The data and the bookkeeping of one fit; owns no control flow."""
+
+    def __init__(self, records, model, base_weights, fixed_weights):
+        self.records = records
+        self.model = model
+        self.n_global = len(model.parameters)
+        self.n = self.n_global + 4 * len(records)
+        self.z = [np.nan_to_num(r.measured) for r in records]
+        self.mask = [np.isfinite(r.measured) for r in records]
+        self.base = [np.where(m, w, 0.0) for m, w in zip(self.mask, base_weights, strict=True)]
+        self.fixed_weights = fixed_weights
+        self.n_obs = np.array([sum(int(m[:, c].sum()) for m in self.mask) for c in (0, 1)])
+        # per-channel RMS of the data, the yardstick of the numerical floor
+        squares = sum(
+            np.sum(np.where(m, z, 0.0) ** 2, axis=0) for m, z in zip(self.mask, self.z, strict=True)
+        )
+        self.scale = np.sqrt(squares / np.maximum(self.n_obs, 1))
+
+    def unpack(self, p):
+        theta = p[: self.n_global]
+        x0 = [
+            p[self.n_global + 4 * r : self.n_global + 4 * r + 4] for r in range(len(self.records))
+        ]
+        return theta, x0
+
+    def evaluate(self, p, hmax, sens):
+        """Predictions, residuals and per-channel weighted SRSQ at parameters p."""
+        theta, x0 = self.unpack(p)
+        out = {"y": [], "v": [], "J": [], "ok": True}
+        srsq = np.zeros(2)
+        for r, record in enumerate(self.records):
+            y, J, ok = self.model.predict(record.t, theta, x0[r], hmax, sens)
+            if not ok or not np.all(np.isfinite(y)):
+                out["ok"] = False
+                return out
+            v = np.where(self.mask[r], self.z[r] - y, 0.0)
+            srsq += np.sum(self.base[r] * v * v, axis=0)
+            out["y"].append(y)
+            out["v"].append(v)
+            out["J"].append(J)
+        out["srsq"] = srsq
+        return out
+
+    def noise_scale(self, srsq):
+        """Per-channel variance scale R_c (1 when the weights are fixed)."""
+        if self.fixed_weights:
+            return np.ones(2)
+        tiny = 1e-300 * np.maximum(self.n_obs, 1)
+        return np.maximum(srsq, tiny) / np.maximum(self.n_obs, 1)
+
+    def objective(self, srsq):
+        if self.fixed_weights:
+            return float(np.sum(srsq))
+        return float(np.sum(self.n_obs * np.log(np.maximum(srsq, 1e-300))))
+
+    def normal_equations(self, ev, R):
+        """Information matrix, gradient and the whitened per-record pieces."""
+        M = np.zeros((self.n, self.n))
+        g = np.zeros(self.n)
+        whitened_J, whitened_v = [], []
+        for r, (J, v) in enumerate(zip(ev["J"], ev["v"], strict=True)):
+            w = np.sqrt(self.base[r] / R)  # (N, 2); zero at missing samples
+            Jw = np.zeros((len(v), 2, self.n))
+            cols = np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
+            Jw[:, :, cols] = J * w[:, :, None]
+            vw = v * w
+            flat = Jw.reshape(-1, self.n)
+            M += flat.T @ flat
+            g += flat.T @ vw.ravel()
+            whitened_J.append(Jw)
+            whitened_v.append(vw)
+        return M, g, whitened_J, whitened_v
+
+
+def _as_records(records):
+    if isinstance(records, Record | str | Path):
+        records = [records]
+    out = []
+    for r in records:
+        out.append(r if isinstance(r, Record) else load_record(r))
+    if not out:
+        raise InputError("no records to fit")
+    names = [r.name for r in out]
+    if len(set(names)) != len(names):
+        out = [Record(**{**r.__dict__, "name": f"{r.name}_{i + 1}"}) for i, r in enumerate(out)]
+    return out
+
+
+def _weights(records, noise):
+    have = all(r.sigma is not None for r in records)
+    if noise == "sigma" and not have:
+        missing = next(r.name for r in records if r.sigma is None)
+        raise InputError(
+            f"{missing}: noise='sigma' needs sigma_alpha and sigma_beta columns in every record"
+        )
+    if noise in ("auto", "sigma") and have:
+        return [1.0 / np.nan_to_num(r.sigma, nan=1.0) ** 2 for r in records], noise == "sigma"
+    return [np.ones((len(r), 2)) for r in records], False
+
+
+def _start(model, smoothed, problem, hmax_guess):
+    """Pick the better of the full and the linear-only equation-error starts."""
+    x0 = np.concatenate([initial_state(s) for s in smoothed])
+    best = None
+    for linear_only in (False, True):
+        theta = equation_error(model, smoothed, linear_only)
+        p = np.r_[theta, x0]
+        ev = problem.evaluate(p, hmax_guess, sens=False)
+        if ev["ok"]:
+            cost = problem.objective(ev["srsq"])
+            if best is None or cost < best[0]:
+                best = (cost, p)
+    if best is None:
+        raise InputError(
+            "could not find a starting point: the equation-error model diverges; "
+            "check that the record is a free oscillation in radians"
+        )
+    return best[1]
+
+
+def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
+    """Fit the equations of motion to one or more records by output error.
+
+    Parameters
+    ----------
+    records : Record, path, or sequence of them
+        Releases sharing one set of aerodynamic parameters (each has its own initial
+        conditions).
+    rig : Rig or path
+        The rig physics (for the K <-> C conversion).
+    effects : iterable of str or comma-separated str
+        Effects added to the baseline model (DESIGN.md vocabulary).
+    initial : mapping, optional
+        Starting values of parameters by name (the rest from the automatic start).
+    options : Options, optional
+    **kwargs
+        Overrides of :class:`Options` fields.
+
+    Returns
+    -------
+    FitResult
+        ``bool(result)`` is False unless the estimate converged.
+    """
+    options = Options(**{**(options.__dict__ if options else {}), **kwargs})
+    if options.noise not in NOISE_MODES:
+        raise InputError(f"noise={options.noise!r}; choose from {', '.join(NOISE_MODES)}")
+    if not isinstance(rig, Rig):
+        rig = load_rig(rig)
+    records = _as_records(records)
+    smoothed = [smooth(r) for r in records]
+    peak_rate = max(float(np.max(np.abs(s.X[:, [1, 3]]))) for s in smoothed)
+    model = build_model(effects, coulomb_width=max(COULOMB_WIDTH_FRACTION * peak_rate, 1e-9))
+    n_unknowns = len(model.parameters) + 4 * len(records)
+    base, fixed = _weights(records, options.noise)
+    problem = _Problem(records, model, base, fixed)
+    n_obs = int(problem.n_obs.sum())
+    if n_obs < 2 * n_unknowns:
+        raise InputError(
+            f"{n_obs} measured values for {n_unknowns} unknowns; a record this short cannot "
+            "be fitted (give at least twice as many samples as unknowns)"
+        )
+
+    started = time.perf_counter()
+    dt_min = min(float(np.min(np.diff(r.t))) for r in records)
+    provisional = options.hmax or dt_min / 4
+    p = _start(model, smoothed, problem, provisional)
+    if initial:
+        theta = model.vector(dict(initial), default=np.nan)
+        p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
+    hmax = options.hmax
+    if hmax is None:
+        theta, x0 = problem.unpack(p)
+        X = [model.simulate(r.t, theta, x0[i], provisional)[0] for i, r in enumerate(records)]
+        steps = [model.step_for(r.t, x, theta) for r, x in zip(records, X, strict=True)]
+        hmax = min(min(steps), dt_min)
+    outcome = _levenberg_marquardt(problem, p, hmax, options)
+    seconds = time.perf_counter() - started
+    return FitResult.build(problem, rig, outcome, hmax, seconds, options.coloured)
+
+
+@dataclass
+class _Outcome:
+    p: np.ndarray
+    status: str
+    message: str
+    iterations: int
+    evaluation: dict
+    R: np.ndarray
+    M: np.ndarray | None
+    whitened_J: list
+    whitened_v: list
+
+
+def _solve(Ms, gs, lam):
+    """Scaled LM step (Ms + lam I) step = gs, or None when the matrix is not positive."""
+    try:
+        factor = scipy.linalg.cho_factor(Ms + lam * np.eye(len(Ms)))
+    except np.linalg.LinAlgError:
+        return None
+    return scipy.linalg.cho_solve(factor, gs)
+
+
+def _stalled(problem, p, iteration, ev, R, M, Jw, vw):
+    """No step lowers the objective: converged if the residual is at rounding level."""
+    rms = np.sqrt(ev["srsq"] / np.maximum(problem.n_obs, 1))
+    if np.all(rms <= NUMERICAL_FLOOR * problem.scale):
+        message = f"converged to the numerical floor (residual RMS {rms.max():.1e} rad)"
+        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw)
+    message = "stalled: no step lowers the objective (damping exhausted)"
+    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw)
+
+
+def _levenberg_marquardt(problem, p, hmax, options):
+    """The one loop of the estimator: test convergence, step, accept or damp."""
+    ev = problem.evaluate(p, hmax, sens=True)
+    if not ev["ok"]:
+        return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
+                        np.ones(2), None, [], [])  # fmt: skip
+    lam = 1e-4
+    cost = problem.objective(ev["srsq"])
+    for iteration in range(1, options.max_iterations + 1):
+        R = problem.noise_scale(ev["srsq"])
+        M, g, Jw, vw = problem.normal_equations(ev, R)
+        d = np.sqrt(np.diag(M))
+        if not np.all(d > 0):
+            blind = [problem.model.names[i] for i in np.flatnonzero(d[: problem.n_global] == 0)]
+            what = ", ".join(blind) or "an initial condition"
+            return _Outcome(p, "singular", f"the data carry no information on {what}",
+                            iteration, ev, R, None, Jw, vw)  # fmt: skip
+        Ms, gs = M / np.outer(d, d), g / d
+        # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
+        gn = _solve(Ms, gs, 1e-12)
+        if gn is not None and float(gs @ gn) < options.tolerance:
+            message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
+            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw)
+        while True:
+            step = _solve(Ms, gs, lam) if lam > 0 else gn
+            if step is not None:
+                trial = p + step / d
+                ev_trial = problem.evaluate(trial, hmax, sens=True)
+                if ev_trial["ok"] and problem.objective(ev_trial["srsq"]) < cost:
+                    p, ev = trial, ev_trial
+                    cost = problem.objective(ev["srsq"])
+                    lam = lam / 10 if lam > 1e-9 else 0.0
+                    break
+            lam = max(lam * 10, 1e-6)
+            if lam > 1e10:
+                return _stalled(problem, p, iteration, ev, R, M, Jw, vw)
+    R = problem.noise_scale(ev["srsq"])
+    M, g, Jw, vw = problem.normal_equations(ev, R)
+    message = f"not converged after {options.max_iterations} iterations"
+    return _Outcome(p, "max_iterations", message, options.max_iterations, ev, R, M, Jw, vw)

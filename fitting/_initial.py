@@ -1,0 +1,141 @@
+"""Automatic starting values: smoothed derivatives and an equation-error regression.
+
+SIDPAC's habit: smooth each record, differentiate it numerically (Savitzky-Golay over a
+fraction of the dominant period), regress alpha'' and beta'' on the model's regressors by
+linear least squares, and take the initial conditions from the smoothed first samples.
+Parameters that do not enter linearly (the drift rate, the output rotation) start at zero.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from fitting._terms import regressor
+
+POLYORDER = 4
+WINDOW_FRACTION = 1.0 / 3.0  # of the dominant period
+
+
+@dataclass(frozen=True, eq=False)
+class Smoothed:
+    """A record resampled on a uniform grid and smoothed.
+
+    Attributes
+    ----------
+    t : ndarray of shape (M,) [s]
+    X : ndarray of shape (M, 4)
+        Smoothed [alpha, alpha_dot, beta, beta_dot].
+    acc : ndarray of shape (M, 2)
+        Smoothed [alpha'', beta''].
+    interior : ndarray of shape (M,) of bool
+        Samples far enough from the ends (and from long gaps) for the derivatives to be good.
+    dominant_hz : float
+    window : int
+        Savitzky-Golay window [samples].
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    acc: np.ndarray
+    interior: np.ndarray
+    dominant_hz: float
+    window: int
+
+
+def dominant_frequency(t, y):
+    """Frequency [Hz] of the largest periodogram peak of samples y(t) (NaN-free, uniform)."""
+    y = y - np.mean(y)
+    n = len(y)
+    dt = (t[-1] - t[0]) / (n - 1)
+    n_fft = 1 << int(np.ceil(np.log2(8 * n)))
+    power = np.abs(np.fft.rfft(y * np.hanning(n), n_fft)) ** 2
+    freqs = np.fft.rfftfreq(n_fft, dt)
+    power[0] = 0.0
+    return float(freqs[int(np.argmax(power))])
+
+
+def _distance_to_nearest(points, sorted_samples):
+    """Distance from each point to the nearest of the sorted samples."""
+    i = np.clip(np.searchsorted(sorted_samples, points), 1, len(sorted_samples) - 1)
+    left = np.abs(points - sorted_samples[i - 1])
+    right = np.abs(sorted_samples[i] - points)
+    return np.minimum(left, right)
+
+
+def smooth(record):
+    """Resample ``record`` on a uniform grid, smooth it and differentiate it twice."""
+    t = record.t
+    dt = float(np.median(np.diff(t)))
+    n = max(int(round((t[-1] - t[0]) / dt)) + 1, len(t))
+    grid = t[0] + dt * np.arange(n)
+    channels, gaps = [], np.zeros(n, dtype=bool)
+    for y in (record.alpha, record.beta):
+        ok = np.isfinite(y)
+        channels.append(np.interp(grid, t[ok], y[ok]))
+        # a grid point is unreliable when it is far from any measured sample
+        gaps |= _distance_to_nearest(grid, t[ok]) > 1.5 * dt
+    f = max(dominant_frequency(grid, channels[0]), dominant_frequency(grid, channels[1]))
+    period = 1.0 / f / dt if f > 0 else n / 4
+    window = int(round(period * WINDOW_FRACTION)) | 1
+    window = int(np.clip(window, POLYORDER + 3, max(POLYORDER + 3, (n // 3) | 1)))
+    X = np.empty((n, 4))
+    acc = np.empty((n, 2))
+    for axis, y in enumerate(channels):
+        X[:, 2 * axis] = savgol_filter(y, window, POLYORDER, mode="interp")
+        X[:, 2 * axis + 1] = savgol_filter(y, window, POLYORDER, deriv=1, delta=dt, mode="interp")
+        acc[:, axis] = savgol_filter(y, window, POLYORDER, deriv=2, delta=dt, mode="interp")
+    interior = np.zeros(n, dtype=bool)
+    half = window // 2
+    interior[half : n - half] = True
+    if gaps.any():
+        near_gap = np.convolve(gaps.astype(float), np.ones(window), mode="same") > 0
+        interior &= ~near_gap
+    return Smoothed(grid, X, acc, interior, f, window)
+
+
+def equation_error(model, smoothed, linear_only=False):
+    """Least-squares K (and linear effect parameters) from smoothed accelerations.
+
+    Parameters
+    ----------
+    model : Model
+    smoothed : list of Smoothed
+    linear_only : bool
+        Regress only the constant-coefficient baseline terms (K1, K3, K5, K6, K8, K10),
+        leaving the rest at zero: a safer start when the data hardly pin the others.
+
+    Returns
+    -------
+    ndarray of shape (n_params,)
+    """
+    theta = np.zeros(len(model.parameters))
+    linear_names = {"K1", "K3", "K5", "K6", "K8", "K10"}
+    for axis in (0, 1):
+        rows = [i for i in range(len(model.term_int)) if model.term_int[i, 0] == axis]
+        if linear_only:
+            rows = [i for i in rows if model.names[model.term_int[i, 3]] in linear_names]
+        columns, target = [], []
+        for s in smoothed:
+            x = s.X[s.interior]
+            d2 = x[:, 0] ** 2 + x[:, 2] ** 2
+            block = np.empty((len(x), len(rows)))
+            for c, i in enumerate(rows):
+                _, kind, v, _, _ = model.term_int[i]
+                g, _, _ = regressor(kind, x[:, v], d2, model.term_width[i])
+                block[:, c] = model.term_sign[i] * g
+            columns.append(block)
+            target.append(s.acc[s.interior, axis])
+        A = np.vstack(columns)
+        b = np.concatenate(target)
+        scale = np.linalg.norm(A, axis=0)
+        scale[scale == 0] = 1.0
+        coef, *_ = np.linalg.lstsq(A / scale, b, rcond=None)
+        for c, i in enumerate(rows):
+            theta[model.term_int[i, 3]] += coef[c] / scale[c]
+    return theta
+
+
+def initial_state(smoothed):
+    """[alpha, alpha_dot, beta, beta_dot] at the first sample, from the smoothed record."""
+    return smoothed.X[0].copy()

@@ -1,0 +1,286 @@
+"""Angle records: the angles.csv contract of DESIGN.md."""
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fitting._errors import InputError
+from fitting._units import to_rad
+
+MIN_SAMPLES = 10
+
+
+@dataclass(frozen=True, eq=False)
+class Record:
+    """One release: measured angles at sample times.
+
+    Attributes
+    ----------
+    t : ndarray of shape (N,) [s]
+        Strictly increasing sample times.
+    alpha, beta : ndarray of shape (N,) [rad]
+        Measured angles; NaN marks a missing sample.
+    sigma_alpha, sigma_beta : ndarray of shape (N,) [rad] or None
+        Per-sample measurement standard deviations, when the record carries them.
+    quality : ndarray of shape (N,) of str or None
+        The tracker's per-frame quality flag, as written.
+    frame : ndarray of shape (N,) of int or None
+        Frame numbers.
+    name : str
+        A label (the file stem when loaded from a file).
+    comments : tuple of str
+        The ``#`` metadata lines, without the ``#``.
+    """
+
+    t: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    sigma_alpha: np.ndarray | None = None
+    sigma_beta: np.ndarray | None = None
+    quality: np.ndarray | None = None
+    frame: np.ndarray | None = None
+    name: str = "record"
+    comments: tuple = field(default=())
+
+    def __len__(self):
+        return len(self.t)
+
+    @property
+    def measured(self):
+        """Measured (alpha, beta), shape (N, 2) [rad], NaN where missing."""
+        return np.column_stack([self.alpha, self.beta])
+
+    @property
+    def sigma(self):
+        """Per-sample sigmas, shape (N, 2) [rad], or None when the record has none."""
+        if self.sigma_alpha is None or self.sigma_beta is None:
+            return None
+        return np.column_stack([self.sigma_alpha, self.sigma_beta])
+
+
+def record_from_arrays(t, alpha, beta, sigma_alpha=None, sigma_beta=None, name="record"):
+    """Build a validated :class:`Record` from arrays in seconds and radians (NaN = missing)."""
+    columns = {"t_s": t, "alpha_rad": alpha, "beta_rad": beta}
+    if sigma_alpha is not None:
+        columns["sigma_alpha_rad"] = sigma_alpha
+    if sigma_beta is not None:
+        columns["sigma_beta_rad"] = sigma_beta
+    arrays = {k: np.asarray(v, dtype=float).ravel() for k, v in columns.items()}
+    n = len(arrays["t_s"])
+    for key, values in arrays.items():
+        if len(values) != n:
+            raise InputError(f"{name}: {key} has {len(values)} values, t_s has {n}")
+    return _validated(arrays, name, rows=None)
+
+
+def load_record(path):
+    """Read an angles.csv file (DESIGN.md contract).
+
+    Units come from the column names (``alpha_rad`` or ``alpha_deg``, and likewise for beta
+    and the sigma columns); ``#`` lines are metadata; an empty cell is a missing sample.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    Record
+
+    Raises
+    ------
+    InputError
+        Empty or garbled file, missing or misnamed columns, non-numeric cells, time not
+        strictly increasing, too few samples, an all-missing channel.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: angles file not found") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text CSV file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    comments, lines = [], []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("#"):
+            comments.append(line[1:].strip())
+        elif line.strip():
+            lines.append((number, line))
+    if not lines:
+        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
+    try:
+        rows = list(csv.reader(io.StringIO("\n".join(line for _, line in lines))))
+    except csv.Error as exc:
+        raise InputError(f"{path}: garbled CSV ({exc})") from None
+    header = [h.strip() for h in rows[0]]
+    line_numbers = [n for n, _ in lines]
+    if len(set(header)) != len(header):
+        raise InputError(f"{path}: repeated column name in header {header}")
+    selected = _select_columns(header, path)
+    arrays = {}
+    for key, (column, unit) in selected.items():
+        index = header.index(column)
+        values = np.empty(len(rows) - 1)
+        for r, row in enumerate(rows[1:]):
+            if len(row) != len(header):
+                raise InputError(
+                    f"{path}: line {line_numbers[r + 1]} has {len(row)} cells, "
+                    f"the header has {len(header)}"
+                )
+            values[r] = _number(row[index], path, line_numbers[r + 1], column)
+        arrays[key] = to_rad(values, unit) if unit else values
+    extras = {}
+    for column in ("quality", "frame"):
+        if column in header:
+            index = header.index(column)
+            extras[column] = [row[index].strip() for row in rows[1:]]
+    record = _validated(arrays, str(path), rows=line_numbers[1:])
+    frame = None
+    if "frame" in extras:
+        try:
+            frame = np.array([int(v) if v else -1 for v in extras["frame"]])
+        except ValueError:
+            raise InputError(f"{path}: column 'frame' holds a non-integer cell") from None
+    quality = np.array(extras["quality"]) if "quality" in extras else None
+    return Record(
+        t=record.t,
+        alpha=record.alpha,
+        beta=record.beta,
+        sigma_alpha=record.sigma_alpha,
+        sigma_beta=record.sigma_beta,
+        quality=quality,
+        frame=frame,
+        name=path.stem,
+        comments=tuple(comments),
+    )
+
+
+def _select_columns(header, path):
+    """Map our keys to (column name, unit) from the header; unit None for time."""
+    selected = {}
+    if "t_s" not in header:
+        raise InputError(f"{path}: missing column 't_s' (time in seconds); header is {header}")
+    selected["t_s"] = ("t_s", None)
+    for base, required in (("alpha", True), ("beta", True)):
+        for prefix in ("", "sigma_"):
+            found = [u for u in ("rad", "deg") if f"{prefix}{base}_{u}" in header]
+            if len(found) > 1:
+                raise InputError(
+                    f"{path}: both {prefix}{base}_rad and {prefix}{base}_deg given; keep one"
+                )
+            if found:
+                selected[f"{prefix}{base}_rad"] = (f"{prefix}{base}_{found[0]}", found[0])
+            elif required and not prefix:
+                raise InputError(
+                    f"{path}: missing column '{base}_rad' (or '{base}_deg'); header is {header}"
+                )
+    return selected
+
+
+def _number(cell, path, line, column):
+    cell = cell.strip()
+    if not cell:
+        return math.nan
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputError(
+            f"{path}: line {line}, column '{column}': {cell!r} is not a number"
+        ) from None
+    if not math.isfinite(value):
+        raise InputError(
+            f"{path}: line {line}, column '{column}': {cell!r} is not finite; "
+            "leave the cell empty for a missing sample"
+        )
+    return value
+
+
+def _validated(arrays, source, rows):
+    t = arrays["t_s"]
+
+    def where(i):
+        return f"line {rows[i]}" if rows is not None else f"sample {i}"
+
+    if len(t) < MIN_SAMPLES:
+        raise InputError(f"{source}: {len(t)} samples; at least {MIN_SAMPLES} are needed")
+    if not np.all(np.isfinite(t)):
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise InputError(f"{source}: {where(i)}: time t_s is empty; every row needs a time")
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        i = int(np.flatnonzero(steps <= 0)[0]) + 1
+        raise InputError(
+            f"{source}: {where(i)}: time {t[i]!r} s does not increase (previous {t[i - 1]!r} s)"
+        )
+    for key in ("alpha_rad", "beta_rad"):
+        values = arrays[key]
+        if not np.all(np.isfinite(values) | np.isnan(values)):
+            raise InputError(f"{source}: {key} holds a non-finite value")
+        n_valid = int(np.sum(np.isfinite(values)))
+        if n_valid == 0:
+            raise InputError(f"{source}: channel {key} has no values (all samples missing)")
+        if n_valid < MIN_SAMPLES:
+            raise InputError(
+                f"{source}: channel {key} has {n_valid} samples; at least {MIN_SAMPLES} needed"
+            )
+    sigmas = []
+    for key, angle in (("sigma_alpha_rad", "alpha_rad"), ("sigma_beta_rad", "beta_rad")):
+        s = arrays.get(key)
+        if s is not None:
+            bad = np.isfinite(arrays[angle]) & ~(np.isfinite(s) & (s > 0))
+            if np.any(bad):
+                i = int(np.flatnonzero(bad)[0])
+                raise InputError(
+                    f"{source}: {where(i)}: {key} must be positive where {angle} is given"
+                )
+        sigmas.append(s)
+    return Record(
+        t=t,
+        alpha=arrays["alpha_rad"],
+        beta=arrays["beta_rad"],
+        sigma_alpha=sigmas[0],
+        sigma_beta=sigmas[1],
+        name=Path(source).stem if rows is not None else source,
+    )
+
+
+def record_csv(record, comments=(), extra=None):
+    """The angles.csv text of a record (radians; empty cells where missing).
+
+    Parameters
+    ----------
+    record : Record
+    comments : iterable of str
+        Metadata lines, written as ``# ...``.
+    extra : mapping of str to ndarray of shape (N,), optional
+        More columns (for instance ``alpha_dot_rad_s`` of a truth.csv).
+    """
+    columns = {"t_s": record.t, "alpha_rad": record.alpha, "beta_rad": record.beta}
+    if record.frame is not None:
+        columns = {"frame": record.frame, **columns}
+    if record.sigma_alpha is not None:
+        columns["sigma_alpha_rad"] = record.sigma_alpha
+    if record.sigma_beta is not None:
+        columns["sigma_beta_rad"] = record.sigma_beta
+    columns.update(extra or {})
+    if record.quality is not None:
+        columns["quality"] = record.quality
+
+    def cell(value):
+        if isinstance(value, str | np.str_):
+            return str(value)
+        if isinstance(value, int | np.integer):
+            return str(int(value))
+        return "" if not np.isfinite(value) else repr(float(value))
+
+    lines = [f"# {c}" for c in comments]
+    lines.append(",".join(columns))
+    for i in range(len(record.t)):
+        lines.append(",".join(cell(values[i]) for values in columns.values()))
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,313 @@
+"""The typed result of a fit, its text report and its fit.json form."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fitting._rig import COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
+from fitting._terms import STATE_NAMES
+from fitting._uncertainty import coloured_covariance, correlation
+
+SCHEMA = "stabfit.fit/1"
+_IC_KEYS = ("alpha_rad", "alpha_dot_rad_s", "beta_rad", "beta_dot_rad_s")
+
+
+def _mean_weight(problem):
+    """Per-channel mean of the base weights over measured samples (1 without sigmas)."""
+    total = sum(np.sum(b, axis=0) for b in problem.base)
+    return total / np.maximum(problem.n_obs, 1)
+
+
+class FailedFit(RuntimeError):
+    """Raised when the estimates of a fit that did not converge are asked for."""
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    """Outcome of :func:`fitting.fit`.
+
+    ``bool(result)`` is ``success``. The estimates of an unconverged fit cannot be read:
+    ``parameters``, ``coefficients`` and ``to_dict()`` say it failed instead.
+
+    Attributes
+    ----------
+    success : bool
+    status : str
+        "converged", "max_iterations", "stalled", "singular" or "diverged".
+    message : str
+    iterations : int
+    seconds : float
+        Wall time of the estimation alone [s].
+    effects : tuple of str
+    names : tuple of str
+        Global parameter names (K1..K10 and effect parameters).
+    values, std : ndarray of shape (n_params,)
+        Estimates and their Cramer-Rao bounds (coloured-residual corrected).
+    covariance, correlation : ndarray of shape (n, n) or None
+        Of all unknowns: global parameters first, then 4 initial conditions per record.
+    record_names : tuple of str
+    initial_conditions : ndarray of shape (n_records, 4)
+    initial_conditions_std : ndarray of shape (n_records, 4)
+    coefficients_values : dict
+    coefficients_std : dict
+    coefficients_covariance : ndarray of shape (8, 8) or None
+    times, predicted, residuals : list of ndarray
+        Per record: t (N,), predicted (N, 2), measured minus predicted (N, 2), NaN where
+        missing [s, rad].
+    srsq : float
+        Sum over both channels of squared residuals [rad^2].
+    residual_rms : ndarray of shape (2,) [rad]
+    noise_std : ndarray of shape (2,) [rad]
+        The per-channel noise level the weights assumed (estimated or from sigma columns).
+    n_samples, n_observations, n_unknowns : int
+    aic, bic : float
+        Gaussian information criteria from SRSQ (BIC = N ln(SRSQ/N) + p ln N).
+    bandwidth : int
+        Lags summed by the coloured-residual correction.
+    colour_factor : float
+        Mean ratio of the corrected to the uncorrected variances.
+    hmax : float
+        RK4 substep bound used [s].
+    """
+
+    success: bool
+    status: str
+    message: str
+    iterations: int
+    seconds: float
+    effects: tuple
+    names: tuple
+    values: np.ndarray
+    std: np.ndarray
+    covariance: np.ndarray | None
+    correlation: np.ndarray | None
+    record_names: tuple
+    initial_conditions: np.ndarray
+    initial_conditions_std: np.ndarray
+    coefficients_values: dict
+    coefficients_std: dict
+    coefficients_covariance: np.ndarray | None
+    times: list
+    predicted: list
+    residuals: list
+    srsq: float
+    residual_rms: np.ndarray
+    noise_std: np.ndarray
+    n_samples: int
+    n_observations: int
+    n_unknowns: int
+    aic: float
+    bic: float
+    bandwidth: int
+    colour_factor: float
+    hmax: float
+    rig: object = field(repr=False)
+
+    def __bool__(self):
+        return self.success
+
+    def _require(self):
+        if not self.success:
+            raise FailedFit(f"the fit did not converge ({self.status}): {self.message}")
+
+    @property
+    def parameters(self):
+        """Name -> (value, std) of the global parameters."""
+        self._require()
+        return {
+            n: (float(v), float(s))
+            for n, v, s in zip(self.names, self.values, self.std, strict=True)
+        }
+
+    @property
+    def coefficients(self):
+        """Coefficient name -> (value, std)."""
+        self._require()
+        return {
+            c: (self.coefficients_values[c], self.coefficients_std[c]) for c in COEFFICIENT_NAMES
+        }
+
+    @classmethod
+    def build(cls, problem, rig, outcome, hmax, seconds, coloured):
+        """Assemble the result from the estimator's final state (internal)."""
+        model = problem.model
+        n_g = problem.n_global
+        ev = outcome.evaluation
+        covariance = None
+        bandwidth, colour = 0, np.nan
+        if outcome.M is not None and outcome.status == "converged":
+            cov = coloured_covariance(
+                outcome.whitened_J, outcome.whitened_v, problem.mask, outcome.M, coloured
+            )
+            covariance, bandwidth, colour = cov.covariance, cov.bandwidth, cov.colour_factor
+            if covariance is not None and not problem.fixed_weights:
+                # R_c = SRSQ_c / N_c is the ML variance; undo its bias from the fitted unknowns
+                n_obs = problem.n_obs.sum()
+                covariance = covariance * n_obs / max(n_obs - problem.n, 1)
+        std = np.sqrt(np.diag(covariance)) if covariance is not None else np.full(problem.n, np.nan)
+        success = outcome.status == "converged" and covariance is not None
+        status, message = outcome.status, outcome.message
+        if outcome.status == "converged" and covariance is None:
+            status = "singular"
+            message = "converged, but the information matrix is singular: no uncertainty"
+        theta = outcome.p[:n_g]
+        ics = outcome.p[n_g:].reshape(-1, 4)
+        ics_std = std[n_g:].reshape(-1, 4)
+        K = dict(zip(model.names[:10], theta[:10], strict=True))
+        k_cov = covariance[:10, :10] if covariance is not None else None
+        c_values, c_cov = K_to_coefficients(K, rig, k_cov)
+        c_std = (
+            dict(zip(COEFFICIENT_NAMES, np.sqrt(np.diag(c_cov)), strict=True))
+            if c_cov is not None
+            else dict.fromkeys(COEFFICIENT_NAMES, np.nan)
+        )
+        times, predicted, residuals = [], [], []
+        sq = np.zeros(2)
+        for r, record in enumerate(problem.records):
+            times.append(record.t)
+            if ev.get("ok") and ev.get("y"):
+                y = ev["y"][r]
+                res = np.where(problem.mask[r], record.measured - y, np.nan)
+                sq += np.nansum(res**2, axis=0)
+            else:
+                y = np.full((len(record), 2), np.nan)
+                res = y.copy()
+            predicted.append(y)
+            residuals.append(res)
+        n_obs = int(problem.n_obs.sum())
+        srsq = float(sq.sum())
+        p = problem.n
+        log_term = n_obs * np.log(max(srsq, 1e-300) / n_obs)
+        return cls(
+            success=success,
+            status=status,
+            message=message,
+            iterations=outcome.iterations,
+            seconds=seconds,
+            effects=model.effects,
+            names=model.names,
+            values=theta.copy(),
+            std=std[:n_g].copy(),
+            covariance=covariance,
+            correlation=correlation(covariance),
+            record_names=tuple(r.name for r in problem.records),
+            initial_conditions=ics.copy(),
+            initial_conditions_std=ics_std.copy(),
+            coefficients_values={k: float(v) for k, v in c_values.items()},
+            coefficients_std={k: float(v) for k, v in c_std.items()},
+            coefficients_covariance=c_cov,
+            times=times,
+            predicted=predicted,
+            residuals=residuals,
+            srsq=srsq,
+            residual_rms=np.sqrt(sq / np.maximum(problem.n_obs, 1)),
+            noise_std=np.sqrt(outcome.R / _mean_weight(problem)),
+            n_samples=int(sum(len(r) for r in problem.records)),
+            n_observations=n_obs,
+            n_unknowns=p,
+            aic=float(log_term + 2 * p),
+            bic=float(log_term + p * np.log(n_obs)),
+            bandwidth=int(bandwidth),
+            colour_factor=float(colour),
+            hmax=float(hmax),
+            rig=rig,
+        )
+
+    def to_dict(self):
+        """The fit.json contract (DESIGN.md), JSON-safe."""
+        out = {
+            "schema": SCHEMA,
+            "model": {"effects": list(self.effects)},
+            "converged": bool(self.success),
+            "status": self.status,
+            "message": self.message,
+            "iterations": int(self.iterations),
+            "seconds": float(self.seconds),
+            "n_samples": int(self.n_samples),
+            "n_observations": int(self.n_observations),
+            "n_unknowns": int(self.n_unknowns),
+        }
+        if not self.success:
+            return out
+        out.update(
+            {
+                "srsq": self.srsq,
+                "residual_rms_rad": {
+                    "alpha": float(self.residual_rms[0]),
+                    "beta": float(self.residual_rms[1]),
+                },
+                "noise_std_rad": {
+                    "alpha": float(self.noise_std[0]),
+                    "beta": float(self.noise_std[1]),
+                },
+                "aic": self.aic,
+                "bic": self.bic,
+                "parameters": {
+                    n: {"value": float(v), "std": float(s)}
+                    for n, v, s in zip(self.names, self.values, self.std, strict=True)
+                },
+                "initial_conditions": {
+                    name: {
+                        key: {"value": float(v), "std": float(s)}
+                        for key, v, s in zip(_IC_KEYS, ic, ic_std, strict=True)
+                    }
+                    for name, ic, ic_std in zip(
+                        self.record_names,
+                        self.initial_conditions,
+                        self.initial_conditions_std,
+                        strict=True,
+                    )
+                },
+                "coefficients": {
+                    c: {"value": self.coefficients_values[c], "std": self.coefficients_std[c]}
+                    for c in COEFFICIENT_NAMES
+                },
+                "uncertainty": {
+                    "method": "Cramer-Rao bound, coloured-residual corrected (Morelli-Klein)",
+                    "bandwidth_lags": self.bandwidth,
+                    "colour_factor": self.colour_factor,
+                },
+                "rig": {
+                    "system": self.rig.system,
+                    "polynomial_angle": self.rig.polynomial_angle,
+                    "dynamic_pressure": self.rig.dynamic_pressure,
+                },
+                "integrator": {"method": "RK4", "max_step_s": self.hmax},
+            }
+        )
+        return out
+
+    def report(self):
+        """A readable summary."""
+        lines = []
+        if not self.success:
+            lines.append(f"FIT FAILED ({self.status}): {self.message}")
+            lines.append(f"after {self.iterations} iterations; no estimates are reported")
+            return "\n".join(lines)
+        model = "baseline" + "".join(f" + {e}" for e in self.effects)
+        lines.append(f"Output-error fit of {model}: {self.message}")
+        lines.append(
+            f"{len(self.record_names)} record(s), {self.n_samples} samples, "
+            f"{self.n_unknowns} unknowns, {self.iterations} iterations, {self.seconds * 1e3:.1f} ms"
+        )
+        rms = np.degrees(self.residual_rms)
+        lines.append(f"residual RMS: alpha {rms[0]:.4f} deg, beta {rms[1]:.4f} deg")
+        angle = self.rig.polynomial_angle
+        lines.append("")
+        lines.append(f"{'coefficient':<12}{'value':>14}{'std':>12}{'rel.':>9}")
+        for c in COEFFICIENT_NAMES:
+            v, s = self.coefficients_values[c], self.coefficients_std[c]
+            rel = f"{abs(s / v) * 100:8.2f}%" if v else "        -"
+            unit = f"  per {angle}^2" if c.endswith("2") else ""
+            lines.append(f"{c:<12}{v:>14.6g}{s:>12.3g}{rel}{unit}")
+        lines.append("")
+        lines.append(f"{'parameter':<40}{'value':>14}{'std':>12}")
+        for n, v, s in zip(self.names, self.values, self.std, strict=True):
+            if n in K_NAMES or "." in n:
+                lines.append(f"{n:<40}{v:>14.6g}{s:>12.3g}")
+        for name, ic in zip(self.record_names, self.initial_conditions, strict=True):
+            parts = ", ".join(
+                f"{k} {np.degrees(v):.3f}" for k, v in zip(STATE_NAMES, ic, strict=True)
+            )
+            lines.append(f"initial state of {name} [deg, deg/s]: {parts}")
+        return "\n".join(lines)

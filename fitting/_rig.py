@@ -1,0 +1,249 @@
+"""Rig physics: the ``[units]``, ``[flow]`` and ``[model]`` tables of rig.toml, K <-> C."""
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fitting._errors import InputError
+from fitting._units import ANGLE_UNITS, polynomial_scale
+
+# Table name -> {key: required?}. Other tables of rig.toml (geometry) are not ours to check.
+_PHYSICS_KEYS = {
+    "units": {"system": False, "polynomial_angle": False},
+    "flow": {"speed": True, "density": False, "dynamic_pressure": False},
+    "model": {"reference_length": True, "reference_area": False, "Iy": True, "Iz": True},
+}
+
+UNIT_SYSTEMS = {
+    "imperial": {"length": "ft", "mass": "slug", "force": "lbf", "torque": "ft·lbf"},
+    "si": {"length": "m", "mass": "kg", "force": "N", "torque": "N·m"},
+}
+
+# The aerodynamic coefficients in the order of DESIGN.md, with the K each one scales.
+COEFFICIENT_NAMES = ("Cma0", "Cma2", "Cmq0", "Cmq2", "Cnb0", "Cnb2", "Cnr0", "Cnr2")
+_COEFFICIENT_K = {
+    "Cmq0": "K1",
+    "Cmq2": "K2",
+    "Cma0": "K3",
+    "Cma2": "K4",
+    "Cnr0": "K6",
+    "Cnr2": "K7",
+    "Cnb0": "K8",
+    "Cnb2": "K9",
+}
+K_NAMES = tuple(f"K{i}" for i in range(1, 11))
+
+
+@dataclass(frozen=True)
+class Rig:
+    """Physical constants of a gimbal rig in one consistent unit system.
+
+    Attributes
+    ----------
+    system : {"imperial", "si"}
+        Unit system (ft, slug, s, lbf) or (m, kg, s, N).
+    polynomial_angle : {"rad", "deg"}
+        Unit of delta in the ``*2`` coefficients.
+    speed : float
+        Flow speed u [ft/s | m/s].
+    dynamic_pressure : float
+        Q [lbf/ft^2 | Pa].
+    reference_length : float
+        Body diameter d [ft | m].
+    reference_area : float
+        S [ft^2 | m^2], pi d^2 / 4 unless given.
+    Iy, Iz : float
+        Pitch and yaw moments of inertia [slug ft^2 | kg m^2].
+    """
+
+    system: str
+    polynomial_angle: str
+    speed: float
+    dynamic_pressure: float
+    reference_length: float
+    reference_area: float
+    Iy: float
+    Iz: float
+
+    @property
+    def units(self):
+        """Names of the length, mass, force and torque units of ``system``."""
+        return UNIT_SYSTEMS[self.system]
+
+    def k_scales(self):
+        """Return the factor ``f`` with ``K = f * C`` for each coefficient (delta in rad).
+
+        ``K8 = -(Q S d / Iz) Cnb0`` and ``K9`` likewise carry the sign of the yaw equation.
+        """
+        q, s, d, u = self.dynamic_pressure, self.reference_area, self.reference_length, self.speed
+        pitch_damping = q * s * d**2 / (2.0 * u * self.Iy)
+        pitch_stiffness = q * s * d / self.Iy
+        yaw_damping = q * s * d**2 / (2.0 * u * self.Iz)
+        yaw_stiffness = q * s * d / self.Iz
+        scale2 = polynomial_scale(self.polynomial_angle)  # delta_unit^2 per delta_rad^2
+        return {
+            "Cmq0": pitch_damping,
+            "Cmq2": pitch_damping * scale2,
+            "Cma0": pitch_stiffness,
+            "Cma2": pitch_stiffness * scale2,
+            "Cnr0": yaw_damping,
+            "Cnr2": yaw_damping * scale2,
+            "Cnb0": -yaw_stiffness,
+            "Cnb2": -yaw_stiffness * scale2,
+        }
+
+
+def default_rig():
+    """The seed rig of DESIGN.md (an assumption: the Note gives no Q, d, Iy, Iz)."""
+    return rig_from_dict(
+        {
+            "units": {"system": "imperial", "polynomial_angle": "rad"},
+            "flow": {"speed": 50.0, "density": 0.002377},
+            "model": {"reference_length": 1.0 / 12.0, "Iy": 5.1e-4, "Iz": 4.5e-4},
+        }
+    )
+
+
+def load_rig(path):
+    """Read the physics part of a rig.toml file.
+
+    Parameters
+    ----------
+    path : path-like
+        A rig.toml file (see DESIGN.md and docs/rig.md).
+
+    Returns
+    -------
+    Rig
+
+    Raises
+    ------
+    InputError
+        Unreadable or garbled file, a missing, non-positive or unknown key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: rig file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read rig file ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    return rig_from_dict(data, source=str(path))
+
+
+def rig_from_dict(data, source="rig"):
+    """Build a :class:`Rig` from the parsed tables of a rig.toml (see :func:`load_rig`)."""
+    for table, keys in _PHYSICS_KEYS.items():
+        section = data.get(table, {})
+        if not isinstance(section, dict):
+            raise InputError(f"{source}: [{table}] must be a table")
+        for key in section:
+            if key not in keys:
+                raise InputError(
+                    f"{source}: unknown key '{key}' in [{table}]; expected one of "
+                    + ", ".join(keys)
+                )
+        for key, required in keys.items():
+            if required and key not in section:
+                raise InputError(f"{source}: missing key '{key}' in [{table}]")
+    units = data.get("units", {})
+    system = units.get("system", "imperial")
+    if system not in UNIT_SYSTEMS:
+        raise InputError(f"{source}: [units] system = {system!r}; use 'imperial' or 'si'")
+    angle = units.get("polynomial_angle", "rad")
+    if angle not in ANGLE_UNITS:
+        raise InputError(f"{source}: [units] polynomial_angle = {angle!r}; use 'rad' or 'deg'")
+
+    def positive(table, key):
+        value = data[table][key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{source}: [{table}] {key} = {value!r} is not a number")
+        if not math.isfinite(value) or value <= 0:
+            raise InputError(f"{source}: [{table}] {key} = {value!r} must be positive")
+        return float(value)
+
+    flow, model = data["flow"], data["model"]
+    speed = positive("flow", "speed")
+    if "dynamic_pressure" in flow:
+        q = positive("flow", "dynamic_pressure")
+    elif "density" in flow:
+        q = 0.5 * positive("flow", "density") * speed**2
+    else:
+        raise InputError(f"{source}: [flow] needs 'density' or 'dynamic_pressure'")
+    d = positive("model", "reference_length")
+    area = positive("model", "reference_area") if "reference_area" in model else math.pi * d**2 / 4
+    return Rig(
+        system=system,
+        polynomial_angle=angle,
+        speed=speed,
+        dynamic_pressure=q,
+        reference_length=d,
+        reference_area=area,
+        Iy=positive("model", "Iy"),
+        Iz=positive("model", "Iz"),
+    )
+
+
+def coefficients_to_K(coefficients, rig, trims=(0.0, 0.0)):
+    """System parameters K1..K10 from aerodynamic coefficients.
+
+    Parameters
+    ----------
+    coefficients : mapping
+        ``Cma0, Cma2, Cmq0, Cmq2, Cnb0, Cnb2, Cnr0, Cnr2`` (``*2`` per ``rig.polynomial_angle``
+        squared); missing ones are zero.
+    rig : Rig
+    trims : (float, float)
+        K5 = M_de de / Iy and K10 = N_dr dr / Iz [rad/s^2].
+
+    Returns
+    -------
+    dict
+        ``K1`` .. ``K10`` [1/s, 1/(s rad^2), 1/s^2, 1/(s^2 rad^2), rad/s^2, ...].
+    """
+    unknown = set(coefficients) - set(COEFFICIENT_NAMES)
+    if unknown:
+        raise InputError(
+            f"unknown coefficient(s) {sorted(unknown)}; expected {', '.join(COEFFICIENT_NAMES)}"
+        )
+    scales = rig.k_scales()
+    K = dict.fromkeys(K_NAMES, 0.0)
+    for name, k in _COEFFICIENT_K.items():
+        K[k] = scales[name] * float(coefficients.get(name, 0.0))
+    K["K5"], K["K10"] = float(trims[0]), float(trims[1])
+    return K
+
+
+def K_to_coefficients(K, rig, covariance=None):
+    """Aerodynamic coefficients from K1..K10, with their covariance propagated.
+
+    Parameters
+    ----------
+    K : mapping
+        Values of ``K1`` .. ``K10`` (K5 and K10 are trims and map to no coefficient).
+    rig : Rig
+    covariance : ndarray of shape (10, 10), optional
+        Covariance of ``K1`` .. ``K10`` in that order.
+
+    Returns
+    -------
+    values : dict
+        Coefficient name -> value, in :data:`COEFFICIENT_NAMES` order.
+    covariance : ndarray of shape (8, 8) or None
+        Their covariance (the rig constants are taken as exact).
+    """
+    scales = rig.k_scales()
+    values = {c: K[_COEFFICIENT_K[c]] / scales[c] for c in COEFFICIENT_NAMES}
+    if covariance is None:
+        return values, None
+    T = np.zeros((len(COEFFICIENT_NAMES), len(K_NAMES)))
+    for i, c in enumerate(COEFFICIENT_NAMES):
+        T[i, K_NAMES.index(_COEFFICIENT_K[c])] = 1.0 / scales[c]
+    return values, T @ np.asarray(covariance) @ T.T

@@ -1,0 +1,223 @@
+"""The model-term library: baseline terms (the Note's Eqs. 6-7) and named effects.
+
+Every dynamic term adds ``sign * p * q(t) * g(x)`` to alpha'' or beta'', where ``p`` is one
+parameter, ``g`` a regressor of the state ``x = [alpha, alpha_dot, beta, beta_dot]`` and
+``q(t) = 1 + r t`` when the term scales with dynamic pressure and ``dynamic_pressure_drift``
+is in the model (1 otherwise). The regressor kinds below and their derivatives are all the
+integrator needs, so an effect made of existing kinds is one table entry here, and a new kind
+is one more branch of :func:`regressor`; neither touches the integrator or the estimator.
+Measurement-side effects change the recorded angles instead (``output`` effects).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Regressor kinds g(x_v, delta^2); x_v is the state component the term reads.
+CONST = 0  # 1
+LIN = 1  # x_v
+D2LIN = 2  # delta^2 x_v
+ABSLIN = 3  # x_v |x_v|
+TANH = 4  # tanh(x_v / width): a smooth sign(x_v)
+
+ALPHA, ALPHA_DOT, BETA, BETA_DOT = range(4)
+STATE_NAMES = ("alpha", "alpha_dot", "beta", "beta_dot")
+
+
+def regressor(kind, xv, d2, width):
+    """Regressor g and its partial derivatives.
+
+    Written with plain arithmetic so that it runs on numpy arrays and compiles with numba.
+
+    Parameters
+    ----------
+    kind : int
+        One of CONST, LIN, D2LIN, ABSLIN, TANH.
+    xv : float or ndarray
+        The state component the term reads [rad or rad/s].
+    d2 : float or ndarray
+        delta^2 = alpha^2 + beta^2 [rad^2].
+    width : float
+        Width of the smooth sign (TANH only) [unit of xv].
+
+    Returns
+    -------
+    g, dg_dxv, dg_dd2
+    """
+    if kind == CONST:
+        return 1.0 + 0.0 * xv, 0.0 * xv, 0.0 * xv
+    if kind == LIN:
+        return xv, 1.0 + 0.0 * xv, 0.0 * xv
+    if kind == D2LIN:
+        return d2 * xv, d2, xv
+    if kind == ABSLIN:
+        a = np.abs(xv)
+        return xv * a, 2.0 * a, 0.0 * xv
+    th = np.tanh(xv / width)
+    return th, (1.0 - th * th) / width, 0.0 * xv
+
+
+@dataclass(frozen=True)
+class Term:
+    """One additive term of alpha'' (axis 0) or beta'' (axis 1)."""
+
+    parameter: str
+    axis: int
+    kind: int
+    variable: int
+    sign: float = 1.0
+    dynamic_pressure: bool = False
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A model parameter with its unit and a typical magnitude (for scaling and seeding)."""
+
+    name: str
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class Effect:
+    """A named physical effect: parameters and the terms they enter.
+
+    ``kind`` is "dynamic" (terms added to the accelerations), "drift" (the dynamic-pressure
+    factor ``1 + r t`` on the baseline aerodynamic terms) or "output" (a change of the
+    recorded angles).
+    """
+
+    name: str
+    parameters: tuple
+    terms: tuple = ()
+    kind: str = "dynamic"
+    description: str = ""
+
+
+def _K(i, unit, description):
+    return Parameter(f"K{i}", unit, description)
+
+
+BASELINE = Effect(
+    name="baseline",
+    parameters=(
+        _K(1, "1/s", "pitch damping, (Q S d^2 / 2 u Iy) Cmq0"),
+        _K(2, "1/(s rad^2)", "pitch damping, delta^2 term"),
+        _K(3, "1/s^2", "pitch stiffness, (Q S d / Iy) Cma0"),
+        _K(4, "1/(s^2 rad^2)", "pitch stiffness, delta^2 term"),
+        _K(5, "rad/s^2", "pitch trim, M_de de / Iy"),
+        _K(6, "1/s", "yaw damping, (Q S d^2 / 2 u Iz) Cnr0"),
+        _K(7, "1/(s rad^2)", "yaw damping, delta^2 term"),
+        _K(8, "1/s^2", "yaw stiffness, -(Q S d / Iz) Cnb0"),
+        _K(9, "1/(s^2 rad^2)", "yaw stiffness, delta^2 term"),
+        _K(10, "rad/s^2", "yaw trim, N_dr dr / Iz"),
+    ),
+    terms=(
+        Term("K1", 0, LIN, ALPHA_DOT, dynamic_pressure=True),
+        Term("K2", 0, D2LIN, ALPHA_DOT, dynamic_pressure=True),
+        Term("K3", 0, LIN, ALPHA, dynamic_pressure=True),
+        Term("K4", 0, D2LIN, ALPHA, dynamic_pressure=True),
+        Term("K5", 0, CONST, ALPHA),
+        Term("K6", 1, LIN, BETA_DOT, dynamic_pressure=True),
+        Term("K7", 1, D2LIN, BETA_DOT, dynamic_pressure=True),
+        Term("K8", 1, LIN, BETA, dynamic_pressure=True),
+        Term("K9", 1, D2LIN, BETA, dynamic_pressure=True),
+        Term("K10", 1, CONST, BETA),
+    ),
+    description="the Note's equations of motion (Eqs. 6-7)",
+)
+
+
+def _axis_effects(stem, description, unit, symbol, kind, variable, sign, axis_rate):
+    """The _pitch and _yaw variants of a single-parameter effect on one axis."""
+    out = []
+    for axis, suffix in ((0, "pitch"), (1, "yaw")):
+        name = f"{stem}_{suffix}"
+        var = variable + 2 * axis if axis_rate else variable
+        out.append(
+            Effect(
+                name=name,
+                parameters=(Parameter(f"{name}.{symbol}", unit, description),),
+                terms=(Term(f"{name}.{symbol}", axis, kind, var, sign),),
+                description=f"{description} ({suffix})",
+            )
+        )
+    return out
+
+
+EFFECTS = {
+    e.name: e
+    for e in (
+        *_axis_effects(
+            "coulomb_friction", "dry bearing friction", "rad/s^2", "F", TANH, ALPHA_DOT, -1.0, True
+        ),
+        *_axis_effects(
+            "quadratic_damping",
+            "velocity-squared damping of the rig",
+            "1/rad",
+            "c",
+            ABSLIN,
+            ALPHA_DOT,
+            -1.0,
+            True,
+        ),
+        *_axis_effects(
+            "asymmetric_stiffness",
+            "restoring moment not odd in angle",
+            "1/(s^2 rad)",
+            "a",
+            ABSLIN,
+            ALPHA,
+            1.0,
+            True,
+        ),
+        Effect(
+            "cross_coupling_pitch_from_yaw",
+            (
+                Parameter("cross_coupling_pitch_from_yaw.k_beta", "1/s^2", "alpha'' per beta"),
+                Parameter("cross_coupling_pitch_from_yaw.k_r", "1/s", "alpha'' per beta_dot"),
+            ),
+            (
+                Term("cross_coupling_pitch_from_yaw.k_beta", 0, LIN, BETA),
+                Term("cross_coupling_pitch_from_yaw.k_r", 0, LIN, BETA_DOT),
+            ),
+            description="aerodynamic cross-coupling into pitch",
+        ),
+        Effect(
+            "cross_coupling_yaw_from_pitch",
+            (
+                Parameter("cross_coupling_yaw_from_pitch.k_alpha", "1/s^2", "beta'' per alpha"),
+                Parameter("cross_coupling_yaw_from_pitch.k_q", "1/s", "beta'' per alpha_dot"),
+            ),
+            (
+                Term("cross_coupling_yaw_from_pitch.k_alpha", 1, LIN, ALPHA),
+                Term("cross_coupling_yaw_from_pitch.k_q", 1, LIN, ALPHA_DOT),
+            ),
+            description="aerodynamic cross-coupling into yaw",
+        ),
+        Effect(
+            "dynamic_pressure_drift",
+            (Parameter("dynamic_pressure_drift.r", "1/s", "relative drift rate of Q"),),
+            kind="drift",
+            description="tunnel dynamic pressure drifting during the run",
+        ),
+        Effect(
+            "axis_misalignment",
+            (Parameter("axis_misalignment.phi", "rad", "camera/mirror roll about the view"),),
+            kind="output",
+            description="measured (alpha, beta) rotated by phi",
+        ),
+    )
+}
+
+
+def effect(name):
+    """Look up a named effect of the vocabulary; InputError names the choices."""
+    from fitting._errors import InputError
+
+    try:
+        return EFFECTS[name]
+    except KeyError:
+        raise InputError(
+            f"unknown effect {name!r}; choose from {', '.join(sorted(EFFECTS))}"
+        ) from None

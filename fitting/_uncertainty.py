@@ -1,0 +1,109 @@
+"""Cramer-Rao bounds, corrected for coloured residuals (Morelli & Klein).
+
+With whitened residuals e and whitened sensitivities J (rows scaled by 1/sigma), the bound is
+M^-1 with M = J^T J. Real residuals are coloured, which makes M^-1 optimistic; the correction
+
+    cov = M^-1 [sum_i sum_j J_i^T R_ee(i - j) J_j] M^-1
+
+uses the residual autocorrelation R_ee. Summed over all lags the estimated R_ee is far too
+noisy (for white noise it scatters the variance by about 60 %), so the sum is taken with a
+Bartlett lag window whose bandwidth follows Andrews' (1991) automatic rule for an AR(1)
+approximation of the residuals: about one lag for white residuals, many for strongly
+coloured ones.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+
+@dataclass(frozen=True)
+class Covariance:
+    """Parameter covariance and how it was obtained."""
+
+    covariance: np.ndarray | None
+    bandwidth: int
+    colour_factor: float  # mean ratio of corrected to uncorrected variances
+
+
+def andrews_bandwidth(residuals, n):
+    """Bartlett-window bandwidth [lags] from lag-1 autocorrelations of whitened residuals."""
+    rhos = []
+    for e in residuals:
+        for c in range(e.shape[1]):
+            x = e[:, c]
+            denom = np.dot(x, x)
+            if denom > 0:
+                rhos.append(np.dot(x[1:], x[:-1]) / denom)
+    if not rhos:
+        return 0
+    rho = float(np.clip(max(rhos, key=abs), -0.97, 0.97))
+    alpha = 4 * rho**2 / ((1 - rho) ** 2 * (1 + rho) ** 2)
+    return int(min(np.floor(1.1447 * (alpha * n) ** (1 / 3)), n // 2))
+
+
+def coloured_covariance(jacobians, residuals, masks, information, correct=True):
+    """Covariance of the estimates from whitened per-record Jacobians and residuals.
+
+    Parameters
+    ----------
+    jacobians : list of ndarray of shape (N_r, 2, n)
+        Whitened sensitivities of each record, zero rows at missing samples.
+    residuals : list of ndarray of shape (N_r, 2)
+        Whitened residuals, zero at missing samples.
+    masks : list of ndarray of shape (N_r, 2) of bool
+        Which samples were measured.
+    information : ndarray of shape (n, n)
+        M = sum J^T J.
+    correct : bool
+        Apply the coloured-residual correction.
+
+    Returns
+    -------
+    Covariance
+    """
+    try:
+        factor = scipy.linalg.cho_factor(information)
+        inverse = scipy.linalg.cho_solve(factor, np.eye(len(information)))
+    except (np.linalg.LinAlgError, ValueError):
+        return Covariance(None, 0, np.nan)
+    if not correct:
+        return Covariance(inverse, 0, 1.0)
+    n_time = sum(len(e) for e in residuals)
+    bandwidth = andrews_bandwidth(residuals, n_time / max(len(residuals), 1))
+    # pooled auto- and cross-correlation of the whitened residuals, lags 0..L, each
+    # normalised by the number of measured pairs it sums
+    lags = range(bandwidth + 1)
+    rho = np.zeros((bandwidth + 1, 2, 2))
+    pairs = np.zeros((bandwidth + 1, 2, 2))
+    for e, m in zip(residuals, masks, strict=True):
+        w = m.astype(float)
+        for k in lags:
+            rho[k] += e[: len(e) - k].T @ e[k:]
+            pairs[k] += w[: len(w) - k].T @ w[k:]
+    rho = np.divide(rho, pairs, out=np.zeros_like(rho), where=pairs > 0)
+    middle = np.zeros_like(information)
+    for J, _ in zip(jacobians, residuals, strict=True):
+        for k in lags:
+            weight = 1.0 - k / (bandwidth + 1)
+            for a in range(2):
+                for b in range(2):
+                    if rho[k, a, b] == 0:
+                        continue
+                    block = J[: len(J) - k, a, :].T @ J[k:, b, :]
+                    term = weight * rho[k, a, b] * block
+                    middle += term if k == 0 else term + term.T
+    covariance = inverse @ middle @ inverse
+    covariance = 0.5 * (covariance + covariance.T)
+    ratio = np.diag(covariance) / np.diag(inverse)
+    return Covariance(covariance, bandwidth, float(np.mean(ratio)))
+
+
+def correlation(covariance):
+    """Correlation matrix of a covariance matrix (None passes through)."""
+    if covariance is None:
+        return None
+    s = np.sqrt(np.clip(np.diag(covariance), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return covariance / np.outer(s, s)

@@ -1,0 +1,44 @@
+"""``stabfit fit ANGLES... --rig R --out fit.json [--effects a,b] [--force]``."""
+
+import json
+import sys
+
+import fitting
+from stabfit._io import check_writable, write_text_atomic
+
+
+def register(sub):
+    """Add the ``fit`` sub-command."""
+    p = sub.add_parser(
+        "fit",
+        help="fit the equations of motion to angle records",
+        description="Output-error fit of the Note's equations (plus chosen effects) to one or "
+        "more angles.csv records sharing one rig; writes fit.json and prints a summary.",
+    )
+    p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
+    p.add_argument("--rig", required=True, metavar="R", help="rig.toml")
+    p.add_argument("--out", required=True, metavar="FIT", help="output fit.json")
+    p.add_argument("--effects", default="", metavar="A,B", help="effects to add to the model")
+    p.add_argument(
+        "--noise",
+        default="auto",
+        choices=fitting.NOISE_MODES,
+        help="noise model: sigma columns as relative weights (auto), ignore them (estimate), "
+        "or take them as given (sigma)",
+    )
+    p.add_argument("--force", action="store_true", help="replace an existing output")
+    p.set_defaults(handler=run)
+
+
+def run(args):
+    """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
+    check_writable(args.out, args.force)
+    rig = fitting.load_rig(args.rig)
+    records = [fitting.load_record(path) for path in args.angles]
+    result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
+    if not result:
+        print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
+        return 3
+    write_text_atomic(args.out, json.dumps(result.to_dict(), indent=2) + "\n", args.force)
+    print(result.report())
+    return 0

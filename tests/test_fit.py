@@ -1,0 +1,111 @@
+import numpy as np
+import pytest
+
+import fitting
+from conftest import TABLE1, noisy_record, reference_motion
+
+NOISE = np.radians(0.03)
+
+
+def test_table1_noise_free_recovers_every_coefficient(table1_truth):
+    t, X = table1_truth
+    result = fitting.fit(fitting.record_from_arrays(t, X[:, 0], X[:, 2]), fitting.default_rig())
+    assert result.success, result.message
+    for name, value in TABLE1.items():
+        # issue 2: within 1e-4 relative (the Note got 16-17 % on the delta^2 damping terms);
+        # measured ~3e-8 on the worst (Cmq2), limited by the RK4 step and the DOP853 truth.
+        assert result.coefficients[name][0] == pytest.approx(value, rel=1e-4), name
+
+
+def test_table1_noisy_within_three_sigma(table1_truth):
+    t, X = table1_truth
+    result = fitting.fit(noisy_record(t, X, NOISE, seed=7), fitting.default_rig())
+    assert result.success, result.message
+    for name, value in TABLE1.items():
+        estimate, std = result.coefficients[name]
+        assert abs(estimate - value) < 3 * std, name
+    # noise level recovered from the residuals (relaxation): 1500 samples give ~2 % scatter
+    assert result.noise_std == pytest.approx([NOISE, NOISE], rel=0.1)
+    assert result.residual_rms == pytest.approx([NOISE, NOISE], rel=0.1)
+
+
+def test_two_amplitudes_pin_the_delta_squared_terms():
+    t = np.arange(750) / 250.0
+    large = reference_motion(TABLE1, t, np.radians([30.0, 0.0, 30.0, 0.0]))
+    small = reference_motion(TABLE1, t, np.radians([12.0, 0.0, -10.0, 0.0]))
+    rig = fitting.default_rig()
+    records = [noisy_record(t, large, NOISE, 1, "large"), noisy_record(t, small, NOISE, 2, "small")]
+    both = fitting.fit(records, rig)
+    alone = [fitting.fit(r, rig) for r in records]
+    assert both.success and all(alone)
+    assert both.initial_conditions.shape == (2, 4)
+    for name in ("Cma2", "Cmq2", "Cnb2", "Cnr2"):
+        assert both.coefficients[name][1] < min(a.coefficients[name][1] for a in alone), name
+
+
+def test_missing_samples_and_uneven_time(table1_truth):
+    t, X = table1_truth
+    rng = np.random.default_rng(3)
+    keep = np.ones(len(t), dtype=bool)
+    keep[rng.choice(len(t), 40, replace=False)] = False  # dropped frames: rows gone
+    record = noisy_record(t[keep], X[keep], NOISE, seed=4)
+    alpha = record.alpha.copy()
+    alpha[100:130] = np.nan  # a lost mark: empty alpha cells
+    record = fitting.record_from_arrays(record.t, alpha, record.beta)
+    result = fitting.fit(record, fitting.default_rig())
+    assert result.success
+    assert result.n_observations == 2 * keep.sum() - 30
+    assert np.all(np.isnan(result.residuals[0][100:130, 0]))
+    for name, value in TABLE1.items():
+        estimate, std = result.coefficients[name]
+        assert abs(estimate - value) < 3.5 * std, name
+
+
+def test_sigma_columns_weight_the_channels(table1_truth):
+    t, X = table1_truth
+    rng = np.random.default_rng(11)
+    sa, sb = NOISE, 4 * NOISE
+    record = fitting.record_from_arrays(
+        t, X[:, 0] + rng.normal(0, sa, len(t)), X[:, 2] + rng.normal(0, sb, len(t)),
+        sigma_alpha=np.full(len(t), sa), sigma_beta=np.full(len(t), sb),
+    )  # fmt: skip
+    given = fitting.fit(record, fitting.default_rig(), noise="sigma")
+    estimated = fitting.fit(record, fitting.default_rig(), noise="estimate")
+    assert given.success and estimated.success
+    # honest sigmas: the relaxation finds the channel weights within a few per cent, and a few
+    # per cent of weight moves the estimate by a few per cent of its 2e-4 relative sigma.
+    cma0 = estimated.coefficients["Cma0"][0]
+    assert given.coefficients["Cma0"][0] == pytest.approx(cma0, rel=1e-4)
+    assert estimated.noise_std == pytest.approx([sa, sb], rel=0.1)
+    assert given.noise_std == pytest.approx([sa, sb], rel=1e-12)
+
+
+def test_failed_fit_is_never_a_result(table1_truth):
+    t, X = table1_truth
+    result = fitting.fit(noisy_record(t, X, NOISE, 5), fitting.default_rig(), max_iterations=1)
+    assert not result
+    assert result.status == "max_iterations"
+    assert result.to_dict() == {
+        k: result.to_dict()[k]
+        for k in ("schema", "model", "converged", "status", "message", "iterations",
+                  "seconds", "n_samples", "n_observations", "n_unknowns")
+    }  # fmt: skip
+    assert result.to_dict()["converged"] is False
+    with pytest.raises(fitting.FailedFit, match="did not converge"):
+        result.coefficients  # noqa: B018
+    assert result.report().startswith("FIT FAILED")
+
+
+def test_result_json_contract(table1_truth):
+    t, X = table1_truth
+    result = fitting.fit(noisy_record(t, X, NOISE, 6), fitting.default_rig())
+    d = result.to_dict()
+    assert d["schema"] == "stabfit.fit/1" and d["converged"] is True
+    assert d["n_samples"] == 750 and d["model"] == {"effects": []}
+    assert set(d["coefficients"]) == set(TABLE1)
+    assert set(d["parameters"]) == {f"K{i}" for i in range(1, 11)}
+    assert d["residual_rms_rad"]["alpha"] > 0
+    ic = d["initial_conditions"]["record"]
+    assert ic["alpha_rad"]["value"] == pytest.approx(np.radians(28), abs=5 * NOISE)
+    report = result.report()
+    assert "Cma0" in report and "converged" in report

@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+import fitting
+from conftest import TABLE1, reference_motion
+
+
+def table1_model(effects=(), extra=None):
+    model = fitting.build_model(effects)
+    params = fitting.coefficients_to_K(TABLE1, fitting.default_rig(), trims=(0.3, -0.2))
+    params.update(extra or {})
+    return model, model.vector(params, default=0.0)
+
+
+def test_rk4_matches_dop853(table1_truth):
+    t, X = table1_truth
+    model, theta = table1_model()
+    theta[4] = theta[9] = 0.0
+    hmax = model.step_for(t, X, theta)
+    Y, _, ok = model.simulate(t, theta, X[0], hmax)
+    assert ok
+    # DOP853 at rtol 1e-13 is the reference; the automatic RK4 step keeps |lambda| h <= 0.02,
+    # a phase error ~ (0.02)^4 / 120 per radian of motion: 1e-10 relative of the 0.49 rad
+    # release over 38 rad of phase is ~1e-8 rad.
+    assert np.max(np.abs(Y - X)) < 1e-10 * 0.49 * 38 * 10
+    # and it converges at fourth order: halving the step divides the error by ~16
+    e1 = np.max(np.abs(model.simulate(t, theta, X[0], 2e-3)[0] - X))
+    e2 = np.max(np.abs(model.simulate(t, theta, X[0], 1e-3)[0] - X))
+    assert 12 < e1 / e2 < 20
+
+
+ALL_DYNAMIC = {
+    "coulomb_friction_pitch.F": 0.8,
+    "quadratic_damping_yaw.c": 0.05,
+    "cross_coupling_pitch_from_yaw.k_beta": 3.0,
+    "cross_coupling_pitch_from_yaw.k_r": 0.1,
+    "cross_coupling_yaw_from_pitch.k_alpha": -2.0,
+    "cross_coupling_yaw_from_pitch.k_q": 0.05,
+    "asymmetric_stiffness_pitch.a": 5.0,
+    "dynamic_pressure_drift.r": -0.02,
+    "axis_misalignment.phi": 0.01,
+}
+
+
+@pytest.mark.parametrize("effects", [(), tuple(e.split(".")[0] for e in ALL_DYNAMIC)])
+def test_sensitivities_match_finite_differences(effects):
+    model, theta = table1_model(effects, ALL_DYNAMIC)
+    t = np.arange(300) / 250.0
+    x0 = np.radians([20.0, 10.0, -15.0, 5.0])
+    h = 5e-4
+    y, J, ok = model.predict(t, theta, x0, h, sens=True)
+    assert ok
+    p = np.r_[theta, x0]
+    n = len(theta)
+    for j in range(len(p)):
+        step = 1e-6 * max(1.0, abs(p[j]))
+        plus, minus = p.copy(), p.copy()
+        plus[j] += step
+        minus[j] -= step
+        yp = model.predict(t, plus[:n], plus[n:], h)[0]
+        ym = model.predict(t, minus[:n], minus[n:], h)[0]
+        fd = (yp - ym) / (2 * step)
+        scale = np.max(np.abs(J[:, :, j]))
+        # central differences at 1e-6 relative: truncation ~1e-12 and rounding ~1e-10/1e-6,
+        # far below 1e-5 of the sensitivity's size; a wrong term would be off by O(1).
+        assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
+            model.names[j] if j < n else j
+        )
+
+
+def test_uneven_sampling_and_accelerations():
+    model, theta = table1_model()
+    t = np.sort(np.r_[np.arange(0, 1, 0.004), 0.5011])
+    x0 = np.radians([10.0, 0.0, 5.0, 0.0])
+    Y = model.simulate(t, theta, x0, 1e-3)[0]
+    ref = reference_motion(TABLE1, t, x0, extra={"K5": 0.3, "K10": -0.2})
+    # RK4 at h <= 1 ms measured 4e-9 rad on a larger 28 deg release; an off-grid sample
+    # (0.5011 s) handled wrongly would be off by ~rate * 1 ms ~ 1e-3 rad.
+    assert np.max(np.abs(Y - ref)) < 1e-8
+    acc = fitting.accelerations(0.0, x0, dict(zip(model.names, theta, strict=True)))
+    assert acc[0] == pytest.approx(
+        theta[2] * x0[0] + theta[3] * (x0[0] ** 2 + x0[2] ** 2) * x0[0] + 0.3
+    )
+
+
+def test_unknown_effect_is_named():
+    with pytest.raises(fitting.InputError, match="unknown effect 'bearing_wear'; choose from"):
+        fitting.build_model(["bearing_wear"])

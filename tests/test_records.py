@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+
+import fitting
+from fitting import InputError
+
+
+def write(tmp_path, text, name="angles.csv"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def rows(n=12, fmt="{t},{a},{b}"):
+    return "\n".join(fmt.format(t=i * 0.004, a=0.01 * i, b=-0.02 * i) for i in range(n))
+
+
+def test_radians_with_comments_missing_and_sigma(tmp_path):
+    body = rows(12, "{t},{a},{b},1e-4,2e-4,ok")
+    lines = body.splitlines()
+    lines[3] = "0.012,,-0.06,,2e-4,lost"
+    text = "# camera: synthetic\nt_s,alpha_rad,beta_rad,sigma_alpha_rad,sigma_beta_rad,quality\n"
+    record = fitting.load_record(write(tmp_path, text + "\n".join(lines)))
+    assert len(record) == 12
+    assert np.isnan(record.alpha[3]) and record.beta[3] == pytest.approx(-0.06)
+    assert record.sigma_alpha[0] == 1e-4 and record.sigma_beta[5] == 2e-4
+    assert record.quality[3] == "lost"
+    assert record.comments == ("camera: synthetic",)
+    assert record.name == "angles"
+
+
+def test_degrees_are_converted(tmp_path):
+    text = "frame,t_s,alpha_deg,beta_deg\n" + rows(12, "7,{t},{a},{b}")
+    record = fitting.load_record(write(tmp_path, text))
+    assert record.alpha[5] == pytest.approx(np.radians(0.05))
+    assert record.beta[5] == pytest.approx(np.radians(-0.10))
+    assert record.frame[0] == 7
+
+
+def test_record_from_arrays_validates():
+    t = np.arange(20) * 0.01
+    record = fitting.record_from_arrays(t, np.sin(t), np.cos(t))
+    assert record.measured.shape == (20, 2)
+    with pytest.raises(InputError, match="does not increase"):
+        fitting.record_from_arrays(t[::-1], np.sin(t), np.cos(t))
+
+
+HEADER = "t_s,alpha_rad,beta_rad\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", "no header row"),
+        ("# only a comment\n", "no header row"),
+        ("time,alpha_rad,beta_rad\n" + rows(), "missing column 't_s'"),
+        ("t_s,alpha,beta_rad\n" + rows(), "missing column 'alpha_rad' (or 'alpha_deg')"),
+        (
+            "t_s,alpha_rad,beta_rad,alpha_deg\n" + rows(12, "{t},{a},{b},1"),
+            "both alpha_rad and alpha_deg",
+        ),
+        (HEADER + rows().replace("0.03,", "abc,", 1), "'abc' is not a number"),
+        (HEADER + rows().replace("0.03,", "nan,", 1), "is not finite"),
+        (HEADER + rows() + "\n0.0,0.1,0.1", "does not increase"),
+        (HEADER + rows(5), "5 samples; at least 10"),
+        (HEADER + rows(12, "{t},,{b}"), "channel alpha_rad has no values"),
+        (HEADER + rows(12, "{t},{a}"), "has 2 cells, the header has 3"),
+        (HEADER + rows(12, ",{a},{b}"), "time t_s is empty"),
+        (
+            "t_s,alpha_rad,beta_rad,sigma_alpha_rad\n" + rows(12, "{t},{a},{b},-1"),
+            "sigma_alpha_rad must be positive",
+        ),
+    ],
+)
+def test_bad_records(tmp_path, text, message):
+    path = write(tmp_path, text)
+    with pytest.raises(InputError) as err:
+        fitting.load_record(path)
+    assert message in str(err.value)
+    assert str(path) in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_binary_and_missing_files(tmp_path):
+    path = tmp_path / "junk.csv"
+    path.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(InputError, match="not a text CSV file"):
+        fitting.load_record(path)
+    with pytest.raises(InputError, match="angles file not found"):
+        fitting.load_record(tmp_path / "absent.csv")
+
+
+def test_bad_line_is_named(tmp_path):
+    text = "# comment\n" + HEADER + rows().replace("0.03,", "x,", 1)
+    with pytest.raises(InputError, match="line 6, column 'alpha_rad'"):
+        fitting.load_record(write(tmp_path, text))
+
+
+def test_csv_round_trip(tmp_path):
+    t = np.arange(15) * 0.004
+    alpha = np.sin(t) + 1e-17
+    alpha[4] = np.nan
+    record = fitting.record_from_arrays(t, alpha, np.cos(t), sigma_alpha=np.full(15, 1e-4),
+                                        sigma_beta=np.full(15, 2e-4))  # fmt: skip
+    path = write(tmp_path, fitting.record_csv(record, comments=["made by a test"]))
+    back = fitting.load_record(path)
+    assert back.comments == ("made by a test",)
+    np.testing.assert_array_equal(back.alpha, record.alpha)  # repr() keeps every bit
+    np.testing.assert_array_equal(back.sigma_beta, record.sigma_beta)

@@ -2,9 +2,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import noisy_record
 
 import fitting
+from conftest import noisy_record
 from stabfit.cli import main
 
 RIG = """[units]

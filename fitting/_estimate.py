@@ -178,6 +178,35 @@ def _start(model, smoothed, problem, hmax_guess):
     return best[1]
 
 
+def _starting_point(problem, smoothed, initial, hmax):
+    """Starting unknowns (global parameters, then initial conditions) and the RK4 step."""
+    model, records = problem.model, problem.records
+    dt_min = min(float(np.min(np.diff(r.t))) for r in records)
+    p = _start(model, smoothed, problem, hmax or dt_min / 4)
+    if initial:
+        theta = model.vector(dict(initial), default=np.nan)
+        p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
+    if hmax is None:
+        # the fastest eigenvalue of the start model along the smoothed measured motion
+        theta = p[: len(model.parameters)]
+        hmax = min(min(model.step_for(s.t, s.X, theta) for s in smoothed), dt_min)
+    return p, hmax
+
+
+def initial_guess(records, effects=()):
+    """The automatic start of :func:`fit`: ``(names, p0)``.
+
+    ``p0`` holds the global parameters in ``names`` order, then [alpha, alpha_dot, beta,
+    beta_dot] at the first sample of each record. For comparisons with other estimators.
+    """
+    records = _as_records(records)
+    smoothed = [smooth(r) for r in records]
+    model = build_model(effects)
+    base, fixed = _weights(records, "estimate")
+    p, _ = _starting_point(_Problem(records, model, base, fixed), smoothed, None, None)
+    return model.names, p
+
+
 def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     """Fit the equations of motion to one or more records by output error.
 
@@ -207,6 +236,7 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     if not isinstance(rig, Rig):
         rig = load_rig(rig)
     records = _as_records(records)
+    started = time.perf_counter()
     smoothed = [smooth(r) for r in records]
     peak_rate = max(float(np.max(np.abs(s.X[:, [1, 3]]))) for s in smoothed)
     model = build_model(effects, coulomb_width=max(COULOMB_WIDTH_FRACTION * peak_rate, 1e-9))
@@ -220,19 +250,7 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
             "be fitted (give at least twice as many samples as unknowns)"
         )
 
-    started = time.perf_counter()
-    dt_min = min(float(np.min(np.diff(r.t))) for r in records)
-    provisional = options.hmax or dt_min / 4
-    p = _start(model, smoothed, problem, provisional)
-    if initial:
-        theta = model.vector(dict(initial), default=np.nan)
-        p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
-    hmax = options.hmax
-    if hmax is None:
-        theta, x0 = problem.unpack(p)
-        X = [model.simulate(r.t, theta, x0[i], provisional)[0] for i, r in enumerate(records)]
-        steps = [model.step_for(r.t, x, theta) for r, x in zip(records, X, strict=True)]
-        hmax = min(min(steps), dt_min)
+    p, hmax = _starting_point(problem, smoothed, initial, options.hmax)
     outcome = _levenberg_marquardt(problem, p, hmax, options)
     seconds = time.perf_counter() - started
     return FitResult.build(problem, rig, outcome, hmax, seconds, options.coloured)

@@ -33,6 +33,8 @@ class Smoothed:
     dominant_hz : float
     window : int
         Savitzky-Golay window [samples].
+    first : ndarray of shape (4,)
+        [alpha, alpha_dot, beta, beta_dot] at the first sample, from a one-sided fit.
     """
 
     t: np.ndarray
@@ -41,6 +43,7 @@ class Smoothed:
     interior: np.ndarray
     dominant_hz: float
     window: int
+    first: np.ndarray
 
 
 def dominant_frequency(t, y):
@@ -81,17 +84,23 @@ def smooth(record):
     window = int(np.clip(window, POLYORDER + 3, max(POLYORDER + 3, (n // 3) | 1)))
     X = np.empty((n, 4))
     acc = np.empty((n, 2))
+    first = np.empty(4)
+    local = grid[:window] - grid[0]
     for axis, y in enumerate(channels):
-        X[:, 2 * axis] = savgol_filter(y, window, POLYORDER, mode="interp")
-        X[:, 2 * axis + 1] = savgol_filter(y, window, POLYORDER, deriv=1, delta=dt, mode="interp")
-        acc[:, axis] = savgol_filter(y, window, POLYORDER, deriv=2, delta=dt, mode="interp")
+        # interior by convolution (the ends are cut from the regression below); the first
+        # sample's value and rate, which seed the initial conditions, by a one-sided fit
+        X[:, 2 * axis] = savgol_filter(y, window, POLYORDER, mode="mirror")
+        X[:, 2 * axis + 1] = savgol_filter(y, window, POLYORDER, deriv=1, delta=dt, mode="mirror")
+        acc[:, axis] = savgol_filter(y, window, POLYORDER, deriv=2, delta=dt, mode="mirror")
+        coef = np.polynomial.polynomial.polyfit(local, y[:window], POLYORDER)
+        first[2 * axis : 2 * axis + 2] = coef[:2]
     interior = np.zeros(n, dtype=bool)
     half = window // 2
     interior[half : n - half] = True
     if gaps.any():
         near_gap = np.convolve(gaps.astype(float), np.ones(window), mode="same") > 0
         interior &= ~near_gap
-    return Smoothed(grid, X, acc, interior, f, window)
+    return Smoothed(grid, X, acc, interior, f, window, first)
 
 
 def equation_error(model, smoothed, linear_only=False):
@@ -138,4 +147,4 @@ def equation_error(model, smoothed, linear_only=False):
 
 def initial_state(smoothed):
     """[alpha, alpha_dot, beta, beta_dot] at the first sample, from the smoothed record."""
-    return smoothed.X[0].copy()
+    return smoothed.first.copy()

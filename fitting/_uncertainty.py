@@ -7,9 +7,10 @@ M^-1 with M = J^T J. Real residuals are coloured, which makes M^-1 optimistic; t
 
 uses the residual autocorrelation R_ee. Summed over all lags the estimated R_ee is far too
 noisy (for white noise it scatters the variance by about 60 %), so the sum is taken with a
-Bartlett lag window whose bandwidth follows Andrews' (1991) automatic rule for an AR(1)
-approximation of the residuals: about one lag for white residuals, many for strongly
-coloured ones.
+Parzen lag window whose bandwidth follows Andrews' (1991) automatic rule for an AR(1)
+approximation of the residuals: a few lags for white residuals, many for strongly coloured
+ones. (Parzen rather than Bartlett: its bias falls as 1/L^2 instead of 1/L; with AR(1)
+residuals of lag-one correlation 0.8 the Bartlett sum left the sigmas ~15 % low.)
 """
 
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ class Covariance:
 
 
 def andrews_bandwidth(residuals, n):
-    """Bartlett-window bandwidth [lags] from lag-1 autocorrelations of whitened residuals."""
+    """Parzen-window bandwidth [lags] from lag-1 autocorrelations of whitened residuals."""
     rhos = []
     for e in residuals:
         for c in range(e.shape[1]):
@@ -39,8 +40,16 @@ def andrews_bandwidth(residuals, n):
     if not rhos:
         return 0
     rho = float(np.clip(max(rhos, key=abs), -0.97, 0.97))
-    alpha = 4 * rho**2 / ((1 - rho) ** 2 * (1 + rho) ** 2)
-    return int(min(np.floor(1.1447 * (alpha * n) ** (1 / 3)), n // 2))
+    alpha2 = 4 * rho**2 / (1 - rho) ** 4
+    return int(min(np.ceil(2.6614 * (alpha2 * n) ** 0.2), n // 2))
+
+
+def parzen(k, bandwidth):
+    """Parzen lag-window weight of lag k (zero from lag ``bandwidth`` on)."""
+    x = abs(k) / bandwidth if bandwidth > 0 else 1.0
+    if x <= 0.5:
+        return 1.0 - 6 * x**2 + 6 * x**3
+    return 2 * (1 - x) ** 3 if x < 1 else 0.0
 
 
 def coloured_covariance(jacobians, residuals, masks, information, correct=True):
@@ -86,7 +95,7 @@ def coloured_covariance(jacobians, residuals, masks, information, correct=True):
     middle = np.zeros_like(information)
     for J, _ in zip(jacobians, residuals, strict=True):
         for k in lags:
-            weight = 1.0 - k / (bandwidth + 1)
+            weight = parzen(k, bandwidth)
             for a in range(2):
                 for b in range(2):
                     if rho[k, a, b] == 0:

@@ -1,0 +1,1279 @@
+"""Camera intrinsics from photos of a chessboard or ChArUco board (OpenCV 5.x).
+
+The pipeline is ``board -> detect_board(image) -> calibrate_points(...) -> CameraCalibration``;
+:func:`calibrate_camera` chains them for a list of images. Detection uses OpenCV's
+chessboard detector refined by ``cornerSubPix``, or its ChArUco board detector. The fit is
+``cv2.calibrateCamera`` (OpenCV's pinhole model with ``k1 k2 p1 p2 k3``); ``k3`` is
+kept only when the data demand it (BIC), images whose reprojection error is far above the
+others are dropped and the fit repeated, and every dropped image keeps its reason.
+
+:func:`render_board` draws an anti-aliased synthetic view of a board through a known camera
+and :func:`calibration_poses` proposes a spread of board poses, for round-trip tests and for
+synthetic calibration footage.
+
+Pixel coordinates are ``(x, y) = (column, row)`` with the origin at the centre of the top-left
+pixel (OpenCV's convention, docs/rig.md). Board lengths are in whatever unit the caller uses
+(the rig's length unit); intrinsics do not depend on it.
+"""
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tracking._errors import InputError
+
+logger = logging.getLogger(__name__)
+
+#: Names of OpenCV's predefined ArUco dictionaries accepted for ChArUco boards.
+DICTIONARIES = {
+    name: getattr(cv2.aruco, name)
+    for name in dir(cv2.aruco)
+    if name.startswith("DICT_") and name.upper() == name
+}
+
+#: File suffixes taken as images when a folder is given.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm")
+
+# Fewest ChArUco corners an image must show to take part: the per-view homography that seeds
+# calibrateCamera needs 4 non-collinear points, 6 leaves a margin against a bad one.
+MIN_CHARUCO_CORNERS = 6
+
+
+def _positive(value, name):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"board {name}: expected a positive length, got {value!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise InputError(f"board {name}: expected a positive length, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """A calibration target: a plain chessboard or a ChArUco board.
+
+    Parameters
+    ----------
+    kind : {"chessboard", "charuco"}
+        Type of target.
+    size : tuple of (int, int)
+        Chessboard: inner corners ``(cols, rows)`` (OpenCV's ``patternSize``, e.g. ``(9, 6)``).
+        ChArUco: squares ``(squares_x, squares_y)`` (e.g. ``(5, 7)``).
+    square : float
+        Side of one square [length unit of the caller, e.g. m].
+    marker : float, optional
+        ChArUco only: side of one ArUco marker, smaller than ``square`` [same unit].
+    dictionary : str, optional
+        ChArUco only: name of an OpenCV predefined dictionary, e.g. ``"DICT_6X6_250"``.
+    legacy_pattern : bool
+        ChArUco only: the board follows the layout of OpenCV < 4.6 (and calib.io), which differs
+        from today's for an even number of rows.
+    """
+
+    kind: str
+    size: tuple
+    square: float
+    marker: float | None = None
+    dictionary: str | None = None
+    legacy_pattern: bool = False
+
+    def __post_init__(self):
+        if self.kind not in ("chessboard", "charuco"):
+            raise InputError(f"board kind: expected 'chessboard' or 'charuco', got {self.kind!r}")
+        try:
+            size = tuple(int(n) for n in self.size)
+        except (TypeError, ValueError):
+            raise InputError(f"board size: expected two integers, got {self.size!r}") from None
+        smallest = 2 if self.kind == "chessboard" else 3
+        what = "inner corners" if self.kind == "chessboard" else "squares"
+        if len(size) != 2 or min(size) < smallest:
+            raise InputError(
+                f"board size: expected two counts of {what} >= {smallest}, got {self.size!r}"
+            )
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "square", _positive(self.square, "square"))
+        if self.kind == "chessboard":
+            if self.marker is not None or self.dictionary is not None:
+                raise InputError("board: a chessboard takes no marker size or dictionary")
+            return
+        if self.marker is None:
+            raise InputError("board marker: a ChArUco board needs the marker side (--marker)")
+        marker = _positive(self.marker, "marker")
+        if marker >= self.square:
+            raise InputError(
+                f"board marker: the marker side {marker:g} must be smaller than the square "
+                f"side {self.square:g}"
+            )
+        object.__setattr__(self, "marker", marker)
+        if self.dictionary not in DICTIONARIES:
+            known = ", ".join(sorted(DICTIONARIES))
+            raise InputError(f"board dictionary: unknown name {self.dictionary!r}; known: {known}")
+        n_markers = size[0] * size[1] // 2
+        capacity = cv2.aruco.getPredefinedDictionary(DICTIONARIES[self.dictionary]).bytesList
+        if n_markers > capacity.shape[0]:
+            raise InputError(
+                f"board dictionary: {self.dictionary} holds {capacity.shape[0]} markers, a "
+                f"{size[0]}x{size[1]} board needs {n_markers}"
+            )
+
+    @classmethod
+    def chessboard(cls, cols, rows, square):
+        """A chessboard with ``cols x rows`` inner corners and squares of side ``square``."""
+        return cls("chessboard", (cols, rows), square)
+
+    @classmethod
+    def charuco(cls, squares_x, squares_y, square, marker, dictionary, legacy_pattern=False):
+        """A ChArUco board of ``squares_x x squares_y`` squares."""
+        return cls("charuco", (squares_x, squares_y), square, marker, dictionary, legacy_pattern)
+
+    @property
+    def n_corners(self):
+        """Number of chessboard corners the board carries."""
+        if self.kind == "chessboard":
+            return self.size[0] * self.size[1]
+        return (self.size[0] - 1) * (self.size[1] - 1)
+
+    @property
+    def object_points(self):
+        """Corner positions on the board plane, ndarray of shape (n_corners, 3) [length].
+
+        Row ``i`` is the corner with id ``i``; ``z = 0`` on the board. Chessboard corners are
+        in OpenCV's detection order, ``(col, row) -> (col * square, row * square)``.
+        """
+        if self.kind == "charuco":
+            return np.asarray(self.opencv_board().getChessboardCorners(), dtype=float)
+        cols, rows = self.size
+        grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2)
+        return np.column_stack([grid * self.square, np.zeros(len(grid))])
+
+    @property
+    def extent(self):
+        """Board-plane rectangle covered by squares: ``(x0, y0, x1, y1)`` [length]."""
+        s = self.square
+        if self.kind == "chessboard":
+            return (-s, -s, self.size[0] * s, self.size[1] * s)
+        return (0.0, 0.0, self.size[0] * s, self.size[1] * s)
+
+    def opencv_board(self):
+        """The ``cv2.aruco.CharucoBoard`` of a ChArUco spec."""
+        if self.kind != "charuco":
+            raise InputError("board: only a ChArUco board has an OpenCV board object")
+        dictionary = cv2.aruco.getPredefinedDictionary(DICTIONARIES[self.dictionary])
+        board = cv2.aruco.CharucoBoard(self.size, self.square, self.marker, dictionary)
+        board.setLegacyPattern(bool(self.legacy_pattern))
+        return board
+
+    def describe(self):
+        """One-line human description, e.g. ``chessboard 9x6 inner corners, square 0.025``."""
+        if self.kind == "chessboard":
+            return f"chessboard {self.size[0]}x{self.size[1]} inner corners, square {self.square:g}"
+        legacy = ", legacy layout" if self.legacy_pattern else ""
+        return (
+            f"ChArUco {self.size[0]}x{self.size[1]} squares, square {self.square:g}, "
+            f"marker {self.marker:g}, {self.dictionary}{legacy}"
+        )
+
+    def to_dict(self):
+        """JSON/TOML-safe description."""
+        out = {"board": self.kind, "board_size": list(self.size), "square": self.square}
+        if self.kind == "charuco":
+            out.update(
+                marker=self.marker, dictionary=self.dictionary, legacy_pattern=self.legacy_pattern
+            )
+        return out
+
+
+def parse_board_size(text, option):
+    """Parse ``"9x6"`` into ``(9, 6)``; ``option`` names the command-line option in errors."""
+    parts = str(text).lower().split("x")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        size = (int(parts[0]), int(parts[1]))
+    except ValueError:
+        raise InputError(f"{option} {text}: expected two counts like 9x6") from None
+    return size
+
+
+# ---------------------------------------------------------------------------------------------
+# images and detection
+
+
+def load_image(path):
+    """Read one calibration image as 2-D grey.
+
+    Parameters
+    ----------
+    path : path-like
+        Any format OpenCV reads; colour is converted to grey, 16-bit is kept.
+
+    Returns
+    -------
+    ndarray of shape (height, width), uint8 or uint16
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such image file")
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+    if image is None or image.size == 0:
+        raise InputError(f"{path}: cannot be read as an image (not a format OpenCV reads?)")
+    return image
+
+
+def _grey8(image):
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        image = cv2.cvtColor(
+            image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        )
+    if image.ndim != 2 or min(image.shape) < 8:
+        raise InputError(f"image: expected a 2-D grey or BGR colour image, got shape {image.shape}")
+    if image.dtype == np.uint8:
+        return np.ascontiguousarray(image)
+    if not np.issubdtype(image.dtype, np.number):
+        raise InputError(f"image: expected numeric pixels, got dtype {image.dtype}")
+    # High-bit-depth frames: stretch robustly so the detector's thresholds see a full range.
+    lo, hi = np.percentile(image, [0.5, 99.5])
+    if not hi > lo:
+        return np.zeros(image.shape, np.uint8)
+    scaled = (image.astype(float) - lo) * (255.0 / (hi - lo))
+    return np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class BoardDetection:
+    """Board corners found in one image.
+
+    Attributes
+    ----------
+    corners : ndarray of shape (N, 2) [px]
+        Sub-pixel corner positions.
+    ids : ndarray of shape (N,), int
+        Corner ids (row of :attr:`BoardSpec.object_points`).
+    object_points : ndarray of shape (N, 3) [length]
+        The same corners on the board plane.
+    marker_ids : ndarray of shape (M,), int
+        ChArUco only: ids of the ArUco markers found (empty for a chessboard).
+    marker_corners : ndarray of shape (M, 4, 2) [px]
+        ChArUco only: their four corners, clockwise.
+    """
+
+    corners: np.ndarray
+    ids: np.ndarray
+    object_points: np.ndarray
+    marker_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    marker_corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 2)))
+
+    @property
+    def n_corners(self):
+        """Number of corners found."""
+        return len(self.ids)
+
+
+def _subpix_half_window(corners, size):
+    # cornerSubPix is biased once its window reaches the edges of the neighbouring squares: on
+    # OpenCV's left02.jpg (corner spacing 22 px) a half-window of 0.41, 0.46 and 0.50 spacings
+    # leaves 0.35, 0.91 and 1.22 px reprojection rms where 0.15-0.35 spacings give 0.17 px.
+    # Keep it at a third of the smallest spacing, within 3-11 px (11 is OpenCV's sample's).
+    grid = corners.reshape(size[1], size[0], 2)
+    spacing = min(
+        np.linalg.norm(np.diff(grid, axis=1), axis=2).min(),
+        np.linalg.norm(np.diff(grid, axis=0), axis=2).min(),
+    )
+    return int(np.clip(np.floor(spacing / 3), 3, 11))
+
+
+def detect_board(image, board, camera_matrix=None, distortion=None, subpix_half_window=None):
+    """Find the board's corners in one image.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W) or (H, W, 3)
+        Grey (any integer or float depth) or BGR colour image.
+    board : BoardSpec
+        The target.
+    camera_matrix, distortion : ndarray, optional
+        ChArUco only: a known camera, which lets the detector interpolate corners through an
+        approximate board pose rather than local homographies.
+    subpix_half_window : int, optional
+        Chessboard only: half-size of the ``cornerSubPix`` window [px]; by default a third of
+        the smallest corner spacing, within 3-11 px (OpenCV's calibration sample uses 11).
+
+    Returns
+    -------
+    BoardDetection
+        Empty (``n_corners == 0``) when the board is not found; a chessboard is found whole or
+        not at all.
+    """
+    grey = _grey8(image)
+    if board.kind == "chessboard":
+        flags = (
+            cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+        )
+        found, corners = cv2.findChessboardCorners(grey, board.size, flags=flags)
+        if not found or corners is None or len(corners) != board.n_corners:
+            return BoardDetection(np.zeros((0, 2)), np.zeros(0, int), np.zeros((0, 3)))
+        corners = corners.reshape(-1, 2).astype(np.float32)
+        if subpix_half_window is None:
+            half = _subpix_half_window(corners, board.size)
+        else:
+            half = int(subpix_half_window)
+            if half < 1:
+                raise InputError(f"subpix window: expected a half-size >= 1 px, got {half}")
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
+        corners = cv2.cornerSubPix(
+            grey, corners.reshape(-1, 1, 2), (half, half), (-1, -1), criteria
+        )
+        ids = np.arange(board.n_corners)
+        return BoardDetection(corners.reshape(-1, 2).astype(float), ids, board.object_points)
+
+    cv_board = board.opencv_board()
+    charuco_params = cv2.aruco.CharucoParameters()
+    if camera_matrix is not None:
+        charuco_params.cameraMatrix = np.asarray(camera_matrix, dtype=float)
+        charuco_params.distCoeffs = np.asarray(
+            np.zeros(5) if distortion is None else distortion, dtype=float
+        )
+    detector = cv2.aruco.CharucoDetector(cv_board, charuco_params, cv2.aruco.DetectorParameters())
+    ch_corners, ch_ids, m_corners, m_ids = detector.detectBoard(grey)
+    marker_ids = np.zeros(0, int) if m_ids is None else np.asarray(m_ids).reshape(-1).astype(int)
+    marker_corners = (
+        np.zeros((0, 4, 2))
+        if m_ids is None
+        else np.asarray(m_corners, dtype=float).reshape(-1, 4, 2)
+    )
+    if ch_ids is None or len(ch_ids) == 0:
+        return BoardDetection(
+            np.zeros((0, 2)), np.zeros(0, int), np.zeros((0, 3)), marker_ids, marker_corners
+        )
+    ids = np.asarray(ch_ids).reshape(-1).astype(int)
+    corners = np.asarray(ch_corners, dtype=float).reshape(-1, 2)
+    return BoardDetection(corners, ids, board.object_points[ids], marker_ids, marker_corners)
+
+
+def detect_markers(image, dictionary):
+    """Find loose ArUco markers.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W) or (H, W, 3)
+        Grey or BGR colour image.
+    dictionary : str
+        Name of an OpenCV predefined dictionary, e.g. ``"DICT_6X6_250"``.
+
+    Returns
+    -------
+    ids : ndarray of shape (M,), int
+    corners : ndarray of shape (M, 4, 2) [px]
+        The four corners of each marker, clockwise from its top-left.
+    """
+    if dictionary not in DICTIONARIES:
+        raise InputError(
+            f"dictionary: unknown name {dictionary!r}; known: {', '.join(sorted(DICTIONARIES))}"
+        )
+    detector = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(DICTIONARIES[dictionary]), cv2.aruco.DetectorParameters()
+    )
+    corners, ids, _ = detector.detectMarkers(_grey8(image))
+    if ids is None:
+        return np.zeros(0, int), np.zeros((0, 4, 2))
+    return np.asarray(ids).reshape(-1).astype(int), np.asarray(corners, dtype=float).reshape(
+        -1, 4, 2
+    )
+
+
+def _unusable_reason(detection, board):
+    """Why a detection cannot take part in calibration, or None when it can."""
+    if board.kind == "chessboard":
+        return None if detection.n_corners else "no board found"
+    if detection.n_corners == 0:
+        if len(detection.marker_ids) == 0:
+            return f"no {board.dictionary} markers found"
+        if np.any(detection.marker_ids < board.size[0] * board.size[1] // 2):
+            n = len(detection.marker_ids)
+            return f"{n} markers but no ChArUco corners (wrong size or layout?)"
+        return f"{len(detection.marker_ids)} markers, none of this board"
+    if detection.n_corners < MIN_CHARUCO_CORNERS:
+        return f"only {detection.n_corners} ChArUco corners (need {MIN_CHARUCO_CORNERS})"
+    if board.opencv_board().checkCharucoCornersCollinear(detection.ids.astype(np.int32)):
+        return f"the {detection.n_corners} ChArUco corners found lie on one line"
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# calibration
+
+
+@dataclass(frozen=True, eq=False)
+class ViewResult:
+    """One image that took part in the final fit.
+
+    Attributes
+    ----------
+    name : str
+        File name (or ``image[i]``).
+    rms_px : float
+        Root-mean-square reprojection error of its corners [px].
+    n_points : int
+        Corners used.
+    rvec, tvec : ndarray of shape (3,)
+        Board pose: ``x_cam = R(rvec) X_board + tvec`` [rad], [length].
+    """
+
+    name: str
+    rms_px: float
+    n_points: int
+    rvec: np.ndarray
+    tvec: np.ndarray
+
+
+@dataclass(frozen=True)
+class RejectedImage:
+    """An image left out of the fit, with the reason."""
+
+    name: str
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class CameraCalibration:
+    """Result of a camera-intrinsics calibration.
+
+    Attributes
+    ----------
+    image_size : tuple of (int, int)
+        ``(width, height)`` [px].
+    matrix : ndarray of shape (3, 3)
+        OpenCV camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` [px].
+    distortion : ndarray of shape (5,)
+        ``k1 k2 p1 p2 k3``.
+    std_matrix : ndarray of shape (3, 3)
+        Standard deviation of each entry of ``matrix`` [px]; 0 where an entry is fixed.
+        With a fixed aspect ratio ``std fx = aspect * std fy`` (the two move together).
+    std_distortion : ndarray of shape (5,)
+        Standard deviation of each distortion coefficient; 0 for a fixed one.
+    rms_px : float
+        Reprojection error over every corner of the images kept, ``sqrt(mean |e|^2)`` [px]
+        (OpenCV's ``avg_reprojection_error``).
+    mean_error_px : float
+        Mean length of the reprojection error vectors [px].
+    views : tuple of ViewResult
+        Images used in the final fit, in input order.
+    rejected : tuple of RejectedImage
+        Images left out (no board, too few corners, outlier), in input order.
+    board : BoardSpec or None
+        The target, when known.
+    fixed : tuple of str
+        Parameters held fixed: any of ``aspect_ratio``, ``tangential``, ``k3``.
+    k3_delta_bic : float or None
+        ``BIC(k3 free) - BIC(k3 fixed)`` of the final images when ``k3`` was chosen
+        automatically (negative: the data demand ``k3``); None otherwise.
+    mirrored : bool
+        Whether the images were flipped left-right before detection (a mirrored rig's virtual
+        camera, docs/rig.md).
+    """
+
+    image_size: tuple
+    matrix: np.ndarray
+    distortion: np.ndarray
+    std_matrix: np.ndarray
+    std_distortion: np.ndarray
+    rms_px: float
+    mean_error_px: float
+    views: tuple
+    rejected: tuple
+    board: BoardSpec | None
+    fixed: tuple
+    k3_delta_bic: float | None = None
+    mirrored: bool = False
+
+    @property
+    def n_images(self):
+        """Images used in the final fit."""
+        return len(self.views)
+
+    def report(self):
+        """Plain-text summary, several lines."""
+        k, s = self.matrix, self.std_matrix
+        lines = [
+            f"camera {self.image_size[0]}x{self.image_size[1]} px from {self.n_images} of "
+            f"{self.n_images + len(self.rejected)} images"
+            + (f" ({self.board.describe()})" if self.board else ""),
+            f"  fx = {k[0, 0]:.3f} +- {s[0, 0]:.3f} px   fy = {k[1, 1]:.3f} +- {s[1, 1]:.3f} px",
+            f"  cx = {k[0, 2]:.3f} +- {s[0, 2]:.3f} px   cy = {k[1, 2]:.3f} +- {s[1, 2]:.3f} px",
+            "  k1 k2 p1 p2 k3 = "
+            + "  ".join(
+                f"{v:.6g} +- {e:.2g}"
+                for v, e in zip(self.distortion, self.std_distortion, strict=True)
+            ),
+            f"  fixed: {', '.join(self.fixed) or 'nothing'}"
+            + (
+                f" (k3: delta BIC {self.k3_delta_bic:+.1f})"
+                if self.k3_delta_bic is not None
+                else ""
+            ),
+            f"  reprojection error: rms {self.rms_px:.4f} px, mean {self.mean_error_px:.4f} px",
+        ]
+        lines += [f"  {v.name}: rms {v.rms_px:.4f} px, {v.n_points} corners" for v in self.views]
+        lines += [f"  {r.name}: rejected, {r.reason}" for r in self.rejected]
+        return "\n".join(lines)
+
+    def to_dict(self):
+        """JSON-safe dictionary: the ``[camera]`` keys plus ``calibration``."""
+        calibration = {}
+        if self.board is not None:
+            calibration.update(self.board.to_dict())
+        calibration.update(
+            rms_px=float(self.rms_px),
+            mean_error_px=float(self.mean_error_px),
+            images_used=self.n_images,
+            images_rejected=len(self.rejected),
+            fixed=list(self.fixed),
+        )
+        if self.k3_delta_bic is not None:
+            calibration["k3_delta_bic"] = float(self.k3_delta_bic)
+        calibration.update(
+            std_matrix=self.std_matrix.tolist(),
+            std_distortion=self.std_distortion.tolist(),
+            images_mirrored=bool(self.mirrored),
+            opencv=cv2.__version__,
+            images=[{"file": v.name, "rms_px": v.rms_px, "points": v.n_points} for v in self.views],
+            rejected=[{"file": r.name, "reason": r.reason} for r in self.rejected],
+        )
+        return {
+            "width": int(self.image_size[0]),
+            "height": int(self.image_size[1]),
+            "matrix": self.matrix.tolist(),
+            "distortion": self.distortion.tolist(),
+            "calibration": calibration,
+        }
+
+    def to_toml(self):
+        """The ``[camera]`` table of docs/rig.md plus a ``[camera.calibration]`` sub-table.
+
+        Only the intrinsic keys are written; ``frame_rate``, ``mirrored``, ``rvec`` and
+        ``tvec`` belong to the rig and come from ``stabfit calibrate rig``.
+        """
+        d = self.to_dict()
+        cal = d.pop("calibration")
+        images, rejected = cal.pop("images"), cal.pop("rejected")
+        lines = [
+            "# Camera intrinsics from `stabfit calibrate camera` "
+            f"(OpenCV {cv2.__version__}), {self.n_images} of "
+            f"{self.n_images + len(self.rejected)} images.",
+            "# Copy the [camera] keys into rig.toml; frame_rate, mirrored, rvec and tvec come "
+            "from the rig",
+            "# (`stabfit calibrate rig`). Pixel (x, y) = (column, row), origin at the centre of "
+            "the top-left pixel.",
+            "",
+            "[camera]",
+        ]
+        lines += [f"{key} = {_toml_value(value)}" for key, value in d.items()]
+        lines += ["", "[camera.calibration]"]
+        lines += [f"{key} = {_toml_value(value)}" for key, value in cal.items()]
+        for table, rows in (("images", images), ("rejected", rejected)):
+            for row in rows:
+                lines += ["", f"[[camera.calibration.{table}]]"]
+                lines += [f"{key} = {_toml_value(value)}" for key, value in row.items()]
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        value = float(value)
+        if np.isnan(value):
+            return "nan"
+        if np.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+def _fit(object_points, image_points, image_size, flags):
+    """One calibrateCamera run; returns a dict or raises InputError."""
+    matrix0 = np.eye(3)  # fx/fy = 1 is the aspect ratio kept by CALIB_FIX_ASPECT_RATIO
+    try:
+        rms, matrix, dist, rvecs, tvecs = cv2.calibrateCamera(
+            [p.astype(np.float32) for p in object_points],
+            [p.astype(np.float32).reshape(-1, 1, 2) for p in image_points],
+            tuple(int(n) for n in image_size),
+            matrix0,
+            np.zeros(5),
+            flags=flags,
+            criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12),
+        )
+    except cv2.error as exc:
+        message = str(exc).strip().splitlines()[-1].strip()
+        raise InputError(
+            f"calibration failed ({message}); the views may be too few or too alike"
+        ) from None
+    dist = np.asarray(dist, dtype=float).reshape(-1)[:5]
+    rvecs = [np.asarray(r, dtype=float).reshape(3) for r in rvecs]
+    tvecs = [np.asarray(t, dtype=float).reshape(3) for t in tvecs]
+    errors = []
+    for obj, img, rvec, tvec in zip(object_points, image_points, rvecs, tvecs, strict=True):
+        proj, _ = cv2.projectPoints(obj.astype(float), rvec, tvec, matrix, dist)
+        errors.append(np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1))
+    if not (np.all(np.isfinite(matrix)) and np.all(np.isfinite(dist))):
+        raise InputError("calibration failed: non-finite intrinsics; the views may be too alike")
+    return {
+        "rms": float(rms),
+        "matrix": np.asarray(matrix, dtype=float),
+        "dist": dist,
+        "rvecs": rvecs,
+        "tvecs": tvecs,
+        "errors": errors,
+    }
+
+
+def _intrinsic_std(fit, object_points, flags):
+    """Standard deviations of ``fx fy cx cy k1 k2 p1 p2 k3`` (0 where fixed).
+
+    From the Gauss-Newton information of the whole problem (intrinsics and every view's pose),
+    the poses eliminated by a Schur complement and the residual variance estimated from the
+    fit. OpenCV's own ``stdDeviationsIntrinsics`` come from its damped normal matrix and are
+    far too small for a parameter the data barely touch (``k3`` behind a long lens).
+    """
+    matrix, dist = fit["matrix"], fit["dist"]
+    aspect = matrix[0, 0] / matrix[1, 1]
+    # Columns of projectPoints' Jacobian: rvec 0-2, tvec 3-5, fx fy 6-7, cx cy 8-9, dist 10-14.
+    if not flags & cv2.CALIB_FIX_ASPECT_RATIO:
+        free = ["fx", "fy", "cx", "cy", "k1", "k2"]
+    else:
+        free = ["fy", "cx", "cy", "k1", "k2"]
+    if not flags & cv2.CALIB_ZERO_TANGENT_DIST:
+        free += ["p1", "p2"]
+    if not flags & cv2.CALIB_FIX_K3:
+        free.append("k3")
+    column = {"fx": 6, "fy": 7, "cx": 8, "cy": 9, "k1": 10, "k2": 11, "p1": 12, "p2": 13, "k3": 14}
+    n_int = len(free)
+    schur = np.zeros((n_int, n_int))
+    ssr, n_res = 0.0, 0
+    for obj, rvec, tvec, err in zip(
+        object_points, fit["rvecs"], fit["tvecs"], fit["errors"], strict=True
+    ):
+        _, jac = cv2.projectPoints(obj.astype(float), rvec, tvec, matrix, dist)
+        j_int = jac[:, [column[name] for name in free]]
+        if flags & cv2.CALIB_FIX_ASPECT_RATIO:
+            j_int[:, 0] = aspect * jac[:, column["fx"]] + jac[:, column["fy"]]
+        j_ext = jac[:, :6]
+        w = j_int.T @ j_ext
+        schur += j_int.T @ j_int - w @ np.linalg.solve(j_ext.T @ j_ext, w.T)
+        ssr += float(np.sum(err**2))
+        n_res += 2 * len(err)
+    dof = n_res - n_int - 6 * len(object_points)
+    sigma2 = ssr / max(dof, 1)
+    scale = np.sqrt(np.diag(schur))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        normalised = schur / np.outer(scale, scale)
+        try:
+            cov = np.linalg.inv(normalised) / np.outer(scale, scale) * sigma2
+            var = np.diag(cov)
+        except np.linalg.LinAlgError:
+            var = np.full(n_int, np.inf)
+    var = np.where(np.isfinite(var) & (var >= 0), var, np.inf)
+    std = dict.fromkeys(column, 0.0)
+    std.update(zip(free, np.sqrt(var), strict=True))
+    if flags & cv2.CALIB_FIX_ASPECT_RATIO:
+        std["fx"] = aspect * std["fy"]  # fx moves with fy
+    return std
+
+
+def _bic(fit, n_params):
+    residuals = np.concatenate(fit["errors"])
+    n = 2 * len(residuals)  # x and y residual per corner
+    ssr = float(np.sum(residuals**2))
+    return n * np.log(ssr / n) + n_params * np.log(n)
+
+
+def _fit_k3(object_points, image_points, image_size, flags, k3):
+    """Fit with k3 free, fixed, or chosen by BIC; returns (fit, k3_fixed, delta_bic)."""
+    if k3 == "free":
+        return _fit(object_points, image_points, image_size, flags), False, None
+    fixed = _fit(object_points, image_points, image_size, flags | cv2.CALIB_FIX_K3)
+    if k3 == "fixed":
+        return fixed, True, None
+    try:
+        free = _fit(object_points, image_points, image_size, flags)
+    except InputError:
+        return fixed, True, None
+    # A long lens leaves k3 ill-conditioned: it barely lowers the residual but soaks up
+    # variance (and extrapolates wildly past the imaged field), so keep it only when the BIC
+    # says the data need it. The parameter count differs by one; the rest cancels.
+    delta = _bic(free, 1) - _bic(fixed, 0)
+    return (free, False, delta) if delta < 0 else (fixed, True, delta)
+
+
+def calibrate_points(
+    object_points,
+    image_points,
+    image_size,
+    *,
+    names=None,
+    board=None,
+    fix_aspect_ratio=False,
+    zero_tangent=False,
+    k3="auto",
+    outlier_factor=3.0,
+    outlier_floor_px=1.5,
+    min_images=4,
+    rejected=(),
+    mirrored=False,
+):
+    """Calibrate from corner correspondences already found.
+
+    Parameters
+    ----------
+    object_points : sequence of ndarray of shape (N_i, 3)
+        Board-plane corner positions of each view [length], ``z = 0``.
+    image_points : sequence of ndarray of shape (N_i, 2)
+        Their image positions [px].
+    image_size : tuple of (int, int)
+        ``(width, height)`` [px].
+    names : sequence of str, optional
+        View names for reports (default ``image[i]``).
+    board : BoardSpec, optional
+        Recorded in the result.
+    fix_aspect_ratio : bool
+        Hold ``fx / fy = 1`` (OpenCV's ``CALIB_FIX_ASPECT_RATIO``).
+    zero_tangent : bool
+        Hold ``p1 = p2 = 0``.
+    k3 : {"auto", "free", "fixed"}
+        ``auto`` keeps ``k3`` only when it lowers the BIC (a long lens leaves it
+        ill-conditioned); ``fixed`` holds ``k3 = 0``.
+    outlier_factor, outlier_floor_px : float
+        A view whose RMS error exceeds both ``outlier_factor`` times the median view RMS and
+        ``outlier_floor_px`` [px] is dropped and the fit repeated, worst first
+        (``outlier_factor=np.inf`` keeps every view).
+    min_images : int
+        Fewest views the final fit may use.
+    rejected : sequence of RejectedImage
+        Views already left out (by detection), carried into the result.
+    mirrored : bool
+        Recorded in the result (the caller flipped the images).
+
+    Returns
+    -------
+    CameraCalibration
+    """
+    if k3 not in ("auto", "free", "fixed"):
+        raise InputError(f"k3: expected 'auto', 'free' or 'fixed', got {k3!r}")
+    if not outlier_factor > 1:  # np.inf turns rejection off
+        raise InputError(f"outlier factor: expected a number > 1, got {outlier_factor!r}")
+    if not (np.isfinite(outlier_floor_px) and outlier_floor_px >= 0):
+        raise InputError(f"outlier floor: expected a number >= 0 px, got {outlier_floor_px!r}")
+    if int(min_images) < 2:
+        raise InputError(f"min images: expected at least 2, got {min_images!r}")
+    min_images = int(min_images)
+    object_points = [np.asarray(p, dtype=float).reshape(-1, 3) for p in object_points]
+    image_points = [np.asarray(p, dtype=float).reshape(-1, 2) for p in image_points]
+    if len(object_points) != len(image_points):
+        raise InputError("calibration: object_points and image_points differ in length")
+    names = [f"image[{i}]" for i in range(len(image_points))] if names is None else list(names)
+    rejected = list(rejected)
+    if len(image_points) < min_images:
+        detail = "; ".join(f"{r.name}: {r.reason}" for r in rejected[:5])
+        more = f" (and {len(rejected) - 5} more)" if len(rejected) > 5 else ""
+        raise InputError(
+            f"too few usable images: {len(image_points)} of "
+            f"{len(image_points) + len(rejected)} (need {min_images})"
+            + (f"; {detail}{more}" if detail else "")
+        )
+
+    flags = 0
+    fixed = []
+    if fix_aspect_ratio:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+        fixed.append("aspect_ratio")
+    if zero_tangent:
+        flags |= cv2.CALIB_ZERO_TANGENT_DIST
+        fixed.append("tangential")
+
+    keep = list(range(len(image_points)))
+    dropped = {}
+    while True:
+        fit, k3_fixed, delta_bic = _fit_k3(
+            [object_points[i] for i in keep], [image_points[i] for i in keep], image_size, flags, k3
+        )
+        view_rms = np.array([np.sqrt(np.mean(e**2)) for e in fit["errors"]])
+        median = float(np.median(view_rms))
+        worst = int(np.argmax(view_rms))
+        if view_rms[worst] <= max(outlier_factor * median, outlier_floor_px):
+            break
+        name = names[keep[worst]]
+        if len(keep) <= min_images:
+            raise InputError(
+                f"{name}: reprojection rms {view_rms[worst]:.2f} px is an outlier "
+                f"(> {outlier_factor:g} x median {median:.2f} px) but dropping it leaves "
+                f"{len(keep) - 1} images (need {min_images}); add images or lower --min-images"
+            )
+        dropped[keep[worst]] = (
+            f"outlier: reprojection rms {view_rms[worst]:.2f} px > {outlier_factor:g} x median "
+            f"{median:.2f} px"
+        )
+        logger.info("dropping %s: %s", name, dropped[keep[worst]])
+        del keep[worst]
+
+    matrix = fit["matrix"]
+    flags_used = flags | (cv2.CALIB_FIX_K3 if k3_fixed else 0)
+    std = _intrinsic_std(fit, [object_points[i] for i in keep], flags_used)
+    std_matrix = np.zeros((3, 3))
+    std_matrix[0, 0], std_matrix[1, 1] = std["fx"], std["fy"]
+    std_matrix[0, 2], std_matrix[1, 2] = std["cx"], std["cy"]
+    std_distortion = np.array([std[n] for n in ("k1", "k2", "p1", "p2", "k3")])
+    if k3_fixed:
+        fixed.append("k3")
+
+    focal_rel = std_matrix[1, 1] / matrix[1, 1]
+    if not np.isfinite(focal_rel) or focal_rel > 0.05:
+        raise InputError(
+            f"calibration: the focal length is not determined by these {len(keep)} views "
+            f"(std {100 * focal_rel:.0f} %); add views with the board tilted 20-45 degrees"
+        )
+
+    all_errors = np.concatenate(fit["errors"])
+    views = tuple(
+        ViewResult(
+            names[i],
+            float(np.sqrt(np.mean(e**2))),
+            len(e),
+            fit["rvecs"][j],
+            fit["tvecs"][j],
+        )
+        for j, (i, e) in enumerate(zip(keep, fit["errors"], strict=True))
+    )
+    rejected += [RejectedImage(names[i], reason) for i, reason in sorted(dropped.items())]
+    order = {name: n for n, name in enumerate(names)}
+    rejected.sort(key=lambda r: order.get(r.name, -1))
+    return CameraCalibration(
+        image_size=(int(image_size[0]), int(image_size[1])),
+        matrix=matrix,
+        distortion=fit["dist"],
+        std_matrix=std_matrix,
+        std_distortion=std_distortion,
+        rms_px=float(np.sqrt(np.mean(all_errors**2))),
+        mean_error_px=float(np.mean(all_errors)),
+        views=views,
+        rejected=tuple(rejected),
+        board=board,
+        fixed=tuple(fixed),
+        k3_delta_bic=None if delta_bic is None else float(delta_bic),
+        mirrored=bool(mirrored),
+    )
+
+
+def calibrate_camera(
+    images, board, *, names=None, mirrored=False, subpix_half_window=None, **options
+):
+    """Detect the board in each image and calibrate the camera.
+
+    Parameters
+    ----------
+    images : sequence of path-like or ndarray
+        Calibration images, all the same size: file paths (read with :func:`load_image`) or
+        arrays of shape (H, W) or (H, W, 3).
+    board : BoardSpec
+        The target.
+    names : sequence of str, optional
+        Image names for reports (default: the file names given, or ``image[i]``).
+    mirrored : bool
+        Flip each image left-right before detection, so that the intrinsics describe a
+        mirrored rig's virtual camera (docs/rig.md); flipping gives the virtual camera whether
+        the photos were taken directly or through the mirror.
+    subpix_half_window : int, optional
+        Passed to :func:`detect_board`.
+    **options
+        Passed to :func:`calibrate_points` (``fix_aspect_ratio``, ``zero_tangent``, ``k3``,
+        ``outlier_factor``, ``outlier_floor_px``, ``min_images``).
+
+    Returns
+    -------
+    CameraCalibration
+    """
+    if not isinstance(board, BoardSpec):
+        raise InputError(f"board: expected a BoardSpec, got {type(board).__name__}")
+    images = list(images)
+    if not images:
+        raise InputError("calibrate: no images given")
+    if names is None:
+        names = [
+            str(im) if isinstance(im, str | Path) else f"image[{i}]" for i, im in enumerate(images)
+        ]
+    names = [str(n) for n in names]
+    if len(names) != len(images):
+        raise InputError(f"calibrate: {len(names)} names for {len(images)} images")
+    size = None
+    first = None
+    object_points, image_points, used, rejected = [], [], [], []
+    for name, image in zip(names, images, strict=True):
+        image = load_image(image) if isinstance(image, str | Path) else np.asarray(image)
+        if image.ndim not in (2, 3):
+            raise InputError(
+                f"{name}: expected a 2-D grey or colour image, got shape {image.shape}"
+            )
+        this = (image.shape[1], image.shape[0])
+        if size is None:
+            size, first = this, name
+        elif this != size:
+            raise InputError(
+                f"{name}: image size {this[0]}x{this[1]} differs from {first} "
+                f"({size[0]}x{size[1]}); calibrate one camera at one resolution"
+            )
+        if mirrored:
+            image = image[:, ::-1]
+        detection = detect_board(image, board, subpix_half_window=subpix_half_window)
+        reason = _unusable_reason(detection, board)
+        if reason is not None:
+            logger.info("%s: %s", name, reason)
+            rejected.append(RejectedImage(name, reason))
+            continue
+        logger.info("%s: %d corners", name, detection.n_corners)
+        object_points.append(detection.object_points)
+        image_points.append(detection.corners)
+        used.append(name)
+    if not used:
+        hint = (
+            "COLSxROWS counts inner corners, e.g. 9x6 for a 10x7-square board"
+            if board.kind == "chessboard"
+            else "check SXxSY (squares), the dictionary and --legacy-pattern"
+        )
+        first_reasons = sorted({r.reason for r in rejected})
+        raise InputError(
+            f"no board found in any of the {len(images)} images ({board.describe()}: "
+            f"{'; '.join(first_reasons[:2])}); {hint}"
+        )
+    return calibrate_points(
+        object_points,
+        image_points,
+        size,
+        names=used,
+        board=board,
+        rejected=rejected,
+        mirrored=mirrored,
+        **options,
+    )
+
+
+def board_pose(detection, camera_matrix, distortion):
+    """Pose of a detected board through a known camera, and its reprojection error.
+
+    Parameters
+    ----------
+    detection : BoardDetection
+        At least 4 corners.
+    camera_matrix : ndarray of shape (3, 3) [px]
+    distortion : ndarray of shape (4,), (5,), ...
+
+    Returns
+    -------
+    rvec, tvec : ndarray of shape (3,)
+        ``x_cam = R(rvec) X_board + tvec`` [rad], [length].
+    errors : ndarray of shape (N,)
+        Reprojection error of each corner [px].
+    """
+    if detection.n_corners < 4:
+        raise InputError(f"board pose: needs at least 4 corners, got {detection.n_corners}")
+    matrix = np.asarray(camera_matrix, dtype=float)
+    dist = np.asarray(distortion, dtype=float).reshape(-1)
+    ok, rvec, tvec = cv2.solvePnP(detection.object_points, detection.corners, matrix, dist)
+    if not ok:
+        raise InputError("board pose: solvePnP found no pose")
+    ok, rvec, tvec = cv2.solvePnP(
+        detection.object_points,
+        detection.corners,
+        matrix,
+        dist,
+        rvec,
+        tvec,
+        True,
+        cv2.SOLVEPNP_ITERATIVE,
+    )
+    proj, _ = cv2.projectPoints(detection.object_points, rvec, tvec, matrix, dist)
+    errors = np.linalg.norm(proj.reshape(-1, 2) - detection.corners, axis=1)
+    return rvec.reshape(3), tvec.reshape(3), errors
+
+
+# ---------------------------------------------------------------------------------------------
+# synthetic board images
+
+
+def _distort_normalized(x, y, dist):
+    k1, k2, p1, p2, k3 = (list(dist) + [0.0] * 5)[:5]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return xd, yd
+
+
+def _undistort_normalized(xd, yd, dist, iterations=40):
+    """Invert the k1 k2 p1 p2 k3 model by fixed-point iteration; returns (x, y, residual)."""
+    x, y = xd.copy(), yd.copy()
+    k1, k2, p1, p2, k3 = (list(dist) + [0.0] * 5)[:5]
+    for _ in range(iterations):
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        x = (xd - dx) / radial
+        y = (yd - dy) / radial
+    fx, fy = _distort_normalized(x, y, dist)
+    return x, y, np.hypot(fx - xd, fy - yd)
+
+
+def _square_wave_mean(u, h, period_half):
+    """Mean of the square wave +1 on [0, s), -1 on [s, 2s) ... over [u - h, u + h]."""
+    s = period_half
+
+    def integral(v):  # a triangle wave: the running integral of the square wave
+        m = np.mod(v, 2 * s)
+        return np.where(m < s, m, 2 * s - m)
+
+    return (integral(u + h) - integral(u - h)) / (2 * h)
+
+
+def _interval_mean(u, h, lo, hi):
+    """Fraction of [u - h, u + h] inside [lo, hi]."""
+    return np.clip(np.minimum(u + h, hi) - np.maximum(u - h, lo), 0, None) / (2 * h)
+
+
+def render_board(
+    board,
+    camera_matrix,
+    distortion,
+    rvec,
+    tvec,
+    image_size,
+    *,
+    black=20,
+    white=230,
+    background=110,
+    margin=1.0,
+    blur_px=0.0,
+    noise=0.0,
+    rng=None,
+):
+    """Render an anti-aliased grey image of a board through a known camera.
+
+    Each pixel is traced back through the distortion model to the board plane and the pattern
+    is averaged over the pixel's footprint there, so edges (and hence corners) sit where the
+    camera model puts them.
+
+    Parameters
+    ----------
+    board : BoardSpec
+        Chessboard (drawn analytically) or ChArUco (OpenCV's board image, resampled).
+    camera_matrix : ndarray of shape (3, 3) [px]
+    distortion : ndarray of shape (5,)
+        ``k1 k2 p1 p2 k3``.
+    rvec, tvec : array_like of shape (3,)
+        Board pose, ``x_cam = R(rvec) X_board + tvec`` [rad], [board length unit].
+    image_size : tuple of (int, int)
+        ``(width, height)`` [px].
+    black, white, background : float
+        Grey levels of dark squares, the white paper and the scene behind the board.
+    margin : float
+        White paper around the squares [squares].
+    blur_px : float
+        Gaussian blur sigma applied after rendering [px] (optics).
+    noise : float
+        Gaussian noise sigma [grey levels]; needs ``rng``.
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    ndarray of shape (height, width), uint8
+    """
+    width, height = int(image_size[0]), int(image_size[1])
+    matrix = np.asarray(camera_matrix, dtype=float)
+    dist = np.asarray(distortion, dtype=float).reshape(-1)
+    u, v = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
+    xd = (u - matrix[0, 2] - matrix[0, 1] * (v - matrix[1, 2]) / matrix[1, 1]) / matrix[0, 0]
+    yd = (v - matrix[1, 2]) / matrix[1, 1]
+    x, y, residual = _undistort_normalized(xd, yd, dist)
+    rot, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3))
+    homography = np.column_stack([rot[:, 0], rot[:, 1], np.asarray(tvec, dtype=float).reshape(3)])
+    inverse = np.linalg.inv(homography)
+    w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
+    bx = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w
+    by = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w
+    # Rays that leave the distortion model's invertible region, or hit the plane behind the
+    # camera, see the background.
+    depth_ok = (rot[2, 0] * bx + rot[2, 1] * by + tvec[2]) > 0
+    valid = depth_ok & (residual < 1e-9) & np.isfinite(bx) & np.isfinite(by)
+    bx = np.where(valid, bx, -1e6)
+    by = np.where(valid, by, -1e6)
+    # Pixel footprint on the board: half-widths along the board axes.
+    gxu, gxv = np.gradient(bx, axis=1), np.gradient(bx, axis=0)
+    gyu, gyv = np.gradient(by, axis=1), np.gradient(by, axis=0)
+    tiny = 1e-6 * board.square
+    hx = np.clip(0.5 * (np.abs(gxu) + np.abs(gxv)), tiny, board.square)
+    hy = np.clip(0.5 * (np.abs(gyu) + np.abs(gyv)), tiny, board.square)
+    x0, y0, x1, y1 = board.extent
+    pad = margin * board.square
+    paper = _interval_mean(bx, hx, x0 - pad, x1 + pad) * _interval_mean(by, hy, y0 - pad, y1 + pad)
+    paper = np.where(valid, paper, 0.0)
+    squares = _interval_mean(bx, hx, x0, x1) * _interval_mean(by, hy, y0, y1)
+    if board.kind == "chessboard":
+        # +1 on the dark squares: the square left of and above corner 0 is dark.
+        checker = _square_wave_mean(bx + board.square, hx, board.square) * _square_wave_mean(
+            by + board.square, hy, board.square
+        )
+        pattern = 0.5 * (white + black) + 0.5 * (white - black) * -checker
+        pattern = squares * pattern + (1 - squares) * white
+    else:
+        pattern = _charuco_pattern(board, bx, by, hx, hy, black, white)
+    image = paper * pattern + (1 - paper) * background
+    if blur_px > 0:
+        image = cv2.GaussianBlur(image, (0, 0), blur_px)
+    if noise > 0:
+        if rng is None:
+            raise InputError("render_board: noise needs a numpy.random.Generator rng")
+        image = image + rng.normal(0.0, noise, image.shape)
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+def _charuco_pattern(board, bx, by, hx, hy, black, white):
+    # The squares are drawn analytically, exactly as for a chessboard, so the corners are where
+    # the camera model puts them; the markers, well inside the white squares, are sampled from
+    # OpenCV's own board picture, pre-blurred to the median pixel footprint against aliasing.
+    s = board.square
+    x0, y0, x1, y1 = board.extent
+    checker = _square_wave_mean(bx + s, hx, s) * _square_wave_mean(by + s, hy, s)
+    pattern = 0.5 * (white + black) - 0.5 * (white - black) * checker
+    on_board = (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
+    if np.any(on_board):
+        footprint = float(np.median(0.5 * (hx[on_board] + hy[on_board])))
+        cells = cv2.aruco.getPredefinedDictionary(DICTIONARIES[board.dictionary]).markerSize + 2
+        # Whole texels per square, so OpenCV's picture has its squares exactly on the grid.
+        per_square = max(8.0 * cells * s / board.marker, s / footprint)
+        per_square = int(np.ceil(min(per_square, 4000.0 / max(board.size))))
+        size = (board.size[0] * per_square, board.size[1] * per_square)
+        texture = board.opencv_board().generateImage(size, marginSize=0, borderBits=1)
+        texture = black + (white - black) * (texture.astype(np.float32) / 255.0)
+        sigma = footprint * per_square / s / 1.5
+        if sigma > 0.5:
+            texture = cv2.GaussianBlur(texture, (0, 0), sigma)
+        scale = per_square / s
+        sampled = cv2.remap(
+            texture,
+            (bx * scale - 0.5).astype(np.float32),
+            (by * scale - 0.5).astype(np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=white,
+        )
+        # Marker zone: a marker plus a third of its white surround, inside a white square.
+        reach = 0.5 * board.marker + (s - board.marker) / 6
+        in_zone = (np.abs(np.mod(bx, s) - 0.5 * s) < reach) & (
+            np.abs(np.mod(by, s) - 0.5 * s) < reach
+        )
+        white_square = (np.floor(bx / s) + np.floor(by / s)) % 2 == 1
+        pattern = np.where(in_zone & white_square & on_board, sampled, pattern)
+    squares = _interval_mean(bx, hx, x0, x1) * _interval_mean(by, hy, y0, y1)
+    return squares * pattern + (1 - squares) * white
+
+
+def calibration_poses(
+    board,
+    camera_matrix,
+    distortion,
+    image_size,
+    n,
+    rng,
+    *,
+    max_tilt=0.6,
+    fill=(0.3, 0.6),
+    spread=1.0,
+):
+    """Board poses that keep the whole board (with a one-square margin) in view.
+
+    Tilts are spread over ``[-max_tilt, max_tilt]`` about both board axes and the roll over a
+    full turn. Pose ``k`` aims the board's centre at cell ``k mod 9`` of a 3 x 3 grid over the
+    image (cells in a random order, jittered), so a set of poses reaches the corners, where
+    distortion is largest; the board (with its margin) spans a random fraction ``fill`` of the
+    image width, less when it must shrink to fit.
+
+    Parameters
+    ----------
+    board : BoardSpec
+    camera_matrix : ndarray of shape (3, 3) [px]
+    distortion : ndarray of shape (5,)
+    image_size : tuple of (int, int)
+        ``(width, height)`` [px].
+    n : int
+        Number of poses.
+    rng : numpy.random.Generator
+    max_tilt : float
+        Largest tilt of the board about its own axes [rad].
+    fill : tuple of (float, float)
+        Range of the board's width over the image width (before shrinking to fit).
+    spread : float
+        Scales the aim points' offsets from the image centre: 1 spans the 3 x 3 grid, 0 aims
+        every view at the centre (for a board too big to sit near a corner).
+
+    Returns
+    -------
+    list of (rvec, tvec)
+        Each an ndarray of shape (3,): ``x_cam = R(rvec) X_board + tvec``.
+    """
+    matrix = np.asarray(camera_matrix, dtype=float)
+    dist = np.asarray(distortion, dtype=float).reshape(-1)
+    width, height = image_size
+    x0, y0, x1, y1 = board.extent
+    pad = board.square
+    outline = np.array(
+        [[x, y, 0.0] for x in np.linspace(x0 - pad, x1 + pad, 9) for y in (y0 - pad, y1 + pad)]
+        + [[x, y, 0.0] for y in np.linspace(y0 - pad, y1 + pad, 9) for x in (x0 - pad, x1 + pad)]
+    )
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    board_width = x1 - x0 + 2 * pad
+    cells = [(i, j) for i in range(3) for j in range(3)]
+    order = rng.permutation(9)
+    poses = []
+    for k in range(int(n)):
+        i, j = cells[order[k % 9]]
+        span = rng.uniform(*fill)
+        for _ in range(400):
+            target = np.array(
+                [
+                    (0.5 + spread * (0.32 * (i - 1) + rng.uniform(-0.08, 0.08))) * width,
+                    (0.5 + spread * (0.32 * (j - 1) + rng.uniform(-0.08, 0.08))) * height,
+                ]
+            )
+            ray = cv2.undistortPoints(target.reshape(1, 1, 2), matrix, dist).reshape(2)
+            tilt = rng.uniform(-max_tilt, max_tilt, 2)
+            roll = rng.uniform(-np.pi, np.pi)
+            rot = (
+                cv2.Rodrigues(np.array([0.0, 0.0, roll]))[0]
+                @ cv2.Rodrigues(np.array([tilt[0], 0.0, 0.0]))[0]
+                @ cv2.Rodrigues(np.array([0.0, tilt[1], 0.0]))[0]
+            )
+            depth = matrix[0, 0] * board_width / (span * width)
+            tvec = np.array([ray[0], ray[1], 1.0]) * depth - rot @ centre
+            rvec = cv2.Rodrigues(rot)[0].reshape(3)
+            if np.all((outline @ rot.T + tvec)[:, 2] > 0):
+                proj = cv2.projectPoints(outline, rvec, tvec, matrix, dist)[0].reshape(-1, 2)
+                inside = (proj > 2) & (proj < np.array([width, height]) - 3)
+                if np.all(inside):
+                    poses.append((rvec, tvec))
+                    break
+            span *= 0.98  # shrink until it fits
+        else:
+            raise InputError(
+                "calibration_poses: could not fit the board in view; use a smaller board"
+            )
+    return poses

@@ -16,6 +16,7 @@ pixel (OpenCV's convention, docs/rig.md). Board lengths are in whatever unit the
 (the rig's length unit); intrinsics do not depend on it.
 """
 
+import dataclasses
 import json
 import logging
 from dataclasses import dataclass, field
@@ -856,8 +857,6 @@ def calibrate_points(
         for j, (i, e) in enumerate(zip(keep, fit["errors"], strict=True))
     )
     rejected += [RejectedImage(names[i], reason) for i, reason in sorted(dropped.items())]
-    order = {name: n for n, name in enumerate(names)}
-    rejected.sort(key=lambda r: order.get(r.name, -1))
     return CameraCalibration(
         image_size=(int(image_size[0]), int(image_size[1])),
         matrix=matrix,
@@ -955,7 +954,7 @@ def calibrate_camera(
             f"no board found in any of the {len(images)} images ({board.describe()}: "
             f"{'; '.join(first_reasons[:2])}); {hint}"
         )
-    return calibrate_points(
+    calibration = calibrate_points(
         object_points,
         image_points,
         size,
@@ -965,6 +964,9 @@ def calibrate_camera(
         mirrored=mirrored,
         **options,
     )
+    order = {name: n for n, name in enumerate(names)}
+    rejected = tuple(sorted(calibration.rejected, key=lambda r: order[r.name]))
+    return dataclasses.replace(calibration, rejected=rejected)
 
 
 def board_pose(detection, camera_matrix, distortion):

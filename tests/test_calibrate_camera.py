@@ -229,6 +229,22 @@ def test_mirrored_images_give_the_virtual_camera(synthetic_views):
     assert raw.distortion[2] == pytest.approx(cal.distortion[2], abs=5e-5)
 
 
+def test_rejected_images_keep_input_order_with_their_reasons(synthetic_views):
+    poses, images = synthetic_views
+    rvec, tvec = poses[7]
+    # The same board seen through a lens without distortion: up to ~20 px off the others'
+    # model, so an outlier once the absolute floor is lowered below its 0.4 px rms.
+    odd = render_board(CHESS_BOARD, TRUE_K, np.zeros(5), rvec, tvec, SIZE, blur_px=0.8)
+    blank = np.full(images[0].shape, 128, np.uint8)
+    cal = calibrate_camera([blank, *images[:7], odd, blank], CHESS_BOARD, outlier_floor_px=0.2)
+    assert [(r.name, r.reason.split(":")[0]) for r in cal.rejected] == [
+        ("image[0]", "no board found"),
+        ("image[8]", "outlier"),
+        ("image[9]", "no board found"),
+    ]
+    assert [v.name for v in cal.views] == [f"image[{i}]" for i in range(1, 8)]
+
+
 def test_synthetic_charuco_round_trip():
     rng = np.random.default_rng(7)
     K = np.array([[620.0, 0.0, 322.0], [0.0, 618.0, 238.0], [0.0, 0.0, 1.0]])
@@ -257,22 +273,30 @@ def make_points(K, D, n_views, rng, sigma, board=CHESS_BOARD, max_tilt=0.6):
     return [obj] * n_views, images
 
 
-def test_reported_standard_deviations_match_the_scatter():
+@pytest.mark.parametrize(
+    ("options", "distortion"),
+    [
+        ({"k3": "free"}, TRUE_D),
+        # Held parameters: their truth must be the held value, or the scatter test is biased.
+        ({"k3": "fixed", "fix_aspect_ratio": True, "zero_tangent": True}, [-0.266, 0.03, 0, 0, 0]),
+    ],
+)
+def test_reported_standard_deviations_match_the_scatter(options, distortion):
     # 40 seeded repeats of 8 views with 0.2 px corner noise: the scatter of the estimates must
     # match the mean reported sigma. With 40 samples the sample std has ~11 % relative error,
     # so the ratio must fall within [0.7, 1.4] (about 3 sigma either way).
+    distortion = np.asarray(distortion, dtype=float)
     rng = np.random.default_rng(11)
-    obj, _ = make_points(TRUE_K, TRUE_D, 8, rng, 0.2)
-    poses_rng = np.random.default_rng(12)
-    poses = calibration_poses(CHESS_BOARD, TRUE_K, TRUE_D, SIZE, 8, poses_rng)
+    poses = calibration_poses(CHESS_BOARD, TRUE_K, distortion, SIZE, 8, rng)
+    obj = [CHESS_BOARD.object_points] * 8
     clean = [
-        cv2.projectPoints(CHESS_BOARD.object_points, r, t, TRUE_K, TRUE_D)[0].reshape(-1, 2)
+        cv2.projectPoints(CHESS_BOARD.object_points, r, t, TRUE_K, distortion)[0].reshape(-1, 2)
         for r, t in poses
     ]
     values, sigmas = [], []
     for _ in range(40):
         noisy = [c + rng.normal(0.0, 0.2, c.shape) for c in clean]
-        cal = calibrate_points(obj, noisy, SIZE, k3="free")
+        cal = calibrate_points(obj, noisy, SIZE, **options)
         values.append([cal.matrix[0, 0], cal.matrix[0, 2], cal.matrix[1, 2], cal.distortion[0]])
         sigmas.append(
             [
@@ -284,6 +308,9 @@ def test_reported_standard_deviations_match_the_scatter():
         )
     ratio = np.std(values, axis=0, ddof=1) / np.mean(sigmas, axis=0)
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+    if options.get("fix_aspect_ratio"):
+        assert cal.matrix[0, 0] == cal.matrix[1, 1] and cal.std_matrix[0, 0] == cal.std_matrix[1, 1]
+        assert np.all(cal.distortion[2:] == 0) and np.all(cal.std_distortion[2:] == 0)
 
 
 def test_k3_auto_fixes_k3_for_a_long_lens_and_keeps_it_for_a_wide_one():

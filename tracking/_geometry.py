@@ -121,6 +121,11 @@ def body_to_tunnel(alpha, beta, order="yaw-pitch"):
     """
     if order not in GIMBAL_ORDERS:
         raise InputError(f"gimbal order: {order!r} is not supported; use one of {GIMBAL_ORDERS}")
+    if np.ndim(alpha) == 0 and np.ndim(beta) == 0:
+        # Scalar fast path (the renderer calls this for every sub-exposure).
+        ct, st = math.cos(alpha), math.sin(alpha)
+        cp, sp = math.cos(-beta), math.sin(-beta)
+        return np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
     theta = np.asarray(alpha, dtype=float)
     psi = -np.asarray(beta, dtype=float)
     theta, psi = np.broadcast_arrays(theta, psi)

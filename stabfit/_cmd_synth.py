@@ -1,0 +1,151 @@
+"""``stabfit synth [--rig R] --out DIR [--scenario NAME | --motion M.csv] [--seed N] ...``."""
+
+import sys
+
+from synth._errors import InputError
+
+
+def register(sub):
+    """Add the ``synth`` sub-command."""
+    p = sub.add_parser(
+        "synth",
+        help="render mirror-view footage of a known motion",
+        description="Simulate a named scenario (or read a motion file) and render it as "
+        "mirror-view film with defects: DIR/frames/, truth.csv, rig.toml, meta.json.",
+    )
+    p.add_argument("--rig", metavar="R", help="rig.toml (default: the seed rig of DESIGN.md)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (must not exist)")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument(
+        "--scenario",
+        metavar="NAME",
+        help="seed-table1-sim (default), seed-experimental, null, or an effect name",
+    )
+    source.add_argument("--motion", metavar="M.csv", help="render this motion (t_s, alpha, beta)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random defect (default 0)")
+    p.add_argument(
+        "--defects",
+        default="default",
+        choices=("none", "default", "heavy"),
+        help="film-defect preset (default: default)",
+    )
+    p.add_argument(
+        "--defect",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override one defect magnitude, e.g. grain=0.02 (repeatable; 0 = off)",
+    )
+    p.add_argument(
+        "--effect",
+        action="append",
+        default=[],
+        metavar="NAME[=VALUE]",
+        help="add an effect to a simulated scenario, e.g. coulomb_friction_pitch=0.5 or "
+        "cross_coupling_pitch_from_yaw.k_beta=3 (repeatable; no value = its default)",
+    )
+    p.add_argument("--duration", type=float, default=3.0, help="scenario length [s] (default 3)")
+    p.add_argument("--format", default="png", choices=("png", "tiff"), help="frame files")
+    p.add_argument("--bits", type=int, default=8, choices=(8, 16), help="bit depth (default 8)")
+    p.add_argument("--force", action="store_true", help="replace an existing DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+
+def _pairs(items, what):
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not name:
+            raise InputError(f"--{what} {item!r}: expected NAME=VALUE")
+        if not sep:
+            out[name] = None
+            continue
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise InputError(f"--{what} {item!r}: {value!r} is not a number") from None
+    return out
+
+
+def _effects(items):
+    """--effect items -> {effect: {parameter: value} | None}."""
+    effects = {}
+    for name, value in _pairs(items, "effect").items():
+        effect, dot, param = name.partition(".")
+        if dot:
+            spec = effects.get(effect) or {}
+            if value is None:
+                raise InputError(f"--effect {name}: a parameter needs a value, e.g. {name}=1.0")
+            spec[param] = value
+            effects[effect] = spec
+        elif value is None:
+            effects.setdefault(effect, None)
+        else:
+            effects[effect] = value
+    return effects
+
+
+def run(args):
+    """Build the motion, render it to --out, print one summary line."""
+    from stabfit._io import check_writable
+    from synth._defects import defects_preset
+    from synth._motion import load_motion, scenario
+    from synth._output import render, resolve_rig
+
+    check_writable(args.out, args.force)
+    rig = resolve_rig(args.rig)
+    defects = defects_preset(args.defects)
+    overrides = _pairs(args.defect, "defect")
+    for name, value in overrides.items():
+        if value is None:
+            raise InputError(f"--defect {name}: give a magnitude, e.g. {name}=0.02 (0 = off)")
+    if overrides:
+        defects = defects.replace(**overrides)
+    effects = _effects(args.effect)
+    if args.motion:
+        if effects:
+            raise InputError("--effect applies to a simulated --scenario, not to --motion")
+        motion = load_motion(args.motion)
+    else:
+        name = args.scenario or "seed-table1-sim"
+        motion = scenario(
+            name,
+            rig=rig.physics,
+            frame_rate=rig.geometry.camera.frame_rate,
+            duration=args.duration,
+            effects=effects or None,
+        )
+    bar = None
+    progress = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(motion.t), unit="frame", desc="synth", file=sys.stderr, leave=False)
+
+        def progress(done):
+            bar.update(done - bar.n)
+
+    try:
+        summary = render(
+            motion,
+            args.out,
+            rig=rig,
+            defects=defects,
+            seed=args.seed,
+            image_format=args.format,
+            bit_depth=args.bits,
+            force=args.force,
+            progress=progress,
+            extra_meta={"command_line": {k: v for k, v in vars(args).items() if k != "handler"}},
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    print(
+        f"stabfit synth: wrote {summary.n_files} frames ({summary.n_slots} camera slots, "
+        f"{summary.dropped} dropped, {summary.duplicated} duplicated) of {motion.source} "
+        f"to {summary.out}"
+    )
+    return 0

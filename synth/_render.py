@@ -1,0 +1,491 @@
+"""Renderer: the model seen from behind through the mirror, and the film defects.
+
+How a frame is made (docs/synth.md has the full account):
+
+1. The model's outline points (body rings, nose, four fin boxes, base ring) and its marks
+   are moved to the tunnel frame at each sub-exposure angle and projected through the
+   rig's (virtual, mirrored, distorted) camera; the frame-registration jitter is applied to
+   the projected pixels.
+2. The body silhouette (convex hull), the fins (depth-sorted around it) and the base face
+   are filled with OpenCV's anti-aliased polygon filler (4 fractional bits). Silhouette
+   edges are right to about half a pixel; they carry no measurement.
+3. Marks (and the tunnel fiducials) are drawn analytically: a surround disc of the
+   opposite polarity, then the dot, each with the exact radially symmetric profile of a disc
+   of the projected radius blurred by a Gaussian of ``sqrt(psf_sigma^2 + 1/12)`` px (the
+   optics plus the pixel aperture), sampled at the pixel centres (pixel (i, j) is centred at
+   x = i, y = j). The sampled profile's centroid is the projected centre to ~1e-4 px.
+4. Sub-exposures are averaged (motion blur), then defocus, dust, scratches, vignetting,
+   flicker and grain are applied, and the frame is quantised to 8 or 16 bits.
+"""
+
+import math
+
+import cv2
+import numba
+import numpy as np
+from scipy.special import ndtri
+
+from synth._defects import Defects
+from synth._errors import InputError
+from synth._scene import Appearance, ModelShape
+
+_SHIFT = 4  # fractional bits for cv2 polygon coordinates
+_SCALE = 1 << _SHIFT
+_RING = 32  # points per body ring
+_GRAIN_FLOOR = 0.05
+_SCRATCH_LIFE = 25.0  # mean number of frames a scratch lasts
+_MAX_SUB = 32
+_SUB_STEP_PX = 0.5  # largest mark step between sub-exposures [px] (< the spot's sigma)
+
+
+@numba.njit(cache=True)
+def _draw_spot(img, ox, oy, cx, cy, radius, sigma, level):
+    """Blend a blurred disc of ``level`` into ``img`` (whose pixel [0, 0] is at (ox, oy))."""
+    h, w = img.shape
+    reach = radius + 5.0 * sigma + 1.0
+    x0 = max(int(math.floor(cx - reach)) - ox, 0)
+    x1 = min(int(math.ceil(cx + reach)) - ox + 1, w)
+    y0 = max(int(math.floor(cy - reach)) - oy, 0)
+    y1 = min(int(math.ceil(cy + reach)) - oy + 1, h)
+    inv = 1.0 / (sigma * math.sqrt(2.0))
+    for j in range(y0, y1):
+        dy = j + oy - cy
+        for i in range(x0, x1):
+            dx = i + ox - cx
+            rho = math.sqrt(dx * dx + dy * dy)
+            a = 0.5 * math.erfc((rho - radius) * inv)
+            if a > 1e-9:
+                img[j, i] += a * (level - img[j, i])
+
+
+@numba.njit(cache=True)
+def _draw_scratch(img, x_top, slope, half_width, strength, level, y0, y1):
+    """Blend a thin near-vertical line (Gaussian cross-section) from row y0 to y1."""
+    h, w = img.shape
+    for j in range(max(y0, 0), min(y1, h)):
+        xc = x_top + slope * j
+        for i in range(max(int(xc) - 3, 0), min(int(xc) + 4, w)):
+            d = (i - xc) / half_width
+            a = strength * math.exp(-0.5 * d * d)
+            img[j, i] += a * (level - img[j, i])
+
+
+@numba.njit(cache=True)
+def _finish(img, r2, vignetting, gain, noise, table, grain, scale, out):
+    """Gain, grain, clipping and quantisation in one pass: out = round(clip(...) * scale).
+
+    ``r2`` is the squared distance from the image centre relative to the corner's.
+    """
+    h, w = img.shape
+    k = 0
+    for j in range(h):
+        for i in range(w):
+            v = img[j, i] * gain
+            if vignetting > 0.0:
+                v *= 1.0 - vignetting * r2[j, i]
+            if grain > 0.0:
+                s = v if v > 0.0 else 0.0
+                v += grain * math.sqrt((s + _GRAIN_FLOOR) / (1.0 + _GRAIN_FLOOR)) * table[noise[k]]
+                k += 1
+            if v < 0.0:
+                v = 0.0
+            elif v > 1.0:
+                v = 1.0
+            out[j, i] = int(v * scale + 0.5)
+
+
+def _ring(x, radius, n=_RING):
+    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.column_stack([np.full(n, x), radius * np.cos(phi), radius * np.sin(phi)])
+
+
+def _box(x0, x1, y0, y1, z0, z1):
+    return np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)])
+
+
+class _ModelPoints:
+    """Outline points of the model in B, concatenated, with the slices of each part."""
+
+    def __init__(self, shape: ModelShape):
+        r = shape.diameter / 2
+        body = [_ring(shape.base_x, r), _ring(shape.shoulder_x, r)]
+        nose = shape.nose_x - shape.shoulder_x
+        for f in (0.3, 0.55, 0.75, 0.9):
+            body.append(_ring(shape.shoulder_x + f * nose, r * math.sqrt(1 - f * f), 16))
+        body.append(np.array([[shape.nose_x, 0.0, 0.0]]))
+        body = np.concatenate(body)
+        base = _ring(shape.base_x, r, 48)
+        te, le = shape.fin_trailing_edge_x, shape.fin_trailing_edge_x + shape.fin_chord
+        t = shape.fin_thickness / 2
+        ys, zs = shape.fin_span_pitch / 2, shape.fin_span_yaw / 2
+        root = r * 0.98  # just inside the surface so no gap shows at the root
+        fins = [
+            _box(te, le, root, ys, -t, t),
+            _box(te, le, -ys, -root, -t, t),
+            _box(te, le, -t, t, root, zs),
+            _box(te, le, -t, t, -zs, -root),
+        ]
+        # Points on the axis at the fins' mid-chord: the depth the fins are sorted against.
+        axis = np.array([[(te + le) / 2, 0.0, 0.0]])
+        parts = [body, base, *fins, axis]
+        self.points = np.concatenate(parts)
+        bounds = np.cumsum([0] + [len(p) for p in parts])
+        self.body = slice(bounds[0], bounds[1])
+        self.base = slice(bounds[1], bounds[2])
+        self.fins = [slice(bounds[2 + k], bounds[3 + k]) for k in range(4)]
+        self.axis = bounds[6]
+        self.base_centre = np.array([shape.base_x, 0.0, 0.0])
+
+
+def _background(width, height, appearance):
+    """The tunnel wall behind the model: a smooth, fixed, non-uniform field of levels."""
+    y, x = np.mgrid[0:height, 0:width].astype(np.float64)
+    u, v = x / (width - 1) - 0.5, y / (height - 1) - 0.5
+    field = 0.55 * u - 0.35 * v + 0.25 * np.cos(2 * np.pi * (0.8 * u + 0.3 * v) + 0.7)
+    field += 0.15 * np.cos(2 * np.pi * (0.4 * u - 1.1 * v) + 2.1)
+    field = field / np.ptp(field)
+    return (appearance.background + appearance.background_gradient * field).astype(np.float32)
+
+
+def _vignette(width, height):
+    y, x = np.mgrid[0:height, 0:width].astype(np.float64)
+    cx, cy = (width - 1) / 2, (height - 1) / 2
+    return (((x - cx) ** 2 + (y - cy) ** 2) / (cx**2 + cy**2)).astype(np.float32)
+
+
+def jitter_matrix(width, height, dx, dy, rotation):
+    """The registration error as a 2x3 affine map of recorded pixel coordinates.
+
+    Parameters
+    ----------
+    width, height : int
+        Image size [px].
+    dx, dy : float
+        Shift [px].
+    rotation : float
+        Rotation about the image centre ((width - 1) / 2, (height - 1) / 2) [rad].
+
+    Returns
+    -------
+    ndarray of shape (2, 3)
+        ``p' = A[:, :2] p + A[:, 2]``.
+    """
+    c, s = math.cos(rotation), math.sin(rotation)
+    cx, cy = (width - 1) / 2, (height - 1) / 2
+    rot = np.array([[c, -s], [s, c]])
+    offset = np.array([cx, cy]) - rot @ np.array([cx, cy]) + np.array([dx, dy])
+    return np.column_stack([rot, offset])
+
+
+def _apply_affine(affine, pixels):
+    return pixels @ affine[:, :2].T + affine[:, 2]
+
+
+class Renderer:
+    """Draws frames of a rig's model at given angles.
+
+    Parameters
+    ----------
+    geometry : tracking RigGeometry
+        Camera, gimbal, marks and fiducials.
+    shape : ModelShape
+        The model's dimensions.
+    appearance : Appearance, optional
+        Grey levels and optical blur.
+    defects : Defects, optional
+        Film defects (magnitudes; 0 = off).
+    bit_depth : {8, 16}
+        Output quantisation.
+    """
+
+    def __init__(self, geometry, shape, appearance=None, defects=None, bit_depth=8):
+        if bit_depth not in (8, 16):
+            raise InputError(f"bit depth: expected 8 or 16, got {bit_depth!r}")
+        self.geometry = geometry
+        self.shape = shape
+        self.appearance = appearance if appearance is not None else Appearance()
+        self.defects = defects if defects is not None else Defects()
+        self.bit_depth = bit_depth
+        cam = geometry.camera
+        self.width, self.height = cam.width, cam.height
+        self._points = _ModelPoints(shape)
+        self._background = _background(self.width, self.height, self.appearance)
+        self._r2 = _vignette(self.width, self.height)
+        self._table = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+        self._sigma = math.sqrt(self.appearance.psf_sigma**2 + 1.0 / 12.0)
+        self._mark_radius = np.array([m.radius for m in geometry.model_marks])
+        self._all_B = np.concatenate([self._points.points, geometry.marks_B])
+        self._camera_T = cam.position_T
+        self._mark_light = np.array([m.polarity == "light" for m in geometry.model_marks])
+        fid_T = geometry.fiducials_T
+        self._fid_px = cam.project(fid_T) if len(fid_T) else np.zeros((0, 2))
+        self._fid_radius_px = (
+            cam.pixel_radius(fid_T, [m.radius for m in geometry.fiducials])
+            if len(fid_T)
+            else np.zeros(0)
+        )
+        self._fid_light = np.array([m.polarity == "light" for m in geometry.fiducials])
+        self._scratches = []
+        self._dtype = np.uint8 if bit_depth == 8 else np.uint16
+        self._full_scale = 255.0 if bit_depth == 8 else 65535.0
+
+    # ------------------------------------------------------------------ geometry
+
+    def mark_pixels(self, alpha, beta, affine=None):
+        """Mark centres and radii in the recorded image.
+
+        Parameters
+        ----------
+        alpha, beta : float
+            Incidence [rad].
+        affine : ndarray of shape (2, 3), optional
+            Registration jitter (:func:`jitter_matrix`).
+
+        Returns
+        -------
+        centres : ndarray of shape (M, 2)
+            [px]
+        radii : ndarray of shape (M,)
+            [px]
+        """
+        g = self.geometry
+        pts = g.mark_positions_T(alpha, beta)
+        centres = g.camera.project(pts)
+        radii = g.camera.pixel_radius(pts, self._mark_radius)
+        if affine is not None:
+            centres = _apply_affine(affine, centres)
+        return centres, radii
+
+    def fiducial_pixels(self, affine=None):
+        """Fiducial centres (F, 2) and radii (F,) in the recorded image [px]."""
+        if affine is None:
+            return self._fid_px.copy(), self._fid_radius_px.copy()
+        return _apply_affine(affine, self._fid_px), self._fid_radius_px.copy()
+
+    def margin_px(self):
+        """Distance a mark centre must keep from the frame edge, per mark radius [px/px]."""
+        return self.appearance.surround_ratio
+
+    # ------------------------------------------------------------------ drawing
+
+    def _project_model(self, alpha, beta, affine):
+        """Project outline points and marks at one instant.
+
+        Returns pixels of the outline points, their depths, whether the base faces the
+        camera, and the marks' pixel centres and radii.
+        """
+        g = self.geometry
+        cam = g.camera
+        rotation = g.body_to_tunnel(alpha, beta)
+        n = len(self._points.points)
+        pts_T = self._all_B @ rotation.T + g.pivot
+        px = cam.project(pts_T)
+        depth = pts_T @ cam.rotation[2] + cam.tvec[2]
+        if affine is not None:
+            px = _apply_affine(affine, px)
+        base_centre = self._points.base_centre @ rotation.T + g.pivot
+        facing = float(-rotation[:, 0] @ (self._camera_T - base_centre)) > 0
+        radii = cam.focal_length * self._mark_radius / depth[n:]
+        return px[:n], depth[:n], facing, px[n:], radii
+
+    def _draw_model(self, roi, ox, oy, alpha, beta, affine, bg_u8):
+        """One sub-exposure of the model into the float ROI ``roi`` (pixel [0,0] at (ox, oy))."""
+        ap = self.appearance
+        px, depth, facing, centres, radii = self._project_model(alpha, beta, affine)
+        fixed = np.round((px - [ox, oy]) * _SCALE).astype(np.int32)
+        canvas = bg_u8.copy()
+        p = self._points
+        axis_depth = depth[p.axis]
+        fin_depth = [float(depth[s].mean()) for s in p.fins]
+        order = sorted(range(4), key=lambda k: -fin_depth[k])
+        far = [p.fins[k] for k in order if fin_depth[k] > axis_depth]
+        near = [p.fins[k] for k in order if fin_depth[k] <= axis_depth]
+        fin_level = int(round(ap.fin * 255))
+
+        def fill(sl, level):
+            hull = cv2.convexHull(fixed[sl].reshape(-1, 1, 2))
+            cv2.fillConvexPoly(canvas, hull, level, lineType=cv2.LINE_AA, shift=_SHIFT)
+
+        for s in far:
+            fill(s, fin_level)
+        fill(p.body, int(round(ap.body * 255)))
+        for s in near:
+            fill(s, fin_level)
+        if facing:
+            cv2.fillConvexPoly(
+                canvas,
+                fixed[p.base].reshape(-1, 1, 2),
+                int(round(ap.base * 255)),
+                lineType=cv2.LINE_AA,
+                shift=_SHIFT,
+            )
+        # Only the change is quantised: untouched background keeps its full precision.
+        roi += (canvas.astype(np.float32) - bg_u8) * np.float32(1.0 / 255.0)
+        self._draw_marks(roi, ox, oy, centres, radii, self._mark_light)
+
+    def _draw_marks(self, img, ox, oy, centres, radii, light):
+        ap = self.appearance
+        for (cx, cy), r, is_light in zip(centres, radii, light, strict=True):
+            dot, surround = (
+                (ap.mark_light, ap.mark_dark) if is_light else (ap.mark_dark, ap.mark_light)
+            )
+            _draw_spot(img, ox, oy, cx, cy, r * ap.surround_ratio, self._sigma, surround)
+            _draw_spot(img, ox, oy, cx, cy, r, self._sigma, dot)
+
+    def _model_box(self, alphas, betas, affine):
+        lo = np.array([np.inf, np.inf])
+        hi = -lo
+        n = len(alphas)
+        for k in sorted({0, n // 2, n - 1}):
+            px, _, _, centres, radii = self._project_model(alphas[k], betas[k], affine)
+            reach = radii[:, None] * self.appearance.surround_ratio + 5 * self._sigma + 2
+            lo = np.minimum(lo, np.minimum(px.min(0), (centres - reach).min(0)))
+            hi = np.maximum(hi, np.maximum(px.max(0), (centres + reach).max(0)))
+        # Sub-exposures between the ends and the middle deviate by far less than a pixel.
+        pad = 4
+        x0 = int(max(math.floor(lo[0] - pad), 0))
+        y0 = int(max(math.floor(lo[1] - pad), 0))
+        x1 = int(min(math.ceil(hi[0] + pad) + 1, self.width))
+        y1 = int(min(math.ceil(hi[1] + pad) + 1, self.height))
+        return x0, y0, x1, y1
+
+    def render(self, alphas, betas, affine=None):
+        """An ideal (noise-free, unquantised) frame averaged over sub-exposures.
+
+        Parameters
+        ----------
+        alphas, betas : array_like of shape (n,)
+            Angles at the n sub-exposure instants [rad] (one entry: no motion blur).
+        affine : ndarray of shape (2, 3), optional
+            Registration jitter applied to the whole frame.
+
+        Returns
+        -------
+        ndarray of shape (height, width), float32
+            Levels, full scale = 1.
+        """
+        alphas = np.atleast_1d(np.asarray(alphas, dtype=float))
+        betas = np.atleast_1d(np.asarray(betas, dtype=float))
+        if affine is None:
+            frame = self._background.copy()
+        else:
+            frame = cv2.warpAffine(
+                self._background,
+                affine,
+                (self.width, self.height),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REFLECT,
+            )
+        fid_c, fid_r = self.fiducial_pixels(affine)
+        self._draw_marks(frame, 0, 0, fid_c, fid_r, self._fid_light)
+        x0, y0, x1, y1 = self._model_box(alphas, betas, affine)
+        if x1 <= x0 or y1 <= y0:
+            return frame
+        bg = frame[y0:y1, x0:x1]
+        bg_u8 = np.clip(np.rint(bg * 255.0), 0, 255).astype(np.uint8)
+        n = len(alphas)
+        if n == 1:
+            roi = bg.copy()
+            self._draw_model(roi, x0, y0, alphas[0], betas[0], affine, bg_u8)
+        else:
+            roi = np.zeros_like(bg)
+            sub = np.empty_like(bg)
+            for a, b in zip(alphas, betas, strict=True):
+                sub[...] = bg
+                self._draw_model(sub, x0, y0, a, b, affine, bg_u8)
+                roi += sub
+            roi *= np.float32(1.0 / n)
+        frame[y0:y1, x0:x1] = roi
+        return frame
+
+    def sub_exposures(self, alpha_start, beta_start, alpha_end, beta_end):
+        """Number of sub-exposures that keeps each step of every mark <= 0.5 px."""
+        if not self.defects.exposure:
+            return 1
+        c0, _ = self.mark_pixels(alpha_start, beta_start)
+        c1, _ = self.mark_pixels(alpha_end, beta_end)
+        travel = float(np.max(np.linalg.norm(c1 - c0, axis=1)))
+        return int(min(max(math.ceil(travel / _SUB_STEP_PX), 1), _MAX_SUB))
+
+    # ------------------------------------------------------------------ defects
+
+    def draw_jitter(self, rng):
+        """Draw a registration error: (dx, dy, rotation) [px, px, rad]."""
+        d = self.defects
+        dx, dy = rng.normal(0.0, d.jitter_shift, 2) if d.jitter_shift else (0.0, 0.0)
+        rot = rng.normal(0.0, d.jitter_rotation) if d.jitter_rotation else 0.0
+        return float(dx), float(dy), float(rot)
+
+    def degrade(self, frame, rng):
+        """Apply defocus, dust, scratches, vignetting, flicker and grain, and quantise.
+
+        Parameters
+        ----------
+        frame : ndarray of shape (height, width), float32
+            An ideal frame from :meth:`render` (modified in place).
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        image : ndarray of shape (height, width), uint8 or uint16
+        gain : float
+            The frame's flicker gain.
+        """
+        d = self.defects
+        if d.defocus:
+            cv2.GaussianBlur(frame, (0, 0), d.defocus, dst=frame, borderType=cv2.BORDER_REFLECT)
+        if d.dust:
+            for _ in range(rng.poisson(d.dust)):
+                x, y = rng.uniform(0, self.width - 1), rng.uniform(0, self.height - 1)
+                radius = rng.uniform(0.4, 2.5)
+                strength = rng.uniform(0.3, 0.9)
+                level = float(frame[int(y), int(x)]) * (1 - strength)
+                _draw_spot(frame, 0, 0, x, y, radius, 0.6, level)
+        if d.scratches:
+            for _ in range(rng.poisson(d.scratches)):
+                self._scratches.append(
+                    [
+                        rng.uniform(0, self.width - 1),
+                        rng.normal(0.0, 0.02),
+                        rng.uniform(0.4, 1.0),
+                        rng.uniform(0.2, 0.6),
+                        bool(rng.random() < 0.5),
+                        int(rng.geometric(1.0 / _SCRATCH_LIFE)),
+                    ]
+                )
+            alive = []
+            for s in self._scratches:
+                x, slope, width, strength, light, life = s
+                level = 1.0 if light else 0.0
+                _draw_scratch(frame, x, slope, width, strength, level, 0, self.height)
+                s[0] += rng.normal(0.0, 0.3)  # the scratch wanders a little frame to frame
+                s[5] -= 1
+                if s[5] > 0:
+                    alive.append(s)
+            self._scratches = alive
+        gain = 1.0 + rng.normal(0.0, d.flicker) if d.flicker else 1.0
+        if d.grain:
+            noise = np.frombuffer(rng.bytes(2 * frame.size), dtype=np.uint16)
+        else:
+            noise = np.zeros(1, dtype=np.uint16)
+        out = np.empty(frame.shape, dtype=self._dtype)
+        _finish(
+            frame, self._r2, d.vignetting, gain, noise, self._table, d.grain, self._full_scale, out
+        )
+        return out, float(gain)
+
+    def quantise(self, frame):
+        """Quantise an ideal frame without any defect (clip to [0, 1], round)."""
+        out = np.empty(frame.shape, dtype=self._dtype)
+        _finish(
+            frame,
+            self._r2,
+            0.0,
+            1.0,
+            np.zeros(1, np.uint16),
+            self._table,
+            0.0,
+            self._full_scale,
+            out,
+        )
+        return out

@@ -185,6 +185,19 @@ def test_bad_rig_geometry(edit, message):
     assert "\n" not in str(info.value)
 
 
+def test_camera_calibration_subtable_is_ignored():
+    data = _rig_dict()
+    data["camera"]["calibration"] = {
+        "board": "chessboard",
+        "rms_px": 0.2,
+        "images": [{"file": "a"}],
+    }
+    assert load_geometry(data) == default_geometry()
+    data["camera"]["calibration"] = 3
+    with pytest.raises(InputError, match=r"calibration must be a table \[camera.calibration\]"):
+        load_geometry(data)
+
+
 def test_bad_rig_files(tmp_path):
     with pytest.raises(InputError, match="rig file not found"):
         load_geometry(tmp_path / "missing.toml")

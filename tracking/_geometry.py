@@ -408,6 +408,12 @@ def load_geometry(source):
     """
     data, label = _read_toml(source)
     cam = _table(data, "camera", label)
+    if "calibration" in cam:
+        # [camera.calibration] records how the intrinsics were obtained (docs/rig.md):
+        # informational, accepted and ignored here.
+        if not isinstance(cam["calibration"], dict):
+            raise InputError(f"{label}: [camera] calibration must be a table [camera.calibration]")
+        cam = {k: v for k, v in cam.items() if k != "calibration"}
     _check_keys(cam, _CAMERA_KEYS, _CAMERA_KEYS, f"{label}: [camera]")
     try:
         camera = Camera(**{k: cam[k] for k in _CAMERA_KEYS})

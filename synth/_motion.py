@@ -254,8 +254,8 @@ def load_motion(path):
     if np.any(steps <= 0):
         i = int(np.flatnonzero(steps <= 0)[0]) + 1
         raise InputError(
-            f"{path}: line {numbers[i]}: time {t[i]!r} s does not increase "
-            f"(previous {t[i - 1]!r} s); times must be strictly increasing"
+            f"{path}: line {numbers[i]}: time {float(t[i])!r} s does not increase "
+            f"(previous {float(t[i - 1])!r} s); times must be strictly increasing"
         )
     if np.ptp(steps) > 1e-6 * np.mean(steps):
         logger.warning("%s: sample times are not evenly spaced; frames are rendered at them", path)

@@ -1,0 +1,537 @@
+"""Detection: sub-pixel centres of circular marks by a least-squares fit of a spot model.
+
+The spot model
+--------------
+A mark is imaged as a filled disc blurred by the optics, the pixel aperture, defocus and
+motion; its profile is modelled as
+
+    I(x, y) = b + a * erfc((rho - R) / (sqrt(2) s)) / 2,    rho = |(x, y) - (cx, cy)|,
+
+with six parameters: centre ``(cx, cy)`` [px], amplitude ``a`` (positive for a light mark,
+negative for a dark one) and background ``b`` [grey levels], radius ``R`` and edge blur
+``s`` [px]. Fitting the whole profile (rather than thresholding and taking a centroid) uses
+every pixel of the edge, so the centre reaches the localisation limit
+``(sigma_n / C) sqrt(2 s / (sqrt(pi) R))`` instead of stalling at the 0.02-0.04 px
+pixel-locking floor of a thresholded centroid.
+
+Noise model and weights
+-----------------------
+Film grain and photon noise grow with the level: the variance of a pixel is taken
+proportional to ``level / full_scale + noise_floor``. The pixels are weighted by the inverse
+of that shape (from the model at the start of each pass), so the fit is the maximum-likelihood
+one; the overall noise scale is estimated from the weighted residuals, and the centre's
+covariance is ``scale^2 (J^T W J)^-1``. A second pass down-weights outlying pixels (Huber
+weights on the first pass's residual scale) so a dust speck or a scratch across the mark
+pulls the centre little.
+
+Windows
+-------
+Only a small disc of pixels around each mark is read: radius ``1.6 R0 + 0.2`` [px] for a
+mark of nominal image radius ``R0``. The mark must therefore have a uniform surround of at
+least 1.9 radii (rig.md asks for 2.5). The disc is centred on an *integer* pixel found by
+iterated local centroids from the predicted position, so the fitted centre depends only on
+the image and not on the exact prediction: tracking a frame after its predecessor or
+re-acquiring it from scratch gives the same numbers, which makes ``--workers`` runs identical.
+"""
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numba
+import numpy as np
+
+#: Status codes of a spot fit.
+OK, EDGE, NO_SPOT, BAD_FIT, FAR = 0, 1, 2, 3, 4
+STATUS_NAMES = {
+    OK: "ok",
+    EDGE: "too close to the frame edge",
+    NO_SPOT: "no spot of the expected polarity",
+    BAD_FIT: "spot fit failed or implausible",
+    FAR: "found too far from its prediction",
+}
+
+_N_PAR = 6
+_MAX_PIX = 1024
+_SQRT2 = math.sqrt(2.0)
+_SQRTPI = math.sqrt(math.pi)
+
+
+@dataclass(frozen=True)
+class DetectOptions:
+    """Settings of the spot fit.
+
+    Parameters
+    ----------
+    noise_floor : float
+        Pixel-noise variance shape ``level / full_scale + noise_floor`` (relative units).
+    min_snr : float
+        Smallest accepted amplitude, in units of the fitted pixel-noise scale.
+    max_shift : float
+        Largest accepted distance of a fitted centre from its prediction, in nominal radii.
+    huber : float
+        Huber threshold of the robust second pass, in residual-scale units.
+    outlier : float
+        A pixel this many residual-scale units off the first fit calls for the second pass.
+    max_iter : int
+        Levenberg-Marquardt iterations per pass.
+    """
+
+    noise_floor: float = 0.05
+    min_snr: float = 8.0
+    max_shift: float = 2.0
+    huber: float = 3.0
+    outlier: float = 5.0
+    max_iter: int = 20
+
+
+def mask_radius(radius):
+    """Radius of the disc of pixels read around a mark of nominal image radius [px]."""
+    return 1.6 * np.asarray(radius, dtype=float) + 0.2
+
+
+@numba.njit(cache=True)
+def _median(values, n):
+    tmp = np.sort(values[:n])
+    if n % 2:
+        return tmp[n // 2]
+    return 0.5 * (tmp[n // 2 - 1] + tmp[n // 2])
+
+
+@numba.njit(cache=True)
+def _solve6(h, g, out):
+    """Solve the symmetric positive 6x6 system h x = g by Cholesky; False if not positive."""
+    n = _N_PAR
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = h[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            if i == j:
+                if acc <= 0.0:
+                    return False
+                low[i, i] = math.sqrt(acc)
+            else:
+                low[i, j] = acc / low[j, j]
+    y = np.zeros(n)
+    for i in range(n):
+        acc = g[i]
+        for k in range(i):
+            acc -= low[i, k] * y[k]
+        y[i] = acc / low[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= low[k, i] * out[k]
+        out[i] = acc / low[i, i]
+    return True
+
+
+@numba.njit(cache=True)
+def _locate(img, px, py, r0, sign, rmask):
+    """Iterated local centroid from a prediction; returns (kx, ky, cx, cy, b, status)."""
+    h, w = img.shape
+    kx = int(round(px))
+    ky = int(round(py))
+    half = int(math.ceil(rmask))
+    cx = float(kx)
+    cy = float(ky)
+    b = 0.0
+    r_in = r0 + 1.5
+    for _ in range(6):
+        if kx - half < 0 or ky - half < 0 or kx + half >= w or ky + half >= h:
+            return kx, ky, cx, cy, b, EDGE
+        # background: the outer ring of the window disc
+        acc = 0.0
+        cnt = 0
+        for j in range(-half, half + 1):
+            for i in range(-half, half + 1):
+                d2 = i * i + j * j
+                if (rmask - 1.5) ** 2 <= d2 <= rmask * rmask:
+                    acc += img[ky + j, kx + i]
+                    cnt += 1
+        b = acc / max(cnt, 1)
+        sw = 0.0
+        sx = 0.0
+        sy = 0.0
+        for j in range(-half, half + 1):
+            for i in range(-half, half + 1):
+                if i * i + j * j <= r_in * r_in:
+                    v = sign * (img[ky + j, kx + i] - b)
+                    if v > 0.0:
+                        sw += v
+                        sx += v * i
+                        sy += v * j
+        if sw <= 0.0:
+            return kx, ky, cx, cy, b, NO_SPOT
+        cx = kx + sx / sw
+        cy = ky + sy / sw
+        nx = int(round(cx))
+        ny = int(round(cy))
+        if nx == kx and ny == ky:
+            return kx, ky, cx, cy, b, OK
+        kx = nx
+        ky = ny
+    return kx, ky, cx, cy, b, OK
+
+
+@numba.njit(cache=True, inline="always")
+def _edge(u):
+    """``(erfc(u) / 2, exp(-u^2))``; erfc by Abramowitz & Stegun 7.1.26 (abs. error 1.5e-7)."""
+    z = abs(u)
+    ex = math.exp(-z * z)
+    t = 1.0 / (1.0 + 0.3275911 * z)
+    poly = t * (
+        0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))
+    )
+    half = 0.5 * poly * ex
+    if u < 0.0:
+        half = 1.0 - half
+    return half, ex
+
+
+@numba.njit(cache=True)
+def _accumulate(xs, ys, vs, wt, n, p, h, g, want):
+    """Weighted cost at p; with ``want`` also J^T W J (lower triangle) and J^T W r."""
+    jac = np.empty(_N_PAR)
+    if want:
+        g[:] = 0.0
+        h[:, :] = 0.0
+    inv = 1.0 / (_SQRT2 * p[5])
+    cost = 0.0
+    for k in range(n):
+        dx = xs[k] - p[0]
+        dy = ys[k] - p[1]
+        rho = math.sqrt(dx * dx + dy * dy)
+        u = (rho - p[4]) * inv
+        e, ex = _edge(u)
+        r = vs[k] - (p[3] + p[2] * e)
+        wk = wt[k]
+        cost += wk * r * r
+        if not want:
+            continue
+        dmdu = -p[2] * ex / _SQRTPI
+        if rho > 1e-9:
+            jac[0] = -dmdu * dx / rho * inv
+            jac[1] = -dmdu * dy / rho * inv
+        else:
+            jac[0] = 0.0
+            jac[1] = 0.0
+        jac[2] = e
+        jac[3] = 1.0
+        jac[4] = -dmdu * inv
+        jac[5] = -dmdu * u / p[5]
+        for a in range(_N_PAR):
+            wa = wk * jac[a]
+            g[a] += wa * r
+            for c in range(a + 1):
+                h[a, c] += wa * jac[c]
+    if want:
+        for a in range(_N_PAR):
+            for c in range(a):
+                h[c, a] = h[a, c]
+    return cost
+
+
+@numba.njit(cache=True)
+def _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj):
+    """Levenberg-Marquardt on fixed weights; p updated in place; returns (cost, converged).
+
+    ``jtj`` receives J^T W J at the solution (for the covariance).
+    """
+    g = np.empty(_N_PAR)
+    step = np.empty(_N_PAR)
+    best = p.copy()
+    lam = 1e-4
+    cost = _accumulate(xs, ys, vs, wt, n, p, jtj, g, True)
+    converged = False
+    fails = 0
+    for _ in range(max_iter):
+        damped = jtj.copy()
+        for a in range(_N_PAR):
+            damped[a, a] *= 1.0 + lam
+        if not _solve6(damped, g, step):
+            lam *= 10.0
+            fails += 1
+            if fails > 4:
+                break
+            continue
+        best[:] = p
+        for a in range(_N_PAR):
+            p[a] += step[a]
+        p[5] = max(p[5], 0.15)
+        p[4] = max(p[4], 0.3)
+        h_new = np.empty((_N_PAR, _N_PAR))
+        g_new = np.empty(_N_PAR)
+        c_new = _accumulate(xs, ys, vs, wt, n, p, h_new, g_new, True)
+        if c_new <= cost:
+            cost = c_new
+            jtj[:, :] = h_new
+            g[:] = g_new
+            lam = max(lam * 0.1, 1e-7)
+            fails = 0
+            if abs(step[0]) < 1e-4 and abs(step[1]) < 1e-4:
+                converged = True
+                break
+        else:
+            p[:] = best
+            lam *= 10.0
+            fails += 1
+            if fails > 4:
+                # no step lowers the cost: p is at the minimum to rounding
+                converged = True
+                break
+    return cost, converged
+
+
+@numba.njit(cache=True)
+def _fit_spots(
+    img, pred, r0s, signs, full, floor, min_snr, max_shift, huber, outlier, max_iter, out, cov
+):
+    """Fit every spot; out[k] = cx, cy, a, b, R, s, scale, status; cov[k] = 2x2."""
+    n_spots = pred.shape[0]
+    xs = np.empty(_MAX_PIX)
+    ys = np.empty(_MAX_PIX)
+    vs = np.empty(_MAX_PIX)
+    wt = np.empty(_MAX_PIX)
+    res = np.empty(_MAX_PIX)
+    p = np.empty(_N_PAR)
+    jtj = np.empty((_N_PAR, _N_PAR))
+    inv6 = np.empty(_N_PAR)
+    unit = np.empty(_N_PAR)
+    for s_i in range(n_spots):
+        for q in range(8):
+            out[s_i, q] = np.nan
+        cov[s_i, :, :] = np.nan
+        r0 = r0s[s_i]
+        sign = signs[s_i]
+        rmask = 1.6 * r0 + 0.2
+        kx, ky, cx, cy, b, code = _locate(img, pred[s_i, 0], pred[s_i, 1], r0, sign, rmask)
+        if code != OK:
+            out[s_i, 7] = code
+            continue
+        half = int(math.ceil(rmask))
+        n = 0
+        peak = 0.0
+        for j in range(-half, half + 1):
+            for i in range(-half, half + 1):
+                if i * i + j * j <= rmask * rmask and n < _MAX_PIX:
+                    xs[n] = kx + i
+                    ys[n] = ky + j
+                    v = float(img[ky + j, kx + i])
+                    vs[n] = v
+                    dxc = kx + i - cx
+                    dyc = ky + j - cy
+                    if dxc * dxc + dyc * dyc <= (0.5 * r0) ** 2:
+                        if sign * (v - b) > peak:
+                            peak = sign * (v - b)
+                    n += 1
+        p[0] = cx
+        p[1] = cy
+        p[2] = sign * max(peak, 1e-3 * full)
+        p[3] = b
+        p[4] = r0
+        p[5] = 0.8
+        scale = 0.0
+        good = True
+        for pas in range(2):
+            # weights: inverse variance shape from the current model (Huber on pass 2)
+            inv = 1.0 / (_SQRT2 * p[5])
+            for k in range(n):
+                dx = xs[k] - p[0]
+                dy = ys[k] - p[1]
+                rho = math.sqrt(dx * dx + dy * dy)
+                m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
+                wt[k] = 1.0 / (max(m, 0.0) / full + floor)
+                if pas == 1:
+                    z = abs(vs[k] - m) * math.sqrt(wt[k]) / scale
+                    if z > huber:
+                        wt[k] *= huber / z
+            cost, conv = _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj)
+            if not (np.isfinite(cost) and p[5] > 0):
+                good = False
+                break
+            scale = max(math.sqrt(cost / max(n - _N_PAR, 1)), 1e-12)
+            if pas == 1:
+                break
+            # standardised residuals at the solution; an outlying pixel (dust, scratch)
+            # calls for the robust second pass, on the median-absolute-deviation scale
+            inv = 1.0 / (_SQRT2 * p[5])
+            worst = 0.0
+            for k in range(n):
+                dx = xs[k] - p[0]
+                dy = ys[k] - p[1]
+                rho = math.sqrt(dx * dx + dy * dy)
+                m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
+                res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
+                worst = max(worst, res[k])
+            if worst <= outlier * scale:
+                break
+            scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
+        if not good:
+            out[s_i, 7] = BAD_FIT
+            continue
+        # covariance of the centre: scale^2 (J^T W J)^-1, first two columns of the inverse
+        ok_cov = True
+        for a in range(2):
+            for c in range(_N_PAR):
+                unit[c] = 1.0 if c == a else 0.0
+            if not _solve6(jtj, unit, inv6):
+                ok_cov = False
+                break
+            cov[s_i, a, 0] = inv6[0] * scale * scale
+            cov[s_i, a, 1] = inv6[1] * scale * scale
+        out[s_i, 0] = p[0]
+        out[s_i, 1] = p[1]
+        out[s_i, 2] = p[2]
+        out[s_i, 3] = p[3]
+        out[s_i, 4] = p[4]
+        out[s_i, 5] = p[5]
+        # pixel-noise standard deviation at the background level [grey levels]
+        out[s_i, 6] = scale * math.sqrt(max(p[3], 0.0) / full + floor)
+        status = OK
+        shift = math.hypot(p[0] - pred[s_i, 0], p[1] - pred[s_i, 1])
+        if not ok_cov:
+            status = BAD_FIT
+        elif sign * p[2] < min_snr * out[s_i, 6]:
+            status = NO_SPOT
+        elif not (0.4 * r0 < p[4] < 2.0 * r0 and p[5] < 0.8 * r0 + 1.0):
+            status = BAD_FIT
+        elif shift > max_shift * r0:
+            status = FAR
+        out[s_i, 7] = status
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Spots:
+    """Fitted spots.
+
+    Attributes
+    ----------
+    centres : ndarray of shape (K, 2) [px]
+        Fitted centres (x, y), NaN where the fit failed.
+    cov : ndarray of shape (K, 2, 2) [px^2]
+        Covariance of each centre from the fit (noise scale from the residuals).
+    amplitude, background : ndarray of shape (K,) [grey levels]
+    radius, blur : ndarray of shape (K,) [px]
+        Fitted disc radius ``R`` and edge blur ``s``.
+    noise : ndarray of shape (K,) [grey levels]
+        Pixel-noise standard deviation at the background level, from the residuals.
+    status : ndarray of shape (K,) of int
+        0 ok; see :data:`STATUS_NAMES`.
+    """
+
+    centres: np.ndarray
+    cov: np.ndarray
+    amplitude: np.ndarray
+    background: np.ndarray
+    radius: np.ndarray
+    blur: np.ndarray
+    noise: np.ndarray
+    status: np.ndarray
+
+    @property
+    def ok(self):
+        """Whether each spot was found, shape (K,) bool."""
+        return self.status == OK
+
+
+def fit_spots(image, predicted, radii, polarity, full_scale, options=None):
+    """Fit the spot model to marks near their predicted positions.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), uint8 or uint16
+        Grey frame.
+    predicted : array_like of shape (K, 2) [px]
+        Predicted centres (x, y); a fit starts within about one radius of the true centre.
+    radii : array_like of shape (K,) [px]
+        Nominal image radii of the marks (they set the window, not the fit).
+    polarity : array_like of shape (K,)
+        +1 for light marks, -1 for dark ones.
+    full_scale : float
+        Largest grey level of the film (255, 1023, 4095, 65535).
+    options : DetectOptions, optional
+
+    Returns
+    -------
+    Spots
+    """
+    opt = options or DetectOptions()
+    pred = np.ascontiguousarray(predicted, dtype=np.float64).reshape(-1, 2)
+    k = len(pred)
+    out = np.empty((k, 8))
+    cov = np.empty((k, 2, 2))
+    pred_safe = np.where(np.isfinite(pred), pred, -1e6)
+    _fit_spots(
+        image,
+        pred_safe,
+        np.ascontiguousarray(radii, dtype=np.float64),
+        np.ascontiguousarray(polarity, dtype=np.float64),
+        float(full_scale),
+        float(opt.noise_floor),
+        float(opt.min_snr),
+        float(opt.max_shift),
+        float(opt.huber),
+        float(opt.outlier),
+        int(opt.max_iter),
+        out,
+        cov,
+    )
+    status = out[:, 7].astype(np.int64)
+    bad = status != OK
+    centres = out[:, :2].copy()
+    centres[bad] = np.nan
+    return Spots(
+        centres=centres,
+        cov=cov,
+        amplitude=out[:, 2],
+        background=out[:, 3],
+        radius=out[:, 4],
+        blur=out[:, 5],
+        noise=out[:, 6],
+        status=status,
+    )
+
+
+def find_candidates(image, radius, polarity, full_scale, max_candidates=200):
+    """Candidate mark centres anywhere in a frame (for acquisition after a loss).
+
+    A band-pass (difference of Gaussians matched to the mark radius) responds to discs of
+    about that radius; its local maxima above a threshold set from the frame's own noise
+    (median absolute deviation of the response) are candidates.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W)
+        Grey frame.
+    radius : float
+        Typical mark radius in the image [px].
+    polarity : {+1, -1}
+        Light (+1) or dark (-1) marks.
+    full_scale : float
+        Largest grey level.
+    max_candidates : int
+        At most this many, strongest first.
+
+    Returns
+    -------
+    ndarray of shape (N, 2) [px]
+        Integer-pixel candidate centres (x, y), strongest response first.
+    """
+    img = image.astype(np.float32) * np.float32(polarity / full_scale)
+    s1 = max(0.55 * radius, 0.8)
+    s2 = 1.6 * radius
+    band = cv2.GaussianBlur(img, (0, 0), s1) - cv2.GaussianBlur(img, (0, 0), s2)
+    size = int(2 * round(radius) + 1)
+    peaks = band == cv2.dilate(band, np.ones((size, size), np.uint8))
+    mad = float(np.median(np.abs(band - np.median(band))))
+    threshold = max(12.0 * 1.4826 * mad, 0.03)
+    ys, xs = np.nonzero(peaks & (band > threshold))
+    if len(xs) == 0:
+        return np.zeros((0, 2))
+    strength = band[ys, xs]
+    order = np.argsort(-strength, kind="stable")[:max_candidates]
+    return np.column_stack([xs[order], ys[order]]).astype(float)

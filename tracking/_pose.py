@@ -1,0 +1,266 @@
+"""Pose: alpha and beta of a frame from its identified marks, through the camera model.
+
+The model marks, carried by the gimbal at incidence ``(alpha, beta)``, project through the
+rig's (virtual, mirrored, distorted) camera to ``P(alpha, beta)`` (``RigGeometry.
+project_marks``). Gauss-Newton minimises the generalised reprojection error
+
+    chi^2 = r^T C^-1 r,    r = m - P(alpha, beta),
+
+of the registered detections ``m`` with their full covariance ``C`` (spot-fit scatter plus
+the registration's uncertainty). The angles' covariance is ``(J^T C^-1 J)^-1`` with ``J`` the
+pose Jacobian: the centroid scatter propagated through the geometry. A mark whose
+standardised residual is far off (a detection on the wrong spot, a mark half hidden) is
+dropped and the pose solved again.
+
+:func:`angle_crb` is the Cramer-Rao bound of the angles for a stated pixel-noise model: the
+best any unbiased tracker can do from the marks' pixels.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import erfc
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """A solved pose.
+
+    Attributes
+    ----------
+    alpha, beta : float [rad]
+    cov : ndarray of shape (2, 2) [rad^2]
+        Covariance of (alpha, beta).
+    chi2 : float
+        ``r^T C^-1 r`` at the solution.
+    dof : int
+        Degrees of freedom ``2 n_marks - 2``.
+    used : ndarray of shape (M,) of bool
+        Marks that entered the final solution.
+    residuals : ndarray of shape (M, 2) [px]
+        Detection minus reprojection (NaN for unused marks).
+    success : bool
+    message : str
+    """
+
+    alpha: float
+    beta: float
+    cov: np.ndarray
+    chi2: float
+    dof: int
+    used: np.ndarray
+    residuals: np.ndarray
+    success: bool
+    message: str
+
+    @property
+    def sigma(self):
+        """Standard deviations (sigma_alpha, sigma_beta) [rad]."""
+        return np.sqrt(np.diag(self.cov))
+
+
+def _gauss_newton(geometry, marks, weight_root, used, alpha, beta, max_iter, tol):
+    """Iterate on the used marks; returns (alpha, beta, info, r, converged)."""
+    idx = np.flatnonzero(used)
+    target = marks[idx].reshape(-1)
+    converged = False
+    info = None
+    r = None
+    for _ in range(max_iter):
+        pix, jac = geometry.project_marks(alpha, beta, jacobian=True)
+        r = target - pix[idx].reshape(-1)
+        jw = weight_root @ jac[idx].reshape(-1, 2)
+        rw = weight_root @ r
+        info = jw.T @ jw
+        try:
+            step = np.linalg.solve(info, jw.T @ rw)
+        except np.linalg.LinAlgError:
+            return alpha, beta, None, r, False
+        alpha += step[0]
+        beta += step[1]
+        if abs(step[0]) < tol and abs(step[1]) < tol:
+            converged = True
+            break
+    # info and r are those of the last evaluation, one step (< tol) before the solution
+    return alpha, beta, info, r, converged
+
+
+def solve_pose(
+    geometry,
+    marks,
+    cov,
+    alpha0,
+    beta0,
+    *,
+    min_marks=3,
+    reject=5.0,
+    max_iter=12,
+    tol=1e-12,
+):
+    """Alpha and beta from registered mark detections.
+
+    Parameters
+    ----------
+    geometry : RigGeometry
+    marks : ndarray of shape (M, 2) [px]
+        Registered (jitter-free) detections of the model marks, in rig order; NaN rows are
+        missing marks.
+    cov : ndarray of shape (2M, 2M) [px^2]
+        Their joint covariance (rows of missing marks are ignored).
+    alpha0, beta0 : float [rad]
+        Starting angles (a prediction or an acquisition estimate).
+    min_marks : int
+        Fewest marks for a pose.
+    reject : float
+        A mark whose residual, standardised by its covariance, exceeds this is dropped
+        (one at a time, worst first) while at least ``min_marks`` remain.
+    max_iter : int
+    tol : float
+        Convergence threshold on the angle step [rad].
+
+    Returns
+    -------
+    Pose
+    """
+    marks = np.asarray(marks, dtype=float)
+    m = len(marks)
+    used = np.all(np.isfinite(marks), axis=1)
+    nan_pose = Pose(
+        float("nan"),
+        float("nan"),
+        np.full((2, 2), np.nan),
+        float("nan"),
+        0,
+        used & False,
+        np.full((m, 2), np.nan),
+        False,
+        "",
+    )
+
+    def fail(message):
+        return Pose(**{**nan_pose.__dict__, "message": message})
+
+    while True:
+        n = int(used.sum())
+        if n < min_marks:
+            return fail(f"{n} usable marks; a pose needs {min_marks}")
+        sel = np.repeat(used, 2)
+        c = cov[np.ix_(sel, sel)]
+        try:
+            chol = np.linalg.cholesky(c)
+        except np.linalg.LinAlgError:
+            return fail("mark covariance not positive definite")
+        weight_root = np.linalg.inv(chol)  # whitening: W^(1/2) with C^-1 = W^T W
+        alpha, beta, info, r, conv = _gauss_newton(
+            geometry, marks, weight_root, used, alpha0, beta0, max_iter, tol
+        )
+        if info is None or not conv or not (np.isfinite(alpha) and np.isfinite(beta)):
+            return fail("Gauss-Newton did not converge")
+        # standardised residual of each mark (its own 2x2 block)
+        per = r.reshape(-1, 2)
+        blocks = c.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
+        z = np.sqrt(np.einsum("ki,kij,kj->k", per, np.linalg.inv(blocks), per) / 2.0)
+        worst = int(np.argmax(z))
+        if z[worst] > reject and n > min_marks:
+            used = used.copy()
+            used[np.flatnonzero(used)[worst]] = False
+            alpha0, beta0 = alpha, beta
+            continue
+        rw = weight_root @ r
+        chi2 = float(rw @ rw)
+        residuals = np.full((m, 2), np.nan)
+        residuals[used] = per
+        return Pose(
+            alpha=float(alpha),
+            beta=float(beta),
+            cov=np.linalg.inv(info),
+            chi2=chi2,
+            dof=2 * n - 2,
+            used=used,
+            residuals=residuals,
+            success=True,
+            message="converged",
+        )
+
+
+def spot_information(radius, blur, amplitude, background, noise_sd, full_scale, noise_floor):
+    """Fisher information of a spot's centre for the blurred-disc model and level noise.
+
+    The expected image of a spot is ``b + a erfc((rho - R)/(sqrt(2) s)) / 2``; pixel noise has
+    variance ``noise_sd^2 (level / full_scale + noise_floor) / (b / full_scale +
+    noise_floor)`` (so ``noise_sd`` is the standard deviation at the background level) plus
+    the quantisation variance 1/12. The information is ``sum (d I / d c)^2 / var`` over the
+    pixels, for a nuisance-free centre; it is isotropic, so one number per spot.
+
+    Parameters
+    ----------
+    radius, blur : float [px]
+        Disc radius ``R`` and edge blur ``s``.
+    amplitude, background : float [grey levels]
+    noise_sd : float [grey levels]
+        Noise standard deviation at the background level.
+    full_scale : float
+        Largest grey level.
+    noise_floor : float
+        As in :class:`tracking._detect.DetectOptions`.
+
+    Returns
+    -------
+    float
+        Information per axis [1/px^2] (the variance bound of each coordinate is its inverse).
+    """
+    reach = radius + 6 * blur + 2
+    step = 0.25  # the sum over the pixel grid, averaged over sub-pixel centre positions
+    grid = np.arange(-reach, reach + step / 2, step)
+    x, y = np.meshgrid(grid, grid)
+    rho = np.hypot(x, y)
+    u = (rho - radius) / (math.sqrt(2) * blur)
+    level = background + amplitude * 0.5 * erfc(u)
+    dmdu = -amplitude * np.exp(-(u**2)) / math.sqrt(math.pi)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dx = np.where(rho > 0, dmdu * (-x / rho) / (math.sqrt(2) * blur), 0.0)
+    shape0 = background / full_scale + noise_floor
+    var = noise_sd**2 * (np.maximum(level, 0) / full_scale + noise_floor) / shape0 + 1.0 / 12.0
+    return float(np.sum(dx**2 / var) * step**2)
+
+
+def angle_crb(geometry, alpha, beta, mark_info, fiducial_info=None):
+    """Cramer-Rao bound of (alpha, beta) from the marks and the fiducials.
+
+    The unknowns are the angles and the four similarity parameters of the frame's jitter
+    (nuisance when the rig has fiducials, none otherwise); each mark or fiducial centre
+    carries isotropic information ``info`` [1/px^2] (from :func:`spot_information`).
+
+    Parameters
+    ----------
+    geometry : RigGeometry
+    alpha, beta : float [rad]
+    mark_info : array_like of shape (M,) [1/px^2]
+    fiducial_info : array_like of shape (F,) [1/px^2], optional
+        Without it (or for a rig without fiducials) the jitter is taken as known.
+
+    Returns
+    -------
+    ndarray of shape (2, 2) [rad^2]
+        The bound on the covariance of (alpha, beta).
+    """
+    from tracking._register import _design
+
+    pix, jac = geometry.project_marks(alpha, beta, jacobian=True)
+    mark_info = np.broadcast_to(np.asarray(mark_info, float), (len(pix),))
+    centre = np.array([(geometry.camera.width - 1) / 2, (geometry.camera.height - 1) / 2])
+    if fiducial_info is None or len(geometry.fiducials) == 0:
+        j = jac.reshape(-1, 2)
+        w = np.repeat(mark_info, 2)
+        return np.linalg.inv(j.T @ (w[:, None] * j))
+    fid = geometry.project_fiducials()
+    fid_info = np.broadcast_to(np.asarray(fiducial_info, float), (len(fid),))
+    # recorded = S^-1(P): to first order around the identity, recorded = P - G(P) d,
+    # so the jitter parameters enter with the design matrix of the registration.
+    j_marks = np.hstack([jac.reshape(-1, 2), -_design(pix - centre)])
+    j_fids = np.hstack([np.zeros((2 * len(fid), 2)), -_design(fid - centre)])
+    j = np.vstack([j_marks, j_fids])
+    w = np.concatenate([np.repeat(mark_info, 2), np.repeat(fid_info, 2)])
+    full = np.linalg.inv(j.T @ (w[:, None] * j))
+    return full[:2, :2]

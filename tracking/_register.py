@@ -1,0 +1,181 @@
+"""Registration: the per-frame similarity transform that removes film jitter.
+
+Film moves in the gate and the scanner: every frame is shifted, rotated and (slightly) scaled
+as a whole. The tunnel fiducials do not move, so the similarity that maps their detected
+positions back onto their projections through the rig's camera,
+
+    p_nominal = [[a, -b], [b, a]] (p_recorded - c) + c + (tx, ty),
+
+with ``c`` the image centre, undoes the jitter for every point of the frame; it is fitted by
+weighted least squares and applied to the model-mark detections before the pose. The
+uncertainty of the transform is carried into the corrected marks (it is common to all of
+them, so their covariance is a full matrix).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Parameters of the identity transform (a, b, tx, ty).
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True, eq=False)
+class Registration:
+    """A similarity transform of recorded pixels to jitter-free pixels.
+
+    Attributes
+    ----------
+    params : ndarray of shape (4,)
+        ``(a, b, tx, ty)``: ``a = k cos(phi)``, ``b = k sin(phi)`` for scale ``k`` and
+        rotation ``phi`` [rad]; shift [px].
+    cov : ndarray of shape (4, 4)
+        Covariance of ``params`` (zeros when nothing was fitted).
+    centre : ndarray of shape (2,) [px]
+        Centre ``c`` of the rotation and scale.
+    n_used : int
+        Fiducials used (0: identity, 1: shift only, >= 2: full similarity).
+    rms : float
+        RMS residual of the fiducials after the fit [px] (NaN if not over-determined).
+    """
+
+    params: np.ndarray
+    cov: np.ndarray
+    centre: np.ndarray
+    n_used: int
+    rms: float
+
+    @property
+    def rotation(self):
+        """Rotation angle [rad]."""
+        return float(np.arctan2(self.params[1], self.params[0]))
+
+    @property
+    def scale(self):
+        """Scale factor."""
+        return float(np.hypot(self.params[0], self.params[1]))
+
+    @property
+    def shift(self):
+        """Shift (tx, ty) [px]."""
+        return self.params[2:].copy()
+
+    def apply(self, points, cov=None):
+        """Map recorded pixels to jitter-free pixels, with their covariance.
+
+        Parameters
+        ----------
+        points : ndarray of shape (K, 2) [px]
+        cov : ndarray of shape (K, 2, 2) [px^2], optional
+            Covariance of each point.
+
+        Returns
+        -------
+        mapped : ndarray of shape (K, 2) [px]
+        mapped_cov : ndarray of shape (2K, 2K) [px^2], only if ``cov`` is given
+            Full covariance of the mapped points (x0, y0, x1, y1, ...), transform
+            uncertainty included.
+        """
+        a, b, tx, ty = self.params
+        rel = np.asarray(points, dtype=float) - self.centre
+        mapped = np.empty_like(rel)
+        mapped[:, 0] = a * rel[:, 0] - b * rel[:, 1] + self.centre[0] + tx
+        mapped[:, 1] = b * rel[:, 0] + a * rel[:, 1] + self.centre[1] + ty
+        if cov is None:
+            return mapped
+        k = len(rel)
+        rot = np.array([[a, -b], [b, a]])
+        full = np.zeros((2 * k, 2 * k))
+        blocks = rot @ cov @ rot.T
+        for i in range(k):
+            full[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
+        if self.n_used:
+            g = _design(rel)  # (2K, 4)
+            full += g @ self.cov @ g.T
+        return mapped, full
+
+    def inverse_apply(self, points):
+        """Map jitter-free pixels to where they are recorded, shape (K, 2) [px]."""
+        a, b, tx, ty = self.params
+        rel = np.asarray(points, dtype=float) - self.centre - (tx, ty)
+        det = a * a + b * b
+        out = np.empty_like(rel)
+        out[:, 0] = (a * rel[:, 0] + b * rel[:, 1]) / det + self.centre[0]
+        out[:, 1] = (-b * rel[:, 0] + a * rel[:, 1]) / det + self.centre[1]
+        return out
+
+
+def identity(width, height):
+    """The identity registration of a ``width`` x ``height`` frame."""
+    return Registration(
+        params=IDENTITY.copy(),
+        cov=np.zeros((4, 4)),
+        centre=np.array([(width - 1) / 2, (height - 1) / 2]),
+        n_used=0,
+        rms=float("nan"),
+    )
+
+
+def _design(rel):
+    """Derivative of mapped points by (a, b, tx, ty) at centred points rel (K, 2): (2K, 4)."""
+    k = len(rel)
+    g = np.zeros((2 * k, 4))
+    g[0::2, 0] = rel[:, 0]
+    g[0::2, 1] = -rel[:, 1]
+    g[0::2, 2] = 1.0
+    g[1::2, 0] = rel[:, 1]
+    g[1::2, 1] = rel[:, 0]
+    g[1::2, 3] = 1.0
+    return g
+
+
+def fit_registration(detected, nominal, cov, width, height):
+    """Fit the similarity that maps detected fiducials onto their nominal projections.
+
+    Parameters
+    ----------
+    detected : ndarray of shape (F, 2) [px]
+        Detected fiducial centres in the recorded frame; NaN rows are ignored.
+    nominal : ndarray of shape (F, 2) [px]
+        Where the rig's camera projects the fiducials.
+    cov : ndarray of shape (F, 2, 2) [px^2]
+        Covariance of each detected centre.
+    width, height : int
+        Frame size [px] (the transform is centred on the frame).
+
+    Returns
+    -------
+    Registration
+        Identity when no fiducial is usable, a shift for one, a full similarity for two or
+        more.
+    """
+    reg = identity(width, height)
+    use = np.all(np.isfinite(detected), axis=1)
+    n = int(use.sum())
+    if n == 0:
+        return reg
+    d = np.asarray(detected, dtype=float)[use] - reg.centre
+    target = (np.asarray(nominal, dtype=float)[use] - reg.centre).reshape(-1)
+    c = np.asarray(cov, dtype=float)[use]
+    # weights: the inverse covariance of each detection (2x2 blocks)
+    inv = np.linalg.inv(c)
+    g = _design(d)
+    if n == 1:
+        g = g[:, 2:]
+    w = np.zeros((2 * n, 2 * n))
+    for i in range(n):
+        w[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = inv[i]
+    gw = g.T @ w
+    info = gw @ g
+    if n == 1:
+        # shift only: target - detected
+        shift = np.linalg.solve(info, gw @ (target - d.reshape(-1)))
+        params = np.array([1.0, 0.0, shift[0], shift[1]])
+        pcov = np.zeros((4, 4))
+        pcov[2:, 2:] = np.linalg.inv(info)
+        return Registration(params, pcov, reg.centre, 1, float("nan"))
+    params = np.linalg.solve(info, gw @ target)
+    pcov = np.linalg.inv(info)
+    resid = target - g @ params
+    rms = float(np.sqrt(np.mean(resid**2) * 2 * n / max(2 * n - 4, 1))) if n > 2 else float("nan")
+    return Registration(params, pcov, reg.centre, n, rms)

@@ -205,9 +205,21 @@ def _accumulate(xs, ys, vs, wt, n, p, h, g, want):
         dy = ys[k] - p[1]
         rho = math.sqrt(dx * dx + dy * dy)
         u = (rho - p[4]) * inv
+        wk = wt[k]
+        if u > 4.5 or u < -4.5:
+            # flat part of the profile: erfc within 1e-10 of 0 or 2, no edge gradient
+            e = 0.0 if u > 0.0 else 1.0
+            r = vs[k] - (p[3] + p[2] * e)
+            cost += wk * r * r
+            if want:
+                g[2] += wk * e * r
+                g[3] += wk * r
+                h[2, 2] += wk * e * e
+                h[3, 2] += wk * e
+                h[3, 3] += wk
+            continue
         e, ex = _edge(u)
         r = vs[k] - (p[3] + p[2] * e)
-        wk = wt[k]
         cost += wk * r * r
         if not want:
             continue

@@ -60,7 +60,47 @@ class Pose:
         return np.sqrt(np.diag(self.cov))
 
 
-def _gauss_newton(geometry, marks, weight_root, used, alpha, beta, max_iter, tol):
+class MarkProjector:
+    """``RigGeometry.project_marks(alpha, beta, jacobian=True)``, faster for one pose.
+
+    The per-frame pose needs the marks' pixels and their derivatives a few times a frame;
+    the general (vectorised) rotation code of the geometry costs more than the projection
+    itself for one pose, so the gimbal rotation of the "yaw-pitch" order is evaluated here
+    with scalars. The result equals the geometry's (checked in the tests); other gimbal
+    orders use the geometry directly.
+
+    Parameters
+    ----------
+    geometry : RigGeometry
+    """
+
+    def __init__(self, geometry):
+        self.geometry = geometry
+        self._fast = geometry.gimbal_order == "yaw-pitch"
+        self._marks = np.asarray(geometry.marks_B, dtype=float)
+        self._pivot = np.asarray(geometry.pivot, dtype=float)
+
+    def __call__(self, alpha, beta):
+        """Pixels (M, 2) [px] and derivatives (M, 2, 2) [px/rad] of the marks."""
+        g = self.geometry
+        if not self._fast:
+            return g.project_marks(alpha, beta, jacobian=True)
+        theta = alpha + g.zero_alpha
+        psi = -(beta + g.zero_beta)
+        ct, st = math.cos(theta), math.sin(theta)
+        cp, sp = math.cos(psi), math.sin(psi)
+        # R_TB = Rz(psi) Ry(theta) and its derivatives by theta and by psi
+        rot = np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
+        d_t = np.array([[-cp * st, 0.0, cp * ct], [-sp * st, 0.0, sp * ct], [-ct, 0.0, -st]])
+        d_p = np.array([[-sp * ct, -cp, -sp * st], [cp * ct, -sp, cp * st], [0.0, 0.0, 0.0]])
+        pts = self._marks @ rot.T + self._pivot
+        pix, d_points, _ = g.camera.project_with_jacobian(pts)
+        # d/d alpha = d/d theta; d/d beta = -d/d psi
+        d_x = np.stack([self._marks @ d_t.T, -(self._marks @ d_p.T)], axis=-1)  # (M, 3, 2)
+        return pix, d_points @ d_x
+
+
+def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol):
     """Iterate on the used marks; returns (alpha, beta, info, r, converged)."""
     idx = np.flatnonzero(used)
     target = marks[idx].reshape(-1)
@@ -68,7 +108,7 @@ def _gauss_newton(geometry, marks, weight_root, used, alpha, beta, max_iter, tol
     info = None
     r = None
     for _ in range(max_iter):
-        pix, jac = geometry.project_marks(alpha, beta, jacobian=True)
+        pix, jac = project(alpha, beta)
         r = target - pix[idx].reshape(-1)
         jw = weight_root @ jac[idx].reshape(-1, 2)
         rw = weight_root @ r
@@ -102,7 +142,7 @@ def solve_pose(
 
     Parameters
     ----------
-    geometry : RigGeometry
+    geometry : RigGeometry or MarkProjector
     marks : ndarray of shape (M, 2) [px]
         Registered (jitter-free) detections of the model marks, in rig order; NaN rows are
         missing marks.
@@ -123,6 +163,7 @@ def solve_pose(
     -------
     Pose
     """
+    project = geometry if isinstance(geometry, MarkProjector) else MarkProjector(geometry)
     marks = np.asarray(marks, dtype=float)
     m = len(marks)
     used = np.all(np.isfinite(marks), axis=1)
@@ -153,7 +194,7 @@ def solve_pose(
             return fail("mark covariance not positive definite")
         weight_root = np.linalg.inv(chol)  # whitening: W^(1/2) with C^-1 = W^T W
         alpha, beta, info, r, conv = _gauss_newton(
-            geometry, marks, weight_root, used, alpha0, beta0, max_iter, tol
+            project, marks, weight_root, used, alpha0, beta0, max_iter, tol
         )
         if info is None or not conv or not (np.isfinite(alpha) and np.isfinite(beta)):
             return fail("Gauss-Newton did not converge")

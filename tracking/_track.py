@@ -41,7 +41,7 @@ from tracking._detect import OK, DetectOptions, find_candidates, fit_spots
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
 from tracking._identify import PatternGrid, identify_fiducials, identify_marks
-from tracking._pose import solve_pose
+from tracking._pose import MarkProjector, solve_pose
 from tracking._register import fit_registration, identity
 from tracking._sources import open_source
 from tracking._src_base import FrameSource
@@ -171,6 +171,7 @@ class _Tracker:
         pol += [1.0 if mk.polarity == "light" else -1.0 for mk in geometry.fiducials]
         self.polarity = np.array(pol)
         self.nominal_fids = geometry.project_fiducials() if self.f else np.zeros((0, 2))
+        self.project = MarkProjector(geometry)
         self._grid = None
         self.history = []  # (index, t, alpha, beta) of the last consecutive poses
         self.registration = identity(self.width, self.height)
@@ -225,7 +226,7 @@ class _Tracker:
             sel = np.repeat(mk_ok, 2)
             cov[np.ix_(sel, sel)] = mcov
         pose = solve_pose(
-            g,
+            self.project,
             marks,
             cov,
             alpha0,
@@ -245,7 +246,7 @@ class _Tracker:
         """Search the whole frame, identify the spots, and measure; dict or None."""
         if self._grid is None:
             self._grid = PatternGrid(self.g)
-        g, m = self.g, self.m
+        m = self.m
         found = []
         for sign in sorted(set(self.polarity.tolist())):
             pick = self.polarity == sign
@@ -284,7 +285,7 @@ class _Tracker:
         if np.sum(np.all(np.isfinite(assigned), axis=1)) < self.opt.min_marks:
             return None
         first = solve_pose(
-            g,
+            self.project,
             assigned,
             np.eye(2 * m) * 0.01,
             alpha,
@@ -546,8 +547,8 @@ def track(
     return TrackResult(**cols, source=summary)
 
 
-def default_overlay_frames(result, n=8):
-    """Frames worth looking at: ``n`` spread over the run plus the first flagged ones.
+def default_overlay_rows(result, n=8):
+    """Rows worth looking at: ``n`` spread over the run plus the first ``n`` flagged ones.
 
     Parameters
     ----------
@@ -557,12 +558,11 @@ def default_overlay_frames(result, n=8):
     Returns
     -------
     list of int
-        Source indices, sorted.
+        Rows of ``result``, sorted.
     """
-    idx = result.index
-    pick = set(idx[np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int)].tolist())
-    flagged = idx[result.quality != "ok"][:n]
-    pick.update(int(i) for i in flagged)
+    count = len(result)
+    pick = set(np.linspace(0, count - 1, min(n, count)).round().astype(int).tolist())
+    pick.update(int(i) for i in np.flatnonzero(result.quality != "ok")[:n])
     return sorted(pick)
 
 
@@ -572,6 +572,6 @@ __all__ = [
     "ArraySource",
     "TrackOptions",
     "TrackResult",
-    "default_overlay_frames",
+    "default_overlay_rows",
     "track",
 ]

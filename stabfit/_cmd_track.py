@@ -1,0 +1,117 @@
+"""``stabfit track SOURCE --rig R --out angles.csv [--overlay DIR] [--workers N] [--force]``."""
+
+import sys
+
+import numpy as np
+
+import fitting
+from stabfit._io import atomic_directory, check_writable, write_text_atomic
+
+
+def register(sub):
+    """Add the ``track`` sub-command."""
+    p = sub.add_parser(
+        "track",
+        help="read alpha and beta off every frame of a film",
+        description="Detect the reference marks of every frame (spot-model fit), remove the "
+        "film jitter from the tunnel fiducials, solve alpha and beta through the rig's camera "
+        "and write angles.csv with per-frame sigmas and a quality flag. SOURCE is a folder of "
+        "frames, a synth output folder, a video, a .cine or a .mraw/.cih/.cihx file.",
+    )
+    p.add_argument("source", metavar="SOURCE", help="the film")
+    p.add_argument("--rig", required=True, metavar="R", help="rig.toml with the geometry tables")
+    p.add_argument("--out", required=True, metavar="ANGLES", help="output angles.csv")
+    p.add_argument("--overlay", metavar="DIR", help="write annotated frames into this new folder")
+    p.add_argument(
+        "--overlay-frames",
+        metavar="I,J,...",
+        help="frame numbers to annotate (default: 8 spread over the run and the first flagged)",
+    )
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
+    p.add_argument(
+        "--frame-rate",
+        type=float,
+        metavar="FPS",
+        help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
+    )
+    p.add_argument("--force", action="store_true", help="replace existing outputs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+
+def _overlay_rows(result, spec):
+    import tracking._track as tt
+
+    if not spec:
+        return tt.default_overlay_rows(result)
+    from tracking import InputError
+
+    try:
+        wanted = [int(v) for v in spec.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(
+            f"--overlay-frames: expected frame numbers separated by commas, got {spec!r}"
+        ) from None
+    rows = []
+    for number in wanted:
+        hit = np.flatnonzero(result.frame == number)
+        if not len(hit):
+            raise InputError(
+                f"--overlay-frames: frame {number} is not in the film (frames "
+                f"{int(result.frame[0])}..{int(result.frame[-1])}); nothing written"
+            )
+        rows.append(int(hit[0]))
+    return rows
+
+
+def run(args):
+    """Track the film and write angles.csv (and overlays); nothing is written on bad input."""
+    from tracking import InputError, load_geometry, open_source
+    from tracking._overlay import write_overlays
+    from tracking._track import track
+
+    check_writable(args.out, args.force)
+    if args.overlay:
+        check_writable(args.overlay, args.force)
+    if args.workers < 1:
+        raise InputError(f"--workers: expected a positive integer, got {args.workers}")
+    geometry = load_geometry(args.rig)
+    rate = args.frame_rate or geometry.camera.frame_rate
+    with open_source(args.source, frame_rate=rate) as source:
+        progress = None
+        bar = None
+        if not args.quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=source.n_frames, unit="frame", desc="track", file=sys.stderr, leave=False
+            )
+            progress = bar.update
+        try:
+            result = track(source, geometry, workers=args.workers, progress=progress)
+        finally:
+            if bar is not None:
+                bar.close()
+        rows = _overlay_rows(result, args.overlay_frames) if args.overlay else []
+        record = fitting.Record(
+            t=result.t_s,
+            alpha=result.alpha,
+            beta=result.beta,
+            sigma_alpha=result.sigma_alpha,
+            sigma_beta=result.sigma_beta,
+            quality=result.quality,
+            frame=result.frame,
+        )
+        comments = [
+            f"stabfit track: {result.source}",
+            f"rig: {args.rig}",
+            f"{result.summary()}",
+            "quality: ok | partial (fewer marks) | unregistered (jitter not removed) | "
+            "lost | unreadable | duplicate (empty angles for the last three)",
+        ]
+        if args.overlay:
+            with atomic_directory(args.overlay, args.force) as tmp:
+                write_overlays(source, geometry, result, rows, tmp)
+    write_text_atomic(args.out, fitting.record_csv(record, comments), args.force)
+    print(result.summary())
+    return 0

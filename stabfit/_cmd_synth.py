@@ -22,12 +22,19 @@ def register(sub):
         help="seed-table1-sim (default), seed-experimental, null, or an effect name",
     )
     source.add_argument("--motion", metavar="M.csv", help="render this motion (t_s, alpha, beta)")
+    source.add_argument(
+        "--calibration",
+        action="store_true",
+        help="write calibration footage instead: chessboard and ChArUco views through the "
+        "rig's camera with their poses, and wind-off frames at known angles",
+    )
+    p.add_argument("--views", type=int, default=20, help="board poses per board for --calibration")
     p.add_argument("--seed", type=int, default=0, help="seed of every random defect (default 0)")
     p.add_argument(
         "--defects",
-        default="default",
+        default=None,
         choices=("none", "default", "heavy"),
-        help="film-defect preset (default: default)",
+        help="film-defect preset (default: default; none for --calibration)",
     )
     p.add_argument(
         "--defect",
@@ -96,7 +103,7 @@ def run(args):
 
     check_writable(args.out, args.force)
     rig = resolve_rig(args.rig)
-    defects = defects_preset(args.defects)
+    defects = defects_preset(args.defects or ("none" if args.calibration else "default"))
     overrides = _pairs(args.defect, "defect")
     for name, value in overrides.items():
         if value is None:
@@ -104,6 +111,21 @@ def run(args):
     if overrides:
         defects = defects.replace(**overrides)
     effects = _effects(args.effect)
+    if args.calibration:
+        from synth._calibration_footage import write_calibration_footage
+
+        if effects:
+            raise InputError("--effect applies to a simulated --scenario, not to --calibration")
+        out = write_calibration_footage(
+            args.out,
+            rig=rig,
+            n_views=args.views,
+            seed=args.seed,
+            defects=defects,
+            force=args.force,
+        )
+        print(f"stabfit synth: wrote calibration footage ({args.views} views per board) to {out}")
+        return 0
     if args.motion:
         if effects:
             raise InputError("--effect applies to a simulated --scenario, not to --motion")

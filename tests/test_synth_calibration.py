@@ -69,3 +69,13 @@ def test_bad_calibration_settings(tmp_path):
     with pytest.raises(InputError, match="wind_off_deg: give at least two"):
         write_calibration_footage(tmp_path / "x", wind_off_deg=[(0, 0)])
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_calibration_footage(tmp_path, capsys):
+    from stabfit.cli import main
+
+    out = tmp_path / "cal"
+    assert main(["synth", "--calibration", "--views", "1", "--out", str(out), "--quiet"]) == 0
+    assert "calibration footage" in capsys.readouterr().out
+    assert len(list((out / "chessboard").iterdir())) == 1
+    assert len(list((out / "wind_off" / "frames").iterdir())) == 17

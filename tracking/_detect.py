@@ -20,9 +20,9 @@ Film grain and photon noise grow with the level: the variance of a pixel is take
 proportional to ``level / full_scale + noise_floor``. The pixels are weighted by the inverse
 of that shape (from the model at the start of each pass), so the fit is the maximum-likelihood
 one; the overall noise scale is estimated from the weighted residuals, and the centre's
-covariance is ``scale^2 (J^T W J)^-1``. A second pass down-weights outlying pixels (Huber
-weights on the first pass's residual scale) so a dust speck or a scratch across the mark
-pulls the centre little.
+covariance is ``scale^2 (J^T W J)^-1``. When a pixel is far off the first fit, robust passes
+follow (Huber, then Tukey biweight on the median-absolute-deviation scale of the residuals),
+so a dust speck or a scratch across the mark pulls the centre little.
 
 Windows
 -------
@@ -70,9 +70,12 @@ class DetectOptions:
     max_shift : float
         Largest accepted distance of a fitted centre from its prediction, in nominal radii.
     huber : float
-        Huber threshold of the robust second pass, in residual-scale units.
+        Huber threshold of the first robust pass, in residual-scale units.
+    tukey : float
+        Tukey-biweight threshold of the two further robust passes (pixels beyond it get no
+        weight), in residual-scale units.
     outlier : float
-        A pixel this many residual-scale units off the first fit calls for the second pass.
+        A pixel this many residual-scale units off the first fit calls for the robust passes.
     max_iter : int
         Levenberg-Marquardt iterations per pass.
     """
@@ -80,7 +83,8 @@ class DetectOptions:
     noise_floor: float = 0.05
     min_snr: float = 8.0
     max_shift: float = 2.0
-    huber: float = 3.0
+    huber: float = 2.0
+    tukey: float = 4.685
     outlier: float = 5.0
     max_iter: int = 20
 
@@ -299,7 +303,20 @@ def _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj):
 
 @numba.njit(cache=True)
 def _fit_spots(
-    img, pred, r0s, signs, full, floor, min_snr, max_shift, huber, outlier, max_iter, out, cov
+    img,
+    pred,
+    r0s,
+    signs,
+    full,
+    floor,
+    min_snr,
+    max_shift,
+    huber,
+    tukey,
+    outlier,
+    max_iter,
+    out,
+    cov,
 ):
     """Fit every spot; out[k] = cx, cy, a, b, R, s, scale, status; cov[k] = 2x2."""
     n_spots = pred.shape[0]
@@ -347,28 +364,39 @@ def _fit_spots(
         p[5] = 0.8
         scale = 0.0
         good = True
-        for pas in range(2):
-            # weights: inverse variance shape from the current model (Huber on pass 2)
+        n_pass = 4
+        for pas in range(n_pass):
+            # weights: inverse variance shape from the current model; robust passes then
+            # multiply by Huber (pass 1) and Tukey biweight (passes 2, 3) weights on the
+            # median-absolute-deviation scale of the previous residuals
             inv = 1.0 / (_SQRT2 * p[5])
+            n_eff = 0.0
             for k in range(n):
                 dx = xs[k] - p[0]
                 dy = ys[k] - p[1]
                 rho = math.sqrt(dx * dx + dy * dy)
                 m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
                 wt[k] = 1.0 / (max(m, 0.0) / full + floor)
-                if pas == 1:
+                rw = 1.0
+                if pas >= 1:
                     z = abs(vs[k] - m) * math.sqrt(wt[k]) / scale
-                    if z > huber:
-                        wt[k] *= huber / z
+                    if pas == 1:
+                        if z > huber:
+                            rw = huber / z
+                    else:
+                        q = z / tukey
+                        rw = (1.0 - q * q) ** 2 if q < 1.0 else 0.0
+                wt[k] *= rw
+                n_eff += rw
             cost, conv = _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj)
             if not (np.isfinite(cost) and p[5] > 0):
                 good = False
                 break
-            scale = max(math.sqrt(cost / max(n - _N_PAR, 1)), 1e-12)
-            if pas == 1:
+            scale = max(math.sqrt(cost / max(n_eff - _N_PAR, 1.0)), 1e-12)
+            if pas == n_pass - 1:
                 break
             # standardised residuals at the solution; an outlying pixel (dust, scratch)
-            # calls for the robust second pass, on the median-absolute-deviation scale
+            # calls for the robust passes
             inv = 1.0 / (_SQRT2 * p[5])
             worst = 0.0
             for k in range(n):
@@ -378,7 +406,7 @@ def _fit_spots(
                 m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
                 res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
                 worst = max(worst, res[k])
-            if worst <= outlier * scale:
+            if pas == 0 and worst <= outlier * scale:
                 break
             scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
         if not good:
@@ -487,6 +515,7 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None):
         float(opt.min_snr),
         float(opt.max_shift),
         float(opt.huber),
+        float(opt.tukey),
         float(opt.outlier),
         int(opt.max_iter),
         out,

@@ -1,0 +1,168 @@
+"""Spot detection: sub-pixel centres by the spot-model fit, honest covariances, statuses."""
+
+import numpy as np
+import pytest
+from scipy.special import erfc
+
+from tracking._detect import (
+    EDGE,
+    FAR,
+    NO_SPOT,
+    OK,
+    DetectOptions,
+    find_candidates,
+    fit_spots,
+)
+
+FULL = 255.0
+
+
+def draw_mark(image, cx, cy, radius, blur, dot, surround, surround_ratio=2.2):
+    """A light (or dark) disc on a disc-shaped surround, blurred edges (float levels 0..1)."""
+    h, w = image.shape
+    y, x = np.mgrid[0:h, 0:w]
+    rho = np.hypot(x - cx, y - cy)
+    for r, level in ((radius * surround_ratio, surround), (radius, dot)):
+        a = 0.5 * erfc((rho - r) / (np.sqrt(2) * blur))
+        image += a * (level - image)
+    return image
+
+
+def grain(image, rng, g):
+    """The synth noise model: sigma = g sqrt((I + 0.05) / 1.05) at level I (full scale 1)."""
+    return image + g * np.sqrt((np.clip(image, 0, None) + 0.05) / 1.05) * rng.normal(
+        size=image.shape
+    )
+
+
+def to_u8(image):
+    return np.clip(np.rint(image * FULL), 0, 255).astype(np.uint8)
+
+
+def thresholded_centroid(image, cx, cy, half=8):
+    """The pixel-locking baseline: centroid of the pixels above the mid level."""
+    x0, y0 = int(round(cx)) - half, int(round(cy)) - half
+    win = image[y0 : y0 + 2 * half + 1, x0 : x0 + 2 * half + 1].astype(float)
+    mask = win > (win.max() + win.min()) / 2
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.mean() + x0, ys.mean() + y0])
+
+
+def test_fit_beats_the_pixel_locking_floor_of_a_thresholded_centroid():
+    rng = np.random.default_rng(1)
+    fit_err, cen_err = [], []
+    for _ in range(60):
+        cx, cy = rng.uniform(20, 21, 2)
+        img = draw_mark(np.full((40, 40), 0.42), cx, cy, 3.5, 0.7, 0.92, 0.06)
+        im8 = to_u8(img)  # noise-free but quantised
+        spots = fit_spots(im8, [[cx + 0.6, cy - 0.6]], [3.5], [1.0], FULL)
+        assert spots.status[0] == OK
+        fit_err.append(spots.centres[0] - (cx, cy))
+        cen_err.append(thresholded_centroid(im8, cx, cy) - (cx, cy))
+    fit_rms = np.sqrt(np.mean(np.square(fit_err)))
+    cen_rms = np.sqrt(np.mean(np.square(cen_err)))
+    # The thresholded centroid locks to the pixel grid at the few-hundredths level; the model
+    # fit matches the rendered profile and is left with 8-bit quantisation only (~1e-3 px).
+    assert cen_rms > 0.015
+    assert fit_rms < 0.003
+    assert fit_rms < cen_rms / 10
+
+
+@pytest.mark.parametrize("polarity", [1.0, -1.0])
+def test_reported_covariance_matches_the_scatter_under_grain(polarity):
+    rng = np.random.default_rng(7)
+    dot, surround = (0.92, 0.06) if polarity > 0 else (0.06, 0.92)
+    errs, sds = [], []
+    for _ in range(300):
+        cx, cy = rng.uniform(24, 26, 2)
+        img = draw_mark(np.full((50, 50), 0.42), cx, cy, 3.5, 0.7, dot, surround)
+        im8 = to_u8(grain(img, rng, 0.015))
+        pred = np.array([[cx, cy]]) + rng.normal(0, 1.0, 2)
+        spots = fit_spots(im8, pred, [3.5], [polarity], FULL)
+        assert spots.status[0] == OK
+        errs.append(spots.centres[0] - (cx, cy))
+        sds.append(np.sqrt(np.diag(spots.cov[0])))
+    errs, sds = np.array(errs), np.array(sds)
+    ratio = np.median(sds, axis=0) / np.sqrt(np.mean(errs**2, axis=0))
+    # 300 draws: the RMS of the errors is known to ~ 1/sqrt(2 * 300) = 4 %; allow 20 %.
+    assert np.all((ratio > 0.8) & (ratio < 1.2)), ratio
+    # and unbiased: mean error within 4 standard errors
+    assert np.all(np.abs(errs.mean(axis=0)) < 4 * errs.std(axis=0) / np.sqrt(len(errs)))
+
+
+def test_result_does_not_depend_on_the_exact_prediction():
+    # The window is centred on an integer pixel found from the prediction, so predictions
+    # that lead to the same pixel give bit-identical centres (what makes --workers exact).
+    rng = np.random.default_rng(3)
+    img = draw_mark(np.full((40, 40), 0.42), 19.37, 20.81, 3.5, 0.7, 0.92, 0.06)
+    im8 = to_u8(grain(img, rng, 0.015))
+    fits = [
+        fit_spots(im8, [[19.37 + dx, 20.81 + dy]], [3.5], [1.0], FULL).centres[0]
+        for dx, dy in [(0, 0), (1.5, -1.2), (-2.0, 0.4), (0.3, 2.1)]
+    ]
+    for f in fits[1:]:
+        assert np.array_equal(f, fits[0])
+
+
+def test_dust_on_a_mark_is_downweighted():
+    rng = np.random.default_rng(11)
+    shifts_robust, shifts_plain = [], []
+    for _ in range(30):
+        cx, cy = rng.uniform(20, 21, 2)
+        img = draw_mark(np.full((40, 40), 0.42), cx, cy, 3.5, 0.7, 0.92, 0.06)
+        # a dark speck of radius 1.2 px on the mark's edge
+        ang = rng.uniform(0, 2 * np.pi)
+        sx, sy = cx + 3.5 * np.cos(ang), cy + 3.5 * np.sin(ang)
+        speck = draw_mark(np.zeros((40, 40)), sx, sy, 1.2, 0.6, 1.0, 0.0, surround_ratio=1.0)
+        img = img * (1 - 0.7 * speck)
+        im8 = to_u8(grain(img, rng, 0.015))
+        robust = fit_spots(im8, [[cx, cy]], [3.5], [1.0], FULL)
+        plain = fit_spots(im8, [[cx, cy]], [3.5], [1.0], FULL, DetectOptions(outlier=1e9))
+        shifts_robust.append(np.hypot(*(robust.centres[0] - (cx, cy))))
+        shifts_plain.append(np.hypot(*(plain.centres[0] - (cx, cy))))
+    # the speck pulls a plain least-squares fit by ~0.15 px; the robust passes leave ~0.02 px
+    # (measured 0.021 vs 0.155 for this seed): require a factor 3
+    assert np.median(shifts_robust) < np.median(shifts_plain) / 3
+
+
+def test_statuses_edge_no_spot_and_far():
+    rng = np.random.default_rng(5)
+    img = draw_mark(np.full((60, 60), 0.42), 30.2, 29.7, 3.5, 0.7, 0.92, 0.06)
+    im8 = to_u8(grain(img, rng, 0.015))
+    spots = fit_spots(
+        im8,
+        [[30.0, 30.0], [2.0, 30.0], [30.0, 55.0], [36.0, 30.0]],
+        [3.5, 3.5, 3.5, 3.5],
+        [1.0, 1.0, 1.0, -1.0],
+        FULL,
+        DetectOptions(max_shift=1.0),
+    )
+    assert spots.status[0] == OK
+    assert spots.status[1] == EDGE  # the window leaves the frame
+    assert spots.status[2] == EDGE
+    # a dark mark looked for on a light one: nothing of that polarity there
+    assert spots.status[3] in (NO_SPOT, FAR)
+    assert np.all(np.isnan(spots.centres[1:]))
+    # a prediction 5 px off with max_shift of one radius: found, but too far
+    far = fit_spots(im8, [[33.0, 32.0]], [3.5], [1.0], FULL, DetectOptions(max_shift=0.5))
+    assert far.status[0] == FAR
+
+
+def test_flat_noise_has_no_spot():
+    rng = np.random.default_rng(2)
+    im8 = to_u8(grain(np.full((40, 40), 0.3), rng, 0.015))
+    spots = fit_spots(im8, [[20.0, 20.0]], [3.5], [1.0], FULL)
+    assert spots.status[0] != OK
+
+
+def test_find_candidates_finds_every_mark_and_nothing_else():
+    rng = np.random.default_rng(4)
+    img = np.full((120, 160), 0.42)
+    truth = np.array([[30.3, 40.6], [80.8, 30.1], [120.5, 90.4], [60.2, 100.7]])
+    for cx, cy in truth:
+        draw_mark(img, cx, cy, 3.5, 0.7, 0.92, 0.06)
+    im8 = to_u8(grain(img, rng, 0.015))
+    cand = find_candidates(im8, 3.5, 1.0, FULL)
+    assert len(cand) == len(truth)
+    d = np.linalg.norm(cand[:, None] - truth[None], axis=2).min(axis=0)
+    assert np.all(d < 1.0)  # integer-pixel candidates

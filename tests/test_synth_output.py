@@ -10,7 +10,7 @@ import tifffile
 
 import fitting
 from stabfit.cli import main
-from synth._defects import Defects
+from synth._defects import Defects, defects_preset
 from synth._errors import InputError
 from synth._motion import motion_from_arrays, scenario
 from synth._output import render
@@ -238,3 +238,22 @@ def test_render_api_checks():
         render(motion, "/nonexistent/x", seed=-1)
     with pytest.raises(InputError, match="defect 'exposure': 0.01 s is longer than the frame"):
         render(motion, "/nonexistent/x", defects={"exposure": 0.01})
+
+
+def test_tracker_reads_the_footage_back(tmp_path):
+    # Contract check across packages: the tracker, given only the folder and its rig.toml,
+    # recovers the truth of default-defect footage.
+    from tracking._track import track
+
+    out = tmp_path / "run"
+    # Default defects without the frame drops, so that files and camera slots correspond.
+    defects = defects_preset("default").replace(dropped=0.0, duplicated=0.0)
+    render(scenario("seed-table1-sim", duration=0.2), out, defects=defects, seed=8)
+    result = track(out, out / "rig.toml")
+    truth = fitting.load_record(out / "truth.csv")
+    assert len(result.alpha) == len(truth) == 50
+    err = np.concatenate([result.alpha - truth.alpha, result.beta - truth.beta])
+    # The tracker's own figure on this footage is ~0.001 deg per axis; 0.005 deg RMS leaves
+    # room for other seeds while still catching a convention mismatch (a sign, a flip, a
+    # half-pixel shift each cost > 0.01 deg).
+    assert np.degrees(np.sqrt(np.nanmean(err**2))) < 0.005

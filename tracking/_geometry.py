@@ -472,6 +472,12 @@ _CAMERA_COMMENTS = {
 }
 
 
+_MARK_COMMENTS = {
+    "radius": "[length]",
+    "polarity": '"light" on a darker surround or "dark" on a lighter one',
+}
+
+
 def geometry_to_toml(geometry, header=True):
     """The geometry tables of rig.toml, with comments, as text.
 
@@ -500,7 +506,9 @@ def geometry_to_toml(geometry, header=True):
         for mark in d["marks"][kind]:
             lines += ["", f"[[marks.{kind}]]  # position {comment} [length]"]
             for key in _MARK_KEYS:
-                lines.append(f"{key} = {toml_value(mark[key])}")
+                note = _MARK_COMMENTS.get(key)
+                text = f"{key} = {toml_value(mark[key])}"
+                lines.append(f"{text}  # {note}" if note else text)
     return "\n".join(lines) + "\n"
 
 

@@ -19,7 +19,8 @@ def register(sub):
     source.add_argument(
         "--scenario",
         metavar="NAME",
-        help="seed-table1-sim (default), seed-experimental, null, or an effect name",
+        help="seed-table1-sim (default), seed-experimental, null (no effect), still, or an "
+        "effect name",
     )
     source.add_argument("--motion", metavar="M.csv", help="render this motion (t_s, alpha, beta)")
     source.add_argument(

@@ -645,7 +645,7 @@ def scenario_names():
     """Names accepted by :func:`scenario`."""
     import fitting
 
-    return ("seed-table1-sim", "seed-experimental", "null", *sorted(fitting.EFFECTS))
+    return ("seed-table1-sim", "seed-experimental", "null", "still", *sorted(fitting.EFFECTS))
 
 
 def scenario(name, rig=None, frame_rate=250.0, duration=SEED_DURATION, effects=None):
@@ -655,9 +655,11 @@ def scenario(name, rig=None, frame_rate=250.0, duration=SEED_DURATION, effects=N
     ----------
     name : str
         "seed-table1-sim" (Table 1's simulation inputs, released from alpha = beta = 28 deg
-        at rest), "seed-experimental" (Table 1's experimental fit, same release), "null" (the
-        model held still at zero incidence), or an effect name of DESIGN.md's vocabulary
-        (seed-table1-sim plus that effect at its :data:`EFFECT_DEFAULTS` magnitude).
+        at rest), "seed-experimental" (Table 1's experimental fit, same release), "null"
+        (the null hypothesis of the effect scenarios: the seed-table1-sim motion with no
+        effect, under its own name), "still" (the model held at zero incidence: the noise
+        floor), or an effect name of DESIGN.md's vocabulary (seed-table1-sim plus that
+        effect at its :data:`EFFECT_DEFAULTS` magnitude).
     rig : fitting.Rig, optional
         Rig physics (default: the seed rig).
     frame_rate : float
@@ -690,18 +692,18 @@ def scenario(name, rig=None, frame_rate=250.0, duration=SEED_DURATION, effects=N
             source=name,
         )
 
-    if name == "seed-table1-sim":
+    if name in ("seed-table1-sim", "null"):
         return run(TABLE1_SIMULATION, {})
     if name == "seed-experimental":
         return run(TABLE1_EXPERIMENTAL, {})
-    if name == "null":
+    if name == "still":
         if effects:
-            raise InputError("scenario null holds the model still; effects do not apply to it")
+            raise InputError("scenario still holds the model still; effects do not apply to it")
         frame_rate = _check_number(frame_rate, "scenario frame_rate", positive=True)
         duration = _check_number(duration, "scenario duration", positive=True)
         n = int(round(duration * frame_rate))
         if n < 2:
-            raise InputError(f"scenario null: duration {duration} s gives fewer than 2 frames")
+            raise InputError(f"scenario still: duration {duration} s gives fewer than 2 frames")
         t = np.arange(n) / frame_rate
         zero = np.zeros(n)
         motion = motion_from_arrays(t, zero, zero, zero, zero, name)
@@ -710,7 +712,7 @@ def scenario(name, rig=None, frame_rate=250.0, duration=SEED_DURATION, effects=N
             states=motion.states,
             source=name,
             settings={
-                "kind": "null",
+                "kind": "still",
                 "frame_rate": frame_rate,
                 "duration": duration,
                 "n_samples": n,

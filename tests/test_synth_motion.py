@@ -181,10 +181,13 @@ def test_coulomb_with_coupled_axes_sticks_physically():
 
 def test_scenario_catalogue():
     names = scenario_names()
-    assert {"seed-table1-sim", "seed-experimental", "null"} <= set(names)
+    assert {"seed-table1-sim", "seed-experimental", "null", "still"} <= set(names)
     assert set(fitting.EFFECTS) <= set(names)
     null = scenario("null", duration=0.2)
-    assert len(null.t) == 50 and np.all(null.states == 0.0)
+    assert null.source == "null" and null.settings["effects"] == {}
+    np.testing.assert_array_equal(null.states, scenario("seed-table1-sim", duration=0.2).states)
+    still = scenario("still", duration=0.2)
+    assert len(still.t) == 50 and np.all(still.states == 0.0)
     friction = scenario("coulomb_friction_pitch", duration=0.5)
     assert friction.settings["effects"] == {
         "coulomb_friction_pitch": {"coulomb_friction_pitch.F": 1.0}
@@ -299,5 +302,5 @@ def test_bad_simulation_settings(kwargs, message):
 def test_unknown_scenario():
     with pytest.raises(InputError, match="unknown scenario 'seed'; choose from seed-table1-sim"):
         scenario("seed")
-    with pytest.raises(InputError, match="scenario null holds the model still"):
-        scenario("null", effects={"coulomb_friction_pitch": 1.0})
+    with pytest.raises(InputError, match="scenario still holds the model still"):
+        scenario("still", effects={"coulomb_friction_pitch": 1.0})

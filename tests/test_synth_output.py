@@ -141,7 +141,7 @@ def test_dropped_and_duplicated_frames_are_flagged(tmp_path):
 
 
 def test_tiff_frames_are_uncompressed_16_bit(tmp_path):
-    motion = scenario("null", duration=0.02)
+    motion = scenario("still", duration=0.02)
     render(motion, tmp_path / "run", defects="none", image_format="tiff", bit_depth=16)
     files = frames_of(tmp_path / "run")
     assert [f.suffix for f in files] == [".tif"] * 5
@@ -222,10 +222,10 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, extra, files
 def test_existing_output_is_not_replaced_without_force(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
-    code, err = run_cli(["--out", str(out), "--scenario", "null", "--duration", "0.02"], capsys)
+    code, err = run_cli(["--out", str(out), "--scenario", "still", "--duration", "0.02"], capsys)
     assert code == 2 and "already exists; pass --force" in err
     code, _ = run_cli(
-        ["--out", str(out), "--scenario", "null", "--duration", "0.02", "--force"], capsys
+        ["--out", str(out), "--scenario", "still", "--duration", "0.02", "--force"], capsys
     )
     assert code == 0 and len(frames_of(out)) == 5
 

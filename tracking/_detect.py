@@ -133,51 +133,59 @@ def _solve6(h, g, out):
 
 
 @numba.njit(cache=True)
+def _centroid_at(img, kx, ky, r0, sign, rmask):
+    """Background and local centroid in the window disc at integer (kx, ky).
+
+    Returns (cx, cy, b, status).
+    """
+    h, w = img.shape
+    half = int(math.ceil(rmask))
+    if kx - half < 0 or ky - half < 0 or kx + half >= w or ky + half >= h:
+        return float(kx), float(ky), 0.0, EDGE
+    # background: the outer ring of the window disc
+    acc = 0.0
+    cnt = 0
+    for j in range(-half, half + 1):
+        for i in range(-half, half + 1):
+            d2 = i * i + j * j
+            if (rmask - 1.5) ** 2 <= d2 <= rmask * rmask:
+                acc += img[ky + j, kx + i]
+                cnt += 1
+    b = acc / max(cnt, 1)
+    r_in = r0 + 1.5
+    sw = 0.0
+    sx = 0.0
+    sy = 0.0
+    for j in range(-half, half + 1):
+        for i in range(-half, half + 1):
+            if i * i + j * j <= r_in * r_in:
+                v = sign * (img[ky + j, kx + i] - b)
+                if v > 0.0:
+                    sw += v
+                    sx += v * i
+                    sy += v * j
+    if sw <= 0.0:
+        return float(kx), float(ky), b, NO_SPOT
+    return kx + sx / sw, ky + sy / sw, b, OK
+
+
+@numba.njit(cache=True)
 def _locate(img, px, py, r0, sign, rmask):
     """Iterated local centroid from a prediction; returns (kx, ky, cx, cy, b, status)."""
-    h, w = img.shape
     kx = int(round(px))
     ky = int(round(py))
-    half = int(math.ceil(rmask))
-    cx = float(kx)
-    cy = float(ky)
-    b = 0.0
-    r_in = r0 + 1.5
+    cx, cy, b, code = _centroid_at(img, kx, ky, r0, sign, rmask)
     for _ in range(6):
-        if kx - half < 0 or ky - half < 0 or kx + half >= w or ky + half >= h:
-            return kx, ky, cx, cy, b, EDGE
-        # background: the outer ring of the window disc
-        acc = 0.0
-        cnt = 0
-        for j in range(-half, half + 1):
-            for i in range(-half, half + 1):
-                d2 = i * i + j * j
-                if (rmask - 1.5) ** 2 <= d2 <= rmask * rmask:
-                    acc += img[ky + j, kx + i]
-                    cnt += 1
-        b = acc / max(cnt, 1)
-        sw = 0.0
-        sx = 0.0
-        sy = 0.0
-        for j in range(-half, half + 1):
-            for i in range(-half, half + 1):
-                if i * i + j * j <= r_in * r_in:
-                    v = sign * (img[ky + j, kx + i] - b)
-                    if v > 0.0:
-                        sw += v
-                        sx += v * i
-                        sy += v * j
-        if sw <= 0.0:
-            return kx, ky, cx, cy, b, NO_SPOT
-        cx = kx + sx / sw
-        cy = ky + sy / sw
+        if code != OK:
+            return kx, ky, cx, cy, b, code
         nx = int(round(cx))
         ny = int(round(cy))
         if nx == kx and ny == ky:
-            return kx, ky, cx, cy, b, OK
+            break
         kx = nx
         ky = ny
-    return kx, ky, cx, cy, b, OK
+        cx, cy, b, code = _centroid_at(img, kx, ky, r0, sign, rmask)
+    return kx, ky, cx, cy, b, code
 
 
 @numba.njit(cache=True, inline="always")
@@ -340,75 +348,91 @@ def _fit_spots(
         if code != OK:
             out[s_i, 7] = code
             continue
-        half = int(math.ceil(rmask))
-        n = 0
-        peak = 0.0
-        for j in range(-half, half + 1):
-            for i in range(-half, half + 1):
-                if i * i + j * j <= rmask * rmask and n < _MAX_PIX:
-                    xs[n] = kx + i
-                    ys[n] = ky + j
-                    v = float(img[ky + j, kx + i])
-                    vs[n] = v
-                    dxc = kx + i - cx
-                    dyc = ky + j - cy
-                    if dxc * dxc + dyc * dyc <= (0.5 * r0) ** 2:
-                        if sign * (v - b) > peak:
-                            peak = sign * (v - b)
-                    n += 1
-        p[0] = cx
-        p[1] = cy
-        p[2] = sign * max(peak, 1e-3 * full)
-        p[3] = b
-        p[4] = r0
-        p[5] = 0.8
-        scale = 0.0
+        # The window is the disc around the integer pixel nearest the fitted centre: if the
+        # fit lands nearer another pixel than the one the centroid chose, fit again there, so
+        # the result does not depend on which side the search came from.
         good = True
-        n_pass = 4
-        for pas in range(n_pass):
-            # weights: inverse variance shape from the current model; robust passes then
-            # multiply by Huber (pass 1) and Tukey biweight (passes 2, 3) weights on the
-            # median-absolute-deviation scale of the previous residuals
-            inv = 1.0 / (_SQRT2 * p[5])
-            n_eff = 0.0
-            for k in range(n):
-                dx = xs[k] - p[0]
-                dy = ys[k] - p[1]
-                rho = math.sqrt(dx * dx + dy * dy)
-                m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
-                wt[k] = 1.0 / (max(m, 0.0) / full + floor)
-                rw = 1.0
-                if pas >= 1:
-                    z = abs(vs[k] - m) * math.sqrt(wt[k]) / scale
-                    if pas == 1:
-                        if z > huber:
-                            rw = huber / z
-                    else:
-                        q = z / tukey
-                        rw = (1.0 - q * q) ** 2 if q < 1.0 else 0.0
-                wt[k] *= rw
-                n_eff += rw
-            cost, conv = _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj)
-            if not (np.isfinite(cost) and p[5] > 0):
+        for _attempt in range(3):
+            half = int(math.ceil(rmask))
+            n = 0
+            peak = 0.0
+            for j in range(-half, half + 1):
+                for i in range(-half, half + 1):
+                    if i * i + j * j <= rmask * rmask and n < _MAX_PIX:
+                        xs[n] = kx + i
+                        ys[n] = ky + j
+                        v = float(img[ky + j, kx + i])
+                        vs[n] = v
+                        dxc = kx + i - cx
+                        dyc = ky + j - cy
+                        if dxc * dxc + dyc * dyc <= (0.5 * r0) ** 2:
+                            if sign * (v - b) > peak:
+                                peak = sign * (v - b)
+                        n += 1
+            p[0] = cx
+            p[1] = cy
+            p[2] = sign * max(peak, 1e-3 * full)
+            p[3] = b
+            p[4] = r0
+            p[5] = 0.8
+            scale = 0.0
+            n_pass = 4
+            for pas in range(n_pass):
+                # weights: inverse variance shape from the current model; robust passes then
+                # multiply by Huber (pass 1) and Tukey biweight (passes 2, 3) weights on the
+                # median-absolute-deviation scale of the previous residuals
+                inv = 1.0 / (_SQRT2 * p[5])
+                n_eff = 0.0
+                for k in range(n):
+                    dx = xs[k] - p[0]
+                    dy = ys[k] - p[1]
+                    rho = math.sqrt(dx * dx + dy * dy)
+                    m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
+                    wt[k] = 1.0 / (max(m, 0.0) / full + floor)
+                    rw = 1.0
+                    if pas >= 1:
+                        z = abs(vs[k] - m) * math.sqrt(wt[k]) / scale
+                        if pas == 1:
+                            if z > huber:
+                                rw = huber / z
+                        else:
+                            q = z / tukey
+                            rw = (1.0 - q * q) ** 2 if q < 1.0 else 0.0
+                    wt[k] *= rw
+                    n_eff += rw
+                cost, conv = _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj)
+                if not (np.isfinite(cost) and p[5] > 0):
+                    good = False
+                    break
+                scale = max(math.sqrt(cost / max(n_eff - _N_PAR, 1.0)), 1e-12)
+                if pas == n_pass - 1:
+                    break
+                # standardised residuals at the solution; an outlying pixel (dust, scratch)
+                # calls for the robust passes
+                inv = 1.0 / (_SQRT2 * p[5])
+                worst = 0.0
+                for k in range(n):
+                    dx = xs[k] - p[0]
+                    dy = ys[k] - p[1]
+                    rho = math.sqrt(dx * dx + dy * dy)
+                    m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
+                    res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
+                    worst = max(worst, res[k])
+                if pas == 0 and worst <= outlier * scale:
+                    break
+                scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
+            if not good:
+                break
+            nkx = int(round(p[0]))
+            nky = int(round(p[1]))
+            if nkx == kx and nky == ky:
+                break
+            kx = nkx
+            ky = nky
+            cx, cy, b, code = _centroid_at(img, kx, ky, r0, sign, rmask)
+            if code != OK:
                 good = False
                 break
-            scale = max(math.sqrt(cost / max(n_eff - _N_PAR, 1.0)), 1e-12)
-            if pas == n_pass - 1:
-                break
-            # standardised residuals at the solution; an outlying pixel (dust, scratch)
-            # calls for the robust passes
-            inv = 1.0 / (_SQRT2 * p[5])
-            worst = 0.0
-            for k in range(n):
-                dx = xs[k] - p[0]
-                dy = ys[k] - p[1]
-                rho = math.sqrt(dx * dx + dy * dy)
-                m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
-                res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
-                worst = max(worst, res[k])
-            if pas == 0 and worst <= outlier * scale:
-                break
-            scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
         if not good:
             out[s_i, 7] = BAD_FIT
             continue

@@ -31,6 +31,7 @@ from synth._scene import Appearance, ModelShape
 
 _SHIFT = 4  # fractional bits for cv2 polygon coordinates
 _SCALE = 1 << _SHIFT
+_AA_INSET = 0.7  # [px], see _inset
 _RING = 32  # points per body ring
 _GRAIN_FLOOR = 0.05
 _SCRATCH_LIFE = 25.0  # mean number of frames a scratch lasts
@@ -92,6 +93,60 @@ def _finish(img, r2, vignetting, gain, noise, table, grain, scale, out):
             elif v > 1.0:
                 v = 1.0
             out[j, i] = int(v * scale + 0.5)
+
+
+@numba.njit(cache=True)
+def _inset_kernel(p, delta):
+    n = p.shape[0]
+    area2 = 0.0
+    for i in range(n):
+        k = (i + 1) % n
+        area2 += p[i, 0] * p[k, 1] - p[k, 0] * p[i, 1]
+    out = p.copy()
+    if n < 3 or abs(area2) < 1e-9:
+        return out
+    sign = 1.0 if area2 > 0 else -1.0
+    normals = np.empty((n, 2))
+    for i in range(n):
+        k = (i + 1) % n
+        ex, ey = p[k, 0] - p[i, 0], p[k, 1] - p[i, 1]
+        length = math.sqrt(ex * ex + ey * ey)
+        if length < 1e-9:
+            return p.copy()  # repeated vertex: leave the polygon as it is
+        normals[i, 0], normals[i, 1] = -ey / length * sign, ex / length * sign
+    for i in range(n):
+        a, b = normals[i - 1], normals[i]  # edges into and out of vertex i
+        denom = max(1.0 + a[0] * b[0] + a[1] * b[1], 0.2)
+        out[i, 0] = p[i, 0] + delta * (a[0] + b[0]) / denom
+        out[i, 1] = p[i, 1] + delta * (a[1] + b[1]) / denom
+    inner = 0.0
+    for i in range(n):
+        k = (i + 1) % n
+        inner += out[i, 0] * out[k, 1] - out[k, 0] * out[i, 1]
+    if inner * area2 <= 0 or abs(inner) < 0.25 * abs(area2):
+        return p.copy()  # too thin to inset
+    return out
+
+
+def _inset(polygon, delta):
+    """Move every edge of a convex polygon inward by ``delta`` [px].
+
+    OpenCV's anti-aliased fill spreads each edge ~0.7 px outward; insetting by as much puts
+    the edges' half-coverage where the geometry is (area / perimeter right to ~0.04 px).
+    Polygons too thin to inset, or with repeated vertices, are returned unchanged.
+
+    Parameters
+    ----------
+    polygon : array_like of shape (K, 2)
+        Vertices of a convex polygon, in order [px].
+    delta : float
+        Inset [px].
+
+    Returns
+    -------
+    ndarray of shape (K, 2)
+    """
+    return _inset_kernel(np.ascontiguousarray(polygon, dtype=np.float64), float(delta))
 
 
 def _ring(x, radius, n=_RING):
@@ -292,7 +347,7 @@ class Renderer:
         """One sub-exposure of the model into the float ROI ``roi`` (pixel [0,0] at (ox, oy))."""
         ap = self.appearance
         px, depth, facing, centres, radii = self._project_model(alpha, beta, affine)
-        fixed = np.round((px - [ox, oy]) * _SCALE).astype(np.int32)
+        local = (px - [ox, oy]).astype(np.float32)
         canvas = bg_u8.copy()
         p = self._points
         axis_depth = depth[p.axis]
@@ -302,23 +357,19 @@ class Renderer:
         near = [p.fins[k] for k in order if fin_depth[k] <= axis_depth]
         fin_level = int(round(ap.fin * 255))
 
-        def fill(sl, level):
-            hull = cv2.convexHull(fixed[sl].reshape(-1, 1, 2))
-            cv2.fillConvexPoly(canvas, hull, level, lineType=cv2.LINE_AA, shift=_SHIFT)
+        def fill(points, level, hull=True):
+            if hull:
+                points = cv2.convexHull(points.reshape(-1, 1, 2)).reshape(-1, 2)
+            fixed = np.round(_inset(points, _AA_INSET) * _SCALE).astype(np.int32)
+            cv2.fillConvexPoly(canvas, fixed, level, lineType=cv2.LINE_AA, shift=_SHIFT)
 
         for s in far:
-            fill(s, fin_level)
-        fill(p.body, int(round(ap.body * 255)))
+            fill(local[s], fin_level)
+        fill(local[p.body], int(round(ap.body * 255)))
         for s in near:
-            fill(s, fin_level)
+            fill(local[s], fin_level)
         if facing:
-            cv2.fillConvexPoly(
-                canvas,
-                fixed[p.base].reshape(-1, 1, 2),
-                int(round(ap.base * 255)),
-                lineType=cv2.LINE_AA,
-                shift=_SHIFT,
-            )
+            fill(local[p.base], int(round(ap.base * 255)), hull=False)
         # Only the change is quantised: untouched background keeps its full precision.
         roi += (canvas.astype(np.float32) - bg_u8) * np.float32(1.0 / 255.0)
         self._draw_marks(roi, ox, oy, centres, radii, self._mark_light)

@@ -1,5 +1,6 @@
 """Renderer: mark centres, the pixel-centre convention, motion blur, seeded defects."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -187,3 +188,29 @@ def test_bad_renderer_settings():
         defects_preset("light")
     with pytest.raises(InputError, match=r"\[shape\] fin_chord: must be positive"):
         ModelShape(0.1, -0.3, 0.2, 0.3, -0.3, -0.1, 0.3, 0.4, 0.01)
+
+
+def test_silhouette_edges_sit_on_the_geometry():
+    from synth._render import _AA_INSET, _SCALE, _SHIFT, _inset
+
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    np.testing.assert_allclose(_inset(square, 0.7), square * 0.86 + 0.7, atol=1e-12)
+    np.testing.assert_allclose(_inset(square[::-1], 0.7), (square * 0.86 + 0.7)[::-1], atol=1e-12)
+    sliver = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 0.5], [0.0, 0.5]])
+    np.testing.assert_array_equal(_inset(sliver, 0.7), sliver)  # too thin: unchanged
+    rng = np.random.default_rng(25)
+    offsets = []
+    for _ in range(40):
+        angles = np.sort(rng.uniform(0, 2 * np.pi, 7))
+        r, c = rng.uniform(5, 20), rng.uniform(25, 35, 2)
+        pts = np.column_stack([c[0] + r * np.cos(angles), c[1] + 0.7 * r * np.sin(angles)])
+        x, y = pts[:, 0], pts[:, 1]
+        area = 0.5 * abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+        perimeter = np.sum(np.hypot(*(np.roll(pts, -1, axis=0) - pts).T))
+        img = np.zeros((60, 60), np.uint8)
+        fixed = np.round(_inset(pts, _AA_INSET) * _SCALE).astype(np.int32)
+        cv2.fillConvexPoly(img, fixed, 255, lineType=cv2.LINE_AA, shift=_SHIFT)
+        offsets.append((img.sum() / 255.0 - area) / perimeter)
+    # Mean edge offset (coverage error per unit length): OpenCV alone is +0.7 px; inset,
+    # within 0.1 px (measured -0.04 +- 0.02).
+    assert abs(np.mean(offsets)) < 0.1 and np.std(offsets) < 0.05

@@ -7,8 +7,9 @@ How a frame is made (docs/synth.md has the full account):
    rig's (virtual, mirrored, distorted) camera; the frame-registration jitter is applied to
    the projected pixels.
 2. The body silhouette (convex hull), the fins (depth-sorted around it) and the base face
-   are filled with OpenCV's anti-aliased polygon filler (4 fractional bits). Silhouette
-   edges are right to about half a pixel; they carry no measurement.
+   are filled with OpenCV's anti-aliased polygon filler (4 fractional bits), inset by 0.7 px
+   to undo its outward spread: edges right to ~0.05 px on average, ~0.2 px locally. They
+   carry no measurement.
 3. Marks (and the tunnel fiducials) are drawn analytically: a surround disc of the
    opposite polarity, then the dot, each with the exact radially symmetric profile of a disc
    of the projected radius blurred by a Gaussian of ``sqrt(psf_sigma^2 + 1/12)`` px (the

@@ -257,3 +257,22 @@ def test_tracker_reads_the_footage_back(tmp_path):
     # room for other seeds while still catching a convention mismatch (a sign, a flip, a
     # half-pixel shift each cost > 0.01 deg).
     assert np.degrees(np.sqrt(np.nanmean(err**2))) < 0.005
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["shape"].pop("fin_chord"), "[shape]: missing key 'fin_chord'"),
+        (lambda d: d["shape"].update(fin_cord=0.2), "[shape]: unknown key 'fin_cord'"),
+        (lambda d: d["shape"].update(nose_x=-1.0), "need base_x < shoulder_x < nose_x"),
+        (lambda d: d["shape"].update(fin_span_yaw=0.05), "fin_span_yaw: must exceed the body"),
+        (lambda d: d["flow"].pop("speed"), "missing key 'speed' in [flow]"),
+        (lambda d: d["camera"].pop("rvec"), "[camera]: missing key 'rvec'"),
+    ],
+)
+def test_bad_synth_rig(edit, message):
+    data = tomllib.loads(seed_rig_toml())
+    edit(data)
+    with pytest.raises(InputError) as info:
+        load_synth_rig(data)
+    assert message in str(info.value) and "\n" not in str(info.value)

@@ -90,40 +90,57 @@ class MarkProjector:
         ct, st = math.cos(theta), math.sin(theta)
         cp, sp = math.cos(psi), math.sin(psi)
         # R_TB = Rz(psi) Ry(theta) and its derivatives by theta and by psi
-        rot = np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
-        d_t = np.array([[-cp * st, 0.0, cp * ct], [-sp * st, 0.0, sp * ct], [-ct, 0.0, -st]])
-        d_p = np.array([[-sp * ct, -cp, -sp * st], [cp * ct, -sp, cp * st], [0.0, 0.0, 0.0]])
-        pts = self._marks @ rot.T + self._pivot
+        # rows: R_TB = Rz(psi) Ry(theta), d R / d theta, -d R / d psi (= d R / d beta)
+        mats = np.array(
+            [
+                [[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]],
+                [[-cp * st, 0.0, cp * ct], [-sp * st, 0.0, sp * ct], [-ct, 0.0, -st]],
+                [[sp * ct, cp, sp * st], [-cp * ct, sp, -cp * st], [0.0, 0.0, 0.0]],
+            ]
+        )
+        moved = self._marks @ mats.reshape(9, 3).T  # (M, 9): R p, dR/dalpha p, dR/dbeta p
+        pts = moved[:, :3] + self._pivot
         pix, d_points, _ = g.camera.project_with_jacobian(pts)
-        # d/d alpha = d/d theta; d/d beta = -d/d psi
-        d_x = np.stack([self._marks @ d_t.T, -(self._marks @ d_p.T)], axis=-1)  # (M, 3, 2)
+        d_x = moved[:, 3:].reshape(-1, 2, 3).transpose(0, 2, 1)  # (M, 3, 2)
         return pix, d_points @ d_x
 
 
 def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol):
     """Iterate on the used marks; returns (alpha, beta, info, r, converged)."""
+    every = bool(used.all())
     idx = np.flatnonzero(used)
-    target = marks[idx].reshape(-1)
+    target = (marks if every else marks[idx]).reshape(-1)
     converged = False
     info = None
     r = None
     for _ in range(max_iter):
         pix, jac = project(alpha, beta)
-        r = target - pix[idx].reshape(-1)
-        jw = weight_root @ jac[idx].reshape(-1, 2)
+        if not every:
+            pix, jac = pix[idx], jac[idx]
+        r = target - pix.reshape(-1)
+        jw = weight_root @ jac.reshape(-1, 2)
         rw = weight_root @ r
         info = jw.T @ jw
-        try:
-            step = np.linalg.solve(info, jw.T @ rw)
-        except np.linalg.LinAlgError:
+        g = jw.T @ rw
+        det = info[0, 0] * info[1, 1] - info[0, 1] * info[1, 0]
+        if not det > 0:
             return alpha, beta, None, r, False
-        alpha += step[0]
-        beta += step[1]
-        if abs(step[0]) < tol and abs(step[1]) < tol:
+        d_alpha = (info[1, 1] * g[0] - info[0, 1] * g[1]) / det
+        d_beta = (info[0, 0] * g[1] - info[1, 0] * g[0]) / det
+        alpha += d_alpha
+        beta += d_beta
+        if abs(d_alpha) < tol and abs(d_beta) < tol:
             converged = True
             break
     # info and r are those of the last evaluation, one step (< tol) before the solution
     return alpha, beta, info, r, converged
+
+
+def _quad2(v, blocks):
+    """``v_k^T B_k^-1 v_k`` for 2-vectors v (K, 2) and 2x2 blocks B (K, 2, 2)."""
+    a, b, c, d = blocks[:, 0, 0], blocks[:, 0, 1], blocks[:, 1, 0], blocks[:, 1, 1]
+    x, y = v[:, 0], v[:, 1]
+    return (d * x * x - (b + c) * x * y + a * y * y) / (a * d - b * c)
 
 
 def solve_pose(
@@ -187,7 +204,7 @@ def solve_pose(
         if n < min_marks:
             return fail(f"{n} usable marks; a pose needs {min_marks}")
         sel = np.repeat(used, 2)
-        c = cov[np.ix_(sel, sel)]
+        c = cov if sel.all() else cov[sel][:, sel]
         try:
             chol = np.linalg.cholesky(c)
         except np.linalg.LinAlgError:
@@ -201,7 +218,7 @@ def solve_pose(
         # standardised residual of each mark (its own 2x2 block)
         per = r.reshape(-1, 2)
         blocks = c.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
-        z = np.sqrt(np.einsum("ki,kij,kj->k", per, np.linalg.inv(blocks), per) / 2.0)
+        z = np.sqrt(_quad2(per, blocks) / 2.0)
         worst = int(np.argmax(z))
         if z[worst] > reject and n > min_marks:
             used = used.copy()

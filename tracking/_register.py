@@ -157,24 +157,28 @@ def fit_registration(detected, nominal, cov, width, height):
     d = np.asarray(detected, dtype=float)[use] - reg.centre
     target = (np.asarray(nominal, dtype=float)[use] - reg.centre).reshape(-1)
     c = np.asarray(cov, dtype=float)[use]
-    # weights: the inverse covariance of each detection (2x2 blocks)
-    inv = np.linalg.inv(c)
-    g = _design(d)
+    # weights: the inverse covariance of each detection (2x2 blocks, inverted in closed form)
+    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
+    inv = np.empty_like(c)
+    inv[:, 0, 0] = c[:, 1, 1] / det
+    inv[:, 1, 1] = c[:, 0, 0] / det
+    inv[:, 0, 1] = -c[:, 0, 1] / det
+    inv[:, 1, 0] = -c[:, 1, 0] / det
+    g = _design(d).reshape(n, 2, 4)
     if n == 1:
-        g = g[:, 2:]
-    w = np.zeros((2 * n, 2 * n))
-    for i in range(n):
-        w[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = inv[i]
-    gw = g.T @ w
-    info = gw @ g
+        g = g[:, :, 2:]
+    gw = np.einsum("kji,kjl->kil", g, inv)  # G_k^T W_k, shape (n, p, 2)
+    info = np.einsum("kij,kjl->il", gw, g)
+    rhs_vec = target.reshape(n, 2)
     if n == 1:
         # shift only: target - detected
-        shift = np.linalg.solve(info, gw @ (target - d.reshape(-1)))
+        shift = np.linalg.solve(info, gw[0] @ (rhs_vec[0] - d[0]))
         params = np.array([1.0, 0.0, shift[0], shift[1]])
         pcov = np.zeros((4, 4))
         pcov[2:, 2:] = np.linalg.inv(info)
         return Registration(params, pcov, reg.centre, 1, float("nan"))
-    params = np.linalg.solve(info, gw @ target)
+    g = g.reshape(2 * n, 4)
+    params = np.linalg.solve(info, np.einsum("kij,kj->i", gw, rhs_vec))
     pcov = np.linalg.inv(info)
     resid = target - g @ params
     rms = float(np.sqrt(np.mean(resid**2) * 2 * n / max(2 * n - 4, 1))) if n > 2 else float("nan")

@@ -219,12 +219,15 @@ class _Tracker:
             reg = identity(self.width, self.height)
         mk_ok = ok[:m]
         marks = np.full((m, 2), np.nan)
-        cov = np.eye(2 * m)
-        if mk_ok.any():
-            mapped, mcov = reg.apply(spots.centres[:m][mk_ok], spots.cov[:m][mk_ok])
-            marks[mk_ok] = mapped
-            sel = np.repeat(mk_ok, 2)
-            cov[np.ix_(sel, sel)] = mcov
+        if mk_ok.all():
+            marks, cov = reg.apply(spots.centres[:m], spots.cov[:m])
+        else:
+            cov = np.eye(2 * m)
+            if mk_ok.any():
+                mapped, mcov = reg.apply(spots.centres[:m][mk_ok], spots.cov[:m][mk_ok])
+                marks[mk_ok] = mapped
+                idx = np.flatnonzero(np.repeat(mk_ok, 2))
+                cov[idx[:, None], idx[None, :]] = mcov
         pose = solve_pose(
             self.project,
             marks,
@@ -304,7 +307,14 @@ class _Tracker:
         if not frame.ok:
             return "unreadable", frame.error or "unreadable frame", None
         image = frame.image
-        if self.prev_image is not None and np.array_equal(image, self.prev_image):
+        prev = self.prev_image
+        # a sparse sample first: a full comparison only for frames that might repeat
+        if (
+            prev is not None
+            and prev.shape == image.shape
+            and np.array_equal(image[::23, ::17], prev[::23, ::17])
+            and np.array_equal(image, prev)
+        ):
             self.prev_image = image
             return "duplicate", f"frame {frame.number} repeats the previous image", None
         self.prev_image = image
@@ -517,7 +527,9 @@ def track(
             cols = _run_range(src, geometry, options, start, stop, progress)
         else:
             path, rate = src.path, src.frame_rate
-            n_chunks = min(workers * 4, (stop - start) // 8 or 1)
+            # one or two chunks per worker: each chunk starts with a whole-frame search and
+            # each process with its imports (~1 s), so splitting pays off on long films
+            n_chunks = workers * (2 if stop - start > 2000 * workers else 1)
             edges = np.linspace(start, stop, n_chunks + 1).round().astype(int)
             tasks = [
                 (path, rate, geometry, options, int(a), int(b))

@@ -1,0 +1,142 @@
+"""Tracking speed: frames/s end to end beside the decode-only rate, in one run.
+
+    .venv/bin/python benchmarks/track_speed.py [--frames 750] [--workers 2] [--footage DIR]
+
+Renders (or reuses, with --footage) a synth folder of the Table-1 motion with default
+defects: 640x480 8-bit PNG frames. Then, in one run:
+
+1. decode only: every frame read through ``tracking.open_source`` (what the tracker reads);
+2. end to end: ``tracking.track`` on the same folder, with 1 and with N worker processes;
+3. uncompressed sources: the same frames from memory, and from a folder of BMP files;
+4. memory: the peak of Python allocations (tracemalloc) tracking the first third of the
+   folder and the whole of it; flat means the whole run needs no more than its third.
+
+Targets (issue 4): end to end >= 70 % of the decode-only rate; >= 1000 frames/s from an
+uncompressed source; peak memory flat as the run grows.
+"""
+
+import argparse
+import shutil
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tracking._geometry import load_geometry
+from tracking._sources import open_source
+from tracking._track import ArraySource, track
+
+
+def render_footage(out, n_frames):
+    from synth._motion import scenario
+    from synth._output import render
+
+    render(scenario("seed-table1-sim", duration=n_frames / 250.0), out, defects="default", seed=1)
+
+
+def decode_rate(path, rate):
+    t0 = time.perf_counter()
+    with open_source(path, frame_rate=rate) as src:
+        n = 0
+        for i in range(src.n_frames):
+            if src.read(i).ok:
+                n += 1
+    return n / (time.perf_counter() - t0), n
+
+
+def track_rate(source, geometry, workers):
+    t0 = time.perf_counter()
+    result = track(source, geometry, workers=workers)
+    return len(result) / (time.perf_counter() - t0), result
+
+
+def peak_memory(source, geometry, stop):
+    tracemalloc.start()
+    track(source, geometry, stop=stop)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=750)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--footage", type=Path, help="reuse (or keep) the synth folder here")
+    args = ap.parse_args()
+
+    tmp = Path(tempfile.mkdtemp(prefix="track_speed_"))
+    try:
+        footage = args.footage or tmp / "footage"
+        if not (footage / "frames").is_dir():
+            print(f"rendering {args.frames} frames to {footage} ...", flush=True)
+            render_footage(footage, args.frames)
+        geometry = load_geometry(footage / "rig.toml")
+        rate = geometry.camera.frame_rate
+        frames = footage / "frames"
+        # warm-up: numba's compiled kernels load from the cache, OpenCV initialises
+        track(footage, geometry, stop=5)
+
+        dec, n = decode_rate(frames, rate)
+        e2e1, res1 = track_rate(footage, geometry, 1)
+        e2eN, resN = track_rate(footage, geometry, args.workers)
+        same = all(
+            np.array_equal(getattr(res1, k), getattr(resN, k))
+            for k in ("alpha", "beta", "sigma_alpha", "sigma_beta", "quality")
+        )
+
+        with open_source(frames, frame_rate=rate) as src:
+            images = np.stack([src.read(i).image for i in range(src.n_frames)])
+        mem1, _ = track_rate(ArraySource(images, rate), geometry, 1)
+        bmp = tmp / "bmp"
+        bmp.mkdir()
+        for i, img in enumerate(images):
+            cv2.imwrite(str(bmp / f"frame{i:05d}.bmp"), img)
+        bmp_dec, _ = decode_rate(bmp, rate)
+        bmp1, _ = track_rate(bmp, geometry, 1)
+        bmpN, _ = track_rate(bmp, geometry, args.workers)
+        del images
+
+        third = peak_memory(footage, geometry, n // 3)
+        whole = peak_memory(footage, geometry, None)
+
+        print(f"\n{n} frames of 640x480 8-bit PNG ({res1.summary()})")
+        print(f"  decode only                       {dec:8.0f} frames/s")
+        print(f"  end to end, 1 process             {e2e1:8.0f} frames/s  ({e2e1 / dec:5.0%})")
+        print(
+            f"  end to end, {args.workers} workers             {e2eN:8.0f} frames/s  "
+            f"({e2eN / dec:5.0%})  identical to 1 process: {same}"
+        )
+        print("uncompressed sources")
+        print(f"  frames in memory, 1 process       {mem1:8.0f} frames/s")
+        print(f"  BMP folder: decode only           {bmp_dec:8.0f} frames/s")
+        print(f"  BMP folder, 1 process             {bmp1:8.0f} frames/s")
+        print(f"  BMP folder, {args.workers} workers             {bmpN:8.0f} frames/s")
+        print("peak Python memory (tracemalloc)")
+        print(f"  first {n // 3} frames                 {third / 1e6:8.1f} MB")
+        print(f"  all {n} frames                   {whole / 1e6:8.1f} MB")
+        best = max(e2e1, e2eN)
+        unc = max(mem1, bmp1, bmpN)
+        flat = whole <= third * 1.1 + 1e6
+
+        def verdict(ok):
+            return "PASS" if ok else "FAIL"
+
+        print("\ntargets")
+        print(
+            f"  end to end >= 70 % of decode:     {best / dec:5.0%}  {verdict(best >= 0.7 * dec)}"
+        )
+        print(f"  uncompressed >= 1000 frames/s:    {unc:5.0f}  {verdict(unc >= 1000)}")
+        print(f"  peak memory flat:                 {whole / third:5.2f}x  {verdict(flat)}")
+    finally:
+        if args.footage is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            shutil.rmtree(tmp / "bmp", ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

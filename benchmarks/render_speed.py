@@ -4,7 +4,8 @@ Usage: .venv/bin/python benchmarks/render_speed.py [N_FRAMES]
 
 Prints frames/s of the renderer (frames made in memory: motion blur, defects, 8-bit
 quantisation) against the target of 100 frames/s, and of the whole ``synth.render`` call
-(the same plus PNG encoding on a writer thread and the output folder).
+(the same plus PNG or uncompressed-TIFF files on a writer thread and the output folder).
+The machine's other load shows in the numbers: PNG encoding alone is ~5 ms a frame.
 """
 
 import sys
@@ -39,12 +40,16 @@ def main():
     verdict = "meets" if fps >= TARGET else "MISSES"
     print(f"render (in memory): {fps:.0f} frames/s over {count} frames at 640x480, default "
           f"defects; target {TARGET:.0f} frames/s: {verdict}")  # fmt: skip
-    with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
-        summary = render(motion, Path(tmp) / "out", rig=rig, defects="default", seed=0)
-        elapsed = time.perf_counter() - start
-    print(f"render to PNG folder: {summary.n_files / elapsed:.0f} frames/s "
-          f"({summary.n_files} files, 8-bit PNG)")  # fmt: skip
+    for image_format in ("png", "tiff"):
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            summary = render(
+                motion, Path(tmp) / "out", rig=rig, defects="default", seed=0,
+                image_format=image_format,
+            )  # fmt: skip
+            elapsed = time.perf_counter() - start
+        print(f"render to a {image_format.upper()} folder: {summary.n_files / elapsed:.0f} "
+              f"frames/s ({summary.n_files} 8-bit files; encoding on a writer thread)")  # fmt: skip
     return 0 if fps >= TARGET else 1
 
 

@@ -1,0 +1,67 @@
+"""Tracking from camera files and video: the same footage through .mraw, .cine and MJPG AVI."""
+
+import cv2
+import numpy as np
+import pytest
+from test_sources import write_cine, write_mraw
+from test_track_synth import truth_of
+
+from synth._motion import scenario
+from synth._output import render
+from tracking._geometry import load_geometry
+from tracking._sources import open_source
+from tracking._track import track
+
+
+@pytest.fixture(scope="module")
+def footage16(tmp_path_factory):
+    out = tmp_path_factory.mktemp("src") / "run"
+    render(scenario("seed-table1-sim", duration=0.16), out, defects="default", seed=4, bit_depth=16)
+    with open_source(out) as src:
+        images = np.stack([src.read(i).image for i in range(src.n_frames)])
+    return out, images
+
+
+def rms_deg(result, folder):
+    """RMS error [deg], truth matched by position in the film (camera files renumber)."""
+    truth = truth_of(folder)
+    ref = np.array([truth.get(int(i), (np.nan, np.nan)) for i in result.index])
+    ea, eb = result.alpha - ref[:, 0], result.beta - ref[:, 1]
+    ok = result.tracked & np.isfinite(ea)
+    return np.degrees(np.sqrt([np.mean(ea[ok] ** 2), np.mean(eb[ok] ** 2)]))
+
+
+def test_mraw_12bit(footage16, tmp_path):
+    folder, images = footage16
+    write_mraw(tmp_path / "rec", images >> 4, color_bit=12, rate=500, step=2)
+    result = track(tmp_path / "rec.mraw", load_geometry(folder / "rig.toml"))
+    assert result.tracked.all()
+    # 12 bits: quantisation is negligible against the grain; the grain-limited error is
+    # ~0.0013 deg (measured), allow 4x
+    assert np.all(rms_deg(result, folder) < 0.005)
+    # the header's timing wins: 500 frames/s with save step 2 -> 4 ms a stored frame
+    assert result.t_s[1] - result.t_s[0] == pytest.approx(0.004)
+
+
+def test_cine_16bit(footage16, tmp_path):
+    folder, images = footage16
+    write_cine(tmp_path / "rec.cine", images, bits=16, packed=False, first_no=0, rate=250)
+    result = track(tmp_path / "rec.cine", load_geometry(folder / "rig.toml"))
+    assert result.tracked.all()
+    assert np.all(rms_deg(result, folder) < 0.005)  # as for the .mraw
+
+
+def test_mjpg_video(footage16, tmp_path):
+    folder, images = footage16
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(
+        str(path), cv2.VideoWriter_fourcc(*"MJPG"), 250.0, (640, 480), isColor=False
+    )
+    assert writer.isOpened()
+    for im in images:
+        writer.write((im >> 8).astype(np.uint8))
+    writer.release()
+    result = track(path, load_geometry(folder / "rig.toml"), frame_rate=250.0)
+    assert result.tracked.mean() >= 0.95
+    # JPEG blocks distort the spots: ~0.0017 deg measured; allow 0.01 (half the issue's limit)
+    assert np.all(rms_deg(result, folder) < 0.01)

@@ -184,3 +184,28 @@ def test_spot_information_matches_the_localisation_formula():
     formula = (noise / contrast) * np.sqrt(2 * blur / (np.sqrt(np.pi) * radius))
     # quantisation (1/12 grey^2) adds to the 4 grey^2 noise: 2 % in variance
     assert 1 / np.sqrt(info) == pytest.approx(formula * np.sqrt(1 + 1 / 48), rel=0.03)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {},
+        {"matrix": [[800.0, 3.0, 322.0], [0.0, 790.0, 236.0], [0.0, 0.0, 1.0]]},
+        {"distortion": [-0.08, 0.05, 4e-4, -3e-4, 0.01, 0.02, -0.01, 0.005]},
+        {"mirrored": False},
+    ],
+)
+def test_compiled_gauss_newton_equals_the_camera_model(geometry, change):
+    # The compiled pose kernel re-implements OpenCV's projection for speed; it must give the
+    # solution and covariance the general path (cv2.projectPoints) gives, to rounding.
+    g = geometry.replace(camera=geometry.camera.replace(**change), zero_alpha=0.01)
+    rng = np.random.default_rng(6)
+    marks = g.project_marks(0.3, -0.4) + rng.normal(0, 0.05, (7, 2))
+    fast, general = MarkProjector(g), MarkProjector(g)
+    general.compiled = False
+    assert fast.compiled
+    a = solve_pose(fast, marks, block_cov(0.05, 7), 0.25, -0.35)
+    b = solve_pose(general, marks, block_cov(0.05, 7), 0.25, -0.35)
+    assert abs(a.alpha - b.alpha) < 1e-14 and abs(a.beta - b.beta) < 1e-14
+    np.testing.assert_allclose(a.cov, b.cov, rtol=1e-9)
+    np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-9)

@@ -19,6 +19,7 @@ best any unbiased tracker can do from the marks' pixels.
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.special import erfc
 
@@ -60,6 +61,145 @@ class Pose:
         return np.sqrt(np.diag(self.cov))
 
 
+@numba.njit(cache=True)
+def _gn_kernel(
+    marks_b,
+    idx,
+    target,
+    wroot,
+    rc,
+    tc,
+    intr,
+    dist,
+    mirror_w,
+    pivot,
+    za,
+    zb,
+    alpha,
+    beta,
+    max_iter,
+    tol,
+    info,
+    r,
+):
+    """Gauss-Newton on (alpha, beta) with OpenCV's pinhole + (k1 k2 p1 p2 k3 k4 k5 k6) model.
+
+    ``intr`` = (fx, fy, cx, cy); ``mirror_w`` = width - 1 for a mirrored camera, else -1.
+    Fills ``info`` (2x2, whitened J^T J) and ``r`` (residuals) of the last evaluation;
+    returns (alpha, beta, converged).
+    """
+    n = idx.shape[0]
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    k1, k2, p1, p2, k3, k4, k5, k6 = (
+        dist[0],
+        dist[1],
+        dist[2],
+        dist[3],
+        dist[4],
+        dist[5],
+        dist[6],
+        dist[7],
+    )
+    jac = np.empty((2 * n, 2))
+    jw = np.empty((2 * n, 2))
+    rw = np.empty(2 * n)
+    rot = np.empty((3, 3, 3))
+    for _ in range(max_iter):
+        theta = alpha + za
+        psi = -(beta + zb)
+        ct, st = math.cos(theta), math.sin(theta)
+        cp, sp = math.cos(psi), math.sin(psi)
+        # R_TB = Rz(psi) Ry(theta), d R / d alpha, d R / d beta (= -d R / d psi)
+        rot[0, 0, 0], rot[0, 0, 1], rot[0, 0, 2] = cp * ct, -sp, cp * st
+        rot[0, 1, 0], rot[0, 1, 1], rot[0, 1, 2] = sp * ct, cp, sp * st
+        rot[0, 2, 0], rot[0, 2, 1], rot[0, 2, 2] = -st, 0.0, ct
+        rot[1, 0, 0], rot[1, 0, 1], rot[1, 0, 2] = -cp * st, 0.0, cp * ct
+        rot[1, 1, 0], rot[1, 1, 1], rot[1, 1, 2] = -sp * st, 0.0, sp * ct
+        rot[1, 2, 0], rot[1, 2, 1], rot[1, 2, 2] = -ct, 0.0, -st
+        rot[2, 0, 0], rot[2, 0, 1], rot[2, 0, 2] = sp * ct, cp, sp * st
+        rot[2, 1, 0], rot[2, 1, 1], rot[2, 1, 2] = -cp * ct, sp, -cp * st
+        rot[2, 2, 0], rot[2, 2, 1], rot[2, 2, 2] = 0.0, 0.0, 0.0
+        for q in range(n):
+            pb = marks_b[idx[q]]
+            xc = np.empty((3, 3))  # rows: camera-frame point, its d/d alpha, d/d beta
+            for k in range(3):
+                v0 = rot[k, 0, 0] * pb[0] + rot[k, 0, 1] * pb[1] + rot[k, 0, 2] * pb[2]
+                v1 = rot[k, 1, 0] * pb[0] + rot[k, 1, 1] * pb[1] + rot[k, 1, 2] * pb[2]
+                v2 = rot[k, 2, 0] * pb[0] + rot[k, 2, 1] * pb[1] + rot[k, 2, 2] * pb[2]
+                if k == 0:
+                    v0 += pivot[0]
+                    v1 += pivot[1]
+                    v2 += pivot[2]
+                for i in range(3):
+                    xc[k, i] = rc[i, 0] * v0 + rc[i, 1] * v1 + rc[i, 2] * v2
+                    if k == 0:
+                        xc[k, i] += tc[i]
+            z = xc[0, 2]
+            x = xc[0, 0] / z
+            y = xc[0, 1] / z
+            r2 = x * x + y * y
+            num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+            radial = num / den
+            d_num = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            d_den = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+            d_rad = (d_num * den - num * d_den) / (den * den)  # d radial / d r^2
+            xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+            yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            dxd_dx = radial + 2.0 * x * x * d_rad + 2.0 * p1 * y + 6.0 * p2 * x
+            dxd_dy = 2.0 * x * y * d_rad + 2.0 * p1 * x + 2.0 * p2 * y
+            dyd_dx = 2.0 * x * y * d_rad + 2.0 * p1 * x + 2.0 * p2 * y
+            dyd_dy = radial + 2.0 * y * y * d_rad + 6.0 * p1 * y + 2.0 * p2 * x
+            u = fx * xd + cx
+            v = fy * yd + cy
+            sign = 1.0
+            if mirror_w >= 0.0:
+                u = mirror_w - u
+                sign = -1.0
+            r[2 * q] = target[2 * q] - u
+            r[2 * q + 1] = target[2 * q + 1] - v
+            for k in range(2):
+                dz = xc[k + 1, 2]
+                dx = (xc[k + 1, 0] - x * dz) / z
+                dy = (xc[k + 1, 1] - y * dz) / z
+                jac[2 * q, k] = sign * fx * (dxd_dx * dx + dxd_dy * dy)
+                jac[2 * q + 1, k] = fy * (dyd_dx * dx + dyd_dy * dy)
+        m2 = 2 * n
+        for i in range(m2):
+            a0 = 0.0
+            a1 = 0.0
+            b0 = 0.0
+            for j in range(i + 1):  # wroot is lower triangular
+                a0 += wroot[i, j] * jac[j, 0]
+                a1 += wroot[i, j] * jac[j, 1]
+                b0 += wroot[i, j] * r[j]
+            jw[i, 0] = a0
+            jw[i, 1] = a1
+            rw[i] = b0
+        i00 = 0.0
+        i01 = 0.0
+        i11 = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        for i in range(m2):
+            i00 += jw[i, 0] * jw[i, 0]
+            i01 += jw[i, 0] * jw[i, 1]
+            i11 += jw[i, 1] * jw[i, 1]
+            g0 += jw[i, 0] * rw[i]
+            g1 += jw[i, 1] * rw[i]
+        info[0, 0], info[0, 1], info[1, 0], info[1, 1] = i00, i01, i01, i11
+        det = i00 * i11 - i01 * i01
+        if not det > 0.0:
+            return alpha, beta, False
+        d_alpha = (i11 * g0 - i01 * g1) / det
+        d_beta = (i00 * g1 - i01 * g0) / det
+        alpha += d_alpha
+        beta += d_beta
+        if abs(d_alpha) < tol and abs(d_beta) < tol:
+            return alpha, beta, True
+    return alpha, beta, False
+
+
 class MarkProjector:
     """``RigGeometry.project_marks(alpha, beta, jacobian=True)``, faster for one pose.
 
@@ -77,8 +217,21 @@ class MarkProjector:
     def __init__(self, geometry):
         self.geometry = geometry
         self._fast = geometry.gimbal_order == "yaw-pitch"
-        self._marks = np.asarray(geometry.marks_B, dtype=float)
-        self._pivot = np.asarray(geometry.pivot, dtype=float)
+        self._marks = np.ascontiguousarray(geometry.marks_B, dtype=float)
+        self._pivot = np.ascontiguousarray(geometry.pivot, dtype=float)
+        cam = geometry.camera
+        k = cam.matrix
+        # the compiled Gauss-Newton covers OpenCV's model up to the rational k4..k6 terms
+        # (cv2.projectPoints ignores the skew k[0, 1] too); thin-prism and tilt terms go the
+        # general way
+        self.compiled = self._fast and len(cam.distortion) <= 8
+        if self.compiled:
+            self._rc = np.ascontiguousarray(cam.rotation, dtype=float)
+            self._tc = np.ascontiguousarray(cam.tvec, dtype=float)
+            self._intr = np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2]])
+            self._dist = np.zeros(8)
+            self._dist[: len(cam.distortion)] = cam.distortion
+            self._mirror_w = float(cam.width - 1) if cam.mirrored else -1.0
 
     def __call__(self, alpha, beta):
         """Pixels (M, 2) [px] and derivatives (M, 2, 2) [px/rad] of the marks."""
@@ -107,6 +260,35 @@ class MarkProjector:
 
 def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol):
     """Iterate on the used marks; returns (alpha, beta, info, r, converged)."""
+    if project.compiled:
+        g = project.geometry
+        idx = np.flatnonzero(used)
+        target = np.ascontiguousarray(marks[idx].reshape(-1))
+        info = np.empty((2, 2))
+        r = np.empty(2 * len(idx))
+        alpha, beta, converged = _gn_kernel(
+            project._marks,
+            idx,
+            target,
+            np.ascontiguousarray(weight_root),
+            project._rc,
+            project._tc,
+            project._intr,
+            project._dist,
+            project._mirror_w,
+            project._pivot,
+            float(g.zero_alpha),
+            float(g.zero_beta),
+            float(alpha),
+            float(beta),
+            int(max_iter),
+            float(tol),
+            info,
+            r,
+        )
+        if not converged:
+            return alpha, beta, None, r, False
+        return alpha, beta, info, r, True
     every = bool(used.all())
     idx = np.flatnonzero(used)
     target = (marks if every else marks[idx]).reshape(-1)

@@ -1,5 +1,6 @@
 """Equations of motion fitted to measured angles, and what they fail to explain."""
 
+from fitting._diagnose import Diagnosis, diagnose
 from fitting._errors import InputError
 from fitting._estimate import NOISE_MODES, Options, fit
 from fitting._model import accelerations, build_model
@@ -19,6 +20,7 @@ from fitting._terms import EFFECTS
 
 __all__ = [
     "COEFFICIENT_NAMES",
+    "Diagnosis",
     "EFFECTS",
     "FailedFit",
     "FitResult",
@@ -33,6 +35,7 @@ __all__ = [
     "build_model",
     "coefficients_to_K",
     "default_rig",
+    "diagnose",
     "fit",
     "load_record",
     "load_rig",

@@ -26,7 +26,7 @@ NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
 NUMERICAL_FLOOR = 1e-9
 # The Coulomb smooth-sign width relative to the record's peak angular rate.
-COULOMB_WIDTH_FRACTION = 2e-3
+COULOMB_WIDTH_FRACTION = 1e-4
 
 
 @dataclass(frozen=True)
@@ -83,13 +83,23 @@ class _Problem:
         ]
         return theta, x0
 
-    def evaluate(self, p, hmax, sens):
-        """Predictions, residuals and per-channel weighted SRSQ at parameters p."""
+    def plan(self, p):
+        """RK4 step plans of every record at unknowns p (see ``Model.plan``)."""
         theta, x0 = self.unpack(p)
-        out = {"y": [], "v": [], "J": [], "ok": True}
+        return [self.model.plan(r.t, theta, x) for r, x in zip(self.records, x0, strict=True)]
+
+    def evaluate(self, p, plans, sens):
+        """Predictions, residuals and per-channel weighted SRSQ at parameters p.
+
+        ``plans``: per record, a step plan or a longest step [s].
+        """
+        theta, x0 = self.unpack(p)
+        out = {"y": [], "v": [], "J": [], "X": [], "ok": True}
         srsq = np.zeros(2)
         for r, record in enumerate(self.records):
-            y, J, ok = self.model.predict(record.t, theta, x0[r], hmax, sens)
+            X, S, ok = self.model.simulate(record.t, theta, x0[r], plans[r], sens)
+            y, J = self.model.output(X, S if sens else None, theta)
+            out["X"].append(X)
             if not ok or not np.all(np.isfinite(y)):
                 out["ok"] = False
                 return out
@@ -158,14 +168,14 @@ def _weights(records, noise):
     return [np.ones((len(r), 2)) for r in records], False
 
 
-def _start(model, smoothed, problem, hmax_guess):
+def _start(model, smoothed, problem, step):
     """Pick the better of the full and the linear-only equation-error starts."""
     x0 = np.concatenate([initial_state(s) for s in smoothed])
     best = None
     for linear_only in (False, True):
         theta = equation_error(model, smoothed, linear_only)
         p = np.r_[theta, x0]
-        ev = problem.evaluate(p, hmax_guess, sens=False)
+        ev = problem.evaluate(p, [step] * len(smoothed), sens=False)
         if ev["ok"]:
             cost = problem.objective(ev["srsq"])
             if best is None or cost < best[0]:
@@ -179,18 +189,102 @@ def _start(model, smoothed, problem, hmax_guess):
 
 
 def _starting_point(problem, smoothed, initial, hmax):
-    """Starting unknowns (global parameters, then initial conditions) and the RK4 step."""
+    """Starting unknowns: global parameters, then the initial conditions of each record."""
     model, records = problem.model, problem.records
+    if _warm(initial, records):
+        # an earlier fit of the same records: its optimum, with new parameters at zero
+        values = {n: 0.0 for n in model.names} | dict(
+            zip(initial.names, initial.values, strict=True)
+        )
+        return np.r_[model.vector(values), initial.initial_conditions.ravel()]
     dt_min = min(float(np.min(np.diff(r.t))) for r in records)
     p = _start(model, smoothed, problem, hmax or dt_min / 4)
+    if isinstance(initial, FitResult):
+        initial = dict(zip(initial.names, initial.values, strict=True))
     if initial:
         theta = model.vector(dict(initial), default=np.nan)
         p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
-    if hmax is None:
-        # the fastest eigenvalue of the start model along the smoothed measured motion
-        theta = p[: len(model.parameters)]
-        hmax = min(min(model.step_for(s.t, s.X, theta) for s in smoothed), dt_min)
-    return p, hmax
+    return p
+
+
+def _warm(initial, records):
+    """Whether ``initial`` is a fit of these very records to start from."""
+    return (
+        isinstance(initial, FitResult)
+        and initial.model is not None
+        and initial.initial_conditions.shape == (len(records), 4)
+        and all(
+            len(t) == len(r.t) and np.array_equal(t, r.t)
+            for t, r in zip(initial.times, records, strict=True)
+        )
+    )
+
+
+def _setup(records, effects, options, initial):
+    """The problem to solve and its starting unknowns."""
+    if _warm(initial, records):
+        smoothed, width = None, initial.model.coulomb_width
+    else:
+        smoothed = [smooth(r) for r in records]
+        peak_rate = max(float(np.max(np.abs(s.X[:, [1, 3]]))) for s in smoothed)
+        width = max(COULOMB_WIDTH_FRACTION * peak_rate, 1e-9)
+    model = build_model(effects, coulomb_width=width)
+    n_unknowns = len(model.parameters) + 4 * len(records)
+    base, fixed = _weights(records, options.noise)
+    problem = _Problem(records, model, base, fixed)
+    n_obs = int(problem.n_obs.sum())
+    if n_obs < 2 * n_unknowns:
+        raise InputError(
+            f"{n_obs} measured values for {n_unknowns} unknowns; a record this short cannot "
+            "be fitted (give at least twice as many samples as unknowns)"
+        )
+    return problem, _starting_point(problem, smoothed, initial, options.hmax)
+
+
+def _options(options, kwargs):
+    options = Options(**{**(options.__dict__ if options else {}), **kwargs})
+    if options.noise not in NOISE_MODES:
+        raise InputError(f"noise={options.noise!r}; choose from {', '.join(NOISE_MODES)}")
+    return options
+
+
+def score_test(records, effects, current, options=None, **kwargs):
+    """Lagrange-multiplier (score) statistic for adding effects to a converged fit.
+
+    The score g^T M^-1 g of the extended model at the current optimum (new parameters at
+    zero) is asymptotically the likelihood-ratio statistic, at the cost of one integration.
+
+    Parameters
+    ----------
+    records : sequence of Record
+        The records ``current`` was fitted to.
+    effects : iterable of str
+        The extended model's effects (``current``'s plus the candidates).
+    current : FitResult
+
+    Returns
+    -------
+    statistic : float
+    step : dict
+        One Gauss-Newton step of the new parameters from zero (a first estimate).
+    """
+    options = _options(options, kwargs)
+    records = _as_records(records)
+    problem, p = _setup(records, effects, options, current)
+    plans = [options.hmax] * len(records) if options.hmax else problem.plan(p)
+    ev = problem.evaluate(p, plans, sens=True)
+    if not ev["ok"]:
+        return float("nan"), {}
+    M, g, _, _ = problem.normal_equations(ev, problem.noise_scale(ev["srsq"]))
+    d = np.sqrt(np.diag(M))
+    if not np.all(d > 0):
+        return float("nan"), {}
+    step = _solve(M / np.outer(d, d), g / d, 1e-12)
+    if step is None:
+        return float("nan"), {}
+    new = [i for i, n in enumerate(problem.model.names) if n not in current.names]
+    values = step / d
+    return float((g / d) @ step), {problem.model.names[i]: float(values[i]) for i in new}
 
 
 def initial_guess(records, effects=()):
@@ -199,12 +293,8 @@ def initial_guess(records, effects=()):
     ``p0`` holds the global parameters in ``names`` order, then [alpha, alpha_dot, beta,
     beta_dot] at the first sample of each record. For comparisons with other estimators.
     """
-    records = _as_records(records)
-    smoothed = [smooth(r) for r in records]
-    model = build_model(effects)
-    base, fixed = _weights(records, "estimate")
-    p, _ = _starting_point(_Problem(records, model, base, fixed), smoothed, None, None)
-    return model.names, p
+    problem, p = _setup(_as_records(records), effects, Options(noise="estimate"), None)
+    return problem.model.names, p
 
 
 def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
@@ -219,8 +309,10 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         The rig physics (for the K <-> C conversion).
     effects : iterable of str or comma-separated str
         Effects added to the baseline model (DESIGN.md vocabulary).
-    initial : mapping, optional
-        Starting values of parameters by name (the rest from the automatic start).
+    initial : mapping or FitResult, optional
+        Starting values of parameters by name (the rest from the automatic start), or an
+        earlier fit of the same records to start from (a warm start: its optimum, with
+        the parameters it did not have at zero).
     options : Options, optional
     **kwargs
         Overrides of :class:`Options` fields.
@@ -230,30 +322,15 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     FitResult
         ``bool(result)`` is False unless the estimate converged.
     """
-    options = Options(**{**(options.__dict__ if options else {}), **kwargs})
-    if options.noise not in NOISE_MODES:
-        raise InputError(f"noise={options.noise!r}; choose from {', '.join(NOISE_MODES)}")
+    options = _options(options, kwargs)
     if not isinstance(rig, Rig):
         rig = load_rig(rig)
     records = _as_records(records)
     started = time.perf_counter()
-    smoothed = [smooth(r) for r in records]
-    peak_rate = max(float(np.max(np.abs(s.X[:, [1, 3]]))) for s in smoothed)
-    model = build_model(effects, coulomb_width=max(COULOMB_WIDTH_FRACTION * peak_rate, 1e-9))
-    n_unknowns = len(model.parameters) + 4 * len(records)
-    base, fixed = _weights(records, options.noise)
-    problem = _Problem(records, model, base, fixed)
-    n_obs = int(problem.n_obs.sum())
-    if n_obs < 2 * n_unknowns:
-        raise InputError(
-            f"{n_obs} measured values for {n_unknowns} unknowns; a record this short cannot "
-            "be fitted (give at least twice as many samples as unknowns)"
-        )
-
-    p, hmax = _starting_point(problem, smoothed, initial, options.hmax)
-    outcome = _levenberg_marquardt(problem, p, hmax, options)
+    problem, p = _setup(records, effects, options, initial)
+    outcome = _levenberg_marquardt(problem, p, options)
     seconds = time.perf_counter() - started
-    return FitResult.build(problem, rig, outcome, hmax, seconds, options.coloured)
+    return FitResult.build(problem, rig, outcome, seconds, options.coloured)
 
 
 @dataclass
@@ -267,6 +344,7 @@ class _Outcome:
     M: np.ndarray | None
     whitened_J: list
     whitened_v: list
+    plans: list
 
 
 def _solve(Ms, gs, lam):
@@ -278,22 +356,29 @@ def _solve(Ms, gs, lam):
     return scipy.linalg.cho_solve(factor, gs)
 
 
-def _stalled(problem, p, iteration, ev, R, M, Jw, vw):
+def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans):
     """No step lowers the objective: converged if the residual is at rounding level."""
     rms = np.sqrt(ev["srsq"] / np.maximum(problem.n_obs, 1))
     if np.all(rms <= NUMERICAL_FLOOR * problem.scale):
         message = f"converged to the numerical floor (residual RMS {rms.max():.1e} rad)"
-        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw)
+        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
     message = "stalled: no step lowers the objective (damping exhausted)"
-    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw)
+    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw, plans)
 
 
-def _levenberg_marquardt(problem, p, hmax, options):
-    """The one loop of the estimator: test convergence, step, accept or damp."""
-    ev = problem.evaluate(p, hmax, sens=True)
+def _levenberg_marquardt(problem, p, options):
+    """The one loop of the estimator: test convergence, step, accept or damp.
+
+    With automatic steps the RK4 step plan follows the parameters: it is renewed after
+    every accepted step (terms that grow during the fit, such as a friction term started
+    at zero, can make the motion locally faster).
+    """
+    fixed_step = options.hmax is not None
+    plans = [options.hmax] * len(problem.records) if fixed_step else problem.plan(p)
+    ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
-                        np.ones(2), None, [], [])  # fmt: skip
+                        np.ones(2), None, [], [], plans)  # fmt: skip
     lam = 1e-4
     cost = problem.objective(ev["srsq"])
     for iteration in range(1, options.max_iterations + 1):
@@ -304,27 +389,40 @@ def _levenberg_marquardt(problem, p, hmax, options):
             blind = [problem.model.names[i] for i in np.flatnonzero(d[: problem.n_global] == 0)]
             what = ", ".join(blind) or "an initial condition"
             return _Outcome(p, "singular", f"the data carry no information on {what}",
-                            iteration, ev, R, None, Jw, vw)  # fmt: skip
+                            iteration, ev, R, None, Jw, vw, plans)  # fmt: skip
         Ms, gs = M / np.outer(d, d), g / d
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
         gn = _solve(Ms, gs, 1e-12)
         if gn is not None and float(gs @ gn) < options.tolerance:
             message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
-            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw)
+            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
         while True:
             step = _solve(Ms, gs, lam) if lam > 0 else gn
             if step is not None:
                 trial = p + step / d
-                ev_trial = problem.evaluate(trial, hmax, sens=True)
+                ev_trial = problem.evaluate(trial, plans, sens=True)
                 if ev_trial["ok"] and problem.objective(ev_trial["srsq"]) < cost:
                     p, ev = trial, ev_trial
-                    cost = problem.objective(ev["srsq"])
                     lam = lam / 10 if lam > 1e-9 else 0.0
                     break
             lam = max(lam * 10, 1e-6)
             if lam > 1e10:
-                return _stalled(problem, p, iteration, ev, R, M, Jw, vw)
+                return _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans)
+        if not fixed_step:
+            theta = p[: problem.n_global]
+            renewed = [
+                problem.model.plan_from(r.t, X, theta)
+                for r, X in zip(problem.records, ev["X"], strict=True)
+            ]
+            if any(not np.array_equal(a, b) for a, b in zip(renewed, plans, strict=True)):
+                plans = renewed
+                ev = problem.evaluate(p, plans, sens=True)
+                if not ev["ok"]:
+                    return _Outcome(p, "diverged", "the model stopped integrating", iteration,
+                                    ev, R, None, Jw, vw, plans)  # fmt: skip
+        cost = problem.objective(ev["srsq"])
     R = problem.noise_scale(ev["srsq"])
     M, g, Jw, vw = problem.normal_equations(ev, R)
     message = f"not converged after {options.max_iterations} iterations"
-    return _Outcome(p, "max_iterations", message, options.max_iterations, ev, R, M, Jw, vw)
+    return _Outcome(p, "max_iterations", message, options.max_iterations, ev, R, M, Jw, vw,
+                    plans)  # fmt: skip

@@ -3,8 +3,10 @@
 These are the Note's parametric-differentiation equations.
 State ``x = [alpha, alpha_dot, beta, beta_dot]``; sensitivities ``S = dx/d(theta, x0)`` of
 shape (4, n_theta + 4) obey ``S' = A S + [B, 0]`` with ``A = df/dx``, ``B = df/dtheta`` and
-``S(t0) = [0, I]``. Each interval between samples is split into equal substeps no longer than
-``hmax``, so unevenly spaced samples (dropped frames) need nothing special.
+``S(t0) = [0, I]``. Each interval between samples is split into its own number of equal
+substeps (a step plan, see ``Model.plan``), so unevenly spaced samples (dropped frames) and
+locally fast dynamics (the smooth sign of dry friction near a velocity reversal) need nothing
+special.
 """
 
 import numba
@@ -72,12 +74,14 @@ def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, se
 
 
 @numba.njit(cache=True)
-def integrate(times, x0, theta, term_int, term_sign, term_width, drift, hmax, sens):
+def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, sens):
     """Integrate from ``times[0]`` and sample at every ``times[i]``.
 
     Parameters
     ----------
     times : ndarray of shape (N,) [s], strictly increasing
+    substeps : ndarray of shape (N,) of int64
+        RK4 steps from ``times[i - 1]`` to ``times[i]`` (``substeps[0]`` is unused).
     x0 : ndarray of shape (4,)
         State at ``times[0]`` [rad, rad/s, rad, rad/s].
     theta : ndarray of shape (n_theta,)
@@ -87,8 +91,6 @@ def integrate(times, x0, theta, term_int, term_sign, term_width, drift, hmax, se
     term_sign, term_width : ndarray of shape (n_terms,)
     drift : int
         Index of the dynamic-pressure drift rate in ``theta``, or -1.
-    hmax : float
-        Longest substep [s].
     sens : bool
         Whether to integrate the sensitivities.
 
@@ -117,7 +119,7 @@ def integrate(times, x0, theta, term_int, term_sign, term_width, drift, hmax, se
     for i in range(n):
         if i > 0:
             span = times[i] - times[i - 1]
-            steps = max(1, int(np.ceil(span / hmax - 1e-9)))
+            steps = max(1, substeps[i])
             h = span / steps
             for step in range(steps):
                 t = times[i - 1] + step * h

@@ -12,6 +12,8 @@ from fitting._terms import BASELINE, EFFECTS, TANH, effect, regressor
 # enough that the smooth model stays within the noise of an exact sign(rate) friction.
 DEFAULT_COULOMB_WIDTH = 1e-3  # rad/s, used when no record sets it
 RK4_STEP_ACCURACY = 0.02  # largest |eigenvalue| * step; RK4 phase error ~ (that)^4 / 120
+REAL_ROOT_WEIGHT = 0.1  # a real root needs |lambda| h <= 0.2, not 0.02 (see local_rate)
+MAX_SUBSTEPS = 2000  # per sample interval: a bound on the work a runaway model can ask for
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,7 +59,7 @@ class Model:
                 raise InputError(f"parameter {p.name!r} is missing")
         return out
 
-    def simulate(self, t, theta, x0, hmax, sens=False):
+    def simulate(self, t, theta, x0, steps, sens=False):
         """Integrate the state at times ``t``.
 
         Parameters
@@ -66,8 +68,8 @@ class Model:
         theta : ndarray of shape (n_params,)
         x0 : ndarray of shape (4,)
             [alpha, alpha_dot, beta, beta_dot] at ``t[0]``.
-        hmax : float
-            Longest RK4 substep [s].
+        steps : float or ndarray of shape (N,) of int
+            Longest RK4 substep [s], or a step plan (substeps per interval, see :meth:`plan`).
         sens : bool
             Also return dX/d(theta_dynamic, x0).
 
@@ -77,19 +79,57 @@ class Model:
         S : ndarray of shape (N, 4, n_dynamic + 4)
         ok : bool
         """
+        t = np.ascontiguousarray(t, dtype=float)
         return integrate(
-            np.ascontiguousarray(t, dtype=float),
+            t,
+            as_plan(t, steps),
             np.ascontiguousarray(x0, dtype=float),
             np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
             self.term_int,
             self.term_sign,
             self.term_width,
             self.drift,
-            float(hmax),
             bool(sens),
         )
 
-    def predict(self, t, theta, x0, hmax, sens=False):
+    def plan(self, t, theta, x0, steps=None):
+        """A step plan: RK4 substeps per sample interval for |lambda| h <= RK4_STEP_ACCURACY.
+
+        The local rate comes from df/dx along a first integration of the motion; intervals
+        over which a smooth-sign argument changes sign (a velocity reversal under dry
+        friction) take the smooth sign's peak slope. Two passes, so that a coarse first pass
+        cannot hide the fast part.
+
+        Returns
+        -------
+        ndarray of shape (N,) of int64
+        """
+        t = np.asarray(t, dtype=float)
+        plan = as_plan(t, steps if steps is not None else (t[-1] - t[0]) / (len(t) - 1) / 4)
+        for _ in range(2):
+            X, _, ok = self.simulate(t, theta, x0, plan)
+            if not ok:
+                return plan
+            new = self.plan_from(t, X, theta)
+            if np.array_equal(new, plan):
+                break
+            plan = new
+        return plan
+
+    def plan_from(self, t, X, theta):
+        """The step plan (see :meth:`plan`) for a motion X (N, 4) already integrated."""
+        rate = self.local_rate(t, X, theta)
+        interval = np.maximum(rate[1:], rate[:-1])
+        for i in np.flatnonzero(self.term_int[:, 1] == TANH):
+            _, _, v, p, _ = self.term_int[i]
+            crossing = np.signbit(X[1:, v]) != np.signbit(X[:-1, v])
+            peak = abs(theta[p] * self.term_sign[i]) / self.term_width[i]
+            interval = np.where(crossing, np.maximum(interval, peak), interval)
+        span = np.diff(np.asarray(t, dtype=float))
+        new = np.r_[1, np.maximum(1, np.ceil(span * interval / RK4_STEP_ACCURACY))]
+        return np.minimum(new, MAX_SUBSTEPS).astype(np.int64)
+
+    def predict(self, t, theta, x0, steps, sens=False):
         """Recorded angles and, with ``sens``, their Jacobian.
 
         Returns
@@ -100,12 +140,20 @@ class Model:
             d y / d(theta, x0).
         ok : bool
         """
-        X, S, ok = self.simulate(t, theta, x0, hmax, sens)
+        X, S, ok = self.simulate(t, theta, x0, steps, sens)
+        y, J = self.output(X, S if sens else None, theta)
+        return y, J, ok
+
+    def output(self, X, S, theta):
+        """Recorded angles (N, 2) from states X (N, 4), and their Jacobian from S (or None).
+
+        The only measurement-side effect is the rotation of the recorded axes.
+        """
         y = X[:, [0, 2]]
         J = None
-        if sens:
+        if S is not None:
             n_p, n_d = len(self.parameters), self.n_dynamic
-            J = np.zeros((len(t), 2, n_p + 4))
+            J = np.zeros((len(X), 2, n_p + 4))
             J[:, :, :n_d] = S[:, [0, 2], :n_d]
             J[:, :, n_p:] = S[:, [0, 2], n_d:]
         if self.misalignment >= 0:
@@ -113,11 +161,11 @@ class Model:
             c, s = np.cos(phi), np.sin(phi)
             R = np.array([[c, -s], [s, c]])
             dR = np.array([[-s, -c], [c, -s]])
-            if sens:
+            if J is not None:
                 J = np.einsum("ab,nbp->nap", R, J)
                 J[:, :, self.misalignment] = y @ dR.T
             y = y @ R.T
-        return y, J, ok
+        return y, J
 
     def accelerations(self, t, state, theta):
         """Alpha'' and beta'' [rad/s^2] for states of shape (..., 4) at times ``t``."""
@@ -133,8 +181,8 @@ class Model:
             acc[..., axis] += sign * theta[p] * (q if scaled and self.drift >= 0 else 1.0) * g
         return acc
 
-    def max_rate(self, t, X, theta):
-        """Largest |eigenvalue| of df/dx along states X (N, 4) [1/s]: sets the RK4 step."""
+    def jacobian(self, t, X, theta):
+        """df/dx of shape (N, 4, 4) along states X (N, 4)."""
         x = np.asarray(X, dtype=float)
         d2 = x[:, 0] ** 2 + x[:, 2] ** 2
         q = 1.0 + theta[self.drift] * np.asarray(t) if self.drift >= 0 else np.ones(len(x))
@@ -150,15 +198,48 @@ class Model:
             F[:, row, v] += c * dg_dxv
             F[:, row, 0] += c * dg_dd2 * 2 * x[:, 0]
             F[:, row, 2] += c * dg_dd2 * 2 * x[:, 2]
-        finite = np.all(np.isfinite(F), axis=(1, 2))
-        if not np.any(finite):
-            return np.inf
-        return float(np.max(np.abs(np.linalg.eigvals(F[finite]))))
+        return F
+
+    def local_rate(self, t, X, theta):
+        """The rate [1/s] that sets the RK4 step at each state, shape (N,).
+
+        From the eigenvalues of each axis's second-order block [[0, 1], [k, c]] plus the
+        cross-axis terms as a perturbation bound. An oscillatory pair counts with its
+        modulus; a real (non-oscillatory) root counts a tenth: only its decay must be
+        followed, which RK4 does to ~(0.2)^4/120 per step at |lambda| h = 0.2. That keeps
+        a stuck bearing (the stiff smooth sign at rest) from costing a hundredfold.
+        """
+        F = self.jacobian(t, X, theta)
+        rate = np.zeros(len(F))
+        for axis, (angle, speed) in enumerate(((0, 1), (2, 3))):
+            row = F[:, 2 * axis + 1]
+            other_angle, other_speed = (2, 3) if axis == 0 else (0, 1)
+            k, c = row[:, angle], row[:, speed]
+            discriminant = c * c / 4 + k
+            root = np.sqrt(np.abs(discriminant))
+            real_rate = REAL_ROOT_WEIGHT * (np.abs(c / 2) + root)
+            complex_rate = np.sqrt(np.abs(k))  # |lambda| of the pair c/2 +- i root
+            block = np.where(discriminant > 0, real_rate, complex_rate)
+            cross = np.abs(row[:, other_speed]) + np.sqrt(np.abs(row[:, other_angle]))
+            rate = np.maximum(rate, block + cross)
+        return np.where(np.isfinite(rate), rate, np.inf)
 
     def step_for(self, t, X, theta):
-        """The RK4 substep [s] that keeps |eigenvalue| * step within the accuracy target."""
-        rate = self.max_rate(t, X, theta)
+        """The longest RK4 substep [s] that keeps the local rate * step within the target."""
+        rate = float(np.max(self.local_rate(t, X, theta)))
         return RK4_STEP_ACCURACY / rate if np.isfinite(rate) and rate > 0 else np.inf
+
+
+def as_plan(t, steps):
+    """A step plan from a plan or from a longest step [s]."""
+    if np.ndim(steps) == 0:
+        span = np.diff(t)
+        plan = np.r_[1, np.maximum(1, np.ceil(span / float(steps) - 1e-9))]
+        return np.minimum(plan, MAX_SUBSTEPS).astype(np.int64)
+    plan = np.ascontiguousarray(steps, dtype=np.int64)
+    if plan.shape != np.shape(t):
+        raise ValueError("a step plan needs one entry per sample")
+    return plan
 
 
 def canonical_effects(effects):

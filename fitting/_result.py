@@ -4,6 +4,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fitting._model import as_plan
 from fitting._rig import COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
 from fitting._terms import STATE_NAMES
 from fitting._uncertainty import coloured_covariance, correlation
@@ -66,8 +67,11 @@ class FitResult:
         Lags summed by the coloured-residual correction.
     colour_factor : float
         Mean ratio of the corrected to the uncorrected variances.
-    hmax : float
-        RK4 substep bound used [s].
+    plans : list of ndarray of shape (N,) of int
+        Per record, the RK4 substeps of each sample interval.
+    rig : Rig
+    model : Model
+        The compiled model (with its Coulomb smooth-sign width), to predict from the fit.
     """
 
     success: bool
@@ -100,8 +104,9 @@ class FitResult:
     bic: float
     bandwidth: int
     colour_factor: float
-    hmax: float
+    plans: list
     rig: object = field(repr=False)
+    model: object = field(repr=False, default=None)
 
     def __bool__(self):
         return self.success
@@ -128,7 +133,7 @@ class FitResult:
         }
 
     @classmethod
-    def build(cls, problem, rig, outcome, hmax, seconds, coloured):
+    def build(cls, problem, rig, outcome, seconds, coloured):
         """Assemble the result from the estimator's final state (internal)."""
         model = problem.model
         n_g = problem.n_global
@@ -209,9 +214,34 @@ class FitResult:
             bic=float(log_term + p * np.log(n_obs)),
             bandwidth=int(bandwidth),
             colour_factor=float(colour),
-            hmax=float(hmax),
+            plans=[
+                as_plan(r.t, plan) for r, plan in zip(problem.records, outcome.plans, strict=True)
+            ],
             rig=rig,
+            model=model,
         )
+
+    def predict(self, record=0, t=None):
+        """Predicted measured (alpha, beta) [rad], shape (N, 2), of one record of the fit.
+
+        ``t`` may extend past the record (a prediction); the step plan is made for it.
+        """
+        t = self.times[record] if t is None else np.asarray(t, dtype=float)
+        x0 = self.initial_conditions[record]
+        plan = self.model.plan(t, self.values, x0)
+        y, _, ok = self.model.predict(t, self.values, x0, plan)
+        return y if ok else np.full((len(t), 2), np.nan)
+
+    def integrator(self):
+        """How the equations were integrated: RK4 and its substeps [s]."""
+        steps = [np.diff(t) / plan[1:] for t, plan in zip(self.times, self.plans, strict=True)]
+        all_steps = np.concatenate(steps) if steps else np.array([np.nan])
+        return {
+            "method": "RK4",
+            "substeps": int(sum(int(p[1:].sum()) for p in self.plans)),
+            "min_step_s": float(np.min(all_steps)),
+            "max_step_s": float(np.max(all_steps)),
+        }
 
     def to_dict(self):
         """The fit.json contract (DESIGN.md), JSON-safe."""
@@ -272,7 +302,7 @@ class FitResult:
                     "polynomial_angle": self.rig.polynomial_angle,
                     "dynamic_pressure": self.rig.dynamic_pressure,
                 },
-                "integrator": {"method": "RK4", "max_step_s": self.hmax},
+                "integrator": self.integrator(),
             }
         )
         return out

@@ -1,5 +1,48 @@
 """Known motions and realistic mirror-view footage of them."""
 
+from synth._calibration_footage import board_views, write_calibration_footage
+from synth._defects import Defects, defects_preset
 from synth._errors import InputError
+from synth._motion import (
+    EFFECT_DEFAULTS,
+    TABLE1_EXPERIMENTAL,
+    TABLE1_SIMULATION,
+    Motion,
+    load_motion,
+    motion_from_arrays,
+    scenario,
+    scenario_names,
+    simulate,
+)
+from synth._output import RenderSummary, iter_frames, render
+from synth._render import Renderer
+from synth._rigfile import SynthRig, load_synth_rig, seed_rig, seed_rig_toml
+from synth._scene import Appearance, ModelShape, default_shape
 
-__all__ = ["InputError"]
+__all__ = [
+    "EFFECT_DEFAULTS",
+    "TABLE1_EXPERIMENTAL",
+    "TABLE1_SIMULATION",
+    "Appearance",
+    "Defects",
+    "InputError",
+    "ModelShape",
+    "Motion",
+    "RenderSummary",
+    "Renderer",
+    "SynthRig",
+    "board_views",
+    "default_shape",
+    "defects_preset",
+    "iter_frames",
+    "load_motion",
+    "load_synth_rig",
+    "motion_from_arrays",
+    "render",
+    "scenario",
+    "scenario_names",
+    "seed_rig",
+    "seed_rig_toml",
+    "simulate",
+    "write_calibration_footage",
+]

@@ -5,6 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import fitting
+from synth import TABLE1_SIMULATION, simulate
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -56,4 +57,46 @@ def noisy_record(t, X, sigma, seed, name="record"):
         X[:, 0] + rng.normal(0.0, sigma, len(t)),
         X[:, 2] + rng.normal(0.0, sigma, len(t)),
         name=name,
+    )
+
+
+# Each effect's magnitude is the size of its first parameter; the others keep this ratio.
+SECONDARY = {
+    "cross_coupling_pitch_from_yaw": {"k_r": 0.04},
+    "cross_coupling_yaw_from_pitch": {"k_q": 0.04},
+}
+PRIMARY = {
+    name: effect.parameters[0].name.split(".", 1)[1] for name, effect in fitting.EFFECTS.items()
+}
+
+
+def effect_spec(name, magnitude):
+    """The synth effect spec of one effect at a magnitude (secondary parameters in ratio)."""
+    spec = {PRIMARY[name]: float(magnitude)}
+    for key, ratio in SECONDARY.get(name, {}).items():
+        spec[key] = float(magnitude * ratio)
+    return spec
+
+
+def random_release(rng):
+    """A release from 20-35 deg in each axis, random signs, at rest [rad, rad/s]."""
+    alpha, beta = rng.uniform(20.0, 35.0, 2) * rng.choice([-1.0, 1.0], 2)
+    return np.radians([alpha, 0.0, beta, 0.0])
+
+
+NOISE_003 = np.radians(0.03)  # the issues' reference measurement noise [rad]
+
+
+def hidden_record(effects, seed, noise=NOISE_003, duration=3.0, frame_rate=250.0):
+    """A Table-1 release with hidden effects ({name: magnitude}), a random release and noise."""
+    rng = np.random.default_rng(seed)
+    spec = {name: effect_spec(name, m) for name, m in effects.items()}
+    motion = simulate(TABLE1_SIMULATION, initial=random_release(rng), effects=spec or None,
+                      duration=duration, frame_rate=frame_rate)  # fmt: skip
+    n = len(motion.t)
+    return fitting.record_from_arrays(
+        motion.t,
+        motion.alpha + rng.normal(0.0, noise, n),
+        motion.beta + rng.normal(0.0, noise, n),
+        name=f"seed{seed}",
     )

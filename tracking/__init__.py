@@ -1,17 +1,33 @@
 """Frames in, reference marks found, alpha and beta out (knows nothing of aerodynamics)."""
 
+from tracking._calibrate import (
+    BoardSpec,
+    CameraCalibration,
+    board_pose,
+    calibrate_camera,
+    calibrate_points,
+    detect_board,
+    detect_markers,
+)
 from tracking._camera import Camera
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, default_geometry, load_geometry
 from tracking._sources import Frame, FrameSource, open_source
 
 __all__ = [
+    "BoardSpec",
     "Camera",
+    "CameraCalibration",
     "Frame",
     "FrameSource",
     "InputError",
     "RigGeometry",
+    "board_pose",
+    "calibrate_camera",
+    "calibrate_points",
     "default_geometry",
+    "detect_board",
+    "detect_markers",
     "load_geometry",
     "open_source",
 ]

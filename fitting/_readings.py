@@ -1,0 +1,39 @@
+"""Physical readings of effect parameters: what an engineer would quote.
+
+Each reading is the parameter times a factor from the rig, so its sigma scales the same way.
+Signs follow DESIGN.md: pitch alpha = theta, yaw beta = -psi, so a yaw moment coefficient
+enters beta'' with a minus sign (as Cnb does in K8).
+"""
+
+import numpy as np
+
+
+def readings(name, value, std, rig):
+    """A physical reading of parameter ``name`` as (label, value, std, unit), or None."""
+    q, s, d, u = rig.dynamic_pressure, rig.reference_area, rig.reference_length, rig.speed
+    torque = rig.units["torque"]
+    mass = rig.units["mass"]
+    length = rig.units["length"]
+    stiffness = {"pitch": q * s * d / rig.Iy, "yaw": q * s * d / rig.Iz}
+    damping = {"pitch": q * s * d**2 / (2 * u * rig.Iy), "yaw": q * s * d**2 / (2 * u * rig.Iz)}
+    inertia = {"pitch": rig.Iy, "yaw": rig.Iz}
+    table = {
+        "coulomb_friction_pitch.F": ("friction torque", inertia["pitch"], torque),
+        "coulomb_friction_yaw.F": ("friction torque", inertia["yaw"], torque),
+        "quadratic_damping_pitch.c": ("quadratic damping torque / rate^2", inertia["pitch"],
+                                      f"{mass}·{length}^2/rad"),
+        "quadratic_damping_yaw.c": ("quadratic damping torque / rate^2", inertia["yaw"],
+                                    f"{mass}·{length}^2/rad"),
+        "asymmetric_stiffness_pitch.a": ("Cm_alpha|alpha|", 1 / stiffness["pitch"], "1/rad"),
+        "asymmetric_stiffness_yaw.a": ("Cn_beta|beta|", -1 / stiffness["yaw"], "1/rad"),
+        "cross_coupling_pitch_from_yaw.k_beta": ("Cm_beta", 1 / stiffness["pitch"], "1/rad"),
+        "cross_coupling_pitch_from_yaw.k_r": ("Cm_r", -1 / damping["pitch"], "1/rad"),
+        "cross_coupling_yaw_from_pitch.k_alpha": ("Cn_alpha", -1 / stiffness["yaw"], "1/rad"),
+        "cross_coupling_yaw_from_pitch.k_q": ("Cn_q", -1 / damping["yaw"], "1/rad"),
+        "dynamic_pressure_drift.r": ("dynamic-pressure drift", 100.0, "%/s"),
+        "axis_misalignment.phi": ("camera roll", 180.0 / np.pi, "deg"),
+    }  # fmt: skip
+    if name not in table:
+        return None
+    label, factor, unit = table[name]
+    return label, float(value * factor), float(abs(std * factor)), unit

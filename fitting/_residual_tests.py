@@ -1,0 +1,157 @@
+"""Tests of what a fit left behind: whiteness, spectrum, cross-correlation, decay shape."""
+
+import numpy as np
+from scipy import signal, stats
+
+WHITENESS_LAGS = 20
+WHITENESS_LEVEL = 0.01  # p-value below which residuals are called coloured
+
+
+def _channels(result):
+    """(record index, channel, residual series with missing samples interpolated)."""
+    for r, (t, res) in enumerate(zip(result.times, result.residuals, strict=True)):
+        for c in range(2):
+            v = res[:, c]
+            ok = np.isfinite(v)
+            if ok.sum() > WHITENESS_LAGS + 5:
+                yield r, c, t, np.interp(t, t[ok], v[ok])
+
+
+def autocorrelation(v, lags):
+    """Normalised autocorrelation of v at lags 0..lags."""
+    v = v - v.mean()
+    denom = np.dot(v, v)
+    return np.array([np.dot(v[: len(v) - k], v[k:]) / denom for k in range(lags + 1)])
+
+
+def ljung_box(v, lags=WHITENESS_LAGS):
+    """Ljung-Box portmanteau statistic and its chi-square p-value."""
+    n = len(v)
+    rho = autocorrelation(v, lags)[1:]
+    q = n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1)))
+    return float(q), float(stats.chi2.sf(q, lags))
+
+
+def whiteness(result):
+    """Portmanteau test of every channel of every record, combined by Bonferroni.
+
+    Returns
+    -------
+    dict
+        ``white`` (bool), ``p_value`` (smallest p times the number of series, capped at 1),
+        per-channel Q statistics, and the 95 % band of a single autocorrelation.
+    """
+    rows, ps, band = [], [], None
+    for r, c, _, v in _channels(result):
+        q, p = ljung_box(v)
+        rho = autocorrelation(v, WHITENESS_LAGS)
+        band = 1.96 / np.sqrt(len(v))
+        rows.append(
+            {
+                "record": result.record_names[r],
+                "channel": ("alpha", "beta")[c],
+                "ljung_box_q": q,
+                "p_value": p,
+                "lags": WHITENESS_LAGS,
+                "outside_band": int(np.sum(np.abs(rho[1:]) > band)),
+            }
+        )
+        ps.append(p)
+    if not ps:
+        return {"white": True, "p_value": 1.0, "tests": [], "band_95": None}
+    p_all = float(min(1.0, min(ps) * len(ps)))
+    return {"white": p_all >= WHITENESS_LEVEL, "p_value": p_all, "tests": rows, "band_95": band}
+
+
+def spectrum(result, modal_hz):
+    """Dominant residual frequency per channel and how it relates to the modal frequencies.
+
+    Parameters
+    ----------
+    result : FitResult
+    modal_hz : dict
+        {"pitch": f_alpha, "yaw": f_beta} [Hz] (NaN where not oscillatory).
+    """
+    peaks = []
+    for r, c, t, v in _channels(result):
+        dt = float(np.median(np.diff(t)))
+        f, pxx = signal.periodogram(v - v.mean(), fs=1.0 / dt, window="hann")
+        f, pxx = f[1:], pxx[1:]
+        i = int(np.argmax(pxx))
+        # how far above the median level: a peak of white noise is ~ln(N) times the median
+        prominence = float(pxx[i] / np.median(pxx))
+        relation = None
+        for name, fm in modal_hz.items():
+            for multiple in (1, 2, 3):
+                if np.isfinite(fm) and abs(f[i] - multiple * fm) <= max(0.08 * fm, 2 * f[0]):
+                    prefix = f"{multiple}x " if multiple > 1 else ""
+                    relation = f"{prefix}{name} frequency"
+                    break
+            if relation:
+                break
+        peaks.append(
+            {
+                "record": result.record_names[r],
+                "channel": ("alpha", "beta")[c],
+                "peak_hz": float(f[i]),
+                "peak_over_median": prominence,
+                "relation": relation,
+            }
+        )
+    return {"modal_hz": modal_hz, "peaks": peaks}
+
+
+def cross_correlation(result, signals):
+    """Zero-lag correlation of the residuals with candidate signals.
+
+    Parameters
+    ----------
+    signals : dict
+        name -> list over records of (N, 2) arrays: the signal's effect on each channel.
+    """
+    out = {}
+    for name, per_record in signals.items():
+        num, den_v, den_s = 0.0, 0.0, 0.0
+        for res, s in zip(result.residuals, per_record, strict=True):
+            ok = np.isfinite(res)
+            v = np.where(ok, res, 0.0)
+            s = np.where(ok, s, 0.0)
+            num += float(np.sum(v * s))
+            den_v += float(np.sum(v * v))
+            den_s += float(np.sum(s * s))
+        out[name] = num / np.sqrt(den_v * den_s) if den_v > 0 and den_s > 0 else 0.0
+    return out
+
+
+def decay_envelope(record):
+    """Whether each channel's envelope decays exponentially (viscous) or linearly (dry).
+
+    The envelope is the magnitude of the analytic signal of the measured angle; the middle
+    80 % is fitted by a straight line in log amplitude (exponential) and in amplitude
+    (linear), and the better fit is named.
+    """
+    out = {}
+    for c, name in enumerate(("alpha", "beta")):
+        y = record.measured[:, c]
+        ok = np.isfinite(y)
+        if ok.sum() < 50:
+            out[name] = None
+            continue
+        t = record.t
+        y = np.interp(t, t[ok], y[ok])
+        env = np.abs(signal.hilbert(y - np.median(y)))
+        n = len(t)
+        keep = slice(n // 10, n - n // 10)
+        tt, ee = t[keep], env[keep]
+        floor = max(np.percentile(ee, 1), 1e-12)
+        lin = np.polyfit(tt, ee, 1)
+        exp = np.polyfit(tt, np.log(np.maximum(ee, floor)), 1)
+        lin_rms = float(np.sqrt(np.mean((np.polyval(lin, tt) - ee) ** 2)))
+        exp_rms = float(np.sqrt(np.mean((np.exp(np.polyval(exp, tt)) - ee) ** 2)))
+        out[name] = {
+            "shape": "linear" if lin_rms < exp_rms else "exponential",
+            "linear_rms_rad": lin_rms,
+            "exponential_rms_rad": exp_rms,
+            "decay_rate_per_s": float(-exp[0]),
+        }
+    return out

@@ -1,0 +1,112 @@
+"""Diagnosis: hidden effects are named, null records are not, the contract holds (issue 6)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import fitting
+from conftest import hidden_record
+
+RIG = fitting.default_rig()
+
+
+def test_null_record_names_nothing():
+    d = fitting.diagnose(hidden_record({}, seed=11), RIG)
+    assert d.judged and d.effects == ()
+    assert d.summary.startswith("The baseline equations explain the data")
+    assert d.remaining["white"]
+
+
+@pytest.mark.parametrize(
+    ("effects", "seed"),
+    [
+        ({"coulomb_friction_pitch": 0.2}, 1),
+        ({"cross_coupling_yaw_from_pitch": 2.0}, 2),
+        ({"axis_misalignment": 0.01}, 3),
+    ],
+)
+def test_hidden_effect_is_named(effects, seed):
+    d = fitting.diagnose(hidden_record(effects, seed), RIG)
+    assert d.effects == tuple(effects), d.report()
+    assert d.gain["srsq_extended"] < d.gain["srsq_baseline"]
+    assert d.gain["delta_bic"] < 0
+    assert d.gain["holdout_rms_extended_rad"] < d.gain["holdout_rms_baseline_rad"]
+    name = next(iter(effects))
+    primary = fitting.EFFECTS[name].parameters[0].name
+    value, std = d.extended.parameters[primary]
+    # the magnitude is recovered: within 4 sigma of what was hidden
+    assert abs(value - effects[name]) < 4 * std
+    assert primary in d.readings
+
+
+def test_pair_of_effects_is_named_together():
+    effects = {"coulomb_friction_yaw": 0.2, "cross_coupling_pitch_from_yaw": 3.0}
+    d = fitting.diagnose(hidden_record(effects, seed=4), RIG)
+    assert set(d.effects) == set(effects), d.report()
+    assert " and " in d.summary
+
+
+def test_structure_outside_the_vocabulary_is_flagged():
+    record = hidden_record({}, seed=5)
+    # a 3.3 Hz buffet the equations cannot produce, 0.1 deg in alpha
+    alpha = record.alpha + np.radians(0.1) * np.sin(2 * np.pi * 3.3 * record.t)
+    d = fitting.diagnose(fitting.record_from_arrays(record.t, alpha, record.beta), RIG)
+    assert not d.remaining["white"]
+    assert d.remaining["peak_hz"] == pytest.approx(3.3, abs=0.2)
+    assert "no effect in the vocabulary explains" in d.summary
+
+
+def test_short_record_gets_a_statement_not_a_verdict():
+    record = hidden_record({"coulomb_friction_pitch": 0.3}, seed=6, duration=1.0)
+    d = fitting.diagnose(record, RIG)
+    assert not d.judged and d.effects == ()
+    assert d.summary.startswith("No verdict: the record holds")
+    assert d.to_dict()["verdict"]["effects"] == []
+
+
+def test_diagnosis_json_contract():
+    d = fitting.diagnose(hidden_record({"dynamic_pressure_drift": 0.02}, seed=7), RIG)
+    out = json.loads(json.dumps(d.to_dict()))  # JSON-safe
+    assert out["schema"] == "stabfit.diagnosis/1"
+    assert set(out) >= {"baseline", "candidates", "verdict", "gain", "extended_fit",
+                        "remaining_structure"}  # fmt: skip
+    assert out["verdict"]["effects"] == ["dynamic_pressure_drift"]
+    assert set(out["gain"]) >= {"srsq_baseline", "srsq_extended", "srsq_reduction_pct",
+                                "delta_bic", "holdout_rms_baseline_rad",
+                                "holdout_rms_extended_rad"}  # fmt: skip
+    assert set(out["remaining_structure"]) == {"white", "whiteness_p", "peak_hz"}
+    assert out["extended_fit"]["model"]["effects"] == ["dynamic_pressure_drift"]
+    assert "residual_tests" in out["baseline"]
+    tests = out["baseline"]["residual_tests"]
+    assert set(tests) == {"whiteness", "spectrum", "cross_correlation", "decay_envelope"}
+    chosen = [c for c in out["candidates"] if c["selected"]]
+    assert [c["effect"] for c in chosen] == ["dynamic_pressure_drift"]
+    assert {"effect", "srsq", "delta_bic", "parameters"} <= set(chosen[0])
+    # drift reads in %/s: 0.02 /s is 2 %/s
+    assert out["readings"]["dynamic_pressure_drift.r"]["unit"] == "%/s"
+    assert out["readings"]["dynamic_pressure_drift.r"]["value"] == pytest.approx(2.0, rel=0.1)
+
+
+def test_decay_envelope_shape():
+    from fitting._residual_tests import decay_envelope
+    from synth import TABLE1_SIMULATION, simulate
+
+    # dry friction alone takes a fixed amplitude per cycle (a linear envelope); viscous
+    # damping alone a fixed fraction (exponential). With no aerodynamic damping at all:
+    undamped = {**TABLE1_SIMULATION, "Cmq0": 0.0, "Cmq2": 0.0, "Cnr0": 0.0, "Cnr2": 0.0}
+    dry = simulate(undamped, effects={"coulomb_friction_pitch": 2.0, "coulomb_friction_yaw": 2.0})
+    viscous = simulate(TABLE1_SIMULATION)
+    for motion, shape in ((dry, "linear"), (viscous, "exponential")):
+        record = fitting.record_from_arrays(motion.t, motion.alpha, motion.beta)
+        envelope = decay_envelope(record)
+        assert envelope["alpha"]["shape"] == shape
+        assert envelope["beta"]["shape"] == shape
+
+
+def test_bad_diagnose_arguments():
+    record = hidden_record({}, seed=9)
+    with pytest.raises(fitting.InputError, match="unknown effect 'gremlin'"):
+        fitting.diagnose(record, RIG, candidates=["gremlin"])
+    with pytest.raises(fitting.InputError, match="level = 2"):
+        fitting.diagnose(record, RIG, level=2)

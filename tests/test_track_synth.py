@@ -12,7 +12,8 @@ from synth._motion import scenario
 from synth._output import render
 from tracking._geometry import load_geometry
 from tracking._pose import angle_crb, spot_information
-from tracking._track import TRACKED_FLAGS, track
+from tracking._sources import open_source
+from tracking._track import TRACKED_FLAGS, WARM_UP, TrackOptions, _run_range, track
 
 
 def make_footage(path, defects, seconds, seed):
@@ -172,6 +173,24 @@ def test_heavy_defects_complete_with_flags(tmp_path):
     # heavy film (grain x2.7, blur x2, jitter x3): still a tenth of a degree
     assert np.degrees(np.sqrt(np.mean(ea[ok] ** 2))) < 0.1
     assert np.all(np.isnan(result.alpha[~result.tracked]))
+
+
+def test_split_ranges_give_identical_results(default_footage, default_result):
+    # What --workers does, without the processes: contiguous ranges tracked independently
+    # (each starting with a whole-frame search and a warm-up) and concatenated.
+    result, geometry = default_result
+    with open_source(default_footage) as src:
+        n = src.n_frames
+        edges = [*range(0, n, 15), n]
+        parts = [
+            _run_range(src, geometry, TrackOptions(), a, b, warm_up=WARM_UP)
+            for a, b in zip(edges[:-1], edges[1:], strict=True)
+        ]
+    for name in ("alpha", "beta", "sigma_alpha", "sigma_beta", "quality"):
+        joined = np.concatenate([p[name] for p in parts])
+        np.testing.assert_array_equal(
+            joined.astype(getattr(result, name).dtype), getattr(result, name), err_msg=name
+        )
 
 
 @pytest.mark.slow

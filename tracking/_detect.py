@@ -350,9 +350,16 @@ def _fit_spots(
             continue
         # The window is the disc around the integer pixel nearest the fitted centre: if the
         # fit lands nearer another pixel than the one the centroid chose, fit again there, so
-        # the result does not depend on which side the search came from.
+        # the result does not depend on which side the search came from. A centre within
+        # rounding of a half pixel can flip between two windows; the lexicographically
+        # smaller one is then taken, whichever was tried first.
         good = True
-        for _attempt in range(3):
+        visited = np.empty((6, 2), np.int64)
+        n_visited = 1
+        visited[0, 0] = kx
+        visited[0, 1] = ky
+        last = False
+        for _attempt in range(6):
             half = int(math.ceil(rmask))
             n = 0
             peak = 0.0
@@ -425,8 +432,21 @@ def _fit_spots(
                 break
             nkx = int(round(p[0]))
             nky = int(round(p[1]))
-            if nkx == kx and nky == ky:
+            if last or (nkx == kx and nky == ky):
                 break
+            seen = False
+            for v in range(n_visited):
+                if visited[v, 0] == nkx and visited[v, 1] == nky:
+                    seen = True
+            if seen or n_visited == 6:
+                # a cycle: settle on the smaller of the two windows
+                if (nkx, nky) > (kx, ky):
+                    break
+                last = True
+            else:
+                visited[n_visited, 0] = nkx
+                visited[n_visited, 1] = nky
+                n_visited += 1
             kx = nkx
             ky = nky
             cx, cy, b, code = _centroid_at(img, kx, ky, r0, sign, rmask)

@@ -408,13 +408,26 @@ def _check(source, geometry):
         )
 
 
-def _run_range(source, geometry, options, lo, hi, progress=None):
-    """Track frames lo..hi-1 of an open source; returns the per-frame columns."""
+#: Frames tracked (and discarded) before a worker's range, so that its first frames are
+#: measured in the windows a single pass would have used.
+WARM_UP = 8
+
+
+def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0):
+    """Track frames lo..hi-1 of an open source; returns the per-frame columns.
+
+    ``warm_up`` frames before ``lo`` are tracked first and not reported: a spot whose centre
+    lies within the noise of a half pixel has two self-consistent windows, and which one a
+    fit settles in depends on where the search came from; after a few tracked frames the
+    searches come from where a single pass's would.
+    """
     full = float(2 ** min(source.bit_depth, 16) - 1)
     tracker = _Tracker(geometry, options, full)
-    if lo > 0:
-        before = source.read(lo - 1)
-        tracker.prev_image = before.image
+    first = max(lo - warm_up, 0)
+    if first > 0:
+        tracker.prev_image = source.read(first - 1).image
+    for k in range(first, lo):
+        tracker.step(source.read(k))
     m, f = tracker.m, tracker.f
     n = hi - lo
     out = {
@@ -461,7 +474,7 @@ def _run_range(source, geometry, options, lo, hi, progress=None):
 def _worker(args):
     path, frame_rate, geometry, options, lo, hi = args
     with open_source(path, frame_rate=frame_rate) as source:
-        return _run_range(source, geometry, options, lo, hi)
+        return _run_range(source, geometry, options, lo, hi, warm_up=WARM_UP)
 
 
 def track(

@@ -2,7 +2,8 @@
 
 Each overlay is the recorded frame (grey, contrast-stretched to 8 bits) with
 
-- a green circle (radius ~ the mark) at every detected model mark and a cyan one at every
+- a green circle (radius ~ the mark) at every detected model mark that entered the pose, an
+  orange one at a detected mark the pose left out as an outlier, and a cyan one at every
   detected fiducial;
 - a red cross at every model mark reprojected from the solved (alpha, beta) through the
   camera and the frame's registration, so a cross off its circle is a bad fit;
@@ -16,6 +17,7 @@ import numpy as np
 from tracking._register import Registration, identity
 
 _GREEN, _CYAN, _RED, _YELLOW = (60, 220, 60), (230, 200, 40), (40, 40, 255), (40, 220, 255)
+_ORANGE = (0, 140, 255)
 _SHIFT = 4
 _SCALE = 1 << _SHIFT
 
@@ -73,7 +75,8 @@ def draw_overlay(image, geometry, result, row, scale=2):
     )
     for k, c in enumerate(result.marks[row]):
         if np.all(np.isfinite(c)):
-            _circle(big, up(c), scale * mark_r[k] + 2, _GREEN)
+            colour = _GREEN if result.used[row, k] or not result.tracked[row] else _ORANGE
+            _circle(big, up(c), scale * mark_r[k] + 2, colour)
     if len(geometry.fiducials):
         fid_r = cam.pixel_radius(geometry.fiducials_T, [m.radius for m in geometry.fiducials])
         for k, c in enumerate(result.fiducials[row]):

@@ -101,6 +101,8 @@ class TrackResult:
         Reprojection chi-square per degree of freedom (about 1 when the sigmas are right).
     marks : ndarray of shape (N, M, 2) [px], float32
         Detected mark centres in the recorded frame (NaN where not found).
+    used : ndarray of shape (N, M) of bool
+        Marks that entered the pose (a detected mark left out was an outlier).
     fiducials : ndarray of shape (N, F, 2) [px], float32
         Detected fiducial centres.
     registration : ndarray of shape (N, 4)
@@ -122,6 +124,7 @@ class TrackResult:
     n_marks: np.ndarray
     chi2: np.ndarray
     marks: np.ndarray
+    used: np.ndarray
     fiducials: np.ndarray
     registration: np.ndarray
     messages: tuple
@@ -442,6 +445,7 @@ def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0):
         "n_marks": np.zeros(n, np.int64),
         "chi2": np.full(n, np.nan),
         "marks": np.full((n, m, 2), np.nan, np.float32),
+        "used": np.zeros((n, m), bool),
         "fiducials": np.full((n, f, 2), np.nan, np.float32),
         "registration": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
         "messages": [""] * n,
@@ -465,6 +469,7 @@ def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0):
             out["sigma_alpha"][k] = float(f"{sa:.9g}")
             out["sigma_beta"][k] = float(f"{sb:.9g}")
             out["n_marks"][k] = int(pose.used.sum())
+            out["used"][k] = pose.used
             out["chi2"][k] = pose.chi2 / pose.dof if pose.dof else np.nan
         if progress is not None:
             progress(1)

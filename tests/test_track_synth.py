@@ -218,3 +218,23 @@ def test_full_table1_run(tmp_path):
         f"sigma/rms {sig / rms}, rms/crb {rms / crb}, {result.summary()}"
     )
     shutil.rmtree(folder)
+
+
+def test_registration_removes_the_film_jitter(tmp_path):
+    defects = {"grain": 0.015, "defocus": 0.4, "jitter_shift": 0.5, "jitter_rotation": 1e-3}
+    folder = make_footage(tmp_path / "jit", defects, 0.2, seed=8)
+    geometry = load_geometry(folder / "rig.toml")
+    with_fids = track(folder, geometry)
+    rms, _, _ = check_accuracy(folder, with_fids, 0.005)
+    # the fitted similarity undoes the rendered jitter: rotation -phi (to ~1e-5 rad, the
+    # fiducials' 0.005 px scatter over ~300 px lever arms)
+    with open(folder / "truth.csv") as f:
+        rows = [r for r in csv.DictReader(x for x in f if not x.startswith("#")) if r["frame"]]
+    phi = np.array([float(r["jitter_rotation_rad"]) for r in rows])
+    reg = with_fids.registration
+    np.testing.assert_allclose(np.arctan2(reg[:, 1], reg[:, 0]), -phi, atol=3e-5)
+    # the same footage tracked as if the rig had no fiducials: the jitter stays in the angles
+    without = track(folder, geometry.replace(fiducials=()))
+    ea, eb, _ = errors(without, truth_of(folder))
+    ok = without.tracked
+    assert np.degrees(np.sqrt(np.mean(ea[ok] ** 2))) > 5 * np.degrees(rms[0])

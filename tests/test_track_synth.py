@@ -151,11 +151,15 @@ def test_faults_in_a_folder_become_flagged_rows(tmp_path):
     rng = np.random.default_rng(0)
     blank = np.clip(rng.normal(100, 3, img.shape), 0, 255).astype(np.uint8)
     cv2.imwrite(str(files[30]), blank)
+    for k in range(38, 44):  # six frames without marks: the model moves on meanwhile
+        cv2.imwrite(str(files[k]), np.clip(blank.astype(int) + k, 0, 255).astype(np.uint8))
     result = track(folder, load_geometry(folder / "rig.toml"))
     assert result.quality[10] == "unreadable" and result.quality[20] == "unreadable"
     assert result.quality[30] == "lost"
+    assert np.all(result.quality[38:44] == "lost")
+    assert result.quality[44] in TRACKED_FLAGS  # re-acquired by the whole-frame search
     assert "not a PNG" in result.messages[20] or "PNG" in result.messages[20]
-    others = np.setdiff1d(np.arange(len(result)), [10, 20, 30])
+    others = np.setdiff1d(np.arange(len(result)), [10, 20, 30, *range(38, 44)])
     assert np.all(np.isin(result.quality[others], TRACKED_FLAGS + ("duplicate",)))
     # tracking recovers right after the blank frame
     assert result.quality[31] in TRACKED_FLAGS

@@ -7,7 +7,8 @@ defects: 640x480 8-bit PNG frames. Then, in one run:
 
 1. decode only: every frame read through ``tracking.open_source`` (what the tracker reads);
 2. end to end: ``tracking.track`` on the same folder, with 1 and with N worker processes;
-3. uncompressed sources: the same frames from memory, and from a folder of BMP files;
+3. uncompressed sources: the same frames from memory, from an 8-bit Photron .mraw (raw
+   pixels behind a .cih header, as a high-speed camera writes them) and from a BMP folder;
 4. memory: the peak of Python allocations (tracemalloc) tracking the first third of the
    folder and the whole of it; flat means the whole run needs no more than its third.
 
@@ -35,6 +36,20 @@ def render_footage(out, n_frames):
     from synth._output import render
 
     render(scenario("seed-table1-sim", duration=n_frames / 250.0), out, defects="default", seed=1)
+
+
+def write_mraw(stem, images, rate):
+    """An 8-bit Photron recording: the .cih text header and the raw frames."""
+    n, h, w = images.shape
+    stem.with_suffix(".cih").write_text(
+        "#Camera Information Header\n"
+        f"Record Rate(fps) : {rate:g}\nTotal Frame : {n}\nStart Frame : 0\nSave Step : 1\n"
+        f"Image Width : {w}\nImage Height : {h}\nColor Type : Mono\nColor Bit : 8\n"
+        "File Format : MRaw\nEffectiveBit Depth : 8\nEffectiveBit Side : Lower\n\n"
+        "#Other section\nNot Use : \nEND\n"
+    )
+    images.astype(np.uint8).tofile(stem.with_suffix(".mraw"))
+    return stem.with_suffix(".mraw")
 
 
 def decode_rate(path, rate):
@@ -91,13 +106,16 @@ def main():
         with open_source(frames, frame_rate=rate) as src:
             images = np.stack([src.read(i).image for i in range(src.n_frames)])
         mem1, _ = track_rate(ArraySource(images, rate), geometry, 1)
+        mraw = write_mraw(tmp / "rec", images, rate)
+        mraw_dec, _ = decode_rate(mraw, rate)
+        mraw1, _ = track_rate(mraw, geometry, 1)
+        mrawN, _ = track_rate(mraw, geometry, args.workers)
         bmp = tmp / "bmp"
         bmp.mkdir()
         for i, img in enumerate(images):
             cv2.imwrite(str(bmp / f"frame{i:05d}.bmp"), img)
         bmp_dec, _ = decode_rate(bmp, rate)
         bmp1, _ = track_rate(bmp, geometry, 1)
-        bmpN, _ = track_rate(bmp, geometry, args.workers)
         del images
 
         third = peak_memory(footage, geometry, n // 3)
@@ -112,14 +130,16 @@ def main():
         )
         print("uncompressed sources")
         print(f"  frames in memory, 1 process       {mem1:8.0f} frames/s")
+        print(f"  8-bit .mraw: decode only          {mraw_dec:8.0f} frames/s")
+        print(f"  8-bit .mraw, 1 process            {mraw1:8.0f} frames/s")
+        print(f"  8-bit .mraw, {args.workers} workers            {mrawN:8.0f} frames/s")
         print(f"  BMP folder: decode only           {bmp_dec:8.0f} frames/s")
         print(f"  BMP folder, 1 process             {bmp1:8.0f} frames/s")
-        print(f"  BMP folder, {args.workers} workers             {bmpN:8.0f} frames/s")
         print("peak Python memory (tracemalloc)")
         print(f"  first {n // 3} frames                 {third / 1e6:8.1f} MB")
         print(f"  all {n} frames                   {whole / 1e6:8.1f} MB")
         best = max(e2e1, e2eN)
-        unc = max(mem1, bmp1, bmpN)
+        unc = max(mraw1, mrawN)
         flat = whole <= third * 1.1 + 1e6
 
         def verdict(ok):
@@ -129,7 +149,7 @@ def main():
         print(
             f"  end to end >= 70 % of decode:     {best / dec:5.0%}  {verdict(best >= 0.7 * dec)}"
         )
-        print(f"  uncompressed >= 1000 frames/s:    {unc:5.0f}  {verdict(unc >= 1000)}")
+        print(f"  .mraw >= 1000 frames/s:           {unc:5.0f}  {verdict(unc >= 1000)}")
         print(f"  peak memory flat:                 {whole / third:5.2f}x  {verdict(flat)}")
     finally:
         if args.footage is None:

@@ -1,0 +1,56 @@
+"""``stabfit diagnose ANGLES... --rig R --out diagnosis.json [--report DIR] [--force]``."""
+
+import json
+import sys
+from pathlib import Path
+
+import fitting
+from stabfit._io import OutputExists, atomic_directory, check_writable, write_text_atomic
+
+
+def register(sub):
+    """Add the ``diagnose`` sub-command."""
+    p = sub.add_parser(
+        "diagnose",
+        help="name what the equations of motion miss, and what modelling it gains",
+        description="Fit the baseline equations to one or more angles.csv records sharing one "
+        "rig, test the residuals, select effects from the vocabulary by likelihood ratio, and "
+        "write diagnosis.json (and an HTML report); prints the verdict and the candidate "
+        "table. A record too short to judge gets a statement instead of a verdict (exit 0); "
+        "a baseline fit that fails writes nothing (exit 3).",
+    )
+    p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
+    p.add_argument("--rig", required=True, metavar="R", help="rig.toml")
+    p.add_argument("--out", required=True, metavar="DIAGNOSIS", help="output diagnosis.json")
+    p.add_argument(
+        "--report", metavar="DIR", help="write the HTML report and its figures into this new folder"
+    )
+    p.add_argument("--force", action="store_true", help="replace existing outputs")
+    p.set_defaults(handler=run)
+
+
+def run(args):
+    """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
+    from fitting._report import write_report
+
+    check_writable(args.out, args.force)
+    if args.report:
+        check_writable(args.report, args.force)
+        if Path(args.report).absolute() == Path(args.out).absolute():
+            raise OutputExists(f"{args.report}: --report and --out must be different paths")
+    rig = fitting.load_rig(args.rig)
+    records = [fitting.load_record(path) for path in args.angles]
+    diagnosis = fitting.diagnose(records, rig)
+    if diagnosis.baseline is None or not diagnosis.baseline:
+        print(f"stabfit diagnose: error: {diagnosis.summary} Nothing written.", file=sys.stderr)
+        return 3
+    text = json.dumps(diagnosis.to_dict(), indent=2) + "\n"
+    if args.report:
+        # the report folder appears only if the JSON was written too
+        with atomic_directory(args.report, args.force) as tmp:
+            write_report(diagnosis, tmp)
+            write_text_atomic(args.out, text, args.force)
+    else:
+        write_text_atomic(args.out, text, args.force)
+    print(diagnosis.report())
+    return 0

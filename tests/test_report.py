@@ -1,0 +1,222 @@
+"""The diagnosis report: self-contained HTML, PNG figures, plotting functions (issue 6 item 5)."""
+
+import base64
+import html
+import re
+import time
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+import fitting
+from conftest import hidden_record
+from fitting._report import (
+    CURVES,
+    coefficient_curve,
+    max_delta,
+    plot_coefficient_curve,
+    plot_lissajous,
+    plot_residual_spectrum,
+    plot_residuals,
+    plot_time_history,
+    residual_spectrum,
+    write_report,
+)
+
+RIG = fitting.default_rig()
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def friction():
+    record = hidden_record({"coulomb_friction_pitch": 0.2}, seed=1)
+    return record, fitting.diagnose(record, RIG)
+
+
+@pytest.fixture(scope="module")
+def short():
+    # 1 s holds 1.7 cycles of the yaw mode: too short to judge
+    return fitting.diagnose(hidden_record({"coulomb_friction_pitch": 0.3}, seed=6, duration=1.0),
+                            RIG)  # fmt: skip
+
+
+def _images(page):
+    return re.findall(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
+
+
+def test_judged_report_is_self_contained(friction, tmp_path):
+    _, d = friction
+    assert d.judged and d.effects == ("coulomb_friction_pitch",)
+    started = time.perf_counter()
+    path = write_report(d, tmp_path)
+    seconds = time.perf_counter() - started
+    # 1-3 s measured on a loaded 2-core machine; 10 s only catches a gross regression
+    assert seconds < 10
+    assert path == tmp_path / "report.html"
+    page = path.read_text(encoding="utf-8")
+    # the verdict sentence comes first, before any table or figure
+    verdict = page.index(html.escape(d.summary))
+    assert verdict < page.index("<table") and verdict < page.index("<img")
+    # candidate table: every candidate fitted or screened, the selected one marked
+    assert "<h2>Candidates</h2>" in page
+    for c in d.candidates:
+        assert f'<td class="l">{c["effect"]}</td>' in page
+    assert re.search(r'<tr class="selected">\s*<td class="l">1</td>\s*'
+                     r'<td class="l">coulomb_friction_pitch</td>', page)  # fmt: skip
+    # coefficient table with the shift in sigmas, gain, readings, remaining structure
+    assert f"{d.shifts['Cmq0']['sigmas']:+.1f} σ" in page
+    assert f"{d.gain['srsq_reduction_pct']:.1f} % less" in page
+    assert "friction torque" in page
+    assert "<h2>Remaining structure</h2>" in page and "white" in page
+    assert "Ljung-Box" in page
+    # every figure is a PNG file and the very same bytes are embedded in the page
+    files = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert files == ["coefficients.png", "history_1.png", "lissajous_1.png", "residuals_1.png"]
+    embedded = [base64.b64decode(s) for s in _images(page)]
+    assert len(embedded) == len(files)
+    on_disk = {(tmp_path / f).read_bytes() for f in files}
+    assert set(embedded) == on_disk
+    for data in on_disk:
+        assert data.startswith(PNG_SIGNATURE)
+    # no link to anything outside the page
+    assert not re.search(r'(src|href)="(?!data:)', page)
+
+
+def test_png_files_decode(friction, tmp_path):
+    from matplotlib.image import imread
+
+    _, d = friction
+    write_report(d, tmp_path)
+    for path in tmp_path.glob("*.png"):
+        image = imread(path)
+        assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300, path.name
+        assert image.std() > 0.05, path.name  # not blank
+
+
+def test_unjudged_report_has_the_statement_and_the_baseline_only(short, tmp_path):
+    assert not short.judged
+    page = write_report(short, tmp_path).read_text(encoding="utf-8")
+    assert html.escape(short.summary) in page
+    assert short.summary.startswith("No verdict: the record holds")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["history_1.png", "report.html"]
+    assert len(_images(page)) == 1
+    assert "Candidates" not in page and "<table" not in page
+
+
+def test_failed_baseline_report_says_so(tmp_path):
+    t = np.arange(750) / 250.0
+    flat = fitting.record_from_arrays(t, np.zeros_like(t), np.zeros_like(t))
+    d = fitting.diagnose(flat, RIG)
+    assert not d.judged and not d.baseline
+    page = write_report(d, tmp_path).read_text(encoding="utf-8")
+    assert html.escape(d.summary) in page
+    assert "the baseline fit failed, so no prediction is drawn" in page
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["history_1.png", "report.html"]
+    # a failed fit's last iterate is never drawn as if it were a fit
+    ax = plot_time_history(d.baseline)
+    assert [ln.get_label() for ln in ax.lines if not ln.get_label().startswith("_")] == ["measured"]
+
+
+def test_report_escapes_record_names(friction, tmp_path):
+    record, _ = friction
+    named = fitting.record_from_arrays(record.t, record.alpha, record.beta, name="<b>&run")
+    d = fitting.diagnose(named, RIG, candidates=["coulomb_friction_pitch"], holdout=0)
+    page = write_report(d, tmp_path).read_text(encoding="utf-8")
+    assert "&lt;b&gt;&amp;run" in page and "<b>&run" not in page
+
+
+def test_missing_folder_is_refused(friction, tmp_path):
+    _, d = friction
+    with pytest.raises(FileNotFoundError, match="report folder does not exist"):
+        write_report(d, tmp_path / "absent")
+
+
+def test_plotting_functions_draw_on_the_axes_given(friction):
+    _, d = friction
+    b, e = d.baseline, d.extended
+    fig = Figure()
+    axes = fig.subplots(2, 3).ravel()
+    calls = [
+        lambda ax: plot_time_history(b, e, record=0, channel=0, ax=ax),
+        lambda ax: plot_residuals(b, e, record=0, channel=1, ax=ax),
+        lambda ax: plot_residual_spectrum(b, e, record=0, channel=0, ax=ax),
+        lambda ax: plot_lissajous(b, e, record=0, ax=ax),
+        lambda ax: plot_coefficient_curve(b, e, name="Cmq", ax=ax),
+    ]
+    for ax, call in zip(axes, calls, strict=False):
+        assert call(ax) is ax
+        assert len(ax.lines) >= 2  # measured or baseline, and the extended fit
+    # time history: measured, baseline and extended, in degrees
+    line = axes[0].lines[0]
+    np.testing.assert_allclose(line.get_ydata(), np.degrees(b.predicted[0][:, 0]
+                                                            + b.residuals[0][:, 0]))  # fmt: skip
+    # the spectrum marks both modal frequencies
+    modal = fitting._diagnose.modal_frequencies(b)
+    marked = [ln.get_xdata()[0] for ln in axes[2].lines if ln.get_label().endswith("Hz")]
+    np.testing.assert_allclose(sorted(marked), sorted(modal.values()))
+    # C(delta): a +-2 sigma band per fit
+    assert len(axes[4].collections) == 2
+
+
+def test_plotting_functions_make_their_own_figure(friction):
+    _, d = friction
+    b = d.baseline
+    for call in (plot_time_history, plot_residuals, plot_residual_spectrum, plot_lissajous,
+                 plot_coefficient_curve):  # fmt: skip
+        ax = call(b)
+        assert isinstance(ax.figure, Figure)
+        ax.figure.canvas.draw()  # an Agg canvas is attached: it renders without pyplot
+
+
+def test_coefficient_band_matches_sampled_coefficients(friction):
+    _, d = friction
+    result = d.extended
+    rng = np.random.default_rng(21)
+    names = fitting.COEFFICIENT_NAMES
+    samples = rng.multivariate_normal(
+        [result.coefficients_values[c] for c in names], result.coefficients_covariance, 40_000
+    )
+    delta = np.array([0.0, 0.3, 0.7])
+    for name, (c0, c2, _) in CURVES.items():
+        value, std = coefficient_curve(result, name, delta)
+        drawn = samples[:, names.index(c0)] + samples[:, names.index(c2)] * delta[:, None] ** 2
+        np.testing.assert_allclose(value, drawn.mean(axis=1),
+                                   atol=4 * std.max() / np.sqrt(40_000))  # fmt: skip
+        # sampled std of 40 000 draws scatters by 1/sqrt(2N) = 0.35 %: 2 % is > 5 of those
+        np.testing.assert_allclose(std, drawn.std(axis=1), rtol=0.02)
+
+
+def test_curves_in_degrees_describe_the_same_physics(friction):
+    record, _ = friction
+    deg_rig = fitting.rig_from_dict(
+        {
+            "units": {"system": "imperial", "polynomial_angle": "deg"},
+            "flow": {"speed": RIG.speed, "dynamic_pressure": RIG.dynamic_pressure},
+            "model": {"reference_length": RIG.reference_length, "Iy": RIG.Iy, "Iz": RIG.Iz},
+        }
+    )
+    in_rad, in_deg = fitting.fit(record, RIG), fitting.fit(record, deg_rig)
+    delta_rad = np.linspace(0.0, max_delta(in_rad), 5)
+    for name in CURVES:
+        v_rad, s_rad = coefficient_curve(in_rad, name, delta_rad)
+        v_deg, s_deg = coefficient_curve(in_deg, name, np.degrees(delta_rad))
+        # the same fit reported per deg^2: identical curve up to the estimator's tolerance
+        np.testing.assert_allclose(v_deg, v_rad, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(s_deg, s_rad, rtol=1e-4)
+    ax = plot_coefficient_curve(in_deg)
+    assert ax.get_xlim()[1] == pytest.approx(np.degrees(max_delta(in_deg)))
+    assert ax.get_xlabel() == r"$\delta$ [deg]"
+
+
+def test_max_delta_and_spectrum_from_the_record(friction):
+    record, d = friction
+    expected = np.nanmax(np.hypot(record.alpha, record.beta))
+    assert max_delta(d.baseline) == pytest.approx(expected, rel=1e-12)
+    # a pure 3.3 Hz sine peaks at 3.3 Hz; missing samples are bridged
+    t = np.arange(750) / 250.0
+    v = 0.01 * np.sin(2 * np.pi * 3.3 * t)
+    v[100:110] = np.nan
+    f, p = residual_spectrum(t, v)
+    # periodogram bins are 1/3 Hz apart: the peak is the nearest bin
+    assert f[np.argmax(p)] == pytest.approx(3.3, abs=1 / 6)

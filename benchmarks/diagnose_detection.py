@@ -23,8 +23,8 @@ from conftest import PRIMARY, hidden_record  # noqa: E402
 
 # Top of each grid: a clearly visible magnitude (parameter units as in fitting.EFFECTS).
 GRID_TOP = {
-    "coulomb_friction_pitch": 0.4,
-    "coulomb_friction_yaw": 0.4,
+    "coulomb_friction_pitch": 0.8,
+    "coulomb_friction_yaw": 0.8,
     "quadratic_damping_pitch": 0.2,
     "quadratic_damping_yaw": 0.2,
     "cross_coupling_pitch_from_yaw": 4.0,

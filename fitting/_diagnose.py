@@ -203,6 +203,21 @@ def _candidate_signals(result, rig):
     return signals
 
 
+def _candidate_fit(records, rig, effects, current):
+    """Fit with one more effect, warm-started from the current fit.
+
+    The new parameters start at their equation-error estimates, and at zero when that
+    start ends no better than without the effect (a nonconvex term can lead it astray).
+    """
+    trial = fit(records, rig, effects, initial=current, warm_start_new="equation_error")
+    if trial and trial.srsq < current.srsq:
+        return trial
+    retry = fit(records, rig, effects, initial=current)
+    if not trial or (retry and retry.srsq < trial.srsq):
+        return retry
+    return trial
+
+
 def _truncate(record, fraction):
     keep = record.t <= record.t[0] + (1 - fraction) * (record.t[-1] - record.t[0])
     return Record(
@@ -326,7 +341,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 entry.update({"converged": False, "screened_out": True})
                 table.append(entry)
                 continue
-            trial = fit(records, rig, selected + [name], initial=current)
+            trial = _candidate_fit(records, rig, selected + [name], current)
             entry.update({"converged": bool(trial), "screened_out": False})
             if trial:
                 added = len(EFFECTS[name].parameters)

@@ -25,6 +25,8 @@ from fitting._rig import Rig, load_rig
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
 NUMERICAL_FLOOR = 1e-9
+STALL_ITERATIONS = 3
+STALL_GAIN = 1e-3
 # The Coulomb smooth-sign width relative to the record's peak angular rate.
 COULOMB_WIDTH_FRACTION = 1e-4
 
@@ -47,7 +49,11 @@ class Options:
     coloured : bool
         Apply the coloured-residual correction to the Cramer-Rao bounds.
     hmax : float or None
-        Longest RK4 substep [s]; None chooses it from the model's fastest eigenvalue.
+        Longest uniform RK4 substep [s]; None plans the steps from the model's local
+        eigenvalues (see ``Model.plan``).
+    warm_start_new : {"zero", "equation_error"}
+        With a warm start (``initial`` a FitResult of the same records), where the
+        parameters the earlier fit did not have start.
     """
 
     max_iterations: int = 60
@@ -55,6 +61,7 @@ class Options:
     noise: str = "auto"
     coloured: bool = True
     hmax: float | None = None
+    warm_start_new: str = "zero"
 
 
 class _Problem:
@@ -188,14 +195,17 @@ def _start(model, smoothed, problem, step):
     return best[1]
 
 
-def _starting_point(problem, smoothed, initial, hmax):
+def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
     """Starting unknowns: global parameters, then the initial conditions of each record."""
     model, records = problem.model, problem.records
     if _warm(initial, records):
-        # an earlier fit of the same records: its optimum, with new parameters at zero
-        values = {n: 0.0 for n in model.names} | dict(
-            zip(initial.names, initial.values, strict=True)
-        )
+        # an earlier fit of the same records: its optimum, with the new parameters at zero
+        # or at their equation-error estimates (nonconvex terms such as dry friction with
+        # stick phases are better started near their size than at zero)
+        new = dict.fromkeys(model.names, 0.0)
+        if new_parameters == "equation_error":
+            new = dict(zip(model.names, equation_error(model, smoothed), strict=True))
+        values = new | dict(zip(initial.names, initial.values, strict=True))
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
     dt_min = min(float(np.min(np.diff(r.t))) for r in records)
     p = _start(model, smoothed, problem, hmax or dt_min / 4)
@@ -222,10 +232,10 @@ def _warm(initial, records):
 
 def _setup(records, effects, options, initial):
     """The problem to solve and its starting unknowns."""
+    smoothed = [smooth(r) for r in records]
     if _warm(initial, records):
-        smoothed, width = None, initial.model.coulomb_width
+        width = initial.model.coulomb_width
     else:
-        smoothed = [smooth(r) for r in records]
         peak_rate = max(float(np.max(np.abs(s.X[:, [1, 3]]))) for s in smoothed)
         width = max(COULOMB_WIDTH_FRACTION * peak_rate, 1e-9)
     model = build_model(effects, coulomb_width=width)
@@ -238,7 +248,8 @@ def _setup(records, effects, options, initial):
             f"{n_obs} measured values for {n_unknowns} unknowns; a record this short cannot "
             "be fitted (give at least twice as many samples as unknowns)"
         )
-    return problem, _starting_point(problem, smoothed, initial, options.hmax)
+    p = _starting_point(problem, smoothed, initial, options.hmax, options.warm_start_new)
+    return problem, p
 
 
 def _options(options, kwargs):
@@ -271,7 +282,8 @@ def score_test(records, effects, current, options=None, **kwargs):
     options = _options(options, kwargs)
     records = _as_records(records)
     problem, p = _setup(records, effects, options, current)
-    plans = [options.hmax] * len(records) if options.hmax else problem.plan(p)
+    # the new terms are zero at the start: the motion, hence its step plan, is current's
+    plans = [options.hmax] * len(records) if options.hmax else current.plans
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return float("nan"), {}
@@ -381,6 +393,7 @@ def _levenberg_marquardt(problem, p, options):
                         np.ones(2), None, [], [], plans)  # fmt: skip
     lam = 1e-4
     cost = problem.objective(ev["srsq"])
+    history = [cost]
     for iteration in range(1, options.max_iterations + 1):
         R = problem.noise_scale(ev["srsq"])
         M, g, Jw, vw = problem.normal_equations(ev, R)
@@ -393,7 +406,8 @@ def _levenberg_marquardt(problem, p, options):
         Ms, gs = M / np.outer(d, d), g / d
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
         gn = _solve(Ms, gs, 1e-12)
-        if gn is not None and float(gs @ gn) < options.tolerance:
+        predicted = float(gs @ gn) if gn is not None else np.inf
+        if predicted < options.tolerance:
             message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
             return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
         while True:
@@ -409,10 +423,12 @@ def _levenberg_marquardt(problem, p, options):
             if lam > 1e10:
                 return _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans)
         if not fixed_step:
+            # Plans only ever refine within a fit: a plan that could also coarsen can
+            # flip between two states as the parameters move, and the search never settles.
             theta = p[: problem.n_global]
             renewed = [
-                problem.model.plan_from(r.t, X, theta)
-                for r, X in zip(problem.records, ev["X"], strict=True)
+                np.maximum(problem.model.plan_from(r.t, X, theta), plan)
+                for r, X, plan in zip(problem.records, ev["X"], plans, strict=True)
             ]
             if any(not np.array_equal(a, b) for a, b in zip(renewed, plans, strict=True)):
                 plans = renewed
@@ -421,6 +437,25 @@ def _levenberg_marquardt(problem, p, options):
                     return _Outcome(p, "diverged", "the model stopped integrating", iteration,
                                     ev, R, None, Jw, vw, plans)  # fmt: skip
         cost = problem.objective(ev["srsq"])
+        history.append(cost)
+        # Where the model is not smooth at the scale of a step (the narrow smooth sign of
+        # dry friction) the Gauss-Newton prediction stays inexact and the search creeps:
+        # three iterations that together gain under STALL_GAIN (in chi-square units, a
+        # move of a few hundredths of a standard deviation), near the optimum by the
+        # Gauss-Newton model (under one unit to gain), are convergence too.
+        creeping = (
+            history[-1 - STALL_ITERATIONS] - cost < STALL_GAIN
+            if len(history) > STALL_ITERATIONS
+            else False
+        )
+        if creeping and predicted < 1.0:
+            R = problem.noise_scale(ev["srsq"])
+            M, g, Jw, vw = problem.normal_equations(ev, R)
+            message = (
+                f"converged: {STALL_ITERATIONS} iterations lowered chi-square by "
+                f"{history[-1 - STALL_ITERATIONS] - cost:.1e} in all"
+            )
+            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
     R = problem.noise_scale(ev["srsq"])
     M, g, Jw, vw = problem.normal_equations(ev, R)
     message = f"not converged after {options.max_iterations} iterations"

@@ -6,15 +6,17 @@ linear least squares, and take the initial conditions from the smoothed first sa
 Parameters that do not enter linearly (the drift rate, the output rotation) start at zero.
 """
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import savgol_filter
 
-from fitting._terms import regressor
+from fitting._terms import TANH, regressor
 
 POLYORDER = 4
 WINDOW_FRACTION = 1.0 / 3.0  # of the dominant period
+EE_SIGN_WIDTH = 1e-2  # of the peak rate: the smooth-sign width used in the regression
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,8 +68,13 @@ def _distance_to_nearest(points, sorted_samples):
     return np.minimum(left, right)
 
 
+@functools.lru_cache(maxsize=32)
 def smooth(record):
-    """Resample ``record`` on a uniform grid, smooth it and differentiate it twice."""
+    """Resample ``record`` on a uniform grid, smooth it and differentiate it twice.
+
+    Cached per record object (records are immutable): a diagnosis fits one record many
+    times.
+    """
     t = record.t
     dt = float(np.median(np.diff(t)))
     n = max(int(round((t[-1] - t[0]) / dt)) + 1, len(t))
@@ -131,7 +138,12 @@ def equation_error(model, smoothed, linear_only=False):
             block = np.empty((len(x), len(rows)))
             for c, i in enumerate(rows):
                 _, kind, v, _, _ = model.term_int[i]
-                g, _, _ = regressor(kind, x[:, v], d2, model.term_width[i])
+                width = model.term_width[i]
+                if kind == TANH:
+                    # a sign of the smoothed rate is noise where the motion stands still
+                    # (dry friction holding it): widen it past the rate's noise there
+                    width = max(width, EE_SIGN_WIDTH * np.max(np.abs(s.X[:, v])))
+                g, _, _ = regressor(kind, x[:, v], d2, width)
                 block[:, c] = model.term_sign[i] * g
             columns.append(block)
             target.append(s.acc[s.interior, axis])

@@ -4,7 +4,7 @@ import numpy as np
 from scipy import signal, stats
 
 WHITENESS_LAGS = 20
-WHITENESS_LEVEL = 0.01  # p-value below which residuals are called coloured
+WHITENESS_LEVEL = 0.001  # p-value below which residuals are called coloured
 
 
 def _channels(result):

@@ -110,3 +110,32 @@ def test_bad_diagnose_arguments():
         fitting.diagnose(record, RIG, candidates=["gremlin"])
     with pytest.raises(fitting.InputError, match="level = 2"):
         fitting.diagnose(record, RIG, level=2)
+
+
+@pytest.mark.slow
+def test_end_to_end_from_rendered_footage(tmp_path):
+    """Rendered film with hidden dry friction -> tracker -> diagnosis names it."""
+    import synth
+    from tracking._track import track
+
+    motion = synth.simulate(
+        synth.TABLE1_SIMULATION,
+        initial=np.radians([25.0, 0.0, -22.0, 0.0]),
+        effects={"coulomb_friction_pitch": 0.3},
+    )
+    out = tmp_path / "film"
+    # default film defects except lost and repeated frames, whose timing the tracker does
+    # not recover yet (docs/diagnosis.md)
+    defects = synth.defects_preset("default").replace(dropped=0.0, duplicated=0.0)
+    synth.render(motion, out, defects=defects, seed=3, image_format="tiff")
+    tracked = track(out, out / "rig.toml")
+    assert tracked.tracked.mean() >= 0.99
+    record = fitting.record_from_arrays(
+        tracked.t_s, tracked.alpha, tracked.beta,
+        sigma_alpha=np.where(tracked.tracked, tracked.sigma_alpha, 1.0),
+        sigma_beta=np.where(tracked.tracked, tracked.sigma_beta, 1.0),
+    )  # fmt: skip
+    d = fitting.diagnose(record, fitting.load_rig(out / "rig.toml"))
+    assert d.effects == ("coulomb_friction_pitch",), d.report()
+    F, std = d.extended.parameters["coulomb_friction_pitch.F"]
+    assert abs(F - 0.3) < 4 * std + 0.02  # tracker bias budget: 0.02 rad/s^2

@@ -14,6 +14,7 @@ them, so their covariance is a full matrix).
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 #: Parameters of the identity transform (a, b, tx, ty).
@@ -129,6 +130,32 @@ def _design(rel):
     return g
 
 
+@numba.njit(cache=True)
+def _similarity_wls(d, target, inv):
+    """Weighted least squares of target = S(d): (params, covariance, residual sum of squares).
+
+    ``d``, ``target``: centred points (n, 2); ``inv``: inverse covariances (n, 2, 2).
+    """
+    n = d.shape[0]
+    info = np.zeros((4, 4))
+    rhs = np.zeros(4)
+    g = np.zeros((2, 4))
+    for k in range(n):
+        g[0, 0], g[0, 1], g[0, 2], g[0, 3] = d[k, 0], -d[k, 1], 1.0, 0.0
+        g[1, 0], g[1, 1], g[1, 2], g[1, 3] = d[k, 1], d[k, 0], 0.0, 1.0
+        wg = inv[k] @ g  # (2, 4)
+        info += g.T @ wg
+        rhs += wg.T @ target[k]
+    cov = np.linalg.inv(info)
+    params = cov @ rhs
+    rss = 0.0
+    for k in range(n):
+        rx = target[k, 0] - (params[0] * d[k, 0] - params[1] * d[k, 1] + params[2])
+        ry = target[k, 1] - (params[1] * d[k, 0] + params[0] * d[k, 1] + params[3])
+        rss += rx * rx + ry * ry
+    return params, cov, rss
+
+
 def fit_registration(detected, nominal, cov, width, height):
     """Fit the similarity that maps detected fiducials onto their nominal projections.
 
@@ -164,22 +191,15 @@ def fit_registration(detected, nominal, cov, width, height):
     inv[:, 1, 1] = c[:, 0, 0] / det
     inv[:, 0, 1] = -c[:, 0, 1] / det
     inv[:, 1, 0] = -c[:, 1, 0] / det
-    g = _design(d).reshape(n, 2, 4)
     if n == 1:
-        g = g[:, :, 2:]
-    gw = np.einsum("kji,kjl->kil", g, inv)  # G_k^T W_k, shape (n, p, 2)
-    info = np.einsum("kij,kjl->il", gw, g)
-    rhs_vec = target.reshape(n, 2)
-    if n == 1:
-        # shift only: target - detected
-        shift = np.linalg.solve(info, gw[0] @ (rhs_vec[0] - d[0]))
-        params = np.array([1.0, 0.0, shift[0], shift[1]])
+        # shift only: the one fiducial moves onto its projection; its covariance is the shift's
+        shift = target.reshape(2) - d[0]
         pcov = np.zeros((4, 4))
-        pcov[2:, 2:] = np.linalg.inv(info)
+        pcov[2:, 2:] = c[0]
+        params = np.array([1.0, 0.0, shift[0], shift[1]])
         return Registration(params, pcov, reg.centre, 1, float("nan"))
-    g = g.reshape(2 * n, 4)
-    params = np.linalg.solve(info, np.einsum("kij,kj->i", gw, rhs_vec))
-    pcov = np.linalg.inv(info)
-    resid = target - g @ params
-    rms = float(np.sqrt(np.mean(resid**2) * 2 * n / max(2 * n - 4, 1))) if n > 2 else float("nan")
+    params, pcov, rss = _similarity_wls(
+        np.ascontiguousarray(d), np.ascontiguousarray(target.reshape(n, 2)), inv
+    )
+    rms = float(np.sqrt(rss / max(2 * n - 4, 1))) if n > 2 else float("nan")
     return Registration(params, pcov, reg.centre, n, rms)

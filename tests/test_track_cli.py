@@ -128,3 +128,18 @@ def test_bad_workers_and_overlay_frames(footage, tmp_path, capsys):
     assert main([*base, "--overlay", str(tmp_path / "o"), "--overlay-frames", "9999"]) == 2
     assert "frame 9999 is not in the film" in capsys.readouterr().err
     assert not out.exists() and not (tmp_path / "o").exists()
+
+
+def test_default_overlays_spread_over_the_run(footage, tmp_path):
+    out, ov = tmp_path / "a.csv", tmp_path / "ov"
+    argv = ["track", str(footage), "--rig", str(footage / "rig.toml"), "--out", str(out)]
+    assert main([*argv, "--overlay", str(ov), "--quiet", "--workers", "1"]) == 0
+    record = fitting.load_record(out)
+    names = sorted(p.name for p in ov.iterdir())
+    # 8 frames spread from the first to the last, plus any flagged ones
+    assert names[0] == "overlay_000000.png"
+    assert names[-1] == f"overlay_{int(record.frame[-1]):06d}.png"
+    flagged = record.frame[record.quality != "ok"]
+    assert len(names) == len(
+        {*np.linspace(0, len(record) - 1, 8).round().astype(int), *flagged.tolist()}
+    )

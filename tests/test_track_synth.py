@@ -103,9 +103,9 @@ def test_default_defects_accuracy_sigma_and_crb(default_footage, default_result)
     ratio = np.array([np.median(result.sigma_alpha[ok]), np.median(result.sigma_beta[ok])]) / rms
     assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
     # the error is within 1.5x of the Cramer-Rao bound, and not far below it: the RMS of
-    # ~150 frames scatters by ~6 %, and the bound itself is ~5 % high (the jitter nuisance
-    # includes a scale the renderer never applies; 750 frames give 0.97, 0.94): 0.7 is 4
-    # standard errors below that (measured here 1.04, 0.82)
+    # ~150 frames scatters by ~6 %, and the computed bound is a few % high (750 frames give
+    # 0.97, 0.94; it averages the spot information over sub-pixel positions and treats the
+    # jitter as a similarity): 0.7 is 4 standard errors below that (measured 1.04, 0.82)
     crb = synth_crb(default_footage, geometry, ref[ok][::5])
     assert np.all((rms / crb < 1.5) & (rms / crb > 0.7)), rms / crb
 

@@ -1,66 +1,149 @@
-"""``stabfit demo OUTDIR``: synthesize a seed-like run and put it through the pipeline."""
+"""``stabfit demo OUTDIR``: film a seed-like run with a hidden effect, then the whole pipeline.
+
+The footage is what ``stabfit synth --scenario quadratic_damping_pitch`` renders: the Note's
+Table-1 simulation inputs on the seed rig, released at rest from alpha = beta = 28 deg,
+3 s at 250 frames/s, 640 x 480, with the default film defects (grain, blur, vignetting,
+flicker, jitter, dust, scratches) and velocity-squared damping of the pitch bearing
+(c = 0.1 1/rad, about a fifth of the linear damping at the peak rate) hidden in the motion.
+Dropped and duplicated camera slots are switched off: a folder of frames cannot reveal them,
+and the 4 ms timing error they leave behind would be a film fault for the diagnosis to
+stumble over, not the effect this demo hides.
+"""
 
 import json
+import sys
+import time
+from pathlib import Path
 
-import numpy as np
-from scipy.integrate import solve_ivp
-
-import fitting
-from stabfit._io import atomic_directory, check_writable
-
-# The Note's Table 1, simulation column, on the seed rig of DESIGN.md.
-TABLE1 = {"Cma0": -60.0, "Cma2": 0.1, "Cmq0": -1500.0, "Cmq2": -2.5,
-          "Cnb0": 40.0, "Cnb2": 0.05, "Cnr0": -1500.0, "Cnr2": 7.0}  # fmt: skip
+#: The hidden effect and its magnitude (synth's default for this scenario).
+EFFECT = "quadratic_damping_pitch"
+PARAMETER = "quadratic_damping_pitch.c"
+MAGNITUDE = 0.1  # [1/rad]
+DURATION = 3.0  # [s]
 
 
 def register(sub):
     """Add the ``demo`` sub-command."""
     p = sub.add_parser(
         "demo",
-        help="synthesize a seed-like run and fit it",
-        description="Synthesize a 3 s release with the Note's Table-1 inputs on the seed rig "
-        "(0.03 deg measurement noise), fit it and compare with the truth.",
+        help="film a seed-like run with a hidden effect and put it through the pipeline",
+        description="Render 3 s of mirror-view footage of a Table-1 release on the seed rig "
+        "with default film defects and a hidden effect (velocity-squared pitch damping), then "
+        "track, fit, diagnose and report it, and compare the estimates with the truth. "
+        "OUTDIR gets footage/ (frames, truth.csv, rig.toml, meta.json), run/ (angles.csv, "
+        "fit.json, diagnosis.json, report.html, run.log) and truth_vs_estimate.csv.",
     )
     p.add_argument("outdir", metavar="OUTDIR", help="output folder (must not exist)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument("--seed", type=int, default=0, help="film-defect seed (default 0)")
     p.add_argument("--force", action="store_true", help="replace an existing OUTDIR")
     p.set_defaults(handler=run)
 
 
-def _truth(rig, t, x0):
-    model = fitting.build_model()
-    theta = model.vector(fitting.coefficients_to_K(TABLE1, rig))
+def _say(text):
+    print(text, flush=True)
 
-    def rhs(tt, x):
-        a = model.accelerations(tt, x, theta)
-        return [x[1], a[0], x[3], a[1]]
 
-    return solve_ivp(rhs, (t[0], t[-1]), x0, method="DOP853", t_eval=t, rtol=1e-12, atol=1e-14).y.T
+def _table(truth, baseline, final, effect_estimate):
+    """Rows (name, truth, baseline (v, s) or None, diagnosed (v, s) or None)."""
+    rows = []
+    for name, value in truth.items():
+        rows.append((name, value, baseline.get(name), final.get(name)))
+    rows.append((PARAMETER, MAGNITUDE, None, effect_estimate))
+    return rows
+
+
+def _coefficients(fit):
+    return {k: (v["value"], v["std"]) for k, v in (fit or {}).get("coefficients", {}).items()}
 
 
 def run(args):
-    """Synthesize, fit, write angles.csv and fit.json, print the comparison."""
+    """Render, run the pipeline, print the verdict and the truth-vs-estimate table."""
+    from stabfit._cmd_run import quiet_console
+    from stabfit._io import atomic_directory, check_writable, write_text_atomic
+    from stabfit._pipeline import run_one
+    from synth import TABLE1_SIMULATION
+    from synth._defects import defects_preset
+    from synth._motion import scenario
+    from synth._output import render, resolve_rig
+
     check_writable(args.outdir, args.force)
-    rig = fitting.default_rig()
-    t = np.arange(750) / 250.0
-    X = _truth(rig, t, np.radians([28.0, 0.0, 28.0, 0.0]))
-    rng = np.random.default_rng(args.seed)
-    noise = np.radians(0.03)
-    record = fitting.record_from_arrays(
-        t, X[:, 0] + rng.normal(0, noise, len(t)), X[:, 2] + rng.normal(0, noise, len(t)),
-        name="angles",
-    )  # fmt: skip
-    result = fitting.fit(record, rig)
+    quiet_console()
+    rig = resolve_rig(None)
+    started = time.perf_counter()
     with atomic_directory(args.outdir, args.force) as tmp:
-        (tmp / "angles.csv").write_text(
-            fitting.record_csv(record, comments=[f"stabfit demo, seed {args.seed}"])
+        motion = scenario(
+            "seed-table1-sim",
+            rig=rig.physics,
+            frame_rate=rig.geometry.camera.frame_rate,
+            duration=DURATION,
+            effects={EFFECT: MAGNITUDE},
         )
-        (tmp / "fit.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-    print(result.report())
-    if result:
-        print("\ntruth vs estimate (Note's Table 1, simulation column):")
-        for name, value in TABLE1.items():
-            estimate, std = result.coefficients[name]
-            print(f"  {name:<6}{value:>10.4g}{estimate:>12.5g} ± {std:.2g}")
-    print(f"\nwrote {args.outdir}/angles.csv and fit.json")
-    return 0 if result else 3
+        defects = defects_preset("default").replace(dropped=0.0, duplicated=0.0)
+        _say(
+            f"synth: {len(motion.t)} frames of 640x480 footage, Table-1 release from 28 deg, "
+            f"default film defects, a hidden effect ..."
+        )
+        t0 = time.perf_counter()
+        summary = render(
+            motion,
+            tmp / "footage",
+            rig=rig,
+            defects=defects,
+            seed=args.seed,
+            extra_meta={"stabfit demo": {"hidden_effect": {PARAMETER: MAGNITUDE}}},
+        )
+        _say(f"synth: {summary.n_files} frames written in {time.perf_counter() - t0:.1f} s")
+
+        def progress(stage, text):
+            if stage != "open":
+                _say(f"{stage}: {text}")
+
+        footage = tmp / "footage"
+        row = run_one(footage, footage / "rig.toml", tmp / "run", name="demo", progress=progress)
+        if row["status"] not in ("ok", "flagged"):
+            print(f"stabfit demo: error: {row['message']}", file=sys.stderr)
+            # keep what was made (footage, log) under OUTDIR for a look
+            status = 3
+        else:
+            status = 0
+        fit = diagnosis = None
+        if (tmp / "run" / "fit.json").is_file():
+            fit = json.loads((tmp / "run" / "fit.json").read_text())
+            diagnosis = json.loads((tmp / "run" / "diagnosis.json").read_text())
+        baseline = _coefficients(diagnosis.get("baseline") if diagnosis else None)
+        final = _coefficients(fit)
+        effect = None
+        if fit and PARAMETER in fit.get("parameters", {}):
+            p = fit["parameters"][PARAMETER]
+            effect = (p["value"], p["std"])
+        rows = _table(TABLE1_SIMULATION, baseline, final, effect)
+        lines = ["name,truth,baseline,baseline_sigma,diagnosed,diagnosed_sigma"]
+        for name, truth, b, f in rows:
+            cells = [*(b or ("", "")), *(f or ("", ""))]
+            lines.append(
+                ",".join([name, repr(truth), *(repr(c) if c != "" else "" for c in cells)])
+            )
+        write_text_atomic(tmp / "truth_vs_estimate.csv", "\n".join(lines) + "\n")
+
+    out = Path(args.outdir)
+    _say("")
+    _say(f"hidden effect: {EFFECT}, c = {MAGNITUDE} 1/rad")
+    _say(f"verdict: {row['verdict'] or row['message']}")
+    named = EFFECT in row["effects"].split()
+    _say(
+        "the diagnosis named the hidden effect"
+        if named and row["effects"] == EFFECT
+        else "the diagnosis named " + (row["effects"] or "nothing") + f", not (only) {EFFECT}"
+    )
+    if final:
+        _say("")
+        _say(f"{'':<27}{'truth':>9}{'baseline model':>24}{'diagnosed model':>24}{'error/σ':>9}")
+        for name, truth, b, f in rows:
+            bt = f"{b[0]:.6g} ± {b[1]:.2g}" if b else "-"
+            ft = f"{f[0]:.6g} ± {f[1]:.2g}" if f else "not named"
+            z = f"{(f[0] - truth) / f[1]:+.1f}" if f and f[1] > 0 else ""
+            _say(f"{name:<27}{truth:>9.4g}{bt:>24}{ft:>24}{z:>9}")
+    _say("")
+    _say(f"wrote {out}/: footage/, run/ (report: {out}/run/report.html), truth_vs_estimate.csv")
+    _say(f"demo took {time.perf_counter() - started:.0f} s")
+    return status

@@ -1,0 +1,88 @@
+"""``stabfit run SOURCE --rig R --out OUTDIR [--workers N] [--frame-rate FPS] [--force]``."""
+
+import logging
+import sys
+
+from stabfit._io import OutputExists
+
+
+def register(sub):
+    """Add the ``run`` sub-command."""
+    p = sub.add_parser(
+        "run",
+        help="track, fit, diagnose and report one film",
+        description="The whole pipeline on one film: read alpha and beta off every frame, fit "
+        "the Note's equations, diagnose what they miss and write the report. OUTDIR (built "
+        "atomically) gets angles.csv, diagnosis.json, fit.json (the diagnosed model's fit), "
+        "report.html with its figures, run.log and manifest.json. Rerunning on unchanged "
+        "inputs does nothing.",
+    )
+    p.add_argument("source", metavar="SOURCE", help="the film (folder, video, .cine, .mraw)")
+    p.add_argument("--rig", required=True, metavar="R", help="rig.toml (physics and geometry)")
+    p.add_argument("--out", required=True, metavar="OUTDIR", help="output folder")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="tracking processes")
+    p.add_argument(
+        "--frame-rate",
+        type=float,
+        metavar="FPS",
+        help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
+    )
+    p.add_argument("--force", action="store_true", help="replace an existing OUTDIR")
+    p.set_defaults(handler=run)
+
+
+def quiet_console():
+    """Keep the console at the level the user chose while run logs record INFO lines."""
+    root = logging.getLogger()
+    for handler in root.handlers:
+        if handler.level == logging.NOTSET:
+            handler.setLevel(root.level)
+
+
+def check_rig(rig):
+    """Read the rig's physics and geometry once, so a bad rig is one line before any work."""
+    import fitting
+    from tracking import load_geometry
+
+    fitting.load_rig(rig)
+    load_geometry(rig)
+
+
+def run(args):
+    """Run the pipeline; exit 0 with results, 3 when the run failed (its log is kept)."""
+    from stabfit._pipeline import run_one
+    from tracking import InputError
+
+    if args.workers < 1:
+        raise InputError(f"--workers: expected a positive integer, got {args.workers}")
+    quiet_console()
+    check_rig(args.rig)
+
+    def progress(stage, text):
+        print(f"{stage}: {text}", file=sys.stderr, flush=True)
+
+    row = run_one(
+        args.source,
+        args.rig,
+        args.out,
+        force=args.force,
+        frame_rate=args.frame_rate,
+        workers=args.workers,
+        progress=progress,
+    )
+    status = row["status"]
+    if status == "exists":
+        raise OutputExists(row["message"])
+    if row["skipped"]:
+        print(f"{args.out}: inputs unchanged and outputs complete; nothing to do")
+    if status == "failed":
+        print(
+            f"stabfit run: error: {row['message']} (log: {row['output']}/run.log)",
+            file=sys.stderr,
+        )
+        return 3
+    print(row["verdict"])
+    if row["flags"]:
+        print(f"flagged frames: {row['flags']} (see angles.csv)")
+    print(f"wrote {row['output']}/: angles.csv, fit.json, diagnosis.json, report.html")
+    return 0

@@ -1,0 +1,901 @@
+"""One run through the whole pipeline (track, fit, diagnose, report), safely and resumably.
+
+:func:`run_one` is shared by ``stabfit run``, ``stabfit batch`` and ``stabfit demo``. A run's
+output folder is built in a temporary sibling and renamed into place only when complete, so
+a reader never sees half a run, and it always holds:
+
+``run.log``        every log line of the run (tracking, fitting, the pipeline itself)
+``manifest.json``  the input identity (content hash of the film, hash of the rig file,
+                   stabfit version, settings), the outputs written with their sizes, and
+                   the run's summary row
+
+and, as far as the run got, ``angles.csv``, ``diagnosis.json``, ``fit.json``, ``report.html``
+and its figures. A rerun whose inputs hash the same and whose outputs are all present is
+skipped: nothing is read beyond the inputs' bytes and nothing is written. A run folder that
+holds something else is only replaced with ``force``.
+
+Nothing here prints; progress goes to ``logging`` (logger ``stabfit.pipeline``) and to an
+optional callback for the command line.
+"""
+
+import contextlib
+import hashlib
+import importlib.metadata
+import json
+import logging
+import math
+import os
+import re
+import shutil
+import tempfile
+import threading
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from stabfit._io import OutputExists
+
+logger = logging.getLogger("stabfit.pipeline")
+
+SCHEMA = "stabfit.run/1"
+MANIFEST = "manifest.json"
+LOG = "run.log"
+#: Outputs of a run that got all the way through.
+OUTPUTS = ("angles.csv", "diagnosis.json", "fit.json", "report.html")
+#: Loggers whose records go into a run's run.log.
+LOGGERS = ("stabfit", "tracking", "fitting", "synth")
+COEFFICIENTS = ("Cma0", "Cma2", "Cmq0", "Cmq2", "Cnb0", "Cnb2", "Cnr0", "Cnr2")
+#: Columns of a summary row (summary.csv), in order.
+COLUMNS = (
+    ("run", "source", "status", "frames", "tracked", "flagged", "flags", "effects", "verdict")
+    + tuple(c for name in COEFFICIENTS for c in (name, f"{name}_sigma"))
+    + ("effect_parameters", "residual_rms_alpha_rad", "residual_rms_beta_rad", "seconds")
+    + ("message",)
+)
+#: status values: results written (``ok``: every frame tracked; ``flagged``: some frames
+#: flagged in angles.csv), no result (``failed``, with the reason), an output folder that
+#: may not be replaced without force (``exists``), an entry of a campaign that is not a run
+#: (``ignored``).
+STATUSES = ("ok", "flagged", "failed", "exists", "ignored")
+FILM_SUFFIXES = (".cine", ".mraw", ".cih", ".cihx")
+_PHOTRON = (".mraw", ".cih", ".cihx")
+
+
+def stabfit_version():
+    """The installed stabfit version ("unknown" when not installed)."""
+    try:
+        return importlib.metadata.version("stabfit")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+# -- input identity --------------------------------------------------------------------
+
+
+def _file_digest(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def input_files(source):
+    """The files whose bytes make up a film, in a fixed order.
+
+    Parameters
+    ----------
+    source : path-like
+        A folder of frames, a synth output folder (its ``frames/`` are the film), a video,
+        ``.cine`` or Photron file (``.mraw`` with its ``.cih``/``.cihx`` header).
+
+    Returns
+    -------
+    list of pathlib.Path
+        Empty for an empty folder or a missing path.
+    """
+    from tracking._errors import InputError
+    from tracking._src_folder import list_frames
+
+    source = Path(source)
+    if source.is_dir():
+        folder = source / "frames" if (source / "frames").is_dir() else source
+        try:
+            files, _ = list_frames(folder)
+        except InputError:
+            # no frames, or frames the tracker refuses: hash what is there, so that the
+            # refusal is not repeated unless the folder changes
+            files = sorted(
+                p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")
+            )
+        return list(files)
+    if source.is_file():
+        if source.suffix.lower() in _PHOTRON:
+            return sorted(
+                p
+                for p in source.parent.iterdir()
+                if p.stem == source.stem and p.suffix.lower() in _PHOTRON and p.is_file()
+            )
+        return [source]
+    return []
+
+
+def input_hash(source):
+    """SHA-256 over the names, sizes and contents of a film's files (hex string)."""
+    h = hashlib.sha256()
+    for path in input_files(source):
+        h.update(f"{path.name}\0{path.stat().st_size}\0".encode())
+        h.update(bytes.fromhex(_file_digest(path)))
+    return h.hexdigest()
+
+
+def rig_hash(rig):
+    """SHA-256 of the rig file (hex string)."""
+    return _file_digest(rig)
+
+
+# -- names and confinement ----------------------------------------------------------------
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
+MAX_NAME = 80
+
+
+def safe_name(name):
+    """A run name that is one plain folder name: letters, digits, ``_`` and ``-`` only.
+
+    Everything else (path separators, dots, spaces, non-ASCII) becomes ``_``, so the name
+    can never be ``..``, hidden, absolute or nested; over-long names are cut and made
+    unique by a short hash of the original.
+    """
+    text = str(name)
+    safe = _UNSAFE.sub("_", text).strip("_") or "run"
+    if len(safe) > MAX_NAME:
+        safe = safe[: MAX_NAME - 9] + "-" + hashlib.sha256(text.encode()).hexdigest()[:8]
+    return safe
+
+
+def confined(outdir, name):
+    """``outdir / name``, checked to be a direct child of ``outdir`` and no symbolic link.
+
+    Raises
+    ------
+    OutputExists
+        When the path would leave ``outdir``.
+    """
+    outdir = Path(outdir)
+    path = outdir / name
+    if (
+        Path(name).name != name
+        or name in ("", ".", "..")
+        or path.is_symlink()
+        or path.resolve().parent != outdir.resolve()
+    ):
+        raise OutputExists(f"{path}: a run folder must be a plain folder inside {outdir}")
+    return path
+
+
+# -- run log ------------------------------------------------------------------------------
+
+
+class _ThreadFilter(logging.Filter):
+    """Keep the records of one thread (Dask runs several tasks per worker process)."""
+
+    def __init__(self):
+        super().__init__()
+        self.ident = threading.get_ident()
+
+    def filter(self, record):
+        return record.thread == self.ident
+
+
+@contextlib.contextmanager
+def _run_log(path):
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setLevel(logging.INFO)
+    handler.setFormatter(
+        logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S")
+    )
+    handler.addFilter(_ThreadFilter())
+    saved = []
+    for name in LOGGERS:
+        lg = logging.getLogger(name)
+        saved.append((lg, lg.level))
+        lg.addHandler(handler)
+        if lg.getEffectiveLevel() > logging.INFO:
+            lg.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        for lg, level in saved:
+            lg.removeHandler(handler)
+            lg.setLevel(level)
+        handler.close()
+
+
+# -- manifest -----------------------------------------------------------------------------
+
+
+def _identity(source, rig, frame_rate):
+    """What a run's results depend on."""
+    return {
+        "input_sha256": input_hash(source),
+        "rig_sha256": rig_hash(rig),
+        "stabfit": stabfit_version(),
+        "frame_rate": frame_rate,
+    }
+
+
+def read_manifest(folder):
+    """The manifest of a run folder, or None when absent or unreadable."""
+    try:
+        return json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def is_complete(folder, manifest):
+    """Whether every output the manifest lists is present with its recorded size."""
+    if not manifest or manifest.get("schema") != SCHEMA:
+        return False
+    outputs = manifest.get("outputs")
+    if not isinstance(outputs, dict) or not outputs:
+        return False
+    for name, size in outputs.items():
+        path = Path(folder) / name
+        if Path(name).name != name or not path.is_file() or path.stat().st_size != size:
+            return False
+    return True
+
+
+# -- the run ------------------------------------------------------------------------------
+
+
+def _empty_row(name, source):
+    row = dict.fromkeys(COLUMNS, "")
+    row.update(run=name, source=str(source))
+    return row
+
+
+def ignored_row(name, source, reason):
+    """The summary row of a campaign entry that is not a run."""
+    row = _empty_row(name, source)
+    row.update(status="ignored", message=reason)
+    return row
+
+
+def _num(value):
+    value = float(value)
+    return repr(value) if math.isfinite(value) else ""
+
+
+def _one_line(exc):
+    text = " ".join(str(exc).split())
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}"
+    known = _expected_errors()
+    return text if isinstance(exc, known) and text else f"{type(exc).__name__}: {text}"
+
+
+def _expected_errors():
+    import fitting
+    import synth
+    import tracking
+
+    return (
+        fitting.InputError,
+        fitting.FailedFit,
+        tracking.InputError,
+        synth.InputError,
+        OutputExists,
+        OSError,
+    )
+
+
+def _flags(result):
+    counts = {k: v for k, v in result.counts().items() if v and k != "ok"}
+    return counts, "; ".join(f"{v} {k}" for k, v in counts.items())
+
+
+def _first_flagged(result, limit=3):
+    rows = np.flatnonzero(result.quality != "ok")[:limit]
+    parts = []
+    for i in rows:
+        why = result.messages[i]
+        parts.append(
+            f"frame {int(result.frame[i])} {result.quality[i]}" + (f" ({why})" if why else "")
+        )
+    return "; ".join(parts)
+
+
+def _fit_columns(row, result):
+    coefficients = result.coefficients
+    for name in COEFFICIENTS:
+        value, std = coefficients[name]
+        row[name] = _num(value)
+        row[f"{name}_sigma"] = _num(std)
+    effect_params = [
+        f"{n}={_num(v)}±{_num(s)}"
+        for n, (v, s) in result.parameters.items()
+        if "." in n  # effect parameters are named "<effect>.<name>"
+    ]
+    row["effect_parameters"] = "; ".join(effect_params)
+    row["residual_rms_alpha_rad"] = _num(result.residual_rms[0])
+    row["residual_rms_beta_rad"] = _num(result.residual_rms[1])
+
+
+def _write(folder, name, text, written):
+    path = Path(folder) / name
+    path.write_text(text, encoding="utf-8", newline="")
+    written.append(name)
+
+
+def _process(source, rig, folder, row, frame_rate, workers, progress, written):
+    """Track, fit, diagnose and report into ``folder``; fills ``row``; raises on failure."""
+    import fitting
+    from fitting._report import write_report
+    from tracking import load_geometry, open_source
+    from tracking._track import track
+
+    def stage(name, text):
+        logger.info("%s: %s", name, text)
+        if progress is not None:
+            progress(name, text)
+
+    geometry = load_geometry(rig)
+    physics = fitting.load_rig(rig)
+    rate = frame_rate or geometry.camera.frame_rate
+    started = time.perf_counter()
+    with open_source(source, frame_rate=rate) as film:
+        stage("open", film.summary())
+        result = track(film, geometry, workers=workers)
+    counts, flags = _flags(result)
+    row.update(frames=str(len(result)), tracked=str(int(result.tracked.sum())))
+    row.update(flagged=str(sum(counts.values())), flags=flags)
+    record = fitting.Record(
+        t=result.t_s,
+        alpha=result.alpha,
+        beta=result.beta,
+        sigma_alpha=result.sigma_alpha,
+        sigma_beta=result.sigma_beta,
+        quality=result.quality,
+        frame=result.frame,
+        name=row["run"],
+    )
+    comments = [
+        f"stabfit run: {result.source}",
+        f"rig: {rig}",
+        result.summary(),
+        "quality: ok | partial (fewer marks) | unregistered (jitter not removed) | "
+        "lost | unreadable | duplicate (empty angles for the last three)",
+    ]
+    _write(folder, "angles.csv", fitting.record_csv(record, comments), written)
+    stage("track", f"{result.summary()} in {time.perf_counter() - started:.1f} s")
+    if counts:
+        logger.info("flagged frames: %s; first: %s", flags, _first_flagged(result))
+    if not result.tracked.any():
+        raise fitting.InputError(
+            f"{source}: no frame could be tracked ({flags}); check the film and the rig's marks"
+        )
+
+    started = time.perf_counter()
+    diagnosis = fitting.diagnose(record, physics)
+    _write(folder, "diagnosis.json", json.dumps(diagnosis.to_dict(), indent=2) + "\n", written)
+    baseline = diagnosis.baseline
+    if not baseline:
+        raise fitting.FailedFit(f"the baseline fit did not converge: {baseline.message}")
+    final = diagnosis.extended if diagnosis.judged and diagnosis.effects else baseline
+    _write(folder, "fit.json", json.dumps(final.to_dict(), indent=2) + "\n", written)
+    stage("diagnose", f"{diagnosis.summary} ({time.perf_counter() - started:.1f} s)")
+    row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
+    _fit_columns(row, final)
+
+    started = time.perf_counter()
+    before = {p.name for p in Path(folder).iterdir()}
+    write_report(diagnosis, folder)
+    written.extend(sorted({p.name for p in Path(folder).iterdir()} - before))
+    stage("report", f"report.html in {time.perf_counter() - started:.1f} s")
+    row["status"] = "flagged" if counts else "ok"
+    if counts:
+        row["message"] = f"flagged frames: {_first_flagged(result)}"
+    return diagnosis
+
+
+def run_one(source, rig, outdir, *, force=False, name=None, frame_rate=None, workers=1,
+            progress=None):  # fmt: skip
+    """Run one film through tracking, fitting, diagnosis and the report.
+
+    Parameters
+    ----------
+    source : path-like
+        The film (see :func:`tracking.open_source`).
+    rig : path-like
+        rig.toml with the physics and the geometry tables.
+    outdir : path-like
+        The run's output folder; its parent must exist. Built atomically.
+    force : bool
+        Replace an existing ``outdir`` even when it is complete and its inputs unchanged,
+        or when it holds something else.
+    name : str, optional
+        The run's name in its summary row (default: the folder name of ``outdir``).
+    frame_rate : float, optional
+        [frames/s] for films without timing (default: the rig's ``[camera] frame_rate``).
+    workers : int
+        Tracking processes for this run.
+    progress : callable, optional
+        ``progress(stage, text)`` after each stage (for the command line).
+
+    Returns
+    -------
+    dict
+        The summary row (keys :data:`COLUMNS`), plus ``"skipped"`` (True when the run was
+        unchanged and nothing was done) and ``"output"`` (the run folder). Failures are
+        rows with ``status`` "failed" and a one-line ``message``; this function raises only
+        for a missing parent folder of ``outdir``.
+    """
+    outdir = Path(outdir)
+    name = name or outdir.name
+    row = _empty_row(name, source)
+    try:
+        identity = _identity(source, rig, frame_rate)
+    except OSError as exc:
+        # an unreadable film is a result too (failed, with the reason), recorded under an
+        # identity that a rerun reproduces as long as the film stays unreadable
+        row.update(status="failed", message=_one_line(exc))
+        identity = {"unreadable": row["message"], "stabfit": stabfit_version()}
+
+    def work(folder, written):
+        logger.info("run %s: source %s, rig %s, stabfit %s", name, source, rig,
+                    stabfit_version())  # fmt: skip
+        if "unreadable" in identity:
+            return
+        logger.info("input sha256 %s, rig sha256 %s", identity["input_sha256"],
+                    identity["rig_sha256"])  # fmt: skip
+        _process(source, rig, folder, row, frame_rate, workers, progress, written)
+
+    return _build(outdir, identity, row, force, work, source=source, rig=rig)
+
+
+def _stored_row(outdir, identity, manifest, name):
+    """The recorded row of an unchanged, complete run folder, or None."""
+    if manifest is None or manifest.get("identity") != identity:
+        return None
+    if not is_complete(outdir, manifest) or not isinstance(manifest.get("row"), dict):
+        return None
+    logger.info("%s: unchanged since %s; skipped", name, manifest.get("finished"))
+    return {**manifest["row"], "run": name, "skipped": True, "output": str(outdir)}
+
+
+def unchanged_row(source, rig, outdir, *, name=None, frame_rate=None):
+    """The recorded row when ``outdir`` holds a complete run of these very inputs, else None.
+
+    Cheap (it hashes the inputs and reads the manifest), so a campaign can skip unchanged
+    runs before handing the rest to workers.
+    """
+    outdir = Path(outdir)
+    manifest = read_manifest(outdir)
+    if manifest is None:
+        return None
+    try:
+        identity = _identity(source, rig, frame_rate)
+    except OSError:
+        return None
+    return _stored_row(outdir, identity, manifest, name or outdir.name)
+
+
+def _build(outdir, identity, row, force, work, **about):
+    """Skip, refuse or (re)build the output folder of one run; returns its row."""
+    extra = {"skipped": False, "output": str(outdir)}
+    if not outdir.absolute().parent.is_dir():
+        raise OutputExists(f"{outdir}: folder {outdir.absolute().parent} does not exist")
+    if outdir.exists() or outdir.is_symlink():
+        manifest = read_manifest(outdir)
+        stored = None if force else _stored_row(outdir, identity, manifest, row["run"])
+        if stored is not None:
+            return stored
+        if not force:
+            why = (
+                "holds results of other inputs (film, rig or stabfit version changed)"
+                if manifest is not None
+                else "exists and is not a complete stabfit run"
+            )
+            row.update(status="exists", message=f"{outdir}: {why}; pass --force to replace it")
+            return {**row, **extra}
+        if outdir.is_symlink() or not outdir.is_dir():
+            row.update(status="failed", message=f"{outdir}: not a folder; remove it first")
+            return {**row, **extra}
+
+    started = time.perf_counter()
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
+    written = []
+    try:
+        with _run_log(tmp / LOG):
+            try:
+                work(tmp, written)
+            except Exception as exc:  # one broken run must never stop the others
+                expected = isinstance(exc, _expected_errors())
+                row.update(status="failed", message=_one_line(exc))
+                logger.error("failed: %s", row["message"])
+                if not expected:
+                    logger.critical("unexpected error:\n%s", traceback.format_exc())
+            row["seconds"] = f"{time.perf_counter() - started:.2f}"
+            note = f": {row['message']}" if row["message"] else ""
+            logger.info("status %s%s", row["status"], note)
+        manifest = {
+            "schema": SCHEMA,
+            "identity": identity,
+            **{k: str(v) for k, v in about.items()},
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "outputs": {n: (tmp / n).stat().st_size for n in [LOG, *written]},
+            "row": row,
+        }
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+        _replace(tmp, outdir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {**row, **extra}
+
+
+def _replace(tmp, path):
+    """Move the finished folder ``tmp`` to ``path`` (replacing an old one only at the end)."""
+    if path.exists():
+        old = path.with_name(f".{path.name}.old.{os.getpid()}.{threading.get_ident()}")
+        os.replace(path, old)
+        os.replace(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, path)
+
+
+# -- combined fit of several runs -----------------------------------------------------------
+
+COMBINED = "_combined"
+
+
+def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
+    """Fit and diagnose several runs made at one tunnel condition together.
+
+    The runs share the aerodynamic parameters; each keeps its own initial conditions.
+
+    Parameters
+    ----------
+    angle_files : sequence of path-like
+        The runs' angles.csv files.
+    rig : path-like
+        rig.toml of the common condition.
+    outdir : path-like
+        Output folder (diagnosis.json, fit.json, report.html, run.log, manifest.json).
+    force : bool
+        As for :func:`run_one`.
+    progress : callable, optional
+
+    Returns
+    -------
+    dict
+        A summary row whose ``source`` lists the runs.
+    """
+    outdir = Path(outdir)
+    files = [Path(f) for f in angle_files]
+    row = _empty_row(outdir.name, f"{len(files)} runs: " + " ".join(f.parent.name for f in files))
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f"{f.parent.name}\0".encode() + bytes.fromhex(_file_digest(f)))
+    identity = {
+        "input_sha256": h.hexdigest(),
+        "rig_sha256": rig_hash(rig),
+        "stabfit": stabfit_version(),
+        "runs": [f.parent.name for f in files],
+    }
+
+    def work(folder, written):
+        import fitting
+        from fitting._report import write_report
+
+        logger.info("combined fit of %d runs: %s", len(files), ", ".join(identity["runs"]))
+        if len(files) < 2:
+            raise fitting.InputError("a combined fit needs at least two runs with results")
+        records = [fitting.load_record(f) for f in files]
+        diagnosis = fitting.diagnose(records, fitting.load_rig(rig))
+        _write(folder, "diagnosis.json", json.dumps(diagnosis.to_dict(), indent=2) + "\n", written)
+        if not diagnosis.baseline:
+            raise fitting.FailedFit(
+                f"the combined baseline fit did not converge: {diagnosis.baseline.message}"
+            )
+        final = diagnosis.extended if diagnosis.judged and diagnosis.effects else diagnosis.baseline
+        _write(folder, "fit.json", json.dumps(final.to_dict(), indent=2) + "\n", written)
+        row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
+        samples = sum(len(r) for r in records)
+        tracked = sum(int(np.isfinite(r.alpha).sum()) for r in records)
+        row.update(frames=str(samples), tracked=str(tracked), flagged=str(samples - tracked))
+        _fit_columns(row, final)
+        before = {p.name for p in Path(folder).iterdir()}
+        write_report(diagnosis, folder)
+        written.extend(sorted({p.name for p in Path(folder).iterdir()} - before))
+        row["status"] = "ok"
+        logger.info("combined: %s", diagnosis.summary)
+        if progress is not None:
+            progress("combined", diagnosis.summary)
+
+    return _build(outdir, identity, row, force, work, rig=rig)
+
+
+# -- campaigns ----------------------------------------------------------------------------
+
+SUMMARY = "summary.csv"
+
+
+def _is_run_file(path):
+    from tracking._src_video import VIDEO_SUFFIXES
+
+    return path.suffix.lower() in FILM_SUFFIXES + tuple(VIDEO_SUFFIXES)
+
+
+def discover(campaign, exclude=()):
+    """The entries of a campaign folder: runs, and files that are not films.
+
+    Parameters
+    ----------
+    campaign : path-like
+    exclude : iterable of path-like
+        Paths inside the campaign to leave out (the output folder, the rig file).
+
+    Returns
+    -------
+    list of (name, path, reason)
+        In natural order of the entry names; ``name`` is the run's output folder name
+        (:func:`safe_name`, made unique), ``reason`` is None for a run and says why the
+        entry is not one otherwise. Hidden entries are left out; a Photron recording is one
+        run however many of its ``.mraw``/``.cih``/``.cihx`` files are present.
+    """
+    from tracking._errors import InputError
+    from tracking._src_folder import IMAGE_FORMATS, natural_key
+
+    campaign = Path(campaign)
+    if not campaign.exists():
+        raise FileNotFoundError(2, "no such campaign folder", str(campaign))
+    if not campaign.is_dir():
+        raise InputError(
+            f"{campaign}: a campaign is a folder of runs; for one film use stabfit run"
+        )
+    skip = {Path(p).resolve() for p in exclude}
+    entries = sorted(
+        (p for p in campaign.iterdir() if not p.name.startswith(".") and p.resolve() not in skip),
+        key=lambda p: natural_key(p.name),
+    )
+    images = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_FORMATS]
+    if len(images) > 1 and len(images) * 2 > len([p for p in entries if p.is_file()]):
+        raise InputError(
+            f"{campaign}: holds frame images itself, so it is one run, not a campaign; use "
+            "stabfit run, or put each run's frames in a folder of its own"
+        )
+    photron = {}
+    for p in entries:
+        if p.is_file() and p.suffix.lower() in _PHOTRON:
+            photron.setdefault(p.stem, []).append(p)
+    out, used = [], set()
+    for p in entries:
+        reason = None
+        if p.is_file() and p.suffix.lower() in _PHOTRON:
+            group = photron[p.stem]
+            mraw = [q for q in group if q.suffix.lower() == ".mraw"]
+            if p != (mraw[0] if mraw else group[0]):
+                continue  # one run per recording
+        elif p.is_file() and not _is_run_file(p):
+            what = f"'{p.suffix}'" if p.suffix else "no suffix"
+            reason = (
+                f"not a film ({what}); runs are folders of frames, videos, .cine or .mraw files"
+            )
+        elif not p.is_file() and not p.is_dir():
+            reason = "not a file or folder"
+        base = safe_name(p.name if p.is_dir() else p.stem)
+        name, k = base, 2
+        while name.lower() in used:
+            name, k = f"{base}-{k}", k + 1
+        used.add(name.lower())
+        out.append((name, p, reason))
+    return out
+
+
+def _task(args):
+    source, rig, out, force, name, frame_rate = args
+    return run_one(source, rig, out, force=force, name=name, frame_rate=frame_rate)
+
+
+class CampaignOutcome:
+    """What :func:`run_campaign` did.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One summary row per campaign entry (and the combined fit last, when asked for).
+    summary : pathlib.Path
+    summary_written : bool
+        False when summary.csv already held exactly these rows.
+    seconds : float
+    """
+
+    def __init__(self, rows, summary, summary_written, seconds):
+        self.rows = rows
+        self.summary = summary
+        self.summary_written = summary_written
+        self.seconds = seconds
+
+    def counts(self):
+        """Number of rows of each status."""
+        return {s: sum(1 for r in self.rows if r["status"] == s) for s in STATUSES}
+
+
+def summary_csv(rows):
+    """summary.csv text: a header of :data:`COLUMNS` and one row each."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow(row)
+    return buf.getvalue()
+
+
+def _prepare_outdir(outdir):
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise OutputExists(f"{outdir}: exists and is not a folder; choose another --out")
+    if outdir.is_dir():
+        children = [p for p in outdir.iterdir() if not p.name.startswith(".")]
+        ours = (outdir / SUMMARY).is_file() or any((p / MANIFEST).is_file() for p in children)
+        if children and not ours:
+            raise OutputExists(
+                f"{outdir}: exists and is not a stabfit batch output; choose a new --out folder"
+            )
+        return outdir
+    if not outdir.absolute().parent.is_dir():
+        raise OutputExists(f"{outdir}: folder {outdir.absolute().parent} does not exist")
+    outdir.mkdir()
+    return outdir
+
+
+def _failed(name, source, message, out):
+    row = _empty_row(name, source)
+    row.update(status="failed", message=message, skipped=False, output=str(out))
+    return row
+
+
+def _run_local(tasks, workers, on_result):
+    if workers <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            on_result(task, _task(task))
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+        futures = {pool.submit(_task, task): task for task in tasks}
+        for future in as_completed(futures):
+            task = futures[future]
+            try:
+                row = future.result()
+            except Exception as exc:  # a worker process that died takes only its runs
+                row = _failed(task[4], task[0], f"worker process failed: {_one_line(exc)}", task[2])
+            on_result(task, row)
+
+
+def _run_dask(tasks, scheduler, on_result):
+    from tracking._errors import InputError
+
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - dask[distributed] is a dependency
+        msg = "--scheduler needs dask[distributed]: pip install 'dask[distributed]'"
+        raise InputError(msg) from None
+    try:
+        client = Client(scheduler, timeout="15s")
+    except (OSError, ValueError) as exc:
+        raise InputError(
+            f"--scheduler {scheduler}: cannot connect ({_one_line(exc)}); check the address"
+        ) from None
+    with client:
+        futures = client.map(_task, tasks, pure=False)
+        index = {f.key: task for f, task in zip(futures, tasks, strict=True)}
+        for future in as_completed(futures):
+            task = index[future.key]
+            try:
+                row = future.result()
+            except Exception as exc:  # a lost worker takes only its runs
+                row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
+            on_result(task, row)
+
+
+def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_rate=None,
+                 force=False, combine=False, on_row=None):  # fmt: skip
+    """Run every run of a campaign through the pipeline and write the summary.
+
+    Parameters
+    ----------
+    campaign : path-like
+        Folder whose subfolders and film files are the runs (:func:`discover`).
+    rig : path-like
+        rig.toml shared by the runs.
+    outdir : path-like
+        Created if missing (its parent must exist); run folders are ``outdir/<run>/`` and
+        the summary is ``outdir/summary.csv``.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler; the runs then go to its workers (which must
+        see the same paths). Default: local processes.
+    workers : int, optional
+        Local processes (default 2, or 1 on a one-core machine).
+    frame_rate : float, optional
+    force : bool
+        Redo runs whose folders exist.
+    combine : bool
+        Also fit all runs with results together into ``outdir/_combined/``.
+    on_row : callable, optional
+        ``on_row(row, total)`` as each entry finishes (for the command line).
+
+    Returns
+    -------
+    CampaignOutcome
+    """
+    from tracking._errors import InputError
+
+    started = time.perf_counter()
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"--workers: expected a positive integer, got {workers!r}")
+    campaign, rig = Path(campaign).absolute(), Path(rig).absolute()
+    entries = discover(campaign, exclude=(outdir, rig))
+    outdir = _prepare_outdir(outdir).absolute()
+    total = len(entries) + bool(combine)
+    rows = {}
+
+    def done(name, row):
+        rows[name] = row
+        if on_row is not None:
+            on_row(row, total)
+
+    def on_result(task, row):
+        row["source"] = Path(task[0]).name
+        done(task[4], row)
+
+    tasks = []
+    for name, path, reason in entries:
+        relative = path.name
+        if reason is not None:
+            done(name, {**ignored_row(name, relative, reason), "skipped": False, "output": ""})
+            continue
+        out = confined(outdir, name)
+        task = (str(path), str(rig), str(out), force, name, frame_rate)
+        stored = None if force else unchanged_row(path, rig, out, name=name, frame_rate=frame_rate)
+        if stored is not None:
+            on_result(task, stored)
+        else:
+            tasks.append(task)
+
+    if scheduler:
+        _run_dask(tasks, scheduler, on_result)
+    else:
+        _run_local(tasks, workers, on_result)
+    ordered = [rows[name] for name, _, _ in entries]
+    if combine:
+        angles = [
+            outdir / r["run"] / "angles.csv" for r in ordered if r["status"] in ("ok", "flagged")
+        ]
+        row = combine_runs(angles, rig, confined(outdir, COMBINED), force=force)
+        done(COMBINED, row)
+        ordered.append(row)
+    text = summary_csv(ordered)
+    path = outdir / SUMMARY
+    try:
+        unchanged = path.read_text(encoding="utf-8") == text
+    except (OSError, UnicodeDecodeError):
+        unchanged = False
+    if not unchanged:
+        from stabfit._io import write_text_atomic
+
+        write_text_atomic(path, text, force=True)
+    return CampaignOutcome(ordered, path, not unchanged, time.perf_counter() - started)

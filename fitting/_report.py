@@ -434,15 +434,21 @@ def _img(data, alt, caption):
     )
 
 
-def _gain_table(gain):
+def _gain_table(gain, named):
+    """Baseline against the extended model; the baseline alone when no effect was named."""
     deg = lambda v: None if v is None else float(from_rad(v, "deg"))  # noqa: E731
+    holdout = f"hold-out RMS, last {_fmt(100 * gain.get('holdout_fraction', 0), '.0f')} % [deg]"
+    if not named:
+        rows = [["SRSQ [rad²]", _fmt(gain.get("srsq_baseline"))],
+                ["BIC", _fmt(gain.get("bic_baseline"), ".1f")],
+                [holdout, _fmt(deg(gain.get("holdout_rms_baseline_rad")))]]  # fmt: skip
+        return _table(["", "baseline"], rows)
     rows = [
         ["SRSQ [rad²]", _fmt(gain.get("srsq_baseline")), _fmt(gain.get("srsq_extended")),
          f"{_fmt(gain.get('srsq_reduction_pct'), '.1f')} % less"],
         ["BIC", _fmt(gain.get("bic_baseline"), ".1f"), _fmt(gain.get("bic_extended"), ".1f"),
          f"ΔBIC {_fmt(gain.get('delta_bic'), '.1f')}"],
-        [f"hold-out RMS, last {_fmt(100 * gain.get('holdout_fraction', 0), '.0f')} % [deg]",
-         _fmt(deg(gain.get("holdout_rms_baseline_rad"))),
+        [holdout, _fmt(deg(gain.get("holdout_rms_baseline_rad"))),
          _fmt(deg(gain.get("holdout_rms_extended_rad"))), ""],
     ]  # fmt: skip
     return _table(["", "baseline", "extended", "change"], rows)
@@ -479,20 +485,23 @@ def _candidate_table(candidates):
 
 
 def _coefficient_table(baseline, extended, shifts):
+    """Coefficients +- sigma; with effects named, the extended fit's and the shifts too."""
     unit = baseline.rig.polynomial_angle
+    named = _shows(extended, baseline)
     rows = []
     for c in COEFFICIENT_NAMES:
         b, bs = baseline.coefficients_values[c], baseline.coefficients_std[c]
-        e, es = extended.coefficients_values[c], extended.coefficients_std[c]
-        s = shifts.get(c, {}).get("sigmas")
-        moved = s is not None and abs(s) >= 2
-        rows.append([
-            c, f"per {unit}²" if c.endswith("2") else "",
-            f"{_fmt(b)} ± {_fmt(bs, '.2g')}", f"{_fmt(e)} ± {_fmt(es, '.2g')}",
-            (_fmt(e - b), "moved" if moved else ""),
-            (f"{_fmt(s, '+.1f')} σ", "moved" if moved else ""),
-        ])  # fmt: skip
-    header = ["coefficient", "unit", "baseline", "extended", "shift", "shift / σ (extended)"]
+        row = [c, f"per {unit}²" if c.endswith("2") else "", f"{_fmt(b)} ± {_fmt(bs, '.2g')}"]
+        if named:
+            e, es = extended.coefficients_values[c], extended.coefficients_std[c]
+            s = shifts.get(c, {}).get("sigmas")
+            moved = "moved" if s is not None and abs(s) >= 2 else ""
+            row += [f"{_fmt(e)} ± {_fmt(es, '.2g')}", (_fmt(e - b), moved),
+                    (f"{_fmt(s, '+.1f')} σ", moved)]  # fmt: skip
+        rows.append(row)
+    header = ["coefficient", "unit", "baseline"]
+    if named:
+        header += ["extended", "shift", "shift / σ (extended)"]
     return _table(header, rows, left=2)
 
 
@@ -641,7 +650,7 @@ def write_report(diagnosis, directory):
             body.append('<p class="note">The baseline fit left nothing to plot.</p>')
     else:
         body.append("<h2>Gain</h2>")
-        body.append(_gain_table(d.gain))
+        body.append(_gain_table(d.gain, bool(d.effects)))
         if d.readings:
             body.append("<h2>Readings of the named effects</h2>")
             body.append(_readings_table(d.readings))
@@ -660,7 +669,10 @@ def write_report(diagnosis, directory):
         body.append(_candidate_table(d.candidates))
         body.append("<h2>Stability coefficients</h2>")
         body.append(
-            '<p class="note">Baseline against the final model; a shift of 2σ or more is marked.</p>'
+            '<p class="note">Baseline against the extended model; a shift of 2σ or more is '
+            "marked.</p>"
+            if d.effects
+            else '<p class="note">No effect named: the baseline is the final model.</p>'
         )
         body.append(_coefficient_table(base, ext, d.shifts))
         body.append(section("coefficients"))

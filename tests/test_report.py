@@ -94,6 +94,18 @@ def test_png_files_decode(friction, tmp_path):
         assert image.std() > 0.05, path.name  # not blank
 
 
+def test_null_verdict_report_shows_the_baseline_alone(tmp_path):
+    d = fitting.diagnose(hidden_record({}, seed=11), RIG)
+    assert d.judged and d.effects == ()
+    page = write_report(d, tmp_path).read_text(encoding="utf-8")
+    assert html.escape(d.summary) in page and "<h2>Candidates</h2>" in page
+    assert "No effect named: the baseline is the final model." in page
+    assert "<th>extended</th>" not in page  # nothing to compare the baseline with
+    ax = plot_time_history(d.baseline, d.extended)
+    labels = [ln.get_label() for ln in ax.lines if not ln.get_label().startswith("_")]
+    assert labels == ["measured", "baseline fit"]
+
+
 def test_unjudged_report_has_the_statement_and_the_baseline_only(short, tmp_path):
     assert not short.judged
     page = write_report(short, tmp_path).read_text(encoding="utf-8")
@@ -220,3 +232,27 @@ def test_max_delta_and_spectrum_from_the_record(friction):
     f, p = residual_spectrum(t, v)
     # periodogram bins are 1/3 Hz apart: the peak is the nearest bin
     assert f[np.argmax(p)] == pytest.approx(3.3, abs=1 / 6)
+
+
+def test_no_pyplot_and_no_global_matplotlib_state(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = f"""
+import sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+import matplotlib
+import fitting
+from conftest import hidden_record
+from fitting._report import write_report
+# raw values: reading rcParams["backend"] would itself import pyplot
+before = dict(dict.items(matplotlib.rcParams))
+d = fitting.diagnose(hidden_record({{}}, seed=6, duration=1.0), fitting.default_rig())
+write_report(d, {str(tmp_path)!r})
+assert "matplotlib.pyplot" not in sys.modules
+assert dict(dict.items(matplotlib.rcParams)) == before
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "report.html").exists()

@@ -227,7 +227,7 @@ def plot_residual_spectrum(baseline, extended=None, *, record=0, channel=0, fmax
             shown.append(p[p > 0])
     ax.set_yscale("log")
     if shown:
-        # the plot is about peaks: three decades below the highest is enough, and a narrow
+        # the plot is about peaks: four decades below the highest is enough, and a narrow
         # range keeps the log axis cheap to lay out
         top = max(float(np.max(v)) for v in shown if len(v))
         bottom = min(float(np.min(v)) for v in shown if len(v))

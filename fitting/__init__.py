@@ -5,6 +5,7 @@ from fitting._errors import InputError
 from fitting._estimate import NOISE_MODES, Options, fit
 from fitting._model import accelerations, build_model
 from fitting._records import Record, load_record, record_csv, record_from_arrays
+from fitting._report import write_report
 from fitting._result import FailedFit, FitResult
 from fitting._rig import (
     COEFFICIENT_NAMES,
@@ -42,4 +43,5 @@ __all__ = [
     "record_csv",
     "record_from_arrays",
     "rig_from_dict",
+    "write_report",
 ]

@@ -216,7 +216,8 @@ def _validated(arrays, source, rows):
     if np.any(steps <= 0):
         i = int(np.flatnonzero(steps <= 0)[0]) + 1
         raise InputError(
-            f"{source}: {where(i)}: time {t[i]!r} s does not increase (previous {t[i - 1]!r} s)"
+            f"{source}: {where(i)}: time {float(t[i])!r} s does not increase "
+            f"(previous {float(t[i - 1])!r} s)"
         )
     for key in ("alpha_rad", "beta_rad"):
         values = arrays[key]

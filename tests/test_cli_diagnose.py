@@ -205,10 +205,6 @@ def test_time_not_increasing_is_refused(inputs, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["backwards.csv"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fitting/_records.py formats the times with !r, which prints np.float64(0.02)",
-)
 def test_time_not_increasing_message_reads_plainly(inputs, tmp_path, capsys):
     _, backwards = _backwards(inputs, tmp_path)
     assert capsys.readouterr().err == (

@@ -139,3 +139,39 @@ def test_end_to_end_from_rendered_footage(tmp_path):
     assert d.effects == ("coulomb_friction_pitch",), d.report()
     F, std = d.extended.parameters["coulomb_friction_pitch.F"]
     assert abs(F - 0.3) < 4 * std + 0.02  # tracker bias budget: 0.02 rad/s^2
+
+
+# Minimum detectable magnitudes at 0.03 deg noise (benchmarks/diagnose_detection.py,
+# docs/diagnosis.md): the smallest magnitude named in >= 90 % of seeded records.
+DETECTION_THRESHOLD = {
+    "coulomb_friction_pitch": 0.0125,
+    "coulomb_friction_yaw": 0.0125,
+    "quadratic_damping_pitch": 0.05,
+    "quadratic_damping_yaw": 0.05,
+    "asymmetric_stiffness_pitch": 10.0,
+    "asymmetric_stiffness_yaw": 10.0,
+    "cross_coupling_pitch_from_yaw": 1.0,
+    "cross_coupling_yaw_from_pitch": 0.5,
+    "dynamic_pressure_drift": 0.005,
+    "axis_misalignment": 0.01,
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(fitting.EFFECTS))
+def test_every_effect_is_named_above_its_threshold(name):
+    rng = np.random.default_rng(100 + list(fitting.EFFECTS).index(name))
+    # a random magnitude 2-4x the documented threshold (where detection measured >= 99 %),
+    # random sign where the physics allows one, a random release and noise
+    magnitude = DETECTION_THRESHOLD[name] * rng.uniform(2.0, 4.0)
+    if not name.startswith(("coulomb", "quadratic")):
+        magnitude *= rng.choice([-1.0, 1.0])
+    d = fitting.diagnose(hidden_record({name: magnitude}, seed=int(rng.integers(1e6))), RIG)
+    assert d.effects == (name,), d.report()
+
+
+@pytest.mark.slow
+def test_false_alarm_rate_on_null_records():
+    # issue 6: <= 5 % over at least 40 seeds; measured 1 of 60 (benchmarks/diagnose_detection.py)
+    named = [fitting.diagnose(hidden_record({}, seed=7000 + s), RIG).effects for s in range(40)]
+    assert sum(bool(e) for e in named) <= 2, named

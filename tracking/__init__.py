@@ -12,9 +12,13 @@ from tracking._calibrate import (
 from tracking._camera import Camera
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, default_geometry, load_geometry
+from tracking._overlay import draw_overlay, write_overlays
 from tracking._sources import Frame, FrameSource, open_source
+from tracking._track import QUALITY_FLAGS, ArraySource, TrackOptions, TrackResult, track
 
 __all__ = [
+    "QUALITY_FLAGS",
+    "ArraySource",
     "BoardSpec",
     "Camera",
     "CameraCalibration",
@@ -22,12 +26,17 @@ __all__ = [
     "FrameSource",
     "InputError",
     "RigGeometry",
+    "TrackOptions",
+    "TrackResult",
     "board_pose",
     "calibrate_camera",
     "calibrate_points",
     "default_geometry",
     "detect_board",
     "detect_markers",
+    "draw_overlay",
     "load_geometry",
     "open_source",
+    "track",
+    "write_overlays",
 ]

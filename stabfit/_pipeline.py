@@ -54,8 +54,9 @@ COLUMNS = (
     + ("effect_parameters", "residual_rms_alpha_rad", "residual_rms_beta_rad", "seconds")
     + ("message",)
 )
-#: status values: results written (``ok``: every frame tracked; ``flagged``: some frames
-#: flagged in angles.csv), no result (``failed``, with the reason), an output folder that
+#: status values: results written (``ok``: every frame has angles, though some may be
+#: ``partial`` or ``unregistered``; ``flagged``: some frames have none: lost, unreadable or
+#: duplicate rows of angles.csv), no result (``failed``, with the reason), an output folder that
 #: may not be replaced without force (``exists``), an entry of a campaign that is not a run
 #: (``ignored``).
 STATUSES = ("ok", "flagged", "failed", "exists", "ignored")
@@ -150,7 +151,7 @@ def safe_name(name):
     unique by a short hash of the original.
     """
     text = str(name)
-    safe = _UNSAFE.sub("_", text).strip("_") or "run"
+    safe = _UNSAFE.sub("_", text).strip("_-") or "run"
     if len(safe) > MAX_NAME:
         safe = safe[: MAX_NAME - 9] + "-" + hashlib.sha256(text.encode()).hexdigest()[:8]
     return safe
@@ -298,8 +299,9 @@ def _flags(result):
     return counts, "; ".join(f"{v} {k}" for k, v in counts.items())
 
 
-def _first_flagged(result, limit=3):
-    rows = np.flatnonzero(result.quality != "ok")[:limit]
+def _first_flagged(result, limit=3, without_angles=False):
+    bad = ~result.tracked if without_angles else result.quality != "ok"
+    rows = np.flatnonzero(bad)[:limit]
     parts = []
     for i in rows:
         why = result.messages[i]
@@ -352,7 +354,8 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
         result = track(film, geometry, workers=workers)
     counts, flags = _flags(result)
     row.update(frames=str(len(result)), tracked=str(int(result.tracked.sum())))
-    row.update(flagged=str(sum(counts.values())), flags=flags)
+    missing = int((~result.tracked).sum())  # flagged rows: frames without angles
+    row.update(flagged=str(missing), flags=flags)
     record = fitting.Record(
         t=result.t_s,
         alpha=result.alpha,
@@ -396,9 +399,9 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     write_report(diagnosis, folder)
     written.extend(sorted({p.name for p in Path(folder).iterdir()} - before))
     stage("report", f"report.html in {time.perf_counter() - started:.1f} s")
-    row["status"] = "flagged" if counts else "ok"
-    if counts:
-        row["message"] = f"flagged frames: {_first_flagged(result)}"
+    row["status"] = "flagged" if missing else "ok"
+    if missing:
+        row["message"] = f"frames without angles: {_first_flagged(result, without_angles=True)}"
     return diagnosis
 
 
@@ -516,9 +519,9 @@ def _build(outdir, identity, row, force, work, **about):
             except Exception as exc:  # one broken run must never stop the others
                 expected = isinstance(exc, _expected_errors())
                 row.update(status="failed", message=_one_line(exc))
-                logger.error("failed: %s", row["message"])
+                logger.info("failed: %s", row["message"])
                 if not expected:
-                    logger.critical("unexpected error:\n%s", traceback.format_exc())
+                    logger.info("unexpected error:\n%s", traceback.format_exc())
             row["seconds"] = f"{time.perf_counter() - started:.2f}"
             note = f": {row['message']}" if row["message"] else ""
             logger.info("status %s%s", row["status"], note)
@@ -868,7 +871,11 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         if reason is not None:
             done(name, {**ignored_row(name, relative, reason), "skipped": False, "output": ""})
             continue
-        out = confined(outdir, name)
+        try:
+            out = confined(outdir, name)
+        except OutputExists as exc:
+            done(name, _failed(name, relative, str(exc), outdir / name))
+            continue
         task = (str(path), str(rig), str(out), force, name, frame_rate)
         stored = None if force else unchanged_row(path, rig, out, name=name, frame_rate=frame_rate)
         if stored is not None:

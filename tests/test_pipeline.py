@@ -1,0 +1,334 @@
+"""stabfit run / batch / demo: the pipeline on rendered footage, resumability, data safety.
+
+The campaign is made by synth inside the session (two short Table-1 releases with the default
+film defects, a copy of one with a truncated frame, a junk video, a note, an empty folder)
+and cached on disk for tests/test_batch_dask.py, which runs it again through a real Dask
+scheduler.
+"""
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fitting
+from stabfit._io import OutputExists
+from stabfit._pipeline import COLUMNS, confined, run_one, safe_name
+from stabfit.cli import main
+
+# The Note's Table 1, simulation column (what synth's seed-table1-sim scenario flies).
+TABLE1 = {
+    "Cma0": -60.0,
+    "Cma2": 0.1,
+    "Cmq0": -1500.0,
+    "Cmq2": -2.5,
+    "Cnb0": 40.0,
+    "Cnb2": 0.05,
+    "Cnr0": -1500.0,
+    "Cnr2": 7.0,
+}
+GOOD = {"a": (1.6, 1), "b": (1.2, 2)}  # run -> (duration [s], defect seed)
+
+
+def render_run(out, duration, seed, effects=None):
+    """A Table-1 release rendered with the default defects (no dropped/duplicated slots)."""
+    from synth._defects import defects_preset
+    from synth._motion import scenario
+    from synth._output import render, resolve_rig
+
+    rig = resolve_rig(None)
+    motion = scenario(
+        "seed-table1-sim", rig=rig.physics, frame_rate=250.0, duration=duration, effects=effects
+    )
+    defects = defects_preset("default").replace(dropped=0.0, duplicated=0.0)
+    render(motion, out, rig=rig, defects=defects, seed=seed)
+    return Path(out)
+
+
+def truncate(path, fraction=0.3):
+    data = Path(path).read_bytes()
+    Path(path).write_bytes(data[: int(len(data) * fraction)])
+
+
+def make_campaign(base):
+    """The campaign folder (made once per session) and its rig; see the module docstring."""
+    base = Path(base)
+    campaign = base / "campaign"
+    if not (base / "campaign.done").exists():
+        shutil.rmtree(campaign, ignore_errors=True)
+        campaign.mkdir(parents=True)
+        for name, (duration, seed) in GOOD.items():
+            render_run(campaign / f"run_{name}", duration, seed)
+        shutil.copytree(campaign / "run_b", campaign / "run_corrupt")
+        truncate(campaign / "run_corrupt" / "frames" / "frame_000100.png")
+        rng = np.random.default_rng(7)
+        (campaign / "junk.avi").write_bytes(rng.integers(0, 256, 4096, dtype=np.uint8).tobytes())
+        (campaign / "notes.txt").write_text("run log written by hand\n")
+        (campaign / "run_empty").mkdir()
+        shutil.copy(campaign / "run_a" / "rig.toml", base / "rig.toml")
+        (base / "campaign.done").write_text("")
+    return campaign, base / "rig.toml"
+
+
+def batch_once(base, name, extra=()):
+    """Run the campaign once into base/name (cached); returns (outdir, exit code, seconds)."""
+    campaign, rig = make_campaign(base)
+    out = Path(base) / name
+    stamp = Path(base) / f"{name}.json"
+    if not stamp.exists():
+        shutil.rmtree(out, ignore_errors=True)
+        started = time.perf_counter()
+        code = main(["batch", str(campaign), "--rig", str(rig), "--out", str(out), *extra])
+        stamp.write_text(json.dumps({"code": code, "seconds": time.perf_counter() - started}))
+    info = json.loads(stamp.read_text())
+    return out, info["code"], info["seconds"]
+
+
+def read_summary(path):
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        return {row["run"]: row for row in csv.DictReader(f)}
+
+
+def snapshot(folder):
+    """Every file under folder -> (mtime_ns, bytes)."""
+    return {
+        p.relative_to(folder): (p.stat().st_mtime_ns, p.read_bytes())
+        for p in sorted(Path(folder).rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    return tmp_path_factory.getbasetemp() / "stabfit_campaign"
+
+
+@pytest.fixture(scope="module")
+def local(base):
+    return batch_once(base, "local", ["--workers", "2"])
+
+
+def test_campaign_summary(local, capsys):
+    out, code, _ = local
+    assert code == 3  # two runs have no results (empty folder, junk video)
+    rows = read_summary(out / "summary.csv")
+    assert list(rows) == ["junk", "notes", "run_a", "run_b", "run_corrupt", "run_empty"]
+    assert list(next(iter(rows.values()))) == list(COLUMNS)
+    for name in ("run_a", "run_b"):
+        row = rows[name]
+        assert row["status"] == "ok", row["message"]
+        assert row["tracked"] == row["frames"]
+        for c, truth in TABLE1.items():
+            value, sigma = float(row[c]), float(row[f"{c}_sigma"])
+            # the tracker works at its Cramer-Rao bound and the fit's sigma is honest (the
+            # tracking and fitting tests show both), so 5 sigma holds unless something broke
+            assert abs(value - truth) < 5 * sigma, (name, c, value, sigma)
+        # 1.2-1.6 s hold fewer than 3 cycles of the yaw mode: the diagnosis declines
+        assert row["verdict"].startswith("No verdict")
+    bad = rows["run_corrupt"]
+    assert bad["status"] == "flagged"
+    assert bad["flagged"] == "1" and "1 unreadable" in bad["flags"]
+    assert "frame 100 unreadable" in bad["message"] and "frame_000100.png" in bad["message"]
+    # one lost frame out of 300 barely moves the estimates: within 0.2 sigma of the clean run
+    for c in TABLE1:
+        assert abs(float(bad[c]) - float(rows["run_b"][c])) < 0.2 * float(bad[f"{c}_sigma"])
+    assert rows["run_empty"]["status"] == "failed"
+    assert "folder holds no frames" in rows["run_empty"]["message"]
+    assert rows["junk"]["status"] == "failed"
+    assert "OpenCV cannot open this video" in rows["junk"]["message"]
+    assert rows["notes"]["status"] == "ignored"
+    assert "not a film ('.txt')" in rows["notes"]["message"]
+
+
+def test_campaign_outputs(local):
+    out, _, _ = local
+    for name in ("run_a", "run_b", "run_corrupt"):
+        folder = out / name
+        for f in ("angles.csv", "fit.json", "diagnosis.json", "report.html", "run.log"):
+            assert (folder / f).is_file(), (name, f)
+        assert list(folder.glob("*.png")), name
+        manifest = json.loads((folder / "manifest.json").read_text())
+        assert manifest["row"]["status"] in ("ok", "flagged")
+        assert set(manifest["outputs"]) >= {"angles.csv", "fit.json", "run.log"}
+    # the corrupted frame is a row of angles.csv with empty angles and its flag
+    record = fitting.load_record(out / "run_corrupt" / "angles.csv")
+    i = int(np.flatnonzero(record.frame == 100)[0])
+    assert record.quality[i] == "unreadable"
+    assert np.isnan(record.alpha[i]) and np.isnan(record.beta[i])
+    assert np.isfinite(record.alpha[i - 1]) and np.isfinite(record.alpha[i + 1])
+    # failed runs keep their log with the reason; no temporary folders are left behind
+    log = (out / "run_empty" / "run.log").read_text()
+    assert "folder holds no frames" in log and "status failed" in log
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_rerun_skips_everything_and_changes_no_file(base, local, capsys):
+    out, _, first = local
+    before = snapshot(out)
+    campaign, rig = make_campaign(base)
+    capsys.readouterr()
+    started = time.perf_counter()
+    code = main(["batch", str(campaign), "--rig", str(rig), "--out", str(out)])
+    seconds = time.perf_counter() - started
+    text = capsys.readouterr().out
+    assert code == 3
+    assert snapshot(out) == before  # same bytes, same modification times
+    assert "5 unchanged, skipped" in text and "(unchanged)" in text
+    # the first pass tracked and fitted three runs; the rerun only hashes their frames
+    assert seconds < 0.25 * first, (seconds, first)
+
+
+def test_changed_input_refused_without_force_redone_with_it(base, tmp_path):
+    campaign, rig = make_campaign(base)
+    film = tmp_path / "film"
+    shutil.copytree(campaign / "run_b", film)
+    out = tmp_path / "out"
+    row = run_one(film, rig, out)
+    assert row["status"] == "ok" and not row["skipped"]
+    assert run_one(film, rig, out)["skipped"]
+    before = snapshot(out)
+    # a frame replaced by its neighbour: the content hash changes, names and sizes may not
+    frames = film / "frames"
+    shutil.copy(frames / "frame_000011.png", frames / "frame_000010.png")
+    row = run_one(film, rig, out)
+    assert row["status"] == "exists"
+    assert "holds results of other inputs" in row["message"] and "--force" in row["message"]
+    assert snapshot(out) == before
+    row = run_one(film, rig, out, force=True)
+    assert row["status"] == "flagged"  # frame 11 now repeats frame 10 exactly
+    assert "duplicate" in row["flags"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert (
+        manifest["identity"]["input_sha256"]
+        != json.loads(before[Path("manifest.json")][1])["identity"]["input_sha256"]
+    )
+    # a changed rig file is a changed input too
+    rig2 = tmp_path / "rig.toml"
+    rig2.write_text(Path(rig).read_text() + "\n# a comment\n")
+    assert run_one(film, rig2, out)["status"] == "exists"
+
+
+def test_run_command(base, tmp_path, capsys):
+    campaign, rig = make_campaign(base)
+    out = tmp_path / "one"
+    assert main(["run", str(campaign / "run_b"), "--rig", str(rig), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "No verdict" in text
+    for f in ("angles.csv", "fit.json", "diagnosis.json", "report.html", "run.log"):
+        assert (out / f).is_file()
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["converged"] and set(fit["coefficients"]) == set(TABLE1)
+    before = snapshot(out)
+    assert main(["run", str(campaign / "run_b"), "--rig", str(rig), "--out", str(out)]) == 0
+    assert "nothing to do" in capsys.readouterr().out
+    assert snapshot(out) == before
+    # another film into the same folder: refused in one line, nothing touched
+    code = main(["run", str(campaign / "run_a"), "--rig", str(rig), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "pass --force" in err
+    assert snapshot(out) == before
+    # a failing film: exit 3, its log kept
+    bad = tmp_path / "bad"
+    code = main(["run", str(campaign / "run_empty"), "--rig", str(rig), "--out", str(bad)])
+    err = capsys.readouterr().err
+    assert code == 3 and "folder holds no frames" in err and "Traceback" not in err
+    assert (bad / "run.log").is_file()
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [
+        ("run 7", "run_7"),
+        ("../../etc", "etc"),
+        ("a/b\\c", "a_b_c"),
+        ("..", "run"),
+        (".hidden", "hidden"),
+        ("Lauf-ä", "Lauf"),
+        ("C:\\x", "C_x"),
+        ("", "run"),
+    ],
+)
+def test_safe_name(name, expected):
+    assert safe_name(name) == expected
+
+
+def test_long_names_stay_unique():
+    a, b = safe_name("x" * 200 + "1"), safe_name("x" * 200 + "2")
+    assert a != b and len(a) <= 80 and len(b) <= 80
+
+
+def test_outputs_confined(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    assert confined(out, "run_1") == out / "run_1"
+    for bad in ("..", "../x", "a/b", ""):
+        with pytest.raises(OutputExists, match="plain folder inside"):
+            confined(out, bad)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    os.symlink(elsewhere, out / "run_1")
+    with pytest.raises(OutputExists, match="plain folder inside"):
+        confined(out, "run_1")
+
+
+def test_campaign_names_cannot_escape(base, tmp_path):
+    """Run folders named like paths land inside OUTDIR; a symlinked run folder is refused."""
+    campaign, rig = make_campaign(base)
+    camp = tmp_path / "camp"
+    camp.mkdir()
+    (camp / "x..y").mkdir()  # dots never reach a folder name
+    (camp / "--force").mkdir()  # nor leading dashes
+    (camp / ".git").mkdir()  # hidden entries are not runs
+    (camp / "same name").mkdir()
+    (camp / "same_name").mkdir()
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.csv").write_text("")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (camp / "linked").mkdir()
+    os.symlink(outside, out / "linked")
+    code = main(["batch", str(camp), "--rig", str(rig), "--out", str(out), "--workers", "1"])
+    assert code == 3
+    rows = read_summary(out / "summary.csv")
+    assert set(rows) == {"force", "x_y", "linked", "same_name", "same_name-2"}
+    assert "plain folder inside" in rows["linked"]["message"]
+    assert list(outside.iterdir()) == []
+    assert sorted(p.name for p in out.iterdir()) == [
+        "force",
+        "linked",
+        "same_name",
+        "same_name-2",
+        "summary.csv",
+        "x_y",
+    ]
+
+
+def test_demo(tmp_path, capsys):
+    """The README's main-job command: hidden quadratic pitch damping, named and measured."""
+    out = tmp_path / "demo-out"
+    started = time.perf_counter()
+    assert main(["demo", str(out)]) == 0
+    seconds = time.perf_counter() - started
+    text = capsys.readouterr().out
+    assert "the diagnosis named the hidden effect" in text
+    fit = json.loads((out / "run" / "fit.json").read_text())
+    assert fit["model"]["effects"] == ["quadratic_damping_pitch"]
+    c = fit["parameters"]["quadratic_damping_pitch.c"]
+    # the footage's truth is c = 0.1 1/rad; the sigma is honest (tests/test_fit_statistics.py)
+    assert abs(c["value"] - 0.1) < 5 * c["std"], c
+    for name, truth in TABLE1.items():
+        est = fit["coefficients"][name]
+        assert abs(est["value"] - truth) < 5 * est["std"], (name, est)
+    for f in ("footage/truth.csv", "run/report.html", "run/angles.csv", "truth_vs_estimate.csv"):
+        assert (out / f).is_file(), f
+    assert seconds < 120  # "about two minutes" on the 2-core machine, warm caches: ~10-20 s
+    # no overwrite without --force
+    assert main(["demo", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err

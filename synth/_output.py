@@ -1,10 +1,12 @@
 """Footage to a folder: frames/, truth.csv, rig.toml and meta.json, streamed.
 
-The camera exposes one *slot* per motion sample (mid-exposure at the sample time); the
-digitised footage is the sequence of files in frames/. A dropped slot has no file; a
-duplicated slot is written twice (two consecutive files show it). truth.csv has one row per
-slot, with the file that shows it (empty when dropped), so its times are the true ones and
-strictly increasing.
+The camera exposes one *slot* per motion sample (mid-exposure at the sample time), and
+frames/ holds one file per slot named by the slot number, as a high-speed camera numbers its
+frames: a dropped slot has no file (a gap in the numbering, hence in time), and a duplicated
+slot's file repeats the previous slot's picture (the recorder showed a frame twice).
+truth.csv has one row per slot, with the file that shows it (empty when dropped), so its
+times are the true ones and strictly increasing. (Film digitised without frame numbers, in
+which a loss or a repeat shifts every later frame, is not what synth writes.)
 """
 
 import concurrent.futures
@@ -53,7 +55,7 @@ class RenderSummary:
     n_slots, n_files : int
         Camera slots (truth rows) and frame files written.
     dropped, duplicated : int
-        Slots with no file, slots written twice.
+        Slots with no file, slots whose file repeats the previous picture.
     """
 
     out: Path
@@ -177,18 +179,21 @@ def iter_frames(motion, renderer, seed):
     Yields
     ------
     image : ndarray (height, width) of uint8/uint16, or None for a dropped slot
+        A duplicated slot yields the previous slot's image.
     row : dict
         The truth row of the slot (``frame`` filled in by the writer).
     copies : int
-        How many files show the slot (0 dropped, 1, or 2 duplicated).
+        How many files the slot has: 0 when dropped, else 1.
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     d = renderer.defects
     cam = renderer.geometry.camera
+    previous = None
     for i, t in enumerate(motion.t):
         state = motion.states[i]
         dropped = bool(d.dropped and rng.random() < d.dropped)
         duplicated = bool(d.duplicated and rng.random() < d.duplicated) and not dropped
+        duplicated = duplicated and previous is not None
         row = {
             "t_s": float(t),
             "alpha_rad": state[0],
@@ -201,10 +206,10 @@ def iter_frames(motion, renderer, seed):
         if motion.dynamic_states is not None:
             row["alpha_dynamic_rad"] = motion.dynamic_states[i, 0]
             row["beta_dynamic_rad"] = motion.dynamic_states[i, 2]
-        if dropped:
+        if dropped or duplicated:
             row.update(jitter_dx_px=None, jitter_dy_px=None, jitter_rotation_rad=None)
             row.update(gain=None, sub_exposures=None)
-            yield None, row, 0
+            yield (None, row, 0) if dropped else (previous, row, 1)
             continue
         if d.exposure:
             ends = motion.evaluate([t - d.exposure / 2, t + d.exposure / 2])
@@ -222,7 +227,8 @@ def iter_frames(motion, renderer, seed):
         image, gain = renderer.degrade(frame, rng)
         row.update(jitter_dx_px=dx, jitter_dy_px=dy, jitter_rotation_rad=rot)
         row.update(gain=gain, sub_exposures=n)
-        yield image, row, 2 if duplicated else 1
+        previous = image
+        yield image, row, 1
 
 
 def _truth_csv(rows, header_lines):
@@ -319,14 +325,12 @@ def render(
     with atomic_directory(out, force) as tmp:
         frames = tmp / "frames"
         frames.mkdir()
-        # Upper bound of the file count, for the zero padding of the names.
-        name_count = 2 * n_slots if d.duplicated else n_slots
         with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
             pending = []
             for k, (image, row, copies) in enumerate(iter_frames(motion, renderer, seed)):
-                row["frame"] = n_files if copies else None
-                for _ in range(copies):
-                    path = frames / frame_name(n_files, name_count, image_format)
+                row["frame"] = k if copies else None
+                if copies:
+                    path = frames / frame_name(k, n_slots, image_format)
                     pending.append(pool.submit(_write_image, path, image, image_format))
                     n_files += 1
                 while len(pending) > _PENDING_WRITES:
@@ -339,7 +343,7 @@ def render(
         header = [
             f"stabfit synth truth: {motion.source}, seed {seed}, defects "
             f"{preset or 'custom'}; one row per camera slot",
-            "frame: the file showing the slot (empty when dropped); angles at mid-exposure",
+            "frame: the slot's file number (empty when dropped); angles at mid-exposure",
         ]
         (tmp / "truth.csv").write_text(_truth_csv(rows, header), encoding="utf-8")
         (tmp / "rig.toml").write_text(

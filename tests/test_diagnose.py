@@ -124,10 +124,7 @@ def test_end_to_end_from_rendered_footage(tmp_path):
         effects={"coulomb_friction_pitch": 0.3},
     )
     out = tmp_path / "film"
-    # default film defects except lost and repeated frames, whose timing the tracker does
-    # not recover yet (docs/diagnosis.md)
-    defects = synth.defects_preset("default").replace(dropped=0.0, duplicated=0.0)
-    synth.render(motion, out, defects=defects, seed=3, image_format="tiff")
+    synth.render(motion, out, defects="default", seed=3, image_format="tiff")
     tracked = track(out, out / "rig.toml")
     assert tracked.tracked.mean() >= 0.99
     record = fitting.record_from_arrays(

@@ -128,16 +128,19 @@ def test_dropped_and_duplicated_frames_are_flagged(tmp_path):
     _, rows = read_truth(tmp_path / "run" / "truth.csv")
     files = frames_of(tmp_path / "run")
     assert summary.dropped > 0 and summary.duplicated > 0
-    assert len(files) == len(rows) - summary.dropped + summary.duplicated
-    for row in rows:
+    # one file per slot that was not dropped, named by the slot number (a camera's frame
+    # numbering: a dropped slot is a gap); a duplicated slot repeats the last picture
+    assert len(files) == len(rows) - summary.dropped
+    by_number = {int(f.stem.split("_")[-1]): f for f in files}
+    last = None
+    for k, row in enumerate(rows):
         if row["dropped"] == "1":
-            assert row["frame"] == ""
+            assert row["frame"] == "" and k not in by_number
             continue
-        k = int(row["frame"])
+        assert int(row["frame"]) == k
         if row["duplicated"] == "1":
-            assert files[k].read_bytes() == files[k + 1].read_bytes()
-    shown = [int(r["frame"]) for r in rows if r["frame"]]
-    assert shown == sorted(shown) and shown[0] == 0
+            assert by_number[k].read_bytes() == by_number[last].read_bytes()
+        last = k
 
 
 def test_tiff_frames_are_uncompressed_16_bit(tmp_path):

@@ -112,10 +112,15 @@ def test_default_defects_accuracy_sigma_and_crb(default_footage, default_result)
 
 def test_rows_carry_the_frame_numbers_times_and_flags(default_footage, default_result):
     result, _ = default_result
-    n_files = len(list((default_footage / "frames").iterdir()))
-    assert len(result) == n_files
-    np.testing.assert_array_equal(result.frame, np.arange(n_files))
+    files = sorted((default_footage / "frames").iterdir())
+    assert len(result) == len(files)
+    # frames are numbered by camera slot: a dropped slot is a gap in numbers and in time
+    np.testing.assert_array_equal(result.frame, [int(f.stem.split("_")[-1]) for f in files])
     np.testing.assert_allclose(result.t_s, result.frame / 250.0)
+    with open(default_footage / "truth.csv") as f:
+        rows = [r for r in csv.DictReader(x for x in f if not x.startswith("#")) if r["frame"]]
+    truth_t = {int(r["frame"]): float(r["t_s"]) for r in rows}
+    np.testing.assert_allclose(result.t_s, [truth_t[k] for k in result.frame], atol=1e-12)
     flagged = ~result.tracked
     assert np.all(np.isnan(result.alpha[flagged])) and np.all(np.isnan(result.sigma_beta[flagged]))
     assert np.all(np.isfinite(result.alpha[~flagged]))

@@ -178,7 +178,8 @@ def list_frames(folder):
             f"{folder}: {lone} has no frame number in its name but {sum(numbered)} other frames"
             " do; move it out of the folder"
         )
-    numbers = [int(d[_numbering_run(digits)]) for d in digits]
+    run = _numbering_run(digits)  # once: it looks at every name
+    numbers = [int(d[run]) for d in digits]
     seen = {}
     for p, number in zip(files, numbers, strict=True):
         if number in seen:

@@ -1,0 +1,373 @@
+"""Rig calibration: synth wind-off footage of a perturbed rig, calibrated from the seed rig.
+
+The footage is rendered through a "true" rig that differs from the seed rig as a real rig
+differs from its drawing: the virtual camera turned by 1 deg and moved by ~5 mm, every mark
+off by ~0.5 mm, zero readings of 0.2 / -0.15 deg and a pivot off by ~1 mm. ``calibrate rig``
+starts from the seed rig and sees only training frames; the tracker then measures held-out
+frames at other known angles with the calibrated rig.
+"""
+
+import json
+import tomllib
+
+import cv2
+import numpy as np
+import pytest
+
+from stabfit.cli import main
+from synth._calibration_footage import write_calibration_footage
+from synth._defects import defects_preset
+from synth._output import resolve_rig
+from tracking._calibrate_rig import (
+    KnownAngles,
+    calibrate_rig,
+    identify_fiducials_robust,
+    load_known_angles,
+    rig_toml_with_geometry,
+)
+from tracking._errors import InputError
+from tracking._geometry import (
+    Mark,
+    _rotation_from_rvec,
+    _rvec_from_rotation,
+    default_geometry,
+    load_geometry,
+)
+from tracking._track import track
+
+TRAIN_DEG = [
+    (0, 0), (-25, 0), (-10, 0), (10, 0), (25, 0), (0, -25), (0, -10), (0, 10), (0, 25),
+    (20, 20), (20, -20), (-20, 20), (-20, -20),
+]  # fmt: skip
+HELD_OUT_DEG = [(5, -12), (-17, 8), (28, 14), (-8, -27), (12, 22), (-24, -6), (33, -3), (-3, 33)]
+
+
+def _perturbed(seed_geometry, rng):
+    cam = seed_geometry.camera
+    axis = rng.normal(size=3)
+    turn = _rotation_from_rvec(axis / np.linalg.norm(axis) * np.radians(1.0))
+    rotation = turn @ cam.rotation
+    centre = cam.position_T + rng.normal(size=3) * 0.01  # ~5 mm (ft)
+    camera = cam.replace(rvec=_rvec_from_rotation(rotation), tvec=-rotation @ centre)
+    marks = tuple(
+        Mark(m.name, m.position + rng.normal(size=3) * 0.0016 / np.sqrt(3), m.radius)
+        for m in seed_geometry.model_marks
+    )  # ~0.5 mm (0.0016 ft) each
+    return seed_geometry.replace(
+        camera=camera,
+        model_marks=marks,
+        zero_alpha=np.radians(0.2),
+        zero_beta=np.radians(-0.15),
+        pivot=np.array([0.002, -0.001, 0.0015]),
+    )
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    rng = np.random.default_rng(20261212)
+    root = tmp_path_factory.mktemp("calrig")
+    seed_text = resolve_rig(None).to_toml(header=("seed rig",))
+    (root / "seed_rig.toml").write_text(seed_text, encoding="utf-8")
+    truth = _perturbed(default_geometry(), rng)
+    (root / "truth_rig.toml").write_text(rig_toml_with_geometry(seed_text, truth), "utf-8")
+    # Film defects of a good film (grain, blur, vignetting, flicker, registration jitter,
+    # dust) but an instantaneous shutter and no dropped/duplicated slots: the held frames
+    # are rows of a motion file, and synth interpolates between rows during an exposure
+    # (a wind-off model does not move).
+    defects = defects_preset("default").replace(exposure=0.0, dropped=0.0, duplicated=0.0)
+    write_calibration_footage(
+        root / "cal",
+        rig=root / "truth_rig.toml",
+        n_views=1,
+        wind_off_deg=TRAIN_DEG + HELD_OUT_DEG,
+        defects=defects,
+        seed=7,
+    )
+    lines = (root / "cal" / "wind_off" / "truth.csv").read_text().splitlines()
+    head = [ln for ln in lines if ln.startswith(("#", "frame"))]
+    rows = [ln for ln in lines if not ln.startswith(("#", "frame"))]
+    (root / "train.csv").write_text("\n".join(head + rows[: len(TRAIN_DEG)]) + "\n")
+    return {"root": root, "truth": truth, "seed": default_geometry()}
+
+
+def _held_out_errors_deg(rig, root):
+    result = track(root / "cal" / "wind_off", rig)
+    k = len(TRAIN_DEG)
+    known = np.radians(np.array(HELD_OUT_DEG, float))
+    err = np.column_stack([result.alpha[k:] - known[:, 0], result.beta[k:] - known[:, 1]])
+    return np.degrees(err), result.quality[k:]
+
+
+@pytest.fixture(scope="module")
+def calibration(footage):
+    root = footage["root"]
+    return calibrate_rig(root / "cal" / "wind_off", root / "seed_rig.toml", root / "train.csv")
+
+
+def test_calibrated_rig_tracks_held_out_frames_within_001_deg(footage, calibration):
+    root = footage["root"]
+    assert calibration.success
+    assert len(calibration.frames) == len(TRAIN_DEG)
+    err, quality = _held_out_errors_deg(calibration.geometry, root)
+    # The must-show: <= 0.01 deg on held-out known-angle frames. (The film grain alone puts
+    # ~0.001 deg of noise on each frame; the truth rig's own error is printed below.)
+    assert np.all(quality == "ok"), quality
+    assert np.nanmax(np.abs(err)) <= 0.01, err
+    # The seed (uncalibrated) rig is far off: the zeros alone are 0.2 deg.
+    err_seed, _ = _held_out_errors_deg(footage["seed"], root)
+    assert np.nanmax(np.abs(err_seed)) > 0.15, err_seed
+    assert np.nanmax(np.abs(err_seed)) > 20 * np.nanmax(np.abs(err))
+    # The truth rig on the same frames: calibrated is within 2x of the noise floor + 1 mdeg.
+    err_truth, _ = _held_out_errors_deg(footage["truth"], root)
+    assert np.sqrt(np.mean(err**2)) <= 2 * np.sqrt(np.mean(err_truth**2)) + 0.001
+
+
+def test_calibrated_geometry_matches_the_truth(footage, calibration):
+    truth, g = footage["truth"], calibration.geometry
+    # Camera from the fiducials: the position to 0.5 mm (0.0016 ft) and the orientation to
+    # 0.01 deg (the fiducials are measured to ~0.02 px at ~800 px focal length over 5 frames
+    # of jitter; 0.01 deg is ~0.14 px at the image edge).
+    assert np.linalg.norm(g.camera.position_T - truth.camera.position_T) < 0.0016
+    turn = _rvec_from_rotation(g.camera.rotation @ truth.camera.rotation.T)
+    assert np.degrees(np.linalg.norm(turn)) < 0.01
+    # zero_beta is fixed by the frames; within 4 of its reported sigmas of the truth.
+    std = calibration.parameters["zero_beta"]["std"]
+    assert abs(g.zero_beta - truth.zero_beta) <= 4 * std + 1e-6
+    assert std < np.radians(0.01)
+    # zero_alpha trades exactly against a rotation of all marks about y_B, and the model's
+    # distance along the line of sight against the pattern's size (docs/calibration.md), so
+    # compare what the tracker sees: the marks' projections at every known angle relative to
+    # the fiducials' (the tracker registers each frame onto the fiducials; the calibrated
+    # camera sits where the training frames' mean film jitter, ~0.15 px / sqrt(13), put
+    # it), to 0.03 px (the prior's are off by ~1.5 px; fit residuals ~0.006 px per frame).
+    shift = np.mean(g.project_fiducials() - truth.project_fiducials(), axis=0)
+    a = np.radians(np.array(TRAIN_DEG + HELD_OUT_DEG, float))
+    for alpha, beta in a:
+        d = g.project_marks(alpha, beta) - truth.project_marks(alpha, beta) - shift
+        assert np.max(np.linalg.norm(d, axis=1)) < 0.03
+    # Mark, pivot and camera-position errors lie within 4 reported sigmas (per coordinate).
+    for j, name in enumerate(truth.mark_names):
+        for k in range(3):
+            err = g.marks_B[j, k] - truth.marks_B[j, k]
+            assert abs(err) <= 4 * calibration.parameters[f"{name}[{k}]"]["std"], (name, k)
+    for k in range(3):
+        err = g.pivot[k] - truth.pivot[k]
+        assert abs(err) <= 4 * calibration.parameters[f"pivot[{k}]"]["std"], k
+    # The residual report: per-frame rms fell from pixels to hundredths of a pixel.
+    assert np.median(calibration.frame_rms_prior_px) > 0.5
+    assert np.max(calibration.frame_rms_px) < 0.05
+    assert set(calibration.mark_rms_px) == set(truth.mark_names)
+    assert np.sqrt(np.mean(calibration.angle_error**2)) < np.radians(0.005)
+    text = calibration.report()
+    assert "zero_beta" in text and "base_top" in text and "converged" in text
+
+
+def test_cli_writes_the_full_rig_and_a_report(footage, tmp_path, capsys):
+    root = footage["root"]
+    out = tmp_path / "rig_calibrated.toml"
+    args = ["calibrate", "rig", "--rig", str(root / "seed_rig.toml")]
+    args += ["--frames", str(root / "cal" / "wind_off"), "--angles", str(root / "train.csv")]
+    assert main([*args, "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    old = tomllib.loads((root / "seed_rig.toml").read_text())
+    new = tomllib.loads(out.read_text())
+    for table in ("units", "flow", "model", "shape"):
+        assert new[table] == old[table]
+    geometry = load_geometry(out)
+    assert geometry.fiducials == footage["seed"].fiducials
+    report = json.loads((tmp_path / "rig_calibrated.report.json").read_text())
+    assert report["schema"] == "stabfit.calibrate_rig/1" and report["success"]
+    assert len(report["frames"]) == len(TRAIN_DEG)
+    assert report["parameters"]["zero_beta"]["std"] > 0
+    # The same result as the API (same frames, same prior).
+    err, _ = _held_out_errors_deg(geometry, root)
+    assert np.nanmax(np.abs(err)) <= 0.01
+    # An existing output is kept without --force.
+    before = out.read_text()
+    assert main([*args, "--out", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert out.read_text() == before
+
+
+def test_cli_with_calibrated_intrinsics(footage, tmp_path):
+    # The intrinsics of `calibrate camera` on the footage's chessboard replace the rig's.
+    root = footage["root"]
+    camera = tmp_path / "camera.toml"
+    cam = footage["truth"].camera
+    k = cam.matrix.copy()
+    k[0, 0] *= 1.001  # a 0.1 % focal-length error, well inside what `calibrate camera` gives
+    k[1, 1] *= 1.001
+    text = f"[camera]\nwidth = 640\nheight = 480\nmatrix = {k.tolist()}\n"
+    text += f"distortion = {cam.distortion.tolist()}\n"
+    camera.write_text(text)
+    out = tmp_path / "rig.toml"
+    code = main(
+        ["calibrate", "rig", "--rig", str(root / "seed_rig.toml"),
+         "--frames", str(root / "cal" / "wind_off"), "--angles", str(root / "train.csv"),
+         "--camera", str(camera), "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    g = load_geometry(out)
+    np.testing.assert_allclose(g.camera.matrix, k)
+    # The adjustment absorbs a small focal error in the pose and the marks; the held-out
+    # frames still meet the must-show.
+    err, _ = _held_out_errors_deg(g, root)
+    assert np.nanmax(np.abs(err)) <= 0.01
+
+
+def test_identify_fiducials_under_rotation_shift_and_distractors():
+    rng = np.random.default_rng(3)
+    predicted = np.array([[60.0, 40.0], [580.0, 40.0], [580.0, 440.0], [60.0, 440.0], [320, 30]])
+    phi, scale, shift = 0.017, 1.01, np.array([9.0, -6.0])
+    rot = scale * np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    centre = np.array([319.5, 239.5])
+    true = (predicted - centre) @ rot.T + centre + shift + rng.normal(size=(5, 2)) * 0.05
+    distractors = rng.uniform([0, 0], [640, 480], size=(12, 2))
+    cands = np.vstack([distractors[:6], true[[2, 0, 4, 1, 3]], distractors[6:]])
+    got = identify_fiducials_robust(cands, predicted)
+    np.testing.assert_array_equal(got, true)
+    # a missing fiducial stays NaN; the others are still found
+    got = identify_fiducials_robust(np.vstack([distractors, true[1:]]), predicted)
+    assert np.all(np.isnan(got[0])) and np.array_equal(got[1:], true[1:])
+
+
+def test_known_angles_in_degrees_and_skipped_rows(tmp_path):
+    path = tmp_path / "k.csv"
+    path.write_text("# comment\nframe,alpha_deg,beta_deg\n3,10,-5\n,1,1\n7,,2\n9,0,0\n")
+    known = load_known_angles(path)
+    assert isinstance(known, KnownAngles)
+    np.testing.assert_array_equal(known.frame, [3, 9])
+    np.testing.assert_allclose(known.alpha, np.radians([10, 0]))
+    np.testing.assert_allclose(known.beta, np.radians([-5, 0]))
+
+
+def _write_png(path, image):
+    assert cv2.imwrite(str(path), image)
+
+
+def _bad_cases(root, tmp):
+    seed = str(root / "seed_rig.toml")
+    frames = str(root / "cal" / "wind_off")
+    train = str(root / "train.csv")
+    cases = {}
+
+    def csv(name, text):
+        p = tmp / name
+        p.write_text(text)
+        return str(p)
+
+    cases["missing column"] = (
+        ["--rig", seed, "--frames", frames, "--angles", csv("a.csv", "frame,alpha_rad\n0,0\n")],
+        "no column beta_rad or beta_deg",
+    )
+    cases["not a number"] = (
+        ["--rig", seed, "--frames", frames,
+         "--angles", csv("b.csv", "frame,alpha_rad,beta_rad\n0,zero,0\n")],
+        "column 'alpha_rad' holds 'zero', expected a number",
+    )  # fmt: skip
+    cases["frame not in source"] = (
+        ["--rig", seed, "--frames", frames,
+         "--angles", csv("c.csv", "frame,alpha_rad,beta_rad\n0,0,0\n99,0,0\n")],
+        "frame 99 is not in",
+    )  # fmt: skip
+    cases["too few frames"] = (
+        ["--rig", seed, "--frames", frames,
+         "--angles", csv("d.csv", "frame,alpha_deg,beta_deg\n0,0,0\n1,-25,0\n2,-10,0\n")],
+        "calibration needs at least 4",
+    )  # fmt: skip
+    cases["repeated frame"] = (
+        ["--rig", seed, "--frames", frames,
+         "--angles", csv("e.csv", "frame,alpha_rad,beta_rad\n0,0,0\n0,0,0\n")],
+        "frame 0 appears twice",
+    )  # fmt: skip
+    cases["missing angles file"] = (
+        ["--rig", seed, "--frames", frames, "--angles", str(tmp / "nope.csv")],
+        "known-angles file not found",
+    )
+    cases["no default angles"] = (
+        ["--rig", seed, "--frames", str(root / "cal" / "chessboard")],
+        "--angles: give the known-angles CSV",
+    )
+    data = tomllib.loads((root / "seed_rig.toml").read_text())
+    no_fid = tmp / "nofid.toml"
+    text = (root / "seed_rig.toml").read_text()
+    no_fid.write_text(
+        text.split("[[marks.fiducial]]")[0] + "\n[shape]\n" + text.split("[shape]")[1]
+    )
+    assert "shape" in data
+    cases["rig without fiducials"] = (
+        ["--rig", str(no_fid), "--frames", frames, "--angles", train],
+        "the camera pose needs at least 4 tunnel fiducials",
+    )
+    blank = tmp / "blank"
+    blank.mkdir()
+    rng = np.random.default_rng(11)
+    for i in range(5):
+        _write_png(blank / f"frame_{i:06d}.png", rng.integers(20, 24, (480, 640), np.uint8))
+    cases["no fiducials in any frame"] = (
+        ["--rig", seed, "--frames", str(blank),
+         "--angles", csv("f.csv", "frame,alpha_rad,beta_rad\n0,0,0\n1,0,0.1\n2,0.1,0\n")],
+        "fiducials found in any known-angle frame",
+    )  # fmt: skip
+    small = tmp / "small"
+    small.mkdir()
+    for i in range(5):
+        _write_png(small / f"frame_{i:06d}.png", np.zeros((240, 320), np.uint8))
+    cases["wrong frame size"] = (
+        ["--rig", seed, "--frames", str(small), "--angles", train],
+        "frames are 320x240 px but the rig's camera is 640x480 px",
+    )
+    garbage = tmp / "garbage"
+    garbage.mkdir()
+    for i in range(5):
+        (garbage / f"frame_{i:06d}.png").write_bytes(b"not an image")
+    cases["unreadable frames"] = (
+        ["--rig", seed, "--frames", str(garbage), "--angles", train],
+        "readable image",
+    )
+    cases["camera file without [camera]"] = (
+        ["--rig", seed, "--frames", frames, "--angles", train,
+         "--camera", csv("cam.toml", "[lens]\nf = 1\n")],
+        "no [camera] table",
+    )  # fmt: skip
+    cases["missing rig"] = (
+        ["--rig", str(tmp / "none.toml"), "--frames", frames, "--angles", train],
+        "rig file not found",
+    )
+    cases["bad mark sigma"] = (
+        ["--rig", seed, "--frames", frames, "--angles", train, "--mark-sigma", "-1"],
+        "--mark-sigma -1: expected a positive length",
+    )
+    return cases
+
+
+def test_bad_input_catalogue(footage, tmp_path, capsys):
+    root = footage["root"]
+    cases = _bad_cases(root, tmp_path)
+    for name, (args, message) in cases.items():
+        out = tmp_path / f"out_{len(name)}.toml"
+        code = main(["calibrate", "rig", *args, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert code == 2, name
+        assert message in err, (name, err)
+        assert len(err.strip().splitlines()) == 1, (name, err)
+        assert not out.exists(), name
+        assert not out.with_name(out.stem + ".report.json").exists(), name
+    # no --out at all
+    assert main(["calibrate", "rig", "--rig", "r.toml", "--frames", "f"]) == 2
+    assert "--out: required" in capsys.readouterr().err
+    # an output folder that does not exist
+    code = main(
+        ["calibrate", "rig", "--rig", str(root / "seed_rig.toml"),
+         "--frames", str(root / "cal" / "wind_off"), "--angles", str(root / "train.csv"),
+         "--out", str(tmp_path / "no" / "rig.toml")]
+    )  # fmt: skip
+    assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_api_rejects_a_rig_without_enough_fiducials(footage):
+    seed = footage["seed"]
+    rig = seed.replace(fiducials=seed.fiducials[:3])
+    known = KnownAngles(None, np.zeros(4), np.zeros(4))
+    with pytest.raises(InputError, match="needs at least 4 tunnel fiducials"):
+        calibrate_rig(footage["root"] / "cal" / "wind_off", rig, known)

@@ -371,3 +371,16 @@ def test_api_rejects_a_rig_without_enough_fiducials(footage):
     known = KnownAngles(None, np.zeros(4), np.zeros(4))
     with pytest.raises(InputError, match="needs at least 4 tunnel fiducials"):
         calibrate_rig(footage["root"] / "cal" / "wind_off", rig, known)
+
+
+def test_a_fiducial_that_is_never_seen_is_left_out(footage):
+    # A sixth fiducial in the prior rig that the film does not show (painted over, say): the
+    # pose comes from the other five and the held-out frames still meet the must-show.
+    seed = footage["seed"]
+    extra = Mark("fid_hidden", (0.9, 0.3, 0.25), 0.012)
+    rig = seed.replace(fiducials=(*seed.fiducials, extra))
+    root = footage["root"]
+    cal = calibrate_rig(root / "cal" / "wind_off", rig, root / "train.csv")
+    assert cal.success and np.isfinite(cal.pnp_rms_px)
+    err, _ = _held_out_errors_deg(cal.geometry.replace(fiducials=seed.fiducials), root)
+    assert np.nanmax(np.abs(err)) <= 0.01

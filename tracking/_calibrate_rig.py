@@ -610,7 +610,7 @@ class RigCalibration:
             "n_outliers": int(self.n_outliers),
             "pnp_rms_px": float(self.pnp_rms_px),
             "fiducial_rms_px": float(self.fiducial_rms_px),
-            "mark_rms_px": {k: float(v) for k, v in self.mark_rms_px.items()},
+            "mark_rms_px": {k: _num(v) for k, v in self.mark_rms_px.items()},
             "frames": [
                 {
                     "frame": int(fr),
@@ -775,7 +775,11 @@ def calibrate_rig(
             continue
         fs = fit_spots(im, np.where(got[:, None], ident, np.nan), fid_r, fid_pol, full)
         fids[n] = fs.centres
-    median = np.nanmedian(np.where(np.isfinite(fids), fids, np.nan), axis=0) if len(fids) else None
+    median = np.full((f, 2), np.nan)
+    for k in range(f):
+        seen = np.all(np.isfinite(fids[:, k]), axis=1)
+        if seen.any():  # the median over frames averages the film jitter out
+            median[k] = np.median(fids[seen, k], axis=0)
     camera_pnp, pnp_rms = camera_pose_from_fiducials(cam0, geometry.fiducials_T, median)
     posed = geometry.replace(camera=camera_pnp)
     logger.info("camera pose from %d fiducials: rms %.4f px", int(got.sum()), pnp_rms)
@@ -888,7 +892,10 @@ def calibrate_rig(
     frame_rms = np.sqrt(np.nanmean(d2, axis=1))
     frame_rms_prior = np.sqrt(np.nanmean(d2_prior, axis=1))
     mark_rms = {
-        mk.name: float(np.sqrt(np.nanmean(d2[:, j]))) for j, mk in enumerate(geometry.model_marks)
+        mk.name: float(np.sqrt(np.mean(d2[model.mark_ok[:, j], j])))
+        if model.mark_ok[:, j].any()
+        else float("nan")
+        for j, mk in enumerate(geometry.model_marks)
     }
     fid_rms = float(np.sqrt(np.mean(np.sum(rf[model.fid_ok] ** 2, axis=1))))
     res_all = np.concatenate([rm[model.mark_ok].ravel(), rf[model.fid_ok].ravel()])

@@ -23,9 +23,14 @@ def footage16(tmp_path_factory):
 
 
 def rms_deg(result, folder):
-    """RMS error [deg], truth matched by position in the film (camera files renumber)."""
+    """RMS error [deg], truth matched by position in the film (camera files renumber).
+
+    Position i in the film is the folder's i-th file, whose number is its camera slot.
+    """
     truth = truth_of(folder)
-    ref = np.array([truth.get(int(i), (np.nan, np.nan)) for i in result.index])
+    with open_source(folder) as src:
+        slots = np.asarray(src.frame_numbers)
+    ref = np.array([truth.get(int(slots[i]), (np.nan, np.nan)) for i in result.index])
     ea, eb = result.alpha - ref[:, 0], result.beta - ref[:, 1]
     ok = result.tracked & np.isfinite(ea)
     return np.degrees(np.sqrt([np.mean(ea[ok] ** 2), np.mean(eb[ok] ** 2)]))

@@ -2,6 +2,7 @@
 
 import logging
 import sys
+from pathlib import Path
 
 from stabfit._io import OutputExists
 
@@ -55,6 +56,8 @@ def run(args):
 
     if args.workers < 1:
         raise InputError(f"--workers: expected a positive integer, got {args.workers}")
+    if not Path(args.source).exists():
+        raise FileNotFoundError(2, "no such film (file or folder)", args.source)
     quiet_console()
     check_rig(args.rig)
 
@@ -75,6 +78,9 @@ def run(args):
         raise OutputExists(row["message"])
     if row["skipped"]:
         print(f"{args.out}: inputs unchanged and outputs complete; nothing to do")
+        verb = "results in"
+    else:
+        verb = "wrote"
     if status == "failed":
         print(
             f"stabfit run: error: {row['message']} (log: {row['output']}/run.log)",
@@ -84,5 +90,5 @@ def run(args):
     print(row["verdict"])
     if row["flags"]:
         print(f"flagged frames: {row['flags']} (see angles.csv)")
-    print(f"wrote {row['output']}/: angles.csv, fit.json, diagnosis.json, report.html")
+    print(f"{verb} {row['output']}/: angles.csv, fit.json, diagnosis.json, report.html")
     return 0

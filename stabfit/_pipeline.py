@@ -349,6 +349,8 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     physics = fitting.load_rig(rig)
     rate = frame_rate or geometry.camera.frame_rate
     started = time.perf_counter()
+    # FFmpeg would print a line per damaged video frame; those frames are flagged rows
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     with open_source(source, frame_rate=rate) as film:
         stage("open", film.summary())
         result = track(film, geometry, workers=workers)
@@ -787,30 +789,39 @@ def _run_local(tasks, workers, on_result):
             on_result(task, row)
 
 
-def _run_dask(tasks, scheduler, on_result):
+#: How long to try reaching a Dask scheduler.
+SCHEDULER_TIMEOUT = "15s"
+
+
+def _connect(scheduler):
+    """A Dask client of the scheduler at ``scheduler``; one clear line when unreachable."""
     from tracking._errors import InputError
 
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:  # pragma: no cover - dask[distributed] is a dependency
         msg = "--scheduler needs dask[distributed]: pip install 'dask[distributed]'"
         raise InputError(msg) from None
     try:
-        client = Client(scheduler, timeout="15s")
-    except (OSError, ValueError) as exc:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, ValueError, TypeError) as exc:
         raise InputError(
             f"--scheduler {scheduler}: cannot connect ({_one_line(exc)}); check the address"
         ) from None
-    with client:
-        futures = client.map(_task, tasks, pure=False)
-        index = {f.key: task for f, task in zip(futures, tasks, strict=True)}
-        for future in as_completed(futures):
-            task = index[future.key]
-            try:
-                row = future.result()
-            except Exception as exc:  # a lost worker takes only its runs
-                row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
-            on_result(task, row)
+
+
+def _run_dask(tasks, client, on_result):
+    from distributed import as_completed
+
+    futures = client.map(_task, tasks, pure=False)
+    index = {f.key: task for f, task in zip(futures, tasks, strict=True)}
+    for future in as_completed(futures):
+        task = index[future.key]
+        try:
+            row = future.result()
+        except Exception as exc:  # a lost worker takes only its runs
+            row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
+        on_result(task, row)
 
 
 def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_rate=None,
@@ -852,7 +863,17 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         raise InputError(f"--workers: expected a positive integer, got {workers!r}")
     campaign, rig = Path(campaign).absolute(), Path(rig).absolute()
     entries = discover(campaign, exclude=(outdir, rig))
-    outdir = _prepare_outdir(outdir).absolute()
+    if not entries:
+        raise InputError(f"{campaign}: holds no runs (no folders, no film files); check the path")
+    with contextlib.ExitStack() as stack:
+        # connect first: an unreachable scheduler is one line and no OUTDIR
+        client = stack.enter_context(_connect(scheduler)) if scheduler else None
+        outdir = _prepare_outdir(outdir).absolute()
+        return _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
+                         on_row, started)  # fmt: skip
+
+
+def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine, on_row, started):
     total = len(entries) + bool(combine)
     rows = {}
 
@@ -883,8 +904,8 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         else:
             tasks.append(task)
 
-    if scheduler:
-        _run_dask(tasks, scheduler, on_result)
+    if client is not None:
+        _run_dask(tasks, client, on_result)
     else:
         _run_local(tasks, workers, on_result)
     ordered = [rows[name] for name, _, _ in entries]

@@ -189,29 +189,36 @@ def test_cli_writes_the_full_rig_and_a_report(footage, tmp_path, capsys):
     assert out.read_text() == before
 
 
-def test_cli_with_calibrated_intrinsics(footage, tmp_path):
-    # The intrinsics of `calibrate camera` on the footage's chessboard replace the rig's.
-    root = footage["root"]
+def test_cli_with_intrinsics_file_and_a_fiducial_never_seen(footage, tmp_path):
+    # Intrinsics from a camera file replace the rig's (here the truth with a 0.1 % focal
+    # error, well inside what `calibrate camera` gives); the prior rig has a sixth fiducial
+    # that the film does not show (painted over, say): the pose comes from the other five.
+    root, seed = footage["root"], footage["seed"]
     camera = tmp_path / "camera.toml"
     cam = footage["truth"].camera
     k = cam.matrix.copy()
-    k[0, 0] *= 1.001  # a 0.1 % focal-length error, well inside what `calibrate camera` gives
+    k[0, 0] *= 1.001
     k[1, 1] *= 1.001
     text = f"[camera]\nwidth = 640\nheight = 480\nmatrix = {k.tolist()}\n"
     text += f"distortion = {cam.distortion.tolist()}\n"
     camera.write_text(text)
+    hidden = seed.replace(fiducials=(*seed.fiducials, Mark("fid_hidden", (0.9, 0.3, 0.25), 0.012)))
+    prior = tmp_path / "prior.toml"
+    prior.write_text(rig_toml_with_geometry((root / "seed_rig.toml").read_text(), hidden))
     out = tmp_path / "rig.toml"
     code = main(
-        ["calibrate", "rig", "--rig", str(root / "seed_rig.toml"),
+        ["calibrate", "rig", "--rig", str(prior),
          "--frames", str(root / "cal" / "wind_off"), "--angles", str(root / "train.csv"),
          "--camera", str(camera), "--out", str(out)]
     )  # fmt: skip
     assert code == 0
     g = load_geometry(out)
     np.testing.assert_allclose(g.camera.matrix, k)
+    assert [f.name for f in g.fiducials][-1] == "fid_hidden"
     # The adjustment absorbs a small focal error in the pose and the marks; the held-out
     # frames still meet the must-show.
-    err, _ = _held_out_errors_deg(g, root)
+    # (Tracked without it: the tracker would take a model mark passing its spot for it.)
+    err, _ = _held_out_errors_deg(g.replace(fiducials=g.fiducials[:-1]), root)
     assert np.nanmax(np.abs(err)) <= 0.01
 
 
@@ -373,14 +380,35 @@ def test_api_rejects_a_rig_without_enough_fiducials(footage):
         calibrate_rig(footage["root"] / "cal" / "wind_off", rig, known)
 
 
-def test_a_fiducial_that_is_never_seen_is_left_out(footage):
-    # A sixth fiducial in the prior rig that the film does not show (painted over, say): the
-    # pose comes from the other five and the held-out frames still meet the must-show.
-    seed = footage["seed"]
-    extra = Mark("fid_hidden", (0.9, 0.3, 0.25), 0.012)
-    rig = seed.replace(fiducials=(*seed.fiducials, extra))
-    root = footage["root"]
-    cal = calibrate_rig(root / "cal" / "wind_off", rig, root / "train.csv")
-    assert cal.success and np.isfinite(cal.pnp_rms_px)
-    err, _ = _held_out_errors_deg(cal.geometry.replace(fiducials=seed.fiducials), root)
-    assert np.nanmax(np.abs(err)) <= 0.01
+@pytest.mark.slow
+def test_chain_from_chessboard_views_to_held_out_angles(footage, tmp_path, capsys):
+    # The whole calibration on synth footage: `calibrate camera` on mirrored chessboard
+    # views rendered through the true virtual camera, then `calibrate rig --camera` on the
+    # training frames, then the tracker on the held-out frames.
+    from synth._calibration_footage import CHESSBOARD, board_views
+
+    truth, root = footage["truth"], footage["root"]
+    boards = tmp_path / "chessboard"
+    boards.mkdir()
+    for i, view in enumerate(board_views(truth.camera, CHESSBOARD, n_views=16, seed=5)):
+        _write_png(boards / f"view_{i:03d}.png", view.image)
+    camera = tmp_path / "camera.toml"
+    code = main(
+        ["calibrate", "camera", str(boards), "--chessboard", "9x6", "--square", "0.05",
+         "--mirrored", "--out", str(camera)]
+    )  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    k = np.array(tomllib.loads(camera.read_text())["camera"]["matrix"])
+    # The must-show's first half: intrinsics within 0.5 % of the truth.
+    for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)):
+        assert abs(k[i, j] - truth.camera.matrix[i, j]) <= 0.005 * truth.camera.matrix[i, j]
+    out = tmp_path / "rig.toml"
+    code = main(
+        ["calibrate", "rig", "--rig", str(root / "seed_rig.toml"),
+         "--frames", str(root / "cal" / "wind_off"), "--angles", str(root / "train.csv"),
+         "--camera", str(camera), "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    err, quality = _held_out_errors_deg(load_geometry(out), root)
+    assert np.all(quality == "ok")
+    assert np.nanmax(np.abs(err)) <= 0.01, err

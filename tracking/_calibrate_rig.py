@@ -776,10 +776,18 @@ def calibrate_rig(
         fs = fit_spots(im, np.where(got[:, None], ident, np.nan), fid_r, fid_pol, full)
         fids[n] = fs.centres
     median = np.full((f, 2), np.nan)
+    n_read = sum(im is not None for im in images)
     for k in range(f):
         seen = np.all(np.isfinite(fids[:, k]), axis=1)
         if seen.any():  # the median over frames averages the film jitter out
             median[k] = np.median(fids[seen, k], axis=0)
+            # a fixed mark stays put up to the film jitter; a detection elsewhere (a model
+            # mark passing the spot of a fiducial that is not on the film) is not it
+            far = np.linalg.norm(fids[:, k] - median[k], axis=1) > fiducial_gate
+            fids[far, k] = np.nan
+        if np.all(np.isfinite(fids[:, k]), axis=1).sum() < 0.5 * n_read:
+            fids[:, k] = np.nan  # seen in too few frames to be a tunnel fiducial
+            median[k] = np.nan
     camera_pnp, pnp_rms = camera_pose_from_fiducials(cam0, geometry.fiducials_T, median)
     posed = geometry.replace(camera=camera_pnp)
     logger.info("camera pose from %d fiducials: rms %.4f px", int(got.sum()), pnp_rms)

@@ -23,7 +23,9 @@ CSV, e.g. synth's ``wind_off/truth.csv``) and a prior rig.toml:
    say, on average); the marks carry a Gaussian prior about their rig.toml positions (sigma
    ``mark_sigma``, default the mark's radius) -- needed because rotating every mark about
    y_B is exactly a change of ``zero_alpha`` (``Ry(theta) Ry(d) = Ry(theta + d)``), and
-   harmless, since such pairs track identically.
+   harmless, since such pairs track identically. (The model's distance along the line of
+   sight against the pattern's size is only weakly determined, for the same reason
+   harmless; docs/calibration.md.)
 
 Standard deviations of the parameters come from the Jacobian at the solution,
 ``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom. The report gives

@@ -19,6 +19,7 @@ optional callback for the command line.
 """
 
 import contextlib
+import dataclasses
 import hashlib
 import importlib.metadata
 import json
@@ -601,7 +602,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         logger.info("combined fit of %d runs: %s", len(files), ", ".join(identity["runs"]))
         if len(files) < 2:
             raise fitting.InputError("a combined fit needs at least two runs with results")
-        records = [fitting.load_record(f) for f in files]
+        records = [dataclasses.replace(fitting.load_record(f), name=f.parent.name) for f in files]
         diagnosis = fitting.diagnose(records, fitting.load_rig(rig))
         _write(folder, "diagnosis.json", json.dumps(diagnosis.to_dict(), indent=2) + "\n", written)
         if not diagnosis.baseline:

@@ -332,3 +332,50 @@ def test_demo(tmp_path, capsys):
     # no overwrite without --force
     assert main(["demo", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_combined_fit_of_one_condition(base, local, tmp_path, capsys):
+    """--combine fits the runs with results together: shared coefficients, tighter sigma."""
+    out, _, _ = local
+    campaign, rig = make_campaign(base)
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy, symlinks=True)
+    argv = ["batch", str(campaign), "--rig", str(rig), "--out", str(copy), "--combine"]
+    assert main(argv) == 3
+    assert "5 unchanged, skipped" in capsys.readouterr().out  # the runs themselves are done
+    rows = read_summary(copy / "summary.csv")
+    assert list(rows)[-1] == "_combined"
+    both = rows["_combined"]
+    assert both["status"] == "ok", both["message"]
+    assert both["source"] == "3 runs: run_a run_b run_corrupt"
+    for c, truth in TABLE1.items():
+        value, sigma = float(both[c]), float(both[f"{c}_sigma"])
+        assert abs(value - truth) < 5 * sigma, (c, value, sigma)  # as for one run
+        # three releases pin the shared coefficients better than the longest one alone
+        assert sigma < float(rows["run_a"][f"{c}_sigma"]), c
+    assert (copy / "_combined" / "report.html").is_file()
+    fit = json.loads((copy / "_combined" / "fit.json").read_text())
+    assert len(fit["initial_conditions"]) == 3  # one set per release
+    before = snapshot(copy)
+    assert main(argv) == 3
+    assert "6 unchanged, skipped" in capsys.readouterr().out
+    assert snapshot(copy) == before
+
+
+def test_batch_force_redoes_finished_runs(base, tmp_path, capsys):
+    campaign, rig = make_campaign(base)
+    camp = tmp_path / "camp"
+    camp.mkdir()
+    shutil.copy(campaign / "junk.avi", camp)
+    (camp / "run_empty").mkdir()
+    out = tmp_path / "out"
+    argv = ["batch", str(camp), "--rig", str(rig), "--out", str(out), "--workers", "1"]
+    assert main(argv) == 3
+    logs = {p: p.stat().st_mtime_ns for p in out.glob("*/run.log")}
+    assert len(logs) == 2
+    time.sleep(0.01)
+    assert main([*argv, "--force"]) == 3
+    assert "skipped" not in capsys.readouterr().out.splitlines()[-1]
+    for p, mtime in logs.items():
+        assert p.stat().st_mtime_ns != mtime  # written anew
+    assert set(read_summary(out / "summary.csv")) == {"junk", "run_empty"}

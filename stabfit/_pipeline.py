@@ -192,6 +192,11 @@ class _ThreadFilter(logging.Filter):
         return record.thread == self.ident
 
 
+# Runs open at once in this process (Dask threads), and the logger levels before the first.
+_LOG_LOCK = threading.Lock()
+_LOG_STATE = {"open": 0, "levels": {}}
+
+
 @contextlib.contextmanager
 def _run_log(path):
     handler = logging.FileHandler(path, encoding="utf-8")
@@ -200,19 +205,26 @@ def _run_log(path):
         logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S")
     )
     handler.addFilter(_ThreadFilter())
-    saved = []
-    for name in LOGGERS:
-        lg = logging.getLogger(name)
-        saved.append((lg, lg.level))
-        lg.addHandler(handler)
-        if lg.getEffectiveLevel() > logging.INFO:
-            lg.setLevel(logging.INFO)
+    loggers = [logging.getLogger(name) for name in LOGGERS]
+    with _LOG_LOCK:
+        if _LOG_STATE["open"] == 0:
+            _LOG_STATE["levels"] = {lg.name: lg.level for lg in loggers}
+            for lg in loggers:
+                if lg.getEffectiveLevel() > logging.INFO:
+                    lg.setLevel(logging.INFO)
+        _LOG_STATE["open"] += 1
+        for lg in loggers:
+            lg.addHandler(handler)
     try:
         yield
     finally:
-        for lg, level in saved:
-            lg.removeHandler(handler)
-            lg.setLevel(level)
+        with _LOG_LOCK:
+            for lg in loggers:
+                lg.removeHandler(handler)
+            _LOG_STATE["open"] -= 1
+            if _LOG_STATE["open"] == 0:
+                for lg in loggers:
+                    lg.setLevel(_LOG_STATE["levels"].get(lg.name, logging.NOTSET))
         handler.close()
 
 

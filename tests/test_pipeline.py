@@ -379,3 +379,26 @@ def test_batch_force_redoes_finished_runs(base, tmp_path, capsys):
     for p, mtime in logs.items():
         assert p.stat().st_mtime_ns != mtime  # written anew
     assert set(read_summary(out / "summary.csv")) == {"junk", "run_empty"}
+
+
+def test_logs_of_concurrent_runs_stay_apart(base, tmp_path):
+    """Dask may run several tasks in one process: each run.log holds its own run only, and
+    the logger levels come back as they were."""
+    import logging
+    from concurrent.futures import ThreadPoolExecutor
+
+    _, rig = make_campaign(base)
+    levels = {n: logging.getLogger(n).level for n in ("stabfit", "tracking", "fitting")}
+    films = []
+    for i in range(4):
+        (tmp_path / f"film{i}").mkdir()
+        films.append(tmp_path / f"film{i}")
+    with ThreadPoolExecutor(4) as pool:
+        rows = list(pool.map(lambda f: run_one(f, rig, tmp_path / f"out_{f.name}"), films))
+    assert [r["status"] for r in rows] == ["failed"] * 4
+    for f in films:
+        log = (tmp_path / f"out_{f.name}" / "run.log").read_text()
+        assert f"run out_{f.name}:" in log
+        others = [g.name for g in films if g != f]
+        assert not any(f"out_{o}" in log for o in others), log
+    assert {n: logging.getLogger(n).level for n in levels} == levels

@@ -19,7 +19,7 @@ import numpy as np
 
 from synth._errors import InputError
 from synth._motion import motion_from_arrays
-from synth._output import render, resolve_rig
+from synth._output import render, resolve_defects, resolve_rig
 
 #: The boards of the calibration footage (seed-rig units, ft): a 9 x 6 inner-corner
 #: chessboard of 0.05 ft squares, and a 5 x 7 ChArUco board (DICT_6X6_250) of 0.08 ft
@@ -149,7 +149,8 @@ def write_calibration_footage(
         Wind-off angles [deg].
     seed : int
     defects : str, dict or Defects
-        Film defects of the wind-off frames (default none).
+        Film defects of the wind-off frames (default none); the model is held still, so
+        motion blur, lost and repeated frames are left out whatever is asked.
     force : bool
 
     Returns
@@ -184,7 +185,10 @@ def write_calibration_footage(
         t = np.arange(len(angles)) / camera.frame_rate
         zero = np.zeros(len(angles))
         motion = motion_from_arrays(t, angles[:, 0], angles[:, 1], zero, zero, "wind-off")
-        render(motion, tmp / "wind_off", rig=synth_rig, defects=defects, seed=seed)
+        # the model is held at each angle: no motion blur between the held angles, and every
+        # known angle is on film (no lost or repeated frames)
+        held = resolve_defects(defects).replace(exposure=0.0, dropped=0.0, duplicated=0.0)
+        render(motion, tmp / "wind_off", rig=synth_rig, defects=held, seed=seed)
         (tmp / "rig.toml").write_text(
             synth_rig.to_toml(header=("Rig of this calibration footage.",)), encoding="utf-8"
         )

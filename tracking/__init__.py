@@ -9,6 +9,7 @@ from tracking._calibrate import (
     detect_board,
     detect_markers,
 )
+from tracking._calibrate_rig import KnownAngles, RigCalibration, calibrate_rig, load_known_angles
 from tracking._camera import Camera
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, default_geometry, load_geometry
@@ -25,17 +26,21 @@ __all__ = [
     "Frame",
     "FrameSource",
     "InputError",
+    "KnownAngles",
+    "RigCalibration",
     "RigGeometry",
     "TrackOptions",
     "TrackResult",
     "board_pose",
     "calibrate_camera",
     "calibrate_points",
+    "calibrate_rig",
     "default_geometry",
     "detect_board",
     "detect_markers",
     "draw_overlay",
     "load_geometry",
+    "load_known_angles",
     "open_source",
     "track",
     "write_overlays",

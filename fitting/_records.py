@@ -98,49 +98,26 @@ def load_record(path):
         strictly increasing, too few samples, an all-missing channel.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: angles file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text CSV file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    comments, lines = [], []
-    for number, line in enumerate(text.splitlines(), start=1):
-        if line.startswith("#"):
-            comments.append(line[1:].strip())
-        elif line.strip():
-            lines.append((number, line))
-    if not lines:
-        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
-    try:
-        rows = list(csv.reader(io.StringIO("\n".join(line for _, line in lines))))
-    except csv.Error as exc:
-        raise InputError(f"{path}: garbled CSV ({exc})") from None
-    header = [h.strip() for h in rows[0]]
-    line_numbers = [n for n, _ in lines]
+    header, body, line_numbers, comments = read_csv_table(path, "angles")
     if len(set(header)) != len(header):
         raise InputError(f"{path}: repeated column name in header {header}")
-    selected = _select_columns(header, path)
+    for row, line in zip(body, line_numbers, strict=True):
+        if len(row) != len(header):
+            raise InputError(
+                f"{path}: line {line} has {len(row)} cells, the header has {len(header)}"
+            )
     arrays = {}
-    for key, (column, unit) in selected.items():
+    for key, (column, unit) in _select_columns(header, path).items():
         index = header.index(column)
-        values = np.empty(len(rows) - 1)
-        for r, row in enumerate(rows[1:]):
-            if len(row) != len(header):
-                raise InputError(
-                    f"{path}: line {line_numbers[r + 1]} has {len(row)} cells, "
-                    f"the header has {len(header)}"
-                )
-            values[r] = _number(row[index], path, line_numbers[r + 1], column)
+        cells = zip(body, line_numbers, strict=True)
+        values = np.array([_number(row[index], path, line, column) for row, line in cells])
         arrays[key] = to_rad(values, unit) if unit else values
     extras = {}
     for column in ("quality", "frame"):
         if column in header:
             index = header.index(column)
-            extras[column] = [row[index].strip() for row in rows[1:]]
-    record = _validated(arrays, str(path), rows=line_numbers[1:])
+            extras[column] = [row[index].strip() for row in body]
+    record = _validated(arrays, str(path), rows=line_numbers)
     frame = None
     if "frame" in extras:
         try:
@@ -159,6 +136,44 @@ def load_record(path):
         name=path.stem,
         comments=tuple(comments),
     )
+
+
+def read_csv_table(path, what):
+    """Header, rows, their line numbers and the ``#`` comments of a CSV file.
+
+    Parameters
+    ----------
+    path : Path
+    what : str
+        What the file is ("angles", "motion"), for the error messages.
+
+    Raises
+    ------
+    InputError
+        A missing, unreadable, non-text or garbled file, or one without a header row.
+    """
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: {what} file not found") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text CSV file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the {what} file ({exc.strerror})") from None
+    comments, lines = [], []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("#"):
+            comments.append(line[1:].strip())
+        elif line.strip():
+            lines.append((number, line))
+    if not lines:
+        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
+    try:
+        rows = list(csv.reader(io.StringIO("\n".join(line for _, line in lines))))
+    except csv.Error as exc:
+        raise InputError(f"{path}: garbled CSV ({exc})") from None
+    header = [h.strip() for h in rows[0]]
+    return header, rows[1:], [n for n, _ in lines[1:]], comments
 
 
 def _select_columns(header, path):

@@ -10,8 +10,6 @@ sticks (rate held at exactly zero) while the other accelerations on it stay with
 and breaks away, in the direction of the net force, when they exceed it.
 """
 
-import csv
-import io
 import logging
 import math
 from dataclasses import dataclass, field
@@ -150,27 +148,15 @@ class Motion:
 
 
 def _read_motion_csv(path):
+    from fitting import InputError as RecordError
+    from fitting._records import read_csv_table
+
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: motion file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(
-            f"{path}: not a text CSV file; expected columns t_s, alpha_rad, beta_rad"
-        ) from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the motion file ({exc.strerror})") from None
-    lines = [(n, line) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
-    lines = [(n, line) for n, line in lines if not line.startswith("#")]
-    if not lines:
-        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
-    try:
-        rows = list(csv.reader(io.StringIO("\n".join(line for _, line in lines))))
-    except csv.Error as exc:
-        raise InputError(f"{path}: garbled CSV ({exc})") from None
-    header = [h.strip() for h in rows[0]]
-    return path, header, rows[1:], [n for n, _ in lines[1:]]
+        header, rows, line_numbers, _ = read_csv_table(path, "motion")
+    except RecordError as exc:
+        raise InputError(str(exc)) from None
+    return path, header, rows, line_numbers
 
 
 def _column(header, base, path, required, rate=False):

@@ -409,14 +409,21 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
     _fit_columns(row, final)
 
+    row["status"] = "flagged" if missing else "ok"
+    notes = []
+    if missing:
+        notes.append(f"frames without angles: {_first_flagged(result, without_angles=True)}")
     started = time.perf_counter()
     before = {p.name for p in Path(folder).iterdir()}
-    write_report(diagnosis, folder)
+    try:
+        write_report(diagnosis, folder)
+    except Exception as exc:  # the results stand without their presentation
+        notes.append(f"report not written: {_one_line(exc)}")
+        logger.info("report failed:\n%s", traceback.format_exc())
+    else:
+        stage("report", f"report.html in {time.perf_counter() - started:.1f} s")
     written.extend(sorted({p.name for p in Path(folder).iterdir()} - before))
-    stage("report", f"report.html in {time.perf_counter() - started:.1f} s")
-    row["status"] = "flagged" if missing else "ok"
-    if missing:
-        row["message"] = f"frames without angles: {_first_flagged(result, without_angles=True)}"
+    row["message"] = "; ".join(notes)
     return diagnosis
 
 

@@ -402,3 +402,18 @@ def test_logs_of_concurrent_runs_stay_apart(base, tmp_path):
         others = [g.name for g in films if g != f]
         assert not any(f"out_{o}" in log for o in others), log
     assert {n: logging.getLogger(n).level for n in levels} == levels
+
+
+def test_report_failure_loses_no_result(base, tmp_path, monkeypatch):
+    import fitting._report
+
+    def broken(diagnosis, directory):
+        raise RuntimeError("figure backend exploded")
+
+    monkeypatch.setattr(fitting._report, "write_report", broken)
+    campaign, rig = make_campaign(base)
+    row = run_one(campaign / "run_b", rig, tmp_path / "out")
+    assert row["status"] == "ok"
+    assert row["message"] == "report not written: RuntimeError: figure backend exploded"
+    assert row["Cma0"] and (tmp_path / "out" / "fit.json").is_file()
+    assert "figure backend exploded" in (tmp_path / "out" / "run.log").read_text()

@@ -3,11 +3,10 @@
 The footage is what ``stabfit synth --scenario quadratic_damping_pitch`` renders: the Note's
 Table-1 simulation inputs on the seed rig, released at rest from alpha = beta = 28 deg,
 3 s at 250 frames/s, 640 x 480, with the default film defects (grain, blur, vignetting,
-flicker, jitter, dust, scratches) and velocity-squared damping of the pitch bearing
-(c = 0.1 1/rad, about a fifth of the linear damping at the peak rate) hidden in the motion.
-Dropped and duplicated camera slots are switched off: a folder of frames cannot reveal them,
-and the 4 ms timing error they leave behind would be a film fault for the diagnosis to
-stumble over, not the effect this demo hides.
+flicker, jitter, dust, scratches, dropped and duplicated frames) and velocity-squared
+damping of the pitch bearing (c = 0.1 1/rad, about a fifth of the linear damping at the peak
+rate) hidden in the motion. Frames are numbered by camera slot, so a dropped frame is a gap
+in time and a duplicated one a flagged row.
 """
 
 import json
@@ -78,7 +77,7 @@ def run(args):
             duration=DURATION,
             effects={EFFECT: MAGNITUDE},
         )
-        defects = defects_preset("default").replace(dropped=0.0, duplicated=0.0)
+        defects = defects_preset("default")
         _say(
             f"synth: {len(motion.t)} frames of 640x480 footage, Table-1 release from 28 deg, "
             f"default film defects, a hidden effect ..."

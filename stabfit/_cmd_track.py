@@ -6,6 +6,7 @@ import numpy as np
 
 import fitting
 from stabfit._io import atomic_directory, check_writable, write_text_atomic
+from stabfit._pipeline import angles_record
 
 
 def register(sub):
@@ -93,15 +94,7 @@ def run(args):
             if bar is not None:
                 bar.close()
         rows = _overlay_rows(result, args.overlay_frames) if args.overlay else []
-        record = fitting.Record(
-            t=result.t_s,
-            alpha=result.alpha,
-            beta=result.beta,
-            sigma_alpha=result.sigma_alpha,
-            sigma_beta=result.sigma_beta,
-            quality=result.quality,
-            frame=result.frame,
-        )
+        record = angles_record(result)
         comments = [
             f"stabfit track: {result.source}",
             f"rig: {args.rig}",

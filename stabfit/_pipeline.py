@@ -346,6 +346,22 @@ def _write(folder, name, text, written):
     written.append(name)
 
 
+def angles_record(result, name="angles"):
+    """The angles.csv record of a tracking result (flagged rows keep their empty angles)."""
+    import fitting
+
+    return fitting.Record(
+        t=result.t_s,
+        alpha=result.alpha,
+        beta=result.beta,
+        sigma_alpha=result.sigma_alpha,
+        sigma_beta=result.sigma_beta,
+        quality=result.quality,
+        frame=result.frame,
+        name=name,
+    )
+
+
 def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     """Track, fit, diagnose and report into ``folder``; fills ``row``; raises on failure."""
     import fitting
@@ -371,16 +387,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     row.update(frames=str(len(result)), tracked=str(int(result.tracked.sum())))
     missing = int((~result.tracked).sum())  # flagged rows: frames without angles
     row.update(flagged=str(missing), flags=flags)
-    record = fitting.Record(
-        t=result.t_s,
-        alpha=result.alpha,
-        beta=result.beta,
-        sigma_alpha=result.sigma_alpha,
-        sigma_beta=result.sigma_beta,
-        quality=result.quality,
-        frame=result.frame,
-        name=row["run"],
-    )
+    record = angles_record(result, row["run"])
     comments = [
         f"stabfit run: {result.source}",
         f"rig: {rig}",

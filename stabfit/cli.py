@@ -59,5 +59,6 @@ def main(argv=None):
         print(f"stabfit {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"stabfit {args.command}: interrupted; nothing was written", file=sys.stderr)
+        what = "finished runs are kept" if args.command == "batch" else "nothing was written"
+        print(f"stabfit {args.command}: interrupted; {what}", file=sys.stderr)
         return 130

@@ -56,8 +56,9 @@ SEED_DURATION = 3.0
 
 #: Default magnitude of each vocabulary effect in its scenario (see docs/synth.md).
 EFFECT_DEFAULTS = {
-    "coulomb_friction_pitch": {"coulomb_friction_pitch.F": 1.0},
-    "coulomb_friction_yaw": {"coulomb_friction_yaw.F": 1.0},
+    # 8x the diagnosis's detection threshold (docs/diagnosis.md); no stick within 3 s
+    "coulomb_friction_pitch": {"coulomb_friction_pitch.F": 0.1},
+    "coulomb_friction_yaw": {"coulomb_friction_yaw.F": 0.1},
     "quadratic_damping_pitch": {"quadratic_damping_pitch.c": 0.1},
     "quadratic_damping_yaw": {"quadratic_damping_yaw.c": 0.1},
     "cross_coupling_pitch_from_yaw": {

@@ -190,7 +190,7 @@ def test_scenario_catalogue():
     assert len(still.t) == 50 and np.all(still.states == 0.0)
     friction = scenario("coulomb_friction_pitch", duration=0.5)
     assert friction.settings["effects"] == {
-        "coulomb_friction_pitch": {"coulomb_friction_pitch.F": 1.0}
+        "coulomb_friction_pitch": {"coulomb_friction_pitch.F": 0.1}
     }
     bigger = scenario(
         "coulomb_friction_pitch", duration=0.5, effects={"coulomb_friction_pitch": 2.0}

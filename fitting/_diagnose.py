@@ -22,12 +22,11 @@ from scipy import stats
 
 from fitting._errors import InputError
 from fitting._estimate import _as_records, fit, score_test
-from fitting._model import build_model
 from fitting._readings import readings
 from fitting._records import Record
 from fitting._residual_tests import cross_correlation, decay_envelope, spectrum, whiteness
 from fitting._rig import COEFFICIENT_NAMES, Rig, load_rig
-from fitting._terms import EFFECTS, regressor
+from fitting._terms import EFFECTS, TANH, regressor
 
 SCHEMA = "stabfit.diagnosis/1"
 LEVEL = 0.01
@@ -180,22 +179,22 @@ def _score(current, candidate, added):
     return lr, lr / kappa, float(stats.chi2.sf(max(lr / kappa, 0.0), added)), kappa
 
 
-def _candidate_signals(result, rig):
-    """Each candidate's regressors on the baseline's predicted motion, per channel."""
-    model = build_model(EFFECTS)
+def _candidate_signals(result):
+    """Each candidate's regressors along the baseline's motion, per record and channel."""
+    states = [
+        result.model.simulate(t, result.values, x0, plan)[0]
+        for t, x0, plan in zip(result.times, result.initial_conditions, result.plans, strict=True)
+    ]
     signals = {}
     for name, effect in EFFECTS.items():
         if effect.kind != "dynamic":
             continue
         per_record = []
-        for t, y in zip(result.times, result.predicted, strict=True):
-            # rates by differentiating the prediction: good enough for a correlation
-            rates = np.gradient(y, t, axis=0)
-            x = np.column_stack([y[:, 0], rates[:, 0], y[:, 1], rates[:, 1]])
+        for x in states:
             d2 = x[:, 0] ** 2 + x[:, 2] ** 2
-            s = np.zeros_like(y)
+            s = np.zeros((len(x), 2))
             for term in effect.terms:
-                width = model.coulomb_width if term.kind == 4 else 1.0
+                width = result.model.coulomb_width if term.kind == TANH else 1.0
                 g, _, _ = regressor(term.kind, x[:, term.variable], d2, width)
                 s[:, term.axis] += term.sign * g
             per_record.append(s)
@@ -317,7 +316,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     tests = {
         "whiteness": whiteness(baseline),
         "spectrum": spectrum(baseline, modal),
-        "cross_correlation": cross_correlation(baseline, _candidate_signals(baseline, rig)),
+        "cross_correlation": cross_correlation(baseline, _candidate_signals(baseline)),
         "decay_envelope": {r.name: decay_envelope(r) for r in records},
     }
 

@@ -9,17 +9,8 @@ from synth import TABLE1_SIMULATION, simulate
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
-# The Note's Table 1, simulation column.
-TABLE1 = {
-    "Cma0": -60.0,
-    "Cma2": 0.1,
-    "Cmq0": -1500.0,
-    "Cmq2": -2.5,
-    "Cnb0": 40.0,
-    "Cnb2": 0.05,
-    "Cnr0": -1500.0,
-    "Cnr2": 7.0,
-}
+# The Note's Table 1, simulation column (synth flies it as seed-table1-sim).
+TABLE1 = dict(TABLE1_SIMULATION)
 
 
 def reference_motion(coefficients, t, x0, rig=None, effects=(), extra=None):

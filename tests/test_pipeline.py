@@ -16,21 +16,11 @@ import numpy as np
 import pytest
 
 import fitting
+from conftest import TABLE1
 from stabfit._io import OutputExists
 from stabfit._pipeline import COLUMNS, confined, run_one, safe_name
 from stabfit.cli import main
 
-# The Note's Table 1, simulation column (what synth's seed-table1-sim scenario flies).
-TABLE1 = {
-    "Cma0": -60.0,
-    "Cma2": 0.1,
-    "Cmq0": -1500.0,
-    "Cmq2": -2.5,
-    "Cnb0": 40.0,
-    "Cnb2": 0.05,
-    "Cnr0": -1500.0,
-    "Cnr2": 7.0,
-}
 GOOD = {"a": (1.6, 1), "b": (1.2, 2)}  # run -> (duration [s], defect seed)
 
 

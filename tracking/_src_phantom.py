@@ -34,6 +34,7 @@ import numpy as np
 
 from tracking._errors import InputError
 from tracking._src_base import FrameError, FrameSource, to_grey
+from tracking._src_photron import unpack_12bit
 
 _FILE_HEADER = struct.Struct("<2sHHHiIiIIII")
 _BITMAP_HEADER = struct.Struct("<IiiHHIIiiII")
@@ -194,7 +195,8 @@ class CineSource(FrameSource):
         if self._packed_bits == 10:
             return unpack_p10(data, h, w)
         if self._packed_bits == 12:
-            return unpack_p12l(data, h, w)
+            # P12L is the 3-bytes-for-2-pixels, most-significant-first layout of Photron's
+            return unpack_12bit(data, h, w)
         if self._bit_count in (8, 24):
             image = np.frombuffer(data, np.uint8)
         else:
@@ -230,27 +232,6 @@ def unpack_p10(data, height, width):
     out[:, 1] = ((b[:, 1] & 0x3F) << 4) | (b[:, 2] >> 4)
     out[:, 2] = ((b[:, 2] & 0x0F) << 6) | (b[:, 3] >> 2)
     out[:, 3] = ((b[:, 3] & 0x03) << 8) | b[:, 4]
-    return out.reshape(height, width)
-
-
-def unpack_p12l(data, height, width):
-    """Unpack Phantom P12L pixels (3 bytes -> 2 pixels, big-endian bit order).
-
-    Parameters
-    ----------
-    data : bytes
-        ``height * width * 3 // 2`` bytes.
-    height, width : int
-        Frame size [px].
-
-    Returns
-    -------
-    ndarray of shape (height, width), uint16, values 0..4095
-    """
-    b = np.frombuffer(data, np.uint8).reshape(-1, 3).astype(np.uint16)
-    out = np.empty((b.shape[0], 2), np.uint16)
-    out[:, 0] = (b[:, 0] << 4) | (b[:, 1] >> 4)
-    out[:, 1] = ((b[:, 1] & 0x0F) << 8) | b[:, 2]
     return out.reshape(height, width)
 
 

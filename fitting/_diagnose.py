@@ -25,6 +25,7 @@ from fitting._estimate import _as_records, fit, score_test
 from fitting._readings import readings
 from fitting._records import Record
 from fitting._residual_tests import cross_correlation, decay_envelope, spectrum, whiteness
+from fitting._result import json_safe
 from fitting._rig import COEFFICIENT_NAMES, Rig, load_rig
 from fitting._terms import EFFECTS, TANH, regressor
 
@@ -84,7 +85,7 @@ class Diagnosis:
         """The diagnosis.json contract (DESIGN.md), JSON-safe."""
         base = self.baseline.to_dict() if self.baseline is not None else {}
         base["residual_tests"] = self.residual_tests
-        return _json_safe(
+        return json_safe(
             {
                 "schema": SCHEMA,
                 "judged": self.judged,
@@ -137,18 +138,6 @@ class Diagnosis:
             if moved:
                 lines.append("baseline coefficients that moved: " + ", ".join(moved))
         return "\n".join(lines)
-
-
-def _json_safe(value):
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
 
 
 def _channel_srsq(result):
@@ -300,7 +289,8 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     baseline = fit(records, rig)
     if not baseline:
         return Diagnosis(False, f"No verdict: the baseline fit failed ({baseline.message}).",
-                         (), baseline, None, seconds=time.perf_counter() - started)  # fmt: skip
+                         (), baseline, None, gain=_no_gain(baseline, holdout),
+                         remaining=_NOT_TESTED, seconds=time.perf_counter() - started)  # fmt: skip
     modal = modal_frequencies(baseline)
     slowest = min((f for f in modal.values() if np.isfinite(f)), default=float("nan"))
     duration = max(r.t[-1] - r.t[0] for r in records)
@@ -310,15 +300,11 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             f"No verdict: the record holds {cycles:.1f} cycles of the slower mode; at least "
             f"{MIN_CYCLES:.0f} are needed to tell a missing effect from the baseline."
         )
-        return Diagnosis(False, summary, (), baseline, baseline,
+        return Diagnosis(False, summary, (), baseline, baseline, _baseline_tests(baseline, records),
+                         gain=_no_gain(baseline, holdout), remaining=_remaining(baseline),
                          seconds=time.perf_counter() - started)  # fmt: skip
 
-    tests = {
-        "whiteness": whiteness(baseline),
-        "spectrum": spectrum(baseline, modal),
-        "cross_correlation": cross_correlation(baseline, _candidate_signals(baseline)),
-        "decay_envelope": {r.name: decay_envelope(r) for r in records},
-    }
+    tests = _baseline_tests(baseline, records)
 
     current, selected, table = baseline, [], []
     for round_ in range(1, max_effects + 1):
@@ -333,15 +319,16 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             screen[name] = statistic / threshold[name] if np.isfinite(statistic) else np.inf
         ranked = sorted(pool, key=lambda n: -screen[n])
         for rank, name in enumerate(ranked):
-            entry = {"round": round_, "effect": name, "score": screen[name] * threshold[name],
+            entry = {"round": round_, "effect": name, "srsq": None, "delta_bic": None,
+                     "parameters": {}, "score": screen[name] * threshold[name],
                      "selected": False}  # fmt: skip
             if screen[name] < SCREEN_FRACTION or rank >= MAX_FITTED:
                 # the score test says this candidate cannot pass: not worth a full fit
-                entry.update({"converged": False, "screened_out": True})
+                entry.update({"fitted": False, "converged": None, "screened_out": True})
                 table.append(entry)
                 continue
             trial = _candidate_fit(records, rig, selected + [name], current)
-            entry.update({"converged": bool(trial), "screened_out": False})
+            entry.update({"fitted": True, "converged": bool(trial), "screened_out": False})
             if trial:
                 added = len(EFFECTS[name].parameters)
                 lr, lr_corrected, p, kappa = _score(current, trial, added)
@@ -392,6 +379,37 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     summary = _summary(selected, reads, remaining, gain)
     return Diagnosis(True, summary, tuple(extended.effects), baseline, extended, tests, table,
                      gain, shifts, remaining, reads, time.perf_counter() - started)  # fmt: skip
+
+
+def _baseline_tests(baseline, records):
+    """The residual tests of the baseline fit (diagnosis.json ``baseline.residual_tests``)."""
+    return {
+        "whiteness": whiteness(baseline),
+        "spectrum": spectrum(baseline, modal_frequencies(baseline)),
+        "cross_correlation": cross_correlation(baseline, _candidate_signals(baseline)),
+        "decay_envelope": {r.name: decay_envelope(r) for r in records},
+    }
+
+
+# remaining_structure when no fit could be tested
+_NOT_TESTED = {"white": None, "whiteness_p": None, "peak_hz": None}
+
+
+def _no_gain(baseline, holdout):
+    """The gain block when no effect was sought: nothing gained (contract keys kept)."""
+    srsq = baseline.srsq if baseline else None
+    bic = baseline.bic if baseline else None
+    return {
+        "srsq_baseline": srsq,
+        "srsq_extended": srsq,
+        "srsq_reduction_pct": 0.0 if baseline else None,
+        "delta_bic": 0.0 if baseline else None,
+        "bic_baseline": bic,
+        "bic_extended": bic,
+        "holdout_fraction": holdout,
+        "holdout_rms_baseline_rad": None,
+        "holdout_rms_extended_rad": None,
+    }
 
 
 def _remaining(result):

@@ -80,8 +80,9 @@ class Model:
         ok : bool
         """
         t = np.ascontiguousarray(t, dtype=float)
+        # time in the equations runs from the record's first sample (the drift's origin)
         return integrate(
-            t,
+            t - t[0],
             as_plan(t, steps),
             np.ascontiguousarray(x0, dtype=float),
             np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
@@ -182,10 +183,11 @@ class Model:
         return acc
 
     def jacobian(self, t, X, theta):
-        """df/dx of shape (N, 4, 4) along states X (N, 4)."""
+        """df/dx of shape (N, 4, 4) along states X (N, 4) at times t (from the first)."""
         x = np.asarray(X, dtype=float)
         d2 = x[:, 0] ** 2 + x[:, 2] ** 2
-        q = 1.0 + theta[self.drift] * np.asarray(t) if self.drift >= 0 else np.ones(len(x))
+        elapsed = np.asarray(t, dtype=float) - np.asarray(t, dtype=float).ravel()[0]
+        q = 1.0 + theta[self.drift] * elapsed if self.drift >= 0 else np.ones(len(x))
         F = np.zeros((len(x), 4, 4))
         F[:, 0, 1] = 1.0
         F[:, 2, 3] = 1.0

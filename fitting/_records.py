@@ -245,6 +245,13 @@ def _validated(arrays, source, rows):
             raise InputError(
                 f"{source}: channel {key} has {n_valid} samples; at least {MIN_SAMPLES} needed"
             )
+    if ("sigma_alpha_rad" in arrays) != ("sigma_beta_rad" in arrays):
+        given, other = (
+            ("sigma_alpha", "sigma_beta")
+            if "sigma_alpha_rad" in arrays
+            else ("sigma_beta", "sigma_alpha")
+        )
+        raise InputError(f"{source}: {given} is given without {other}; give both or neither")
     sigmas = []
     for key, angle in (("sigma_alpha_rad", "alpha_rad"), ("sigma_beta_rad", "beta_rad")):
         s = arrays.get(key)
@@ -292,7 +299,7 @@ def record_csv(record, comments=(), extra=None):
         if isinstance(value, str | np.str_):
             return str(value)
         if isinstance(value, int | np.integer):
-            return str(int(value))
+            return str(int(value)) if value >= 0 else ""  # -1: a row without a frame
         return "" if not np.isfinite(value) else repr(float(value))
 
     lines = [f"# {c}" for c in comments]

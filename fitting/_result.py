@@ -19,6 +19,19 @@ def _mean_weight(problem):
     return total / np.maximum(problem.n_obs, 1)
 
 
+def json_safe(value):
+    """A JSON-safe copy: numpy scalars to Python, NaN and infinities to None."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 class FailedFit(RuntimeError):
     """Raised when the estimates of a fit that did not converge are asked for."""
 
@@ -258,7 +271,7 @@ class FitResult:
             "n_unknowns": int(self.n_unknowns),
         }
         if not self.success:
-            return out
+            return json_safe(out)
         out.update(
             {
                 "srsq": self.srsq,
@@ -305,7 +318,7 @@ class FitResult:
                 "integrator": self.integrator(),
             }
         )
-        return out
+        return json_safe(out)
 
     def report(self):
         """A readable summary."""

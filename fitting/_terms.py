@@ -3,9 +3,10 @@
 Every dynamic term adds ``sign * p * q(t) * g(x)`` to alpha'' or beta'', where ``p`` is one
 parameter, ``g`` a regressor of the state ``x = [alpha, alpha_dot, beta, beta_dot]`` and
 ``q(t) = 1 + r t`` when the term scales with dynamic pressure and ``dynamic_pressure_drift``
-is in the model (1 otherwise). The regressor kinds below and their derivatives are all the
-integrator needs, so an effect made of existing kinds is one table entry here, and a new kind
-is one more branch of :func:`regressor`; neither touches the integrator or the estimator.
+is in the model (1 otherwise); in a fit, t counts from each record's first sample. The
+regressor kinds below and their derivatives are all the integrator needs, so an effect made
+of existing kinds is one table entry here, and a new kind is one more branch of
+:func:`regressor`; neither touches the integrator or the estimator.
 Measurement-side effects change the recorded angles instead (``output`` effects).
 """
 

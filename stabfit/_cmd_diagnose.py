@@ -44,7 +44,7 @@ def run(args):
     if diagnosis.baseline is None or not diagnosis.baseline:
         print(f"stabfit diagnose: error: {diagnosis.summary} Nothing written.", file=sys.stderr)
         return 3
-    text = json.dumps(diagnosis.to_dict(), indent=2) + "\n"
+    text = json.dumps(diagnosis.to_dict(), indent=2, allow_nan=False) + "\n"
     if args.report:
         # the report folder appears only if the JSON was written too
         with atomic_directory(args.report, args.force) as tmp:

@@ -39,6 +39,8 @@ def run(args):
     if not result:
         print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
         return 3
-    write_text_atomic(args.out, json.dumps(result.to_dict(), indent=2) + "\n", args.force)
+    write_text_atomic(
+        args.out, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n", args.force
+    )
     print(result.report())
     return 0

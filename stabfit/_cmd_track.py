@@ -35,6 +35,12 @@ def register(sub):
         metavar="FPS",
         help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
     )
+    p.add_argument(
+        "--keep-repeats",
+        action="store_true",
+        help="track frames identical to the one before instead of flagging them duplicate "
+        "(noise-free footage of a still model)",
+    )
     p.add_argument("--force", action="store_true", help="replace existing outputs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=run)
@@ -69,7 +75,7 @@ def run(args):
     """Track the film and write angles.csv (and overlays); nothing is written on bad input."""
     from tracking import InputError, load_geometry, open_source
     from tracking._overlay import write_overlays
-    from tracking._track import track
+    from tracking._track import TrackOptions, track
 
     check_writable(args.out, args.force)
     if args.overlay:
@@ -89,7 +95,10 @@ def run(args):
             )
             progress = bar.update
         try:
-            result = track(source, geometry, workers=args.workers, progress=progress)
+            options = TrackOptions(flag_repeats=not args.keep_repeats)
+            result = track(
+                source, geometry, options=options, workers=args.workers, progress=progress
+            )
         finally:
             if bar is not None:
                 bar.close()

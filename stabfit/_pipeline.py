@@ -406,12 +406,19 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
 
     started = time.perf_counter()
     diagnosis = fitting.diagnose(record, physics)
-    _write(folder, "diagnosis.json", json.dumps(diagnosis.to_dict(), indent=2) + "\n", written)
+    _write(
+        folder,
+        "diagnosis.json",
+        json.dumps(diagnosis.to_dict(), indent=2, allow_nan=False) + "\n",
+        written,
+    )
     baseline = diagnosis.baseline
     if not baseline:
         raise fitting.FailedFit(f"the baseline fit did not converge: {baseline.message}")
     final = diagnosis.extended if diagnosis.judged and diagnosis.effects else baseline
-    _write(folder, "fit.json", json.dumps(final.to_dict(), indent=2) + "\n", written)
+    _write(
+        folder, "fit.json", json.dumps(final.to_dict(), indent=2, allow_nan=False) + "\n", written
+    )
     stage("diagnose", f"{diagnosis.summary} ({time.perf_counter() - started:.1f} s)")
     row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
     _fit_columns(row, final)
@@ -630,13 +637,23 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
             raise fitting.InputError("a combined fit needs at least two runs with results")
         records = [dataclasses.replace(fitting.load_record(f), name=f.parent.name) for f in files]
         diagnosis = fitting.diagnose(records, fitting.load_rig(rig))
-        _write(folder, "diagnosis.json", json.dumps(diagnosis.to_dict(), indent=2) + "\n", written)
+        _write(
+            folder,
+            "diagnosis.json",
+            json.dumps(diagnosis.to_dict(), indent=2, allow_nan=False) + "\n",
+            written,
+        )
         if not diagnosis.baseline:
             raise fitting.FailedFit(
                 f"the combined baseline fit did not converge: {diagnosis.baseline.message}"
             )
         final = diagnosis.extended if diagnosis.judged and diagnosis.effects else diagnosis.baseline
-        _write(folder, "fit.json", json.dumps(final.to_dict(), indent=2) + "\n", written)
+        _write(
+            folder,
+            "fit.json",
+            json.dumps(final.to_dict(), indent=2, allow_nan=False) + "\n",
+            written,
+        )
         row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
         samples = sum(len(r) for r in records)
         tracked = sum(int(np.isfinite(r.alpha).sum()) for r in records)

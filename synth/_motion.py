@@ -127,7 +127,8 @@ class Motion:
         """Samples per second (from the mean spacing) [1/s]."""
         if len(self.t) < 2:
             return float("nan")
-        return float((len(self.t) - 1) / (self.t[-1] - self.t[0]))
+        # rounded to 12 digits: a rate from sample spacing carries rounding (250.00000000000003)
+        return float(f"{(len(self.t) - 1) / (self.t[-1] - self.t[0]):.12g}")
 
     def evaluate(self, t):
         """Recorded states at any instants (sub-exposures).

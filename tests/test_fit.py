@@ -109,3 +109,16 @@ def test_result_json_contract(table1_truth):
     assert ic["alpha_rad"]["value"] == pytest.approx(np.radians(28), abs=5 * NOISE)
     report = result.report()
     assert "Cma0" in report and "converged" in report
+
+
+def test_drift_counts_from_the_record_start():
+    from conftest import hidden_record
+
+    record = hidden_record({"dynamic_pressure_drift": 0.02}, seed=12)
+    later = fitting.record_from_arrays(record.t + 5.0, record.alpha, record.beta)
+    rig = fitting.default_rig()
+    a = fitting.fit(record, rig, ["dynamic_pressure_drift"])
+    b = fitting.fit(later, rig, ["dynamic_pressure_drift"])
+    # the same film started later on the clock is the same fit: K and r refer to its start
+    np.testing.assert_allclose(b.values, a.values, rtol=1e-6, atol=1e-9)
+    assert a.parameters["dynamic_pressure_drift.r"][0] == pytest.approx(0.02, abs=0.005)

@@ -67,8 +67,13 @@ HEADER = "t_s,alpha_rad,beta_rad\n"
         (HEADER + rows(12, "{t},{a}"), "has 2 cells, the header has 3"),
         (HEADER + rows(12, ",{a},{b}"), "time t_s is empty"),
         (
-            "t_s,alpha_rad,beta_rad,sigma_alpha_rad\n" + rows(12, "{t},{a},{b},-1"),
+            "t_s,alpha_rad,beta_rad,sigma_alpha_rad,sigma_beta_rad\n"
+            + rows(12, "{t},{a},{b},-1,1"),
             "sigma_alpha_rad must be positive",
+        ),
+        (
+            "t_s,alpha_rad,beta_rad,sigma_alpha_rad\n" + rows(12, "{t},{a},{b},1"),
+            "sigma_alpha is given without sigma_beta; give both or neither",
         ),
     ],
 )
@@ -107,3 +112,13 @@ def test_csv_round_trip(tmp_path):
     assert back.comments == ("made by a test",)
     np.testing.assert_array_equal(back.alpha, record.alpha)  # repr() keeps every bit
     np.testing.assert_array_equal(back.sigma_beta, record.sigma_beta)
+
+
+def test_rows_without_a_frame_number_round_trip(tmp_path):
+    text = "frame,t_s,alpha_rad,beta_rad\n" + rows(12, "7,{t},{a},{b}")
+    text = text.replace("\n7,0.008,", "\n,0.008,")
+    record = fitting.load_record(write(tmp_path, text))
+    assert record.frame[2] == -1
+    back = fitting.load_record(write(tmp_path, fitting.record_csv(record), "again.csv"))
+    np.testing.assert_array_equal(back.frame, record.frame)
+    assert fitting.record_csv(record).splitlines()[3].startswith(",0.008,")

@@ -143,3 +143,22 @@ def test_default_overlays_spread_over_the_run(footage, tmp_path):
     assert len(names) == len(
         {*np.linspace(0, len(record) - 1, 8).round().astype(int), *flagged.tolist()}
     )
+
+
+def test_noise_free_still_film_with_keep_repeats(tmp_path):
+    # noise-free footage of a held model repeats every picture exactly: by default those are
+    # flagged as repeated frames; --keep-repeats tracks them
+    film = tmp_path / "still"
+    render(scenario("still", duration=0.04), film, defects="none")
+    flagged = tmp_path / "flagged.csv"
+    kept = tmp_path / "kept.csv"
+    rig = str(film / "rig.toml")
+    assert main(["track", str(film), "--rig", rig, "--out", str(flagged), "--quiet"]) == 0
+    assert main(["track", str(film), "--rig", rig, "--out", str(kept), "--quiet",
+                 "--keep-repeats"]) == 0  # fmt: skip
+    rows = [line for line in flagged.read_text().splitlines() if not line.startswith("#")]
+    assert [r.split(",")[-1] for r in rows[2:]] == ["duplicate"] * 9
+    b = fitting.load_record(kept)
+    assert len(b) == 10 and set(b.quality) == {"ok"}
+    # noise-free tracking is good to ~1e-4 deg (docs/tracking.md); 1e-5 rad = 6e-4 deg
+    assert np.all(np.abs(b.alpha) < 1e-5) and np.all(np.abs(b.beta) < 1e-5)

@@ -72,6 +72,10 @@ class TrackOptions:
         acquisition [px].
     max_coast : int
         After this many frames without a pose, the next frame is searched whole.
+    flag_repeats : bool
+        A frame identical to the one before is a repeated picture (the recorder showed a
+        frame twice): flagged "duplicate" with empty angles. Real film never repeats a
+        picture exactly (grain); switch this off for noise-free footage of a still model.
     """
 
     detect: DetectOptions = field(default_factory=DetectOptions)
@@ -80,6 +84,7 @@ class TrackOptions:
     fiducial_gate: float = 15.0
     mark_gate: float = 9.0
     max_coast: int = 3
+    flag_repeats: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -313,7 +318,8 @@ class _Tracker:
         prev = self.prev_image
         # a sparse sample first: a full comparison only for frames that might repeat
         if (
-            prev is not None
+            self.opt.flag_repeats
+            and prev is not None
             and prev.shape == image.shape
             and np.array_equal(image[::23, ::17], prev[::23, ::17])
             and np.array_equal(image, prev)

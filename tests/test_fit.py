@@ -122,3 +122,17 @@ def test_drift_counts_from_the_record_start():
     # the same film started later on the clock is the same fit: K and r refer to its start
     np.testing.assert_allclose(b.values, a.values, rtol=1e-6, atol=1e-9)
     assert a.parameters["dynamic_pressure_drift.r"][0] == pytest.approx(0.02, abs=0.005)
+
+
+def test_table1_experimental_column_from_the_automatic_start():
+    from synth import TABLE1_EXPERIMENTAL, scenario
+
+    motion = scenario("seed-experimental")
+    rng = np.random.default_rng(21)
+    noise = rng.normal(0.0, NOISE, (2, len(motion.t)))
+    record = fitting.record_from_arrays(motion.t, motion.alpha + noise[0], motion.beta + noise[1])
+    result = fitting.fit(record, fitting.default_rig())
+    assert result.success, result.message
+    for name, value in TABLE1_EXPERIMENTAL.items():
+        estimate, std = result.coefficients[name]
+        assert abs(estimate - value) < 3 * std, name

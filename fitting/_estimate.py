@@ -9,7 +9,7 @@ as given and the objective is chi-square.
 """
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -159,7 +159,7 @@ def _as_records(records):
         raise InputError("no records to fit")
     names = [r.name for r in out]
     if len(set(names)) != len(names):
-        out = [Record(**{**r.__dict__, "name": f"{r.name}_{i + 1}"}) for i, r in enumerate(out)]
+        out = [replace(r, name=f"{r.name}_{i + 1}") for i, r in enumerate(out)]
     return out
 
 
@@ -253,7 +253,7 @@ def _setup(records, effects, options, initial):
 
 
 def _options(options, kwargs):
-    options = Options(**{**(options.__dict__ if options else {}), **kwargs})
+    options = replace(options or Options(), **kwargs)
     if options.noise not in NOISE_MODES:
         raise InputError(f"noise={options.noise!r}; choose from {', '.join(NOISE_MODES)}")
     return options

@@ -3,7 +3,7 @@
 import csv
 import io
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -125,17 +125,7 @@ def load_record(path):
         except ValueError:
             raise InputError(f"{path}: column 'frame' holds a non-integer cell") from None
     quality = np.array(extras["quality"]) if "quality" in extras else None
-    return Record(
-        t=record.t,
-        alpha=record.alpha,
-        beta=record.beta,
-        sigma_alpha=record.sigma_alpha,
-        sigma_beta=record.sigma_beta,
-        quality=quality,
-        frame=frame,
-        name=path.stem,
-        comments=tuple(comments),
-    )
+    return replace(record, quality=quality, frame=frame, name=path.stem, comments=tuple(comments))
 
 
 def read_csv_table(path, what):

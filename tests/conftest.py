@@ -9,6 +9,18 @@ from synth import TABLE1_SIMULATION, simulate
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
+# The physics tables of the seed rig (DESIGN.md), as a user's rig.toml would give them.
+PHYSICS_RIG_TOML = """[units]
+system = "imperial"
+[flow]
+speed = 50.0
+density = 0.002377
+[model]
+reference_length = 0.0833333
+Iy = 5.1e-4
+Iz = 4.5e-4
+"""
+
 # The Note's Table 1, simulation column (synth flies it as seed-table1-sim).
 TABLE1 = dict(TABLE1_SIMULATION)
 

@@ -6,19 +6,10 @@ import numpy as np
 import pytest
 
 import fitting
-from conftest import hidden_record
+from conftest import PHYSICS_RIG_TOML, hidden_record
 from stabfit.cli import main
 
-RIG = """[units]
-system = "imperial"
-[flow]
-speed = 50.0
-density = 0.002377
-[model]
-reference_length = 0.0833333
-Iy = 5.1e-4
-Iz = 4.5e-4
-"""
+RIG = PHYSICS_RIG_TOML
 
 
 @pytest.fixture(scope="module")

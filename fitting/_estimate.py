@@ -21,6 +21,7 @@ from fitting._model import build_model
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import Rig, load_rig
+from fitting._terms import EFFECTS, STATE_NAMES
 
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
@@ -73,7 +74,8 @@ class _Problem:
         self.n_global = len(model.parameters)
         self.n = self.n_global + 4 * len(records)
         self.z = [np.nan_to_num(r.measured) for r in records]
-        self.mask = [np.isfinite(r.measured) for r in records]
+        # a locked axis of a one-axis release is not a measurement
+        self.mask = [np.isfinite(r.measured) & r.measured_axes[None, :] for r in records]
         self.base = [np.where(m, w, 0.0) for m, w in zip(self.mask, base_weights, strict=True)]
         self.fixed_weights = fixed_weights
         self.n_obs = np.array([sum(int(m[:, c].sum()) for m in self.mask) for c in (0, 1)])
@@ -82,6 +84,27 @@ class _Problem:
             np.sum(np.where(m, z, 0.0) ** 2, axis=0) for m, z in zip(self.mask, self.z, strict=True)
         )
         self.scale = np.sqrt(squares / np.maximum(self.n_obs, 1))
+        self.names = model.names + tuple(
+            f"{r.name}.{state}" for r in records for state in STATE_NAMES
+        )
+        # unknowns not estimated: name -> why (a locked axis, a direction the data cannot pin)
+        self.held = {}
+        for r, record in enumerate(records):
+            for axis in np.flatnonzero(~record.measured_axes):
+                for k in (2 * axis, 2 * axis + 1):
+                    self.held[self.names[self.n_global + 4 * r + k]] = "axis locked"
+        for axis in np.flatnonzero(~np.any([r.measured_axes for r in records], axis=0)):
+            for name in _axis_parameters(model, axis):
+                self.held[name] = f"no record measures {('alpha', 'beta')[axis]}"
+        # largest delta^2 of the data: the yardstick of the delta^2 terms' identifiability
+        self.delta2_max = max(
+            float(np.nanmax(np.where(m, r.measured, 0.0) ** 2 @ np.ones(2)))
+            for r, m in zip(records, self.mask, strict=True)
+        )
+
+    def free(self):
+        """Boolean mask of the unknowns being estimated."""
+        return np.array([n not in self.held for n in self.names])
 
     def unpack(self, p):
         theta = p[: self.n_global]
@@ -147,6 +170,43 @@ class _Problem:
             whitened_J.append(Jw)
             whitened_v.append(vw)
         return M, g, whitened_J, whitened_v
+
+
+# The delta^2 term of each baseline pair and the linear term it corrects.
+_DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
+# A scaled information matrix with an eigenvalue below this fraction of its largest has a
+# direction the data do not pin (at double precision, steps along it are noise).
+CONDITION_FLOOR = 1e-13
+
+
+def _axis_parameters(model, axis):
+    """Names of the parameters that act on ``axis`` only (held when it is not measured)."""
+    names = set()
+    for i in range(len(model.term_int)):
+        if model.term_int[i, 0] == axis:
+            names.add(model.names[model.term_int[i, 3]])
+    for a, f, phi in model.forcing[axis : axis + 1]:
+        if a >= 0:
+            names.update(model.names[j] for j in (a, f, phi))
+    return sorted(names)
+
+
+def _check_axes(records, model):
+    """Refuse effects that act on, or read, an axis that no record measures."""
+    measured = np.any([r.measured_axes for r in records], axis=0)
+    if measured.all():
+        return
+    quiet = ("alpha", "beta")[int(np.flatnonzero(~measured)[0])]
+    for name in model.effects:
+        effect = EFFECTS[name]
+        axes = {t.axis for t in effect.terms} | {t.variable // 2 for t in effect.terms}
+        if effect.axis is not None:
+            axes.add(effect.axis)
+        if effect.kind == "output" or any(not measured[a] for a in axes):
+            raise InputError(
+                f"effect {name!r} needs both axes, but no record measures {quiet} "
+                "(one-axis releases)"
+            )
 
 
 def _as_records(records):
@@ -240,8 +300,12 @@ def _setup(records, effects, options, initial):
         width = max(COULOMB_WIDTH_FRACTION * peak_rate, 1e-9)
     model = build_model(effects, coulomb_width=width)
     n_unknowns = len(model.parameters) + 4 * len(records)
+    _check_axes(records, model)
     base, fixed = _weights(records, options.noise)
     problem = _Problem(records, model, base, fixed)
+    if _warm(initial, records):
+        problem.held.update({n: why for n, why in initial.held.items() if n in problem.names})
+    n_unknowns -= len(problem.held)
     n_obs = int(problem.n_obs.sum())
     if n_obs < 2 * n_unknowns:
         raise InputError(
@@ -249,7 +313,19 @@ def _setup(records, effects, options, initial):
             "be fitted (give at least twice as many samples as unknowns)"
         )
     p = _starting_point(problem, smoothed, initial, options.hmax, options.warm_start_new)
+    for i, name in enumerate(problem.names):
+        if problem.held.get(name) == "axis locked" or name in _held_at_zero(problem):
+            p[i] = 0.0
     return problem, p
+
+
+def _held_at_zero(problem):
+    """Held parameters whose value is their prior, zero (delta^2 terms, unmeasured axes)."""
+    return {
+        n
+        for n, why in problem.held.items()
+        if why.startswith(("no record measures", "delta^2 term"))
+    }
 
 
 def _options(options, kwargs):
@@ -288,15 +364,22 @@ def score_test(records, effects, current, options=None, **kwargs):
     if not ev["ok"]:
         return float("nan"), {}
     M, g, _, _ = problem.normal_equations(ev, problem.noise_scale(ev["srsq"]))
+    free = problem.free()
+    M, g = M[np.ix_(free, free)], g[free]
     d = np.sqrt(np.diag(M))
     if not np.all(d > 0):
         return float("nan"), {}
     step = _solve(M / np.outer(d, d), g / d, 1e-12)
     if step is None:
         return float("nan"), {}
-    new = [i for i, n in enumerate(problem.model.names) if n not in current.names]
+    names = [n for n, f in zip(problem.names, free, strict=True) if f]
     values = step / d
-    return float((g / d) @ step), {problem.model.names[i]: float(values[i]) for i in new}
+    new = {
+        n: float(v)
+        for n, v in zip(names, values, strict=True)
+        if n in problem.model.names and n not in current.names
+    }
+    return float((g / d) @ step), new
 
 
 def initial_guess(records, effects=()):
@@ -357,6 +440,7 @@ class _Outcome:
     whitened_J: list
     whitened_v: list
     plans: list
+    free: np.ndarray | None = None
 
 
 def _solve(Ms, gs, lam):
@@ -368,14 +452,61 @@ def _solve(Ms, gs, lam):
     return scipy.linalg.cho_solve(factor, gs)
 
 
-def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans):
+def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free):
     """No step lowers the objective: converged if the residual is at rounding level."""
     rms = np.sqrt(ev["srsq"] / np.maximum(problem.n_obs, 1))
     if np.all(rms <= NUMERICAL_FLOOR * problem.scale):
         message = f"converged to the numerical floor (residual RMS {rms.max():.1e} rad)"
-        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
+        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
     message = "stalled: no step lowers the objective (damping exhausted)"
-    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw, plans)
+    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw, plans, free)
+
+
+def _hold_unpinned(problem, p, M, free):
+    """Hold the unknowns the data cannot pin; True when any was newly held.
+
+    Three tests, in order: no information at all; a direction of the scaled information
+    matrix below CONDITION_FLOOR (the global parameter leading it is held at its current
+    value); a delta^2 term whose Cramer-Rao bound times the largest delta^2 of the data
+    exceeds the linear term it corrects (the records cannot tell the correction from
+    zero at any amplitude they reach: held at zero, its prior).
+    """
+    names = [n for n, f in zip(problem.names, free, strict=True) if f]
+    Mf = M[np.ix_(free, free)]
+    d = np.sqrt(np.clip(np.diag(Mf), 0.0, None))
+    blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
+    if blind:
+        for n in blind:
+            problem.held[n] = "no information in the records"
+        return True
+    Ms = Mf / np.outer(d, d)
+    w, V = np.linalg.eigh(Ms)
+    if w[0] < CONDITION_FLOOR * w[-1]:
+        weights = np.abs(V[:, 0]) * np.array([n in problem.model.names for n in names])
+        if weights.max() > 0:
+            problem.held[names[int(np.argmax(weights))]] = (
+                "not identified: the records cannot separate it from the other parameters"
+            )
+            return True
+    try:
+        crb = np.diag(scipy.linalg.inv(Mf))
+    except (np.linalg.LinAlgError, ValueError):
+        return False
+    values = dict(zip(problem.names, p, strict=True))
+    position = {n: i for i, n in enumerate(names)}
+    newly = False
+    for quad, linear in _DELTA2_PAIRS.items():
+        if quad not in position or linear not in values:
+            continue
+        spread = np.sqrt(max(crb[position[quad]], 0.0)) * problem.delta2_max
+        if spread > abs(values[linear]):
+            problem.held[quad] = (
+                f"delta^2 term not identified: its bound over the records' largest delta^2 "
+                f"({np.degrees(np.sqrt(problem.delta2_max)):.2g} deg) exceeds {linear}"
+            )
+            p[problem.names.index(quad)] = 0.0
+            newly = True
+    return newly
 
 
 def _levenberg_marquardt(problem, p, options):
@@ -383,37 +514,48 @@ def _levenberg_marquardt(problem, p, options):
 
     With automatic steps the RK4 step plan follows the parameters: it is renewed after
     every accepted step (terms that grow during the fit, such as a friction term started
-    at zero, can make the motion locally faster).
+    at zero, can make the motion locally faster). Unknowns the data cannot pin are held
+    (``_hold_unpinned``) and the search goes on without them.
     """
     fixed_step = options.hmax is not None
     plans = [options.hmax] * len(problem.records) if fixed_step else problem.plan(p)
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
-                        np.ones(2), None, [], [], plans)  # fmt: skip
+                        np.ones(2), None, [], [], plans, problem.free())  # fmt: skip
     lam = 1e-4
     cost = problem.objective(ev["srsq"])
     history = [cost]
     for iteration in range(1, options.max_iterations + 1):
         R = problem.noise_scale(ev["srsq"])
         M, g, Jw, vw = problem.normal_equations(ev, R)
-        d = np.sqrt(np.diag(M))
-        if not np.all(d > 0):
-            blind = [problem.model.names[i] for i in np.flatnonzero(d[: problem.n_global] == 0)]
-            what = ", ".join(blind) or "an initial condition"
-            return _Outcome(p, "singular", f"the data carry no information on {what}",
-                            iteration, ev, R, None, Jw, vw, plans)  # fmt: skip
-        Ms, gs = M / np.outer(d, d), g / d
+        free = problem.free()
+        while free.any() and _hold_unpinned(problem, p, M, free):
+            free = problem.free()
+            ev = problem.evaluate(p, plans, sens=True)
+            if not ev["ok"]:
+                return _Outcome(p, "diverged", "the model stopped integrating", iteration,
+                                ev, R, None, Jw, vw, plans, free)  # fmt: skip
+            R = problem.noise_scale(ev["srsq"])
+            M, g, Jw, vw = problem.normal_equations(ev, R)
+            cost = problem.objective(ev["srsq"])
+        if not free.any():
+            return _Outcome(p, "singular", "the data carry no information on any unknown",
+                            iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
+        Mf, gf = M[np.ix_(free, free)], g[free]
+        d = np.sqrt(np.diag(Mf))
+        Ms, gs = Mf / np.outer(d, d), gf / d
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
         gn = _solve(Ms, gs, 1e-12)
         predicted = float(gs @ gn) if gn is not None else np.inf
         if predicted < options.tolerance:
             message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
-            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
+            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
         while True:
             step = _solve(Ms, gs, lam) if lam > 0 else gn
             if step is not None:
-                trial = p + step / d
+                trial = p.copy()
+                trial[free] += step / d
                 ev_trial = problem.evaluate(trial, plans, sens=True)
                 if ev_trial["ok"] and problem.objective(ev_trial["srsq"]) < cost:
                     p, ev = trial, ev_trial
@@ -421,7 +563,7 @@ def _levenberg_marquardt(problem, p, options):
                     break
             lam = max(lam * 10, 1e-6)
             if lam > 1e10:
-                return _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans)
+                return _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free)
         if not fixed_step:
             # Plans only ever refine within a fit: a plan that could also coarsen can
             # flip between two states as the parameters move, and the search never settles.
@@ -435,7 +577,7 @@ def _levenberg_marquardt(problem, p, options):
                 ev = problem.evaluate(p, plans, sens=True)
                 if not ev["ok"]:
                     return _Outcome(p, "diverged", "the model stopped integrating", iteration,
-                                    ev, R, None, Jw, vw, plans)  # fmt: skip
+                                    ev, R, None, Jw, vw, plans, free)  # fmt: skip
         cost = problem.objective(ev["srsq"])
         history.append(cost)
         # Where the model is not smooth at the scale of a step (the narrow smooth sign of
@@ -455,9 +597,9 @@ def _levenberg_marquardt(problem, p, options):
                 f"converged: {STALL_ITERATIONS} iterations lowered chi-square by "
                 f"{history[-1 - STALL_ITERATIONS] - cost:.1e} in all"
             )
-            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
+            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
     R = problem.noise_scale(ev["srsq"])
     M, g, Jw, vw = problem.normal_equations(ev, R)
     message = f"not converged after {options.max_iterations} iterations"
     return _Outcome(p, "max_iterations", message, options.max_iterations, ev, R, M, Jw, vw,
-                    plans)  # fmt: skip
+                    plans, problem.free())  # fmt: skip

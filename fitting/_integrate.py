@@ -18,10 +18,14 @@ _regressor = numba.njit(cache=True, inline="always")(regressor)
 
 
 @numba.njit(cache=True)
-def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, sens, A, B, dy):
+def _derivative(
+    t, y, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B, dy
+):
     """dy/dt for the packed vector y = [x (4), S (4 x m) row-major]; m = n_theta + 4.
 
-    ``A`` (2, 4) and ``B`` (2, n_theta) are work arrays.
+    ``A`` (2, 4) and ``B`` (2, n_theta) are work arrays. ``forcing[axis]`` holds the
+    indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
+    or -1.
     """
     m = n_theta + 4
     a0, a2 = y[0], y[2]
@@ -52,6 +56,20 @@ def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, se
             B[axis, p] += s * g
             if scaled:
                 B[axis, drift] += term_sign[i] * theta[p] * t * g
+    for axis in range(2):
+        if forcing[axis, 0] >= 0:
+            amplitude = theta[forcing[axis, 0]]
+            omega = 2.0 * np.pi * theta[forcing[axis, 1]]
+            phase = omega * t + theta[forcing[axis, 2]]
+            sine, cosine = np.sin(phase), np.cos(phase)
+            if axis == 0:
+                acc0 += amplitude * sine
+            else:
+                acc1 += amplitude * sine
+            if sens:
+                B[axis, forcing[axis, 0]] += sine
+                B[axis, forcing[axis, 1]] += amplitude * cosine * 2.0 * np.pi * t
+                B[axis, forcing[axis, 2]] += amplitude * cosine
     dy[0] = y[1]
     dy[1] = acc0
     dy[2] = y[3]
@@ -74,7 +92,7 @@ def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, se
 
 
 @numba.njit(cache=True)
-def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, sens):
+def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens):
     """Integrate from ``times[0]`` and sample at every ``times[i]``.
 
     Parameters
@@ -91,6 +109,8 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     term_sign, term_width : ndarray of shape (n_terms,)
     drift : int
         Index of the dynamic-pressure drift rate in ``theta``, or -1.
+    forcing : ndarray of shape (2, 3) of int64
+        Per axis, indices of the periodic forcing's (A, f, phi) in ``theta``, or -1.
     sens : bool
         Whether to integrate the sensitivities.
 
@@ -132,8 +152,8 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
                             tmp[j] = y[j] + c * h * kst[stage - 1, j]
                     tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
                     _derivative(
-                        tt, tmp, theta, term_int, term_sign, term_width, drift, n_theta, sens,
-                        A, B, kst[stage],
+                        tt, tmp, theta, term_int, term_sign, term_width, drift, forcing,
+                        n_theta, sens, A, B, kst[stage],
                     )  # fmt: skip
                 for j in range(size):
                     y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])

@@ -41,6 +41,7 @@ class Model:
     drift: int
     misalignment: int
     coulomb_width: float
+    forcing: np.ndarray
 
     @property
     def names(self):
@@ -90,6 +91,7 @@ class Model:
             self.term_sign,
             self.term_width,
             self.drift,
+            self.forcing,
             bool(sens),
         )
 
@@ -180,6 +182,9 @@ class Model:
         ):
             g, _, _ = regressor(kind, x[..., v], d2, width)
             acc[..., axis] += sign * theta[p] * (q if scaled and self.drift >= 0 else 1.0) * g
+        for axis, (a, f, phi) in enumerate(self.forcing):
+            if a >= 0:
+                acc[..., axis] += theta[a] * np.sin(2 * np.pi * theta[f] * t + theta[phi])
         return acc
 
     def jacobian(self, t, X, theta):
@@ -224,6 +229,10 @@ class Model:
             block = np.where(discriminant > 0, real_rate, complex_rate)
             cross = np.abs(row[:, other_speed]) + np.sqrt(np.abs(row[:, other_angle]))
             rate = np.maximum(rate, block + cross)
+        for a, f, _ in self.forcing:
+            if a >= 0:
+                # the forcing's own period must be followed as well as the motion's
+                rate = np.maximum(rate, 2 * np.pi * abs(theta[f]))
         return np.where(np.isfinite(rate), rate, np.inf)
 
     def step_for(self, t, X, theta):
@@ -280,6 +289,10 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH):
             )
             signs.append(term.sign)
             widths.append(coulomb_width if term.kind == TANH else 1.0)
+    forcing = np.full((2, 3), -1, dtype=np.int64)
+    for e in chosen:
+        if e.kind == "forcing":
+            forcing[e.axis] = [index[p.name] for p in e.parameters]
     return Model(
         effects=names,
         parameters=parameters,
@@ -290,6 +303,7 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH):
         drift=index.get("dynamic_pressure_drift.r", -1),
         misalignment=index.get("axis_misalignment.phi", -1),
         coulomb_width=float(coulomb_width),
+        forcing=forcing,
     )
 
 

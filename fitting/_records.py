@@ -1,4 +1,4 @@
-"""Angle records: the angles.csv contract of DESIGN.md."""
+"""Angle records: the angles.csv contract (docs/contracts.md)."""
 
 import csv
 import io
@@ -12,6 +12,7 @@ from fitting._errors import InputError
 from fitting._units import to_rad
 
 MIN_SAMPLES = 10
+AXES = ("alpha", "beta")
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,6 +35,9 @@ class Record:
         A label (the file stem when loaded from a file).
     comments : tuple of str
         The ``#`` metadata lines, without the ``#``.
+    axes : tuple of str
+        The measured axes: ``("alpha", "beta")``, or one of them for a one-axis release
+        (the other axis is locked at zero: its angles are exact zeros, not measurements).
     """
 
     t: np.ndarray
@@ -45,9 +49,15 @@ class Record:
     frame: np.ndarray | None = None
     name: str = "record"
     comments: tuple = field(default=())
+    axes: tuple = ("alpha", "beta")
 
     def __len__(self):
         return len(self.t)
+
+    @property
+    def measured_axes(self):
+        """Boolean (alpha measured, beta measured), shape (2,)."""
+        return np.array([a in self.axes for a in AXES])
 
     @property
     def measured(self):
@@ -56,15 +66,33 @@ class Record:
 
     @property
     def sigma(self):
-        """Per-sample sigmas, shape (N, 2) [rad], or None when the record has none."""
-        if self.sigma_alpha is None or self.sigma_beta is None:
-            return None
-        return np.column_stack([self.sigma_alpha, self.sigma_beta])
+        """Per-sample sigmas, shape (N, 2) [rad], or None when the record has none.
+
+        A locked axis of a one-axis release has no sigmas of its own: ones stand in (its
+        samples are not measurements and carry no weight in a fit).
+        """
+        columns = []
+        for axis, s in zip(AXES, (self.sigma_alpha, self.sigma_beta), strict=True):
+            if axis not in self.axes:
+                s = np.ones(len(self.t))
+            elif s is None:
+                return None
+            columns.append(s)
+        return np.column_stack(columns)
 
 
 def record_from_arrays(t, alpha, beta, sigma_alpha=None, sigma_beta=None, name="record"):
-    """Build a validated :class:`Record` from arrays in seconds and radians (NaN = missing)."""
-    columns = {"t_s": t, "alpha_rad": alpha, "beta_rad": beta}
+    """Build a validated :class:`Record` from arrays in seconds and radians (NaN = missing).
+
+    ``alpha`` or ``beta`` None makes a one-axis release: that axis is locked at zero.
+    """
+    if alpha is None and beta is None:
+        raise InputError(f"{name}: give alpha, beta or both")
+    columns = {"t_s": t}
+    if alpha is not None:
+        columns["alpha_rad"] = alpha
+    if beta is not None:
+        columns["beta_rad"] = beta
     if sigma_alpha is not None:
         columns["sigma_alpha_rad"] = sigma_alpha
     if sigma_beta is not None:
@@ -172,7 +200,19 @@ def _select_columns(header, path):
     if "t_s" not in header:
         raise InputError(f"{path}: missing column 't_s' (time in seconds); header is {header}")
     selected["t_s"] = ("t_s", None)
-    for base, required in (("alpha", True), ("beta", True)):
+    known = {f"{p}{a}_{u}" for p in ("", "sigma_") for a in AXES for u in ("rad", "deg")}
+    for column in header:
+        if column.startswith(("alpha", "beta", "sigma")) and column not in known:
+            stem = column.removesuffix("_rad").removesuffix("_deg")
+            raise InputError(
+                f"{path}: column {column!r} is not understood; name it '{stem}_rad' or '{stem}_deg'"
+            )
+    if not any(f"{base}_{u}" in header for base in AXES for u in ("rad", "deg")):
+        raise InputError(
+            f"{path}: missing column 'alpha_rad' or 'beta_rad' (or '_deg'): give one axis at "
+            f"least; header is {header}"
+        )
+    for base in AXES:
         for prefix in ("", "sigma_"):
             found = [u for u in ("rad", "deg") if f"{prefix}{base}_{u}" in header]
             if len(found) > 1:
@@ -181,10 +221,9 @@ def _select_columns(header, path):
                 )
             if found:
                 selected[f"{prefix}{base}_rad"] = (f"{prefix}{base}_{found[0]}", found[0])
-            elif required and not prefix:
-                raise InputError(
-                    f"{path}: missing column '{base}_rad' (or '{base}_deg'); header is {header}"
-                )
+    for base in AXES:
+        if f"sigma_{base}_rad" in selected and f"{base}_rad" not in selected:
+            raise InputError(f"{path}: column sigma_{base} is given without {base}; drop it")
     return selected
 
 
@@ -224,7 +263,8 @@ def _validated(arrays, source, rows):
             f"{source}: {where(i)}: time {float(t[i])!r} s does not increase "
             f"(previous {float(t[i - 1])!r} s)"
         )
-    for key in ("alpha_rad", "beta_rad"):
+    axes = tuple(a for a in AXES if f"{a}_rad" in arrays)
+    for key in (f"{a}_rad" for a in axes):
         values = arrays[key]
         if not np.all(np.isfinite(values) | np.isnan(values)):
             raise InputError(f"{source}: {key} holds a non-finite value")
@@ -235,7 +275,7 @@ def _validated(arrays, source, rows):
             raise InputError(
                 f"{source}: channel {key} has {n_valid} samples; at least {MIN_SAMPLES} needed"
             )
-    if ("sigma_alpha_rad" in arrays) != ("sigma_beta_rad" in arrays):
+    if len(axes) == 2 and ("sigma_alpha_rad" in arrays) != ("sigma_beta_rad" in arrays):
         given, other = (
             ("sigma_alpha", "sigma_beta")
             if "sigma_alpha_rad" in arrays
@@ -245,7 +285,7 @@ def _validated(arrays, source, rows):
     sigmas = []
     for key, angle in (("sigma_alpha_rad", "alpha_rad"), ("sigma_beta_rad", "beta_rad")):
         s = arrays.get(key)
-        if s is not None:
+        if s is not None and angle in arrays:
             bad = np.isfinite(arrays[angle]) & ~(np.isfinite(s) & (s > 0))
             if np.any(bad):
                 i = int(np.flatnonzero(bad)[0])
@@ -253,13 +293,15 @@ def _validated(arrays, source, rows):
                     f"{source}: {where(i)}: {key} must be positive where {angle} is given"
                 )
         sigmas.append(s)
+    locked = np.zeros(len(t))  # a locked axis stands exactly at zero
     return Record(
         t=t,
-        alpha=arrays["alpha_rad"],
-        beta=arrays["beta_rad"],
+        alpha=arrays.get("alpha_rad", locked),
+        beta=arrays.get("beta_rad", locked),
         sigma_alpha=sigmas[0],
         sigma_beta=sigmas[1],
         name=Path(source).stem if rows is not None else source,
+        axes=axes,
     )
 
 
@@ -274,12 +316,15 @@ def record_csv(record, comments=(), extra=None):
     extra : mapping of str to ndarray of shape (N,), optional
         More columns (for instance ``alpha_dot_rad_s`` of a truth.csv).
     """
-    columns = {"t_s": record.t, "alpha_rad": record.alpha, "beta_rad": record.beta}
+    columns = {"t_s": record.t}
+    for axis, values in zip(AXES, (record.alpha, record.beta), strict=True):
+        if axis in record.axes:
+            columns[f"{axis}_rad"] = values
     if record.frame is not None:
         columns = {"frame": record.frame, **columns}
-    if record.sigma_alpha is not None:
+    if record.sigma_alpha is not None and "alpha" in record.axes:
         columns["sigma_alpha_rad"] = record.sigma_alpha
-    if record.sigma_beta is not None:
+    if record.sigma_beta is not None and "beta" in record.axes:
         columns["sigma_beta_rad"] = record.sigma_beta
     columns.update(extra or {})
     if record.quality is not None:

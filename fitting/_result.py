@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fitting._model import as_plan
-from fitting._rig import COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
+from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
 from fitting._terms import STATE_NAMES
 from fitting._uncertainty import coloured_covariance, correlation
 
@@ -30,6 +30,10 @@ def json_safe(value):
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
+
+
+def _held_entry(held, name):
+    return {"held": held[name]} if name in held else {}
 
 
 class FailedFit(RuntimeError):
@@ -85,6 +89,12 @@ class FitResult:
     rig : Rig
     model : Model
         The compiled model (with its Coulomb smooth-sign width), to predict from the fit.
+    white_covariance : ndarray of shape (n, n) or None
+        The Cramer-Rao bound before the coloured-residual correction (M^-1).
+    held : dict
+        Unknowns not estimated -> why: an axis a one-axis release locks, or a direction the
+        records cannot pin (held at its start value, delta^2 terms at zero). Their std is
+        NaN and their covariance rows are zero.
     """
 
     success: bool
@@ -120,6 +130,8 @@ class FitResult:
     plans: list
     rig: object = field(repr=False)
     model: object = field(repr=False, default=None)
+    white_covariance: np.ndarray | None = field(repr=False, default=None)
+    held: dict = field(default_factory=dict)
 
     def __bool__(self):
         return self.success
@@ -151,18 +163,32 @@ class FitResult:
         model = problem.model
         n_g = problem.n_global
         ev = outcome.evaluation
-        covariance = None
+        covariance = white_covariance = None
         bandwidth, colour = 0, np.nan
+        free = outcome.free if outcome.free is not None else np.ones(problem.n, dtype=bool)
+        n_free = int(free.sum())
         if outcome.M is not None and outcome.status == "converged":
             cov = coloured_covariance(
-                outcome.whitened_J, outcome.whitened_v, problem.mask, outcome.M, coloured
+                [J[:, :, free] for J in outcome.whitened_J],
+                outcome.whitened_v,
+                problem.mask,
+                outcome.M[np.ix_(free, free)],
+                coloured,
             )
-            covariance, bandwidth, colour = cov.covariance, cov.bandwidth, cov.colour_factor
-            if covariance is not None and not problem.fixed_weights:
-                # R_c = SRSQ_c / N_c is the ML variance; undo its bias from the fitted unknowns
-                n_obs = problem.n_obs.sum()
-                covariance = covariance * n_obs / max(n_obs - problem.n, 1)
+            bandwidth, colour = cov.bandwidth, cov.colour_factor
+            if cov.covariance is not None:
+                # held unknowns are fixed: zero rows and columns (their std is reported NaN)
+                covariance = np.zeros((problem.n, problem.n))
+                covariance[np.ix_(free, free)] = cov.covariance
+                white_covariance = np.zeros((problem.n, problem.n))
+                white_covariance[np.ix_(free, free)] = cov.white
+                if not problem.fixed_weights:
+                    # R_c = SRSQ_c / N_c is the ML variance; undo its bias from the unknowns
+                    n_obs = problem.n_obs.sum()
+                    covariance = covariance * n_obs / max(n_obs - n_free, 1)
+                    white_covariance = white_covariance * n_obs / max(n_obs - n_free, 1)
         std = np.sqrt(np.diag(covariance)) if covariance is not None else np.full(problem.n, np.nan)
+        std = np.where(free, std, np.nan)
         success = outcome.status == "converged" and covariance is not None
         status, message = outcome.status, outcome.message
         if outcome.status == "converged" and covariance is None:
@@ -179,6 +205,13 @@ class FitResult:
             if c_cov is not None
             else dict.fromkeys(COEFFICIENT_NAMES, np.nan)
         )
+        held = {n: why for n, why in problem.held.items()}
+        for c in COEFFICIENT_NAMES:
+            k = COEFFICIENT_K[c]
+            if k in held:
+                c_std[c] = np.nan
+                if held[k].startswith("no record measures"):
+                    c_values[c] = np.nan  # an axis no record measures has no coefficients
         times, predicted, residuals = [], [], []
         sq = np.zeros(2)
         for r, record in enumerate(problem.records):
@@ -194,7 +227,7 @@ class FitResult:
             residuals.append(res)
         n_obs = int(problem.n_obs.sum())
         srsq = float(sq.sum())
-        p = problem.n
+        p = n_free
         log_term = n_obs * np.log(max(srsq, 1e-300) / n_obs)
         return cls(
             success=success,
@@ -208,6 +241,8 @@ class FitResult:
             std=std[:n_g].copy(),
             covariance=covariance,
             correlation=correlation(covariance),
+            white_covariance=white_covariance,
+            held=held,
             record_names=tuple(r.name for r in problem.records),
             initial_conditions=ics.copy(),
             initial_conditions_std=ics_std.copy(),
@@ -219,7 +254,11 @@ class FitResult:
             residuals=residuals,
             srsq=srsq,
             residual_rms=np.sqrt(sq / np.maximum(problem.n_obs, 1)),
-            noise_std=np.sqrt(outcome.R / _mean_weight(problem)),
+            noise_std=np.where(
+                problem.n_obs > 0,
+                np.sqrt(outcome.R / np.where(problem.n_obs > 0, _mean_weight(problem), 1.0)),
+                np.nan,
+            ),
             n_samples=int(sum(len(r) for r in problem.records)),
             n_observations=n_obs,
             n_unknowns=p,
@@ -287,8 +326,10 @@ class FitResult:
                 "bic": self.bic,
                 "parameters": {
                     n: {"value": float(v), "std": float(s)}
+                    | ({"held": self.held[n]} if n in self.held else {})
                     for n, v, s in zip(self.names, self.values, self.std, strict=True)
                 },
+                "held": dict(self.held),
                 "initial_conditions": {
                     name: {
                         key: {"value": float(v), "std": float(s)}
@@ -303,6 +344,7 @@ class FitResult:
                 },
                 "coefficients": {
                     c: {"value": self.coefficients_values[c], "std": self.coefficients_std[c]}
+                    | _held_entry(self.held, COEFFICIENT_K[c])
                     for c in COEFFICIENT_NAMES
                 },
                 "uncertainty": {
@@ -348,6 +390,9 @@ class FitResult:
         for n, v, s in zip(self.names, self.values, self.std, strict=True):
             if n in K_NAMES or "." in n:
                 lines.append(f"{n:<40}{v:>14.6g}{s:>12.3g}")
+        for n, why in self.held.items():
+            if n in self.names:
+                lines.append(f"held: {n} ({why})")
         for name, ic in zip(self.record_names, self.initial_conditions, strict=True):
             parts = ", ".join(
                 f"{k} {np.degrees(v):.3f}" for k, v in zip(STATE_NAMES, ic, strict=True)

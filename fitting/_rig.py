@@ -24,7 +24,7 @@ UNIT_SYSTEMS = {
 
 # The aerodynamic coefficients in the order of DESIGN.md, with the K each one scales.
 COEFFICIENT_NAMES = ("Cma0", "Cma2", "Cmq0", "Cmq2", "Cnb0", "Cnb2", "Cnr0", "Cnr2")
-_COEFFICIENT_K = {
+COEFFICIENT_K = {
     "Cmq0": "K1",
     "Cmq2": "K2",
     "Cma0": "K3",
@@ -215,7 +215,7 @@ def coefficients_to_K(coefficients, rig, trims=(0.0, 0.0)):
         )
     scales = rig.k_scales()
     K = dict.fromkeys(K_NAMES, 0.0)
-    for name, k in _COEFFICIENT_K.items():
+    for name, k in COEFFICIENT_K.items():
         K[k] = scales[name] * float(coefficients.get(name, 0.0))
     K["K5"], K["K10"] = float(trims[0]), float(trims[1])
     return K
@@ -240,10 +240,10 @@ def K_to_coefficients(K, rig, covariance=None):
         Their covariance (the rig constants are taken as exact).
     """
     scales = rig.k_scales()
-    values = {c: K[_COEFFICIENT_K[c]] / scales[c] for c in COEFFICIENT_NAMES}
+    values = {c: K[COEFFICIENT_K[c]] / scales[c] for c in COEFFICIENT_NAMES}
     if covariance is None:
         return values, None
     T = np.zeros((len(COEFFICIENT_NAMES), len(K_NAMES)))
     for i, c in enumerate(COEFFICIENT_NAMES):
-        T[i, K_NAMES.index(_COEFFICIENT_K[c])] = 1.0 / scales[c]
+        T[i, K_NAMES.index(COEFFICIENT_K[c])] = 1.0 / scales[c]
     return values, T @ np.asarray(covariance) @ T.T

@@ -84,8 +84,9 @@ class Effect:
     """A named physical effect: parameters and the terms they enter.
 
     ``kind`` is "dynamic" (terms added to the accelerations), "drift" (the dynamic-pressure
-    factor ``1 + r t`` on the baseline aerodynamic terms) or "output" (a change of the
-    recorded angles).
+    factor ``1 + r t`` on the baseline aerodynamic terms), "forcing" (a sinusoid of fitted
+    amplitude, frequency and phase added to one axis's acceleration; ``axis`` says which)
+    or "output" (a change of the recorded angles).
     """
 
     name: str
@@ -93,6 +94,7 @@ class Effect:
     terms: tuple = ()
     kind: str = "dynamic"
     description: str = ""
+    axis: int | None = None
 
 
 def _K(i, unit, description):
@@ -201,6 +203,21 @@ EFFECTS = {
             (Parameter("dynamic_pressure_drift.r", "1/s", "relative drift rate of Q"),),
             kind="drift",
             description="tunnel dynamic pressure drifting during the run",
+        ),
+        *(
+            Effect(
+                f"periodic_forcing_{suffix}",
+                (
+                    Parameter(f"periodic_forcing_{suffix}.A", "rad/s^2", "forcing amplitude"),
+                    Parameter(f"periodic_forcing_{suffix}.f", "Hz", "forcing frequency"),
+                    Parameter(f"periodic_forcing_{suffix}.phi", "rad", "phase at the start"),
+                ),
+                kind="forcing",
+                description=f"a fixed-frequency disturbance ({suffix}): buffet, shedding, "
+                "tunnel or sting resonance",
+                axis=axis,
+            )
+            for axis, suffix in ((0, "pitch"), (1, "yaw"))
         ),
         Effect(
             "axis_misalignment",

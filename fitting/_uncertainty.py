@@ -26,6 +26,7 @@ class Covariance:
     covariance: np.ndarray | None
     bandwidth: int
     colour_factor: float  # mean ratio of corrected to uncorrected variances
+    white: np.ndarray | None = None  # M^-1, the bound before the correction
 
 
 def andrews_bandwidth(residuals, n):
@@ -78,7 +79,7 @@ def coloured_covariance(jacobians, residuals, masks, information, correct=True):
     except (np.linalg.LinAlgError, ValueError):
         return Covariance(None, 0, np.nan)
     if not correct:
-        return Covariance(inverse, 0, 1.0)
+        return Covariance(inverse, 0, 1.0, inverse)
     n_time = sum(len(e) for e in residuals)
     bandwidth = andrews_bandwidth(residuals, n_time / max(len(residuals), 1))
     # pooled auto- and cross-correlation of the whitened residuals, lags 0..L, each
@@ -106,7 +107,7 @@ def coloured_covariance(jacobians, residuals, masks, information, correct=True):
     covariance = inverse @ middle @ inverse
     covariance = 0.5 * (covariance + covariance.T)
     ratio = np.diag(covariance) / np.diag(inverse)
-    return Covariance(covariance, bandwidth, float(np.mean(ratio)))
+    return Covariance(covariance, bandwidth, float(np.mean(ratio)), inverse)
 
 
 def correlation(covariance):

@@ -73,6 +73,17 @@ EFFECT_DEFAULTS = {
     "asymmetric_stiffness_yaw": {"asymmetric_stiffness_yaw.a": 30.0},
     "dynamic_pressure_drift": {"dynamic_pressure_drift.r": 0.02},
     "axis_misalignment": {"axis_misalignment.phi": 0.02},
+    # a 9 Hz buffet: ~0.04 deg of response, well above 0.03 deg white noise over 3 s
+    "periodic_forcing_pitch": {
+        "periodic_forcing_pitch.A": 2.0,
+        "periodic_forcing_pitch.f": 9.0,
+        "periodic_forcing_pitch.phi": 0.0,
+    },
+    "periodic_forcing_yaw": {
+        "periodic_forcing_yaw.A": 2.0,
+        "periodic_forcing_yaw.f": 9.0,
+        "periodic_forcing_yaw.phi": 0.0,
+    },
 }
 
 # Parameters that are magnitudes of dissipation and must not be negative.
@@ -81,6 +92,10 @@ _NON_NEGATIVE = {
     "coulomb_friction_yaw.F",
     "quadratic_damping_pitch.c",
     "quadratic_damping_yaw.c",
+    "periodic_forcing_pitch.A",
+    "periodic_forcing_pitch.f",
+    "periodic_forcing_yaw.A",
+    "periodic_forcing_yaw.f",
 }
 _COULOMB = {"coulomb_friction_pitch": 0, "coulomb_friction_yaw": 1}
 _MEASUREMENT = {"axis_misalignment"}

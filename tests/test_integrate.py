@@ -39,6 +39,9 @@ ALL_DYNAMIC = {
     "asymmetric_stiffness_pitch.a": 5.0,
     "dynamic_pressure_drift.r": -0.02,
     "axis_misalignment.phi": 0.01,
+    "periodic_forcing_yaw.A": 1.5,
+    "periodic_forcing_yaw.f": 9.0,
+    "periodic_forcing_yaw.phi": 0.4,
 }
 
 

@@ -54,7 +54,8 @@ HEADER = "t_s,alpha_rad,beta_rad\n"
         ("", "no header row"),
         ("# only a comment\n", "no header row"),
         ("time,alpha_rad,beta_rad\n" + rows(), "missing column 't_s'"),
-        ("t_s,alpha,beta_rad\n" + rows(), "missing column 'alpha_rad' (or 'alpha_deg')"),
+        ("t_s,alpha,beta_rad\n" + rows(), "column 'alpha' is not understood; name it 'alpha_rad'"),
+        ("t_s,frame\n" + rows(12, "{t},1"), "missing column 'alpha_rad' or 'beta_rad'"),
         (
             "t_s,alpha_rad,beta_rad,alpha_deg\n" + rows(12, "{t},{a},{b},1"),
             "both alpha_rad and alpha_deg",

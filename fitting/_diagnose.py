@@ -6,16 +6,26 @@ scores it by the likelihood-ratio statistic
 
     LR = sum_c N_c ln(SRSQ_c,current / SRSQ_c,candidate) / kappa
 
-(kappa >= 1: the candidate fit's coloured-residual variance factor, so that correlated noise
-does not pass for structure), against a chi-square with as many degrees of freedom as the
-candidate adds, Bonferroni-corrected over the candidates of the round. The best candidate
-enters when its corrected p-value is below ``level``; the search stops otherwise. The false
-alarm rate of this rule on records without any effect is measured in
-benchmarks/diagnose_false_alarms.py and published in docs/diagnosis.md.
+where kappa >= 1 is the coloured-residual variance factor of the candidate's *own* new
+parameters (the trace of their corrected covariance against the white-noise bound): tracker
+errors that are correlated in time or between alpha and beta inflate the bound of exactly
+the directions they mimic, so they do not pass for structure. The statistic is compared with
+a chi-square of as many degrees of freedom as the candidate adds, Bonferroni-corrected over
+the candidates of the round (and over the frequencies searched, for periodic forcing). The
+best candidate enters when its corrected p-value is below ``level`` *and* it predicts the
+held-out end of the records better than the current model by more than the sampling
+scatter of that comparison (a Diebold-Mariano statistic over the hold-out, above 1).
+
+Before the search, samples more than OUTLIER_Z robust standard deviations off the baseline
+(a tracker's occasional wrong frame) are set aside, and each axis is judged on its own:
+an axis that is not measured, not excited above the noise, or holds too few cycles is not
+judged, and only the effects that the judged axes can reveal are searched (cross-coupling
+into a quiet axis included). The false-alarm rate of this rule on records without any
+effect is measured in benchmarks/diagnose_detection.py and published in docs/diagnosis.md.
 """
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import stats
@@ -23,8 +33,14 @@ from scipy import stats
 from fitting._errors import InputError
 from fitting._estimate import _as_records, fit, score_test
 from fitting._readings import readings
-from fitting._records import Record
-from fitting._residual_tests import cross_correlation, decay_envelope, spectrum, whiteness
+from fitting._records import AXES
+from fitting._residual_tests import (
+    characterise,
+    cross_correlation,
+    decay_envelope,
+    spectrum,
+    whiteness,
+)
 from fitting._result import json_safe
 from fitting._rig import COEFFICIENT_NAMES, Rig, load_rig
 from fitting._terms import EFFECTS, TANH, regressor
@@ -39,6 +55,19 @@ HOLDOUT_FRACTION = 0.25
 # per round, best scores first.
 SCREEN_FRACTION = 0.3
 MAX_FITTED = 4
+# An axis is judged when its motion stands this many noise levels above the noise (peak
+# angle over the residual RMS) and its stiffness is pinned to this relative bound.
+EXCITATION_SNR = 20.0
+STIFFNESS_REL_STD = 0.05
+# A sample further than this many robust standard deviations from the baseline is set aside
+# (Gaussian noise puts one sample in ~2 million there).
+OUTLIER_Z = 5.0
+# The hold-out comparison must beat its own sampling scatter: Diebold-Mariano z above this.
+HOLDOUT_Z = 1.0
+# Power used to state an effect's detection threshold: the size at which the test names it
+# in 90 % of records like this one.
+DETECTION_POWER_Z = 1.2816
+_STIFFNESS = {0: "K3", 1: "K8"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,21 +79,27 @@ class Diagnosis:
     judged : bool
         False when the records cannot support a verdict (too short, baseline failed).
     summary : str
-        The verdict as one plain sentence.
+        The verdict as one plain sentence (or a few).
     effects : tuple of str
         Effects named (empty when the baseline explains the data).
     baseline, extended : FitResult
     residual_tests : dict
         Whiteness, spectrum, cross-correlation and decay-envelope tests of the baseline.
     candidates : list of dict
-        Every candidate fit of every round, with its score.
+        Every candidate of every round, with its score.
     gain : dict
     shifts : dict
         Coefficient -> change when the effects were modelled, absolute and in sigmas.
     remaining : dict
-        Whiteness of the extended fit's residuals and their dominant frequency.
+        Whiteness of the extended fit's residuals and, when they are not white, what the
+        structure is (frequency, axis, amplitude, motion-locked or external).
     readings : dict
-        Physical readings of the named effects' parameters.
+        Physical readings of the named effects' parameters, with each effect's size against
+        the detection threshold of these records.
+    axes : dict
+        Per axis (alpha, beta): measured, judged, and why not.
+    outliers : int
+        Samples set aside as outliers before the search.
     seconds : float
     """
 
@@ -79,10 +114,12 @@ class Diagnosis:
     shifts: dict = field(default_factory=dict)
     remaining: dict = field(default_factory=dict)
     readings: dict = field(default_factory=dict)
+    axes: dict = field(default_factory=dict)
+    outliers: int = 0
     seconds: float = 0.0
 
     def to_dict(self):
-        """The diagnosis.json contract (DESIGN.md), JSON-safe."""
+        """The diagnosis.json contract (docs/contracts.md), JSON-safe."""
         base = self.baseline.to_dict() if self.baseline is not None else {}
         base["residual_tests"] = self.residual_tests
         return json_safe(
@@ -90,6 +127,8 @@ class Diagnosis:
                 "schema": SCHEMA,
                 "judged": self.judged,
                 "seconds": self.seconds,
+                "axes": self.axes,
+                "outliers": self.outliers,
                 "baseline": base,
                 "candidates": self.candidates,
                 "verdict": {"effects": list(self.effects), "summary": self.summary},
@@ -107,14 +146,15 @@ class Diagnosis:
         if not self.judged:
             return "\n".join(lines)
         lines.append("")
-        lines.append(f"{'round':<6}{'candidate':<34}{'LR':>10}{'p (corr.)':>12}{'dBIC':>10}")
+        lines.append(f"{'round':<6}{'candidate':<34}{'LR/k':>10}{'p (corr.)':>12}{'dBIC':>10}")
         for c in self.candidates:
             if c.get("screened_out"):
                 lr, p, dbic = f"({c['score']:.1f})", "screened", ""
             elif not c["converged"]:
                 lr, p, dbic = "failed", "", ""
             else:
-                lr, p, dbic = f"{c['lr']:.1f}", f"{c['p_corrected']:.2g}", f"{c['delta_bic']:.1f}"
+                lr = f"{c['lr_colour_corrected']:.1f}"
+                p, dbic = f"{c['p_corrected']:.2g}", f"{c['delta_bic']:.1f}"
             mark = " *" if c["selected"] else ""
             lines.append(f"{c['round']:<6}{c['effect']:<34}{lr:>10}{p:>12}{dbic:>10}{mark}")
         if self.effects:
@@ -126,12 +166,14 @@ class Diagnosis:
             )
             if g.get("holdout_rms_baseline_rad") is not None:
                 lines.append(
-                    f"hold-out RMS {np.degrees(g['holdout_rms_baseline_rad']):.4f} -> "
-                    f"{np.degrees(g['holdout_rms_extended_rad']):.4f} deg"
+                    f"hold-out RMS {np.degrees(g['holdout_rms_baseline_rad']):.5f} -> "
+                    f"{np.degrees(g['holdout_rms_extended_rad']):.5f} deg"
                 )
             for name, r in self.readings.items():
                 value = f"{r['value']:.4g} ± {r['std']:.2g} {r['unit']}"
-                lines.append(f"{name}: {r['label']} = {value}")
+                times = r.get("times_threshold")
+                above = f" ({times:.0f}x the detection threshold)" if times else ""
+                lines.append(f"{name}: {r['label']} = {value}{above}")
             moved = [
                 f"{c} {s['sigmas']:+.1f}σ" for c, s in self.shifts.items() if abs(s["sigmas"]) >= 2
             ]
@@ -155,17 +197,37 @@ def modal_frequencies(result):
     values = dict(zip(result.names, result.values, strict=True))
     out = {}
     for axis, k in (("pitch", "K3"), ("yaw", "K8")):
-        out[axis] = float(np.sqrt(-values[k]) / (2 * np.pi)) if values[k] < 0 else float("nan")
+        held = k in getattr(result, "held", {})
+        ok = values[k] < 0 and not held
+        out[axis] = float(np.sqrt(-values[k]) / (2 * np.pi)) if ok else float("nan")
     return out
 
 
-def _score(current, candidate, added):
-    """Likelihood-ratio statistic, its corrected-for-colour value and p-value."""
+def _new_kappa(trial, added):
+    """Coloured-residual variance factor of the new parameters of a candidate fit (>= 1)."""
+    if trial.covariance is None or trial.white_covariance is None:
+        return 1.0
+    index = [i for i, n in enumerate(trial.names) if n in added and n not in trial.held]
+    if not index:
+        return 1.0
+    corrected = trial.covariance[np.ix_(index, index)]
+    white = trial.white_covariance[np.ix_(index, index)]
+    try:
+        ratio = float(np.trace(np.linalg.solve(white, corrected))) / len(index)
+    except np.linalg.LinAlgError:
+        return 1.0
+    return max(1.0, ratio) if np.isfinite(ratio) else 1.0
+
+
+def _score(current, candidate, added, dof, search):
+    """Likelihood-ratio statistic, its colour-corrected value, p-value and kappa."""
     s0, n = _channel_srsq(current)
     s1, _ = _channel_srsq(candidate)
-    lr = float(np.sum(n * np.log(np.maximum(s0, 1e-300) / np.maximum(s1, 1e-300))))
-    kappa = max(1.0, candidate.colour_factor) if np.isfinite(candidate.colour_factor) else 1.0
-    return lr, lr / kappa, float(stats.chi2.sf(max(lr / kappa, 0.0), added)), kappa
+    ok = n > 0
+    lr = float(np.sum(n[ok] * np.log(np.maximum(s0[ok], 1e-300) / np.maximum(s1[ok], 1e-300))))
+    kappa = _new_kappa(candidate, added)
+    p = min(1.0, float(stats.chi2.sf(max(lr / kappa, 0.0), dof)) * search)
+    return lr, lr / kappa, p, kappa
 
 
 def _candidate_signals(result):
@@ -191,12 +253,67 @@ def _candidate_signals(result):
     return signals
 
 
-def _candidate_fit(records, rig, effects, current):
+def _forcing_seed(current, axis):
+    """A start for periodic forcing on ``axis`` from the current fit's residual.
+
+    The frequency is the peak of the zero-padded periodogram of the axis's residual; the
+    residual's sinusoid there is the forced response, so the forcing is that response times
+    the axis's transfer denominator s^2 - K_damping s - K_stiffness at s = i 2 pi f.
+
+    Returns
+    -------
+    seed : dict
+        Start values of A [rad/s^2], f [Hz], phi [rad] (with the forcing's names).
+    statistic : float
+        The periodogram peak as a chi-square(2) statistic of the whitened residual.
+    """
+    prefix = f"periodic_forcing_{('pitch', 'yaw')[axis]}"
+    values = dict(zip(current.names, current.values, strict=True))
+    k_damp, k_stiff = (values["K1"], values["K3"]) if axis == 0 else (values["K6"], values["K8"])
+    best = None
+    for t, res in zip(current.times, current.residuals, strict=True):
+        v = res[:, axis]
+        ok = np.isfinite(v)
+        if ok.sum() < 20:
+            continue
+        tt, vv = t[ok] - t[0], v[ok]
+        dt = float(np.median(np.diff(tt)))
+        n_fft = 1 << int(np.ceil(np.log2(8 * len(vv))))
+        grid = np.interp(t[0] + dt * np.arange(len(vv)), t[ok], vv)
+        spectrum_ = np.abs(np.fft.rfft(grid - grid.mean(), n_fft)) ** 2
+        freqs = np.fft.rfftfreq(n_fft, dt)
+        # below one cycle over the record a sinusoid is a trend, not a frequency
+        spectrum_[freqs < 1.0 / (tt[-1] - tt[0])] = 0.0
+        i = int(np.argmax(spectrum_))
+        f = float(freqs[i])
+        basis = np.column_stack([np.sin(2 * np.pi * f * tt), np.cos(2 * np.pi * f * tt)])
+        (a_sin, a_cos), *_ = np.linalg.lstsq(basis, vv, rcond=None)
+        sigma2 = float(np.var(vv - basis @ np.array([a_sin, a_cos])))
+        statistic = float(0.5 * len(vv) * (a_sin**2 + a_cos**2) / max(sigma2, 1e-300))
+        if best is None or statistic > best[1]:
+            response = complex(a_sin, a_cos)  # r sin(wt + p) = Re-part bookkeeping below
+            s = 2j * np.pi * f
+            forcing = response * (s * s - k_damp * s - k_stiff)
+            best = (
+                {
+                    f"{prefix}.A": float(abs(forcing)),
+                    f"{prefix}.f": f,
+                    f"{prefix}.phi": float(np.angle(forcing)),
+                },
+                statistic,
+            )
+    return best if best is not None else ({}, 0.0)
+
+
+def _candidate_fit(records, rig, effects, current, seed=None):
     """Fit with one more effect, warm-started from the current fit.
 
-    The new parameters start at their equation-error estimates, and at zero when that
-    start ends no better than without the effect (a nonconvex term can lead it astray).
+    The new parameters start at ``seed`` when given (periodic forcing), otherwise at their
+    equation-error estimates, and at zero when that start ends no better than without the
+    effect (a nonconvex term can lead it astray).
     """
+    if seed:
+        return fit(records, rig, effects, initial=current, warm_start_new=seed)
     trial = fit(records, rig, effects, initial=current, warm_start_new="equation_error")
     if trial and trial.srsq < current.srsq:
         return trial
@@ -208,34 +325,182 @@ def _candidate_fit(records, rig, effects, current):
 
 def _truncate(record, fraction):
     keep = record.t <= record.t[0] + (1 - fraction) * (record.t[-1] - record.t[0])
-    return Record(
+    return replace(
+        record,
         t=record.t[keep],
         alpha=record.alpha[keep],
         beta=record.beta[keep],
         sigma_alpha=None if record.sigma_alpha is None else record.sigma_alpha[keep],
         sigma_beta=None if record.sigma_beta is None else record.sigma_beta[keep],
-        name=record.name,
+        quality=None,
+        frame=None,
     )
 
 
-def _holdout_rms(records, rig, effects, fraction, start):
-    """Fit the first part of every record; RMS of the prediction over the rest [rad]."""
+def _holdout_errors(records, rig, effects, fraction, start):
+    """Fit the first part of every record; squared prediction errors over the rest.
+
+    Returns a list over records of (N_held, 2) arrays of squared errors [rad^2] (NaN where
+    not measured), or None when the fit fails.
+    """
     train = [_truncate(r, fraction) for r in records]
     result = fit(train, rig, effects, initial=start)
     if not result:
         return None
-    sq, n = 0.0, 0
+    out = []
     for i, record in enumerate(records):
         y = result.predict(i, record.t)
         held = record.t > record.t[0] + (1 - fraction) * (record.t[-1] - record.t[0])
         res = (record.measured - y)[held]
-        ok = np.isfinite(res)
-        sq += float(np.sum(res[ok] ** 2))
-        n += int(ok.sum())
-    return float(np.sqrt(sq / max(n, 1)))
+        out.append(np.where(record.measured_axes[None, :], res, np.nan) ** 2)
+    return out
 
 
-def _summary(effects, readings_, remaining, gain):
+def _holdout_test(base_sq, ext_sq, noise):
+    """Diebold-Mariano comparison of two models' hold-out squared errors.
+
+    The loss of a sample is its squared errors over each channel's noise variance
+    ``noise**2`` (one scale for both models), summed over channels. Returns z, the mean loss
+    difference over its standard error (Bartlett window over the lags where the
+    differences correlate); positive when the second model predicts better.
+    """
+    scale = np.where(np.isfinite(noise) & (noise > 0), noise, 1.0) ** 2
+    d = np.concatenate(
+        [np.nansum((b - e) / scale, axis=1) for b, e in zip(base_sq, ext_sq, strict=True)]
+    )
+    d = d[np.isfinite(d)]
+    n = len(d)
+    if n < 10:
+        return float("nan")
+    dc = d - d.mean()
+    lags = int(np.ceil(4 * (n / 100) ** (2 / 9)))
+    var = float(dc @ dc) / n
+    for k in range(1, min(lags, n - 1) + 1):
+        var += 2 * (1 - k / (lags + 1)) * float(dc[:-k] @ dc[k:]) / n
+    if not var > 0:
+        return float("inf") if d.mean() > 0 else 0.0
+    return float(d.mean() / np.sqrt(var / n))
+
+
+def _rms(squares):
+    """RMS [rad] of hold-out errors given as squares [rad^2]."""
+    total = sum(float(np.nansum(sq)) for sq in squares)
+    count = sum(int(np.isfinite(sq).sum()) for sq in squares)
+    return float(np.sqrt(total / max(count, 1)))
+
+
+def _axes_status(baseline, records):
+    """Per axis: measured, judged, and why not (the verdict covers the judged ones)."""
+    measured = np.any([r.measured_axes for r in records], axis=0)
+    values = dict(zip(baseline.names, baseline.values, strict=True))
+    stds = dict(zip(baseline.names, baseline.std, strict=True))
+    modal = modal_frequencies(baseline)
+    duration = max(r.t[-1] - r.t[0] for r in records)
+    out = {}
+    for axis, name in enumerate(AXES):
+        entry = {"measured": bool(measured[axis]), "judged": False, "reason": None,
+                 "frequency_hz": None, "cycles": None, "motion_over_noise": None}  # fmt: skip
+        if not measured[axis]:
+            entry["reason"] = "not measured (a one-axis release)"
+            out[name] = entry
+            continue
+        peak = max(
+            float(np.nanmax(np.abs(r.measured[:, axis]))) for r in records if r.measured_axes[axis]
+        )
+        noise = float(baseline.residual_rms[axis])
+        snr = peak / noise if noise > 0 else np.inf
+        f = modal["pitch" if axis == 0 else "yaw"]
+        k = _STIFFNESS[axis]
+        rel = abs(stds[k] / values[k]) if values[k] != 0 and np.isfinite(stds[k]) else np.inf
+        entry.update({"frequency_hz": f if np.isfinite(f) else None,
+                      "cycles": duration * f if np.isfinite(f) else None,
+                      "motion_over_noise": snr})  # fmt: skip
+        if snr < EXCITATION_SNR:
+            entry["reason"] = (
+                f"not excited: its motion peaks at {snr:.0f}x the noise "
+                f"(at least {EXCITATION_SNR:.0f}x needed)"
+            )
+        elif not np.isfinite(f) or rel > STIFFNESS_REL_STD:
+            entry["reason"] = (
+                "its own oscillation is not identified (the stiffness is not pinned: the axis "
+                "moves mostly as the other axis drives it)"
+            )
+        elif duration * f < MIN_CYCLES:
+            entry["reason"] = (
+                f"the record holds {duration * f:.1f} cycles of its mode; at least "
+                f"{MIN_CYCLES:.0f} are needed to tell a missing effect from the baseline"
+            )
+        else:
+            entry["judged"] = True
+        out[name] = entry
+    return out
+
+
+def _effect_axes(effect):
+    """(axes the effect acts on, axes it reads) of a vocabulary effect."""
+    acts = {t.axis for t in effect.terms}
+    reads = {t.variable // 2 for t in effect.terms}
+    if effect.axis is not None:
+        acts.add(effect.axis)
+    if effect.kind in ("drift", "output"):
+        acts, reads = {0, 1}, {0, 1}
+    return acts, reads
+
+
+def _searchable(name, status, n_records):
+    """Whether the judged axes can reveal effect ``name``."""
+    effect = EFFECTS[name]
+    measured = [status[a]["measured"] for a in AXES]
+    judged = [status[a]["judged"] for a in AXES]
+    acts, reads = _effect_axes(effect)
+    if effect.kind == "forcing" and n_records > 1:
+        return False  # one phase for several records started at unrelated times
+    if effect.kind == "output":
+        return all(measured) and any(judged)
+    if effect.kind == "drift":
+        return any(judged)
+    if not all(measured[a] for a in acts | reads):
+        return False
+    if acts == reads or effect.kind == "forcing":
+        return all(judged[a] for a in acts)
+    # cross-coupling: the driving axis must be judged; the driven one measured suffices
+    return all(judged[a] for a in reads - acts)
+
+
+def _outliers(baseline, records):
+    """Records with samples far off the baseline set aside (NaN), and how many."""
+    out, count = [], 0
+    for record, res in zip(records, baseline.residuals, strict=True):
+        measured = record.measured.copy()
+        for c in range(2):
+            v = res[:, c]
+            ok = np.isfinite(v)
+            if ok.sum() < 20:
+                continue
+            scale = record.sigma[:, c] if record.sigma is not None else np.ones(len(v))
+            z = v / scale
+            mad = 1.4826 * np.median(np.abs(z[ok] - np.median(z[ok])))
+            if not mad > 0:
+                continue
+            bad = ok & (np.abs(z - np.median(z[ok])) > OUTLIER_Z * mad)
+            measured[bad, c] = np.nan
+            count += int(bad.sum())
+        out.append(replace(record, alpha=measured[:, 0], beta=measured[:, 1]))
+    return out, count
+
+
+def _detection_threshold(extended, name, n_pool, level):
+    """The size of effect ``name``'s primary parameter these records would detect (90 %)."""
+    primary = EFFECTS[name].parameters[0].name
+    i = extended.names.index(primary)
+    std = extended.std[i]
+    if not np.isfinite(std):
+        return None
+    z = np.sqrt(stats.chi2.isf(level / max(n_pool, 1), 1))
+    return float((z + DETECTION_POWER_Z) * std)
+
+
+def _summary(effects, readings_, remaining, gain, axes):
     if not effects:
         sentence = "The baseline equations explain the data: no effect of the vocabulary is needed"
     else:
@@ -244,14 +509,18 @@ def _summary(effects, readings_, remaining, gain):
             f"The baseline misses {named}; modelling it cuts the residual sum of squares by "
             f"{gain['srsq_reduction_pct']:.0f} %"
         )
-    if not remaining.get("white", True):
-        peak = remaining.get("peak_hz")
-        where = f" at {peak:.2f} Hz" if peak else ""
-        sentence += (
-            f", but structure remains in the residuals{where} that no effect in the "
-            "vocabulary explains"
-        )
-    return sentence + "."
+    if remaining.get("white") is False:
+        what = remaining.get("description") or "structure"
+        sentence += f", but {what} remains in the residuals that no vocabulary effect explains"
+    sentence += "."
+    unjudged = [
+        f"the {name} axis was not judged: {a['reason']}"
+        for name, a in axes.items()
+        if a["measured"] and not a["judged"]
+    ]
+    if unjudged:
+        sentence += " " + "; ".join(unjudged).capitalize() + "."
+    return sentence
 
 
 def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFECTS,
@@ -261,84 +530,117 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     Parameters
     ----------
     records : Record, path or sequence of them
+        One- and two-axis records may be mixed.
     rig : Rig or path
     candidates : iterable of str, optional
-        Effects to consider (default: the whole vocabulary).
+        Effects to consider (default: the whole vocabulary). A comma-separated string is
+        accepted too.
     level : float
         Family-wise false-alarm level of each selection round.
     max_effects : int
         Most effects named at once.
     holdout : float
-        Fraction of each record (its end) held out to measure prediction gain.
+        Fraction of each record (its end) held out to confirm a candidate's prediction gain
+        (0 < holdout < 0.5; 0 turns the confirmation off).
 
     Returns
     -------
     Diagnosis
     """
     started = time.perf_counter()
-    if not isinstance(rig, Rig):
-        rig = load_rig(rig)
-    records = _as_records(records)
+    if isinstance(candidates, str):
+        candidates = candidates.split(",")
     names = list(EFFECTS) if candidates is None else [c.strip() for c in candidates]
     for name in names:
         if name not in EFFECTS:
             raise InputError(f"unknown effect {name!r}; choose from {', '.join(EFFECTS)}")
     if not 0 < level < 1:
         raise InputError(f"level = {level!r} must lie between 0 and 1")
+    if not 0 <= holdout < 0.5:
+        raise InputError(f"holdout = {holdout!r} must lie in [0, 0.5)")
+    if int(max_effects) != max_effects or max_effects < 0:
+        raise InputError(f"max_effects = {max_effects!r} must be a whole number >= 0")
+    if not isinstance(rig, Rig):
+        rig = load_rig(rig)
+    records = _as_records(records)
+
+    def elapsed():
+        return time.perf_counter() - started
 
     baseline = fit(records, rig)
     if not baseline:
         return Diagnosis(False, f"No verdict: the baseline fit failed ({baseline.message}).",
                          (), baseline, None, gain=_no_gain(baseline, holdout),
-                         remaining=_NOT_TESTED, seconds=time.perf_counter() - started)  # fmt: skip
-    modal = modal_frequencies(baseline)
-    slowest = min((f for f in modal.values() if np.isfinite(f)), default=float("nan"))
-    duration = max(r.t[-1] - r.t[0] for r in records)
-    cycles = duration * slowest if np.isfinite(slowest) else 0.0
-    if cycles < MIN_CYCLES:
-        summary = (
-            f"No verdict: the record holds {cycles:.1f} cycles of the slower mode; at least "
-            f"{MIN_CYCLES:.0f} are needed to tell a missing effect from the baseline."
-        )
-        return Diagnosis(False, summary, (), baseline, baseline, _baseline_tests(baseline, records),
-                         gain=_no_gain(baseline, holdout), remaining=_remaining(baseline),
-                         seconds=time.perf_counter() - started)  # fmt: skip
-
+                         remaining=dict(_NOT_TESTED), seconds=elapsed())  # fmt: skip
+    cleaned, n_outliers = _outliers(baseline, records)
+    if n_outliers:
+        records = cleaned
+        refit = fit(records, rig, initial=baseline)
+        baseline = refit if refit else fit(records, rig)
+        if not baseline:
+            return Diagnosis(False, f"No verdict: the baseline fit failed ({baseline.message}).",
+                             (), baseline, None, gain=_no_gain(baseline, holdout),
+                             remaining=dict(_NOT_TESTED), outliers=n_outliers,
+                             seconds=elapsed())  # fmt: skip
+    axes = _axes_status(baseline, records)
     tests = _baseline_tests(baseline, records)
+    if not any(a["judged"] for a in axes.values()):
+        reasons = "; ".join(f"{n}: {a['reason']}" for n, a in axes.items())
+        summary = f"No verdict: no axis can be judged ({reasons})."
+        return Diagnosis(False, summary, (), baseline, baseline, tests,
+                         gain=_no_gain(baseline, holdout), remaining=characterise(baseline),
+                         axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
+    pool_all = [n for n in names if _searchable(n, axes, len(records))]
     current, selected, table = baseline, [], []
+    holdout_cache = {}
+
+    def holdout_errors(effects, start):
+        key = tuple(effects)
+        if key not in holdout_cache:
+            holdout_cache[key] = _holdout_errors(records, rig, effects, holdout, start)
+        return holdout_cache[key]
+
     for round_ in range(1, max_effects + 1):
-        pool = [c for c in names if c not in selected]
+        pool = [c for c in pool_all if c not in selected]
         if not pool:
             break
-        scored = []
-        threshold = {n: stats.chi2.isf(level / len(pool), len(EFFECTS[n].parameters)) for n in pool}
-        screen = {}
+        n_samples = sum(len(r) for r in records)
+        screen, seeds, search, dof = {}, {}, {}, {}
         for name in pool:
-            statistic, _ = score_test(records, selected + [name], current)
-            screen[name] = statistic / threshold[name] if np.isfinite(statistic) else np.inf
+            effect = EFFECTS[name]
+            if effect.kind == "forcing":
+                # a sinusoid of unknown frequency: searched over ~N/2 independent frequencies,
+                # 2 degrees of freedom at the best one
+                seeds[name], statistic = _forcing_seed(current, effect.axis)
+                search[name], dof[name] = max(n_samples / 2, 1.0), 2
+            else:
+                statistic, _ = score_test(records, selected + [name], current)
+                search[name], dof[name] = 1.0, len(effect.parameters)
+            threshold = stats.chi2.isf(level / (len(pool) * search[name]), dof[name])
+            screen[name] = statistic / threshold if np.isfinite(statistic) else np.inf
         ranked = sorted(pool, key=lambda n: -screen[n])
+        scored = []
         for rank, name in enumerate(ranked):
             entry = {"round": round_, "effect": name, "srsq": None, "delta_bic": None,
-                     "parameters": {}, "score": screen[name] * threshold[name],
-                     "selected": False}  # fmt: skip
+                     "parameters": {}, "score": screen[name], "selected": False}  # fmt: skip
             if screen[name] < SCREEN_FRACTION or rank >= MAX_FITTED:
                 # the score test says this candidate cannot pass: not worth a full fit
                 entry.update({"fitted": False, "converged": None, "screened_out": True})
                 table.append(entry)
                 continue
-            trial = _candidate_fit(records, rig, selected + [name], current)
+            trial = _candidate_fit(records, rig, selected + [name], current, seeds.get(name))
             entry.update({"fitted": True, "converged": bool(trial), "screened_out": False})
             if trial:
-                added = len(EFFECTS[name].parameters)
-                lr, lr_corrected, p, kappa = _score(current, trial, added)
+                added = {p.name for p in EFFECTS[name].parameters}
+                lr, lr_corrected, p, kappa = _score(current, trial, added, dof[name], search[name])
                 entry.update(
                     {
                         "srsq": trial.srsq,
                         "lr": lr,
                         "lr_colour_corrected": lr_corrected,
                         "colour_factor": kappa,
-                        "dof": added,
+                        "dof": dof[name],
                         "p_value": p,
                         "p_corrected": min(1.0, p * len(pool)),
                         "delta_bic": trial.bic - current.bic,
@@ -353,32 +655,54 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             else:
                 entry["message"] = trial.message
             table.append(entry)
-        if not scored:
-            break
         scored.sort(key=lambda s: (s[0], s[1]))
-        p_best, _, entry, trial = scored[0]
-        if p_best >= level:
+        chosen = None
+        for p_value, _, entry, trial in scored:
+            if p_value >= level:
+                break
+            if holdout > 0:
+                base_sq = holdout_errors(selected, current)
+                ext_sq = holdout_errors(selected + [entry["effect"]], trial)
+                if base_sq is None or ext_sq is None:
+                    entry["holdout_z"] = None
+                    continue
+                z = _holdout_test(base_sq, ext_sq, baseline.noise_std)
+                entry["holdout_z"] = z
+                if not z > HOLDOUT_Z:
+                    continue
+            chosen = (entry, trial)
             break
+        if chosen is None:
+            break
+        entry, trial = chosen
         entry["selected"] = True
         selected.append(entry["effect"])
         current = trial
 
     extended = current
-    remaining = _remaining(extended)
-    gain = _gain(records, rig, baseline, extended, selected, holdout)
+    remaining = characterise(extended)
+    gain = _gain(records, rig, baseline, extended, selected, holdout, holdout_errors)
     shifts = {}
     for c in COEFFICIENT_NAMES:
-        b, e = baseline.coefficients[c][0], extended.coefficients[c]
-        shifts[c] = {"baseline": b, "extended": e[0], "change": e[0] - b,
-                     "sigmas": (e[0] - b) / e[1] if e[1] > 0 else 0.0}  # fmt: skip
+        b, e = baseline.coefficients_values[c], extended.coefficients_values[c]
+        es = extended.coefficients_std[c]
+        shifts[c] = {"baseline": b, "extended": e, "change": e - b,
+                     "relative_pct": 100 * (e - b) / b if b else None,
+                     "sigmas": (e - b) / es if es > 0 else 0.0}  # fmt: skip
     reads = {}
+    n_pool = max(len(pool_all), 1)
     for n, v, s in zip(extended.names, extended.values, extended.std, strict=True):
         r = readings(n, v, s, rig) if "." in n else None
         if r:
             reads[n] = {"label": r[0], "value": r[1], "std": r[2], "unit": r[3]}
-    summary = _summary(selected, reads, remaining, gain)
+            effect = n.split(".")[0]
+            if n == EFFECTS[effect].parameters[0].name:
+                threshold = _detection_threshold(extended, effect, n_pool, level)
+                reads[n]["detection_threshold"] = threshold
+                reads[n]["times_threshold"] = abs(v) / threshold if threshold else None
+    summary = _summary(selected, reads, remaining, gain, axes)
     return Diagnosis(True, summary, tuple(extended.effects), baseline, extended, tests, table,
-                     gain, shifts, remaining, reads, time.perf_counter() - started)  # fmt: skip
+                     gain, shifts, remaining, reads, axes, n_outliers, elapsed())  # fmt: skip
 
 
 def _baseline_tests(baseline, records):
@@ -409,20 +733,11 @@ def _no_gain(baseline, holdout):
         "holdout_fraction": holdout,
         "holdout_rms_baseline_rad": None,
         "holdout_rms_extended_rad": None,
+        "holdout_z": None,
     }
 
 
-def _remaining(result):
-    test = whiteness(result)
-    peak = None
-    if not test["white"]:
-        peaks = spectrum(result, modal_frequencies(result))["peaks"]
-        if peaks:
-            peak = max(peaks, key=lambda p: p["peak_over_median"])["peak_hz"]
-    return {"white": test["white"], "whiteness_p": test["p_value"], "peak_hz": peak}
-
-
-def _gain(records, rig, baseline, extended, effects, holdout):
+def _gain(records, rig, baseline, extended, effects, holdout, holdout_errors):
     s0, s1 = baseline.srsq, extended.srsq
     gain = {
         "srsq_baseline": s0,
@@ -434,12 +749,15 @@ def _gain(records, rig, baseline, extended, effects, holdout):
         "holdout_fraction": holdout,
         "holdout_rms_baseline_rad": None,
         "holdout_rms_extended_rad": None,
+        "holdout_z": None,
     }
     if holdout > 0:
-        gain["holdout_rms_baseline_rad"] = _holdout_rms(records, rig, (), holdout, baseline)
-        gain["holdout_rms_extended_rad"] = (
-            _holdout_rms(records, rig, effects, holdout, extended)
-            if effects
-            else gain["holdout_rms_baseline_rad"]
-        )
+        base_sq = holdout_errors((), baseline)
+        ext_sq = holdout_errors(tuple(effects), extended) if effects else base_sq
+        if base_sq is not None:
+            gain["holdout_rms_baseline_rad"] = _rms(base_sq)
+        if ext_sq is not None:
+            gain["holdout_rms_extended_rad"] = _rms(ext_sq)
+        if effects and base_sq is not None and ext_sq is not None:
+            gain["holdout_z"] = _holdout_test(base_sq, ext_sq, baseline.noise_std)
     return gain

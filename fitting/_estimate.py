@@ -52,9 +52,10 @@ class Options:
     hmax : float or None
         Longest uniform RK4 substep [s]; None plans the steps from the model's local
         eigenvalues (see ``Model.plan``).
-    warm_start_new : {"zero", "equation_error"}
+    warm_start_new : {"zero", "equation_error"} or dict
         With a warm start (``initial`` a FitResult of the same records), where the
-        parameters the earlier fit did not have start.
+        parameters the earlier fit did not have start: zero, their equation-error
+        estimates, or given values by name (the rest at zero).
     """
 
     max_iterations: int = 60
@@ -62,7 +63,25 @@ class Options:
     noise: str = "auto"
     coloured: bool = True
     hmax: float | None = None
-    warm_start_new: str = "zero"
+    warm_start_new: str | dict = "zero"
+
+    def __post_init__(self):
+        if self.noise not in NOISE_MODES:
+            raise InputError(f"noise={self.noise!r}; choose from {', '.join(NOISE_MODES)}")
+        if not isinstance(self.warm_start_new, dict) and self.warm_start_new not in (
+            "zero",
+            "equation_error",
+        ):
+            raise InputError(
+                f"warm_start_new={self.warm_start_new!r}; choose 'zero', 'equation_error' "
+                "or a mapping of start values"
+            )
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise InputError(f"max_iterations={self.max_iterations!r} must be a whole number >= 1")
+        if not self.tolerance > 0:
+            raise InputError(f"tolerance={self.tolerance!r} must be positive")
+        if self.hmax is not None and not self.hmax > 0:
+            raise InputError(f"hmax={self.hmax!r} must be positive (or None)")
 
 
 class _Problem:
@@ -263,7 +282,9 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
         # or at their equation-error estimates (nonconvex terms such as dry friction with
         # stick phases are better started near their size than at zero)
         new = dict.fromkeys(model.names, 0.0)
-        if new_parameters == "equation_error":
+        if isinstance(new_parameters, dict):
+            new |= {k: float(v) for k, v in new_parameters.items() if k in new}
+        elif new_parameters == "equation_error":
             new = dict(zip(model.names, equation_error(model, smoothed), strict=True))
         values = new | dict(zip(initial.names, initial.values, strict=True))
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
@@ -329,10 +350,13 @@ def _held_at_zero(problem):
 
 
 def _options(options, kwargs):
-    options = replace(options or Options(), **kwargs)
-    if options.noise not in NOISE_MODES:
-        raise InputError(f"noise={options.noise!r}; choose from {', '.join(NOISE_MODES)}")
-    return options
+    unknown = sorted(set(kwargs) - set(Options.__dataclass_fields__))
+    if unknown:
+        raise InputError(
+            f"unknown fit option(s) {', '.join(unknown)}; "
+            f"choose from {', '.join(Options.__dataclass_fields__)}"
+        )
+    return replace(options or Options(), **kwargs)
 
 
 def score_test(records, effects, current, options=None, **kwargs):
@@ -488,10 +512,8 @@ def _hold_unpinned(problem, p, M, free):
                 "not identified: the records cannot separate it from the other parameters"
             )
             return True
-    try:
-        crb = np.diag(scipy.linalg.inv(Mf))
-    except (np.linalg.LinAlgError, ValueError):
-        return False
+    # diag(Mf^-1) from the eigen-decomposition of the scaled matrix: Mf^-1 = D^-1 Ms^-1 D^-1
+    crb = (V**2 @ (1.0 / w)) / d**2
     values = dict(zip(problem.names, p, strict=True))
     position = {n: i for i, n in enumerate(names)}
     newly = False

@@ -155,3 +155,92 @@ def decay_envelope(record):
             "decay_rate_per_s": float(-exp[0]),
         }
     return out
+
+
+def _sinusoid(t, v, f):
+    """Amplitude [rad] and the fitted values of the best sinusoid of frequency f in v(t)."""
+    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones(len(t))])
+    coef, *_ = np.linalg.lstsq(basis, v, rcond=None)
+    return float(np.hypot(coef[0], coef[1])), basis @ coef
+
+
+def characterise(result):
+    """What the residual structure of a fit is, when its residuals are not white.
+
+    Returns the ``remaining_structure`` block: ``white``, ``whiteness_p`` and ``peak_hz``
+    always; when not white also the ``axis`` (alpha or beta) of the strongest periodogram
+    peak (above four cycles per record, so that each half holds two), the sinusoid's
+    ``amplitude_rad`` there, its ``relation`` to the modal frequencies (e.g. "2x pitch
+    frequency"), and ``kind``: "motion-locked" when it decays with the motion (its amplitude
+    ratio between the record's second and first halves is below the square root of the
+    motion's own ratio: it fades at least half as fast, on a log scale) or "external" when
+    it holds its amplitude (a fixed-frequency disturbance: buffet, shedding, tunnel or sting
+    resonance); ``description`` says it in words.
+    """
+    from fitting._diagnose import modal_frequencies
+
+    test = whiteness(result)
+    out = {"white": test["white"], "whiteness_p": test["p_value"], "peak_hz": None}
+    if test["white"]:
+        return out
+    modal = modal_frequencies(result)
+    best = None
+    for r, c, t, v in _channels(result):
+        # the series least like white noise carries the structure; a peak of its periodogram
+        # smoothed over three bins (a decaying component spreads over neighbouring bins,
+        # a noise spike does not)
+        _, p_white = ljung_box(v)
+        dt = float(np.median(np.diff(t)))
+        f, pxx = signal.periodogram(v - v.mean(), fs=1.0 / dt, window="hann")
+        pxx = np.convolve(pxx, np.ones(3) / 3, mode="same")
+        keep = f >= 4.0 / (t[-1] - t[0])
+        if not keep.any():
+            continue
+        f, pxx = f[keep], pxx[keep]
+        i = int(np.argmax(pxx))
+        if best is None or p_white < best[0]:
+            best = (p_white, r, c, float(f[i]))
+    if best is None:
+        return out
+    _, r, c, f = best
+    t = result.times[r]
+    v = result.residuals[r][:, c]
+    measured = result.predicted[r][:, c] + v
+    ok = np.isfinite(v)
+    t, v, measured = t[ok], v[ok], measured[ok]
+    amplitude, _ = _sinusoid(t, v, f)
+    half = len(t) // 2
+    a1, _ = _sinusoid(t[:half], v[:half], f)
+    a2, _ = _sinusoid(t[half:], v[half:], f)
+    m1 = np.sqrt(np.mean((measured[:half] - np.mean(measured[:half])) ** 2))
+    m2 = np.sqrt(np.mean((measured[half:] - np.mean(measured[half:])) ** 2))
+    ratio = a2 / a1 if a1 > 0 else np.inf
+    motion_ratio = m2 / m1 if m1 > 0 else 1.0
+    locked = ratio < np.sqrt(motion_ratio)
+    kind = "motion-locked" if locked else "external"
+    relation = None
+    for name, fm in modal.items():
+        for multiple in (1, 2, 3):
+            if np.isfinite(fm) and abs(f - multiple * fm) <= 0.08 * fm:
+                relation = f"{multiple}x {name} frequency" if multiple > 1 else f"{name} frequency"
+                break
+        if relation:
+            break
+    channel = ("alpha", "beta")[c]
+    where = f" ({relation})" if relation else ""
+    description = (
+        f"{kind} structure at {f:.2f} Hz{where} in {channel}, {np.degrees(amplitude):.2g} deg"
+    )
+    out.update(
+        {
+            "peak_hz": f,
+            "axis": channel,
+            "amplitude_rad": amplitude,
+            "relation": relation,
+            "kind": kind,
+            "amplitude_ratio_halves": float(ratio),
+            "motion_ratio_halves": float(motion_ratio),
+            "description": description,
+        }
+    )
+    return out

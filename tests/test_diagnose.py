@@ -47,21 +47,37 @@ def test_pair_of_effects_is_named_together():
     assert " and " in d.summary
 
 
-def test_structure_outside_the_vocabulary_is_flagged():
+def test_steady_sinusoid_is_named_periodic_forcing():
     record = hidden_record({}, seed=5)
-    # a 3.3 Hz buffet the equations cannot produce, 0.1 deg in alpha
+    # a steady 3.3 Hz, 0.1 deg sinusoid in alpha: the steady response of a forcing
     alpha = record.alpha + np.radians(0.1) * np.sin(2 * np.pi * 3.3 * record.t)
     d = fitting.diagnose(fitting.record_from_arrays(record.t, alpha, record.beta), RIG)
-    assert not d.remaining["white"]
-    assert d.remaining["peak_hz"] == pytest.approx(3.3, abs=0.2)
-    assert "no effect in the vocabulary explains" in d.summary
+    assert d.effects == ("periodic_forcing_pitch",), d.report()
+    f, std = d.extended.parameters["periodic_forcing_pitch.f"]
+    assert abs(f - 3.3) < 0.01 * 3.3  # issue 10: frequency within 1 %
+    assert d.gain["holdout_z"] > 1
+
+
+def test_motion_locked_structure_is_told_apart():
+    record = hidden_record({}, seed=5)
+    # a 6 Hz component that decays with the motion (a harmonic-like, motion-locked residual
+    # the vocabulary has no term for): flagged as motion-locked, not named as forcing
+    decay = np.exp(-1.5 * record.t)
+    alpha = record.alpha + np.radians(0.1) * decay * np.sin(2 * np.pi * 6.0 * record.t)
+    d = fitting.diagnose(fitting.record_from_arrays(record.t, alpha, record.beta), RIG)
+    assert "periodic_forcing_pitch" not in d.effects, d.report()
+    assert d.remaining["white"] is False
+    assert d.remaining["kind"] == "motion-locked"
+    assert d.remaining["peak_hz"] == pytest.approx(6.0, abs=0.5)
+    assert "motion-locked structure at 6.0" in d.summary
 
 
 def test_short_record_gets_a_statement_not_a_verdict():
     record = hidden_record({"coulomb_friction_pitch": 0.3}, seed=6, duration=1.0)
     d = fitting.diagnose(record, RIG)
     assert not d.judged and d.effects == ()
-    assert d.summary.startswith("No verdict: the record holds")
+    assert d.summary.startswith("No verdict: no axis can be judged")
+    assert "cycles of its mode" in d.summary
     assert d.to_dict()["verdict"]["effects"] == []
 
 
@@ -151,6 +167,8 @@ DETECTION_THRESHOLD = {
     "cross_coupling_yaw_from_pitch": 0.5,
     "dynamic_pressure_drift": 0.005,
     "axis_misalignment": 0.01,
+    "periodic_forcing_pitch": 0.5,
+    "periodic_forcing_yaw": 0.5,
 }
 
 
@@ -172,3 +190,89 @@ def test_false_alarm_rate_on_null_records():
     # issue 6: <= 5 % over at least 40 seeds; measured 1 of 60 (benchmarks/diagnose_detection.py)
     named = [fitting.diagnose(hidden_record({}, seed=7000 + s), RIG).effects for s in range(40)]
     assert sum(bool(e) for e in named) <= 2, named
+
+
+def _one_axis_record(axis, seed, effects=None):
+    """A Table-1 release of one axis (the other locked at zero), 0.03 deg noise."""
+    from synth import TABLE1_SIMULATION, simulate
+
+    rng = np.random.default_rng(seed)
+    amplitude = np.radians(rng.uniform(25.0, 35.0))
+    initial = [amplitude, 0.0, 0.0, 0.0] if axis == "alpha" else [0.0, 0.0, amplitude, 0.0]
+    motion = simulate(TABLE1_SIMULATION, initial=initial, effects=effects)
+    angle = motion.alpha if axis == "alpha" else motion.beta
+    y = angle + rng.normal(0.0, np.radians(0.03), len(motion.t))
+    return fitting.record_from_arrays(
+        motion.t, y if axis == "alpha" else None, y if axis == "beta" else None
+    )
+
+
+@pytest.mark.parametrize("axis", ["alpha", "beta"])
+def test_one_axis_release_recovers_its_coefficients(axis):
+    # Table 1, literal (not imported from the code under test)
+    truth = {"Cma0": -60.0, "Cma2": 0.1, "Cmq0": -1500.0, "Cmq2": -2.5,
+             "Cnb0": 40.0, "Cnb2": 0.05, "Cnr0": -1500.0, "Cnr2": 7.0}  # fmt: skip
+    result = fitting.fit(_one_axis_record(axis, seed=21), RIG)
+    assert result, result.message
+    mine = ("Cma0", "Cma2", "Cmq0", "Cmq2") if axis == "alpha" else ("Cnb0", "Cnb2", "Cnr0", "Cnr2")
+    for c in fitting.COEFFICIENT_NAMES:
+        value, std = result.coefficients[c]
+        if c in mine:
+            assert abs(value - truth[c]) < 3 * std, (c, value, std)
+        else:
+            assert np.isnan(value) and np.isnan(std)  # the locked axis has no coefficients
+    out = result.to_dict()
+    assert out["coefficients"][mine[0]]["value"] is not None
+    other = "Cnb0" if axis == "alpha" else "Cma0"
+    assert out["coefficients"][other]["value"] is None and "held" in out["coefficients"][other]
+
+
+def test_one_axis_csv_round_trip(tmp_path):
+    record = _one_axis_record("beta", seed=3)
+    path = tmp_path / "yaw_only.csv"
+    path.write_text(fitting.record_csv(record))
+    header = path.read_text().splitlines()[0]
+    assert header == "t_s,beta_rad"
+    loaded = fitting.load_record(path)
+    assert loaded.axes == ("beta",)
+    assert np.array_equal(loaded.alpha, np.zeros(len(loaded)))
+
+
+def test_effect_hidden_in_a_one_axis_release_is_named():
+    record = _one_axis_record("alpha", seed=22, effects={"quadratic_damping_pitch": 0.2})
+    d = fitting.diagnose(record, RIG)
+    assert d.effects == ("quadratic_damping_pitch",), d.report()
+    assert d.axes["beta"]["measured"] is False
+    # effects that need the locked axis are not searched
+    searched = {c["effect"] for c in d.candidates}
+    assert not searched & {"cross_coupling_pitch_from_yaw", "axis_misalignment",
+                           "coulomb_friction_yaw"}  # fmt: skip
+
+
+def test_combined_fit_mixes_one_and_two_axis_records():
+    two = hidden_record({}, seed=31)
+    result = fitting.fit([two, _one_axis_record("alpha", seed=32)], RIG)
+    assert result, result.message
+    assert not any(n.startswith("K") for n in result.held)  # both axes measured somewhere
+    assert set(result.held) == {"record.beta", "record.beta_dot"}
+
+
+def test_quiet_axis_driven_through_coupling():
+    from synth import TABLE1_SIMULATION, simulate
+
+    rng = np.random.default_rng(41)
+    # yaw released, pitch at rest and driven only by the yaw motion through coupling
+    coupling = {"cross_coupling_pitch_from_yaw": {"k_beta": 5.0, "k_r": 0.2}}
+    motion = simulate(
+        TABLE1_SIMULATION, initial=np.radians([0.0, 0.0, 30.0, 0.0]), effects=coupling
+    )
+    noise = np.radians(0.03)
+    record = fitting.record_from_arrays(
+        motion.t,
+        motion.alpha + rng.normal(0.0, noise, len(motion.t)),
+        motion.beta + rng.normal(0.0, noise, len(motion.t)),
+    )
+    d = fitting.diagnose(record, RIG)
+    assert d.judged
+    assert "cross_coupling_pitch_from_yaw" in d.effects, d.report()
+    assert d.axes["beta"]["judged"]

@@ -2,12 +2,19 @@
 
     .venv/bin/python benchmarks/diagnose_detection.py thresholds [--seeds 10]
     .venv/bin/python benchmarks/diagnose_detection.py false-alarms [--seeds 60]
+    .venv/bin/python benchmarks/diagnose_detection.py false-alarms --source default [--seeds 40]
+    .venv/bin/python benchmarks/diagnose_detection.py false-alarms --source heavy [--seeds 40]
+    .venv/bin/python benchmarks/diagnose_detection.py named-alone --source white|default|heavy \
+        [--factors 3,30] [--seeds 2] [--effects a,b]
 
 thresholds: for every effect of the vocabulary, magnitudes on a factor-2 grid; at each, the
 fraction of seeded records (Table-1 coefficients, a random 20-35 deg release, 0.03 deg noise,
 3 s at 250 frames/s) whose diagnosis names exactly that effect. The minimum detectable
 magnitude is the smallest grid value from which on at least 90 % are named.
-false-alarms: the fraction of records without any effect in which anything is named.
+false-alarms: the fraction of records without any effect in which anything is named;
+``--source white`` (default): exact motion plus 0.03 deg white noise; ``--source default`` or
+``heavy``: the null motion rendered by synth with those film defects and tracked (the
+tracker's angles with their sigma columns, flagged frames as missing samples).
 """
 
 import argparse
@@ -33,15 +40,17 @@ GRID_TOP = {
     "asymmetric_stiffness_yaw": 20.0,
     "dynamic_pressure_drift": 0.02,
     "axis_misalignment": 0.01,
+    "periodic_forcing_pitch": 2.0,
+    "periodic_forcing_yaw": 2.0,
 }
 LEVELS = 7
 DETECTION = 0.9
 
 
-def thresholds(seeds):
+def thresholds(seeds, only=None):
     rig = fitting.default_rig()
     rows = []
-    for name in fitting.EFFECTS:
+    for name in only or fitting.EFFECTS:
         grid = GRID_TOP[name] / 2.0 ** np.arange(LEVELS - 1, -1, -1)
         rates = []
         for magnitude in grid:
@@ -61,17 +70,118 @@ def thresholds(seeds):
     return rows
 
 
-def false_alarms(seeds):
+def tracked_null_record(seed, defects):
+    """Null motion (random 20-35 deg release) rendered with ``defects`` and tracked."""
+    import synth
+    from conftest import random_release
+
+    rng = np.random.default_rng(seed)
+    motion = synth.simulate(synth.TABLE1_SIMULATION, initial=random_release(rng))
+    return tracked_record(motion, seed, defects)
+
+
+# Documented thresholds at 0.03 deg white noise (docs/diagnosis.md): the unit of "k x".
+THRESHOLD = {
+    "coulomb_friction_pitch": 0.0125,
+    "coulomb_friction_yaw": 0.0125,
+    "quadratic_damping_pitch": 0.05,
+    "quadratic_damping_yaw": 0.05,
+    "asymmetric_stiffness_pitch": 10.0,
+    "asymmetric_stiffness_yaw": 10.0,
+    "cross_coupling_pitch_from_yaw": 1.0,
+    "cross_coupling_yaw_from_pitch": 0.5,
+    "dynamic_pressure_drift": 0.005,
+    "axis_misalignment": 0.01,
+    "periodic_forcing_pitch": 0.5,
+    "periodic_forcing_yaw": 0.5,
+}
+# Physical ceilings: a camera rolled by more than ~6 deg or a tunnel drifting by more than
+# 5 %/s is not a record to diagnose but a rig to fix.
+CEILING = {"axis_misalignment": 0.1, "dynamic_pressure_drift": 0.05}
+
+
+def tracked_record(motion, seed, defects):
+    """A motion rendered with ``defects`` and tracked: (record, rig)."""
+    import tempfile
+
+    import synth
+    import tracking
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "film"
+        synth.render(motion, out, defects=defects, seed=seed, image_format="tiff")
+        result = tracking.track(out, out / "rig.toml")
+        rig = fitting.load_rig(out / "rig.toml")
+    ok = result.tracked
+    record = fitting.record_from_arrays(
+        result.t_s, np.where(ok, result.alpha, np.nan), np.where(ok, result.beta, np.nan),
+        sigma_alpha=np.where(ok, result.sigma_alpha, 1.0),
+        sigma_beta=np.where(ok, result.sigma_beta, 1.0), name=f"seed{seed}",
+    )  # fmt: skip
+    return record, rig
+
+
+def named_alone(seeds, source, factors, only=None):
+    """Each effect at k x its documented threshold: how often it is named alone."""
+    import synth
+    from conftest import effect_spec, random_release
+
     rig = fitting.default_rig()
-    named, times = [], []
+    failures = 0
+    for name in only or fitting.EFFECTS:
+        for factor in factors:
+            magnitude = min(THRESHOLD[name] * factor, CEILING.get(name, np.inf))
+            hits, verdicts = 0, []
+            for seed in range(seeds):
+                rng = np.random.default_rng(9000 + 97 * seed + int(factor))
+                sign = 1.0 if name.startswith(("coulomb", "quadratic", "periodic")) else (
+                    rng.choice([-1.0, 1.0]))  # fmt: skip
+                spec = {name: effect_spec(name, sign * magnitude)}
+                motion = synth.simulate(synth.TABLE1_SIMULATION, initial=random_release(rng),
+                                        effects=spec)  # fmt: skip
+                if source == "white":
+                    n = len(motion.t)
+                    noise = NOISE
+                    record = fitting.record_from_arrays(
+                        motion.t, motion.alpha + rng.normal(0.0, noise, n),
+                        motion.beta + rng.normal(0.0, noise, n))  # fmt: skip
+                else:
+                    record, rig = tracked_record(motion, 9000 + seed, source)
+                d = fitting.diagnose(record, rig)
+                flagged = d.remaining.get("white") is False and not d.remaining.get(
+                    "within_measurement_budget")  # fmt: skip
+                alone = d.effects == (name,) and not flagged
+                hits += alone
+                verdicts.append(",".join(d.effects) + (" +structure" if flagged else ""))
+            failures += seeds - hits
+            print(f"{source:8s} {name:32s} {factor:5.0f}x ({sign * magnitude:+.4g}) named alone "
+                  f"{hits}/{seeds}   " + " | ".join(verdicts), flush=True)  # fmt: skip
+    return failures
+
+
+NOISE = np.radians(0.03)
+
+
+def false_alarms(seeds, source="white"):
+    rig = fitting.default_rig()
+    named, remaining, times = [], [], []
     for seed in range(seeds):
+        if source == "white":
+            record = hidden_record({}, 5000 + seed)
+        else:
+            record, rig = tracked_null_record(5000 + seed, source)
         started = time.perf_counter()
-        d = fitting.diagnose(hidden_record({}, 5000 + seed), rig)
+        d = fitting.diagnose(record, rig)
         times.append(time.perf_counter() - started)
         if d.effects:
             named.append((seed, d.effects))
+        if d.remaining.get("white") is False:
+            remaining.append((seed, d.remaining.get("description")))
+        print(f"  seed {5000 + seed}: {d.effects or '-'}  {d.remaining.get('description') or ''}",
+              flush=True)  # fmt: skip
     rate = len(named) / seeds
-    print(f"false alarms: {len(named)} of {seeds} null records ({rate:.1%}); target <= 5 %")
+    print(f"source {source}: false alarms: {len(named)} of {seeds} null records ({rate:.1%}); "
+          f"target <= 5 %; remaining-structure flags {len(remaining)} of {seeds}")  # fmt: skip
     for seed, effects in named:
         print(f"  seed {5000 + seed}: {effects}")
     print(f"median diagnosis time {np.median(times):.2f} s")
@@ -80,13 +190,21 @@ def false_alarms(seeds):
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("what", choices=("thresholds", "false-alarms"))
+    parser.add_argument("what", choices=("thresholds", "false-alarms", "named-alone"))
+    parser.add_argument("--factors", default="3,30", help="named-alone: k x threshold")
     parser.add_argument("--seeds", type=int, default=None)
+    parser.add_argument("--source", choices=("white", "default", "heavy"), default="white")
+    parser.add_argument("--effects", default=None, help="comma-separated subset (thresholds)")
     args = parser.parse_args()
     if args.what == "thresholds":
-        thresholds(args.seeds or 10)
+        thresholds(args.seeds or 10, args.effects.split(",") if args.effects else None)
         return 0
-    return 0 if false_alarms(args.seeds or 60) <= 0.05 else 1
+    if args.what == "named-alone":
+        factors = [float(f) for f in args.factors.split(",")]
+        only = args.effects.split(",") if args.effects else None
+        return 1 if named_alone(args.seeds or 2, args.source, factors, only) else 0
+    seeds = args.seeds or (60 if args.source == "white" else 40)
+    return 0 if false_alarms(seeds, args.source) <= 0.05 else 1
 
 
 if __name__ == "__main__":

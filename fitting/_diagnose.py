@@ -12,9 +12,11 @@ errors that are correlated in time or between alpha and beta inflate the bound o
 the directions they mimic, so they do not pass for structure. The statistic is compared with
 a chi-square of as many degrees of freedom as the candidate adds, Bonferroni-corrected over
 the candidates of the round (and over the frequencies searched, for periodic forcing). The
-best candidate enters when its corrected p-value is below ``level`` *and* it predicts the
-held-out end of the records better than the current model by more than the sampling
-scatter of that comparison (a Diebold-Mariano statistic over the hold-out, above 1).
+best candidate enters when its corrected p-value is below ``level``, its size reaches the
+detection threshold of these records (the size the test would name in 90 % of such records,
+from the candidate's colour-corrected bound) *and* it predicts the held-out end of the
+records better than the current model by more than the sampling scatter of that comparison
+(a Diebold-Mariano statistic over the hold-out, above 1).
 
 Before the search, samples more than OUTLIER_Z robust standard deviations off the baseline
 (a tracker's occasional wrong frame) are set aside, and each axis is judged on its own:
@@ -64,6 +66,10 @@ STIFFNESS_REL_STD = 0.05
 OUTLIER_Z = 5.0
 # The hold-out comparison must beat its own sampling scatter: Diebold-Mariano z above this.
 HOLDOUT_Z = 1.0
+# Records with sigma columns come from a tracker whose systematic error (bias that follows the
+# pose) can reach a fraction of its per-frame random error: residual structure smaller than
+# this fraction of the median sigma is within the measurement's own error budget.
+BIAS_FRACTION = 0.5
 # Power used to state an effect's detection threshold: the size at which the test names it
 # in 90 % of records like this one.
 DETECTION_POWER_Z = 1.2816
@@ -489,6 +495,18 @@ def _outliers(baseline, records):
     return out, count
 
 
+def _measurement_budget(records):
+    """Systematic measurement error the records' sigma columns allow [rad], or None."""
+    sigmas = [
+        r.sigma[np.isfinite(r.measured) & r.measured_axes[None, :]]
+        for r in records
+        if r.sigma is not None
+    ]
+    if len(sigmas) < len(records) or not sum(len(s) for s in sigmas):
+        return None
+    return float(BIAS_FRACTION * np.median(np.concatenate(sigmas)))
+
+
 def _detection_threshold(extended, name, n_pool, level):
     """The size of effect ``name``'s primary parameter these records would detect (90 %)."""
     primary = EFFECTS[name].parameters[0].name
@@ -509,7 +527,7 @@ def _summary(effects, readings_, remaining, gain, axes):
             f"The baseline misses {named}; modelling it cuts the residual sum of squares by "
             f"{gain['srsq_reduction_pct']:.0f} %"
         )
-    if remaining.get("white") is False:
+    if remaining.get("white") is False and not remaining.get("within_measurement_budget"):
         what = remaining.get("description") or "structure"
         sentence += f", but {what} remains in the residuals that no vocabulary effect explains"
     sentence += "."
@@ -588,7 +606,8 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         reasons = "; ".join(f"{n}: {a['reason']}" for n, a in axes.items())
         summary = f"No verdict: no axis can be judged ({reasons})."
         return Diagnosis(False, summary, (), baseline, baseline, tests,
-                         gain=_no_gain(baseline, holdout), remaining=characterise(baseline),
+                         gain=_no_gain(baseline, holdout),
+                         remaining=characterise(baseline, _measurement_budget(records)),
                          axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
     pool_all = [n for n in names if _searchable(n, axes, len(records))]
@@ -660,6 +679,14 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         for p_value, _, entry, trial in scored:
             if p_value >= level:
                 break
+            # named only when its size reaches what these records detect 90 % of the time:
+            # a marginal pass on coloured tracker error is not an effect
+            primary = EFFECTS[entry["effect"]].parameters[0].name
+            threshold = _detection_threshold(trial, entry["effect"], len(pool), level)
+            size = abs(trial.values[trial.names.index(primary)])
+            entry["times_threshold"] = size / threshold if threshold else None
+            if not threshold or size < threshold:
+                continue
             if holdout > 0:
                 base_sq = holdout_errors(selected, current)
                 ext_sq = holdout_errors(selected + [entry["effect"]], trial)
@@ -680,7 +707,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         current = trial
 
     extended = current
-    remaining = characterise(extended)
+    remaining = characterise(extended, _measurement_budget(records))
     gain = _gain(records, rig, baseline, extended, selected, holdout, holdout_errors)
     shifts = {}
     for c in COEFFICIENT_NAMES:
@@ -698,7 +725,10 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             effect = n.split(".")[0]
             if n == EFFECTS[effect].parameters[0].name:
                 threshold = _detection_threshold(extended, effect, n_pool, level)
-                reads[n]["detection_threshold"] = threshold
+                factor = r[1] / v if v else None
+                reads[n]["detection_threshold"] = (
+                    abs(threshold * factor) if threshold and factor else None
+                )
                 reads[n]["times_threshold"] = abs(v) / threshold if threshold else None
     summary = _summary(selected, reads, remaining, gain, axes)
     return Diagnosis(True, summary, tuple(extended.effects), baseline, extended, tests, table,

@@ -32,6 +32,10 @@ def readings(name, value, std, rig):
         "cross_coupling_yaw_from_pitch.k_q": ("Cn_q", -1 / damping["yaw"], "1/rad"),
         "dynamic_pressure_drift.r": ("dynamic-pressure drift", 100.0, "%/s"),
         "axis_misalignment.phi": ("camera roll", 180.0 / np.pi, "deg"),
+        "periodic_forcing_pitch.A": ("forcing moment amplitude", inertia["pitch"], torque),
+        "periodic_forcing_pitch.f": ("forcing frequency", 1.0, "Hz"),
+        "periodic_forcing_yaw.A": ("forcing moment amplitude", inertia["yaw"], torque),
+        "periodic_forcing_yaw.f": ("forcing frequency", 1.0, "Hz"),
     }  # fmt: skip
     if name not in table:
         return None

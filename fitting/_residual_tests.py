@@ -164,7 +164,7 @@ def _sinusoid(t, v, f):
     return float(np.hypot(coef[0], coef[1])), basis @ coef
 
 
-def characterise(result):
+def characterise(result, budget=None):
     """What the residual structure of a fit is, when its residuals are not white.
 
     Returns the ``remaining_structure`` block: ``white``, ``whiteness_p`` and ``peak_hz``
@@ -176,6 +176,10 @@ def characterise(result):
     motion's own ratio: it fades at least half as fast, on a log scale) or "external" when
     it holds its amplitude (a fixed-frequency disturbance: buffet, shedding, tunnel or sting
     resonance); ``description`` says it in words.
+
+    ``budget`` [rad]: the amplitude of systematic measurement error the records' own sigma
+    columns allow (a tracker's bias); structure below it is reported with
+    ``within_measurement_budget`` true and is not called unexplained physics.
     """
     from fitting._diagnose import modal_frequencies
 
@@ -241,6 +245,8 @@ def characterise(result):
             "amplitude_ratio_halves": float(ratio),
             "motion_ratio_halves": float(motion_ratio),
             "description": description,
+            "measurement_budget_rad": budget,
+            "within_measurement_budget": bool(budget is not None and amplitude < budget),
         }
     )
     return out

@@ -253,7 +253,9 @@ class FitResult:
             predicted=predicted,
             residuals=residuals,
             srsq=srsq,
-            residual_rms=np.sqrt(sq / np.maximum(problem.n_obs, 1)),
+            residual_rms=np.where(
+                problem.n_obs > 0, np.sqrt(sq / np.maximum(problem.n_obs, 1)), np.nan
+            ),
             noise_std=np.where(
                 problem.n_obs > 0,
                 np.sqrt(outcome.R / np.where(problem.n_obs > 0, _mean_weight(problem), 1.0)),

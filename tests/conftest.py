@@ -73,11 +73,20 @@ PRIMARY = {
 }
 
 
+# Parameters that are not sizes keep fixed values: a 9 Hz forcing (between the modes' second
+# and fifth harmonics, as buffet or shedding would be), phase 0.5 rad at the release.
+FIXED = {
+    "periodic_forcing_pitch": {"f": 9.0, "phi": 0.5},
+    "periodic_forcing_yaw": {"f": 9.0, "phi": 0.5},
+}
+
+
 def effect_spec(name, magnitude):
     """The synth effect spec of one effect at a magnitude (secondary parameters in ratio)."""
     spec = {PRIMARY[name]: float(magnitude)}
     for key, ratio in SECONDARY.get(name, {}).items():
         spec[key] = float(magnitude * ratio)
+    spec.update(FIXED.get(name, {}))
     return spec
 
 

@@ -276,3 +276,36 @@ def test_quiet_axis_driven_through_coupling():
     assert d.judged
     assert "cross_coupling_pitch_from_yaw" in d.effects, d.report()
     assert d.axes["beta"]["judged"]
+
+
+@pytest.mark.slow
+def test_unpinned_parameters_are_held_and_the_rest_have_honest_sigma():
+    from synth import TABLE1_SIMULATION, simulate
+
+    # yaw released from 30 deg; pitch at rest, driven to 0.25 deg only through coupling:
+    # the pitch delta^2 damping (K2) cannot be pinned by a pitch motion this small
+    coupling = {"cross_coupling_pitch_from_yaw": {"k_beta": 1.0, "k_r": 0.02}}
+    motion = simulate(
+        TABLE1_SIMULATION, initial=np.radians([0.0, 0.0, 30.0, 0.0]), effects=coupling
+    )
+    noise = np.radians(0.03)
+    values, stds = [], []
+    for seed in range(30):
+        rng = np.random.default_rng(500 + seed)
+        record = fitting.record_from_arrays(
+            motion.t,
+            motion.alpha + rng.normal(0.0, noise, len(motion.t)),
+            motion.beta + rng.normal(0.0, noise, len(motion.t)),
+        )
+        result = fitting.fit(record, RIG, effects=list(coupling))
+        assert result, result.message  # converges instead of creeping to max_iterations
+        assert "K2" in result.held and np.isnan(result.parameters["K2"][1])
+        values.append(result.values)
+        stds.append(result.std)
+    names = list(result.names)
+    values, stds = np.array(values), np.array(stds)
+    for name in ("K1", "K3", "K6", "K8", "cross_coupling_pitch_from_yaw.k_beta"):
+        i = names.index(name)
+        ratio = np.median(stds[:, i]) / np.std(values[:, i], ddof=1)
+        # 30 repeats estimate a scatter to ~13 % (1 / sqrt(2 * 29)): 3 of those either side
+        assert 0.6 < ratio < 1.45, (name, ratio)

@@ -4,9 +4,13 @@ These are the Note's parametric-differentiation equations.
 State ``x = [alpha, alpha_dot, beta, beta_dot]``; sensitivities ``S = dx/d(theta, x0)`` of
 shape (4, n_theta + 4) obey ``S' = A S + [B, 0]`` with ``A = df/dx``, ``B = df/dtheta`` and
 ``S(t0) = [0, I]``. Each interval between samples is split into its own number of equal
-substeps (a step plan, see ``Model.plan``), so unevenly spaced samples (dropped frames) and
-locally fast dynamics (the smooth sign of dry friction near a velocity reversal) need nothing
-special.
+substeps (a step plan, see ``Model.plan``), so unevenly spaced samples (dropped frames) need
+nothing special.
+
+Coulomb friction is exact: each friction axis slips (friction ``-F sign(rate)`` with the
+sign held) or sticks (angle frozen, rate zero), and the switches between these modes are
+events located inside the substeps, where the sensitivities jump by the saltation matrix
+(Hiskens & Pai 2000), so the Jacobian stays exact across stick-slip.
 """
 
 import numba
@@ -74,7 +78,152 @@ def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, se
 
 
 @numba.njit(cache=True)
-def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, sens):
+def _hybrid(t, y, theta, term_int, term_sign, term_width, drift, n_theta, sens, friction,
+            friction_sign, modes, A, B, dy):  # fmt: skip
+    """dy/dt with exact Coulomb friction in the current modes (see :func:`integrate`).
+
+    ``term_int`` holds the smooth terms only; per axis, ``friction[axis]`` is the index of
+    its friction parameter in ``theta`` (or -1) and ``modes[axis]`` is +1/-1 (slip with
+    that sign of the rate) or 0 (stuck).
+    """
+    _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, sens, A, B, dy)
+    m = n_theta + 4
+    for axis in range(2):
+        p = friction[axis]
+        if p < 0:
+            continue
+        rate = 2 * axis + 1
+        if modes[axis] == 0:
+            # stuck: angle frozen, rate zero, and so are their sensitivities' derivatives
+            dy[2 * axis] = 0.0
+            dy[rate] = 0.0
+            if sens:
+                for j in range(m):
+                    dy[4 + 2 * axis * m + j] = 0.0
+                    dy[4 + rate * m + j] = 0.0
+        else:
+            dy[rate] += friction_sign[axis] * theta[p] * modes[axis]
+            if sens:
+                dy[4 + rate * m + p] += friction_sign[axis] * modes[axis]
+
+
+@numba.njit(cache=True)
+def _rk4(t, h, y, out, size, theta, term_int, term_sign, term_width, drift, n_theta, sens,
+         friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+    """One classical RK4 step of the first ``size`` entries of y into ``out``."""
+    for stage in range(4):
+        if stage == 0:
+            for j in range(size):
+                tmp[j] = y[j]
+        else:
+            c = 1.0 if stage == 3 else 0.5
+            for j in range(size):
+                tmp[j] = y[j] + c * h * kst[stage - 1, j]
+        tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
+        _hybrid(
+            tt, tmp, theta, term_int, term_sign, term_width, drift, n_theta, sens, friction,
+            friction_sign, modes, A, B, kst[stage],
+        )  # fmt: skip
+    for j in range(size):
+        out[j] = y[j] + h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+
+
+@numba.njit(cache=True)
+def _other(t, x, axis, theta, term_int, term_sign, term_width, drift, A, B, work):
+    """The smooth (non-friction) acceleration of ``axis`` at state x [rad/s^2]."""
+    _derivative(t, x, theta, term_int, term_sign, term_width, drift, 0, False, A, B, work)
+    return work[2 * axis + 1]
+
+
+@numba.njit(cache=True)
+def _guard(t, x, axis, mode, bound, theta, term_int, term_sign, term_width, drift, A, B, work):
+    """Event function of an axis: positive while its mode holds, crossing zero at the event.
+
+    Slip: the rate times its sign. Stick: the friction bound minus |other torques|.
+    """
+    if mode != 0:
+        return mode * x[2 * axis + 1]
+    a = _other(t, x, axis, theta, term_int, term_sign, term_width, drift, A, B, work)
+    return bound - abs(a)
+
+
+@numba.njit(cache=True)
+def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift, friction,
+            friction_sign, modes, A, B, kst4, tmp4, out4, work):  # fmt: skip
+    """Substep length in (0, h] at which the axis's event function of the RK4 step vanishes.
+
+    Illinois (safeguarded regula falsi) on the state-only RK4 step of the trial length, so
+    the event is a root of the very map the integrator follows; returns the end of the final
+    bracket, where the event has happened.
+    """
+    bound = -friction_sign[axis] * theta[friction[axis]]
+    lo, hi, g_lo, g_hi = 0.0, h, g0, g1
+    side = 0
+    for _ in range(100):
+        if hi - lo <= 1e-14 * h or g_hi == 0.0:
+            break
+        tau = hi - g_hi * (hi - lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
+        if not lo < tau < hi:
+            tau = 0.5 * (lo + hi)
+        _rk4(
+            t, tau, y, out4, 4, theta, term_int, term_sign, term_width, drift, 0, False,
+            friction, friction_sign, modes, A, B, kst4, tmp4,
+        )  # fmt: skip
+        g = _guard(t + tau, out4, axis, modes[axis], bound, theta, term_int, term_sign,
+                   term_width, drift, A, B, work)  # fmt: skip
+        if g > 0.0:
+            lo, g_lo = tau, g
+            if side == 1:
+                g_hi *= 0.5
+            side = 1
+        else:
+            hi, g_hi = tau, g
+            if side == -1:
+                g_lo *= 0.5
+            side = -1
+    return hi
+
+
+@numba.njit(cache=True)
+def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, n_theta, sens,
+            friction, friction_sign, modes, A, B, work):  # fmt: skip
+    """Apply the event of ``axis`` at state y (time t): new mode, and the saltation of S.
+
+    Slip -> stick or reversal (the rate reached zero): with f-/f+ the rate's derivative
+    before/after, the event time moves by dt_e/dtheta = -S_rate / f- and the saltation
+    S+ = S- - (f+ - f-) dt_e/dtheta changes only the rate row: S+_rate = S-_rate f+ / f-
+    (zero when it sticks). The angle rows are continuous (the rate is zero on both sides).
+    Stick -> slip (|other torques| reached F): the friction balances the other torques
+    exactly there, so f+ = f- and S is continuous.
+    """
+    rate = 2 * axis + 1
+    p = friction[axis]
+    bound = -friction_sign[axis] * theta[p]
+    mode = modes[axis]
+    y[rate] = 0.0
+    a = _other(t, y, axis, theta, term_int, term_sign, term_width, drift, A, B, work)
+    if mode == 0:
+        modes[axis] = 1 if a > 0.0 else -1
+        return
+    f_minus = a + friction_sign[axis] * theta[p] * mode
+    if abs(a) <= bound:
+        new = 0
+        f_plus = 0.0
+    else:
+        new = -mode
+        f_plus = a + friction_sign[axis] * theta[p] * new
+    modes[axis] = new
+    if sens:
+        ratio = f_plus / f_minus if f_minus != 0.0 else 0.0
+        for j in range(m):
+            y[4 + rate * m + j] *= ratio
+            if new == 0:
+                y[4 + rate * m + j] = 0.0
+
+
+@numba.njit(cache=True)
+def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, sens,
+              friction, friction_sign):  # fmt: skip
     """Integrate from ``times[0]`` and sample at every ``times[i]``.
 
     Parameters
@@ -87,19 +236,36 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     theta : ndarray of shape (n_theta,)
         Dynamic parameters, in the order the term table indexes them.
     term_int : ndarray of shape (n_terms, 5) of int64
-        Per term: axis, regressor kind, state index read, parameter index, scales-with-Q flag.
+        Per smooth term: axis, regressor kind, state index read, parameter index,
+        scales-with-Q flag.
     term_sign, term_width : ndarray of shape (n_terms,)
     drift : int
         Index of the dynamic-pressure drift rate in ``theta``, or -1.
     sens : bool
         Whether to integrate the sensitivities.
+    friction : ndarray of shape (2,) of int64
+        Per axis (pitch, yaw), the index in ``theta`` of its exact Coulomb friction
+        parameter, or -1 for none.
+    friction_sign : ndarray of shape (2,)
+        Sign with which the parameter enters: the axis's acceleration in slip gets
+        ``friction_sign * theta[friction] * sign(rate)``.
 
     Returns
     -------
     X : ndarray of shape (N, 4)
     S : ndarray of shape (N, 4, n_theta + 4) (zero-sized in the last axis when not ``sens``)
     ok : bool
-        False if the solution stopped being finite (the rest of X is NaN).
+        False if the solution stopped being finite (the rest of X is NaN), or if friction
+        events stopped making progress.
+
+    Notes
+    -----
+    Each friction axis is in one of three modes: slip with a positive or a negative rate,
+    or stuck. After every RK4 substep the axes' event functions are checked (slip: the
+    rate has reached zero; stick: the other torques exceed the friction bound); an event is
+    located inside the substep by Illinois iterations on a re-taken RK4 step, the step is
+    taken to it with the sensitivities, the mode switches (with the saltation of S) and the
+    rest of the substep follows from there.
     """
     n = times.shape[0]
     n_theta = theta.shape[0]
@@ -112,10 +278,34 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
             y[4 + k * m + n_theta + k] = 1.0
     kst = np.empty((4, size))  # the four RK4 stage derivatives
     tmp = np.empty(size)
+    trial = np.empty(size)
+    kst4 = np.empty((4, 4))
+    tmp4 = np.empty(4)
+    out4 = np.empty(4)
+    work = np.empty(4)
     A = np.zeros((2, 4))
     B = np.zeros((2, n_theta))
     X = np.full((n, 4), np.nan)
     S = np.zeros((n, 4, m))
+    modes = np.zeros(2, dtype=np.int64)
+    bounds = np.zeros(2)
+    has_friction = False
+    for axis in range(2):
+        if friction[axis] < 0:
+            continue
+        has_friction = True
+        bounds[axis] = -friction_sign[axis] * theta[friction[axis]]
+        rate = y[2 * axis + 1]
+        if rate != 0.0:
+            modes[axis] = 1 if rate > 0.0 else -1
+        else:
+            a = _other(times[0], y, axis, theta, term_int, term_sign, term_width,
+                       drift, A, B, work)  # fmt: skip
+            modes[axis] = 0 if abs(a) <= bounds[axis] else (1 if a > 0.0 else -1)
+            if modes[axis] == 0 and sens:
+                # held at rest: a small initial rate dies within the first instant
+                for j in range(m):
+                    y[4 + (2 * axis + 1) * m + j] = 0.0
     for i in range(n):
         if i > 0:
             span = times[i] - times[i - 1]
@@ -123,20 +313,50 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
             h = span / steps
             for step in range(steps):
                 t = times[i - 1] + step * h
-                for stage in range(4):
-                    if stage == 0:
-                        tmp[:] = y
-                    else:
-                        c = 1.0 if stage == 3 else 0.5
-                        for j in range(size):
-                            tmp[j] = y[j] + c * h * kst[stage - 1, j]
-                    tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
-                    _derivative(
-                        tt, tmp, theta, term_int, term_sign, term_width, drift, n_theta, sens,
-                        A, B, kst[stage],
+                left = h
+                stalls = 0
+                while left > 0.0:
+                    _rk4(
+                        t, left, y, trial, size, theta, term_int, term_sign, term_width, drift,
+                        n_theta, sens, friction, friction_sign, modes, A, B, kst, tmp,
                     )  # fmt: skip
-                for j in range(size):
-                    y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+                    first, tau_first = -1, left
+                    if has_friction:
+                        for axis in range(2):
+                            if friction[axis] < 0:
+                                continue
+                            g0 = _guard(t, y, axis, modes[axis], bounds[axis], theta, term_int,
+                                        term_sign, term_width, drift, A, B, work)  # fmt: skip
+                            g1 = _guard(t + left, trial, axis, modes[axis], bounds[axis],
+                                        theta, term_int, term_sign, term_width, drift, A, B,
+                                        work)  # fmt: skip
+                            if g1 < 0.0 or (g1 == 0.0 and g0 > 0.0):
+                                tau = _locate(t, left, y, axis, max(g0, 0.0), g1, theta,
+                                              term_int, term_sign, term_width, drift,
+                                              friction, friction_sign, modes, A, B, kst4, tmp4,
+                                              out4, work)  # fmt: skip
+                                if first < 0 or tau < tau_first:
+                                    first, tau_first = axis, tau
+                    if first < 0:
+                        for j in range(size):
+                            y[j] = trial[j]
+                        break
+                    if tau_first < left:
+                        _rk4(
+                            t, tau_first, y, trial, size, theta, term_int, term_sign,
+                            term_width, drift, n_theta, sens, friction, friction_sign, modes,
+                            A, B, kst, tmp,
+                        )  # fmt: skip
+                    for j in range(size):
+                        y[j] = trial[j]
+                    _switch(t + tau_first, y, first, m, theta, term_int, term_sign, term_width,
+                            drift, n_theta, sens, friction, friction_sign, modes, A, B,
+                            work)  # fmt: skip
+                    stalls = stalls + 1 if tau_first <= 1e-12 * h else 0
+                    if stalls > 8:
+                        return X, S, False
+                    t += tau_first
+                    left -= tau_first
             finite = True
             for j in range(size):
                 if not np.isfinite(y[j]) or abs(y[j]) > 1e150:

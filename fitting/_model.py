@@ -29,7 +29,10 @@ class Model:
     n_dynamic : int
         How many leading parameters enter the equations of motion.
     coulomb_width : float
-        Smooth-sign width of Coulomb friction terms [rad/s].
+        Smooth-sign width of Coulomb friction terms [rad/s] (the smooth model only).
+    exact_friction : bool
+        Whether Coulomb friction is integrated exactly (stick-slip events, the default) or
+        through the smooth sign tanh(rate / coulomb_width).
     """
 
     effects: tuple
@@ -41,6 +44,12 @@ class Model:
     drift: int
     misalignment: int
     coulomb_width: float
+    exact_friction: bool
+    kernel_int: np.ndarray
+    kernel_sign: np.ndarray
+    kernel_width: np.ndarray
+    friction: np.ndarray
+    friction_sign: np.ndarray
 
     @property
     def names(self):
@@ -86,20 +95,23 @@ class Model:
             as_plan(t, steps),
             np.ascontiguousarray(x0, dtype=float),
             np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
-            self.term_int,
-            self.term_sign,
-            self.term_width,
+            self.kernel_int,
+            self.kernel_sign,
+            self.kernel_width,
             self.drift,
             bool(sens),
+            self.friction,
+            self.friction_sign,
         )
 
     def plan(self, t, theta, x0, steps=None):
         """A step plan: RK4 substeps per sample interval for |lambda| h <= RK4_STEP_ACCURACY.
 
-        The local rate comes from df/dx along a first integration of the motion; intervals
-        over which a smooth-sign argument changes sign (a velocity reversal under dry
-        friction) take the smooth sign's peak slope. Two passes, so that a coarse first pass
-        cannot hide the fast part.
+        The local rate comes from df/dx along a first integration of the motion. With the
+        smooth sign of dry friction, intervals over which its argument changes sign (a
+        velocity reversal) take the smooth sign's peak slope; exact friction needs nothing
+        there (its events are located inside the substeps). Two passes, so that a coarse
+        first pass cannot hide the fast part.
 
         Returns
         -------
@@ -121,7 +133,8 @@ class Model:
         """The step plan (see :meth:`plan`) for a motion X (N, 4) already integrated."""
         rate = self.local_rate(t, X, theta)
         interval = np.maximum(rate[1:], rate[:-1])
-        for i in np.flatnonzero(self.term_int[:, 1] == TANH):
+        smooth_signs = () if self.exact_friction else np.flatnonzero(self.term_int[:, 1] == TANH)
+        for i in smooth_signs:
             _, _, v, p, _ = self.term_int[i]
             crossing = np.signbit(X[1:, v]) != np.signbit(X[:-1, v])
             peak = abs(theta[p] * self.term_sign[i]) / self.term_width[i]
@@ -169,17 +182,29 @@ class Model:
         return y, J
 
     def accelerations(self, t, state, theta):
-        """Alpha'' and beta'' [rad/s^2] for states of shape (..., 4) at times ``t``."""
+        """Alpha'' and beta'' [rad/s^2] for states of shape (..., 4) at times ``t``.
+
+        Exact friction follows Coulomb's law: ``-F sign(rate)`` while the axis moves; at
+        zero rate it cancels the other torques up to F (a stuck axis has no acceleration).
+        """
         x = np.asarray(state, dtype=float)
         t = np.asarray(t, dtype=float)
         d2 = x[..., 0] ** 2 + x[..., 2] ** 2
         q = 1.0 + theta[self.drift] * t if self.drift >= 0 else 1.0
         acc = np.zeros(x.shape[:-1] + (2,))
+        friction = []
         for (axis, kind, v, p, scaled), sign, width in zip(
             self.term_int, self.term_sign, self.term_width, strict=True
         ):
+            if kind == TANH and self.exact_friction:
+                friction.append((axis, v, sign * theta[p]))
+                continue
             g, _, _ = regressor(kind, x[..., v], d2, width)
             acc[..., axis] += sign * theta[p] * (q if scaled and self.drift >= 0 else 1.0) * g
+        for axis, v, c in friction:
+            rate, other = x[..., v], acc[..., axis]
+            at_rest = -np.sign(other) * np.minimum(np.abs(other), abs(c))
+            acc[..., axis] = other + np.where(rate != 0, c * np.sign(rate), at_rest)
         return acc
 
     def jacobian(self, t, X, theta):
@@ -194,6 +219,8 @@ class Model:
         for (axis, kind, v, p, scaled), sign, width in zip(
             self.term_int, self.term_sign, self.term_width, strict=True
         ):
+            if kind == TANH and self.exact_friction:
+                continue  # exact friction is piecewise constant in the state
             _, dg_dxv, dg_dd2 = regressor(kind, x[:, v], d2, width)
             c = sign * theta[p] * (q if scaled and self.drift >= 0 else 1.0)
             row = 2 * axis + 1
@@ -254,7 +281,7 @@ def canonical_effects(effects):
     return tuple(name for name in EFFECTS if name in names)
 
 
-def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH):
+def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH, exact_friction=True):
     """Compile the baseline plus ``effects`` into a :class:`Model`.
 
     Parameters
@@ -262,7 +289,11 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH):
     effects : iterable of str or comma-separated str
         Names from the effect vocabulary (DESIGN.md).
     coulomb_width : float
-        Smooth-sign width for Coulomb friction [rad/s].
+        Smooth-sign width for Coulomb friction [rad/s] (used by the smooth model, and by
+        the equation-error start of either).
+    exact_friction : bool
+        Integrate Coulomb friction exactly, with stick-slip events (default), rather than
+        through the smooth sign.
     """
     if not coulomb_width > 0:
         raise InputError(f"coulomb_width = {coulomb_width!r} must be positive")
@@ -280,16 +311,37 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH):
             )
             signs.append(term.sign)
             widths.append(coulomb_width if term.kind == TANH else 1.0)
+    term_int = np.array(rows, dtype=np.int64)
+    term_sign = np.array(signs, dtype=float)
+    term_width = np.array(widths, dtype=float)
+    # Exact friction leaves the term table for the kernel's event logic: per axis the
+    # index of its friction parameter and the sign it enters with.
+    friction = np.full(2, -1, dtype=np.int64)
+    friction_sign = np.zeros(2)
+    smooth = np.ones(len(rows), dtype=bool)
+    if exact_friction:
+        for i, (axis, kind, v, p, _) in enumerate(term_int):
+            if kind == TANH:
+                if v != 2 * axis + 1 or friction[axis] >= 0:
+                    raise InputError("exact friction needs one sign(rate) term per axis")
+                friction[axis], friction_sign[axis] = p, term_sign[i]
+                smooth[i] = False
     return Model(
         effects=names,
         parameters=parameters,
         n_dynamic=len(dynamic),
-        term_int=np.array(rows, dtype=np.int64),
-        term_sign=np.array(signs, dtype=float),
-        term_width=np.array(widths, dtype=float),
+        term_int=term_int,
+        term_sign=term_sign,
+        term_width=term_width,
         drift=index.get("dynamic_pressure_drift.r", -1),
         misalignment=index.get("axis_misalignment.phi", -1),
         coulomb_width=float(coulomb_width),
+        exact_friction=bool(exact_friction),
+        kernel_int=np.ascontiguousarray(term_int[smooth]),
+        kernel_sign=np.ascontiguousarray(term_sign[smooth]),
+        kernel_width=np.ascontiguousarray(term_width[smooth]),
+        friction=friction,
+        friction_sign=friction_sign,
     )
 
 

@@ -25,9 +25,8 @@ from fitting._rig import Rig, load_rig
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
 NUMERICAL_FLOOR = 1e-9
-STALL_ITERATIONS = 3
-STALL_GAIN = 1e-3
-# The Coulomb smooth-sign width relative to the record's peak angular rate.
+# The Coulomb smooth-sign width relative to the record's peak angular rate (the fit itself
+# integrates friction exactly; the smooth sign serves the starting regressions and screening).
 COULOMB_WIDTH_FRACTION = 1e-4
 
 
@@ -207,14 +206,25 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
             new = dict(zip(model.names, equation_error(model, smoothed), strict=True))
         values = new | dict(zip(initial.names, initial.values, strict=True))
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
-    dt_min = min(float(np.min(np.diff(r.t))) for r in records)
-    p = _start(model, smoothed, problem, hmax or dt_min / 4)
+    p = _automatic_start(problem, smoothed, hmax)
     if isinstance(initial, FitResult):
         initial = dict(zip(initial.names, initial.values, strict=True))
     if initial:
         theta = model.vector(dict(initial), default=np.nan)
         p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
     return p
+
+
+def _automatic_start(problem, smoothed, hmax):
+    """The equation-error start of every unknown (see :func:`_start`)."""
+    dt_min = min(float(np.min(np.diff(r.t))) for r in problem.records)
+    return _start(problem.model, smoothed, problem, hmax or dt_min / 4)
+
+
+def _new_friction(model, initial):
+    """Whether ``model`` has a friction parameter the earlier fit ``initial`` had not."""
+    names = [model.names[p] for p in model.friction if p >= 0]
+    return any(name not in initial.names for name in names)
 
 
 def _warm(initial, records):
@@ -249,7 +259,7 @@ def _setup(records, effects, options, initial):
             "be fitted (give at least twice as many samples as unknowns)"
         )
     p = _starting_point(problem, smoothed, initial, options.hmax, options.warm_start_new)
-    return problem, p
+    return problem, p, smoothed
 
 
 def _options(options, kwargs):
@@ -281,7 +291,7 @@ def score_test(records, effects, current, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     records = _as_records(records)
-    problem, p = _setup(records, effects, options, current)
+    problem, p, _ = _setup(records, effects, options, current)
     # the new terms are zero at the start: the motion, hence its step plan, is current's
     plans = [options.hmax] * len(records) if options.hmax else current.plans
     ev = problem.evaluate(p, plans, sens=True)
@@ -305,7 +315,7 @@ def initial_guess(records, effects=()):
     ``p0`` holds the global parameters in ``names`` order, then [alpha, alpha_dot, beta,
     beta_dot] at the first sample of each record. For comparisons with other estimators.
     """
-    problem, p = _setup(_as_records(records), effects, Options(noise="estimate"), None)
+    problem, p, _ = _setup(_as_records(records), effects, Options(noise="estimate"), None)
     return problem.model.names, p
 
 
@@ -339,8 +349,21 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         rig = load_rig(rig)
     records = _as_records(records)
     started = time.perf_counter()
-    problem, p = _setup(records, effects, options, initial)
+    problem, p, smoothed = _setup(records, effects, options, initial)
     outcome = _levenberg_marquardt(problem, p, options)
+    if _warm(initial, records) and _new_friction(problem.model, initial):
+        # With exact dry friction the likelihood has one basin per half-cycle at which the
+        # motion comes to rest; an earlier fit without friction (its damping inflated to
+        # stand in for it) can start the search in the wrong one. The automatic start,
+        # whose friction and damping are regressed together, is tried as well.
+        try:
+            start = _automatic_start(problem, smoothed, options.hmax)
+        except InputError:  # no automatic start integrates: the warm start is all there is
+            start = None
+        if start is not None:
+            other = _levenberg_marquardt(problem, start, options)
+            if _better(problem, other, outcome):
+                outcome = other
     seconds = time.perf_counter() - started
     return FitResult.build(problem, rig, outcome, seconds, options.coloured)
 
@@ -357,6 +380,15 @@ class _Outcome:
     whitened_J: list
     whitened_v: list
     plans: list
+
+
+def _better(problem, a, b):
+    """Whether outcome a beats b: converged first, then the lower objective."""
+    if (a.status == "converged") != (b.status == "converged"):
+        return a.status == "converged"
+    cost_a = problem.objective(a.evaluation["srsq"]) if "srsq" in a.evaluation else np.inf
+    cost_b = problem.objective(b.evaluation["srsq"]) if "srsq" in b.evaluation else np.inf
+    return cost_a < cost_b
 
 
 def _solve(Ms, gs, lam):
@@ -393,7 +425,6 @@ def _levenberg_marquardt(problem, p, options):
                         np.ones(2), None, [], [], plans)  # fmt: skip
     lam = 1e-4
     cost = problem.objective(ev["srsq"])
-    history = [cost]
     for iteration in range(1, options.max_iterations + 1):
         R = problem.noise_scale(ev["srsq"])
         M, g, Jw, vw = problem.normal_equations(ev, R)
@@ -437,25 +468,6 @@ def _levenberg_marquardt(problem, p, options):
                     return _Outcome(p, "diverged", "the model stopped integrating", iteration,
                                     ev, R, None, Jw, vw, plans)  # fmt: skip
         cost = problem.objective(ev["srsq"])
-        history.append(cost)
-        # Where the model is not smooth at the scale of a step (the narrow smooth sign of
-        # dry friction) the Gauss-Newton prediction stays inexact and the search creeps:
-        # three iterations that together gain under STALL_GAIN (in chi-square units, a
-        # move of a few hundredths of a standard deviation), near the optimum by the
-        # Gauss-Newton model (under one unit to gain), are convergence too.
-        creeping = (
-            history[-1 - STALL_ITERATIONS] - cost < STALL_GAIN
-            if len(history) > STALL_ITERATIONS
-            else False
-        )
-        if creeping and predicted < 1.0:
-            R = problem.noise_scale(ev["srsq"])
-            M, g, Jw, vw = problem.normal_equations(ev, R)
-            message = (
-                f"converged: {STALL_ITERATIONS} iterations lowered chi-square by "
-                f"{history[-1 - STALL_ITERATIONS] - cost:.1e} in all"
-            )
-            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans)
     R = problem.noise_scale(ev["srsq"])
     M, g, Jw, vw = problem.normal_equations(ev, R)
     message = f"not converged after {options.max_iterations} iterations"

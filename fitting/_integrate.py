@@ -78,15 +78,12 @@ def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, se
 
 
 @numba.njit(cache=True)
-def _hybrid(t, y, theta, term_int, term_sign, term_width, drift, n_theta, sens, friction,
-            friction_sign, modes, A, B, dy):  # fmt: skip
-    """dy/dt with exact Coulomb friction in the current modes (see :func:`integrate`).
+def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
+    """Exact Coulomb friction in the current modes, added to dy/dt of the smooth terms.
 
-    ``term_int`` holds the smooth terms only; per axis, ``friction[axis]`` is the index of
-    its friction parameter in ``theta`` (or -1) and ``modes[axis]`` is +1/-1 (slip with
-    that sign of the rate) or 0 (stuck).
+    Per axis, ``friction[axis]`` is the index of its friction parameter in ``theta`` (or -1)
+    and ``modes[axis]`` is +1/-1 (slip with that sign of the rate) or 0 (stuck).
     """
-    _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, sens, A, B, dy)
     m = n_theta + 4
     for axis in range(2):
         p = friction[axis]
@@ -108,24 +105,25 @@ def _hybrid(t, y, theta, term_int, term_sign, term_width, drift, n_theta, sens, 
 
 
 @numba.njit(cache=True)
-def _rk4(t, h, y, out, size, theta, term_int, term_sign, term_width, drift, n_theta, sens,
-         friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
-    """One classical RK4 step of the first ``size`` entries of y into ``out``."""
+def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, n_theta, sens,
+         has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+    """One classical RK4 step of the first ``size`` entries of y, in place."""
     for stage in range(4):
         if stage == 0:
-            for j in range(size):
-                tmp[j] = y[j]
+            tmp[:size] = y[:size]
         else:
             c = 1.0 if stage == 3 else 0.5
             for j in range(size):
                 tmp[j] = y[j] + c * h * kst[stage - 1, j]
         tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
-        _hybrid(
-            tt, tmp, theta, term_int, term_sign, term_width, drift, n_theta, sens, friction,
-            friction_sign, modes, A, B, kst[stage],
+        _derivative(
+            tt, tmp, theta, term_int, term_sign, term_width, drift, n_theta, sens, A, B,
+            kst[stage],
         )  # fmt: skip
+        if has_friction:
+            _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
     for j in range(size):
-        out[j] = y[j] + h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+        y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
 
 
 @numba.njit(cache=True)
@@ -165,8 +163,9 @@ def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift
         tau = hi - g_hi * (hi - lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
         if not lo < tau < hi:
             tau = 0.5 * (lo + hi)
+        out4[:] = y[:4]
         _rk4(
-            t, tau, y, out4, 4, theta, term_int, term_sign, term_width, drift, 0, False,
+            t, tau, out4, 4, theta, term_int, term_sign, term_width, drift, 0, False, True,
             friction, friction_sign, modes, A, B, kst4, tmp4,
         )  # fmt: skip
         g = _guard(t + tau, out4, axis, modes[axis], bound, theta, term_int, term_sign,
@@ -185,8 +184,32 @@ def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift
 
 
 @numba.njit(cache=True)
-def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, n_theta, sens,
-            friction, friction_sign, modes, A, B, work):  # fmt: skip
+def _first_event(t, h, y, trial, theta, term_int, term_sign, term_width, drift, friction,
+                 friction_sign, modes, bounds, A, B, kst4, tmp4, out4, work):  # fmt: skip
+    """The earliest event within the substep of length h from y to ``trial``.
+
+    Returns the axis (-1 for none) and the substep length to the event.
+    """
+    first, tau_first = -1, h
+    for axis in range(2):
+        if friction[axis] < 0:
+            continue
+        g0 = _guard(t, y, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
+                    term_width, drift, A, B, work)  # fmt: skip
+        g1 = _guard(t + h, trial, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
+                    term_width, drift, A, B, work)  # fmt: skip
+        if g1 < 0.0 or (g1 == 0.0 and g0 > 0.0):
+            tau = _locate(t, h, y, axis, max(g0, 0.0), g1, theta, term_int, term_sign,
+                          term_width, drift, friction, friction_sign, modes, A, B, kst4, tmp4,
+                          out4, work)  # fmt: skip
+            if first < 0 or tau < tau_first:
+                first, tau_first = axis, tau
+    return first, tau_first
+
+
+@numba.njit(cache=True)
+def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, sens, friction,
+            friction_sign, modes, A, B, work):  # fmt: skip
     """Apply the event of ``axis`` at state y (time t): new mode, and the saltation of S.
 
     Slip -> stick or reversal (the rate reached zero): with f-/f+ the rate's derivative
@@ -316,47 +339,53 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
                 left = h
                 stalls = 0
                 while left > 0.0:
-                    _rk4(
-                        t, left, y, trial, size, theta, term_int, term_sign, term_width, drift,
-                        n_theta, sens, friction, friction_sign, modes, A, B, kst, tmp,
-                    )  # fmt: skip
-                    first, tau_first = -1, left
+                    # the RK4 step, written out here (the hot loop: no call per substep);
+                    # with friction it goes to a trial copy that the events may reject
+                    target = y
                     if has_friction:
-                        for axis in range(2):
-                            if friction[axis] < 0:
-                                continue
-                            g0 = _guard(t, y, axis, modes[axis], bounds[axis], theta, term_int,
-                                        term_sign, term_width, drift, A, B, work)  # fmt: skip
-                            g1 = _guard(t + left, trial, axis, modes[axis], bounds[axis],
-                                        theta, term_int, term_sign, term_width, drift, A, B,
-                                        work)  # fmt: skip
-                            if g1 < 0.0 or (g1 == 0.0 and g0 > 0.0):
-                                tau = _locate(t, left, y, axis, max(g0, 0.0), g1, theta,
-                                              term_int, term_sign, term_width, drift,
-                                              friction, friction_sign, modes, A, B, kst4, tmp4,
-                                              out4, work)  # fmt: skip
-                                if first < 0 or tau < tau_first:
-                                    first, tau_first = axis, tau
-                    if first < 0:
-                        for j in range(size):
-                            y[j] = trial[j]
-                        break
-                    if tau_first < left:
-                        _rk4(
-                            t, tau_first, y, trial, size, theta, term_int, term_sign,
-                            term_width, drift, n_theta, sens, friction, friction_sign, modes,
-                            A, B, kst, tmp,
+                        trial[:] = y
+                        target = trial
+                    for stage in range(4):
+                        if stage == 0:
+                            tmp[:] = target
+                        else:
+                            c = 1.0 if stage == 3 else 0.5
+                            for j in range(size):
+                                tmp[j] = target[j] + c * left * kst[stage - 1, j]
+                        tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
+                        _derivative(
+                            tt, tmp, theta, term_int, term_sign, term_width, drift, n_theta,
+                            sens, A, B, kst[stage],
                         )  # fmt: skip
+                        if has_friction:
+                            _add_friction(theta, n_theta, sens, friction, friction_sign, modes,
+                                          kst[stage])  # fmt: skip
                     for j in range(size):
-                        y[j] = trial[j]
-                    _switch(t + tau_first, y, first, m, theta, term_int, term_sign, term_width,
-                            drift, n_theta, sens, friction, friction_sign, modes, A, B,
-                            work)  # fmt: skip
-                    stalls = stalls + 1 if tau_first <= 1e-12 * h else 0
+                        target[j] += (
+                            left / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+                        )
+                    if not has_friction:
+                        break
+                    first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
+                                              term_width, drift, friction, friction_sign, modes,
+                                              bounds, A, B, kst4, tmp4, out4, work)  # fmt: skip
+                    if first < 0:
+                        y[:] = trial
+                        break
+                    if tau < left:
+                        trial[:] = y
+                        _rk4(
+                            t, tau, trial, size, theta, term_int, term_sign, term_width, drift,
+                            n_theta, sens, True, friction, friction_sign, modes, A, B, kst, tmp,
+                        )  # fmt: skip
+                    y[:] = trial
+                    _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width, drift,
+                            sens, friction, friction_sign, modes, A, B, work)  # fmt: skip
+                    stalls = stalls + 1 if tau <= 1e-12 * h else 0
                     if stalls > 8:
                         return X, S, False
-                    t += tau_first
-                    left -= tau_first
+                    t += tau
+                    left -= tau
             finite = True
             for j in range(size):
                 if not np.isfinite(y[j]) or abs(y[j]) > 1e150:

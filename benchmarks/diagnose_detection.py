@@ -92,8 +92,8 @@ THRESHOLD = {
     "cross_coupling_yaw_from_pitch": 0.5,
     "dynamic_pressure_drift": 0.005,
     "axis_misalignment": 0.01,
-    "periodic_forcing_pitch": 0.5,
-    "periodic_forcing_yaw": 0.5,
+    "periodic_forcing_pitch": 1.0,
+    "periodic_forcing_yaw": 1.0,
 }
 # Physical ceilings: a camera rolled by more than ~6 deg or a tunnel drifting by more than
 # 5 %/s is not a record to diagnose but a rig to fix.

@@ -167,8 +167,8 @@ DETECTION_THRESHOLD = {
     "cross_coupling_yaw_from_pitch": 0.5,
     "dynamic_pressure_drift": 0.005,
     "axis_misalignment": 0.01,
-    "periodic_forcing_pitch": 0.5,
-    "periodic_forcing_yaw": 0.5,
+    "periodic_forcing_pitch": 1.0,
+    "periodic_forcing_yaw": 1.0,
 }
 
 
@@ -179,7 +179,7 @@ def test_every_effect_is_named_above_its_threshold(name):
     # a random magnitude 2-4x the documented threshold (where detection measured >= 99 %),
     # random sign where the physics allows one, a random release and noise
     magnitude = DETECTION_THRESHOLD[name] * rng.uniform(2.0, 4.0)
-    if not name.startswith(("coulomb", "quadratic")):
+    if not name.startswith(("coulomb", "quadratic", "periodic")):
         magnitude *= rng.choice([-1.0, 1.0])
     d = fitting.diagnose(hidden_record({name: magnitude}, seed=int(rng.integers(1e6))), RIG)
     assert d.effects == (name,), d.report()

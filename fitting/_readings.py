@@ -1,7 +1,7 @@
 """Physical readings of effect parameters: what an engineer would quote.
 
 Each reading is the parameter times a factor from the rig, so its sigma scales the same way.
-Signs follow DESIGN.md: pitch alpha = theta, yaw beta = -psi, so a yaw moment coefficient
+Signs follow docs/contracts.md: pitch alpha = theta, yaw beta = -psi, so a yaw moment coefficient
 enters beta'' with a minus sign (as Cnb does in K8).
 """
 

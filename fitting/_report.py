@@ -27,7 +27,7 @@ REPORT_NAME = "report.html"
 CHANNELS = ("alpha", "beta")
 _SYMBOL = {"alpha": r"$\alpha$", "beta": r"$\beta$"}
 
-# C(delta) = C0 + C2 delta^2: the four coefficient pairs of DESIGN.md and their labels.
+# C(delta) = C0 + C2 delta^2: the four coefficient pairs of docs/contracts.md and their labels.
 CURVES = {
     "Cma": ("Cma0", "Cma2", r"$C_{m\alpha}$"),
     "Cmq": ("Cmq0", "Cmq2", r"$C_{mq} + C_{m\dot\alpha}$"),

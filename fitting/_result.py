@@ -257,7 +257,7 @@ class FitResult:
         }
 
     def to_dict(self):
-        """The fit.json contract (DESIGN.md), JSON-safe."""
+        """The fit.json contract (docs/contracts.md), JSON-safe."""
         out = {
             "schema": SCHEMA,
             "model": {"effects": list(self.effects)},

@@ -22,7 +22,7 @@ UNIT_SYSTEMS = {
     "si": {"length": "m", "mass": "kg", "force": "N", "torque": "N·m"},
 }
 
-# The aerodynamic coefficients in the order of DESIGN.md, with the K each one scales.
+# The aerodynamic coefficients in the order of docs/contracts.md, with the K each one scales.
 COEFFICIENT_NAMES = ("Cma0", "Cma2", "Cmq0", "Cmq2", "Cnb0", "Cnb2", "Cnr0", "Cnr2")
 _COEFFICIENT_K = {
     "Cmq0": "K1",
@@ -97,7 +97,7 @@ class Rig:
 
 
 def default_rig():
-    """The seed rig of DESIGN.md (an assumption: the Note gives no Q, d, Iy, Iz)."""
+    """The seed rig of docs/contracts.md (an assumption: the Note gives no Q, d, Iy, Iz)."""
     return rig_from_dict(
         {
             "units": {"system": "imperial", "polynomial_angle": "rad"},
@@ -113,7 +113,7 @@ def load_rig(path):
     Parameters
     ----------
     path : path-like
-        A rig.toml file (see DESIGN.md and docs/rig.md).
+        A rig.toml file (see docs/contracts.md and docs/rig.md).
 
     Returns
     -------

@@ -4,6 +4,7 @@ import json
 import sys
 
 import fitting
+from stabfit._help import LazyHelp, effect_names
 from stabfit._io import check_writable, write_text_atomic
 
 
@@ -18,7 +19,17 @@ def register(sub):
     p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
     p.add_argument("--rig", required=True, metavar="R", help="rig.toml")
     p.add_argument("--out", required=True, metavar="FIT", help="output fit.json")
-    p.add_argument("--effects", default="", metavar="A,B", help="effects to add to the model")
+    p.add_argument(
+        "--effects",
+        default="",
+        metavar="A,B",
+        help=LazyHelp(
+            lambda: (
+                "effects to add to the model, comma-separated, from: "
+                f"{effect_names()} (docs/contracts.md)"
+            )
+        ),
+    )
     p.add_argument(
         "--noise",
         default="auto",

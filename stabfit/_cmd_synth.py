@@ -2,6 +2,7 @@
 
 import sys
 
+from stabfit._help import LazyHelp, effect_names
 from synth._errors import InputError
 
 
@@ -13,14 +14,18 @@ def register(sub):
         description="Simulate a named scenario (or read a motion file) and render it as "
         "mirror-view film with defects: DIR/frames/, truth.csv, rig.toml, meta.json.",
     )
-    p.add_argument("--rig", metavar="R", help="rig.toml (default: the seed rig of DESIGN.md)")
+    p.add_argument("--rig", metavar="R", help="rig.toml (default: the seed rig, docs/contracts.md)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (must not exist)")
     source = p.add_mutually_exclusive_group()
     source.add_argument(
         "--scenario",
         metavar="NAME",
-        help="seed-table1-sim (default), seed-experimental, null (no effect), still, or an "
-        "effect name",
+        help=LazyHelp(
+            lambda: (
+                "seed-table1-sim (default), seed-experimental, null (no effect), still, or "
+                f"an effect name: {effect_names()} (docs/contracts.md)"
+            )
+        ),
     )
     source.add_argument("--motion", metavar="M.csv", help="render this motion (t_s, alpha, beta)")
     source.add_argument(

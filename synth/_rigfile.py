@@ -1,7 +1,7 @@
 """The rig synth renders with: physics (fitting), geometry (tracking) and the model's shape.
 
 The seed rig is generated from code (``seed_rig_toml()``), not shipped as a data file: its
-physics is DESIGN.md's default rig, its geometry ``tracking._geometry.default_geometry()``
+physics is the seed rig of docs/contracts.md, its geometry ``tracking._geometry.default_geometry()``
 and its shape ``synth._scene.default_shape()``.
 """
 
@@ -59,7 +59,7 @@ class SynthRig:
     def to_toml(self, header=()):
         """The complete, commented rig.toml text of this rig."""
         lines = [f"# {h}" for h in header]
-        lines.append("# rig.toml: physics (DESIGN.md), geometry and shape (docs/rig.md).")
+        lines.append("# rig.toml: physics (docs/contracts.md), geometry and shape (docs/rig.md).")
         for table in ("units", "flow", "model"):
             lines += ["", f"[{table}]"]
             for key, value in self.physics_tables.get(table, {}).items():
@@ -82,7 +82,7 @@ def _physics(data, label):
 
 
 def seed_rig():
-    """The seed rig of DESIGN.md with the default geometry and model shape."""
+    """The seed rig of docs/contracts.md with the default geometry and model shape."""
     rig, tables = _physics(SEED_PHYSICS, "seed rig")
     return SynthRig(
         rig, tables, default_geometry(), default_shape(rig.reference_length), "seed rig"
@@ -91,7 +91,7 @@ def seed_rig():
 
 def seed_rig_toml():
     """The seed rig as a complete, commented rig.toml text."""
-    return seed_rig().to_toml(header=("The stabfit seed rig (an assumption; see DESIGN.md).",))
+    return seed_rig().to_toml(header=("The stabfit seed rig (an assumption, docs/contracts.md).",))
 
 
 def load_synth_rig(source):

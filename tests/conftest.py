@@ -9,7 +9,7 @@ from synth import TABLE1_SIMULATION, simulate
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
-# The physics tables of the seed rig (DESIGN.md), as a user's rig.toml would give them.
+# The physics tables of the seed rig (docs/contracts.md), as a user's rig.toml would give them.
 PHYSICS_RIG_TOML = """[units]
 system = "imperial"
 [flow]

@@ -22,10 +22,12 @@ from tracking._calibrate import (
 from tracking._errors import InputError
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+# how to get it: README.md, "Real test data"
+ABSENT = "real test data absent: put it at ../shared/data beside the checkout (README.md)"
 CHESS = DATA / "opencv-chessboard"
 CHARUCO = DATA / "opencv-charuco"
-needs_chess = pytest.mark.skipif(not CHESS.is_dir(), reason="../shared/data absent")
-needs_charuco = pytest.mark.skipif(not CHARUCO.is_dir(), reason="../shared/data absent")
+needs_chess = pytest.mark.skipif(not CHESS.is_dir(), reason=ABSENT)
+needs_charuco = pytest.mark.skipif(not CHARUCO.is_dir(), reason=ABSENT)
 
 CHESS_BOARD = BoardSpec.chessboard(9, 6, 0.025)
 CHARUCO_BOARD = BoardSpec.charuco(5, 7, 0.04, 0.02, "DICT_6X6_250")
@@ -534,7 +536,7 @@ def _bad_inputs(tmp):
     return cases
 
 
-@pytest.mark.skipif(not (CHESS.is_dir() and CHARUCO.is_dir()), reason="../shared/data absent")
+@pytest.mark.skipif(not (CHESS.is_dir() and CHARUCO.is_dir()), reason=ABSENT)
 def test_cli_bad_input_catalogue(tmp_path, capsys):
     work = tmp_path / "in"
     work.mkdir()

@@ -22,7 +22,10 @@ CINE = DATA / "phantom" / "data_small_cine.cine"
 
 
 def needs(path):
-    return pytest.mark.skipif(not path.is_file(), reason=f"real test file {path} not present")
+    return pytest.mark.skipif(
+        not path.is_file(),
+        reason=f"real test file {path} absent: put the test data at ../shared/data (README.md)",
+    )
 
 
 def stripe_edges(profile):

@@ -6,7 +6,7 @@ from fitting._estimate import NOISE_MODES, Options, fit
 from fitting._model import accelerations, build_model
 from fitting._records import Record, load_record, record_csv, record_from_arrays
 from fitting._report import write_report
-from fitting._result import FailedFit, FitResult
+from fitting._result import FailedFit, FitResult, fit_table, format_estimate, provenance
 from fitting._rig import (
     COEFFICIENT_NAMES,
     K_NAMES,
@@ -38,8 +38,11 @@ __all__ = [
     "default_rig",
     "diagnose",
     "fit",
+    "fit_table",
+    "format_estimate",
     "load_record",
     "load_rig",
+    "provenance",
     "record_csv",
     "record_from_arrays",
     "rig_from_dict",

@@ -12,18 +12,16 @@ def readings(name, value, std, rig):
     """A physical reading of parameter ``name`` as (label, value, std, unit), or None."""
     q, s, d, u = rig.dynamic_pressure, rig.reference_area, rig.reference_length, rig.speed
     torque = rig.units["torque"]
-    mass = rig.units["mass"]
-    length = rig.units["length"]
     stiffness = {"pitch": q * s * d / rig.Iy, "yaw": q * s * d / rig.Iz}
     damping = {"pitch": q * s * d**2 / (2 * u * rig.Iy), "yaw": q * s * d**2 / (2 * u * rig.Iz)}
     inertia = {"pitch": rig.Iy, "yaw": rig.Iz}
     table = {
         "coulomb_friction_pitch.F": ("friction torque", inertia["pitch"], torque),
         "coulomb_friction_yaw.F": ("friction torque", inertia["yaw"], torque),
-        "quadratic_damping_pitch.c": ("quadratic damping torque / rate^2", inertia["pitch"],
-                                      f"{mass}·{length}^2/rad"),
-        "quadratic_damping_yaw.c": ("quadratic damping torque / rate^2", inertia["yaw"],
-                                    f"{mass}·{length}^2/rad"),
+        "quadratic_damping_pitch.c": ("damping torque per rate^2", inertia["pitch"],
+                                      f"{torque}/(rad/s)^2"),
+        "quadratic_damping_yaw.c": ("damping torque per rate^2", inertia["yaw"],
+                                    f"{torque}/(rad/s)^2"),
         "asymmetric_stiffness_pitch.a": ("Cm_alpha|alpha|", 1 / stiffness["pitch"], "1/rad"),
         "asymmetric_stiffness_yaw.a": ("Cn_beta|beta|", -1 / stiffness["yaw"], "1/rad"),
         "cross_coupling_pitch_from_yaw.k_beta": ("Cm_beta", 1 / stiffness["pitch"], "1/rad"),

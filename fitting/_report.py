@@ -1,12 +1,10 @@
 """The diagnosis report: one self-contained HTML page with its figures.
 
 :func:`write_report` writes ``report.html`` and the figures as PNG files into a folder the
-caller has made; the page embeds the same PNGs as base64 so it stands alone. The plotting
-functions are separate and take ``ax=None``: they draw on the axes given, or on a new
-:class:`matplotlib.figure.Figure` (Agg canvas, no pyplot, no change to global state).
-
-Angles are radians inside; the figures show degrees, and the C(delta) curves use the rig's
-``polynomial_angle`` unit for delta, as the ``*2`` coefficients do.
+caller has made; the page embeds the same PNGs as base64 so it stands alone. The plots are
+in :mod:`fitting._plots` (each takes ``ax=None``); this module lays out the page: provenance,
+verdict, the final model's estimates with their Cramér-Rao bounds, the size of each named
+effect against the aerodynamic moment it competes with, the figures, and the tests.
 """
 
 import base64
@@ -15,373 +13,85 @@ import io
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from scipy import signal
 
-from fitting._diagnose import modal_frequencies
+from fitting._plots import (
+    CHANNELS,
+    CURVES,
+    DPI,
+    coefficient_curve,
+    coefficient_figure,
+    correlation_figure,
+    history_figure,
+    lissajous_figure,
+    max_delta,
+    model_label,
+    plot_coefficient_curve,
+    plot_correlation,
+    plot_lissajous,
+    plot_residual_spectrum,
+    plot_residuals,
+    plot_time_history,
+    residual_figure,
+    residual_spectrum,
+    shows,
+    strong_pairs,
+)
+from fitting._result import (
+    STRONG_CORRELATION,
+    _default_provenance,
+    _parameter_units,
+    _relative,
+    _unit,
+    coefficient_unit,
+    format_estimate,
+)
 from fitting._rig import COEFFICIENT_NAMES
 from fitting._units import from_rad
 
+__all__ = [
+    "CURVES",
+    "REPORT_NAME",
+    "SECTIONS",
+    "coefficient_curve",
+    "coefficient_figure",
+    "effect_sizes",
+    "format_estimate",
+    "history_figure",
+    "lissajous_figure",
+    "max_delta",
+    "plot_coefficient_curve",
+    "plot_correlation",
+    "plot_lissajous",
+    "plot_residual_spectrum",
+    "plot_residuals",
+    "plot_time_history",
+    "residual_figure",
+    "residual_spectrum",
+    "write_report",
+]
+
 REPORT_NAME = "report.html"
-CHANNELS = ("alpha", "beta")
-_SYMBOL = {"alpha": r"$\alpha$", "beta": r"$\beta$"}
-
-# C(delta) = C0 + C2 delta^2: the four coefficient pairs of docs/contracts.md and their labels.
-CURVES = {
-    "Cma": ("Cma0", "Cma2", r"$C_{m\alpha}$"),
-    "Cmq": ("Cmq0", "Cmq2", r"$C_{mq} + C_{m\dot\alpha}$"),
-    "Cnb": ("Cnb0", "Cnb2", r"$C_{n\beta}$"),
-    "Cnr": ("Cnr0", "Cnr2", r"$C_{nr} - C_{n\dot\beta}$"),
-}
-
-_MEASURED = {"color": "0.2", "marker": ".", "markersize": 2.0, "linestyle": "none", "zorder": 3}
-_BASELINE = {"color": "tab:orange", "linewidth": 1.3}
-_EXTENDED = {"color": "tab:blue", "linewidth": 1.1}
-DPI = 100
-
-
-# ---------------------------------------------------------------- data from the fits
-
-
-def _measured(result, record):
-    """Measured (alpha, beta) of one record of a fit [rad], (N, 2), NaN where missing."""
-    return result.predicted[record] + result.residuals[record]
-
-
-def _shows(extended, baseline):
-    """Whether ``extended`` is a different model from ``baseline`` worth drawing."""
-    return extended is not None and extended is not baseline and bool(extended.effects)
-
-
-def _model_label(result):
-    if not result.effects:
-        return "baseline"
-    return "baseline + " + " + ".join(e.replace("_", " ") for e in result.effects)
-
-
-def _new_axes(ax, figsize):
-    if ax is not None:
-        return ax
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig.add_subplot()
-
-
-def _filled(t, v):
-    """A series with its missing samples interpolated (for a spectrum), or None."""
-    ok = np.isfinite(v)
-    if ok.sum() < 8:
-        return None
-    return np.interp(t, t[ok], v[ok])
-
-
-def residual_spectrum(t, v):
-    """Periodogram of a residual series (Hann window, missing samples interpolated).
-
-    Parameters
-    ----------
-    t : ndarray of shape (N,) [s]
-    v : ndarray of shape (N,) [rad], NaN where missing
-
-    Returns
-    -------
-    f : ndarray [Hz]
-        Frequencies without the zero bin.
-    pxx : ndarray [rad^2/Hz]
-    """
-    filled = _filled(t, v)
-    if filled is None:
-        return np.array([]), np.array([])
-    dt = float(np.median(np.diff(t)))
-    f, pxx = signal.periodogram(filled - filled.mean(), fs=1.0 / dt, window="hann")
-    return f[1:], pxx[1:]
-
-
-def max_delta(result):
-    """Largest total angle delta = sqrt(alpha^2 + beta^2) measured in any record [rad]."""
-    peaks = []
-    for r in range(len(result.times)):
-        m = _measured(result, r)
-        if np.any(np.isfinite(m)):
-            peaks.append(np.nanmax(np.hypot(m[:, 0], m[:, 1])))
-    return float(max(peaks)) if peaks else float("nan")
-
-
-def coefficient_curve(result, name, delta):
-    """C(delta) = C0 + C2 delta^2 and its standard deviation from the coefficient covariance.
-
-    Parameters
-    ----------
-    result : FitResult
-    name : {"Cma", "Cmq", "Cnb", "Cnr"}
-    delta : ndarray [rig.polynomial_angle]
-        Total angle in the unit of the ``*2`` coefficients.
-
-    Returns
-    -------
-    value, std : ndarray like ``delta``
-        ``std`` is NaN when the fit has no covariance.
-    """
-    c0, c2, _ = CURVES[name]
-    d2 = np.asarray(delta, dtype=float) ** 2
-    value = result.coefficients_values[c0] + result.coefficients_values[c2] * d2
-    cov = result.coefficients_covariance
-    if cov is None:
-        return value, np.full_like(value, np.nan)
-    i, j = COEFFICIENT_NAMES.index(c0), COEFFICIENT_NAMES.index(c2)
-    var = cov[i, i] + 2.0 * d2 * cov[i, j] + d2**2 * cov[j, j]
-    return value, np.sqrt(np.maximum(var, 0.0))
-
-
-# ---------------------------------------------------------------- plotting functions
-
-
-def plot_time_history(baseline, extended=None, *, record=0, channel=0, ax=None):
-    """Measured angle of one channel with the baseline (and extended) fit.
-
-    Parameters
-    ----------
-    baseline : FitResult
-        Supplies the measured angles (predicted + residuals) and the baseline prediction.
-    extended : FitResult, optional
-        A fit of the same records with effects added; not drawn when it is ``baseline``.
-    record : int
-        Index of the record in the fits.
-    channel : {0, 1}
-        0 for alpha, 1 for beta.
-    ax : matplotlib Axes, optional
-
-    Returns
-    -------
-    ax : matplotlib Axes
-    """
-    ax = _new_axes(ax, (8, 3))
-    t = baseline.times[record]
-    ax.plot(t, from_rad(_measured(baseline, record)[:, channel], "deg"), label="measured",
-            **_MEASURED)  # fmt: skip
-    if baseline:  # a failed fit's last iterate is no fit: draw the data alone
-        ax.plot(t, from_rad(baseline.predicted[record][:, channel], "deg"), label="baseline fit",
-                **_BASELINE)  # fmt: skip
-    if _shows(extended, baseline):
-        ax.plot(t, from_rad(extended.predicted[record][:, channel], "deg"),
-                label=_model_label(extended), **_EXTENDED)  # fmt: skip
-    name = CHANNELS[channel]
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"{_SYMBOL[name]} [deg]")
-    ax.axhline(0.0, color="0.8", linewidth=0.6, zorder=0)
-    ax.legend(loc="upper right", fontsize="small", frameon=False)
-    return ax
-
-
-def plot_residuals(baseline, extended=None, *, record=0, channel=0, ax=None):
-    """Residuals (measured minus predicted) of one channel against time [deg].
-
-    Parameters as :func:`plot_time_history`.
-    """
-    ax = _new_axes(ax, (6, 3))
-    t = baseline.times[record]
-    rb = from_rad(baseline.residuals[record][:, channel], "deg")
-    ax.plot(t, rb, label="baseline", **_BASELINE)
-    if _shows(extended, baseline):
-        ax.plot(t, from_rad(extended.residuals[record][:, channel], "deg"),
-                label=_model_label(extended), **_EXTENDED)  # fmt: skip
-    ax.axhline(0.0, color="0.5", linewidth=0.6)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"{_SYMBOL[CHANNELS[channel]]} residual [deg]")
-    ax.legend(loc="upper right", fontsize="small", frameon=False)
-    return ax
-
-
-def plot_residual_spectrum(baseline, extended=None, *, record=0, channel=0, fmax=None, ax=None):
-    """Periodogram of the residuals of one channel, the modal frequencies marked.
-
-    The pitch and yaw natural frequencies (from the baseline's K3 and K8,
-    :func:`fitting._diagnose.modal_frequencies`) are drawn as vertical lines: structure the
-    equations miss often sits at a modal frequency or a multiple of one.
-
-    Parameters
-    ----------
-    baseline, extended, record, channel, ax
-        As :func:`plot_time_history`.
-    fmax : float, optional
-        Upper frequency limit [Hz]; default max(10 Hz, 4 x the faster mode), within Nyquist.
-    """
-    ax = _new_axes(ax, (6, 3))
-    t = baseline.times[record]
-    modal = modal_frequencies(baseline)
-    finite = [v for v in modal.values() if np.isfinite(v)]
-    if fmax is None:
-        fmax = max(10.0, 4.0 * max(finite, default=0.0))
-    series = [(baseline, "baseline", _BASELINE)]
-    if _shows(extended, baseline):
-        series.append((extended, _model_label(extended), _EXTENDED))
-    shown = []
-    for result, label, style in series:
-        f, p = residual_spectrum(t, result.residuals[record][:, channel])
-        keep = f <= fmax
-        if np.any(keep):
-            fmax = min(fmax, float(f[-1]))
-            p = from_rad(from_rad(p[keep], "deg"), "deg")
-            ax.plot(f[keep], p, label=label, **style)
-            shown.append(p[p > 0])
-    ax.set_yscale("log")
-    if shown:
-        # the plot is about peaks: four decades below the highest is enough, and a narrow
-        # range keeps the log axis cheap to lay out
-        top = max(float(np.max(v)) for v in shown if len(v))
-        bottom = min(float(np.min(v)) for v in shown if len(v))
-        ax.set_ylim(max(bottom, top * 1e-4), top * 2.0)
-    for (axis, fm), style in zip(modal.items(), ("--", ":"), strict=True):
-        if np.isfinite(fm):
-            ax.axvline(fm, color="0.3", linestyle=style, linewidth=0.9,
-                       label=f"{axis} {fm:.2f} Hz")  # fmt: skip
-    ax.set_xlim(0.0, fmax)
-    ax.set_xlabel("f [Hz]")
-    ax.set_ylabel(f"{_SYMBOL[CHANNELS[channel]]} residual PSD [deg²/Hz]")
-    ax.legend(loc="upper right", fontsize="small", frameon=False)
-    return ax
-
-
-def plot_lissajous(baseline, extended=None, *, record=0, ax=None):
-    """The alpha-beta path of one record: measured and fitted.
-
-    Parameters as :func:`plot_time_history` (without ``channel``).
-    """
-    ax = _new_axes(ax, (5, 5))
-    m = from_rad(_measured(baseline, record), "deg")
-    ax.plot(m[:, 1], m[:, 0], label="measured", **_MEASURED)
-    best = extended if _shows(extended, baseline) else baseline
-    if best:
-        y = from_rad(best.predicted[record], "deg")
-        style = _EXTENDED if best is not baseline else _BASELINE
-        ax.plot(y[:, 1], y[:, 0], label=_model_label(best) + " fit", **{**style, "linewidth": 0.8})
-    ax.set_xlabel(r"$\beta$ [deg]")
-    ax.set_ylabel(r"$\alpha$ [deg]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="upper right", fontsize="small", frameon=False)
-    return ax
-
-
-def plot_coefficient_curve(baseline, extended=None, *, name="Cma", delta_max=None, ax=None):
-    """C(delta) = C0 + C2 delta^2 of one coefficient pair with its +-2 sigma band.
-
-    Parameters
-    ----------
-    baseline, extended : FitResult
-        The band comes from each fit's coefficient covariance (C0, C2 and their covariance).
-    name : {"Cma", "Cmq", "Cnb", "Cnr"}
-        The pair: Cm_alpha, Cmq + Cm_alpha_dot, Cn_beta or Cnr - Cn_beta_dot.
-    delta_max : float, optional
-        Largest total angle [rad]; default the largest measured in the baseline's records.
-    ax : matplotlib Axes, optional
-    """
-    ax = _new_axes(ax, (5, 3.5))
-    unit = baseline.rig.polynomial_angle
-    if delta_max is None:
-        delta_max = max_delta(baseline)
-    delta = np.linspace(0.0, float(from_rad(delta_max, unit)), 200)
-    fits = [(baseline, _BASELINE)]
-    if _shows(extended, baseline):
-        fits.append((extended, _EXTENDED))
-    for result, style in fits:
-        value, std = coefficient_curve(result, name, delta)
-        ax.plot(delta, value, label=_model_label(result), **style)
-        if np.all(np.isfinite(std)):
-            ax.fill_between(delta, value - 2 * std, value + 2 * std, color=style["color"],
-                            alpha=0.2, linewidth=0)  # fmt: skip
-    ax.set_xlabel(rf"$\delta$ [{unit}]")
-    ax.set_ylabel(CURVES[name][2])
-    ax.set_xlim(0.0, delta[-1] if delta[-1] > 0 else 1.0)
-    ax.legend(loc="best", fontsize="small", frameon=False)
-    return ax
-
-
-# ---------------------------------------------------------------- figures of the report
-
-
-def _figure(figsize, rows, cols):
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(rows, cols, squeeze=False)
-
-
-def _figure_legend(fig, axes):
-    """One legend under the figure instead of one per panel (they would hide the data)."""
-    handles = {}
-    for ax in axes.ravel():
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            handles.setdefault(label, handle)
-        if ax.get_legend() is not None:
-            ax.get_legend().remove()
-    fig.legend(list(handles.values()), list(handles), loc="outside lower center",
-               ncols=min(len(handles), 4), frameon=False, fontsize="small")  # fmt: skip
-
-
-def history_figure(baseline, extended=None, record=0):
-    """Both channels' time histories of one record (a Figure)."""
-    fig, axes = _figure((9, 5.2), 2, 1)
-    for c in range(2):
-        plot_time_history(baseline, extended, record=record, channel=c, ax=axes[c, 0])
-    _figure_legend(fig, axes)
-    fig.suptitle(f"Time histories: {baseline.record_names[record]}")
-    return fig
-
-
-def residual_figure(baseline, extended=None, record=0):
-    """Residuals and their spectra, both channels of one record (a Figure)."""
-    fig, axes = _figure((10, 6.4), 2, 2)
-    for c in range(2):
-        plot_residuals(baseline, extended, record=record, channel=c, ax=axes[c, 0])
-        plot_residual_spectrum(baseline, extended, record=record, channel=c, ax=axes[c, 1])
-    _figure_legend(fig, axes)
-    fig.suptitle(f"Residuals: {baseline.record_names[record]}")
-    return fig
-
-
-def lissajous_figure(baseline, extended=None, record=0):
-    """The alpha-beta Lissajous plot of one record (a Figure)."""
-    fig, axes = _figure((5.5, 5.5), 1, 1)
-    plot_lissajous(baseline, extended, record=record, ax=axes[0, 0])
-    fig.suptitle(f"Lissajous: {baseline.record_names[record]}")
-    return fig
-
-
-def coefficient_figure(baseline, extended=None):
-    """The four C(delta) curves with their +-2 sigma bands (a Figure)."""
-    fig, axes = _figure((9, 6.5), 2, 2)
-    delta_max = max_delta(baseline)
-    for ax, name in zip(axes.ravel(), CURVES, strict=True):
-        plot_coefficient_curve(baseline, extended, name=name, delta_max=delta_max, ax=ax)
-    _figure_legend(fig, axes)
-    fig.suptitle(r"Stability coefficients against total angle $\delta$ (bands ±2σ)")
-    return fig
-
-
-def _png(fig):
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
-    return buffer.getvalue()
-
-
-# ---------------------------------------------------------------- HTML
-
-_CSS = """
-body { font-family: system-ui, sans-serif; max-width: 1050px; margin: 2em auto; color: #222;
-       line-height: 1.4; padding: 0 1em; }
-.verdict { font-size: 1.35em; font-weight: 600; border-left: 6px solid #1f77b4;
-           background: #eef4fa; padding: 0.7em 1em; }
-.verdict.none { border-color: #888; background: #f2f2f2; }
-table { border-collapse: collapse; margin: 0.6em 0 1.2em; font-size: 0.92em; }
-th, td { border-bottom: 1px solid #ddd; padding: 0.25em 0.7em; text-align: right; }
-th { background: #f5f5f5; } td.l, th.l { text-align: left; }
-tr.selected td { font-weight: 600; background: #eef4fa; }
-tr.screened td { color: #888; }
-td.moved { font-weight: 600; color: #b3541e; }
-img { max-width: 100%; } figure { margin: 1em 0; }
-figcaption { color: #555; font-size: 0.9em; }
-.meta, .note { color: #444; }
-"""
+#: Section ids of a judged report, top to bottom (an unjudged one has the first three).
+SECTIONS = (
+    "provenance",
+    "verdict",
+    "effects",
+    "final-model",
+    "correlation",
+    "time-histories",
+    "residuals",
+    "coefficients",
+    "gain",
+    "candidates",
+    "lissajous",
+    "remaining",
+    "residual-tests",
+)
+# A shift of the baseline coefficients is marked only when it is both significant (2 sigma
+# of the final estimate) and large enough to matter (1 % of the value): with sigmas of
+# 0.001 %, a 0.035 % change is 50 sigma and still irrelevant to anyone using the number.
+MOVED_SIGMAS = 2.0
+MOVED_PERCENT = 1.0
 
 
 def _esc(value):
@@ -402,6 +112,144 @@ def _p(value):
         return "–"
     # chi-square tail probabilities underflow to 0 below ~1e-300
     return "&lt; 1e-300" if value == 0 else _fmt(value, ".2g")
+
+
+# ---------------------------------------------------------------- effect sizes
+
+# What each effect competes with: the aerodynamic damping or stiffness moment of the axis it
+# acts on (friction and velocity-squared damping dissipate, as the aerodynamic damping does;
+# the others add to or against the restoring moment).
+_COMPETES = {
+    "coulomb_friction": "damping",
+    "quadratic_damping": "damping",
+    "asymmetric_stiffness": "stiffness",
+    "cross_coupling": "stiffness",
+    "periodic_forcing": "stiffness",
+    "dynamic_pressure_drift": "aerodynamic",
+}
+_TERMS = {
+    "damping": (("K1", "K2"), ("K6", "K7")),
+    "stiffness": (("K3", "K4"), ("K8", "K9")),
+    "aerodynamic": (("K1", "K2", "K3", "K4"), ("K6", "K7", "K8", "K9")),
+}
+_MOMENT = {"damping": "aerodynamic damping moment", "stiffness": "aerodynamic restoring moment",
+           "aerodynamic": "aerodynamic moment"}  # fmt: skip
+
+
+def _axes_of(effect):
+    if effect.endswith("_pitch") or effect.endswith("pitch_from_yaw"):
+        return (0,)
+    if effect.endswith("_yaw") or effect.endswith("yaw_from_pitch"):
+        return (1,)
+    return (0, 1)
+
+
+def _state(result, record):
+    """[alpha, alpha_dot, beta, beta_dot] along the final model's prediction [rad, rad/s]."""
+    t = result.times[record]
+    y = result.predicted[record]
+    rates = np.gradient(y, t, axis=0)
+    return np.column_stack([y[:, 0], rates[:, 0], y[:, 1], rates[:, 1]])
+
+
+def effect_sizes(result):
+    """Each named effect's size in physical terms and as a share of what it competes with.
+
+    Along the final model's predicted motion of every record, the effect's contribution to
+    alpha'' or beta'' (the model with and without the effect's parameters) is compared with
+    the aerodynamic moment it competes with: the damping moment for friction and
+    velocity-squared damping, the restoring moment for stiffness, coupling and forcing terms,
+    all aerodynamic terms for a drifting dynamic pressure. Moments are the accelerations times
+    the axis' moment of inertia. A camera roll (``axis_misalignment``) is sized by the angle
+    it mixes from one axis into the other.
+
+    Parameters
+    ----------
+    result : FitResult
+        The final model's fit.
+
+    Returns
+    -------
+    list of dict
+        One per effect and axis: ``effect``, ``axis`` ("pitch"/"yaw"), ``peak_torque`` and
+        ``competing_peak_torque`` [rig torque unit], ``share_pct`` [%] (peak over peak),
+        ``competes_with`` (text), ``unit``; for a camera roll ``peak_angle_deg`` instead.
+    """
+    from fitting._model import accelerations
+
+    if not result or not result.effects:
+        return []
+    rig = result.rig
+    inertia = (rig.Iy, rig.Iz)
+    values = dict(zip(result.names, result.values, strict=True))
+    sizes = []
+    for effect in result.effects:
+        if effect == "axis_misalignment":
+            phi = values.get("axis_misalignment.phi", 0.0)
+            peak = max_delta(result)
+            sizes.append({"effect": effect, "axis": "both", "competes_with": "the measured angle",
+                          "peak_angle_deg": float(np.degrees(abs(phi) * peak)),
+                          "share_pct": float(100.0 * abs(np.sin(phi))), "unit": "deg"})  # fmt: skip
+            continue
+        own = [n for n in result.names if n.startswith(effect + ".")]
+        without = {**values, **dict.fromkeys(own, 0.0)}
+        kind = next((v for k, v in _COMPETES.items() if effect.startswith(k)), "aerodynamic")
+        for axis in _axes_of(effect):
+            peak_effect = peak_aero = 0.0
+            for r in range(len(result.times)):
+                t = result.times[r] - result.times[r][0]
+                x = _state(result, r)
+                if not np.all(np.isfinite(x)):
+                    continue
+                full = accelerations(t[:, None], x, values, result.effects)
+                less = accelerations(t[:, None], x, without, result.effects)
+                terms = {k: 0.0 for k in ("K1", "K3", "K6", "K8")}
+                terms.update({k: values[k] for k in _TERMS[kind][axis]})
+                aero = accelerations(t[:, None], x, terms, ())
+                peak_effect = max(peak_effect, float(np.max(np.abs(full - less)[:, axis])))
+                peak_aero = max(peak_aero, float(np.max(np.abs(aero[:, axis]))))
+            sizes.append(
+                {
+                    "effect": effect,
+                    "axis": ("pitch", "yaw")[axis],
+                    "peak_acceleration_rad_s2": peak_effect,
+                    "peak_torque": peak_effect * inertia[axis],
+                    "competes_with": _MOMENT[kind],
+                    "competing_peak_torque": peak_aero * inertia[axis],
+                    "share_pct": 100.0 * peak_effect / peak_aero if peak_aero > 0 else None,
+                    "unit": rig.units["torque"],
+                }
+            )
+    return sizes
+
+
+# ---------------------------------------------------------------- HTML pieces
+
+_CSS = """
+body { font-family: system-ui, sans-serif; max-width: 1320px; margin: 1.5em auto; color: #222;
+       line-height: 1.4; padding: 0 1em; }
+h1 { margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+h3 { margin-bottom: 0.2em; }
+.verdict { font-size: 1.35em; font-weight: 600; border-left: 6px solid #1f77b4;
+           background: #eef4fa; padding: 0.7em 1em; }
+.verdict.none { border-color: #888; background: #f2f2f2; }
+dl.provenance { display: grid; grid-template-columns: max-content auto; gap: 0.1em 1.2em;
+                font-size: 0.9em; color: #333; margin: 0.4em 0 1em; }
+dl.provenance dt { font-weight: 600; } dl.provenance dd { margin: 0; word-break: break-all; }
+table { border-collapse: collapse; margin: 0.6em 0 1.2em; font-size: 0.9em; }
+th, td { border-bottom: 1px solid #ddd; padding: 0.22em 0.7em; text-align: right; }
+th { background: #f5f5f5; } td.l, th.l { text-align: left; }
+td { font-variant-numeric: tabular-nums; }
+tr.selected td { font-weight: 600; background: #eef4fa; }
+tr.screened td { color: #888; }
+td.moved { font-weight: 600; color: #b3541e; }
+td.strong { font-weight: 600; color: #b3541e; }
+img { max-width: 100%; } figure { margin: 1em 0; }
+figcaption { color: #555; font-size: 0.9em; }
+.meta, .note { color: #444; }
+details summary { cursor: pointer; color: #333; }
+.columns { display: flex; flex-wrap: wrap; gap: 0 2.5em; align-items: flex-start; }
+"""
 
 
 def _table(header, rows, left=1, row_classes=None):
@@ -434,42 +282,200 @@ def _img(data, alt, caption):
     )
 
 
+def _png(fig):
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI)
+    return buffer.getvalue()
+
+
+def _provenance_html(diagnosis, about):
+    base = diagnosis.baseline
+    items = []
+    if about.get("sources"):
+        items.append(("source", "<br>".join(_esc(s) for s in about["sources"])))
+    if about.get("rig"):
+        items.append(("rig", _esc(about["rig"])))
+    if base is not None:
+        rig = base.rig
+        q_unit = "lbf/ft²" if rig.system == "imperial" else "Pa"
+        items.append(("records", ", ".join(_esc(n) for n in base.record_names)
+                      + f" ({base.n_samples} samples)"))  # fmt: skip
+        items.append(("rig physics", f"Q = {_fmt(rig.dynamic_pressure)} {q_unit}, "
+                      f"u = {_fmt(rig.speed)} {rig.units['length']}/s, "
+                      f"d = {_fmt(rig.reference_length)} {rig.units['length']}, "
+                      f"Iy = {_fmt(rig.Iy)}, Iz = {_fmt(rig.Iz)} "
+                      f"{rig.units['mass']}·{rig.units['length']}²; δ of the *2 coefficients "
+                      f"in {rig.polynomial_angle}"))  # fmt: skip
+    flagged = about.get("flagged_frames")
+    if flagged:
+        items.append(("flagged frames", ", ".join(f"{_esc(k)}: {int(v)}"
+                                                  for k, v in flagged.items())
+                      + " (frames without angles, left out of the fit)"))  # fmt: skip
+    items.append(("created", _esc(about.get("created_utc", "–")) + " (UTC)"))
+    items.append(("stabfit", _esc(about.get("stabfit_version", "–"))))
+    items.append(("diagnosis time", f"{_fmt(diagnosis.seconds, '.2f')} s"))
+    rows = "\n".join(f"<dt>{k}</dt><dd>{v}</dd>" for k, v in items)
+    return f'<dl class="provenance">\n{rows}\n</dl>'
+
+
+def _estimate_cells(value, std):
+    v, s = format_estimate(value, std)
+    return [v, s, _relative(value, std)]
+
+
+def _final_model_html(final, d):
+    """SIDPAC-style tables of the final model: coefficients, parameters, ICs, statistics."""
+    rig = final.rig
+    unit = rig.polynomial_angle
+    est = ["value", "Cramér-Rao 1σ", "1σ [% of value]"]
+    parts = [
+        f'<p class="note">Model: <b>{_esc(model_label(final))}</b>. 1σ is the Cramér-Rao '
+        f"bound corrected for coloured residuals (Morelli-Klein; the correction multiplied the "
+        f"variances by κ = {_fmt(final.colour_factor, '.3g')} on average, summing "
+        f"{final.bandwidth} lags). Values are rounded to the digits their σ supports.</p>",
+        '<div class="columns"><div>',
+        "<h3>Aerodynamic coefficients</h3>",
+    ]
+    rows = [[c, *_estimate_cells(final.coefficients_values[c], final.coefficients_std[c]),
+             coefficient_unit(c, unit)] for c in COEFFICIENT_NAMES]  # fmt: skip
+    parts.append(_table(["coefficient", *est, "unit"], rows))
+    units = _parameter_units()
+    rows = [[_esc(n), *_estimate_cells(v, s), _esc(units.get(n, "–"))]
+            for n, v, s in zip(final.names, final.values, final.std, strict=True)]  # fmt: skip
+    parts.append("</div><div><h3>System parameters</h3>")
+    parts.append(_table(["parameter", *est, "unit"], rows))
+    parts.append("</div></div>")
+    parts.append("<h3>Initial conditions</h3>")
+    rows = []
+    for name, ic, ic_std in zip(final.record_names, final.initial_conditions,
+                                final.initial_conditions_std, strict=True):  # fmt: skip
+        cells = []
+        for v, s in zip(ic, ic_std, strict=True):
+            value, sigma = format_estimate(float(np.degrees(v)), float(np.degrees(s)))
+            cells.append(f"{value} ± {sigma}")
+        rows.append([_esc(name), *cells])
+    parts.append(_table(["record", "α₀ [deg]", "α̇₀ [deg/s]", "β₀ [deg]", "β̇₀ [deg/s]"], rows))
+    parts.append("<h3>Fit statistics</h3>")
+    deg = np.degrees
+    rows = [
+        ["noise σ assumed by the weights [deg]", _fmt(deg(final.noise_std[0]), ".3g"),
+         _fmt(deg(final.noise_std[1]), ".3g")],
+        ["residual RMS [deg]", _fmt(deg(final.residual_rms[0]), ".3g"),
+         _fmt(deg(final.residual_rms[1]), ".3g")],
+    ]  # fmt: skip
+    parts.append(_table(["per channel [unit]", "α", "β"], rows))
+    rows = [
+        ["Gauss-Newton iterations [count]", str(final.iterations)],
+        ["samples / measured values / unknowns [count]",
+         f"{final.n_samples} / {final.n_observations} / {final.n_unknowns}"],
+        ["SRSQ [rad²]", _fmt(final.srsq)],
+        ["BIC [–]", _fmt(final.bic, ".1f")],
+        ["colour factor κ [–]", _fmt(final.colour_factor, ".3g")],
+        ["estimation time [s]", _fmt(final.seconds, ".3g")],
+    ]  # fmt: skip
+    parts.append(_table(["quantity [unit]", "value"], rows))
+    return "\n".join(parts)
+
+
+def _correlation_html(final):
+    pairs = strong_pairs(final, STRONG_CORRELATION)
+    if not pairs:
+        return (f'<p class="note">No pair of estimates correlates by more than '
+                f"|ρ| = {STRONG_CORRELATION}.</p>")  # fmt: skip
+    rows = [[_esc(a), _esc(b), (f"{r:+.3f}", "strong")] for a, b, r in pairs]
+    return (
+        f'<p class="note">{len(pairs)} pair(s) of estimates correlate by more than '
+        f"|ρ| = {STRONG_CORRELATION}: the data cannot tell them apart well, and their σ are "
+        "large for that reason (more releases at other amplitudes separate them).</p>"
+        + _table(["unknown", "unknown", "ρ [–]"], rows, left=2)
+    )
+
+
+def _effects_html(final, readings):
+    """Readings of the named parameters and each effect's size against the aerodynamics."""
+    units = _parameter_units()
+    rows = []
+    for n, v, s in zip(final.names, final.values, final.std, strict=True):
+        if "." not in n:
+            continue
+        value, sigma = format_estimate(v, s)
+        r = readings.get(n)
+        if r:
+            rv, rs = format_estimate(r["value"], r["std"])
+            reading = [_esc(r["label"]), f"{rv} ± {rs}", _esc(_unit(r["unit"]))]
+        else:
+            reading = ["–", "–", ""]
+        rows.append([_esc(n), f"{value} ± {sigma}", _esc(units.get(n, "–")), *reading])
+    parts = [
+        "<h3>Fitted parameters and what they mean</h3>",
+        _table(
+            [
+                "parameter (fit.json)",
+                "value ± 1σ",
+                "unit",
+                "physical reading",
+                "reading ± 1σ",
+                "reading unit",
+            ],
+            rows,
+            left=1,
+        ),  # fmt: skip
+    ]
+    sizes = effect_sizes(final)
+    if sizes:
+        torque = _esc(final.rig.units["torque"])
+        rows = []
+        for z in sizes:
+            if "peak_angle_deg" in z:
+                size = f"{_fmt(z['peak_angle_deg'], '.3g')} deg of cross-talk"
+                rows.append([_esc(z["effect"]), z["axis"], size, _esc(z["competes_with"]), "–",
+                             _fmt(z["share_pct"], ".3g")])  # fmt: skip
+                continue
+            rows.append([_esc(z["effect"]), z["axis"], _fmt(z["peak_torque"], ".3g"),
+                         _esc(z["competes_with"]), _fmt(z["competing_peak_torque"], ".3g"),
+                         _fmt(z["share_pct"], ".3g")])  # fmt: skip
+        parts.append("<h3>Size of each effect</h3>")
+        parts.append(
+            '<p class="note">Peak over the fitted motion of the moment the effect adds (its '
+            "acceleration times the axis' moment of inertia), against the peak of the "
+            "aerodynamic moment it competes with on the same axis.</p>"
+        )
+        header = ["effect", "axis", f"peak effect moment [{torque}]", "competes with",
+                  f"peak of that moment [{torque}]", "share [%]"]  # fmt: skip
+        parts.append(_table(header, rows, left=2))
+    return "\n".join(parts)
+
+
 def _gain_table(gain, named):
     """Baseline against the extended model; the baseline alone when no effect was named."""
     deg = lambda v: None if v is None else float(from_rad(v, "deg"))  # noqa: E731
     holdout = f"hold-out RMS, last {_fmt(100 * gain.get('holdout_fraction', 0), '.0f')} % [deg]"
     if not named:
         rows = [["SRSQ [rad²]", _fmt(gain.get("srsq_baseline"))],
-                ["BIC", _fmt(gain.get("bic_baseline"), ".1f")],
+                ["BIC [–]", _fmt(gain.get("bic_baseline"), ".1f")],
                 [holdout, _fmt(deg(gain.get("holdout_rms_baseline_rad")))]]  # fmt: skip
-        return _table(["", "baseline"], rows)
+        return _table(["quantity [unit]", "baseline"], rows)
     rows = [
         ["SRSQ [rad²]", _fmt(gain.get("srsq_baseline")), _fmt(gain.get("srsq_extended")),
          f"{_fmt(gain.get('srsq_reduction_pct'), '.1f')} % less"],
-        ["BIC", _fmt(gain.get("bic_baseline"), ".1f"), _fmt(gain.get("bic_extended"), ".1f"),
+        ["BIC [–]", _fmt(gain.get("bic_baseline"), ".1f"), _fmt(gain.get("bic_extended"), ".1f"),
          f"ΔBIC {_fmt(gain.get('delta_bic'), '.1f')}"],
         [holdout, _fmt(deg(gain.get("holdout_rms_baseline_rad"))),
          _fmt(deg(gain.get("holdout_rms_extended_rad"))), ""],
     ]  # fmt: skip
-    return _table(["", "baseline", "extended", "change"], rows)
-
-
-def _readings_table(readings):
-    rows = [
-        [_esc(n), _esc(r["label"]), f"{_fmt(r['value'])} ± {_fmt(r['std'], '.2g')}",
-         _esc(r["unit"])]
-        for n, r in readings.items()
-    ]  # fmt: skip
-    return _table(["parameter", "reading", "value", "unit"], rows, left=2)
+    return _table(["quantity [unit]", "baseline", "extended", "change"], rows)
 
 
 def _candidate_table(candidates):
-    rows, classes = [], []
+    """Fitted candidates in a table; those screened out by their score folded below it."""
+    header = ["round", "effect", "score [–]", "LR [–]", "LR / κ [–]", "p, Bonferroni [–]",
+              "ΔBIC [–]", "status"]  # fmt: skip
+    rows, classes, screened = [], [], []
     for c in candidates:
         if c.get("screened_out"):
-            status, cls = "screened out by its score (not fitted)", "screened"
-            cells = ["–"] * 4
-        elif not c.get("converged"):
+            screened.append([str(c["round"]), _esc(c["effect"]), _fmt(c.get("score"), ".1f")])
+            continue
+        if not c.get("converged"):
             status, cls = f"fit failed: {_esc(c.get('message', ''))}", ""
             cells = ["–"] * 4
         else:
@@ -480,29 +486,48 @@ def _candidate_table(candidates):
         rows.append([str(c["round"]), _esc(c["effect"]), _fmt(c.get("score"), ".1f"), *cells,
                      status])  # fmt: skip
         classes.append(cls)
-    header = ["round", "effect", "score", "LR", "LR / κ", "p (Bonferroni)", "ΔBIC", "status"]
-    return _table(header, rows, left=2, row_classes=classes)
+    out = [_table(header, rows, left=2, row_classes=classes)]
+    if screened:
+        out.append(
+            f"<details><summary>{len(screened)} candidate(s) screened out by their score "
+            "statistic (too far below the threshold to be worth a fit)</summary>"
+            + _table(["round", "effect", "score [–]"], screened, left=2)
+            + "</details>"
+        )
+    return "\n".join(out)
 
 
-def _coefficient_table(baseline, extended, shifts):
-    """Coefficients +- sigma; with effects named, the extended fit's and the shifts too."""
+def _shift_table(baseline, extended, shifts):
+    """Coefficients of baseline and final model and how far they moved, in sigma and in %."""
     unit = baseline.rig.polynomial_angle
-    named = _shows(extended, baseline)
     rows = []
     for c in COEFFICIENT_NAMES:
         b, bs = baseline.coefficients_values[c], baseline.coefficients_std[c]
-        row = [c, f"per {unit}²" if c.endswith("2") else "", f"{_fmt(b)} ± {_fmt(bs, '.2g')}"]
-        if named:
-            e, es = extended.coefficients_values[c], extended.coefficients_std[c]
-            s = shifts.get(c, {}).get("sigmas")
-            moved = "moved" if s is not None and abs(s) >= 2 else ""
-            row += [f"{_fmt(e)} ± {_fmt(es, '.2g')}", (_fmt(e - b), moved),
-                    (f"{_fmt(s, '+.1f')} σ", moved)]  # fmt: skip
-        rows.append(row)
-    header = ["coefficient", "unit", "baseline"]
-    if named:
-        header += ["extended", "shift", "shift / σ (extended)"]
+        e, es = extended.coefficients_values[c], extended.coefficients_std[c]
+        s = shifts.get(c, {}).get("sigmas")
+        pct = 100.0 * (e - b) / abs(b) if b else None
+        moved = (
+            "moved"
+            if s is not None and abs(s) >= MOVED_SIGMAS and pct is not None
+            and abs(pct) >= MOVED_PERCENT
+            else ""
+        )  # fmt: skip
+        bv, bsig = format_estimate(b, bs)
+        ev, esig = format_estimate(e, es)
+        rows.append([c, coefficient_unit(c, unit), f"{bv} ± {bsig}", f"{ev} ± {esig}",
+                     (_fmt(e - b, ".3g"), moved), (_fmt(s, "+.1f"), moved),
+                     (_fmt(pct, "+.3g"), moved)])  # fmt: skip
+    header = ["coefficient", "unit", "baseline ± 1σ", "final ± 1σ", "shift (final − baseline)",
+              "shift [σ of final]", "shift [% of baseline]"]  # fmt: skip
     return _table(header, rows, left=2)
+
+
+def _baseline_coefficient_table(baseline):
+    unit = baseline.rig.polynomial_angle
+    rows = [[c, coefficient_unit(c, unit),
+             *_estimate_cells(baseline.coefficients_values[c], baseline.coefficients_std[c])]
+            for c in COEFFICIENT_NAMES]  # fmt: skip
+    return _table(["coefficient", "unit", "value", "Cramér-Rao 1σ", "1σ [% of value]"], rows, 2)
 
 
 def _remaining_note(remaining):
@@ -532,14 +557,16 @@ def _residual_tests_html(tests):
         )
         rows = [[_esc(r["record"]), r["channel"], _fmt(r["ljung_box_q"], ".1f"),
                  _p(r["p_value"]), str(r["outside_band"])] for r in white["tests"]]  # fmt: skip
-        parts.append(_table(["record", "channel", "Q", "p", "lags outside 95 % band"], rows, 2))
+        parts.append(_table(["record", "channel", "Q [–]", "p [–]",
+                             "lags outside 95 % band [count]"], rows, 2))  # fmt: skip
     peaks = tests.get("spectrum", {}).get("peaks", [])
     if peaks:
-        parts.append("<p>Dominant residual frequency per channel:</p>")
-        rows = [[_esc(r["record"]), r["channel"], _fmt(r["peak_hz"], ".2f"),
+        parts.append("<p>Dominant residual frequency per channel (marked ▼ in the spectra):</p>")
+        rows = [[_esc(r["record"]), r["channel"], _fmt(r["peak_hz"], ".3g"),
                  _fmt(r["peak_over_median"], ".1f"), _esc(r["relation"] or "–")]
                 for r in peaks]  # fmt: skip
-        parts.append(_table(["record", "channel", "peak [Hz]", "peak / median", "at"], rows, 2))
+        parts.append(_table(["record", "channel", "peak [Hz]", "peak / median [–]", "at"],
+                            rows, 2))  # fmt: skip
     decay = tests.get("decay_envelope", {})
     rows = []
     for name, channels in decay.items():
@@ -555,7 +582,7 @@ def _residual_tests_html(tests):
         ranked = sorted(xc.items(), key=lambda kv: -abs(kv[1]))
         rows = [[_esc(n), _fmt(v, "+.3f")] for n, v in ranked]
         parts.append("<p>Correlation of the baseline residuals with each candidate's signal:</p>")
-        parts.append(_table(["effect", "correlation"], rows))
+        parts.append(_table(["effect", "correlation [–]"], rows))
     return "\n".join(parts)
 
 
@@ -564,7 +591,27 @@ def _has_curves(result):
                                                           strict=True))  # fmt: skip
 
 
-def write_report(diagnosis, directory):
+def _peaks(diagnosis, record_name):
+    """Reported residual frequencies per channel index of one record [Hz]."""
+    out = {0: [], 1: []}
+    for p in diagnosis.residual_tests.get("spectrum", {}).get("peaks", []):
+        if p.get("record") == record_name and p.get("peak_hz") is not None:
+            out[CHANNELS.index(p["channel"])].append(float(p["peak_hz"]))
+    final_peak = (diagnosis.remaining or {}).get("peak_hz")
+    if final_peak:
+        for c in (0, 1):
+            out[c].append(float(final_peak))
+    return out
+
+
+def _section(sid, title, *content):
+    return f'<section id="{sid}">\n<h2>{title}</h2>\n' + "\n".join(content) + "\n</section>"
+
+
+# ---------------------------------------------------------------- the page
+
+
+def write_report(diagnosis, directory, provenance=None):
     """Write the diagnosis report: ``report.html`` and its figures as PNG files.
 
     Parameters
@@ -574,6 +621,9 @@ def write_report(diagnosis, directory):
     directory : path-like
         An existing folder (the caller makes it, e.g. atomically); files in it with the
         names written here are replaced.
+    provenance : dict, optional
+        Where the data came from (:func:`fitting.provenance`: sources, rig, flagged frames);
+        by default the stabfit version, the time and the record names.
 
     Returns
     -------
@@ -583,15 +633,17 @@ def write_report(diagnosis, directory):
     Notes
     -----
     Figures: ``history_<i>.png``, ``residuals_<i>.png`` and ``lissajous_<i>.png`` for each
-    record i = 1, 2, ... and ``coefficients.png``. An unjudged diagnosis gets its statement
-    and the baseline time histories only (no figure at all when the baseline produced no
-    prediction).
+    record i = 1, 2, ..., ``coefficients.png`` and ``correlation.png``. An unjudged
+    diagnosis gets its provenance, its statement and the baseline time histories only (no
+    figure at all when the baseline produced no prediction).
     """
     directory = Path(directory)
     if not directory.is_dir():
         raise FileNotFoundError(f"{directory}: report folder does not exist; create it first")
     d = diagnosis
     base, ext = d.baseline, d.extended
+    final = ext if (d.judged and shows(ext, base)) else base
+    about = provenance or _default_provenance(base.record_names if base is not None else ())
     figures = []  # (file name, png bytes, alt, caption)
 
     def add(fig, filename, alt, caption):
@@ -604,18 +656,22 @@ def write_report(diagnosis, directory):
         extended = ext if d.judged else None
         add(history_figure(base, extended, r), f"history_{r + 1}.png",
             f"time histories of {base.record_names[r]}",
-            f"Record {name}: measured angles (dots)"
-            + (", baseline fit" if base else "; the baseline fit failed, so no prediction is "
-               "drawn")
-            + (f" and {_esc(_model_label(ext))} fit" if d.judged and _shows(ext, base) else "")
-            + ".")  # fmt: skip
+            f"Record {name}: measured angles (light dots)"
+            + (", baseline fit (dashed)" if base else "; the baseline fit failed, so no "
+               "prediction is drawn")
+            + (f" and {_esc(model_label(ext))} fit (solid)" if d.judged and shows(ext, base)
+               else "")
+            + "; right: the last two cycles of the slower mode.")  # fmt: skip
         if d.judged:
             add(
-                residual_figure(base, ext, r),
+                residual_figure(base, ext, r, _peaks(d, base.record_names[r])),
                 f"residuals_{r + 1}.png",
                 f"residuals of {base.record_names[r]}",
-                f"Record {name}: residuals and their periodograms; dashed and dotted lines "
-                "mark the pitch and yaw natural frequencies of the baseline fit.",
+                f"Record {name}: residuals of each model on its own scale (grey: ±2σ of the "
+                "estimated noise) and their periodograms up to the Nyquist frequency; grey "
+                "band: 95 % range of white noise at the final model's level; dashed and "
+                "dotted lines: pitch and yaw natural frequencies of the baseline; ▼: the "
+                "residual peaks the tests report.",
             )
             add(lissajous_figure(base, ext, r), f"lissajous_{r + 1}.png",
                 f"alpha-beta path of {base.record_names[r]}",
@@ -623,65 +679,64 @@ def write_report(diagnosis, directory):
     if d.judged:
         unit = base.rig.polynomial_angle
         add(coefficient_figure(base, ext), "coefficients.png", "C(delta) curves",
-            f"C(δ) = C0 + C2 δ² over the measured range of δ ({unit}), with ±2σ bands from "
-            "each fit's coefficient covariance.")  # fmt: skip
+            f"C(δ) = C0 + C2 δ² [1/rad] over the measured range of δ ({unit}), with ±2σ "
+            "bands from each fit's coefficient covariance.")  # fmt: skip
+        add(correlation_figure(final), "correlation.png", "correlation matrix",
+            f"Correlation of the estimates of the final model; cells with |ρ| > "
+            f"{STRONG_CORRELATION} carry their value.")  # fmt: skip
     for filename, data, _, _ in figures:
         (directory / filename).write_bytes(data)
     imgs = {filename: _img(data, alt, caption) for filename, data, alt, caption in figures}
 
-    def section(prefix):
+    def figs(prefix):
         return "\n".join(v for k, v in imgs.items() if k.startswith(prefix))
 
-    body = [f'<p class="verdict{"" if d.judged else " none"}">{_esc(d.summary)}</p>']
-    if base is not None:
-        names = ", ".join(_esc(n) for n in base.record_names)
-        rig = base.rig
-        body.append(
-            f'<p class="meta">{n_records} record(s) ({names}), {base.n_samples} samples; '
-            f"dynamic pressure {_fmt(rig.dynamic_pressure)} "
-            f"{'lbf/ft²' if rig.system == 'imperial' else 'Pa'}; δ in the *2 coefficients "
-            f"in {rig.polynomial_angle}; the diagnosis took {_fmt(d.seconds, '.2f')} s.</p>"
-        )
+    body = [
+        _section("provenance", "Provenance", _provenance_html(d, about)),
+        _section("verdict", "Verdict",
+                 f'<p class="verdict{"" if d.judged else " none"}">{_esc(d.summary)}</p>'),
+    ]  # fmt: skip
     if not d.judged:
         if imgs:
-            body.append("<h2>Baseline fit</h2>" if base else "<h2>Measured angles</h2>")
-            body.append(section("history_"))
+            body.append(_section("time-histories", "Time histories", figs("history_")))
         else:
             body.append('<p class="note">The baseline fit left nothing to plot.</p>')
     else:
-        body.append("<h2>Gain</h2>")
-        body.append(_gain_table(d.gain, bool(d.effects)))
-        if d.readings:
-            body.append("<h2>Readings of the named effects</h2>")
-            body.append(_readings_table(d.readings))
-        body.append("<h2>Time histories</h2>")
-        body.append(section("history_"))
-        body.append("<h2>Residuals and their spectrum</h2>")
-        body.append(section("residuals_"))
-        body.append("<h2>Candidates</h2>")
-        body.append(
+        named = bool(d.effects)
+        if named:
+            body.append(_section("effects", "Named effects", _effects_html(final, d.readings)))
+        else:
+            body.append(_section("effects", "Named effects",
+                                 '<p class="note">No effect named: the baseline is the final '
+                                 "model.</p>"))  # fmt: skip
+        body.append(_section("final-model", "Final model", _final_model_html(final, d)))
+        body.append(_section("correlation", "Correlation of the estimates",
+                             _correlation_html(final), figs("correlation")))  # fmt: skip
+        body.append(_section("time-histories", "Time histories", figs("history_")))
+        body.append(_section("residuals", "Residuals and their spectra", figs("residuals_")))
+        if named:
+            coefficients = (
+                '<p class="note">Baseline against the final model. A shift is marked when it is '
+                f"at least {MOVED_SIGMAS:g}σ of the final estimate <i>and</i> at least "
+                f"{MOVED_PERCENT:g} % of the value.</p>" + _shift_table(base, ext, d.shifts)
+            )
+        else:
+            coefficients = _baseline_coefficient_table(base)
+        body.append(_section("coefficients", "Stability coefficients", coefficients,
+                             figs("coefficients")))  # fmt: skip
+        body.append(_section("gain", "Gain", _gain_table(d.gain, named)))
+        body.append(_section(
+            "candidates", "Candidates",
             '<p class="note">Forward stepwise selection. <i>score</i>: score statistic that '
             "screens candidates; <i>LR</i>: likelihood-ratio statistic; <i>LR / κ</i>: "
             "corrected for coloured residuals; <i>p</i>: chi-square p-value of LR / κ, "
             "Bonferroni-corrected over the round; <i>ΔBIC</i>: candidate minus current "
-            "model.</p>"
-        )
-        body.append(_candidate_table(d.candidates))
-        body.append("<h2>Stability coefficients</h2>")
-        body.append(
-            '<p class="note">Baseline against the extended model; a shift of 2σ or more is '
-            "marked.</p>"
-            if d.effects
-            else '<p class="note">No effect named: the baseline is the final model.</p>'
-        )
-        body.append(_coefficient_table(base, ext, d.shifts))
-        body.append(section("coefficients"))
-        body.append("<h2>Lissajous pattern</h2>")
-        body.append(section("lissajous_"))
-        body.append("<h2>Remaining structure</h2>")
-        body.append(_remaining_note(d.remaining))
-        body.append("<h2>Residual tests of the baseline fit</h2>")
-        body.append(_residual_tests_html(d.residual_tests))
+            "model.</p>",
+            _candidate_table(d.candidates)))  # fmt: skip
+        body.append(_section("lissajous", "Lissajous pattern", figs("lissajous_")))
+        body.append(_section("remaining", "Remaining structure", _remaining_note(d.remaining)))
+        body.append(_section("residual-tests", "Residual tests of the baseline fit",
+                             _residual_tests_html(d.residual_tests)))  # fmt: skip
     page = (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         "<title>stabfit diagnosis</title>\n"

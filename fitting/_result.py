@@ -1,15 +1,19 @@
 """The typed result of a fit, its text report and its fit.json form."""
 
+import importlib.metadata
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 
 import numpy as np
 
 from fitting._model import as_plan
-from fitting._rig import COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
-from fitting._terms import STATE_NAMES
+from fitting._rig import COEFFICIENT_NAMES, K_to_coefficients
+from fitting._terms import BASELINE, EFFECTS, STATE_NAMES
 from fitting._uncertainty import coloured_covariance, correlation
 
 SCHEMA = "stabfit.fit/1"
+#: |rho| above which two estimates are called out as strongly correlated.
+STRONG_CORRELATION = 0.9
 _IC_KEYS = ("alpha_rad", "alpha_dot_rad_s", "beta_rad", "beta_dot_rad_s")
 
 
@@ -30,6 +34,199 @@ def json_safe(value):
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
+
+
+def stabfit_version():
+    """The installed stabfit version ("unknown" when not installed)."""
+    try:
+        return importlib.metadata.version("stabfit")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def provenance(records=(), *, sources=None, rig=None):
+    """Where a fit's numbers come from: the ``provenance`` block of fit.json and diagnosis.json.
+
+    Parameters
+    ----------
+    records : sequence of Record
+        The records fitted; their names, and the count of their frames without angles
+        (flagged rows of a tracked film: lost, unreadable or duplicate frames).
+    sources : sequence of str, optional
+        The files or films the records came from, in the same order.
+    rig : str, optional
+        The rig file.
+
+    Returns
+    -------
+    dict
+        ``stabfit_version``, ``created_utc`` (ISO 8601), ``records``, ``flagged_frames``
+        (record name -> count) and, when given, ``sources`` and ``rig``.
+    """
+    out = {
+        "stabfit_version": stabfit_version(),
+        "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "records": [r.name for r in records],
+        "flagged_frames": {
+            r.name: int(np.sum(~(np.isfinite(r.alpha) | np.isfinite(r.beta)))) for r in records
+        },
+    }
+    if sources is not None:
+        out["sources"] = [str(s) for s in sources]
+    if rig is not None:
+        out["rig"] = str(rig)
+    return out
+
+
+# ---------------------------------------------------------------- numbers and units
+
+_UNIT_TEXT = {"^2": "²", "^3": "³", " rad": "·rad", "s rad": "s·rad"}
+
+
+# ---------------------------------------------------------------- numbers and units
+
+
+def _unit(text):
+    for a, b in _UNIT_TEXT.items():
+        text = text.replace(a, b)
+    return text
+
+
+def _parameter_units():
+    units = {p.name: _unit(p.unit) for p in BASELINE.parameters}
+    for e in EFFECTS.values():
+        units.update({p.name: _unit(p.unit) for p in e.parameters})
+    return units
+
+
+def coefficient_unit(name, polynomial_angle):
+    """Unit of an aerodynamic coefficient: per rad, the ``*2`` ones per rad per delta-unit²."""
+    if not name.endswith("2"):
+        return "1/rad"
+    return "1/rad³" if polynomial_angle == "rad" else "1/(rad·deg²)"
+
+
+def format_estimate(value, std):
+    """An estimate and its 1-sigma bound as text, the value's digits following sigma.
+
+    Sigma keeps two significant digits and the value is rounded to the same decimal place
+    (``-60.00060``, ``0.00042``); very small or very large numbers use an exponent.
+
+    Returns
+    -------
+    value, std : str
+    """
+    if value is None or not np.isfinite(value):
+        return "–", "–"
+    if std is None or not np.isfinite(std) or std <= 0:
+        return format(float(value), ".5g"), "–"
+    decimals = 1 - int(np.floor(np.log10(std)))
+    magnitude = abs(value)
+    if decimals > 6 or magnitude >= 1e6:
+        exponent = int(np.floor(np.log10(magnitude))) if magnitude > 0 else 0
+        return format(value, f".{max(decimals + exponent, 1)}e"), format(std, ".2g")
+    decimals = max(decimals, 0)
+    return format(value, f".{decimals}f"), format(std, f".{decimals}f")
+
+
+def _relative(value, std):
+    """Sigma as a percentage of abs(value)."""
+    if value is None or std is None or not (np.isfinite(value) and np.isfinite(std)):
+        return "–"
+    if value == 0:
+        return "–"
+    pct = 100.0 * abs(std / value)
+    return format(pct, ".0f") if pct >= 100 else format(pct, ".2g")
+
+
+def correlated_pairs(names, matrix, threshold=None):
+    """Pairs of unknowns whose estimates correlate by more than ``threshold`` in magnitude.
+
+    Parameters
+    ----------
+    names : sequence of str
+    matrix : array_like of shape (n, n) or None
+        Correlation matrix (None entries or NaN where it cannot be had).
+    threshold : float, optional
+        Default :data:`STRONG_CORRELATION` (0.9).
+
+    Returns
+    -------
+    list of (str, str, float)
+        (name, name, rho), strongest first.
+    """
+    if matrix is None:
+        return []
+    threshold = STRONG_CORRELATION if threshold is None else threshold
+    rho = np.array(matrix, dtype=float)
+    pairs = [
+        (names[i], names[j], float(rho[i, j]))
+        for i in range(len(names))
+        for j in range(i + 1, len(names))
+        if np.isfinite(rho[i, j]) and abs(rho[i, j]) > threshold
+    ]
+    return sorted(pairs, key=lambda p: -abs(p[2]))
+
+
+def fit_table(fit, parameters="effects"):
+    """The final model's estimates as a text table, from a fit.json dict.
+
+    Parameters
+    ----------
+    fit : dict
+        A converged fit's ``to_dict()`` (the content of fit.json).
+    parameters : {"effects", "all"}
+        Which system parameters to list after the coefficients: the effect parameters only,
+        or K1..K10 as well.
+
+    Returns
+    -------
+    str
+        Coefficient, value, Cramér-Rao 1 sigma, sigma as % of the value, unit; values
+        rounded to the digits their sigma supports; then the noise level per channel.
+    """
+    angle = fit.get("rig", {}).get("polynomial_angle", "rad")
+    units = _parameter_units()
+    rows = [(c, e["value"], e["std"], coefficient_unit(c, angle))
+            for c, e in fit.get("coefficients", {}).items()]  # fmt: skip
+    rows += [(n, e["value"], e["std"], units.get(n, ""))
+             for n, e in fit.get("parameters", {}).items()
+             if parameters == "all" or "." in n]  # fmt: skip
+    cells = [(n, *format_estimate(v, s), _relative(v, s), u) for n, v, s, u in rows]
+    width = max([len(c[0]) for c in cells] + [11])
+    header = ("coefficient", "value", "Cramér-Rao 1σ", "1σ [%]", "unit")
+    widths = (width, max([len(c[1]) for c in cells] + [5]), 13, 7)
+    line = lambda c: (f"{c[0]:<{widths[0]}}  {c[1]:>{widths[1]}}  {c[2]:>{widths[2]}}  "  # noqa: E731
+                      f"{c[3]:>{widths[3]}}  {c[4]}").rstrip()  # fmt: skip
+    lines = [line(header), *(line(c) for c in cells)]
+    corr = fit.get("correlation") or {}
+    pairs = correlated_pairs(corr.get("names", []), corr.get("matrix"))
+    if pairs:
+        text = ", ".join(f"{a} ~ {b} {rho:+.3f}" for a, b, rho in pairs[:6])
+        more = f" and {len(pairs) - 6} more" if len(pairs) > 6 else ""
+        lines.append(f"strongly correlated estimates (|ρ| > {STRONG_CORRELATION}): {text}{more}")
+    noise = fit.get("noise_std_rad")
+    if noise:
+        lines.append(
+            f"noise σ: alpha {np.degrees(noise['alpha']):.3g} deg, "
+            f"beta {np.degrees(noise['beta']):.3g} deg"
+        )
+    return "\n".join(lines)
+
+
+def _symmetric_unit(rho):
+    """A correlation matrix exactly symmetric with a unit diagonal (rounding removed)."""
+    rho = 0.5 * (rho + rho.T)
+    np.fill_diagonal(rho, np.where(np.isfinite(np.diag(rho)), 1.0, np.nan))
+    return rho
+
+
+def _default_provenance(record_names):
+    return {
+        "stabfit_version": stabfit_version(),
+        "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "records": list(record_names),
+    }
 
 
 class FailedFit(RuntimeError):
@@ -256,8 +453,26 @@ class FitResult:
             "max_step_s": float(np.max(all_steps)),
         }
 
-    def to_dict(self):
-        """The fit.json contract (docs/contracts.md), JSON-safe."""
+    @property
+    def unknown_names(self):
+        """Names of all unknowns, in the order of ``covariance`` and ``correlation``.
+
+        The global parameters (``names``), then ``<record>.alpha_rad``,
+        ``<record>.alpha_dot_rad_s``, ``<record>.beta_rad`` and ``<record>.beta_dot_rad_s``
+        for each record.
+        """
+        ics = tuple(f"{r}.{key}" for r in self.record_names for key in _IC_KEYS)
+        return tuple(self.names) + ics
+
+    def to_dict(self, provenance=None):
+        """The fit.json contract (docs/contracts.md), JSON-safe.
+
+        Parameters
+        ----------
+        provenance : dict, optional
+            The ``provenance`` block (:func:`fitting.provenance`); by default one with the
+            stabfit version, the time and the record names only.
+        """
         out = {
             "schema": SCHEMA,
             "model": {"effects": list(self.effects)},
@@ -316,6 +531,11 @@ class FitResult:
                     "dynamic_pressure": self.rig.dynamic_pressure,
                 },
                 "integrator": self.integrator(),
+                "correlation": {
+                    "names": list(self.unknown_names),
+                    "matrix": _symmetric_unit(self.correlation).tolist(),
+                },
+                "provenance": provenance or _default_provenance(self.record_names),
             }
         )
         return json_safe(out)
@@ -335,19 +555,8 @@ class FitResult:
         )
         rms = np.degrees(self.residual_rms)
         lines.append(f"residual RMS: alpha {rms[0]:.4f} deg, beta {rms[1]:.4f} deg")
-        angle = self.rig.polynomial_angle
         lines.append("")
-        lines.append(f"{'coefficient':<12}{'value':>14}{'std':>12}{'rel.':>9}")
-        for c in COEFFICIENT_NAMES:
-            v, s = self.coefficients_values[c], self.coefficients_std[c]
-            rel = f"{abs(s / v) * 100:8.2f}%" if v else "        -"
-            unit = f"  per {angle}^2" if c.endswith("2") else ""
-            lines.append(f"{c:<12}{v:>14.6g}{s:>12.3g}{rel}{unit}")
-        lines.append("")
-        lines.append(f"{'parameter':<40}{'value':>14}{'std':>12}")
-        for n, v, s in zip(self.names, self.values, self.std, strict=True):
-            if n in K_NAMES or "." in n:
-                lines.append(f"{n:<40}{v:>14.6g}{s:>12.3g}")
+        lines.append(fit_table(self.to_dict(), parameters="all"))
         for name, ic in zip(self.record_names, self.initial_conditions, strict=True):
             parts = ", ".join(
                 f"{k} {np.degrees(v):.3f}" for k, v in zip(STATE_NAMES, ic, strict=True)

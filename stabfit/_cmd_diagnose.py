@@ -32,6 +32,7 @@ def register(sub):
 def run(args):
     """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
     from fitting._report import write_report
+    from stabfit._inputs import diagnosis_dict, load_records
 
     check_writable(args.out, args.force)
     if args.report:
@@ -39,16 +40,17 @@ def run(args):
         if Path(args.report).absolute() == Path(args.out).absolute():
             raise OutputExists(f"{args.report}: --report and --out must be different paths")
     rig = fitting.load_rig(args.rig)
-    records = [fitting.load_record(path) for path in args.angles]
+    records = load_records(args.angles)
     diagnosis = fitting.diagnose(records, rig)
     if diagnosis.baseline is None or not diagnosis.baseline:
         print(f"stabfit diagnose: error: {diagnosis.summary} Nothing written.", file=sys.stderr)
         return 3
-    text = json.dumps(diagnosis.to_dict(), indent=2, allow_nan=False) + "\n"
+    about = fitting.provenance(records, sources=args.angles, rig=args.rig)
+    text = json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n"
     if args.report:
         # the report folder appears only if the JSON was written too
         with atomic_directory(args.report, args.force) as tmp:
-            write_report(diagnosis, tmp)
+            write_report(diagnosis, tmp, provenance=about)
             write_text_atomic(args.out, text, args.force)
     else:
         write_text_atomic(args.out, text, args.force)

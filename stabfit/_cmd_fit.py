@@ -5,6 +5,7 @@ import sys
 
 import fitting
 from stabfit._help import LazyHelp, effect_names
+from stabfit._inputs import load_records
 from stabfit._io import check_writable, write_text_atomic
 
 
@@ -45,13 +46,13 @@ def run(args):
     """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
     check_writable(args.out, args.force)
     rig = fitting.load_rig(args.rig)
-    records = [fitting.load_record(path) for path in args.angles]
+    records = load_records(args.angles)
     result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
     if not result:
         print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
         return 3
-    write_text_atomic(
-        args.out, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n", args.force
-    )
+    about = fitting.provenance(records, sources=args.angles, rig=args.rig)
+    text = json.dumps(result.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
+    write_text_atomic(args.out, text, args.force)
     print(result.report())
     return 0

@@ -49,9 +49,25 @@ def check_rig(rig):
     load_geometry(rig)
 
 
+def print_final_model(folder):
+    """Print the coefficient table of a run folder's fit.json (nothing when it has none)."""
+    import json
+
+    import fitting
+
+    path = Path(folder) / "fit.json"
+    if not path.is_file():
+        return
+    fit = json.loads(path.read_text(encoding="utf-8"))
+    model = " + ".join(["baseline", *fit.get("model", {}).get("effects", [])])
+    print(f"\nfinal model: {model} ({fit.get('iterations')} iterations)")
+    print(fitting.fit_table(fit))
+
+
 def run(args):
     """Run the pipeline; exit 0 with results, 3 when the run failed (its log is kept)."""
     from stabfit._pipeline import run_one
+    from stabfit._progress import bar
     from tracking import InputError
 
     if args.workers < 1:
@@ -64,15 +80,17 @@ def run(args):
     def progress(stage, text):
         print(f"{stage}: {text}", file=sys.stderr, flush=True)
 
-    row = run_one(
-        args.source,
-        args.rig,
-        args.out,
-        force=args.force,
-        frame_rate=args.frame_rate,
-        workers=args.workers,
-        progress=progress,
-    )
+    with bar("track", None) as frames:
+        row = run_one(
+            args.source,
+            args.rig,
+            args.out,
+            force=args.force,
+            frame_rate=args.frame_rate,
+            workers=args.workers,
+            progress=progress,
+            track_progress=frames,
+        )
     status = row["status"]
     if status == "exists":
         raise OutputExists(row["message"])
@@ -88,6 +106,7 @@ def run(args):
         )
         return 3
     print(row["verdict"])
+    print_final_model(row["output"])
     if row["flags"]:
         print(f"flagged frames: {row['flags']} (see angles.csv)")
     print(f"{verb} {row['output']}/: angles.csv, fit.json, diagnosis.json, report.html")

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stabfit._inputs import diagnosis_dict
 from stabfit._io import OutputExists
 
 logger = logging.getLogger("stabfit.pipeline")
@@ -362,7 +363,8 @@ def angles_record(result, name="angles"):
     )
 
 
-def _process(source, rig, folder, row, frame_rate, workers, progress, written):
+def _process(source, rig, folder, row, frame_rate, workers, progress, written,
+             track_progress=None):  # fmt: skip
     """Track, fit, diagnose and report into ``folder``; fills ``row``; raises on failure."""
     import fitting
     from fitting._report import write_report
@@ -381,8 +383,10 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     # FFmpeg would print a line per damaged video frame; those frames are flagged rows
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     with open_source(source, frame_rate=rate) as film:
+        if film.time_source == "frame_rate argument":  # say where the rate really came from
+            film.time_source = "--frame-rate option" if frame_rate else "rig's [camera] frame_rate"
         stage("open", film.summary())
-        result = track(film, geometry, workers=workers)
+        result = track(film, geometry, workers=workers, progress=track_progress)
     counts, flags = _flags(result)
     row.update(frames=str(len(result)), tracked=str(int(result.tracked.sum())))
     missing = int((~result.tracked).sum())  # flagged rows: frames without angles
@@ -406,19 +410,20 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
 
     started = time.perf_counter()
     diagnosis = fitting.diagnose(record, physics)
+    about = fitting.provenance([record], sources=[str(source)], rig=str(rig))
+    about["flagged_frames"] = {record.name: missing}
     _write(
         folder,
         "diagnosis.json",
-        json.dumps(diagnosis.to_dict(), indent=2, allow_nan=False) + "\n",
+        json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n",
         written,
     )
     baseline = diagnosis.baseline
     if not baseline:
         raise fitting.FailedFit(f"the baseline fit did not converge: {baseline.message}")
     final = diagnosis.extended if diagnosis.judged and diagnosis.effects else baseline
-    _write(
-        folder, "fit.json", json.dumps(final.to_dict(), indent=2, allow_nan=False) + "\n", written
-    )
+    text = json.dumps(final.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
+    _write(folder, "fit.json", text, written)
     stage("diagnose", f"{diagnosis.summary} ({time.perf_counter() - started:.1f} s)")
     row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
     _fit_columns(row, final)
@@ -430,7 +435,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     started = time.perf_counter()
     before = {p.name for p in Path(folder).iterdir()}
     try:
-        write_report(diagnosis, folder)
+        write_report(diagnosis, folder, provenance=about)
     except Exception as exc:  # the results stand without their presentation
         notes.append(f"report not written: {_one_line(exc)}")
         logger.info("report failed:\n%s", traceback.format_exc())
@@ -442,7 +447,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
 
 
 def run_one(source, rig, outdir, *, force=False, name=None, frame_rate=None, workers=1,
-            progress=None):  # fmt: skip
+            progress=None, track_progress=None):  # fmt: skip
     """Run one film through tracking, fitting, diagnosis and the report.
 
     Parameters
@@ -464,6 +469,8 @@ def run_one(source, rig, outdir, *, force=False, name=None, frame_rate=None, wor
         Tracking processes for this run.
     progress : callable, optional
         ``progress(stage, text)`` after each stage (for the command line).
+    track_progress : callable, optional
+        Called with the number of frames just tracked (for a progress bar).
 
     Returns
     -------
@@ -491,7 +498,8 @@ def run_one(source, rig, outdir, *, force=False, name=None, frame_rate=None, wor
             return
         logger.info("input sha256 %s, rig sha256 %s", identity["input_sha256"],
                     identity["rig_sha256"])  # fmt: skip
-        _process(source, rig, folder, row, frame_rate, workers, progress, written)
+        _process(source, rig, folder, row, frame_rate, workers, progress, written,
+                 track_progress)  # fmt: skip
 
     return _build(outdir, identity, row, force, work, source=source, rig=rig)
 
@@ -637,10 +645,11 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
             raise fitting.InputError("a combined fit needs at least two runs with results")
         records = [dataclasses.replace(fitting.load_record(f), name=f.parent.name) for f in files]
         diagnosis = fitting.diagnose(records, fitting.load_rig(rig))
+        about = fitting.provenance(records, sources=[str(f) for f in files], rig=str(rig))
         _write(
             folder,
             "diagnosis.json",
-            json.dumps(diagnosis.to_dict(), indent=2, allow_nan=False) + "\n",
+            json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n",
             written,
         )
         if not diagnosis.baseline:
@@ -651,7 +660,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         _write(
             folder,
             "fit.json",
-            json.dumps(final.to_dict(), indent=2, allow_nan=False) + "\n",
+            json.dumps(final.to_dict(provenance=about), indent=2, allow_nan=False) + "\n",
             written,
         )
         row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
@@ -660,7 +669,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         row.update(frames=str(samples), tracked=str(tracked), flagged=str(samples - tracked))
         _fit_columns(row, final)
         before = {p.name for p in Path(folder).iterdir()}
-        write_report(diagnosis, folder)
+        write_report(diagnosis, folder, provenance=about)
         written.extend(sorted({p.name for p in Path(folder).iterdir()} - before))
         row["status"] = "ok"
         logger.info("combined: %s", diagnosis.summary)

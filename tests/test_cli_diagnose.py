@@ -44,7 +44,8 @@ def test_diagnose_writes_json_and_report(inputs, tmp_path, capsys):
     assert stdout.startswith(d["verdict"]["summary"] + "\n")
     assert "coulomb_friction_pitch" in stdout and "SRSQ" in stdout
     assert sorted(p.name for p in report.iterdir()) == [
-        "coefficients.png", "history_1.png", "lissajous_1.png", "report.html", "residuals_1.png"
+        "coefficients.png", "correlation.png", "history_1.png", "lissajous_1.png", "report.html",
+        "residuals_1.png",
     ]  # fmt: skip
     assert d["verdict"]["summary"] in (report / "report.html").read_text(encoding="utf-8")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["diagnosis.json", "report"]  # no temp
@@ -223,7 +224,7 @@ def test_a_failing_report_leaves_nothing(inputs, tmp_path, monkeypatch):
 
     _, angles, _, _, rig = inputs
 
-    def broken(diagnosis, directory):
+    def broken(diagnosis, directory, provenance=None):
         (directory / "half.png").write_bytes(b"\x89PNG")
         raise RuntimeError("disk full")
 

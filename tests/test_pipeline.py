@@ -397,7 +397,7 @@ def test_logs_of_concurrent_runs_stay_apart(base, tmp_path):
 def test_report_failure_loses_no_result(base, tmp_path, monkeypatch):
     import fitting._report
 
-    def broken(diagnosis, directory):
+    def broken(diagnosis, directory, provenance=None):
         raise RuntimeError("figure backend exploded")
 
     monkeypatch.setattr(fitting._report, "write_report", broken)

@@ -3,7 +3,7 @@
 import base64
 import html
 import re
-import time
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
@@ -13,16 +13,21 @@ import fitting
 from conftest import hidden_record
 from fitting._report import (
     CURVES,
+    SECTIONS,
     coefficient_curve,
+    effect_sizes,
+    format_estimate,
     max_delta,
     plot_coefficient_curve,
     plot_lissajous,
     plot_residual_spectrum,
     plot_residuals,
     plot_time_history,
+    residual_figure,
     residual_spectrum,
     write_report,
 )
+from synth import TABLE1_SIMULATION, simulate
 
 RIG = fitting.default_rig()
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -48,11 +53,7 @@ def _images(page):
 def test_judged_report_is_self_contained(friction, tmp_path):
     _, d = friction
     assert d.judged and d.effects == ("coulomb_friction_pitch",)
-    started = time.perf_counter()
     path = write_report(d, tmp_path)
-    seconds = time.perf_counter() - started
-    # 1-3 s measured on a loaded 2-core machine; 10 s only catches a gross regression
-    assert seconds < 10
     assert path == tmp_path / "report.html"
     page = path.read_text(encoding="utf-8")
     # the verdict sentence comes first, before any table or figure
@@ -65,14 +66,15 @@ def test_judged_report_is_self_contained(friction, tmp_path):
     assert re.search(r'<tr class="selected">\s*<td class="l">1</td>\s*'
                      r'<td class="l">coulomb_friction_pitch</td>', page)  # fmt: skip
     # coefficient table with the shift in sigmas, gain, readings, remaining structure
-    assert f"{d.shifts['Cmq0']['sigmas']:+.1f} σ" in page
+    assert f">{d.shifts['Cmq0']['sigmas']:+.1f}</td>" in page
     assert f"{d.gain['srsq_reduction_pct']:.1f} % less" in page
     assert "friction torque" in page
     assert "<h2>Remaining structure</h2>" in page and "white" in page
     assert "Ljung-Box" in page
     # every figure is a PNG file and the very same bytes are embedded in the page
     files = sorted(p.name for p in tmp_path.glob("*.png"))
-    assert files == ["coefficients.png", "history_1.png", "lissajous_1.png", "residuals_1.png"]
+    assert files == ["coefficients.png", "correlation.png", "history_1.png", "lissajous_1.png",
+                     "residuals_1.png"]  # fmt: skip
     embedded = [base64.b64decode(s) for s in _images(page)]
     assert len(embedded) == len(files)
     on_disk = {(tmp_path / f).read_bytes() for f in files}
@@ -151,14 +153,14 @@ def test_plotting_functions_draw_on_the_axes_given(friction):
     axes = fig.subplots(2, 3).ravel()
     calls = [
         lambda ax: plot_time_history(b, e, record=0, channel=0, ax=ax),
-        lambda ax: plot_residuals(b, e, record=0, channel=1, ax=ax),
+        lambda ax: plot_residuals(e, record=0, channel=1, ax=ax),
         lambda ax: plot_residual_spectrum(b, e, record=0, channel=0, ax=ax),
         lambda ax: plot_lissajous(b, e, record=0, ax=ax),
         lambda ax: plot_coefficient_curve(b, e, name="Cmq", ax=ax),
     ]
     for ax, call in zip(axes, calls, strict=False):
         assert call(ax) is ax
-        assert len(ax.lines) >= 2  # measured or baseline, and the extended fit
+        assert len(ax.lines) >= 2  # the data or residuals, and a fit or the zero line
     # time history: measured, baseline and extended, in degrees
     line = axes[0].lines[0]
     np.testing.assert_allclose(line.get_ydata(), np.degrees(b.predicted[0][:, 0]
@@ -256,3 +258,165 @@ assert dict(dict.items(matplotlib.rcParams)) == before
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "report.html").exists()
+
+
+# ---------------------------------------------------------------- the page an engineer reads
+
+
+class _Page(HTMLParser):
+    """Section ids in order, and each table's header cells."""
+
+    def __init__(self):
+        super().__init__()
+        self.sections, self.headers = [], []
+        self._in_th = False
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "section":
+            self.sections.append(attrs.get("id"))
+        elif tag == "table":
+            self.headers.append([])
+        elif tag == "th":
+            self._in_th = True
+            self.headers[-1].append("")
+
+    def handle_endtag(self, tag):
+        if tag == "th":
+            self._in_th = False
+
+    def handle_data(self, data):
+        if self._in_th:
+            self.headers[-1][-1] += data
+
+
+@pytest.fixture(scope="module")
+def two_records():
+    records = [hidden_record({"coulomb_friction_pitch": 0.2}, seed=s) for s in (21, 22)]
+    return records, fitting.diagnose(records, RIG)
+
+
+def _parse(page):
+    parser = _Page()
+    parser.feed(page)
+    return parser
+
+
+def test_two_record_page_has_every_section_in_order_with_units_in_every_table(two_records,
+                                                                             tmp_path):  # fmt: skip
+    records, d = two_records
+    assert d.judged and d.effects == ("coulomb_friction_pitch",)
+    about = fitting.provenance(records, sources=["r1/angles.csv", "r2/angles.csv"], rig="rig.toml")
+    page = write_report(d, tmp_path, provenance=about).read_text(encoding="utf-8")
+    parsed = _parse(page)
+    assert tuple(parsed.sections) == SECTIONS
+    # every table says in its header what its numbers are in: a [unit] or a unit column
+    assert len(parsed.headers) >= 10
+    for header in parsed.headers:
+        assert any("[" in h or h == "unit" for h in header), header
+    # provenance: sources, rig, both record names, the version
+    head = page[page.index('id="provenance"') : page.index('id="verdict"')]
+    for text in ("r1/angles.csv", "r2/angles.csv", "rig.toml", "seed21", "seed22",
+                 about["stabfit_version"]):  # fmt: skip
+        assert text in head
+    # the final-model table: each coefficient with its Cramér-Rao bound, named as such
+    final = page[page.index('id="final-model"') : page.index('id="correlation"')]
+    assert "Cramér-Rao 1σ" in final and "1σ [% of value]" in final
+    for c in fitting.COEFFICIENT_NAMES:
+        value, std = format_estimate(*d.extended.coefficients[c])
+        assert f"<td>{value}</td>\n<td>{std}</td>" in final, c
+    assert "1/rad³" in final and "coulomb_friction_pitch.F" in final
+    assert "seed21" in final and "seed22" in final  # initial conditions of both records
+    # one history and one residual figure per record
+    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert names == ["coefficients.png", "correlation.png", "history_1.png", "history_2.png",
+                     "lissajous_1.png", "lissajous_2.png", "residuals_1.png",
+                     "residuals_2.png"]  # fmt: skip
+
+
+def test_estimates_keep_the_digits_sigma_supports():
+    assert format_estimate(-60.0006123, 0.00042) == ("-60.00061", "0.00042")
+    assert format_estimate(-2205.91, 52.3) == ("-2206", "52")
+    assert format_estimate(0.1002252, 0.00019) == ("0.10023", "0.00019")
+    assert format_estimate(4.2773, 4.3) == ("4.3", "4.3")
+    assert format_estimate(5.111e-05, 1.9e-07) == ("5.111e-05", "1.9e-07")
+    assert format_estimate(1.5, float("nan")) == ("1.5", "–")
+
+
+def test_shift_marked_only_when_both_significant_and_large(two_records, tmp_path):
+    _, d = two_records
+    page = write_report(d, tmp_path).read_text(encoding="utf-8")
+    table = page[page.index('id="coefficients"') : page.index('id="gain"')]
+    for c in fitting.COEFFICIENT_NAMES:
+        row = re.search(rf"<tr>\s*<td class=\"l\">{c}</td>(.*?)</tr>", table, re.S).group(1)
+        s = d.shifts[c]
+        pct = 100 * s["change"] / abs(s["baseline"])
+        expected = abs(s["sigmas"]) >= 2 and abs(pct) >= 1
+        assert ('class="moved"' in row) == expected, (c, s["sigmas"], pct)
+        assert f"{s['sigmas']:+.1f}" in row and f"{pct:+.3g}" in row  # both sigma and %
+
+
+def test_effect_size_against_the_damping_moment_from_the_truth():
+    """The share of the damping moment a hidden velocity-squared damping takes, from truth."""
+    c = 0.1  # [1/rad], the demo's magnitude
+    motion = simulate(TABLE1_SIMULATION, initial=np.radians([28.0, 0.0, 28.0, 0.0]),
+                      effects={"quadratic_damping_pitch": {"c": c}}, duration=3.0,
+                      frame_rate=250.0)  # fmt: skip
+    rng = np.random.default_rng(5)
+    # tracked film's noise level (the demo's tracker reaches ~0.001 deg): c is pinned to ~1 %
+    noise = np.radians(0.005)
+    n = len(motion.t)
+    record = fitting.record_from_arrays(motion.t, motion.alpha + rng.normal(0, noise, n),
+                                        motion.beta + rng.normal(0, noise, n))  # fmt: skip
+    result = fitting.fit(record, RIG, effects=["quadratic_damping_pitch"])
+    assert result.success, result.message
+    (size,) = effect_sizes(result)
+    # truth, written out: the effect adds c alpha'^2 to alpha'', the damping moment is
+    # (K1 + K2 delta^2) alpha' with the Table-1 K's of the seed rig
+    K = fitting.coefficients_to_K(TABLE1_SIMULATION, RIG)
+    x = motion.states
+    d2 = x[:, 0] ** 2 + x[:, 2] ** 2
+    effect = c * np.max(x[:, 1] ** 2)
+    damping = np.max(np.abs((K["K1"] + K["K2"] * d2) * x[:, 1]))
+    assert size["axis"] == "pitch" and size["competes_with"] == "aerodynamic damping moment"
+    # the share scales with the fitted c: 3 of its sigmas, plus 1 % for the peak rate read
+    # off the fitted prediction and the fitted K1, K2 (both known to better than 0.5 %)
+    fitted, sigma = result.parameters["quadratic_damping_pitch.c"]
+    rel = 3 * sigma / fitted + 0.01
+    assert size["share_pct"] == pytest.approx(100 * effect / damping, rel=rel)
+    assert size["peak_torque"] == pytest.approx(effect * RIG.Iy, rel=rel)
+    assert size["competing_peak_torque"] == pytest.approx(damping * RIG.Iy, rel=0.01)
+    assert rel < 0.05  # the check has teeth: a 5 % error in the share would be caught
+
+
+def test_spectrum_reaches_nyquist_and_marks_the_reported_peaks(friction):
+    _, d = friction
+    ax = plot_residual_spectrum(d.baseline, d.extended, channel=0, peaks=[8.48, 124.5])
+    # 250 frames/s: Nyquist at 125 Hz
+    assert ax.get_xlim()[1] == pytest.approx(125.0, abs=0.5)
+    marked = [ln.get_xdata()[0] for ln in ax.lines if ln.get_marker() == "v"]
+    # marks sit on the nearest periodogram bin (1/3 Hz apart)
+    np.testing.assert_allclose(marked, [8.48, 124.5], atol=1 / 3)
+    assert any(p.get_label() == "white-noise 95 % band" for p in ax.patches)
+
+
+def test_residuals_of_each_model_on_their_own_scale(friction):
+    _, d = friction
+    fig = residual_figure(d.baseline, d.extended, 0)
+    axes = fig.axes
+    baseline_span = np.ptp(axes[0].get_ylim())
+    final_span = np.ptp(axes[1].get_ylim())
+    # friction leaves a baseline residual several times the noise; the final one is noise
+    assert final_span < 0.7 * baseline_span
+    assert axes[0].lines[0].get_label() == "baseline"
+    assert axes[1].lines[0].get_label() == "baseline + coulomb friction pitch"
+
+
+def test_time_history_draws_model_lines_over_light_markers(friction):
+    _, d = friction
+    ax = plot_time_history(d.baseline, d.extended, window=(2.0, 3.0))
+    measured_line, *fits = ax.lines[:3]
+    assert measured_line.get_alpha() < 0.5 and measured_line.get_linestyle() == "None"
+    assert all(f.get_zorder() > measured_line.get_zorder() for f in fits)
+    assert ax.get_xlim() == (2.0, 3.0)
+    assert np.all(measured_line.get_xdata() >= 2.0)

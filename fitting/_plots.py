@@ -293,7 +293,9 @@ def plot_residual_spectrum(baseline, extended=None, *, record=0, channel=0, peak
             ax.plot(f[i], highest[i] * 1.8, marker="v", color="tab:red", markersize=6,
                     linestyle="none", zorder=5,
                     label="reported peak" if k == 0 else "_peak")  # fmt: skip
-            ax.annotate(f"{hz:.3g} Hz", (f[i], highest[i] * 2.6), ha="center", fontsize="x-small",
+            # a label near Nyquist would run off the axes: it hangs to the left there
+            ha = "right" if f[i] > 0.6 * fmax else "center"
+            ax.annotate(f"{hz:.3g} Hz", (f[i], highest[i] * 2.6), ha=ha, fontsize="x-small",
                         color="tab:red")  # fmt: skip
         ax.set_xlim(f[0], fmax)
     for (axis, fm), style in zip(modal.items(), ("--", ":"), strict=True):

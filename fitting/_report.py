@@ -402,7 +402,7 @@ def _effects_html(final, readings):
         r = readings.get(n)
         if r:
             rv, rs = format_estimate(r["value"], r["std"])
-            reading = [_esc(r["label"]), f"{rv} ± {rs}", _esc(_unit(r["unit"]))]
+            reading = [_esc(_unit(r["label"])), f"{rv} ± {rs}", _esc(_unit(r["unit"]))]
         else:
             reading = ["–", "–", ""]
         rows.append([_esc(n), f"{value} ± {sigma}", _esc(units.get(n, "–")), *reading])

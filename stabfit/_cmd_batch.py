@@ -46,32 +46,72 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
+#: The coefficients printed per run (all eight, with sigma, are in summary.csv).
+PRINTED = ("Cma0", "Cmq0", "Cnb0", "Cnr0")
+
+
+def print_coefficients(rows):
+    """Print the linear coefficients of every run with results, value and Cramér-Rao 1σ."""
+    import fitting
+
+    done = [r for r in rows if r.get("status") in ("ok", "flagged") and r.get("Cma0")]
+    if not done:
+        return
+    width = max(len(r["run"]) for r in done) + 2
+    print(f"\n{'run':<{width}}" + "".join(f"{c + ' [1/rad]':>22}" for c in PRINTED)
+          + "  effects")  # fmt: skip
+    for r in done:
+        cells = []
+        for c in PRINTED:
+            value, sigma = fitting.format_estimate(float(r[c]), float(r[f"{c}_sigma"] or "nan"))
+            cells.append(f"{value + ' ± ' + sigma:>22}")
+        print(f"{r['run']:<{width}}" + "".join(cells) + f"  {r.get('effects') or '-'}")
+    print("(1σ: Cramér-Rao bound; all coefficients with their σ in summary.csv)")
+
+
 def run(args):
     """Run the campaign, write summary.csv; exit 0, or 3 when any run failed."""
     from stabfit._cmd_run import check_rig, quiet_console
-    from stabfit._pipeline import run_campaign
+    from stabfit._pipeline import discover, run_campaign
+    from stabfit._progress import bar
 
     quiet_console()
     check_rig(args.rig)
+    entries = discover(args.campaign, exclude=(args.out, args.rig))
+    runs = sum(1 for _, _, reason in entries if reason is None)
+    where = f"on {args.scheduler}" if args.scheduler else f"on {args.workers or 'the default'} "
+    where += "" if args.scheduler else "local process(es)"
+    print(f"batch: {runs} run(s) in {args.campaign} {where}; a line as each one finishes "
+          "(tracking takes seconds per hundred frames)", flush=True)  # fmt: skip
     done = [0]
 
-    def report(row, total):
-        done[0] += 1
-        what = "unchanged, skipped" if row.get("skipped") else row["status"]
-        text = row["verdict"] if row["status"] in ("ok", "flagged") else row["message"]
-        print(f"[{done[0]}/{total}] {row['run']}: {what}: {text}", flush=True)
+    with bar("batch", len(entries) + bool(args.combine), unit="run") as advance:
 
-    outcome = run_campaign(
-        args.campaign,
-        args.rig,
-        args.out,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        frame_rate=args.frame_rate,
-        force=args.force,
-        combine=args.combine,
-        on_row=report,
-    )
+        def report(row, total):
+            done[0] += 1
+            what = "unchanged, skipped" if row.get("skipped") else row["status"]
+            text = row["verdict"] if row["status"] in ("ok", "flagged") else row["message"]
+            line = f"[{done[0]}/{total}] {row['run']}: {what}: {text}"
+            if advance is None:
+                print(line, flush=True)
+            else:
+                from tqdm import tqdm
+
+                tqdm.write(line)
+                advance(1)
+
+        outcome = run_campaign(
+            args.campaign,
+            args.rig,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            frame_rate=args.frame_rate,
+            force=args.force,
+            combine=args.combine,
+            on_row=report,
+        )
+    print_coefficients(outcome.rows)
     counts = outcome.counts()
     text = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
     skipped = sum(1 for r in outcome.rows if r.get("skipped"))

@@ -38,6 +38,26 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
+def format_estimate(value, std):
+    """Value and sigma as text, the value's digits following sigma (fitting.format_estimate)."""
+    import fitting
+
+    return fitting.format_estimate(value, std)
+
+
+def _cumulative(advance):
+    """A ``progress(done)`` callback (frames done so far) for a bar that takes increments."""
+    if advance is None:
+        return None
+    last = [0]
+
+    def progress(done):
+        advance(done - last[0])
+        last[0] = done
+
+    return progress
+
+
 def _say(text):
     print(text, flush=True)
 
@@ -57,9 +77,12 @@ def _coefficients(fit):
 
 def run(args):
     """Render, run the pipeline, print the verdict and the truth-vs-estimate table."""
-    from stabfit._cmd_run import quiet_console
+    import shutil
+
+    from stabfit._cmd_run import print_final_model, quiet_console
     from stabfit._io import atomic_directory, check_writable, write_text_atomic
     from stabfit._pipeline import run_one
+    from stabfit._progress import bar
     from synth import TABLE1_SIMULATION
     from synth._defects import defects_preset
     from synth._motion import scenario
@@ -69,36 +92,47 @@ def run(args):
     quiet_console()
     rig = resolve_rig(None)
     started = time.perf_counter()
-    with atomic_directory(args.outdir, args.force) as tmp:
-        motion = scenario(
-            "seed-table1-sim",
-            rig=rig.physics,
-            frame_rate=rig.geometry.camera.frame_rate,
-            duration=DURATION,
-            effects={EFFECT: MAGNITUDE},
-        )
-        defects = defects_preset("default")
-        _say(
-            f"synth: {len(motion.t)} frames of 640x480 footage, Table-1 release from 28 deg, "
-            f"default film defects, a hidden effect ..."
-        )
-        t0 = time.perf_counter()
+    out = Path(args.outdir)
+    _say("synth: simulating the release ...")
+    motion = scenario(
+        "seed-table1-sim",
+        rig=rig.physics,
+        frame_rate=rig.geometry.camera.frame_rate,
+        duration=DURATION,
+        effects={EFFECT: MAGNITUDE},
+    )
+    _say(
+        f"synth: rendering {len(motion.t)} frames of 640x480 footage, Table-1 release from "
+        "28 deg, default film defects, a hidden effect ..."
+    )
+    t0 = time.perf_counter()
+    # the footage is built atomically and then stays where the run reads it, so every path
+    # the run records (run.log, manifest.json, the angles.csv header) exists afterwards
+    with atomic_directory(out, args.force) as tmp, bar("synth", len(motion.t)) as frames:
         summary = render(
             motion,
             tmp / "footage",
             rig=rig,
-            defects=defects,
+            defects=defects_preset("default"),
             seed=args.seed,
+            progress=_cumulative(frames),
             extra_meta={"stabfit demo": {"hidden_effect": {PARAMETER: MAGNITUDE}}},
         )
-        _say(f"synth: {summary.n_files} frames written in {time.perf_counter() - t0:.1f} s")
+    _say(f"synth: {summary.n_files} frames written in {time.perf_counter() - t0:.1f} s")
 
-        def progress(stage, text):
-            if stage != "open":
-                _say(f"{stage}: {text}")
+    def progress(stage, text):
+        if stage == "open":
+            _say(f"track: reading {text} ...")
+        else:
+            _say(f"{stage}: {text}")
+        if stage == "track":
+            _say("diagnose: fitting the baseline and testing the effect vocabulary ...")
 
-        footage = tmp / "footage"
-        row = run_one(footage, footage / "rig.toml", tmp / "run", name="demo", progress=progress)
+    footage = out / "footage"
+    try:
+        with bar("track", summary.n_files) as frames:
+            row = run_one(footage, footage / "rig.toml", out / "run", name="demo",
+                          progress=progress, track_progress=frames)  # fmt: skip
         if row["status"] not in ("ok", "flagged"):
             print(f"stabfit demo: error: {row['message']}", file=sys.stderr)
             # keep what was made (footage, log) under OUTDIR for a look
@@ -106,9 +140,9 @@ def run(args):
         else:
             status = 0
         fit = diagnosis = None
-        if (tmp / "run" / "fit.json").is_file():
-            fit = json.loads((tmp / "run" / "fit.json").read_text())
-            diagnosis = json.loads((tmp / "run" / "diagnosis.json").read_text())
+        if (out / "run" / "fit.json").is_file():
+            fit = json.loads((out / "run" / "fit.json").read_text())
+            diagnosis = json.loads((out / "run" / "diagnosis.json").read_text())
         baseline = _coefficients(diagnosis.get("baseline") if diagnosis else None)
         final = _coefficients(fit)
         effect = None
@@ -122,9 +156,12 @@ def run(args):
             lines.append(
                 ",".join([name, repr(truth), *(repr(c) if c != "" else "" for c in cells)])
             )
-        write_text_atomic(tmp / "truth_vs_estimate.csv", "\n".join(lines) + "\n")
+        write_text_atomic(out / "truth_vs_estimate.csv", "\n".join(lines) + "\n")
+    except BaseException:
+        # interrupted or broken half-way: a demo folder without its run is no demo
+        shutil.rmtree(out, ignore_errors=True)
+        raise
 
-    out = Path(args.outdir)
     _say("")
     _say(f"hidden effect: {EFFECT}, c = {MAGNITUDE} 1/rad")
     _say(f"verdict: {row['verdict'] or row['message']}")
@@ -135,11 +172,13 @@ def run(args):
         else "the diagnosis named " + (row["effects"] or "nothing") + f", not (only) {EFFECT}"
     )
     if final:
+        print_final_model(out / "run")
         _say("")
+        _say("against the truth (1σ: Cramér-Rao bound; error/σ of the diagnosed model):")
         _say(f"{'':<27}{'truth':>9}{'baseline model':>24}{'diagnosed model':>24}{'error/σ':>9}")
         for name, truth, b, f in rows:
-            bt = f"{b[0]:.6g} ± {b[1]:.2g}" if b else "-"
-            ft = f"{f[0]:.6g} ± {f[1]:.2g}" if f else "not named"
+            bt = " ± ".join(format_estimate(*b)) if b else "-"
+            ft = " ± ".join(format_estimate(*f)) if f else "not named"
             z = f"{(f[0] - truth) / f[1]:+.1f}" if f and f[1] > 0 else ""
             _say(f"{name:<27}{truth:>9.4g}{bt:>24}{ft:>24}{z:>9}")
     _say("")

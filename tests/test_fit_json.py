@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import fitting
-from conftest import TABLE1, noisy_record, reference_motion
+from conftest import PHYSICS_RIG_TOML, TABLE1, noisy_record, reference_motion
 
 NOISE = np.radians(0.03)
 IC_KEYS = ("alpha_rad", "alpha_dot_rad_s", "beta_rad", "beta_dot_rad_s")
@@ -89,3 +89,33 @@ def test_reported_correlation_matches_observed_scatter(table1_truth):
     tolerance = 4 * (1 - rho**2) / np.sqrt(n) + np.std(reported)
     assert abs(rho) > 0.5
     assert observed == pytest.approx(rho, abs=tolerance)
+
+
+def test_diagnose_names_records_by_their_folders_and_writes_provenance(tmp_path, capsys):
+    """Two runs' angles.csv (as stabfit run writes them) keep their run names everywhere."""
+    from stabfit.cli import main
+
+    t = np.arange(500) / 250.0
+    paths = []
+    for name, x0, seed in (
+        ("run3", [26.0, 0.0, 24.0, 0.0], 31),
+        ("run4", [15.0, 0.0, -13.0, 0.0], 32),
+    ):
+        X = reference_motion(TABLE1, t, np.radians(x0))
+        folder = tmp_path / name
+        folder.mkdir()
+        path = folder / "angles.csv"
+        path.write_text(fitting.record_csv(noisy_record(t, X, NOISE, seed)), encoding="utf-8")
+        paths.append(str(path))
+    rig = tmp_path / "rig.toml"
+    rig.write_text(PHYSICS_RIG_TOML, encoding="utf-8")
+    out = tmp_path / "diagnosis.json"
+    assert main(["diagnose", *paths, "--rig", str(rig), "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert list(d["baseline"]["initial_conditions"]) == ["run3", "run4"]
+    assert d["provenance"]["records"] == ["run3", "run4"]
+    assert d["provenance"]["sources"] == paths and d["provenance"]["rig"] == str(rig)
+    assert d["baseline"]["provenance"] == d["provenance"]
+    names = d["baseline"]["correlation"]["names"]
+    assert "run3.alpha_rad" in names and "run4.beta_dot_rad_s" in names
+    assert "angles_1" not in capsys.readouterr().out

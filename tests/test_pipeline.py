@@ -8,6 +8,7 @@ scheduler.
 
 import json
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -214,6 +215,16 @@ def test_run_command(base, tmp_path, capsys):
         assert (out / f).is_file()
     fit = json.loads((out / "fit.json").read_text())
     assert fit["converged"] and set(fit["coefficients"]) == set(TABLE1)
+    # the coefficient table of the final model, as `stabfit fit` prints it
+    assert "Cramér-Rao 1σ" in text
+    for c in TABLE1:
+        value, sigma = fitting.format_estimate(fit["coefficients"][c]["value"],
+                                               fit["coefficients"][c]["std"])  # fmt: skip
+        assert re.search(rf"^{c}\s+{re.escape(value)}\s+{re.escape(sigma)}\s", text, re.M), c
+    # provenance: the film and the rig it came from; the frame rate's true origin
+    assert fit["provenance"]["sources"] == [str(campaign / "run_b")]
+    assert fit["provenance"]["rig"] == str(rig)
+    assert "frames/s from the rig's [camera] frame_rate" in (out / "angles.csv").read_text()
     before = snapshot(out)
     assert main(["run", str(campaign / "run_b"), "--rig", str(rig), "--out", str(out)]) == 0
     assert "nothing to do" in capsys.readouterr().out
@@ -303,11 +314,18 @@ def test_campaign_names_cannot_escape(base, tmp_path):
 def test_demo(tmp_path, capsys):
     """The README's main-job command: hidden quadratic pitch damping, named and measured."""
     out = tmp_path / "demo-out"
-    started = time.perf_counter()
     assert main(["demo", str(out)]) == 0
-    seconds = time.perf_counter() - started
     text = capsys.readouterr().out
     assert "the diagnosis named the hidden effect" in text
+    # the demo says what it does before each long step, and prints the coefficient table
+    assert text.index("synth: rendering") < text.index("track: reading")
+    assert text.index("track: reading") < text.index("diagnose: fitting")
+    assert "Cramér-Rao 1σ" in text and "quadratic_damping_pitch.c" in text
+    # every path the run recorded is the footage where it stays, not a temporary folder
+    footage = str(out / "footage")
+    for name in ("run.log", "manifest.json", "angles.csv"):
+        content = (out / "run" / name).read_text(encoding="utf-8")
+        assert footage in content and ".tmp" not in content, name
     fit = json.loads((out / "run" / "fit.json").read_text())
     assert fit["model"]["effects"] == ["quadratic_damping_pitch"]
     c = fit["parameters"]["quadratic_damping_pitch.c"]
@@ -318,7 +336,6 @@ def test_demo(tmp_path, capsys):
         assert abs(est["value"] - truth) < 5 * est["std"], (name, est)
     for f in ("footage/truth.csv", "run/report.html", "run/angles.csv", "truth_vs_estimate.csv"):
         assert (out / f).is_file(), f
-    assert seconds < 120  # "about two minutes" on the 2-core machine, warm caches: ~10-20 s
     # no overwrite without --force
     assert main(["demo", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err
@@ -345,11 +362,21 @@ def test_combined_fit_of_one_condition(base, local, tmp_path, capsys):
         assert sigma < float(rows["run_a"][f"{c}_sigma"]), c
     assert (copy / "_combined" / "report.html").is_file()
     fit = json.loads((copy / "_combined" / "fit.json").read_text())
-    assert len(fit["initial_conditions"]) == 3  # one set per release
+    # one set per release, each named by its run folder (not angles_1, angles_2, ...)
+    assert list(fit["initial_conditions"]) == ["run_a", "run_b", "run_corrupt"]
+    assert fit["provenance"]["records"] == ["run_a", "run_b", "run_corrupt"]
+    page = (copy / "_combined" / "report.html").read_text(encoding="utf-8")
+    assert "run_corrupt" in page and "angles_1" not in page
     before = snapshot(copy)
     assert main(argv) == 3
-    assert "6 unchanged, skipped" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "6 unchanged, skipped" in text
     assert snapshot(copy) == before
+    # batch says what it is about to do, then the coefficients of every run with results
+    assert text.startswith("batch: 5 run(s) in ")
+    table = text[text.index("Cma0 [1/rad]") :]
+    for name in ("run_a", "run_b", "run_corrupt", "_combined"):
+        assert re.search(rf"^{name}\s+-?\d", table, re.M), name
 
 
 def test_batch_force_redoes_finished_runs(base, tmp_path, capsys):

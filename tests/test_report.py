@@ -420,3 +420,41 @@ def test_time_history_draws_model_lines_over_light_markers(friction):
     assert all(f.get_zorder() > measured_line.get_zorder() for f in fits)
     assert ax.get_xlim() == (2.0, 3.0)
     assert np.all(measured_line.get_xdata() >= 2.0)
+
+
+def _screenshot_tool():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "report_screenshots.py"
+    spec = importlib.util.spec_from_file_location("report_screenshots", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_screenshot_of_a_two_record_report_in_chromium(two_records, tmp_path):
+    """The page renders in a real browser with its figures (skips without chromium)."""
+    from PIL import Image
+
+    tool = _screenshot_tool()
+    if tool.find_browser() is None:
+        pytest.skip("chromium absent (apt-get install chromium); tools/report_screenshots.py")
+    _, d = two_records
+    (tmp_path / "report").mkdir()
+    page = write_report(d, tmp_path / "report")
+    files = tool.screenshot(page, tmp_path / "shot.png", width=1400)
+    image = np.asarray(Image.open(files[0]).convert("RGB")).astype(int)
+    # thirteen sections with eight figures of 400-700 px each: a page many screens long
+    assert image.shape[1] == 1400 and image.shape[0] > 6000
+    assert len(files) - 1 == -(-image.shape[0] // tool.SLICE)
+
+    def share(rgb):
+        return np.mean(np.all(np.abs(image - rgb) < 40, axis=-1))
+
+    # the figures are there: the baseline's orange and the final model's blue lines, the
+    # verdict's pale blue box
+    assert share((255, 127, 14)) > 1e-4  # tab:orange
+    assert share((31, 119, 180)) > 1e-3  # tab:blue
+    assert share((238, 244, 250)) > 1e-3  # .verdict background

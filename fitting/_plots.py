@@ -422,16 +422,29 @@ def _figure_legend(fig, axes):
                ncols=min(len(handles), 4), frameon=False, fontsize="small")  # fmt: skip
 
 
+def has_zoom(baseline, record=0):
+    """Whether the last two cycles are a small enough part of the record to be worth a zoom."""
+    t = baseline.times[record]
+    t0, t1 = last_cycles(baseline, record)
+    return (t1 - t0) < 0.6 * (t[-1] - t[0])
+
+
 def history_figure(baseline, extended=None, record=0):
-    """Both channels of one record: the whole record and a zoom on its last cycles."""
-    fig, axes = _figure((11, 5.6), 2, 2, width_ratios=(2.2, 1))
+    """Both channels of one record: the whole record and a zoom on its last cycles.
+
+    The zoom is left out when the last two cycles of the slower mode are most of the record.
+    """
+    zoom = has_zoom(baseline, record)
+    fig, axes = _figure((11, 5.6), 2, 2, width_ratios=(2.2, 1)) if zoom else _figure((9, 5.2), 2, 1)
     window = last_cycles(baseline, record)
     for c in range(2):
         plot_time_history(baseline, extended, record=record, channel=c, ax=axes[c, 0])
-        plot_time_history(baseline, extended, record=record, channel=c, window=window,
-                          ax=axes[c, 1])  # fmt: skip
-        axes[c, 1].set_ylabel("")
-    axes[0, 1].set_title(f"zoom: last {window[1] - window[0]:.2f} s", fontsize="small")
+        if zoom:
+            plot_time_history(baseline, extended, record=record, channel=c, window=window,
+                              ax=axes[c, 1])  # fmt: skip
+            axes[c, 1].set_ylabel("")
+    if zoom:
+        axes[0, 1].set_title(f"zoom: last {window[1] - window[0]:.2f} s", fontsize="small")
     _figure_legend(fig, axes)
     fig.suptitle(f"Time histories: {baseline.record_names[record]}")
     return fig

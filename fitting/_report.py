@@ -21,6 +21,7 @@ from fitting._plots import (
     coefficient_curve,
     coefficient_figure,
     correlation_figure,
+    has_zoom,
     history_figure,
     lissajous_figure,
     max_delta,
@@ -105,6 +106,12 @@ def _fmt(value, spec=".4g"):
     if not np.isfinite(value):
         return "–"
     return format(value, spec)
+
+
+def _p_is(value):
+    """'p = 0.21' or 'p &lt; 1e-300', for a sentence."""
+    text = _p(value)
+    return f"p {text}" if text.startswith("&lt;") else f"p = {text}"
 
 
 def _p(value):
@@ -553,7 +560,7 @@ def _residual_tests_html(tests):
         verdict = "white" if white["white"] else "coloured"
         parts.append(
             f"<p>Whiteness (Ljung-Box, {white['tests'][0]['lags']} lags): the baseline "
-            f"residuals are <b>{verdict}</b> (combined p = {_p(white['p_value'])}).</p>"
+            f"residuals are <b>{verdict}</b> (combined {_p_is(white['p_value'])}).</p>"
         )
         rows = [[_esc(r["record"]), r["channel"], _fmt(r["ljung_box_q"], ".1f"),
                  _p(r["p_value"]), str(r["outside_band"])] for r in white["tests"]]  # fmt: skip
@@ -661,7 +668,8 @@ def write_report(diagnosis, directory, provenance=None):
                "prediction is drawn")
             + (f" and {_esc(model_label(ext))} fit (solid)" if d.judged and shows(ext, base)
                else "")
-            + "; right: the last two cycles of the slower mode.")  # fmt: skip
+            + ("; right: the last two cycles of the slower mode" if has_zoom(base, r) else "")
+            + ".")  # fmt: skip
         if d.judged:
             add(
                 residual_figure(base, ext, r, _peaks(d, base.record_names[r])),

@@ -296,18 +296,26 @@ def two_records():
     return records, fitting.diagnose(records, RIG)
 
 
+@pytest.fixture(scope="module")
+def two_record_page(two_records, tmp_path_factory):
+    """The report of the two-record diagnosis, written once: (folder, page text, provenance)."""
+    records, d = two_records
+    folder = tmp_path_factory.mktemp("two_record_report")
+    about = fitting.provenance(records, sources=["r1/angles.csv", "r2/angles.csv"], rig="rig.toml")
+    page = write_report(d, folder, provenance=about).read_text(encoding="utf-8")
+    return folder, page, about
+
+
 def _parse(page):
     parser = _Page()
     parser.feed(page)
     return parser
 
 
-def test_two_record_page_has_every_section_in_order_with_units_in_every_table(two_records,
-                                                                             tmp_path):  # fmt: skip
-    records, d = two_records
+def test_two_record_page_has_every_section_and_units_in_every_table(two_records, two_record_page):
+    _, d = two_records
     assert d.judged and d.effects == ("coulomb_friction_pitch",)
-    about = fitting.provenance(records, sources=["r1/angles.csv", "r2/angles.csv"], rig="rig.toml")
-    page = write_report(d, tmp_path, provenance=about).read_text(encoding="utf-8")
+    folder, page, about = two_record_page
     parsed = _parse(page)
     assert tuple(parsed.sections) == SECTIONS
     # every table says in its header what its numbers are in: a [unit] or a unit column
@@ -328,7 +336,7 @@ def test_two_record_page_has_every_section_in_order_with_units_in_every_table(tw
     assert "1/rad³" in final and "coulomb_friction_pitch.F" in final
     assert "seed21" in final and "seed22" in final  # initial conditions of both records
     # one history and one residual figure per record
-    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    names = sorted(p.name for p in folder.glob("*.png"))
     assert names == ["coefficients.png", "correlation.png", "history_1.png", "history_2.png",
                      "lissajous_1.png", "lissajous_2.png", "residuals_1.png",
                      "residuals_2.png"]  # fmt: skip
@@ -343,9 +351,9 @@ def test_estimates_keep_the_digits_sigma_supports():
     assert format_estimate(1.5, float("nan")) == ("1.5", "–")
 
 
-def test_shift_marked_only_when_both_significant_and_large(two_records, tmp_path):
+def test_shift_marked_only_when_both_significant_and_large(two_records, two_record_page):
     _, d = two_records
-    page = write_report(d, tmp_path).read_text(encoding="utf-8")
+    _, page, _ = two_record_page
     table = page[page.index('id="coefficients"') : page.index('id="gain"')]
     for c in fitting.COEFFICIENT_NAMES:
         row = re.search(rf"<tr>\s*<td class=\"l\">{c}</td>(.*?)</tr>", table, re.S).group(1)
@@ -434,17 +442,15 @@ def _screenshot_tool():
 
 
 @pytest.mark.slow
-def test_screenshot_of_a_two_record_report_in_chromium(two_records, tmp_path):
+def test_screenshot_of_a_two_record_report_in_chromium(two_record_page, tmp_path):
     """The page renders in a real browser with its figures (skips without chromium)."""
     from PIL import Image
 
     tool = _screenshot_tool()
     if tool.find_browser() is None:
         pytest.skip("chromium absent (apt-get install chromium); tools/report_screenshots.py")
-    _, d = two_records
-    (tmp_path / "report").mkdir()
-    page = write_report(d, tmp_path / "report")
-    files = tool.screenshot(page, tmp_path / "shot.png", width=1400)
+    folder, _, _ = two_record_page
+    files = tool.screenshot(folder / "report.html", tmp_path / "shot.png", width=1400)
     image = np.asarray(Image.open(files[0]).convert("RGB")).astype(int)
     # thirteen sections with eight figures of 400-700 px each: a page many screens long
     assert image.shape[1] == 1400 and image.shape[0] > 6000

@@ -77,7 +77,7 @@ def tracked_null_record(seed, defects):
 
     rng = np.random.default_rng(seed)
     motion = synth.simulate(synth.TABLE1_SIMULATION, initial=random_release(rng))
-    return tracked_record(motion, seed, defects)
+    return tracked_record(motion, seed, defects, key=f"null_{defects}_{seed}")
 
 
 # Documented thresholds at 0.03 deg white noise (docs/diagnosis.md): the unit of "k x".
@@ -100,24 +100,37 @@ THRESHOLD = {
 CEILING = {"axis_misalignment": 0.1, "dynamic_pressure_drift": 0.05}
 
 
-def tracked_record(motion, seed, defects):
+CACHE = None  # a folder keeping tracked records between runs (--cache)
+
+
+def tracked_record(motion, seed, defects, key=None):
     """A motion rendered with ``defects`` and tracked: (record, rig)."""
+    import shutil
     import tempfile
 
     import synth
     import tracking
+
+    if CACHE is not None and key is not None:
+        cached = Path(CACHE) / f"{key}.csv"
+        if cached.exists():
+            return fitting.load_record(cached), fitting.load_rig(cached.with_suffix(".toml"))
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "film"
         synth.render(motion, out, defects=defects, seed=seed, image_format="tiff")
         result = tracking.track(out, out / "rig.toml")
         rig = fitting.load_rig(out / "rig.toml")
-    ok = result.tracked
-    record = fitting.record_from_arrays(
-        result.t_s, np.where(ok, result.alpha, np.nan), np.where(ok, result.beta, np.nan),
-        sigma_alpha=np.where(ok, result.sigma_alpha, 1.0),
-        sigma_beta=np.where(ok, result.sigma_beta, 1.0), name=f"seed{seed}",
-    )  # fmt: skip
+        ok = result.tracked
+        record = fitting.record_from_arrays(
+            result.t_s, np.where(ok, result.alpha, np.nan), np.where(ok, result.beta, np.nan),
+            sigma_alpha=np.where(ok, result.sigma_alpha, 1.0),
+            sigma_beta=np.where(ok, result.sigma_beta, 1.0), name=f"seed{seed}",
+        )  # fmt: skip
+        if CACHE is not None and key is not None:
+            Path(CACHE).mkdir(parents=True, exist_ok=True)
+            (Path(CACHE) / f"{key}.csv").write_text(fitting.record_csv(record))
+            shutil.copy(out / "rig.toml", Path(CACHE) / f"{key}.toml")
     return record, rig
 
 
@@ -146,7 +159,8 @@ def named_alone(seeds, source, factors, only=None):
                         motion.t, motion.alpha + rng.normal(0.0, noise, n),
                         motion.beta + rng.normal(0.0, noise, n))  # fmt: skip
                 else:
-                    record, rig = tracked_record(motion, 9000 + seed, source)
+                    key = f"{name}_{factor:g}_{source}_{seed}"
+                    record, rig = tracked_record(motion, 9000 + seed, source, key=key)
                 d = fitting.diagnose(record, rig)
                 flagged = d.remaining.get("white") is False and not d.remaining.get(
                     "within_measurement_budget")  # fmt: skip
@@ -175,7 +189,7 @@ def false_alarms(seeds, source="white"):
         times.append(time.perf_counter() - started)
         if d.effects:
             named.append((seed, d.effects))
-        if d.remaining.get("white") is False:
+        if d.remaining.get("white") is False and not d.remaining.get("within_measurement_budget"):
             remaining.append((seed, d.remaining.get("description")))
         print(f"  seed {5000 + seed}: {d.effects or '-'}  {d.remaining.get('description') or ''}",
               flush=True)  # fmt: skip
@@ -192,10 +206,13 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("what", choices=("thresholds", "false-alarms", "named-alone"))
     parser.add_argument("--factors", default="3,30", help="named-alone: k x threshold")
+    parser.add_argument("--cache", default=None, help="folder keeping tracked records")
     parser.add_argument("--seeds", type=int, default=None)
     parser.add_argument("--source", choices=("white", "default", "heavy"), default="white")
     parser.add_argument("--effects", default=None, help="comma-separated subset (thresholds)")
     args = parser.parse_args()
+    global CACHE
+    CACHE = args.cache
     if args.what == "thresholds":
         thresholds(args.seeds or 10, args.effects.split(",") if args.effects else None)
         return 0

@@ -16,7 +16,9 @@ best candidate enters when its corrected p-value is below ``level``, its size re
 detection threshold of these records (the size the test would name in 90 % of such records,
 from the candidate's colour-corrected bound) *and* it predicts the held-out end of the
 records better than the current model by more than the sampling scatter of that comparison
-(a Diebold-Mariano statistic over the hold-out, above 1).
+(a Diebold-Mariano statistic over the hold-out, above 1). For records carrying a tracker's
+sigma columns, what the effect explains (the RMS of the residual it removes) must also
+exceed the tracker's bias budget (BIAS_FRACTION of the median sigma).
 
 Before the search, samples more than OUTLIER_Z robust standard deviations off the baseline
 (a tracker's occasional wrong frame) are set aside, and each axis is judged on its own:
@@ -611,6 +613,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                          axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
     pool_all = [n for n in names if _searchable(n, axes, len(records))]
+    budget = _measurement_budget(records)
     current, selected, table = baseline, [], []
     holdout_cache = {}
 
@@ -681,6 +684,11 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 break
             # named only when its size reaches what these records detect 90 % of the time:
             # a marginal pass on coloured tracker error is not an effect
+            # and only when what it explains stands above the tracker's own bias budget
+            explained = np.sqrt(max(current.srsq - trial.srsq, 0.0) / current.n_observations)
+            entry["explained_rms_rad"] = float(explained)
+            if budget is not None and explained < budget:
+                continue
             primary = EFFECTS[entry["effect"]].parameters[0].name
             threshold = _detection_threshold(trial, entry["effect"], len(pool), level)
             size = abs(trial.values[trial.names.index(primary)])
@@ -707,7 +715,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         current = trial
 
     extended = current
-    remaining = characterise(extended, _measurement_budget(records))
+    remaining = characterise(extended, budget)
     gain = _gain(records, rig, baseline, extended, selected, holdout, holdout_errors)
     shifts = {}
     for c in COEFFICIENT_NAMES:

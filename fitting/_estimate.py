@@ -526,20 +526,17 @@ def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free):
 def _hold_unpinned(problem, p, M, free):
     """Hold the unknowns the data cannot pin; True when any was newly held.
 
-    Three tests, in order: no information at all; a direction of the scaled information
-    matrix below CONDITION_FLOOR (the global parameter leading it is held at its current
-    value); a delta^2 term whose Cramer-Rao bound times the largest delta^2 of the data
-    exceeds the linear term it corrects (the records cannot tell the correction from
-    zero at any amplitude they reach: held at zero, its prior).
+    Two tests (a parameter with no information at all makes the fit singular instead): a
+    direction of the scaled information matrix below CONDITION_FLOOR (the global parameter
+    leading it is held at its current value); a delta^2 term whose Cramer-Rao bound times
+    the largest delta^2 of the data exceeds the linear term it corrects (the records cannot
+    tell the correction from zero at any amplitude they reach: held at zero, its prior).
     """
     names = [n for n, f in zip(problem.names, free, strict=True) if f]
     Mf = M[np.ix_(free, free)]
     d = np.sqrt(np.clip(np.diag(Mf), 0.0, None))
-    blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
-    if blind:
-        for n in blind:
-            problem.held[n] = "no information in the records"
-        return True
+    if not np.all(d > 0):
+        return False  # no information at all: the loop reports the fit singular
     Ms = Mf / np.outer(d, d)
     w, V = np.linalg.eigh(Ms)
     if w[0] < CONDITION_FLOOR * w[-1]:
@@ -597,11 +594,14 @@ def _levenberg_marquardt(problem, p, options):
             R = problem.noise_scale(ev["srsq"])
             M, g, Jw, vw = problem.normal_equations(ev, R)
             cost = problem.objective(ev["srsq"])
-        if not free.any():
-            return _Outcome(p, "singular", "the data carry no information on any unknown",
-                            iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
         Mf, gf = M[np.ix_(free, free)], g[free]
         d = np.sqrt(np.diag(Mf))
+        if not np.all(d > 0):
+            names = [n for n, f in zip(problem.names, free, strict=True) if f]
+            blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
+            what = ", ".join(n for n in blind if n in problem.model.names) or "an initial condition"
+            return _Outcome(p, "singular", f"the data carry no information on {what}",
+                            iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
         Ms, gs = Mf / np.outer(d, d), gf / d
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
         gn = _solve(Ms, gs, 1e-12)

@@ -4,6 +4,8 @@ import json
 import sys
 
 import fitting
+from stabfit._help import LazyHelp, effect_names
+from stabfit._inputs import load_records
 from stabfit._io import check_writable, write_text_atomic
 
 
@@ -18,7 +20,17 @@ def register(sub):
     p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
     p.add_argument("--rig", required=True, metavar="R", help="rig.toml")
     p.add_argument("--out", required=True, metavar="FIT", help="output fit.json")
-    p.add_argument("--effects", default="", metavar="A,B", help="effects to add to the model")
+    p.add_argument(
+        "--effects",
+        default="",
+        metavar="A,B",
+        help=LazyHelp(
+            lambda: (
+                "effects to add to the model, comma-separated, from: "
+                f"{effect_names()} (docs/contracts.md)"
+            )
+        ),
+    )
     p.add_argument(
         "--noise",
         default="auto",
@@ -34,13 +46,13 @@ def run(args):
     """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
     check_writable(args.out, args.force)
     rig = fitting.load_rig(args.rig)
-    records = [fitting.load_record(path) for path in args.angles]
+    records = load_records(args.angles)
     result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
     if not result:
         print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
         return 3
-    write_text_atomic(
-        args.out, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n", args.force
-    )
+    about = fitting.provenance(records, sources=args.angles, rig=args.rig)
+    text = json.dumps(result.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
+    write_text_atomic(args.out, text, args.force)
     print(result.report())
     return 0

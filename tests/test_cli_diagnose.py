@@ -44,7 +44,8 @@ def test_diagnose_writes_json_and_report(inputs, tmp_path, capsys):
     assert stdout.startswith(d["verdict"]["summary"] + "\n")
     assert "coulomb_friction_pitch" in stdout and "SRSQ" in stdout
     assert sorted(p.name for p in report.iterdir()) == [
-        "coefficients.png", "history_1.png", "lissajous_1.png", "report.html", "residuals_1.png"
+        "coefficients.png", "correlation.png", "history_1.png", "lissajous_1.png", "report.html",
+        "residuals_1.png",
     ]  # fmt: skip
     assert d["verdict"]["summary"] in (report / "report.html").read_text(encoding="utf-8")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["diagnosis.json", "report"]  # no temp
@@ -65,7 +66,7 @@ def test_short_record_gets_a_statement(inputs, tmp_path, capsys):
     d = json.loads(out.read_text())
     assert not d["judged"] and d["verdict"]["effects"] == []
     summary = d["verdict"]["summary"]
-    assert summary.startswith("No verdict: the record holds")
+    assert summary.startswith("No verdict: no axis can be judged")
     assert capsys.readouterr().out == summary + "\n"
     assert sorted(p.name for p in report.iterdir()) == ["history_1.png", "report.html"]
 
@@ -93,7 +94,7 @@ def _bad_cases(src, angles, rig, tmp):
     binary = src / "binary.csv"
     binary.write_bytes(b"\xff\xfe\x00\x81garbage\x00")
     ragged = csv("ragged.csv", "t_s,alpha_rad,beta_rad\n0,0.1,0.1\n0.004,0.1\n")
-    no_beta = csv("no_beta.csv", "t_s,alpha_rad\n" + "".join(f"{i},0.1\n" for i in range(20)))
+    no_beta = csv("no_angles.csv", "t_s,frame\n" + "".join(f"{i},{i}\n" for i in range(20)))
     misnamed = csv("misnamed.csv", "time,alpha_rad,beta_rad\n0,0.1,0.1\n")
     text = csv("text.csv", "t_s,alpha_rad,beta_rad\n0,0.1,0.1\n0.004,0.1,zz\n")
     few = csv("few.csv", "t_s,alpha_rad,beta_rad\n" + "".join(f"{i},0.1,0.1\n" for i in range(5)))
@@ -119,7 +120,8 @@ def _bad_cases(src, angles, rig, tmp):
         ([str(ragged), "--rig", r, "--out", out],
          f"{ragged}: line 3 has 2 cells, the header has 3"),
         ([str(no_beta), "--rig", r, "--out", out],
-         f"{no_beta}: missing column 'beta_rad' (or 'beta_deg'); header is ['t_s', 'alpha_rad']"),
+         f"{no_beta}: missing column 'alpha_rad' or 'beta_rad' (or '_deg'): give one axis at "
+         "least; header is ['t_s', 'frame']"),
         ([str(misnamed), "--rig", r, "--out", out],
          f"{misnamed}: missing column 't_s' (time in seconds); header is "
          "['time', 'alpha_rad', 'beta_rad']"),
@@ -223,7 +225,7 @@ def test_a_failing_report_leaves_nothing(inputs, tmp_path, monkeypatch):
 
     _, angles, _, _, rig = inputs
 
-    def broken(diagnosis, directory):
+    def broken(diagnosis, directory, provenance=None):
         (directory / "half.png").write_bytes(b"\x89PNG")
         raise RuntimeError("disk full")
 

@@ -77,7 +77,7 @@ def _derivative(t, y, theta, term_int, term_sign, term_width, drift, n_theta, se
             dy[4 + 3 * m + j] = r1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
     """Exact Coulomb friction in the current modes, added to dy/dt of the smooth terms.
 
@@ -366,9 +366,18 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
                         )
                     if not has_friction:
                         break
-                    first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
-                                              term_width, drift, friction, friction_sign, modes,
-                                              bounds, A, B, kst4, tmp4, out4, work)  # fmt: skip
+                    # a slipping axis can only have had an event if its rate reached zero
+                    # (checked here, without a call); a stuck one needs its torques
+                    suspect = False
+                    for axis in range(2):
+                        if friction[axis] >= 0:
+                            suspect |= modes[axis] == 0 or modes[axis] * trial[2 * axis + 1] <= 0.0
+                    first, tau = -1, left
+                    if suspect:
+                        first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
+                                                  term_width, drift, friction, friction_sign,
+                                                  modes, bounds, A, B, kst4, tmp4, out4,
+                                                  work)  # fmt: skip
                     if first < 0:
                         y[:] = trial
                         break

@@ -208,3 +208,19 @@ def test_zero_friction_is_the_smooth_model():
     assert np.max(np.abs(S[:, :, :10] - Sb[:, :, :10])) < 1e-7
     # the score of F: the rate's sensitivity to F is -sign(rate) integrated, never zero
     assert np.max(np.abs(S[:, 2, 10])) > 1e-3
+
+
+@pytest.mark.parametrize(("seed", "name", "F"), [(31, "coulomb_friction_pitch", 1.0),
+                                                 (32, "coulomb_friction_yaw", 1.5)])  # fmt: skip
+def test_diagnosis_names_strong_friction_alone(seed, name, F):
+    """The case the smooth sign failed: long sticks named alone, nothing left over."""
+    rng = np.random.default_rng(seed)
+    release = np.radians([rng.uniform(20.0, 30.0), 0.0, -rng.uniform(20.0, 30.0), 0.0])
+    motion = synth.simulate(TABLE1, initial=release, effects={name: {"F": F}})
+    rate = 1 if name.endswith("pitch") else 3
+    assert stick_phases(motion.states[:, rate])[1] >= 250
+    d = fitting.diagnose(noisy(motion, seed), RIG)
+    assert d.effects == (name,), d.report()
+    assert d.remaining["white"], d.report()
+    value, std = d.extended.parameters[f"{name}.F"]
+    assert abs(value - F) < 3 * std  # 3 sigma, as for the fit itself

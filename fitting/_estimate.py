@@ -66,13 +66,18 @@ class Options:
 class _Problem:
     """The data and the bookkeeping of one fit; owns no control flow."""
 
-    def __init__(self, records, model, base_weights, fixed_weights):
+    def __init__(self, records, model, base_weights, fixed_weights, ends=None):
         self.records = records
         self.model = model
         self.n_global = len(model.parameters)
         self.n = self.n_global + 4 * len(records)
         self.z = [np.nan_to_num(r.measured) for r in records]
         self.mask = [np.isfinite(r.measured) for r in records]
+        if ends is not None:
+            # a window: each record's samples after its end time leave the objective
+            self.mask = [m & (r.t <= end)[:, None] for m, r, end in zip(self.mask, records, ends,
+                                                                        strict=True)]  # fmt: skip
+        self.base_weights = base_weights
         self.base = [np.where(m, w, 0.0) for m, w in zip(self.mask, base_weights, strict=True)]
         self.fixed_weights = fixed_weights
         self.n_obs = np.array([sum(int(m[:, c].sum()) for m in self.mask) for c in (0, 1)])
@@ -221,12 +226,6 @@ def _automatic_start(problem, smoothed, hmax):
     return _start(problem.model, smoothed, problem, hmax or dt_min / 4)
 
 
-def _new_friction(model, initial):
-    """Whether ``model`` has a friction parameter the earlier fit ``initial`` had not."""
-    names = [model.names[p] for p in model.friction if p >= 0]
-    return any(name not in initial.names for name in names)
-
-
 def _warm(initial, records):
     """Whether ``initial`` is a fit of these very records to start from."""
     return (
@@ -351,19 +350,7 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     started = time.perf_counter()
     problem, p, smoothed = _setup(records, effects, options, initial)
     outcome = _levenberg_marquardt(problem, p, options)
-    if _warm(initial, records) and _new_friction(problem.model, initial):
-        # With exact dry friction the likelihood has one basin per half-cycle at which the
-        # motion comes to rest; an earlier fit without friction (its damping inflated to
-        # stand in for it) can start the search in the wrong one. The automatic start,
-        # whose friction and damping are regressed together, is tried as well.
-        try:
-            start = _automatic_start(problem, smoothed, options.hmax)
-        except InputError:  # no automatic start integrates: the warm start is all there is
-            start = None
-        if start is not None:
-            other = _levenberg_marquardt(problem, start, options)
-            if _better(problem, other, outcome):
-                outcome = other
+    outcome = _settle_stops(problem, outcome, options, smoothed)
     seconds = time.perf_counter() - started
     return FitResult.build(problem, rig, outcome, seconds, options.coloured)
 
@@ -380,6 +367,43 @@ class _Outcome:
     whitened_J: list
     whitened_v: list
     plans: list
+
+
+def _settle_stops(problem, outcome, options, smoothed):
+    """Refit a friction fit whose motion comes to rest, from a window without the stop.
+
+    Exact dry friction makes the likelihood multimodal: one basin per half-cycle at which
+    the motion stops for good, a few percent of F apart, and a start whose F is a little
+    low (the equation-error start's usually is) converges to a stop one reversal late.
+    Before the stop the motion only slips, and there the likelihood is smooth: each record
+    is first fitted up to a period before the model's first stick, and the whole record
+    is then fitted from there. The better of the two outcomes is kept.
+    """
+    model = problem.model
+    if not np.any(model.friction >= 0) or not outcome.evaluation.get("ok"):
+        return outcome
+    rates = [2 * axis + 1 for axis in range(2) if model.friction[axis] >= 0]
+    ends, stops = [], False
+    for record, X, s in zip(problem.records, outcome.evaluation["X"], smoothed, strict=True):
+        stuck = np.flatnonzero(np.any(X[1:, rates] == 0.0, axis=1)) + 1
+        period = 1.0 / s.dominant_hz if s.dominant_hz > 0 else np.inf
+        end = record.t[stuck[0]] - period if len(stuck) else record.t[-1]
+        # a window must hold a period and a half at least, or it pins too little
+        if len(stuck) and end - record.t[0] >= 1.5 * period:
+            stops = True
+        else:
+            end = record.t[-1]
+        ends.append(end)
+    if not stops:
+        return outcome
+    window = _Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends)
+    if int(window.n_obs.sum()) < 2 * window.n:
+        return outcome
+    early = _levenberg_marquardt(window, outcome.p, options)
+    if early.status != "converged":
+        return outcome
+    again = _levenberg_marquardt(problem, early.p, options)
+    return again if _better(problem, again, outcome) else outcome
 
 
 def _better(problem, a, b):

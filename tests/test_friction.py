@@ -177,7 +177,7 @@ def test_fit_recovers_strong_friction_with_long_sticks(seed, axis):
 
 
 def test_friction_fit_from_a_friction_free_fit_finds_the_right_stop():
-    """A warm start from the baseline fit lands in the basin of the true final stop."""
+    """A warm start from the baseline fit (damping inflated by the friction) finds the true stop."""
     name = "coulomb_friction_pitch"
     motion = synth.simulate(TABLE1, initial=RELEASE, effects={name: {"F": 1.0}})
     record = noisy(motion, 23)
@@ -224,3 +224,26 @@ def test_diagnosis_names_strong_friction_alone(seed, name, F):
     assert d.remaining["white"], d.report()
     value, std = d.extended.parameters[f"{name}.F"]
     assert abs(value - F) < 3 * std  # 3 sigma, as for the fit itself
+
+
+@pytest.mark.parametrize(("seed", "F"), [(3005, 1.5), (3001, 0.4)])
+def test_fit_finds_the_true_stop_from_a_late_one(seed, F):
+    """Records whose automatic start converges to a stop one reversal late are recovered."""
+    from conftest import hidden_record
+    from fitting import _estimate
+
+    name = "coulomb_friction_pitch"
+    record = hidden_record({name: F}, seed)  # Table 1, random 20-35 deg release, 0.03 deg
+    problem, p, _ = _estimate._setup([record], [name], _estimate.Options(), None)
+    single = _estimate._levenberg_marquardt(problem, p, _estimate.Options())
+    index = problem.model.names.index(f"{name}.F")
+    # one pass from the automatic start stops late: F several percent low (basins are
+    # 6-8 % of F apart), far outside its ~0.5 % sigma
+    assert single.p[index] < 0.95 * F
+    result = fitting.fit(record, RIG, [name])
+    assert result, result.message
+    value, std = result.parameters[f"{name}.F"]
+    assert abs(value - F) < 3 * std  # as in test_fit_recovers_strong_friction_with_long_sticks
+    for key, truth in TABLE1.items():
+        value, std = result.coefficients[key]
+        assert abs(value - truth) < 3 * std, key

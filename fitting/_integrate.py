@@ -240,8 +240,6 @@ def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, sens, 
         ratio = f_plus / f_minus if f_minus != 0.0 else 0.0
         for j in range(m):
             y[4 + rate * m + j] *= ratio
-            if new == 0:
-                y[4 + rate * m + j] = 0.0
 
 
 @numba.njit(cache=True)

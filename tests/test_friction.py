@@ -247,3 +247,17 @@ def test_fit_finds_the_true_stop_from_a_late_one(seed, F):
     for key, truth in TABLE1.items():
         value, std = result.coefficients[key]
         assert abs(value - truth) < 3 * std, key
+
+
+def test_accelerations_follow_coulombs_law():
+    model, theta = friction_model("coulomb_friction_pitch", 1.0)
+    F = 1.0
+    alpha = np.array([0.002, 0.002, 0.002, 0.02])  # |K3 alpha| ~ 0.32, 0.32, 0.32, 3.2 rad/s^2
+    rates = np.array([0.5, -0.5, 0.0, 0.0])
+    states = np.column_stack([alpha, rates, np.zeros(4), np.zeros(4)])
+    acc = model.accelerations(0.0, states, theta)[:, 0]
+    smooth = fitting.build_model().accelerations(0.0, states, theta[:10])[:, 0]
+    # slipping: -F sign(rate); at rest, held (|other| <= F) or breaking away by |other| - F
+    np.testing.assert_allclose(acc[:2], smooth[:2] - F * np.sign(rates[:2]), rtol=1e-15)
+    assert acc[2] == 0.0
+    assert acc[3] == pytest.approx(smooth[3] + F, rel=1e-15)  # smooth[3] < -F: pulled back

@@ -71,7 +71,7 @@ def test_smooth_sign_cannot_follow_the_stick():
     theta = model.vector(params, default=0.0)
     X, _, ok = model.simulate(truth.t, theta, RELEASE, 1e-3)
     assert ok
-    # a smooth sign creeps through the stick: here by well over the exact model's 2e-8 rad
+    # a smooth sign creeps through the stick (measured 5e-3 rad), far over 2e-8 rad
     assert np.max(np.abs(X[:, 0] - truth.states[:, 0])) > 1e-5
 
 
@@ -123,7 +123,7 @@ def test_sensitivities_match_finite_differences_across_events(name, F, coupling,
         fd = (yp - ym) / (2 * step)
         scale = np.max(np.abs(J[:, :, j]))
         # truncation ~1e-12 and rounding ~1e-10/1e-6 of the sensitivity's size: 1e-5 leaves
-        # room (measured <= 6e-7, the delta^2 terms); a missing or wrong saltation is off by
+        # room (measured <= 1.6e-6); a missing or wrong saltation is off by
         # O(1) after the first event (the rate's sensitivity doubles instead of vanishing).
         assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
             model.names[j] if j < n else f"x0[{j - n}]"

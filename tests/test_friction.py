@@ -122,9 +122,10 @@ def test_sensitivities_match_finite_differences_across_events(name, F, coupling,
         ym = model.predict(t, minus[:n], minus[n:], plan)[0]
         fd = (yp - ym) / (2 * step)
         scale = np.max(np.abs(J[:, :, j]))
-        # truncation ~1e-12 and rounding ~1e-10/1e-6 of the sensitivity's size: 1e-5 leaves
-        # room (measured <= 1.6e-6); a missing or wrong saltation is off by
-        # O(1) after the first event (the rate's sensitivity doubles instead of vanishing).
+        # FD truncation ~1e-12 and rounding ~1e-10 of the sensitivity's size; the saltation
+        # uses the exact vector field f-/f+ where the discrete RK4 map has its own, equal to
+        # RK4's order ((|lambda| h)^4 ~ 1e-7 per event, a few events): 1e-5 leaves room
+        # (measured <= 1.6e-6). Without the saltation the error is 1.5-60 % (measured).
         assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
             model.names[j] if j < n else f"x0[{j - n}]"
         )

@@ -32,7 +32,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import stats
+from scipy import signal, stats
 
 from fitting._errors import InputError
 from fitting._estimate import _as_records, fit, score_test
@@ -59,6 +59,9 @@ HOLDOUT_FRACTION = 0.25
 # per round, best scores first.
 SCREEN_FRACTION = 0.3
 MAX_FITTED = 4
+# The periodogram peak is the forcing's likelihood ratio at the seed frequency already (the
+# refinement of f, A and phi adds little): a forcing candidate is fitted from 0.8.
+SCREEN_FRACTION_FORCING = 0.8
 # An axis is judged when its motion stands this many noise levels above the noise (peak
 # angle over the residual RMS) and its stiffness is pinned to this relative bound.
 EXCITATION_SNR = 20.0
@@ -66,12 +69,19 @@ STIFFNESS_REL_STD = 0.05
 # A sample further than this many robust standard deviations from the baseline is set aside
 # (Gaussian noise puts one sample in ~2 million there).
 OUTLIER_Z = 5.0
+OUTLIER_WINDOW = 7
+# Iterations allowed a periodic-forcing candidate (a frequency that wanders off its seed is
+# not converging to a disturbance, and costs many RK4 substeps per sample).
+FORCING_MAX_ITERATIONS = 25
 # The hold-out comparison must beat its own sampling scatter: Diebold-Mariano z above this.
 HOLDOUT_Z = 1.0
 # Records with sigma columns come from a tracker whose systematic error (bias that follows the
 # pose) can reach a fraction of its per-frame random error: residual structure smaller than
 # this fraction of the median sigma is within the measurement's own error budget.
 BIAS_FRACTION = 0.5
+# Relative half-width of the bands around the modal frequencies and their harmonics where a
+# periodic forcing is not sought.
+LOCKED_BAND = 0.08
 # Power used to state an effect's detection threshold: the size at which the test names it
 # in 90 % of records like this one.
 DETECTION_POWER_Z = 1.2816
@@ -264,7 +274,9 @@ def _candidate_signals(result):
 def _forcing_seed(current, axis):
     """A start for periodic forcing on ``axis`` from the current fit's residual.
 
-    The frequency is the peak of the zero-padded periodogram of the axis's residual; the
+    The frequency is the peak of the zero-padded periodogram of the axis's residual, away
+    from the modal frequencies and their second and third harmonics (within LOCKED_BAND of
+    them a residual is what a missing dynamic term leaves, not a disturbance); the
     residual's sinusoid there is the forced response, so the forcing is that response times
     the axis's transfer denominator s^2 - K_damping s - K_stiffness at s = i 2 pi f.
 
@@ -277,6 +289,7 @@ def _forcing_seed(current, axis):
     """
     prefix = f"periodic_forcing_{('pitch', 'yaw')[axis]}"
     values = dict(zip(current.names, current.values, strict=True))
+    modal = modal_frequencies(current)
     k_damp, k_stiff = (values["K1"], values["K3"]) if axis == 0 else (values["K6"], values["K8"])
     best = None
     for t, res in zip(current.times, current.residuals, strict=True):
@@ -290,8 +303,12 @@ def _forcing_seed(current, axis):
         grid = np.interp(t[0] + dt * np.arange(len(vv)), t[ok], vv)
         spectrum_ = np.abs(np.fft.rfft(grid - grid.mean(), n_fft)) ** 2
         freqs = np.fft.rfftfreq(n_fft, dt)
-        # below one cycle over the record a sinusoid is a trend, not a frequency
+        # below one cycle over the record a sinusoid is a trend, not a frequency; at the
+        # modes and their first harmonics it is what a missing dynamic term leaves behind
         spectrum_[freqs < 1.0 / (tt[-1] - tt[0])] = 0.0
+        for fm in modal.values():
+            for multiple in (1, 2, 3) if np.isfinite(fm) else ():
+                spectrum_[np.abs(freqs - multiple * fm) <= LOCKED_BAND * fm] = 0.0
         i = int(np.argmax(spectrum_))
         f = float(freqs[i])
         basis = np.column_stack([np.sin(2 * np.pi * f * tt), np.cos(2 * np.pi * f * tt)])
@@ -321,7 +338,8 @@ def _candidate_fit(records, rig, effects, current, seed=None):
     effect (a nonconvex term can lead it astray).
     """
     if seed:
-        return fit(records, rig, effects, initial=current, warm_start_new=seed)
+        return fit(records, rig, effects, initial=current, warm_start_new=seed,
+                   max_iterations=FORCING_MAX_ITERATIONS)  # fmt: skip
     trial = fit(records, rig, effects, initial=current, warm_start_new="equation_error")
     if trial and trial.srsq < current.srsq:
         return trial
@@ -476,21 +494,28 @@ def _searchable(name, status, n_records):
 
 
 def _outliers(baseline, records):
-    """Records with samples far off the baseline set aside (NaN), and how many."""
+    """Records with isolated wild samples set aside (NaN), and how many.
+
+    A sample is wild when its residual stands more than OUTLIER_Z robust standard deviations
+    (1.4826 MAD, of the residual over the record's sigma column) from the running median of
+    its neighbours (OUTLIER_WINDOW samples): a missing effect leaves a smooth misfit that
+    the running median follows, a tracker's wrong frame does not.
+    """
     out, count = [], 0
     for record, res in zip(records, baseline.residuals, strict=True):
         measured = record.measured.copy()
         for c in range(2):
             v = res[:, c]
             ok = np.isfinite(v)
-            if ok.sum() < 20:
+            if ok.sum() < 4 * OUTLIER_WINDOW:
                 continue
             scale = record.sigma[:, c] if record.sigma is not None else np.ones(len(v))
-            z = v / scale
-            mad = 1.4826 * np.median(np.abs(z[ok] - np.median(z[ok])))
+            z = np.interp(record.t, record.t[ok], v[ok] / scale[ok])
+            local = z - signal.medfilt(z, OUTLIER_WINDOW)
+            mad = 1.4826 * np.median(np.abs(local[ok] - np.median(local[ok])))
             if not mad > 0:
                 continue
-            bad = ok & (np.abs(z - np.median(z[ok])) > OUTLIER_Z * mad)
+            bad = ok & (np.abs(local) > OUTLIER_Z * mad)
             measured[bad, c] = np.nan
             count += int(bad.sum())
         out.append(replace(record, alpha=measured[:, 0], beta=measured[:, 1]))
@@ -641,12 +666,18 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 search[name], dof[name] = 1.0, len(effect.parameters)
             threshold = stats.chi2.isf(level / (len(pool) * search[name]), dof[name])
             screen[name] = statistic / threshold if np.isfinite(statistic) else np.inf
+        # score tests and periodogram peaks are not on one scale: each kind ranks apart
         ranked = sorted(pool, key=lambda n: -screen[n])
+        rank = {}
+        for kind in ("forcing", "other"):
+            same = [n for n in ranked if (EFFECTS[n].kind == "forcing") == (kind == "forcing")]
+            rank.update({n: i for i, n in enumerate(same)})
         scored = []
-        for rank, name in enumerate(ranked):
+        for name in ranked:
             entry = {"round": round_, "effect": name, "srsq": None, "delta_bic": None,
                      "parameters": {}, "score": screen[name], "selected": False}  # fmt: skip
-            if screen[name] < SCREEN_FRACTION or rank >= MAX_FITTED:
+            floor = SCREEN_FRACTION_FORCING if EFFECTS[name].kind == "forcing" else SCREEN_FRACTION
+            if screen[name] < floor or rank[name] >= MAX_FITTED:
                 # the score test says this candidate cannot pass: not worth a full fit
                 entry.update({"fitted": False, "converged": None, "screened_out": True})
                 table.append(entry)

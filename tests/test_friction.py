@@ -71,7 +71,7 @@ def test_smooth_sign_cannot_follow_the_stick():
     theta = model.vector(params, default=0.0)
     X, _, ok = model.simulate(truth.t, theta, RELEASE, 1e-3)
     assert ok
-    # a smooth sign creeps through the stick: here by well over the exact model's 2e-8 rad
+    # a smooth sign creeps through the stick (measured 5e-3 rad), far over 2e-8 rad
     assert np.max(np.abs(X[:, 0] - truth.states[:, 0])) > 1e-5
 
 
@@ -122,9 +122,10 @@ def test_sensitivities_match_finite_differences_across_events(name, F, coupling,
         ym = model.predict(t, minus[:n], minus[n:], plan)[0]
         fd = (yp - ym) / (2 * step)
         scale = np.max(np.abs(J[:, :, j]))
-        # truncation ~1e-12 and rounding ~1e-10/1e-6 of the sensitivity's size: 1e-5 leaves
-        # room (measured <= 6e-7, the delta^2 terms); a missing or wrong saltation is off by
-        # O(1) after the first event (the rate's sensitivity doubles instead of vanishing).
+        # FD truncation ~1e-12 and rounding ~1e-10 of the sensitivity's size; the saltation
+        # uses the exact vector field f-/f+ where the discrete RK4 map has its own, equal to
+        # RK4's order ((|lambda| h)^4 ~ 1e-7 per event, a few events): 1e-5 leaves room
+        # (measured <= 1.6e-6). Without the saltation the error is 1.5-60 % (measured).
         assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
             model.names[j] if j < n else f"x0[{j - n}]"
         )
@@ -177,7 +178,7 @@ def test_fit_recovers_strong_friction_with_long_sticks(seed, axis):
 
 
 def test_friction_fit_from_a_friction_free_fit_finds_the_right_stop():
-    """A warm start from the baseline fit lands in the basin of the true final stop."""
+    """A warm start from the baseline fit (damping inflated by the friction) finds the true stop."""
     name = "coulomb_friction_pitch"
     motion = synth.simulate(TABLE1, initial=RELEASE, effects={name: {"F": 1.0}})
     record = noisy(motion, 23)
@@ -208,3 +209,56 @@ def test_zero_friction_is_the_smooth_model():
     assert np.max(np.abs(S[:, :, :10] - Sb[:, :, :10])) < 1e-7
     # the score of F: the rate's sensitivity to F is -sign(rate) integrated, never zero
     assert np.max(np.abs(S[:, 2, 10])) > 1e-3
+
+
+@pytest.mark.parametrize(("seed", "name", "F"), [(31, "coulomb_friction_pitch", 1.0),
+                                                 (32, "coulomb_friction_yaw", 1.5)])  # fmt: skip
+def test_diagnosis_names_strong_friction_alone(seed, name, F):
+    """The case the smooth sign failed: long sticks named alone, nothing left over."""
+    rng = np.random.default_rng(seed)
+    release = np.radians([rng.uniform(20.0, 30.0), 0.0, -rng.uniform(20.0, 30.0), 0.0])
+    motion = synth.simulate(TABLE1, initial=release, effects={name: {"F": F}})
+    rate = 1 if name.endswith("pitch") else 3
+    assert stick_phases(motion.states[:, rate])[1] >= 250
+    d = fitting.diagnose(noisy(motion, seed), RIG)
+    assert d.effects == (name,), d.report()
+    assert d.remaining["white"], d.report()
+    value, std = d.extended.parameters[f"{name}.F"]
+    assert abs(value - F) < 3 * std  # 3 sigma, as for the fit itself
+
+
+@pytest.mark.parametrize(("seed", "F"), [(3005, 1.5), (3001, 0.4)])
+def test_fit_finds_the_true_stop_from_a_late_one(seed, F):
+    """Records whose automatic start converges to a stop one reversal late are recovered."""
+    from conftest import hidden_record
+    from fitting import _estimate
+
+    name = "coulomb_friction_pitch"
+    record = hidden_record({name: F}, seed)  # Table 1, random 20-35 deg release, 0.03 deg
+    problem, p, _ = _estimate._setup([record], [name], _estimate.Options(), None)
+    single = _estimate._levenberg_marquardt(problem, p, _estimate.Options())
+    index = problem.model.names.index(f"{name}.F")
+    # one pass from the automatic start stops late: F several percent low (basins are
+    # 6-8 % of F apart), far outside its ~0.5 % sigma
+    assert single.p[index] < 0.95 * F
+    result = fitting.fit(record, RIG, [name])
+    assert result, result.message
+    value, std = result.parameters[f"{name}.F"]
+    assert abs(value - F) < 3 * std  # as in test_fit_recovers_strong_friction_with_long_sticks
+    for key, truth in TABLE1.items():
+        value, std = result.coefficients[key]
+        assert abs(value - truth) < 3 * std, key
+
+
+def test_accelerations_follow_coulombs_law():
+    model, theta = friction_model("coulomb_friction_pitch", 1.0)
+    F = 1.0
+    alpha = np.array([0.002, 0.002, 0.002, 0.02])  # |K3 alpha| ~ 0.32, 0.32, 0.32, 3.2 rad/s^2
+    rates = np.array([0.5, -0.5, 0.0, 0.0])
+    states = np.column_stack([alpha, rates, np.zeros(4), np.zeros(4)])
+    acc = model.accelerations(0.0, states, theta)[:, 0]
+    smooth = fitting.build_model().accelerations(0.0, states, theta[:10])[:, 0]
+    # slipping: -F sign(rate); at rest, held (|other| <= F) or breaking away by |other| - F
+    np.testing.assert_allclose(acc[:2], smooth[:2] - F * np.sign(rates[:2]), rtol=1e-15)
+    assert acc[2] == 0.0
+    assert acc[3] == pytest.approx(smooth[3] + F, rel=1e-15)  # smooth[3] < -F: pulled back

@@ -192,8 +192,11 @@ class Diagnosis:
                 times = r.get("times_threshold")
                 above = f" ({times:.0f}x the detection threshold)" if times else ""
                 lines.append(f"{name}: {r['label']} = {value}{above}")
+            # moved: beyond 2 sigma and by more than 1 % (a 50-sigma shift of 0.03 % is not news)
             moved = [
-                f"{c} {s['sigmas']:+.1f}σ" for c, s in self.shifts.items() if abs(s["sigmas"]) >= 2
+                f"{c} {s['sigmas']:+.1f}σ ({s['relative_pct']:+.1f} %)"
+                for c, s in self.shifts.items()
+                if abs(s["sigmas"]) >= 2 and abs(s.get("relative_pct") or 0.0) >= 1.0
             ]
             if moved:
                 lines.append("baseline coefficients that moved: " + ", ".join(moved))

@@ -96,8 +96,11 @@ THRESHOLD = {
     "periodic_forcing_yaw": 1.0,
 }
 # Physical ceilings: a camera rolled by more than ~6 deg or a tunnel drifting by more than
-# 5 %/s is not a record to diagnose but a rig to fix.
-CEILING = {"axis_misalignment": 0.1, "dynamic_pressure_drift": 0.05}
+# 5 %/s is not a record to diagnose but a rig to fix, and an asymmetric stiffness above
+# ~100 1/(s^2 rad) outweighs the yaw stiffness itself (K8 ~ -120 1/s^2) at 35 deg: the
+# model would not oscillate about zero at all.
+CEILING = {"axis_misalignment": 0.1, "dynamic_pressure_drift": 0.05,
+           "asymmetric_stiffness_pitch": 100.0, "asymmetric_stiffness_yaw": 100.0}  # fmt: skip
 
 
 CACHE = None  # a folder keeping tracked records between runs (--cache)
@@ -150,8 +153,12 @@ def named_alone(seeds, source, factors, only=None):
                 sign = 1.0 if name.startswith(("coulomb", "quadratic", "periodic")) else (
                     rng.choice([-1.0, 1.0]))  # fmt: skip
                 spec = {name: effect_spec(name, sign * magnitude)}
-                motion = synth.simulate(synth.TABLE1_SIMULATION, initial=random_release(rng),
-                                        effects=spec)  # fmt: skip
+                try:
+                    motion = synth.simulate(synth.TABLE1_SIMULATION, initial=random_release(rng),
+                                            effects=spec)  # fmt: skip
+                except synth.InputError as exc:
+                    verdicts.append(f"no motion ({exc})")
+                    continue
                 if source == "white":
                     n = len(motion.t)
                     noise = NOISE

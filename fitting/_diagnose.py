@@ -14,9 +14,9 @@ a chi-square of as many degrees of freedom as the candidate adds, Bonferroni-cor
 the candidates of the round (and over the frequencies searched, for periodic forcing). The
 best candidate enters when its corrected p-value is below ``level``, its size reaches the
 detection threshold of these records (the size the test would name in 90 % of such records,
-from the candidate's colour-corrected bound) *and* it predicts the held-out end of the
-records better than the current model by more than the sampling scatter of that comparison
-(a Diebold-Mariano statistic over the hold-out, above 1). For records carrying a tracker's
+from the candidate's colour-corrected bound) *and* it predicts held-out data (interleaved
+blocks one period long) better than the current model by more than the sampling scatter
+of that comparison (a Diebold-Mariano statistic above 1). For records carrying a tracker's
 sigma columns, what the effect explains (the RMS of the residual it removes) must also
 exceed the tracker's bias budget (BIAS_FRACTION of the median sigma).
 
@@ -352,36 +352,43 @@ def _candidate_fit(records, rig, effects, current, seed=None):
     return trial
 
 
-def _truncate(record, fraction):
-    keep = record.t <= record.t[0] + (1 - fraction) * (record.t[-1] - record.t[0])
+def _mask(record, held):
+    """The record with the samples ``held`` (bool, shape (N,)) missing."""
     return replace(
         record,
-        t=record.t[keep],
-        alpha=record.alpha[keep],
-        beta=record.beta[keep],
-        sigma_alpha=None if record.sigma_alpha is None else record.sigma_alpha[keep],
-        sigma_beta=None if record.sigma_beta is None else record.sigma_beta[keep],
-        quality=None,
-        frame=None,
+        alpha=np.where(held, np.nan, record.alpha),
+        beta=np.where(held, np.nan, record.beta),
     )
 
 
-def _holdout_errors(records, rig, effects, fraction, start):
-    """Fit the first part of every record; squared prediction errors over the rest.
+def _holdout_folds(records, fraction, period):
+    """Per fold, per record, the samples held out: interleaved blocks of one period.
 
-    Returns a list over records of (N_held, 2) arrays of squared errors [rad^2] (NaN where
-    not measured), or None when the fit fails.
+    Each record is cut into blocks one slower-mode period long; with k = round(1 /
+    fraction) block classes (block index modulo k), fold c holds out class c for c = 1 ..
+    k - 1. Class 0, which holds the release, always trains, so the initial state stays
+    pinned; every fold holds blocks at large and at small amplitude alike.
     """
-    train = [_truncate(r, fraction) for r in records]
-    result = fit(train, rig, effects, initial=start)
-    if not result:
-        return None
+    k = max(2, int(round(1.0 / fraction)))
+    blocks = [np.floor((r.t - r.t[0]) / period).astype(int) % k for r in records]
+    return [[b == c for b in blocks] for c in range(1, k)]
+
+
+def _holdout_errors(records, rig, effects, fraction, start, period):
+    """Squared prediction errors of the held-out blocks of every record, every fold.
+
+    Returns a list over folds and records of (N_held, 2) arrays of squared errors [rad^2]
+    (NaN where not measured), or None when a fit fails.
+    """
     out = []
-    for i, record in enumerate(records):
-        y = result.predict(i, record.t)
-        held = record.t > record.t[0] + (1 - fraction) * (record.t[-1] - record.t[0])
-        res = (record.measured - y)[held]
-        out.append(np.where(record.measured_axes[None, :], res, np.nan) ** 2)
+    for held in _holdout_folds(records, fraction, period):
+        train = [_mask(r, h) for r, h in zip(records, held, strict=True)]
+        result = fit(train, rig, effects, initial=start)
+        if not result:
+            return None
+        for i, record in enumerate(records):
+            res = (record.measured - result.predicted[i])[held[i]]
+            out.append(np.where(record.measured_axes[None, :], res, np.nan) ** 2)
     return out
 
 
@@ -588,8 +595,9 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     max_effects : int
         Most effects named at once.
     holdout : float
-        Fraction of each record (its end) held out to confirm a candidate's prediction gain
-        (0 < holdout < 0.5; 0 turns the confirmation off).
+        Fraction of each record held out per fold, in interleaved blocks one slower-mode
+        period long, to confirm a candidate's prediction gain (0 < holdout < 0.5: 1/holdout
+        - 1 folds; 0 turns the confirmation off).
 
     Returns
     -------
@@ -604,8 +612,8 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             raise InputError(f"unknown effect {name!r}; choose from {', '.join(EFFECTS)}")
     if not 0 < level < 1:
         raise InputError(f"level = {level!r} must lie between 0 and 1")
-    if not 0 <= holdout < 0.5:
-        raise InputError(f"holdout = {holdout!r} must lie in [0, 0.5)")
+    if not (holdout == 0 or 0.05 <= holdout < 0.5):
+        raise InputError(f"holdout = {holdout!r} must be 0 (off) or lie in [0.05, 0.5)")
     if int(max_effects) != max_effects or max_effects < 0:
         raise InputError(f"max_effects = {max_effects!r} must be a whole number >= 0")
     if not isinstance(rig, Rig):
@@ -641,6 +649,8 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                          axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
     pool_all = [n for n in names if _searchable(n, axes, len(records))]
+    # hold-out blocks one period of the slower judged mode long
+    period = 1.0 / min(a["frequency_hz"] for a in axes.values() if a["judged"])
     budget = _measurement_budget(records)
     current, selected, table = baseline, [], []
     holdout_cache = {}
@@ -648,7 +658,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     def holdout_errors(effects, start):
         key = tuple(effects)
         if key not in holdout_cache:
-            holdout_cache[key] = _holdout_errors(records, rig, effects, holdout, start)
+            holdout_cache[key] = _holdout_errors(records, rig, effects, holdout, start, period)
         return holdout_cache[key]
 
     for round_ in range(1, max_effects + 1):

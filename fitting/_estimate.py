@@ -441,7 +441,7 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     rig : Rig or path
         The rig physics (for the K <-> C conversion).
     effects : iterable of str or comma-separated str
-        Effects added to the baseline model (DESIGN.md vocabulary).
+        Effects added to the baseline model (the vocabulary of docs/contracts.md).
     initial : mapping or FitResult, optional
         Starting values of parameters by name (the rest from the automatic start), or an
         earlier fit of the same records to start from (a warm start: its optimum, with

@@ -296,7 +296,7 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH, exact_friction=
     Parameters
     ----------
     effects : iterable of str or comma-separated str
-        Names from the effect vocabulary (DESIGN.md).
+        Names from the effect vocabulary (docs/contracts.md).
     coulomb_width : float
         Smooth-sign width for Coulomb friction [rad/s] (used by the smooth model, and by
         the equation-error start of either).

@@ -106,7 +106,7 @@ def record_from_arrays(t, alpha, beta, sigma_alpha=None, sigma_beta=None, name="
 
 
 def load_record(path):
-    """Read an angles.csv file (DESIGN.md contract).
+    """Read an angles.csv file (the contract of docs/contracts.md).
 
     Units come from the column names (``alpha_rad`` or ``alpha_deg``, and likewise for beta
     and the sigma columns); ``#`` lines are metadata; an empty cell is a missing sample.

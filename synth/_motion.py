@@ -530,7 +530,7 @@ def simulate(
     Parameters
     ----------
     coefficients : mapping, optional
-        Aerodynamic coefficients ``Cma0 ... Cnr2`` (DESIGN.md); missing ones are zero.
+        Aerodynamic coefficients ``Cma0 ... Cnr2`` (docs/contracts.md); missing ones are zero.
         Default: Table 1's simulation column.
     rig : fitting.Rig, optional
         Rig physics for the coefficient -> K conversion (default: the seed rig).
@@ -546,8 +546,9 @@ def simulate(
         Length of the record [s]: ``round(duration * frame_rate)`` samples.
     effects : mapping or iterable of str, optional
         Effect name -> ``{parameter: value}`` (or one number for a one-parameter effect, or
-        None for its documented default, :data:`EFFECT_DEFAULTS`); names from DESIGN.md's
-        vocabulary. ``axis_misalignment`` rotates the recorded angles, not the dynamics.
+        None for its documented default, :data:`EFFECT_DEFAULTS`); names from the
+        vocabulary of docs/contracts.md. ``axis_misalignment`` rotates the recorded
+        angles, not the dynamics.
     source : str
         Label (the scenario name).
 
@@ -661,8 +662,8 @@ def scenario(name, rig=None, frame_rate=250.0, duration=SEED_DURATION, effects=N
         at rest), "seed-experimental" (Table 1's experimental fit, same release), "null"
         (the null hypothesis of the effect scenarios: the seed-table1-sim motion with no
         effect, under its own name), "still" (the model held at zero incidence: the noise
-        floor), or an effect name of DESIGN.md's vocabulary (seed-table1-sim plus that
-        effect at its :data:`EFFECT_DEFAULTS` magnitude).
+        floor), or an effect name of the vocabulary in docs/contracts.md (seed-table1-sim
+        plus that effect at its :data:`EFFECT_DEFAULTS` magnitude).
     rig : fitting.Rig, optional
         Rig physics (default: the seed rig).
     frame_rate : float

@@ -265,7 +265,7 @@ def render(
     out : path-like
         Output folder; it must not exist unless ``force``. Nothing is left behind on failure.
     rig : path-like, dict or SynthRig, optional
-        The rig (default: the seed rig of DESIGN.md).
+        The rig (default: the seed rig of docs/contracts.md).
     defects : {"none", "default", "heavy"}, dict or Defects
         Film defects (a preset name, or magnitudes).
     seed : int

@@ -1,6 +1,6 @@
 """What the renderer draws: the model's shape, the tones, and the rig geometry.
 
-The model (DESIGN.md, the Note): a body of diameter d with a pointed nose and a flat base,
+The model (docs/contracts.md, the Note): a body of diameter d with a pointed nose and a flat base,
 and cruciform rectangular lifting surfaces at the tail. The horizontal pair (span along y_B;
 its lift acts in the pitch plane x-z) has aspect ratio 1.0 and the vertical pair (span along
 z_B, the yaw plane) 1.5, with the aspect ratio of a pair taken as tip-to-tip span / chord.

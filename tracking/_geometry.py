@@ -1,7 +1,7 @@
 """Rig geometry: the camera, the gimbal, the marks on the model and the tunnel fiducials.
 
 This is the geometry part of rig.toml (docs/rig.md): the ``[camera]``, ``[gimbal]``,
-``[[marks.model]]`` and ``[[marks.fiducial]]`` tables. Frames and signs follow DESIGN.md:
+``[[marks.model]]`` and ``[[marks.fiducial]]`` tables. Frames and signs follow docs/contracts.md:
 tunnel frame T (x upstream, y starboard, z down, origin at the pivot), body frame B (x nose,
 y right wing, z down), gimbal order "yaw-pitch" with ``R_TB = Rz(psi) Ry(theta)``,
 ``alpha = theta`` and ``beta = -psi``.

@@ -309,3 +309,28 @@ def test_unpinned_parameters_are_held_and_the_rest_have_honest_sigma():
         ratio = np.median(stds[:, i]) / np.std(values[:, i], ddof=1)
         # 30 repeats estimate a scatter to ~13 % (1 / sqrt(2 * 29)): 3 of those either side
         assert 0.6 < ratio < 1.45, (name, ratio)
+
+
+def test_forcing_in_both_axes_is_named_with_its_frequency():
+    from synth import TABLE1_SIMULATION, simulate
+
+    rng = np.random.default_rng(61)
+    # a 9 Hz disturbance on both axes (say a sting resonance), 3 rad/s^2: ~0.06 deg response
+    forcing = {"periodic_forcing_pitch": {"A": 3.0, "f": 9.0, "phi": 0.3},
+               "periodic_forcing_yaw": {"A": 3.0, "f": 9.0, "phi": -1.0}}  # fmt: skip
+    motion = simulate(TABLE1_SIMULATION, initial=np.radians([25.0, 0.0, -22.0, 0.0]),
+                      effects=forcing)  # fmt: skip
+    noise = np.radians(0.03)
+    record = fitting.record_from_arrays(
+        motion.t,
+        motion.alpha + rng.normal(0.0, noise, len(motion.t)),
+        motion.beta + rng.normal(0.0, noise, len(motion.t)),
+    )
+    d = fitting.diagnose(record, RIG)
+    assert set(d.effects) == set(forcing), d.report()
+    for name in forcing:
+        f, std = d.extended.parameters[f"{name}.f"]
+        assert abs(f - 9.0) < 0.01 * 9.0  # issue 10: within 1 %
+        assert abs(f - 9.0) < 4 * std + 1e-3
+    assert d.gain["srsq_reduction_pct"] > 0 and d.gain["holdout_z"] > 1
+    assert d.remaining["white"], d.remaining

@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/diagnose_speed.py [--repeats 5]
 
 Records: Table-1 coefficients, a random 20-35 deg release, 0.03 deg noise, 3 s at 250
-frames/s; without an effect, with dry friction in pitch, and with cross-coupling into yaw.
+frames/s; without an effect, with dry friction in pitch (and strong friction in yaw, with
+long stick phases), with cross-coupling into yaw, and with a 9 Hz forcing in pitch.
 Target: <= 1 s each (median of the repeats, after a warm-up that compiles the kernels).
 """
 
@@ -21,7 +22,9 @@ TARGET_S = 1.0
 CASES = {
     "no effect": {},
     "coulomb_friction_pitch 0.2": {"coulomb_friction_pitch": 0.2},
+    "coulomb_friction_yaw 1.0 (long sticks)": {"coulomb_friction_yaw": 1.0},
     "cross_coupling_yaw_from_pitch 2": {"cross_coupling_yaw_from_pitch": 2.0},
+    "periodic_forcing_pitch 3 rad/s^2, 9 Hz": {"periodic_forcing_pitch": 3.0},
 }
 
 

@@ -32,7 +32,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import signal, stats
+from scipy import ndimage, signal, stats
 
 from fitting._errors import InputError
 from fitting._estimate import _as_records, fit, score_test
@@ -53,7 +53,7 @@ SCHEMA = "stabfit.diagnosis/1"
 LEVEL = 0.01
 MAX_EFFECTS = 3
 MIN_CYCLES = 3.0
-HOLDOUT_FRACTION = 0.25
+HOLDOUT_FRACTION = 1.0 / 3.0  # two folds: block classes 1 and 2 of 3
 # A candidate is fitted in full only when its score statistic reaches this fraction of the
 # selection threshold (the score approximates the likelihood ratio), and at most this many
 # per round, best scores first.
@@ -288,7 +288,8 @@ def _forcing_seed(current, axis):
     seed : dict
         Start values of A [rad/s^2], f [Hz], phi [rad] (with the forcing's names).
     statistic : float
-        The periodogram peak as a chi-square(2) statistic of the whitened residual.
+        The periodogram peak over the local noise level (a running median of the
+        periodogram), as a chi-square(2) statistic.
     """
     prefix = f"periodic_forcing_{('pitch', 'yaw')[axis]}"
     values = dict(zip(current.names, current.values, strict=True))
@@ -304,20 +305,24 @@ def _forcing_seed(current, axis):
         dt = float(np.median(np.diff(tt)))
         n_fft = 1 << int(np.ceil(np.log2(8 * len(vv))))
         grid = np.interp(t[0] + dt * np.arange(len(vv)), t[ok], vv)
-        spectrum_ = np.abs(np.fft.rfft(grid - grid.mean(), n_fft)) ** 2
+        power = np.abs(np.fft.rfft(grid - grid.mean(), n_fft)) ** 2 / len(vv)
         freqs = np.fft.rfftfreq(n_fft, dt)
+        # the noise level around each frequency: a running median over +-10 Fourier bins
+        # (median of an exponential = ln 2 x its mean), so that coloured residual, from a
+        # missing dynamic term or a tracker, does not pass for a line
+        pad = n_fft // len(vv)
+        floor = ndimage.median_filter(power, size=20 * pad + 1, mode="reflect") / np.log(2)
+        statistic = 2.0 * power / np.maximum(floor, 1e-300)
         # below one cycle over the record a sinusoid is a trend, not a frequency; at the
         # modes and their first harmonics it is what a missing dynamic term leaves behind
-        spectrum_[freqs < 1.0 / (tt[-1] - tt[0])] = 0.0
+        statistic[freqs < 1.0 / (tt[-1] - tt[0])] = 0.0
         for fm in modal.values():
             for multiple in (1, 2, 3) if np.isfinite(fm) else ():
-                spectrum_[np.abs(freqs - multiple * fm) <= LOCKED_BAND * fm] = 0.0
-        i = int(np.argmax(spectrum_))
-        f = float(freqs[i])
+                statistic[np.abs(freqs - multiple * fm) <= LOCKED_BAND * fm] = 0.0
+        i = int(np.argmax(statistic))
+        f, statistic = float(freqs[i]), float(statistic[i])
         basis = np.column_stack([np.sin(2 * np.pi * f * tt), np.cos(2 * np.pi * f * tt)])
         (a_sin, a_cos), *_ = np.linalg.lstsq(basis, vv, rcond=None)
-        sigma2 = float(np.var(vv - basis @ np.array([a_sin, a_cos])))
-        statistic = float(0.5 * len(vv) * (a_sin**2 + a_cos**2) / max(sigma2, 1e-300))
         if best is None or statistic > best[1]:
             response = complex(a_sin, a_cos)  # r sin(wt + p) = Re-part bookkeeping below
             s = 2j * np.pi * f

@@ -17,7 +17,7 @@ import scipy.linalg
 
 from fitting._errors import InputError
 from fitting._initial import equation_error, initial_state, smooth
-from fitting._model import build_model
+from fitting._model import build_model, canonical_effects
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import Rig, load_rig
@@ -456,6 +456,7 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         ``bool(result)`` is False unless the estimate converged.
     """
     options = _options(options, kwargs)
+    effects = canonical_effects(effects)  # names checked before any work on the records
     if not isinstance(rig, Rig):
         rig = load_rig(rig)
     records = _as_records(records)

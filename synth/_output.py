@@ -125,7 +125,7 @@ def check_in_frame(motion, renderer, exposure):
                 "check the angles (radians?) and the rig"
             )
         px = cam.project(pts.reshape(-1, 3)).reshape(pts.shape[:2] + (2,))
-        reach = cam.focal_length * radius / depth * renderer.appearance.surround_ratio + jitter + 1
+        reach = cam.focal_length * radius / depth * renderer.margin_px() + jitter + 1
         bad = (
             (px[..., 0] - reach < 0)
             | (px[..., 0] + reach > cam.width - 1)

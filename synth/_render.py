@@ -10,11 +10,19 @@ How a frame is made (docs/synth.md has the full account):
    are filled with OpenCV's anti-aliased polygon filler (4 fractional bits), inset by 0.7 px
    to undo its outward spread: edges right to ~0.05 px on average, ~0.2 px locally. They
    carry no measurement.
-3. Marks (and the tunnel fiducials) are drawn analytically: a surround disc of the
+3. Bead marks (and bead fiducials) are drawn analytically: a surround disc of the
    opposite polarity, then the dot, each with the exact radially symmetric profile of a disc
    of the projected radius blurred by a Gaussian of ``sqrt(psf_sigma^2 + 1/12)`` px (the
    optics plus the pixel aperture), sampled at the pixel centres (pixel (i, j) is centred at
    x = i, y = j). The sampled profile's centroid is the projected centre to ~1e-4 px.
+   Flat-disc marks (rig ``shape = "disc"``) are ray-traced instead: every pixel is split
+   into ``supersample``^2 sub-pixels, the ray through each (the camera's exact inverse
+   distortion, interpolated from a per-pixel table) is intersected with the disc's plane,
+   and the sub-pixel's covered fraction comes from its distance to the disc's rim in that
+   plane. The coverage is averaged over the sub-exposures, convolved on the sub-pixel grid
+   with the optics' point-spread function (Gaussian or defocus disc) and summed over each
+   pixel's area: a foreshortened, motion-blurred, optically blurred ellipse integrated
+   over the pixel, drawn by a model other than the tracker's blurred-disc spot.
 4. Sub-exposures are averaged (motion blur), then defocus, dust, scratches, vignetting,
    flicker and grain are applied, and the frame is quantised to 8 or 16 bits.
 """
@@ -58,6 +66,81 @@ def _draw_spot(img, ox, oy, cx, cy, radius, sigma, level):
             a = 0.5 * math.erfc((rho - radius) * inv)
             if a > 1e-9:
                 img[j, i] += a * (level - img[j, i])
+
+
+@numba.njit(cache=True)
+def _disc_rho(rho, x0, y0, sub, rays, ainv, c, n):
+    """Distance [length] from the disc centre ``c`` of the ray-plane hit of every sub-pixel.
+
+    ``rho`` has one sub-pixel of padding on each side; sub-pixel (jj, ii) of the unpadded
+    grid sits at recorded x = x0 - 0.5 + (ii + 0.5) / sub. ``ainv`` maps recorded pixels to
+    the camera's (un-jittered) pixels, ``rays`` holds their normalised rays (x/z, y/z).
+    """
+    hs, ws = rho.shape
+    h, w = rays.shape[0], rays.shape[1]
+    nc = n[0] * c[0] + n[1] * c[1] + n[2] * c[2]
+    inv = 1.0 / sub
+    for jj in range(hs):
+        yr = y0 - 0.5 + (jj - 0.5) * inv
+        for ii in range(ws):
+            xr = x0 - 0.5 + (ii - 0.5) * inv
+            px = ainv[0, 0] * xr + ainv[0, 1] * yr + ainv[0, 2]
+            py = ainv[1, 0] * xr + ainv[1, 1] * yr + ainv[1, 2]
+            ix = min(max(int(math.floor(px)), 0), w - 2)
+            iy = min(max(int(math.floor(py)), 0), h - 2)
+            fx = px - ix
+            fy = py - iy
+            dx = (1 - fy) * ((1 - fx) * rays[iy, ix, 0] + fx * rays[iy, ix + 1, 0]) + fy * (
+                (1 - fx) * rays[iy + 1, ix, 0] + fx * rays[iy + 1, ix + 1, 0]
+            )
+            dy = (1 - fy) * ((1 - fx) * rays[iy, ix, 1] + fx * rays[iy, ix + 1, 1]) + fy * (
+                (1 - fx) * rays[iy + 1, ix, 1] + fx * rays[iy + 1, ix + 1, 1]
+            )
+            den = n[0] * dx + n[1] * dy + n[2]
+            if abs(den) < 1e-12:
+                rho[jj, ii] = 1e30
+                continue
+            t = nc / den
+            ex = t * dx - c[0]
+            ey = t * dy - c[1]
+            ez = t - c[2]
+            rho[jj, ii] = math.sqrt(ex * ex + ey * ey + ez * ez)
+
+
+@numba.njit(cache=True)
+def _disc_cover(rho, radius, weight, acc):
+    """Add ``weight`` x the covered fraction of each sub-pixel (rim distance, linear ramp)."""
+    hs, ws = acc.shape
+    for jj in range(hs):
+        for ii in range(ws):
+            r0 = rho[jj + 1, ii + 1]
+            gx = 0.5 * (rho[jj + 1, ii + 2] - rho[jj + 1, ii])
+            gy = 0.5 * (rho[jj + 2, ii + 1] - rho[jj, ii + 1])
+            g = math.sqrt(gx * gx + gy * gy)
+            if g > 0.0:
+                a = 0.5 - (r0 - radius) / g
+                a = min(max(a, 0.0), 1.0)
+            else:
+                a = 1.0 if r0 <= radius else 0.0
+            acc[jj, ii] += weight * a
+
+
+@numba.njit(cache=True)
+def _blend(img, ox, oy, cover, level):
+    """img[window] += cover (level - img), cover's pixel [0, 0] at (ox, oy) of img."""
+    h, w = img.shape
+    ch, cw = cover.shape
+    for j in range(ch):
+        y = oy + j
+        if y < 0 or y >= h:
+            continue
+        for i in range(cw):
+            x = ox + i
+            if x < 0 or x >= w:
+                continue
+            a = cover[j, i]
+            if a > 1e-9:
+                img[y, x] += a * (level - img[y, x])
 
 
 @numba.njit(cache=True)
@@ -281,6 +364,19 @@ class Renderer:
             else np.zeros(0)
         )
         self._fid_light = np.array([m.polarity == "light" for m in geometry.fiducials])
+        self._mark_disc = np.array([m.shape == "disc" for m in geometry.model_marks])
+        self._fid_disc = np.array([m.shape == "disc" for m in geometry.fiducials], dtype=bool)
+        self._normals_B = np.array([m.normal for m in geometry.model_marks])
+        self._fid_normals = np.array([m.normal for m in geometry.fiducials]).reshape(-1, 3)
+        if self.appearance.psf != "gaussian" and not (
+            self._mark_disc.all() and self._fid_disc.all()
+        ):
+            raise InputError(
+                f"appearance psf {self.appearance.psf!r}: bead marks take the Gaussian PSF only;"
+                ' make every mark a flat disc (shape = "disc" in rig.toml)'
+            )
+        self._rays = None
+        self._psf_kernel = None
         self._scratches = []
         self._dtype = np.uint8 if bit_depth == 8 else np.uint16
         self._full_scale = 255.0 if bit_depth == 8 else 65535.0
@@ -320,7 +416,112 @@ class Renderer:
 
     def margin_px(self):
         """Distance a mark centre must keep from the frame edge, per mark radius [px/px]."""
-        return self.appearance.surround_ratio
+        return max(self.appearance.surround_ratio, 1.0)
+
+    def _psf_reach(self):
+        """How far the optics spread a mark's edge [px]."""
+        ap = self.appearance
+        return 4.0 * ap.psf_sigma if ap.psf == "gaussian" else ap.psf_radius
+
+    # ------------------------------------------------------------------ flat discs
+
+    def _ray_table(self):
+        """Normalised rays (x/z, y/z) through every (un-jittered) recorded pixel, (H, W, 2).
+
+        The camera's iterated inverse distortion at the pixel centres; between them the
+        rays are interpolated bilinearly (the distortion's curvature makes that ~3e-5 px
+        wrong, a smooth error far below the marks' localisation).
+        """
+        if self._rays is None:
+            y, x = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+            rays = self.geometry.camera.normalized(np.column_stack([x.ravel(), y.ravel()]))
+            self._rays = np.ascontiguousarray(rays.reshape(self.height, self.width, 2))
+        return self._rays
+
+    def _apply_psf(self, cover):
+        """Convolve a sub-pixel coverage grid with the optics' point-spread function."""
+        ap = self.appearance
+        sub = ap.supersample
+        if ap.psf == "gaussian":
+            if ap.psf_sigma <= 0:
+                return cover
+            return cv2.GaussianBlur(
+                cover, (0, 0), ap.psf_sigma * sub, borderType=cv2.BORDER_CONSTANT
+            )
+        if self._psf_kernel is None:
+            # a uniform disc, anti-aliased at its rim, on the sub-pixel grid
+            reach = ap.psf_radius * sub
+            half = int(math.ceil(reach + 1))
+            yy, xx = np.mgrid[-half : half + 1, -half : half + 1]
+            kernel = np.clip(reach + 0.5 - np.hypot(xx, yy), 0.0, 1.0)
+            self._psf_kernel = kernel / kernel.sum()
+        return cv2.filter2D(cover, -1, self._psf_kernel, borderType=cv2.BORDER_CONSTANT)
+
+    def _draw_discs(self, frame, centres_T, normals_T, radii, light, affine):
+        """Ray-trace flat-disc marks, averaged over sub-exposures, into ``frame``.
+
+        Parameters
+        ----------
+        frame : ndarray (H, W) float32, modified in place
+        centres_T, normals_T : ndarray of shape (n_sub, K, 3)
+            Disc centres [length] and unit normals in T at each sub-exposure.
+        radii : ndarray of shape (K,) [length]
+        light : ndarray of shape (K,) of bool
+        affine : ndarray of shape (2, 3) or None
+            Registration jitter.
+        """
+        ap = self.appearance
+        cam = self.geometry.camera
+        sub = ap.supersample
+        n_sub, k_marks = centres_T.shape[:2]
+        rays = self._ray_table()
+        if affine is None:
+            ainv = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        else:
+            ainv = cv2.invertAffineTransform(affine)
+        rot = cam.rotation
+        c_cam = centres_T @ rot.T + cam.tvec
+        n_cam = normals_T @ rot.T
+        px = cam.project(centres_T.reshape(-1, 3)).reshape(n_sub, k_marks, 2)
+        if affine is not None:
+            px = _apply_affine(affine, px)
+        ratio = ap.surround_ratio
+        for k in range(k_marks):
+            r_px = float(np.max(cam.focal_length * radii[k] / c_cam[:, k, 2]))
+            reach = r_px * max(ratio, 1.0) + self._psf_reach() + 2.0
+            x0 = int(math.floor(px[:, k, 0].min() - reach))
+            y0 = int(math.floor(px[:, k, 1].min() - reach))
+            x1 = int(math.ceil(px[:, k, 0].max() + reach))
+            y1 = int(math.ceil(px[:, k, 1].max() + reach))
+            nx, ny = x1 - x0 + 1, y1 - y0 + 1
+            rho = np.empty((ny * sub + 2, nx * sub + 2))
+            dot = np.zeros((ny * sub, nx * sub))
+            surround = np.zeros_like(dot) if ratio > 0 else None
+            for q in range(n_sub):
+                _disc_rho(rho, x0, y0, sub, rays, ainv, c_cam[q, k], n_cam[q, k])
+                _disc_cover(rho, radii[k], 1.0 / n_sub, dot)
+                if surround is not None:
+                    _disc_cover(rho, radii[k] * ratio, 1.0 / n_sub, surround)
+            level, other = (
+                (ap.mark_light, ap.mark_dark) if light[k] else (ap.mark_dark, ap.mark_light)
+            )
+            if surround is not None:
+                cover = self._apply_psf(surround).reshape(ny, sub, nx, sub).mean(axis=(1, 3))
+                _blend(frame, x0, y0, cover.astype(np.float32), other)
+            cover = self._apply_psf(dot).reshape(ny, sub, nx, sub).mean(axis=(1, 3))
+            _blend(frame, x0, y0, cover.astype(np.float32), level)
+
+    def _draw_model_discs(self, frame, alphas, betas, affine):
+        if not self._mark_disc.any():
+            return
+        g = self.geometry
+        rotation = g.body_to_tunnel(alphas, betas)  # (n, 3, 3)
+        pick = self._mark_disc
+        centres = np.einsum("nij,mj->nmi", rotation, g.marks_B[pick]) + g.pivot
+        normals = np.einsum("nij,mj->nmi", rotation, self._normals_B[pick])
+        self._draw_discs(
+            frame, centres, normals, self._mark_radius[pick], self._mark_light[pick], affine
+        )
 
     # ------------------------------------------------------------------ drawing
 
@@ -373,7 +574,9 @@ class Renderer:
             fill(local[p.base], int(round(ap.base * 255)), hull=False)
         # Only the change is quantised: untouched background keeps its full precision.
         roi += (canvas.astype(np.float32) - bg_u8) * np.float32(1.0 / 255.0)
-        self._draw_marks(roi, ox, oy, centres, radii, self._mark_light)
+        bead = ~self._mark_disc
+        if bead.any():
+            self._draw_marks(roi, ox, oy, centres[bead], radii[bead], self._mark_light[bead])
 
     def _draw_marks(self, img, ox, oy, centres, radii, light):
         ap = self.appearance
@@ -381,7 +584,8 @@ class Renderer:
             dot, surround = (
                 (ap.mark_light, ap.mark_dark) if is_light else (ap.mark_dark, ap.mark_light)
             )
-            _draw_spot(img, ox, oy, cx, cy, r * ap.surround_ratio, self._sigma, surround)
+            if ap.surround_ratio > 0:
+                _draw_spot(img, ox, oy, cx, cy, r * ap.surround_ratio, self._sigma, surround)
             _draw_spot(img, ox, oy, cx, cy, r, self._sigma, dot)
 
     def _model_box(self, alphas, betas, affine):
@@ -390,7 +594,7 @@ class Renderer:
         n = len(alphas)
         for k in sorted({0, n // 2, n - 1}):
             px, _, _, centres, radii = self._project_model(alphas[k], betas[k], affine)
-            reach = radii[:, None] * self.appearance.surround_ratio + 5 * self._sigma + 2
+            reach = radii[:, None] * self.margin_px() + 5 * self._sigma + self._psf_reach() + 2
             lo = np.minimum(lo, np.minimum(px.min(0), (centres - reach).min(0)))
             hi = np.maximum(hi, np.maximum(px.max(0), (centres + reach).max(0)))
         # Sub-exposures between the ends and the middle deviate by far less than a pixel.
@@ -429,9 +633,22 @@ class Renderer:
                 borderMode=cv2.BORDER_REFLECT,
             )
         fid_c, fid_r = self.fiducial_pixels(affine)
-        self._draw_marks(frame, 0, 0, fid_c, fid_r, self._fid_light)
+        bead = ~self._fid_disc
+        if bead.any():
+            self._draw_marks(frame, 0, 0, fid_c[bead], fid_r[bead], self._fid_light[bead])
+        if self._fid_disc.any():
+            pick = self._fid_disc
+            self._draw_discs(
+                frame,
+                self.geometry.fiducials_T[pick][None],
+                self._fid_normals[pick][None],
+                np.array([m.radius for m in self.geometry.fiducials])[pick],
+                self._fid_light[pick],
+                affine,
+            )
         x0, y0, x1, y1 = self._model_box(alphas, betas, affine)
         if x1 <= x0 or y1 <= y0:
+            self._draw_model_discs(frame, alphas, betas, affine)
             return frame
         bg = frame[y0:y1, x0:x1]
         bg_u8 = np.clip(np.rint(bg * 255.0), 0, 255).astype(np.uint8)
@@ -448,6 +665,10 @@ class Renderer:
                 roi += sub
             roi *= np.float32(1.0 / n)
         frame[y0:y1, x0:x1] = roi
+        # flat discs after the model's sub-exposures are averaged: their coverage is averaged
+        # over the same instants and blurred once (exact where the paint's background is
+        # locally uniform)
+        self._draw_model_discs(frame, alphas, betas, affine)
         return frame
 
     def sub_exposures(self, alpha_start, beta_start, alpha_end, beta_end):

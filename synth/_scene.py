@@ -150,6 +150,9 @@ def shape_from_table(table, diameter, label="rig"):
         raise InputError(f"{label}: {exc}") from None
 
 
+PSF_NAMES = ("gaussian", "defocus")
+
+
 @dataclass(frozen=True)
 class Appearance:
     """Grey levels of the scene, in [0, 1] of the full scale, and the optical blur.
@@ -165,9 +168,19 @@ class Appearance:
     mark_light, mark_dark : float
         Levels of a mark's dot and of its surround ("light" marks; swapped for "dark").
     surround_ratio : float
-        Radius of the surround disc drawn around each mark, in mark radii.
+        Radius of the surround disc drawn around each mark, in mark radii; 0 paints the
+        marks straight onto the model, fins and wall (no surround).
+    psf : {"gaussian", "defocus"}
+        Point-spread function of the optics for flat-disc marks: a Gaussian of
+        ``psf_sigma``, or a defocus disc (uniform) of radius ``psf_radius``. Bead marks
+        take the Gaussian only.
     psf_sigma : float
         Standard deviation of the in-focus optical blur applied to the marks [px].
+    psf_radius : float
+        Radius of the defocus disc when ``psf = "defocus"`` [px].
+    supersample : int
+        Sub-pixels per pixel and axis over which flat-disc marks are ray-traced and
+        integrated (pixel area, then the PSF on the sub-pixel grid).
     """
 
     background: float = 0.42
@@ -178,14 +191,26 @@ class Appearance:
     mark_light: float = 0.92
     mark_dark: float = 0.06
     surround_ratio: float = 2.2
+    psf: str = "gaussian"
     psf_sigma: float = 0.5
+    psf_radius: float = 1.0
+    supersample: int = 8
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "psf":
+                if value not in PSF_NAMES:
+                    raise InputError(f"appearance psf: expected one of {PSF_NAMES}, got {value!r}")
+                continue
             if not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
                 raise InputError(f"appearance {f.name}: expected a number >= 0, got {value!r}")
-        if self.surround_ratio < 1.5:
+        if 0 < self.surround_ratio < 1.5:
             raise InputError(
-                f"appearance surround_ratio: must be >= 1.5, got {self.surround_ratio}"
+                f"appearance surround_ratio: must be 0 (no surround) or >= 1.5, got "
+                f"{self.surround_ratio}"
+            )
+        if not isinstance(self.supersample, int) or not 2 <= self.supersample <= 16:
+            raise InputError(
+                f"appearance supersample: expected an integer 2..16, got {self.supersample!r}"
             )

@@ -53,6 +53,8 @@ STATUS_NAMES = {
 
 _N_PAR = 6
 _MAX_PIX = 1024
+_FLAT_U = 2.0  # |rim distance| / (sqrt 2 s) beyond which the profile is flat (erfc < 0.5 %)
+_MIN_FLAT = 24.0  # fewest flat pixels for the noise scale (else all residuals)
 _SQRT2 = math.sqrt(2.0)
 _SQRTPI = math.sqrt(math.pi)
 
@@ -203,8 +205,25 @@ def _edge(u):
     return half, ex
 
 
+@numba.njit(cache=True, inline="always")
+def _rim_distance(dx, dy, radius, q):
+    """Signed distance [px] of offset (dx, dy) from the rim of the spot's ellipse.
+
+    The ellipse is ``rho = sqrt(d^T Q d) = radius`` with ``Q`` (``q`` = q00, q01, q11) of
+    unit determinant; the distance is the first-order (Sampson) one, ``(rho - R) rho /
+    |Q d|``, exact for a circle. Returns (distance, rho, |Q d|, Q d).
+    """
+    qx = q[0] * dx + q[1] * dy
+    qy = q[1] * dx + q[2] * dy
+    rho = math.sqrt(max(dx * qx + dy * qy, 0.0))
+    nq = math.sqrt(qx * qx + qy * qy)
+    if nq < 1e-12:
+        return -radius, rho, nq, qx, qy
+    return (rho - radius) * rho / nq, rho, nq, qx, qy
+
+
 @numba.njit(cache=True)
-def _accumulate(xs, ys, vs, wt, n, p, h, g, want):
+def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want):
     """Weighted cost at p; with ``want`` also J^T W J (lower triangle) and J^T W r."""
     jac = np.empty(_N_PAR)
     if want:
@@ -215,8 +234,8 @@ def _accumulate(xs, ys, vs, wt, n, p, h, g, want):
     for k in range(n):
         dx = xs[k] - p[0]
         dy = ys[k] - p[1]
-        rho = math.sqrt(dx * dx + dy * dy)
-        u = (rho - p[4]) * inv
+        dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
+        u = dist * inv
         wk = wt[k]
         if u > 4.5 or u < -4.5:
             # flat part of the profile: erfc within 1e-10 of 0 or 2, no edge gradient
@@ -236,15 +255,21 @@ def _accumulate(xs, ys, vs, wt, n, p, h, g, want):
         if not want:
             continue
         dmdu = -p[2] * ex / _SQRTPI
-        if rho > 1e-9:
-            jac[0] = -dmdu * dx / rho * inv
-            jac[1] = -dmdu * dy / rho * inv
+        if rho > 1e-9 and nq > 1e-12:
+            # d dist / d (dx, dy) = (2 rho - R) Q d / (rho |Qd|) - (rho - R) rho Q Q d / |Qd|^3
+            c1 = (2.0 * rho - p[4]) / (rho * nq)
+            c2 = (rho - p[4]) * rho / (nq * nq * nq)
+            gx = c1 * qx - c2 * (q[0] * qx + q[1] * qy)
+            gy = c1 * qy - c2 * (q[1] * qx + q[2] * qy)
+            jac[0] = -dmdu * gx * inv
+            jac[1] = -dmdu * gy * inv
+            jac[4] = -dmdu * rho / nq * inv
         else:
             jac[0] = 0.0
             jac[1] = 0.0
+            jac[4] = -dmdu * inv
         jac[2] = e
         jac[3] = 1.0
-        jac[4] = -dmdu * inv
         jac[5] = -dmdu * u / p[5]
         for a in range(_N_PAR):
             wa = wk * jac[a]
@@ -259,7 +284,7 @@ def _accumulate(xs, ys, vs, wt, n, p, h, g, want):
 
 
 @numba.njit(cache=True)
-def _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj):
+def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj):
     """Levenberg-Marquardt on fixed weights; p updated in place; returns (cost, converged).
 
     ``jtj`` receives J^T W J at the solution (for the covariance).
@@ -268,7 +293,7 @@ def _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj):
     step = np.empty(_N_PAR)
     best = p.copy()
     lam = 1e-4
-    cost = _accumulate(xs, ys, vs, wt, n, p, jtj, g, True)
+    cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True)
     converged = False
     fails = 0
     for _ in range(max_iter):
@@ -288,7 +313,7 @@ def _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj):
         p[4] = max(p[4], 0.3)
         h_new = np.empty((_N_PAR, _N_PAR))
         g_new = np.empty(_N_PAR)
-        c_new = _accumulate(xs, ys, vs, wt, n, p, h_new, g_new, True)
+        c_new = _accumulate(xs, ys, vs, wt, n, p, q, h_new, g_new, True)
         if c_new <= cost:
             cost = c_new
             jtj[:, :] = h_new
@@ -315,6 +340,7 @@ def _fit_spots(
     pred,
     r0s,
     signs,
+    qs,
     full,
     floor,
     min_snr,
@@ -333,6 +359,7 @@ def _fit_spots(
     vs = np.empty(_MAX_PIX)
     wt = np.empty(_MAX_PIX)
     res = np.empty(_MAX_PIX)
+    rws = np.empty(_MAX_PIX)
     p = np.empty(_N_PAR)
     jtj = np.empty((_N_PAR, _N_PAR))
     inv6 = np.empty(_N_PAR)
@@ -343,6 +370,7 @@ def _fit_spots(
         cov[s_i, :, :] = np.nan
         r0 = r0s[s_i]
         sign = signs[s_i]
+        qm = qs[s_i]
         rmask = 1.6 * r0 + 0.2
         kx, ky, cx, cy, b, code = _locate(img, pred[s_i, 0], pred[s_i, 1], r0, sign, rmask)
         if code != OK:
@@ -393,8 +421,7 @@ def _fit_spots(
                 for k in range(n):
                     dx = xs[k] - p[0]
                     dy = ys[k] - p[1]
-                    rho = math.sqrt(dx * dx + dy * dy)
-                    m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
+                    m = p[3] + p[2] * _edge(_rim_distance(dx, dy, p[4], qm)[0] * inv)[0]
                     wt[k] = 1.0 / (max(m, 0.0) / full + floor)
                     rw = 1.0
                     if pas >= 1:
@@ -406,23 +433,40 @@ def _fit_spots(
                             q = z / tukey
                             rw = (1.0 - q * q) ** 2 if q < 1.0 else 0.0
                     wt[k] *= rw
+                    rws[k] = rw
                     n_eff += rw
-                cost, conv = _lm_pass(xs, ys, vs, wt, n, p, max_iter, jtj)
+                cost, conv = _lm_pass(xs, ys, vs, wt, n, p, qm, max_iter, jtj)
                 if not (np.isfinite(cost) and p[5] > 0):
                     good = False
                     break
                 scale = max(math.sqrt(cost / max(n_eff - _N_PAR, 1.0)), 1e-12)
+                # The noise scale from the flat pixels alone (inside the dot and outside its
+                # blurred rim): there the model is exact whatever the optics' profile, so an
+                # edge profile other than erfc, or a slightly wrong ellipse, does not pass
+                # for noise and inflate the centre's sigma.
+                inv = 1.0 / (_SQRT2 * p[5])
+                flat_cost = 0.0
+                flat_n = 0.0
+                for k in range(n):
+                    dx = xs[k] - p[0]
+                    dy = ys[k] - p[1]
+                    u = _rim_distance(dx, dy, p[4], qm)[0] * inv
+                    if abs(u) > _FLAT_U:
+                        m = p[3] + p[2] * _edge(u)[0]
+                        r = vs[k] - m
+                        flat_cost += wt[k] * r * r
+                        flat_n += rws[k]
+                if flat_n > _MIN_FLAT:
+                    scale = max(math.sqrt(flat_cost / (flat_n - 2.0)), 1e-12)
                 if pas == n_pass - 1:
                     break
                 # standardised residuals at the solution; an outlying pixel (dust, scratch)
                 # calls for the robust passes
-                inv = 1.0 / (_SQRT2 * p[5])
                 worst = 0.0
                 for k in range(n):
                     dx = xs[k] - p[0]
                     dy = ys[k] - p[1]
-                    rho = math.sqrt(dx * dx + dy * dy)
-                    m = p[3] + p[2] * _edge((rho - p[4]) * inv)[0]
+                    m = p[3] + p[2] * _edge(_rim_distance(dx, dy, p[4], qm)[0] * inv)[0]
                     res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
                     worst = max(worst, res[k])
                 if pas == 0 and worst <= outlier * scale:
@@ -522,7 +566,27 @@ class Spots:
         return self.status == OK
 
 
-def fit_spots(image, predicted, radii, polarity, full_scale, options=None):
+def ellipse_metrics(shapes):
+    """Unit-determinant quadratic forms ``Q`` (q00, q01, q11) of ellipse matrices.
+
+    Parameters
+    ----------
+    shapes : array_like of shape (K, 2, 2) [px^2]
+        Ellipse matrices ``S`` (outline ``v^T S^-1 v = 1``).
+
+    Returns
+    -------
+    ndarray of shape (K, 3)
+        ``Q = S^-1 sqrt(det S)``: ``sqrt(v^T Q v)`` is the distance in units of the
+        ellipse's mean radius ``(det S)^(1/4)``, 1 x that on the outline.
+    """
+    s = np.asarray(shapes, dtype=float).reshape(-1, 2, 2)
+    det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+    root = np.sqrt(np.maximum(det, 1e-300))
+    return np.column_stack([s[:, 1, 1] / root, -s[:, 0, 1] / root, s[:, 0, 0] / root])
+
+
+def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shapes=None):
     """Fit the spot model to marks near their predicted positions.
 
     Parameters
@@ -538,6 +602,10 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None):
     full_scale : float
         Largest grey level of the film (255, 1023, 4095, 65535).
     options : DetectOptions, optional
+    shapes : array_like of shape (K, 2, 2) [px^2], optional
+        Predicted image ellipses of the marks (``RigGeometry.mark_images``): the spot model
+        is then the blurred ellipse of that orientation and axis ratio (its size, centre
+        and blur still fitted). Default: circles.
 
     Returns
     -------
@@ -546,6 +614,10 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None):
     opt = options or DetectOptions()
     pred = np.ascontiguousarray(predicted, dtype=np.float64).reshape(-1, 2)
     k = len(pred)
+    if shapes is None:
+        qs = np.tile([1.0, 0.0, 1.0], (k, 1))
+    else:
+        qs = np.ascontiguousarray(ellipse_metrics(shapes))
     out = np.empty((k, 8))
     cov = np.empty((k, 2, 2))
     pred_safe = np.where(np.isfinite(pred), pred, -1e6)
@@ -554,6 +626,7 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None):
         pred_safe,
         np.ascontiguousarray(radii, dtype=np.float64),
         np.ascontiguousarray(polarity, dtype=np.float64),
+        qs,
         float(full_scale),
         float(opt.noise_floor),
         float(opt.min_snr),

@@ -23,10 +23,18 @@ from tracking._errors import InputError
 
 GIMBAL_ORDERS = ("yaw-pitch",)
 POLARITIES = ("light", "dark")
+#: How a mark is imaged: "disc", a flat painted disc of the mark's radius and normal (a
+#: foreshortened ellipse whose centre is not the projection of the disc's centre), or
+#: "bead", a mark imaged as a circle centred on the projection of its centre.
+MARK_SHAPES = ("disc", "bead")
+#: Default unit normal of a mark: -x, facing downstream, towards the camera that views the
+#: model from behind (the normal of the model's flat base; in T for a fiducial on the
+#: test-section frame).
+DEFAULT_NORMAL = (-1.0, 0.0, 0.0)
 
 _CAMERA_KEYS = ("width", "height", "matrix", "distortion", "frame_rate", "mirrored", "rvec", "tvec")
 _GIMBAL_KEYS = ("order", "pivot", "zero_alpha", "zero_beta")
-_MARK_KEYS = ("name", "position", "radius", "polarity")
+_MARK_KEYS = ("name", "position", "radius", "polarity", "shape", "normal")
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,12 +52,20 @@ class Mark:
         Radius of the mark [length].
     polarity : {"light", "dark"}
         "light" on a darker surround or "dark" on a lighter one.
+    shape : {"disc", "bead"}
+        "disc": a flat disc of ``radius`` with unit ``normal``, imaged as a foreshortened
+        ellipse; "bead": imaged as a circle centred on the projection of ``position``.
+    normal : array_like of shape (3,)
+        Outward unit normal of a disc (in B for a model mark, in T for a fiducial); it is
+        normalised here. Default ``(-1, 0, 0)``: facing downstream, towards the camera.
     """
 
     name: str
     position: np.ndarray
     radius: float
     polarity: str = "light"
+    shape: str = "disc"
+    normal: np.ndarray = DEFAULT_NORMAL
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -64,6 +80,17 @@ class Mark:
             raise InputError(
                 f"mark {self.name!r} polarity: expected 'light' or 'dark', got {self.polarity!r}"
             )
+        if self.shape not in MARK_SHAPES:
+            raise InputError(
+                f"mark {self.name!r} shape: expected 'disc' or 'bead', got {self.shape!r}"
+            )
+        normal = _vector(self.normal, f"mark {self.name!r} normal")
+        length = float(np.linalg.norm(normal))
+        if length < 1e-6:
+            raise InputError(f"mark {self.name!r} normal: must be a non-zero vector, got {normal}")
+        normal = normal / length
+        normal.flags.writeable = False
+        object.__setattr__(self, "normal", normal)
 
     def __eq__(self, other):
         if not isinstance(other, Mark):
@@ -73,6 +100,8 @@ class Mark:
             and np.array_equal(self.position, other.position)
             and self.radius == other.radius
             and self.polarity == other.polarity
+            and self.shape == other.shape
+            and np.array_equal(self.normal, other.normal)
         )
 
     __hash__ = None
@@ -84,6 +113,8 @@ class Mark:
             "position": self.position.tolist(),
             "radius": self.radius,
             "polarity": self.polarity,
+            "shape": self.shape,
+            "normal": self.normal.tolist(),
         }
 
 
@@ -215,6 +246,7 @@ class RigGeometry:
         body = np.array([m.position for m in marks])
         body.flags.writeable = False
         object.__setattr__(self, "_marks_B", body)
+        object.__setattr__(self, "_normals_B", np.array([m.normal for m in marks]))
 
     def __eq__(self, other):
         if not isinstance(other, RigGeometry):
@@ -304,6 +336,43 @@ class RigGeometry:
         """Recorded pixel positions of the fiducials, shape (F, 2) [px]."""
         return self.camera.project(self.fiducials_T)
 
+    def mark_images(self, alpha, beta):
+        """The image ellipses of the model marks at incidence ``(alpha, beta)``.
+
+        See :func:`disc_images`; the offsets are what a spot fit's centre differs by from
+        :meth:`project_marks`.
+
+        Returns
+        -------
+        centres : ndarray of shape (M, 2) [px]
+            Centres of the marks' image ellipses in the recorded frame.
+        shapes : ndarray of shape (M, 2, 2) [px^2]
+            Ellipse matrices ``S``: the image outline is ``{c + v : v^T S^-1 v = 1}``.
+        projected : ndarray of shape (M, 2) [px]
+            Projections of the mark centres (:meth:`project_marks`).
+        """
+        rotation = self.body_to_tunnel(alpha, beta)
+        centres_T = self._marks_B @ rotation.T + self.pivot
+        normals_T = self._normals_B @ rotation.T
+        return disc_images(
+            self.camera,
+            centres_T,
+            normals_T,
+            [m.radius for m in self.model_marks],
+            [m.shape == "disc" for m in self.model_marks],
+        )
+
+    def fiducial_images(self):
+        """The image ellipses of the fiducials: centres (F, 2), shapes (F, 2, 2), projected."""
+        fids = self.fiducials
+        return disc_images(
+            self.camera,
+            self.fiducials_T,
+            np.array([m.normal for m in fids]).reshape(-1, 3),
+            [m.radius for m in fids],
+            [m.shape == "disc" for m in fids],
+        )
+
     def replace(self, **changes):
         """Return a copy with the given fields replaced."""
         fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -325,6 +394,88 @@ class RigGeometry:
                 "fiducial": [m.to_dict() for m in self.fiducials],
             },
         }
+
+
+def disc_images(camera, centres_T, normals_T, radii, is_disc):
+    """Image ellipses of flat discs (or beads) seen through a camera.
+
+    A disc of radius ``r``, centre ``C`` and unit normal ``n`` (camera frame, optical axis
+    ``z``) projects to an ellipse whose centre is the image of the disc point
+    ``P* = C - (r^2 / C_z) (e_z - n_z n)``: the pole, with respect to the disc's circle, of
+    the line where the disc's plane meets the camera's focal plane ``z = 0`` (poles and
+    polars survive projection, and the centre of the image conic is the pole of the line at
+    infinity). The chord of the circle through ``C`` along ``e_z - n_z n`` and the chord
+    through ``P*`` perpendicular to it project to a pair of conjugate diameters; the mean of
+    their four projected end points (through the full camera model) is the ellipse centre
+    with the lens distortion's curvature included to second order, and their half
+    differences ``a1, a2`` give the ellipse matrix ``a1 a1^T + a2 a2^T``. The centre lies
+    ``~ f r^2 sin(tilt) / C_z^2`` from the projection of ``C`` (0.004-0.007 px for the seed
+    rig's marks at 30-40 deg of tilt). A bead is imaged as a circle of radius
+    ``f r / C_z`` centred on the projection of ``C``.
+
+    Parameters
+    ----------
+    camera : Camera
+    centres_T, normals_T : array_like of shape (K, 3)
+        Disc centres [length] and unit normals in the tunnel frame.
+    radii : array_like of shape (K,) [length]
+    is_disc : array_like of shape (K,) of bool
+        False for beads.
+
+    Returns
+    -------
+    centres : ndarray of shape (K, 2) [px]
+        Ellipse centres in the recorded image.
+    shapes : ndarray of shape (K, 2, 2) [px^2]
+        Ellipse matrices ``S`` (outline ``v^T S^-1 v = 1`` about the centre).
+    projected : ndarray of shape (K, 2) [px]
+        Projections of the disc centres.
+    """
+    c_T = np.asarray(centres_T, dtype=float).reshape(-1, 3)
+    k = len(c_T)
+    if k == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2))
+    rot = camera.rotation
+    c = c_T @ rot.T + camera.tvec
+    n = np.asarray(normals_T, dtype=float).reshape(-1, 3) @ rot.T
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    g = -n[:, 2:3] * n
+    g[:, 2] += 1.0
+    g_len = np.linalg.norm(g, axis=1)
+    # a disc facing the camera squarely: any direction in its plane will do
+    fallback = np.cross(n, [1.0, 0.0, 0.0])
+    g_hat = np.where(
+        (g_len > 1e-12)[:, None],
+        g / np.maximum(g_len, 1e-300)[:, None],
+        fallback / np.linalg.norm(fallback, axis=1, keepdims=True),
+    )
+    w = np.cross(n, g_hat)
+    offset = r**2 * g_len / c[:, 2]  # |P* - C|
+    p_star = c - offset[:, None] * g_hat
+    half = np.sqrt(np.maximum(r**2 - offset**2, 0.0))
+    ends = np.stack(
+        [
+            c + r[:, None] * g_hat,
+            c - r[:, None] * g_hat,
+            p_star + half[:, None] * w,
+            p_star - half[:, None] * w,
+        ],
+        axis=1,
+    )  # (K, 4, 3), camera frame
+    # back to T for the camera's projection (the camera model lives there)
+    pts_T = (np.concatenate([c[:, None, :], ends], axis=1) - camera.tvec) @ rot
+    px = camera.project(pts_T.reshape(-1, 3)).reshape(k, 5, 2)
+    projected = px[:, 0]
+    centres = px[:, 1:].mean(axis=1)
+    a1 = (px[:, 1] - px[:, 2]) / 2
+    a2 = (px[:, 3] - px[:, 4]) / 2
+    shapes = a1[:, :, None] * a1[:, None, :] + a2[:, :, None] * a2[:, None, :]
+    bead = ~np.asarray(is_disc, dtype=bool).reshape(-1)
+    if bead.any():
+        rad = camera.focal_length * r[bead] / c[bead, 2]
+        centres[bead] = projected[bead]
+        shapes[bead] = rad[:, None, None] ** 2 * np.eye(2)
+    return centres, shapes, projected
 
 
 # ---------------------------------------------------------------- reading and writing
@@ -382,6 +533,8 @@ def _parse_marks(entries, where):
                     entry["position"],
                     entry["radius"],
                     entry.get("polarity", "light"),
+                    entry.get("shape", "disc"),
+                    entry.get("normal", DEFAULT_NORMAL),
                 )
             )
         except InputError as exc:
@@ -475,6 +628,8 @@ _CAMERA_COMMENTS = {
 _MARK_COMMENTS = {
     "radius": "[length]",
     "polarity": '"light" on a darker surround or "dark" on a lighter one',
+    "shape": '"disc" (flat, painted) or "bead" (imaged as a circle)',
+    "normal": "unit normal of the disc (same frame as position)",
 }
 
 
@@ -591,18 +746,42 @@ def default_geometry():
 
     A virtual camera (640 x 480, f = 800 px, small barrel distortion, mirrored) 1.4 ft behind
     the pivot looking upstream at the 1-inch model, seven marks on the model's base and fin
-    tips, five fiducials on the tunnel window frame.
+    tips, five fiducials on the tunnel window frame, all beads (imaged as circles);
+    :func:`with_disc_marks` makes them flat discs facing downstream.
 
     Returns
     -------
     RigGeometry
     """
     d = SEED_DIAMETER
+    # beads: synth draws them as circles on their projections (its default footage)
     marks = tuple(
-        Mark(name, np.array(pos) * d, _SEED_MARK_RADIUS_D * d, "light")
+        Mark(name, np.array(pos) * d, _SEED_MARK_RADIUS_D * d, "light", "bead")
         for name, pos in _SEED_MARKS_D
     )
     fiducials = tuple(
-        Mark(name, pos, _SEED_FIDUCIAL_RADIUS, "light") for name, pos in _SEED_FIDUCIALS
+        Mark(name, pos, _SEED_FIDUCIAL_RADIUS, "light", "bead") for name, pos in _SEED_FIDUCIALS
     )
     return RigGeometry(camera=_seed_camera(), model_marks=marks, fiducials=fiducials)
+
+
+def with_disc_marks(geometry, normal=DEFAULT_NORMAL):
+    """The same rig with every mark and fiducial a flat disc of the given normal.
+
+    Parameters
+    ----------
+    geometry : RigGeometry
+    normal : array_like of shape (3,)
+        Unit normal of every disc (B for model marks, T for fiducials); default facing
+        downstream, towards the camera.
+
+    Returns
+    -------
+    RigGeometry
+    """
+    from dataclasses import replace
+
+    return geometry.replace(
+        model_marks=tuple(replace(m, shape="disc", normal=normal) for m in geometry.model_marks),
+        fiducials=tuple(replace(m, shape="disc", normal=normal) for m in geometry.fiducials),
+    )

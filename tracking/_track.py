@@ -178,7 +178,15 @@ class _Tracker:
         pol = [1.0 if mk.polarity == "light" else -1.0 for mk in geometry.model_marks]
         pol += [1.0 if mk.polarity == "light" else -1.0 for mk in geometry.fiducials]
         self.polarity = np.array(pol)
-        self.nominal_fids = geometry.project_fiducials() if self.f else np.zeros((0, 2))
+        # flat-disc marks: the pose predicts each mark's image ellipse; the spot fit takes
+        # its shape and the pose its centre (not the projection of the disc's centre)
+        self.discs = any(mk.shape == "disc" for mk in geometry.model_marks + geometry.fiducials)
+        if self.f:
+            fid_centres, self.fid_shapes, _ = geometry.fiducial_images()
+            self.nominal_fids = fid_centres if self.discs else geometry.project_fiducials()
+        else:
+            self.nominal_fids = np.zeros((0, 2))
+            self.fid_shapes = np.zeros((0, 2, 2))
         self.project = MarkProjector(geometry)
         self._grid = None
         self.history = []  # (index, t, alpha, beta) of the last consecutive poses
@@ -210,13 +218,25 @@ class _Tracker:
     def _measure(self, image, alpha0, beta0, registration):
         """Spots at the poses' projections, registration, pose; returns a dict."""
         g = self.g
-        marks_pred = registration.inverse_apply(g.project_marks(alpha0, beta0))
+        shapes = None
+        if self.discs:
+            # the ellipses change with the pose by far less than the prediction's error
+            # matters: taken at the prediction, they are the solution's to ~1e-5 px
+            centres, mark_shapes, projected = g.mark_images(alpha0, beta0)
+            offsets = centres - projected
+            shapes = np.concatenate([mark_shapes, self.fid_shapes])
+        else:
+            centres = g.project_marks(alpha0, beta0)
+            offsets = None
+        marks_pred = registration.inverse_apply(centres)
         if self.f:
             fid_pred = registration.inverse_apply(self.nominal_fids)
             pred = np.vstack([marks_pred, fid_pred])
         else:
             pred = marks_pred
-        spots = fit_spots(image, pred, self.radii, self.polarity, self.full, self.opt.detect)
+        spots = fit_spots(
+            image, pred, self.radii, self.polarity, self.full, self.opt.detect, shapes=shapes
+        )
         m = self.m
         ok = spots.status == OK
         if self.f:
@@ -236,6 +256,9 @@ class _Tracker:
                 marks[mk_ok] = mapped
                 idx = np.flatnonzero(np.repeat(mk_ok, 2))
                 cov[idx[:, None], idx[None, :]] = mcov
+        if offsets is not None:
+            # the pose projects the discs' centres: move each ellipse centre onto it
+            marks = marks - offsets
         pose = solve_pose(
             self.project,
             marks,

@@ -1,0 +1,265 @@
+"""Tracking accuracy on footage drawn as the camera really sees the marks, per condition.
+
+    .venv/bin/python benchmarks/track_realism.py [--seconds 1.5] [--conditions a,b,...]
+    .venv/bin/python benchmarks/track_realism.py null-films OUTDIR [--seeds 40] [--seconds 3]
+
+The marks are flat discs facing downstream (foreshortened ellipses at incidence, ray-traced
+by synth over sub-pixels and integrated over each pixel; the tracker fits its own blurred
+spot model): the Table-1 release from alpha = beta = 28 deg (total incidence ~40 deg),
+default film defects unless stated. For each condition it prints the share of frames
+tracked, the RMS error, the bias (mean error, and the angle-proportional part: the slope of
+the error on the angle times 40 deg), the median reported sigma over the RMS error, and for
+the "disc" conditions the same per 10 deg band of total incidence together with the RMS
+error over the Cramer-Rao bound of the marks (blurred ellipses approximated by blurred
+circles of the same area; jitter a nuisance).
+
+``null-films`` renders N seeds of the `null` motion (no effect) with the realism options,
+tracks each and writes OUTDIR/seed_<k>/angles.csv (and truth.csv) for the diagnosis.
+"""
+
+import argparse
+import csv
+import json
+import math
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from synth._motion import scenario
+from synth._output import render
+from synth._rigfile import seed_rig
+from synth._scene import Appearance
+from tracking._geometry import load_geometry, with_disc_marks
+from tracking._pose import angle_crb, spot_information
+from tracking._track import track
+
+#: name -> (appearance, defect changes from the default preset, flat discs?)
+CONDITIONS = {
+    "disc": (Appearance(), {}, True),
+    "disc-noise-free": (Appearance(), "none", True),
+    "gauss-0.35": (Appearance(psf_sigma=0.35), {"defocus": 0.0}, True),
+    "gauss-0.7": (Appearance(psf_sigma=0.7), {"defocus": 0.0}, True),
+    "gauss-1.5": (Appearance(psf_sigma=1.5), {"defocus": 0.0}, True),
+    "defocus-disc": (Appearance(psf="defocus", psf_radius=1.2), {"defocus": 0.0}, True),
+    "motion-blur": (Appearance(), {"exposure": 3e-3}, True),
+    "no-surround": (Appearance(surround_ratio=0.0), {}, True),
+    "bead": (Appearance(), {}, False),
+}
+
+
+def make_rig(discs):
+    rig = seed_rig()
+    return replace(rig, geometry=with_disc_marks(rig.geometry)) if discs else rig
+
+
+def defects_of(changes):
+    if changes == "none":
+        return "none"
+    from synth._defects import defects_preset
+
+    return defects_preset("default").replace(**changes)
+
+
+def truth_of(folder):
+    with open(folder / "truth.csv") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    return {
+        int(r["frame"]): (float(r["alpha_rad"]), float(r["beta_rad"])) for r in rows if r["frame"]
+    }
+
+
+def crb_rms(folder, geometry, angles):
+    """RMS Cramer-Rao bound [rad] of (alpha, beta) for synth's noise model (see above)."""
+    meta = json.loads((folder / "meta.json").read_text())
+    ap, de = meta["appearance"], meta["defects"]
+    full = 255.0
+    if ap["psf"] == "gaussian":
+        optics = ap["psf_sigma"] ** 2
+    else:
+        optics = ap["psf_radius"] ** 2 / 4  # variance of a uniform disc per axis
+    blur = math.sqrt(optics + 1 / 12 + de["defocus"] ** 2)
+    cam = geometry.camera
+    cx, cy = (cam.width - 1) / 2, (cam.height - 1) / 2
+    dark = ap["mark_dark"] if ap["surround_ratio"] > 0 else ap["background"]
+
+    def info(px, radii):
+        r2 = ((px[:, 0] - cx) ** 2 + (px[:, 1] - cy) ** 2) / (cx**2 + cy**2)
+        vig = 1 - de["vignetting"] * r2
+        out = []
+        for k in range(len(px)):
+            b = dark * full * vig[k]
+            a = (ap["mark_light"] - dark) * full * vig[k]
+            sd = max(full * de["grain"] * math.sqrt((b / full + 0.05) / 1.05), 1e-3)
+            out.append(spot_information(radii[k], blur, a, b, sd, full, 0.05))
+        return np.array(out)
+
+    fc, fs, _ = geometry.fiducial_images()
+    fid_info = info(fc, np.linalg.det(fs) ** 0.25)
+    var = []
+    for alpha, beta in angles:
+        c, s, _ = geometry.mark_images(alpha, beta)
+        var.append(
+            np.diag(angle_crb(geometry, alpha, beta, info(c, np.linalg.det(s) ** 0.25), fid_info))
+        )
+    return np.sqrt(np.mean(var, axis=0))
+
+
+def stats(err, sigma):
+    rms = float(np.sqrt(np.mean(err**2)))
+    ratio = float(np.median(sigma) / rms) if rms > 0 else float("nan")
+    return rms, float(np.mean(err)), ratio
+
+
+def run_condition(name, seconds, seed, tmp):
+    appearance, changes, discs = CONDITIONS[name]
+    folder = tmp / name
+    t0 = time.perf_counter()
+    render(
+        scenario("seed-table1-sim", duration=seconds),
+        folder,
+        rig=make_rig(discs),
+        defects=defects_of(changes),
+        appearance=appearance,
+        seed=seed,
+    )
+    t_render = time.perf_counter() - t0
+    geometry = load_geometry(folder / "rig.toml")
+    t0 = time.perf_counter()
+    result = track(folder, geometry, options=None)
+    t_track = time.perf_counter() - t0
+    truth = truth_of(folder)
+    ref = np.array([truth.get(int(k), (np.nan, np.nan)) for k in result.frame])
+    ok = result.tracked & np.isfinite(ref[:, 0])
+    ea, eb = (result.alpha - ref[:, 0])[ok], (result.beta - ref[:, 1])[ok]
+    sa, sb = result.sigma_alpha[ok], result.sigma_beta[ok]
+    a_true, b_true = ref[ok, 0], ref[ok, 1]
+    row = {
+        "name": name,
+        "frames": len(result),
+        "tracked": float(result.tracked.mean()),
+        "partial": int(np.sum(result.quality == "partial")),
+        "render_s": t_render,
+        "track_s": t_track,
+    }
+    for axis, e, s, x in (("alpha", ea, sa, a_true), ("beta", eb, sb, b_true)):
+        rms, bias, ratio = stats(e, s)
+        slope = float(np.polyfit(x, e, 1)[0])
+        row[axis] = {
+            "rms_deg": math.degrees(rms),
+            "bias_deg": math.degrees(bias),
+            "max_deg": math.degrees(float(np.max(np.abs(e)))),
+            "prop_bias_deg": math.degrees(slope * math.radians(40.0)),
+            "sigma_ratio": ratio,
+        }
+    if discs:
+        delta = np.degrees(np.hypot(a_true, b_true))
+        bands = []
+        for lo in range(0, 40, 10):
+            pick = (delta >= lo) & (delta < lo + 10)
+            if pick.sum() < 10:
+                continue
+            ra = stats(ea[pick], sa[pick])
+            rb = stats(eb[pick], sb[pick])
+            crb = crb_rms(folder, geometry, np.column_stack([a_true, b_true])[pick][::4])
+            bands.append(
+                {
+                    "band": f"{lo}-{lo + 10}",
+                    "n": int(pick.sum()),
+                    "rms_deg": (math.degrees(ra[0]), math.degrees(rb[0])),
+                    "bias_deg": (math.degrees(ra[1]), math.degrees(rb[1])),
+                    "sigma_ratio": (ra[2], rb[2]),
+                    "rms_over_crb": (ra[0] / crb[0], rb[0] / crb[1]),
+                }
+            )
+        row["bands"] = bands
+    return row
+
+
+def print_row(row):
+    a, b = row["alpha"], row["beta"]
+    print(
+        f"{row['name']:16s} {100 * row['tracked']:6.1f} %  partial {row['partial']:3d}  "
+        f"RMS {a['rms_deg']:.5f} {b['rms_deg']:.5f}  bias {a['bias_deg']:+.5f} {b['bias_deg']:+.5f}"
+        f"  prop {a['prop_bias_deg']:+.5f} {b['prop_bias_deg']:+.5f}  "
+        f"max {a['max_deg']:.4f} {b['max_deg']:.4f}  "
+        f"sigma/RMS {a['sigma_ratio']:.2f} {b['sigma_ratio']:.2f}   "
+        f"(render {row['render_s']:.0f} s, track {row['track_s']:.1f} s)",
+        flush=True,
+    )
+    for band in row.get("bands", []):
+        print(
+            f"    delta {band['band']:>5s} deg (n {band['n']:3d}): RMS "
+            f"{band['rms_deg'][0]:.5f} {band['rms_deg'][1]:.5f}  bias {band['bias_deg'][0]:+.5f} "
+            f"{band['bias_deg'][1]:+.5f}  sigma/RMS {band['sigma_ratio'][0]:.2f} "
+            f"{band['sigma_ratio'][1]:.2f}  RMS/CRB {band['rms_over_crb'][0]:.2f} "
+            f"{band['rms_over_crb'][1]:.2f}",
+            flush=True,
+        )
+
+
+def null_films(out, seeds, seconds):
+    out = Path(out)
+    if out.exists():
+        print(f"{out}: exists; give a new folder", file=sys.stderr)
+        sys.exit(2)
+    out.mkdir(parents=True)
+    rig = make_rig(True)
+    for k in range(seeds):
+        tmp = Path(tempfile.mkdtemp(prefix="null_film_"))
+        try:
+            folder = tmp / "film"
+            render(scenario("null", duration=seconds), folder, rig=rig, defects="default", seed=k)
+            result = track(folder, load_geometry(folder / "rig.toml"))
+            import fitting
+
+            target = out / f"seed_{k:03d}"
+            target.mkdir()
+            record = fitting.record_from_arrays(
+                result.t_s,
+                result.alpha,
+                result.beta,
+                sigma_alpha=result.sigma_alpha,
+                sigma_beta=result.sigma_beta,
+            )
+            (target / "angles.csv").write_text(fitting.record_csv(record))
+            shutil.copy(folder / "truth.csv", target / "truth.csv")
+            shutil.copy(folder / "rig.toml", target / "rig.toml")
+            print(f"seed {k}: {result.summary()}", flush=True)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mode", nargs="?", default="conditions", choices=("conditions", "null-films"))
+    ap.add_argument("out", nargs="?")
+    ap.add_argument("--seconds", type=float, default=1.5)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seeds", type=int, default=40)
+    ap.add_argument("--conditions", default=",".join(CONDITIONS))
+    args = ap.parse_args()
+    if args.mode == "null-films":
+        if not args.out:
+            ap.error("null-films needs OUTDIR")
+        null_films(args.out, args.seeds, args.seconds if args.seconds != 1.5 else 3.0)
+        return
+    names = [n for n in args.conditions.split(",") if n]
+    unknown = [n for n in names if n not in CONDITIONS]
+    if unknown:
+        ap.error(f"unknown condition {unknown[0]!r}; known: {', '.join(CONDITIONS)}")
+    tmp = Path(tempfile.mkdtemp(prefix="track_realism_"))
+    try:
+        print(f"Table-1 release, {args.seconds} s per condition, seed {args.seed}")
+        for name in names:
+            print_row(run_condition(name, args.seconds, args.seed, tmp))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

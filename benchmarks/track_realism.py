@@ -6,10 +6,11 @@
 The marks are flat discs facing downstream (foreshortened ellipses at incidence, ray-traced
 by synth over sub-pixels and integrated over each pixel; the tracker fits its own blurred
 spot model): the Table-1 release from alpha = beta = 28 deg (total incidence ~40 deg),
-default film defects unless stated. For each condition it prints the share of frames
+default film defects unless stated; the truth is the exposure's mean angle (what a
+motion-blurred picture shows). For each condition it prints the share of frames
 tracked, the RMS error, the bias (mean error, and the angle-proportional part: the slope of
 the error on the angle times 40 deg), the median reported sigma over the RMS error, and for
-the "disc" conditions the same per 10 deg band of total incidence together with the RMS
+the flat-disc conditions the same per 10 deg band of total incidence together with the RMS
 error over the Cramer-Rao bound of the marks (blurred ellipses approximated by blurred
 circles of the same area; jitter a nuisance).
 
@@ -65,12 +66,29 @@ def defects_of(changes):
     return defects_preset("default").replace(**changes)
 
 
-def truth_of(folder):
+def truth_of(folder, motion, exposure):
+    """Truth by frame number: the angles the film records, i.e. the mean over the exposure.
+
+    With a shutter open for ``exposure`` the picture is the average of the sub-exposures
+    synth drew, so the marks sit at the exposure's mean angle, not at its middle's (they
+    differ by the motion's curvature, ~(omega T)^2 / 24 of the angle: 0.002 deg at 40 deg
+    for a 3 ms shutter). That is what tracking can recover and what is scored.
+    """
+    from synth._output import _exposure_times
+
     with open(folder / "truth.csv") as f:
         rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
-    return {
-        int(r["frame"]): (float(r["alpha_rad"]), float(r["beta_rad"])) for r in rows if r["frame"]
-    }
+    out = {}
+    for r in rows:
+        if not r["frame"]:
+            continue
+        n = int(r["sub_exposures"] or 1)
+        if exposure and n > 1:
+            states = motion.evaluate(_exposure_times(float(r["t_s"]), exposure, n))
+            out[int(r["frame"])] = (float(states[:, 0].mean()), float(states[:, 2].mean()))
+        else:
+            out[int(r["frame"])] = (float(r["alpha_rad"]), float(r["beta_rad"]))
+    return out
 
 
 def crb_rms(folder, geometry, angles):
@@ -119,11 +137,13 @@ def run_condition(name, seconds, seed, tmp):
     appearance, changes, discs = CONDITIONS[name]
     folder = tmp / name
     t0 = time.perf_counter()
+    motion = scenario("seed-table1-sim", duration=seconds)
+    defects = defects_of(changes)
     render(
-        scenario("seed-table1-sim", duration=seconds),
+        motion,
         folder,
         rig=make_rig(discs),
-        defects=defects_of(changes),
+        defects=defects,
         appearance=appearance,
         seed=seed,
     )
@@ -132,7 +152,8 @@ def run_condition(name, seconds, seed, tmp):
     t0 = time.perf_counter()
     result = track(folder, geometry, options=None)
     t_track = time.perf_counter() - t0
-    truth = truth_of(folder)
+    exposure = 0.0 if defects == "none" else defects.exposure
+    truth = truth_of(folder, motion, exposure)
     ref = np.array([truth.get(int(k), (np.nan, np.nan)) for k in result.frame])
     ok = result.tracked & np.isfinite(ref[:, 0])
     ea, eb = (result.alpha - ref[:, 0])[ok], (result.beta - ref[:, 1])[ok]

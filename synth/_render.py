@@ -107,9 +107,41 @@ def _disc_rho(rho, x0, y0, sub, rays, ainv, c, n):
             rho[jj, ii] = math.sqrt(ex * ex + ey * ey + ez * ez)
 
 
+@numba.njit(cache=True, inline="always")
+def _square_cover(t, a, b):
+    """Area of the unit square (centred on 0) where ``n . x < t``, ``|n_x| = a``, ``|n_y| = b``.
+
+    Exact for a straight edge of unit normal ``n`` (``a^2 + b^2 = 1``): a quadratic ramp
+    at the square's corners and a linear one across its middle.
+    """
+    if a < b:
+        a, b = b, a
+    if t <= 0.0:
+        return 1.0 - _square_cover_upper(-t, a, b)
+    return _square_cover_upper(t, a, b)
+
+
+@numba.njit(cache=True, inline="always")
+def _square_cover_upper(t, a, b):
+    """``_square_cover`` for ``t >= 0`` and ``a >= b``."""
+    half = 0.5 * (a + b)
+    if t >= half:
+        return 1.0
+    mid = 0.5 * (a - b)
+    if t <= mid or b < 1e-9:
+        return min(0.5 + t / a, 1.0)
+    rest = half - t
+    return 1.0 - rest * rest / (2.0 * a * b)
+
+
 @numba.njit(cache=True)
 def _disc_cover(rho, radius, weight, acc):
-    """Add ``weight`` x the covered fraction of each sub-pixel (rim distance, linear ramp)."""
+    """Add ``weight`` x the covered fraction of each sub-pixel.
+
+    The rim is taken as straight across a sub-pixel, at the distance and with the normal
+    that the local gradient of ``rho`` gives; the covered area of the square is then exact
+    (curvature leaves ~(sub-pixel)^2 / radius).
+    """
     hs, ws = acc.shape
     for jj in range(hs):
         for ii in range(ws):
@@ -118,8 +150,7 @@ def _disc_cover(rho, radius, weight, acc):
             gy = 0.5 * (rho[jj + 2, ii + 1] - rho[jj, ii + 1])
             g = math.sqrt(gx * gx + gy * gy)
             if g > 0.0:
-                a = 0.5 - (r0 - radius) / g
-                a = min(max(a, 0.0), 1.0)
+                a = _square_cover(-(r0 - radius) / g, abs(gx) / g, abs(gy) / g)
             else:
                 a = 1.0 if r0 <= radius else 0.0
             acc[jj, ii] += weight * a

@@ -5,6 +5,7 @@ import pytest
 from scipy.special import erfc
 
 from tracking._detect import (
+    BAD_FIT,
     EDGE,
     FAR,
     NO_SPOT,
@@ -140,8 +141,9 @@ def test_statuses_edge_no_spot_and_far():
     assert spots.status[0] == OK
     assert spots.status[1] == EDGE  # the window leaves the frame
     assert spots.status[2] == EDGE
-    # a dark mark looked for on a light one: nothing of that polarity there
-    assert spots.status[3] in (NO_SPOT, FAR)
+    # a dark mark looked for on a light one: nothing of that polarity there (the fit may
+    # also wander off and fail outright: any of these is "not found")
+    assert spots.status[3] in (NO_SPOT, FAR, BAD_FIT)
     assert np.all(np.isnan(spots.centres[1:]))
     # a prediction 5 px off with max_shift of one radius: found, but too far
     far = fit_spots(im8, [[33.0, 32.0]], [3.5], [1.0], FULL, DetectOptions(max_shift=0.5))

@@ -42,19 +42,23 @@ import numba
 import numpy as np
 
 #: Status codes of a spot fit.
-OK, EDGE, NO_SPOT, BAD_FIT, FAR = 0, 1, 2, 3, 4
+OK, EDGE, NO_SPOT, BAD_FIT, FAR, CLUTTER = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = {
     OK: "ok",
     EDGE: "too close to the frame edge",
     NO_SPOT: "no spot of the expected polarity",
     BAD_FIT: "spot fit failed or implausible",
     FAR: "found too far from its prediction",
+    CLUTTER: "rim partly hidden or crossed by an edge (clutter)",
 }
 
 _N_PAR = 6
 _MAX_PIX = 1024
 _FLAT_U = 2.0  # |rim distance| / (sqrt 2 s) beyond which the profile is flat (erfc < 0.5 %)
-_MIN_FLAT = 24.0  # fewest flat pixels for the noise scale (else all residuals)
+_MIN_FLAT = 24  # fewest flat pixels for the noise scale (else all residuals)
+_MAX_RIM_LOST = 0.15  # share of rim pixels the robust passes may discard before CLUTTER
+_PROFILE_ALLOWANCE = 0.01  # rim misfit allowed for optics other than the model's [amplitude]
+_MAX_RIM_MISFIT = 2.5  # rim RMS residual over noise-plus-allowance beyond which: CLUTTER
 _SQRT2 = math.sqrt(2.0)
 _SQRTPI = math.sqrt(math.pi)
 
@@ -341,6 +345,7 @@ def _fit_spots(
     r0s,
     signs,
     qs,
+    check_rim,
     full,
     floor,
     min_snr,
@@ -360,12 +365,13 @@ def _fit_spots(
     wt = np.empty(_MAX_PIX)
     res = np.empty(_MAX_PIX)
     rws = np.empty(_MAX_PIX)
+    flat = np.empty(_MAX_PIX)
     p = np.empty(_N_PAR)
     jtj = np.empty((_N_PAR, _N_PAR))
     inv6 = np.empty(_N_PAR)
     unit = np.empty(_N_PAR)
     for s_i in range(n_spots):
-        for q in range(8):
+        for q in range(9):
             out[s_i, q] = np.nan
         cov[s_i, :, :] = np.nan
         r0 = r0s[s_i]
@@ -387,13 +393,23 @@ def _fit_spots(
         visited[0, 0] = kx
         visited[0, 1] = ky
         last = False
+        # The window is the predicted ellipse's shape (a circle for beads) scaled to the
+        # mask radius: along a foreshortened mark's minor axis it keeps to the mark's own
+        # surround instead of reaching the model or the wall behind it.
+        tr = qm[0] + qm[2]
+        q_min = 0.5 * (tr - math.sqrt(max(tr * tr - 4.0, 0.0)))
+        half = int(math.ceil(rmask / math.sqrt(max(q_min, 1e-6))))
+        h_img, w_img = img.shape
         for _attempt in range(6):
-            half = int(math.ceil(rmask))
+            if kx - half < 0 or ky - half < 0 or kx + half >= w_img or ky + half >= h_img:
+                good = False
+                break
             n = 0
             peak = 0.0
             for j in range(-half, half + 1):
                 for i in range(-half, half + 1):
-                    if i * i + j * j <= rmask * rmask and n < _MAX_PIX:
+                    inside = qm[0] * i * i + 2.0 * qm[1] * i * j + qm[2] * j * j
+                    if inside <= rmask * rmask and n < _MAX_PIX:
                         xs[n] = kx + i
                         ys[n] = ky + j
                         v = float(img[ky + j, kx + i])
@@ -411,6 +427,9 @@ def _fit_spots(
             p[4] = r0
             p[5] = 0.8
             scale = 0.0
+            scale_cov = 0.0
+            n_rim = 0
+            n_rim_lost = 0
             n_pass = 4
             for pas in range(n_pass):
                 # weights: inverse variance shape from the current model; robust passes then
@@ -444,20 +463,32 @@ def _fit_spots(
                 # blurred rim): there the model is exact whatever the optics' profile, so an
                 # edge profile other than erfc, or a slightly wrong ellipse, does not pass
                 # for noise and inflate the centre's sigma.
+                # Their median absolute deviation, not their RMS: an edge of the model or
+                # the wall at the far side of the window (clutter) leaves the scale alone.
                 inv = 1.0 / (_SQRT2 * p[5])
-                flat_cost = 0.0
-                flat_n = 0.0
+                n_flat = 0
+                n_rim = 0
+                n_rim_lost = 0
+                rim_cost = 0.0
                 for k in range(n):
                     dx = xs[k] - p[0]
                     dy = ys[k] - p[1]
                     u = _rim_distance(dx, dy, p[4], qm)[0] * inv
                     if abs(u) > _FLAT_U:
                         m = p[3] + p[2] * _edge(u)[0]
-                        r = vs[k] - m
-                        flat_cost += wt[k] * r * r
-                        flat_n += rws[k]
-                if flat_n > _MIN_FLAT:
-                    scale = max(math.sqrt(flat_cost / (flat_n - 2.0)), 1e-12)
+                        flat[n_flat] = abs(vs[k] - m) * math.sqrt(
+                            1.0 / (max(m, 0.0) / full + floor)
+                        )
+                        n_flat += 1
+                    else:
+                        m = p[3] + p[2] * _edge(u)[0]
+                        rim_cost += (vs[k] - m) ** 2 / (max(m, 0.0) / full + floor)
+                        n_rim += 1
+                        if rws[k] < 0.5:
+                            n_rim_lost += 1
+                scale_cov = scale
+                if n_flat > _MIN_FLAT:
+                    scale_cov = max(1.4826 * _median(flat, n_flat), 1e-12)
                 if pas == n_pass - 1:
                     break
                 # standardised residuals at the solution; an outlying pixel (dust, scratch)
@@ -469,7 +500,10 @@ def _fit_spots(
                     m = p[3] + p[2] * _edge(_rim_distance(dx, dy, p[4], qm)[0] * inv)[0]
                     res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
                     worst = max(worst, res[k])
-                if pas == 0 and worst <= outlier * scale:
+                # the trigger's scale is the residuals' median absolute deviation (floored
+                # at the 8-bit quantisation): clutter inflates their RMS, not their median
+                mad = max(1.4826 * _median(res, n), 0.4)
+                if pas == 0 and worst <= outlier * min(scale, mad):
                     break
                 scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
             if not good:
@@ -508,8 +542,8 @@ def _fit_spots(
             if not _solve6(jtj, unit, inv6):
                 ok_cov = False
                 break
-            cov[s_i, a, 0] = inv6[0] * scale * scale
-            cov[s_i, a, 1] = inv6[1] * scale * scale
+            cov[s_i, a, 0] = inv6[0] * scale_cov * scale_cov
+            cov[s_i, a, 1] = inv6[1] * scale_cov * scale_cov
         out[s_i, 0] = p[0]
         out[s_i, 1] = p[1]
         out[s_i, 2] = p[2]
@@ -517,7 +551,7 @@ def _fit_spots(
         out[s_i, 4] = p[4]
         out[s_i, 5] = p[5]
         # pixel-noise standard deviation at the background level [grey levels]
-        out[s_i, 6] = scale * math.sqrt(max(p[3], 0.0) / full + floor)
+        out[s_i, 6] = scale_cov * math.sqrt(max(p[3], 0.0) / full + floor)
         status = OK
         shift = math.hypot(p[0] - pred[s_i, 0], p[1] - pred[s_i, 1])
         if not ok_cov:
@@ -528,6 +562,19 @@ def _fit_spots(
             status = BAD_FIT
         elif shift > max_shift * r0:
             status = FAR
+        # the rim's RMS residual against the noise and a 1 % allowance for optics whose
+        # profile is not the model's
+        mid = 1.0 / (0.5 * abs(p[2] + 2.0 * p[3]) / full + floor)
+        allowance = _PROFILE_ALLOWANCE * abs(p[2])
+        rim_rms = math.sqrt(rim_cost / max(n_rim, 1))
+        misfit = rim_rms / math.sqrt(scale_cov * scale_cov + allowance * allowance * mid)
+        out[s_i, 8] = misfit
+        if status != OK:
+            pass
+        elif check_rim and (n_rim_lost > _MAX_RIM_LOST * max(n_rim, 1) or misfit > _MAX_RIM_MISFIT):
+            # the robust passes threw out much of the rim itself: an edge crosses the mark
+            # or something hides part of it; its centre would be biased, so it is dropped
+            status = CLUTTER
         out[s_i, 7] = status
     return out
 
@@ -547,6 +594,9 @@ class Spots:
         Fitted disc radius ``R`` and edge blur ``s``.
     noise : ndarray of shape (K,) [grey levels]
         Pixel-noise standard deviation at the background level, from the residuals.
+    rim_misfit : ndarray of shape (K,)
+        RMS residual over the rim's pixels, in units of the noise and the 1 % profile
+        allowance combined (about 1 for a clean spot; large when clutter crosses the rim).
     status : ndarray of shape (K,) of int
         0 ok; see :data:`STATUS_NAMES`.
     """
@@ -559,6 +609,7 @@ class Spots:
     blur: np.ndarray
     noise: np.ndarray
     status: np.ndarray
+    rim_misfit: np.ndarray = None
 
     @property
     def ok(self):
@@ -605,7 +656,9 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
     shapes : array_like of shape (K, 2, 2) [px^2], optional
         Predicted image ellipses of the marks (``RigGeometry.mark_images``): the spot model
         is then the blurred ellipse of that orientation and axis ratio (its size, centre
-        and blur still fitted). Default: circles.
+        and blur still fitted), and a spot whose rim the model does not describe (an edge
+        across it, part of it hidden) is rejected as clutter. Default: circles, no clutter
+        test (a search for marks whose shapes are not yet known).
 
     Returns
     -------
@@ -618,7 +671,7 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         qs = np.tile([1.0, 0.0, 1.0], (k, 1))
     else:
         qs = np.ascontiguousarray(ellipse_metrics(shapes))
-    out = np.empty((k, 8))
+    out = np.empty((k, 9))
     cov = np.empty((k, 2, 2))
     pred_safe = np.where(np.isfinite(pred), pred, -1e6)
     _fit_spots(
@@ -627,6 +680,7 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         np.ascontiguousarray(radii, dtype=np.float64),
         np.ascontiguousarray(polarity, dtype=np.float64),
         qs,
+        shapes is not None,
         float(full_scale),
         float(opt.noise_floor),
         float(opt.min_snr),
@@ -650,6 +704,7 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         radius=out[:, 4],
         blur=out[:, 5],
         noise=out[:, 6],
+        rim_misfit=out[:, 8],
         status=status,
     )
 

@@ -234,8 +234,11 @@ class _Tracker:
             pred = np.vstack([marks_pred, fid_pred])
         else:
             pred = marks_pred
+        # a foreshortened mark's window shrinks with its ellipse (mean radius), so that
+        # along the minor axis it keeps clear of whatever surrounds the mark
+        radii = self.radii if shapes is None else np.linalg.det(shapes) ** 0.25
         spots = fit_spots(
-            image, pred, self.radii, self.polarity, self.full, self.opt.detect, shapes=shapes
+            image, pred, radii, self.polarity, self.full, self.opt.detect, shapes=shapes
         )
         m = self.m
         ok = spots.status == OK

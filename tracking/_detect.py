@@ -365,7 +365,6 @@ def _fit_spots(
     wt = np.empty(_MAX_PIX)
     res = np.empty(_MAX_PIX)
     rws = np.empty(_MAX_PIX)
-    flat = np.empty(_MAX_PIX)
     p = np.empty(_N_PAR)
     jtj = np.empty((_N_PAR, _N_PAR))
     inv6 = np.empty(_N_PAR)
@@ -463,10 +462,12 @@ def _fit_spots(
                 # blurred rim): there the model is exact whatever the optics' profile, so an
                 # edge profile other than erfc, or a slightly wrong ellipse, does not pass
                 # for noise and inflate the centre's sigma.
-                # Their median absolute deviation, not their RMS: an edge of the model or
-                # the wall at the far side of the window (clutter) leaves the scale alone.
+                # Their RMS under the robust weights (a pixel the robust passes threw out as
+                # clutter or dust does not count).
                 inv = 1.0 / (_SQRT2 * p[5])
                 n_flat = 0
+                flat_cost = 0.0
+                flat_n = 0.0
                 n_rim = 0
                 n_rim_lost = 0
                 rim_cost = 0.0
@@ -474,21 +475,20 @@ def _fit_spots(
                     dx = xs[k] - p[0]
                     dy = ys[k] - p[1]
                     u = _rim_distance(dx, dy, p[4], qm)[0] * inv
+                    m = p[3] + p[2] * _edge(u)[0]
+                    r = vs[k] - m
                     if abs(u) > _FLAT_U:
-                        m = p[3] + p[2] * _edge(u)[0]
-                        flat[n_flat] = abs(vs[k] - m) * math.sqrt(
-                            1.0 / (max(m, 0.0) / full + floor)
-                        )
+                        flat_cost += wt[k] * r * r
+                        flat_n += rws[k]
                         n_flat += 1
                     else:
-                        m = p[3] + p[2] * _edge(u)[0]
-                        rim_cost += (vs[k] - m) ** 2 / (max(m, 0.0) / full + floor)
+                        rim_cost += r * r / (max(m, 0.0) / full + floor)
                         n_rim += 1
                         if rws[k] < 0.5:
                             n_rim_lost += 1
                 scale_cov = scale
-                if n_flat > _MIN_FLAT:
-                    scale_cov = max(1.4826 * _median(flat, n_flat), 1e-12)
+                if n_flat > _MIN_FLAT and flat_n > 2.0 + 0.5 * n_flat:
+                    scale_cov = max(math.sqrt(flat_cost / (flat_n - 2.0)), 1e-12)
                 if pas == n_pass - 1:
                     break
                 # standardised residuals at the solution; an outlying pixel (dust, scratch)
@@ -500,10 +500,7 @@ def _fit_spots(
                     m = p[3] + p[2] * _edge(_rim_distance(dx, dy, p[4], qm)[0] * inv)[0]
                     res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
                     worst = max(worst, res[k])
-                # the trigger's scale is the residuals' median absolute deviation (floored
-                # at the 8-bit quantisation): clutter inflates their RMS, not their median
-                mad = max(1.4826 * _median(res, n), 0.4)
-                if pas == 0 and worst <= outlier * min(scale, mad):
+                if pas == 0 and worst <= outlier * scale:
                     break
                 scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
             if not good:

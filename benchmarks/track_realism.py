@@ -1,21 +1,24 @@
 """Tracking accuracy on footage drawn as the camera really sees the marks, per condition.
 
-    .venv/bin/python benchmarks/track_realism.py [--seconds 1.5] [--conditions a,b,...]
+    .venv/bin/python benchmarks/track_realism.py [--seconds 0.8] [--seeds 3] [--conditions a,b]
     .venv/bin/python benchmarks/track_realism.py null-films OUTDIR [--seeds 40] [--seconds 3]
 
 The marks are flat discs facing downstream (foreshortened ellipses at incidence, ray-traced
 by synth over sub-pixels and integrated over each pixel; the tracker fits its own blurred
-spot model): the Table-1 release from alpha = beta = 28 deg (total incidence ~40 deg),
-default film defects unless stated; the truth is the exposure's mean angle (what a
-motion-blurred picture shows). For each condition it prints the share of frames
-tracked, the RMS error, the bias (mean error, and the angle-proportional part: the slope of
-the error on the angle times 40 deg), the median reported sigma over the RMS error, and for
-the flat-disc conditions the same per 10 deg band of total incidence together with the RMS
-error over the Cramer-Rao bound of the marks (blurred ellipses approximated by blurred
-circles of the same area; jitter a nuisance).
+spot model); the motion is the Table-1 release from alpha = beta = 28 deg (total incidence
+~40 deg), default film defects unless stated. Each condition pools --seeds films of the
+first --seconds of the release (the largest incidences, so that every 10 deg band has
+frames). The truth is the exposure's mean angle (what a motion-blurred picture shows). For
+each condition it prints the share of frames tracked, the RMS error, the bias (mean error,
+and the angle-proportional part: the slope of the error on the angle times 40 deg), the
+median reported sigma over the RMS error, and for the flat-disc conditions the same per
+10 deg band of total incidence together with the RMS error over the Cramer-Rao bound of
+the marks (blurred ellipses approximated by blurred circles of the same area; jitter a
+nuisance).
 
-``null-films`` renders N seeds of the `null` motion (no effect) with the realism options,
-tracks each and writes OUTDIR/seed_<k>/angles.csv (and truth.csv) for the diagnosis.
+``null-films`` renders N seeds of the `null` motion (no effect) as flat-disc footage with
+the default defects, tracks each and writes OUTDIR/seed_<k>/angles.csv (with truth.csv and
+rig.toml) for the diagnosis.
 """
 
 import argparse
@@ -133,37 +136,47 @@ def stats(err, sigma):
     return rms, float(np.mean(err)), ratio
 
 
-def run_condition(name, seconds, seed, tmp):
+def run_condition(name, seconds, seeds, tmp):
+    """Render and track ``seeds`` films of a condition; the frames are pooled."""
     appearance, changes, discs = CONDITIONS[name]
-    folder = tmp / name
-    t0 = time.perf_counter()
     motion = scenario("seed-table1-sim", duration=seconds)
     defects = defects_of(changes)
-    render(
-        motion,
-        folder,
-        rig=make_rig(discs),
-        defects=defects,
-        appearance=appearance,
-        seed=seed,
-    )
-    t_render = time.perf_counter() - t0
-    geometry = load_geometry(folder / "rig.toml")
-    t0 = time.perf_counter()
-    result = track(folder, geometry, options=None)
-    t_track = time.perf_counter() - t0
     exposure = 0.0 if defects == "none" else defects.exposure
-    truth = truth_of(folder, motion, exposure)
-    ref = np.array([truth.get(int(k), (np.nan, np.nan)) for k in result.frame])
-    ok = result.tracked & np.isfinite(ref[:, 0])
-    ea, eb = (result.alpha - ref[:, 0])[ok], (result.beta - ref[:, 1])[ok]
-    sa, sb = result.sigma_alpha[ok], result.sigma_beta[ok]
-    a_true, b_true = ref[ok, 0], ref[ok, 1]
+    t_render = t_track = 0.0
+    cols = {k: [] for k in ("ea", "eb", "sa", "sb", "a", "b")}
+    n_frames = n_tracked = n_partial = 0
+    crb_parts = []
+    for seed in seeds:
+        folder = tmp / f"{name}_{seed}"
+        t0 = time.perf_counter()
+        render(
+            motion, folder, rig=make_rig(discs), defects=defects, appearance=appearance, seed=seed
+        )
+        t_render += time.perf_counter() - t0
+        geometry = load_geometry(folder / "rig.toml")
+        t0 = time.perf_counter()
+        result = track(folder, geometry)
+        t_track += time.perf_counter() - t0
+        truth = truth_of(folder, motion, exposure)
+        ref = np.array([truth.get(int(k), (np.nan, np.nan)) for k in result.frame])
+        ok = result.tracked & np.isfinite(ref[:, 0])
+        cols["ea"].append((result.alpha - ref[:, 0])[ok])
+        cols["eb"].append((result.beta - ref[:, 1])[ok])
+        cols["sa"].append(result.sigma_alpha[ok])
+        cols["sb"].append(result.sigma_beta[ok])
+        cols["a"].append(ref[ok, 0])
+        cols["b"].append(ref[ok, 1])
+        n_frames += len(result)
+        n_tracked += int(result.tracked.sum())
+        n_partial += int(np.sum(result.quality == "partial"))
+        if discs and seed == seeds[0]:
+            crb_parts.append((folder, geometry))
+    ea, eb, sa, sb, a_true, b_true = (np.concatenate(cols[k]) for k in cols)
     row = {
         "name": name,
-        "frames": len(result),
-        "tracked": float(result.tracked.mean()),
-        "partial": int(np.sum(result.quality == "partial")),
+        "frames": n_frames,
+        "tracked": n_tracked / n_frames,
+        "partial": n_partial,
         "render_s": t_render,
         "track_s": t_track,
     }
@@ -178,6 +191,7 @@ def run_condition(name, seconds, seed, tmp):
             "sigma_ratio": ratio,
         }
     if discs:
+        folder, geometry = crb_parts[0]
         delta = np.degrees(np.hypot(a_true, b_true))
         bands = []
         for lo in range(0, 40, 10):
@@ -186,7 +200,7 @@ def run_condition(name, seconds, seed, tmp):
                 continue
             ra = stats(ea[pick], sa[pick])
             rb = stats(eb[pick], sb[pick])
-            crb = crb_rms(folder, geometry, np.column_stack([a_true, b_true])[pick][::4])
+            crb = crb_rms(folder, geometry, np.column_stack([a_true, b_true])[pick][::8])
             bands.append(
                 {
                     "band": f"{lo}-{lo + 10}",
@@ -259,15 +273,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mode", nargs="?", default="conditions", choices=("conditions", "null-films"))
     ap.add_argument("out", nargs="?")
-    ap.add_argument("--seconds", type=float, default=1.5)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--seeds", type=int, default=40)
+    ap.add_argument("--seconds", type=float, default=0.8)
+    ap.add_argument("--seeds", type=int, default=3, help="films per condition (null-films: 40)")
     ap.add_argument("--conditions", default=",".join(CONDITIONS))
     args = ap.parse_args()
     if args.mode == "null-films":
         if not args.out:
             ap.error("null-films needs OUTDIR")
-        null_films(args.out, args.seeds, args.seconds if args.seconds != 1.5 else 3.0)
+        null_films(args.out, args.seeds, args.seconds if args.seconds != 0.8 else 3.0)
         return
     names = [n for n in args.conditions.split(",") if n]
     unknown = [n for n in names if n not in CONDITIONS]
@@ -275,9 +288,12 @@ def main():
         ap.error(f"unknown condition {unknown[0]!r}; known: {', '.join(CONDITIONS)}")
     tmp = Path(tempfile.mkdtemp(prefix="track_realism_"))
     try:
-        print(f"Table-1 release, {args.seconds} s per condition, seed {args.seed}")
+        seeds = list(range(1, args.seeds + 1))
+        print(f"Table-1 release, {args.seeds} films of {args.seconds} s per condition")
         for name in names:
-            print_row(run_condition(name, args.seconds, args.seed, tmp))
+            print_row(run_condition(name, args.seconds, seeds, tmp))
+            for leftover in tmp.iterdir():
+                shutil.rmtree(leftover, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -273,3 +273,31 @@ def test_foreshortened_disc_footage_sigma_is_honest(tmp_path):
     # ~120 frames: the RMS scatters by ~7 %, so the issue's per-condition band [0.7, 1.4]
     # (measured 0.97, 1.26 on this short film; 1.03, 1.07 over 1.5 s in the benchmark)
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "appearance",
+    [
+        Appearance(surround_ratio=0.0),  # painted straight on the model, fins and wall
+        Appearance(psf="defocus", psf_radius=1.2),  # a defocus disc, not a Gaussian
+    ],
+    ids=["no-surround", "defocus-disc"],
+)
+def test_clutter_and_other_optics_are_tracked_without_bias(tmp_path, appearance):
+    folder = disc_footage(tmp_path / "f", "default", 0.3, 7, appearance)
+    result, ea, eb, _ = tracking_errors(folder)
+    # >= 98 % tracked (the issue's limit); RMS within 0.0035 deg: the Cramer-Rao bound of
+    # the bare marks' lower contrast is ~0.0024 deg (benchmarks/track_realism.py), and the
+    # RMS of 75 frames scatters by ~8 % (the issue's 0.003 is checked on longer films there)
+    assert result.tracked.mean() >= 0.98, result.summary()
+    rms = np.sqrt([np.mean(ea**2), np.mean(eb**2)])
+    assert np.all(np.degrees(rms) <= 0.0035), np.degrees(rms)
+    # bias: the mean error of ~75 frames is known to RMS / sqrt(75) ~ 0.0003 deg; 3 of
+    # those standard errors (the issue asks <= 0.0003 deg over longer films: the benchmark)
+    bias = np.abs([ea.mean(), eb.mean()])
+    assert np.all(bias < 3 * rms / np.sqrt(len(ea))), np.degrees(bias)
+    ok = result.tracked
+    ratio = np.array([np.median(result.sigma_alpha[ok]), np.median(result.sigma_beta[ok])]) / rms
+    # 75 frames: the RMS scatters by ~8 %; the issue's band [0.7, 1.4]
+    assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio

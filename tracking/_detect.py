@@ -52,11 +52,12 @@ STATUS_NAMES = {
     CLUTTER: "rim partly hidden or crossed by an edge (clutter)",
 }
 
-_N_PAR = 6
+_N_PAR = 8  # centre, amplitude, background, radius, blur, background harmonic (2)
 _MAX_PIX = 1024
 _FLAT_U = 2.0  # |rim distance| / (sqrt 2 s) beyond which the profile is flat (erfc < 0.5 %)
 _MIN_FLAT = 24  # fewest flat pixels for the noise scale (else all residuals)
 _MAX_RIM_LOST = 0.15  # share of rim pixels the robust passes may discard before CLUTTER
+_HARMONIC_CHI2 = 13.8  # chi-square (2 dof, p = 0.001) of a once-around background: refit
 _PROFILE_ALLOWANCE = 0.01  # rim misfit allowed for optics other than the model's [amplitude]
 _MAX_RIM_MISFIT = 2.5  # rim RMS residual over noise-plus-allowance beyond which: CLUTTER
 _SQRT2 = math.sqrt(2.0)
@@ -109,9 +110,8 @@ def _median(values, n):
 
 
 @numba.njit(cache=True)
-def _solve6(h, g, out):
-    """Solve the symmetric positive 6x6 system h x = g by Cholesky; False if not positive."""
-    n = _N_PAR
+def _solve(h, g, out, n):
+    """Solve the symmetric positive n x n system h x = g by Cholesky; False if not positive."""
     low = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1):
@@ -226,39 +226,70 @@ def _rim_distance(dx, dy, radius, q):
     return (rho - radius) * rho / nq, rho, nq, qx, qy
 
 
+@numba.njit(cache=True, inline="always")
+def _model(dx, dy, p, q, inv):
+    """Spot model at offset (dx, dy): returns (level, e, u, rim distance, rho, |Qd|, Qd).
+
+    ``level = b + a e + (h1 cos t + h2 sin t) (1 - e)``: the dot of amplitude ``a`` over a
+    background whose level may vary once around the mark (``h1, h2``; 0 for a plain fit).
+    """
+    dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
+    u = dist * inv
+    e, ex = _edge(u)
+    level = p[3] + p[2] * e
+    if p[6] != 0.0 or p[7] != 0.0:
+        rp = math.sqrt(dx * dx + dy * dy)
+        if rp > 1e-9:
+            level += (p[6] * dx + p[7] * dy) / rp * (1.0 - e)
+    return level, e, ex, u, rho, nq, qx, qy
+
+
 @numba.njit(cache=True)
-def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want):
-    """Weighted cost at p; with ``want`` also J^T W J (lower triangle) and J^T W r."""
-    jac = np.empty(_N_PAR)
+def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
+    """Weighted cost at p; with ``want`` also J^T W J and J^T W r (first ``npar`` params)."""
+    jac = np.zeros(_N_PAR)
     if want:
         g[:] = 0.0
         h[:, :] = 0.0
     inv = 1.0 / (_SQRT2 * p[5])
+    harmonic = npar > 6
     cost = 0.0
     for k in range(n):
         dx = xs[k] - p[0]
         dy = ys[k] - p[1]
-        dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
-        u = dist * inv
         wk = wt[k]
-        if u > 4.5 or u < -4.5:
-            # flat part of the profile: erfc within 1e-10 of 0 or 2, no edge gradient
-            e = 0.0 if u > 0.0 else 1.0
-            r = vs[k] - (p[3] + p[2] * e)
-            cost += wk * r * r
-            if want:
-                g[2] += wk * e * r
-                g[3] += wk * r
-                h[2, 2] += wk * e * e
-                h[3, 2] += wk * e
-                h[3, 3] += wk
-            continue
-        e, ex = _edge(u)
-        r = vs[k] - (p[3] + p[2] * e)
+        if not harmonic:
+            dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
+            u = dist * inv
+            if u > 4.5 or u < -4.5:
+                # flat part of the profile: erfc within 1e-10 of 0 or 2, no edge gradient
+                e = 0.0 if u > 0.0 else 1.0
+                r = vs[k] - (p[3] + p[2] * e)
+                cost += wk * r * r
+                if want:
+                    g[2] += wk * e * r
+                    g[3] += wk * r
+                    h[2, 2] += wk * e * e
+                    h[3, 2] += wk * e
+                    h[3, 3] += wk
+                continue
+            e, ex = _edge(u)
+            level = p[3] + p[2] * e
+            hb = 0.0
+            cs = 0.0
+            sn = 0.0
+            rp = 1.0
+        else:
+            level, e, ex, u, rho, nq, qx, qy = _model(dx, dy, p, q, inv)
+            rp = math.sqrt(dx * dx + dy * dy)
+            cs = dx / rp if rp > 1e-9 else 0.0
+            sn = dy / rp if rp > 1e-9 else 0.0
+            hb = p[6] * cs + p[7] * sn
+        r = vs[k] - level
         cost += wk * r * r
         if not want:
             continue
-        dmdu = -p[2] * ex / _SQRTPI
+        dmdu = -(p[2] - hb) * ex / _SQRTPI
         if rho > 1e-9 and nq > 1e-12:
             # d dist / d (dx, dy) = (2 rho - R) Q d / (rho |Qd|) - (rho - R) rho Q Q d / |Qd|^3
             c1 = (2.0 * rho - p[4]) / (rho * nq)
@@ -275,20 +306,32 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want):
         jac[2] = e
         jac[3] = 1.0
         jac[5] = -dmdu * u / p[5]
-        for a in range(_N_PAR):
+        if harmonic:
+            if rp > 1e-9:
+                # the background's angle around the centre moves with the centre
+                r3 = rp * rp * rp
+                out_w = 1.0 - e
+                jac[0] += out_w * (-p[6] * dy * dy + p[7] * dx * dy) / r3
+                jac[1] += out_w * (p[6] * dx * dy - p[7] * dx * dx) / r3
+            jac[6] = cs * (1.0 - e)
+            jac[7] = sn * (1.0 - e)
+        for a in range(npar):
             wa = wk * jac[a]
             g[a] += wa * r
             for c in range(a + 1):
                 h[a, c] += wa * jac[c]
     if want:
-        for a in range(_N_PAR):
+        for a in range(npar):
             for c in range(a):
                 h[c, a] = h[a, c]
+        # parameters left out of this fit: an identity block (their step is 0)
+        for a in range(npar, _N_PAR):
+            h[a, a] = 1.0
     return cost
 
 
 @numba.njit(cache=True)
-def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj):
+def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
     """Levenberg-Marquardt on fixed weights; p updated in place; returns (cost, converged).
 
     ``jtj`` receives J^T W J at the solution (for the covariance).
@@ -297,14 +340,14 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj):
     step = np.empty(_N_PAR)
     best = p.copy()
     lam = 1e-4
-    cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True)
+    cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True, npar)
     converged = False
     fails = 0
     for _ in range(max_iter):
         damped = jtj.copy()
         for a in range(_N_PAR):
             damped[a, a] *= 1.0 + lam
-        if not _solve6(damped, g, step):
+        if not _solve(damped, g, step, _N_PAR):
             lam *= 10.0
             fails += 1
             if fails > 4:
@@ -317,7 +360,7 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj):
         p[4] = max(p[4], 0.3)
         h_new = np.empty((_N_PAR, _N_PAR))
         g_new = np.empty(_N_PAR)
-        c_new = _accumulate(xs, ys, vs, wt, n, p, q, h_new, g_new, True)
+        c_new = _accumulate(xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar)
         if c_new <= cost:
             cost = c_new
             jtj[:, :] = h_new
@@ -425,84 +468,114 @@ def _fit_spots(
             p[3] = b
             p[4] = r0
             p[5] = 0.8
+            p[6] = 0.0
+            p[7] = 0.0
             scale = 0.0
             scale_cov = 0.0
             n_rim = 0
             n_rim_lost = 0
             n_pass = 4
-            for pas in range(n_pass):
-                # weights: inverse variance shape from the current model; robust passes then
-                # multiply by Huber (pass 1) and Tukey biweight (passes 2, 3) weights on the
-                # median-absolute-deviation scale of the previous residuals
-                inv = 1.0 / (_SQRT2 * p[5])
-                n_eff = 0.0
-                for k in range(n):
-                    dx = xs[k] - p[0]
-                    dy = ys[k] - p[1]
-                    m = p[3] + p[2] * _edge(_rim_distance(dx, dy, p[4], qm)[0] * inv)[0]
-                    wt[k] = 1.0 / (max(m, 0.0) / full + floor)
-                    rw = 1.0
-                    if pas >= 1:
-                        z = abs(vs[k] - m) * math.sqrt(wt[k]) / scale
-                        if pas == 1:
-                            if z > huber:
-                                rw = huber / z
+            npar = 6
+            for stage in range(2):
+                for pas in range(n_pass):
+                    # weights: inverse variance shape from the current model; robust passes then
+                    # multiply by Huber (pass 1) and Tukey biweight (passes 2, 3) weights on the
+                    # median-absolute-deviation scale of the previous residuals
+                    inv = 1.0 / (_SQRT2 * p[5])
+                    n_eff = 0.0
+                    for k in range(n):
+                        dx = xs[k] - p[0]
+                        dy = ys[k] - p[1]
+                        m = _model(dx, dy, p, qm, inv)[0]
+                        wt[k] = 1.0 / (max(m, 0.0) / full + floor)
+                        rw = 1.0
+                        if pas >= 1:
+                            z = abs(vs[k] - m) * math.sqrt(wt[k]) / scale
+                            if pas == 1:
+                                if z > huber:
+                                    rw = huber / z
+                            else:
+                                q = z / tukey
+                                rw = (1.0 - q * q) ** 2 if q < 1.0 else 0.0
+                        wt[k] *= rw
+                        rws[k] = rw
+                        n_eff += rw
+                    cost, conv = _lm_pass(xs, ys, vs, wt, n, p, qm, max_iter, jtj, npar)
+                    if not (np.isfinite(cost) and p[5] > 0):
+                        good = False
+                        break
+                    scale = max(math.sqrt(cost / max(n_eff - npar, 1.0)), 1e-12)
+                    # The noise scale from the flat pixels alone (inside the dot and outside its
+                    # blurred rim): there the model is exact whatever the optics' profile, so an
+                    # edge profile other than erfc, or a slightly wrong ellipse, does not pass
+                    # for noise and inflate the centre's sigma.
+                    # Their RMS under the robust weights (a pixel the robust passes threw out as
+                    # clutter or dust does not count).
+                    inv = 1.0 / (_SQRT2 * p[5])
+                    n_flat = 0
+                    flat_cost = 0.0
+                    flat_n = 0.0
+                    n_rim = 0
+                    n_rim_lost = 0
+                    rim_cost = 0.0
+                    for k in range(n):
+                        dx = xs[k] - p[0]
+                        dy = ys[k] - p[1]
+                        m, _, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
+                        r = vs[k] - m
+                        if abs(u) > _FLAT_U:
+                            flat_cost += wt[k] * r * r
+                            flat_n += rws[k]
+                            n_flat += 1
                         else:
-                            q = z / tukey
-                            rw = (1.0 - q * q) ** 2 if q < 1.0 else 0.0
-                    wt[k] *= rw
-                    rws[k] = rw
-                    n_eff += rw
-                cost, conv = _lm_pass(xs, ys, vs, wt, n, p, qm, max_iter, jtj)
-                if not (np.isfinite(cost) and p[5] > 0):
-                    good = False
+                            rim_cost += r * r / (max(m, 0.0) / full + floor)
+                            n_rim += 1
+                            if rws[k] < 0.5:
+                                n_rim_lost += 1
+                    scale_cov = scale
+                    if n_flat > _MIN_FLAT and flat_n > 2.0 + 0.5 * n_flat:
+                        scale_cov = max(math.sqrt(flat_cost / (flat_n - 2.0)), 1e-12)
+                    if pas == n_pass - 1:
+                        break
+                    # standardised residuals at the solution; an outlying pixel (dust, scratch)
+                    # calls for the robust passes
+                    worst = 0.0
+                    for k in range(n):
+                        dx = xs[k] - p[0]
+                        dy = ys[k] - p[1]
+                        m = _model(dx, dy, p, qm, inv)[0]
+                        res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
+                        worst = max(worst, res[k])
+                    if pas == 0 and worst <= outlier * scale:
+                        break
+                    scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - npar, 1)), 1e-12)
+                if not good or stage == 1 or not check_rim:
                     break
-                scale = max(math.sqrt(cost / max(n_eff - _N_PAR, 1.0)), 1e-12)
-                # The noise scale from the flat pixels alone (inside the dot and outside its
-                # blurred rim): there the model is exact whatever the optics' profile, so an
-                # edge profile other than erfc, or a slightly wrong ellipse, does not pass
-                # for noise and inflate the centre's sigma.
-                # Their RMS under the robust weights (a pixel the robust passes threw out as
-                # clutter or dust does not count).
+                # A background that differs on one side of the mark (a fin, the model's
+                # edge, the wall) leaves a once-around pattern in the residuals beyond the
+                # rim; if it is significant, fit again with that pattern in the model.
                 inv = 1.0 / (_SQRT2 * p[5])
-                n_flat = 0
-                flat_cost = 0.0
-                flat_n = 0.0
-                n_rim = 0
-                n_rim_lost = 0
-                rim_cost = 0.0
+                sc = 0.0
+                ss = 0.0
+                cc = 0.0
+                nn = 0.0
                 for k in range(n):
                     dx = xs[k] - p[0]
                     dy = ys[k] - p[1]
-                    u = _rim_distance(dx, dy, p[4], qm)[0] * inv
-                    m = p[3] + p[2] * _edge(u)[0]
-                    r = vs[k] - m
-                    if abs(u) > _FLAT_U:
-                        flat_cost += wt[k] * r * r
-                        flat_n += rws[k]
-                        n_flat += 1
-                    else:
-                        rim_cost += r * r / (max(m, 0.0) / full + floor)
-                        n_rim += 1
-                        if rws[k] < 0.5:
-                            n_rim_lost += 1
-                scale_cov = scale
-                if n_flat > _MIN_FLAT and flat_n > 2.0 + 0.5 * n_flat:
-                    scale_cov = max(math.sqrt(flat_cost / (flat_n - 2.0)), 1e-12)
-                if pas == n_pass - 1:
+                    m, e, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
+                    rp = math.sqrt(dx * dx + dy * dy)
+                    if u > 1.0 and rp > 1e-9:
+                        wk = wt[k] * (1.0 - e) ** 2
+                        sc += wt[k] * (vs[k] - m) * (1.0 - e) * dx / rp
+                        ss += wt[k] * (vs[k] - m) * (1.0 - e) * dy / rp
+                        cc += wk * dx * dx / (rp * rp)
+                        nn += wk * dy * dy / (rp * rp)
+                z2 = 0.0
+                if cc > 0.0 and nn > 0.0:
+                    z2 = (sc * sc / cc + ss * ss / nn) / (scale_cov * scale_cov)
+                if z2 <= _HARMONIC_CHI2:
                     break
-                # standardised residuals at the solution; an outlying pixel (dust, scratch)
-                # calls for the robust passes
-                worst = 0.0
-                for k in range(n):
-                    dx = xs[k] - p[0]
-                    dy = ys[k] - p[1]
-                    m = p[3] + p[2] * _edge(_rim_distance(dx, dy, p[4], qm)[0] * inv)[0]
-                    res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
-                    worst = max(worst, res[k])
-                if pas == 0 and worst <= outlier * scale:
-                    break
-                scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - _N_PAR, 1)), 1e-12)
+                npar = 8
             if not good:
                 break
             nkx = int(round(p[0]))
@@ -536,7 +609,7 @@ def _fit_spots(
         for a in range(2):
             for c in range(_N_PAR):
                 unit[c] = 1.0 if c == a else 0.0
-            if not _solve6(jtj, unit, inv6):
+            if not _solve(jtj, unit, inv6, _N_PAR):
                 ok_cov = False
                 break
             cov[s_i, a, 0] = inv6[0] * scale_cov * scale_cov

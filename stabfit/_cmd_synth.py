@@ -52,6 +52,27 @@ def register(sub):
         help="add an effect to a simulated scenario, e.g. coulomb_friction_pitch=0.5 or "
         "cross_coupling_pitch_from_yaw.k_beta=3 (repeatable; no value = its default)",
     )
+    p.add_argument(
+        "--marks",
+        default="rig",
+        choices=("rig", "disc"),
+        help="marks as the rig says (default), or every mark and fiducial a flat disc facing aft",
+    )
+    p.add_argument(
+        "--psf",
+        default=None,
+        choices=("gaussian", "defocus"),
+        help="optics' point-spread function for flat-disc marks (default gaussian)",
+    )
+    p.add_argument("--psf-sigma", type=float, default=None, metavar="PX", help="Gaussian PSF sd")
+    p.add_argument("--psf-radius", type=float, default=None, metavar="PX", help="defocus disc")
+    p.add_argument(
+        "--surround",
+        type=float,
+        default=None,
+        metavar="RATIO",
+        help="surround disc radius in mark radii (default 2.2; 0 = marks painted on the model)",
+    )
     p.add_argument("--duration", type=float, default=3.0, help="scenario length [s] (default 3)")
     p.add_argument("--format", default="png", choices=("png", "tiff"), help="frame files")
     p.add_argument("--bits", type=int, default=8, choices=(8, 16), help="bit depth (default 8)")
@@ -104,6 +125,27 @@ def run(args):
 
     check_writable(args.out, args.force)
     rig = resolve_rig(args.rig)
+    if args.marks == "disc":
+        from dataclasses import replace
+
+        from tracking._geometry import with_disc_marks
+
+        rig = replace(rig, geometry=with_disc_marks(rig.geometry))
+    optics = {
+        key: value
+        for key, value in (
+            ("psf", args.psf),
+            ("psf_sigma", args.psf_sigma),
+            ("psf_radius", args.psf_radius),
+            ("surround_ratio", args.surround),
+        )
+        if value is not None
+    }
+    from synth._render import check_appearance
+    from synth._scene import Appearance
+
+    appearance = Appearance(**optics)
+    check_appearance(rig.geometry, appearance)
     defects = defects_preset(args.defects or ("none" if args.calibration else "default"))
     overrides = _pairs(args.defect, "defect")
     for name, value in overrides.items():
@@ -157,6 +199,7 @@ def run(args):
             rig=rig,
             defects=defects,
             seed=args.seed,
+            appearance=appearance,
             image_format=args.format,
             bit_depth=args.bits,
             force=args.force,

@@ -351,6 +351,17 @@ def _apply_affine(affine, pixels):
     return pixels @ affine[:, :2].T + affine[:, 2]
 
 
+def check_appearance(geometry, appearance):
+    """Raise InputError if the appearance asks for what the rig's marks cannot take."""
+    marks = geometry.model_marks + geometry.fiducials
+    if appearance.psf != "gaussian" and any(m.shape != "disc" for m in marks):
+        raise InputError(
+            f"appearance psf {appearance.psf!r}: bead marks take the Gaussian PSF only;"
+            ' make every mark a flat disc (shape = "disc" in rig.toml, or stabfit synth'
+            " --marks disc)"
+        )
+
+
 class Renderer:
     """Draws frames of a rig's model at given angles.
 
@@ -399,13 +410,7 @@ class Renderer:
         self._fid_disc = np.array([m.shape == "disc" for m in geometry.fiducials], dtype=bool)
         self._normals_B = np.array([m.normal for m in geometry.model_marks])
         self._fid_normals = np.array([m.normal for m in geometry.fiducials]).reshape(-1, 3)
-        if self.appearance.psf != "gaussian" and not (
-            self._mark_disc.all() and self._fid_disc.all()
-        ):
-            raise InputError(
-                f"appearance psf {self.appearance.psf!r}: bead marks take the Gaussian PSF only;"
-                ' make every mark a flat disc (shape = "disc" in rig.toml)'
-            )
+        check_appearance(geometry, self.appearance)
         self._rays = None
         self._psf_kernel = None
         self._scratches = []

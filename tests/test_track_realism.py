@@ -301,3 +301,24 @@ def test_clutter_and_other_optics_are_tracked_without_bias(tmp_path, appearance)
     ratio = np.array([np.median(result.sigma_alpha[ok]), np.median(result.sigma_beta[ok])]) / rms
     # 75 frames: the RMS scatters by ~8 %; the band [0.7, 1.4]
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+
+
+def test_synth_command_line_draws_flat_discs_with_other_optics(tmp_path, capsys):
+    from stabfit.cli import main
+
+    out = tmp_path / "film"
+    argv = ["synth", "--out", str(out), "--duration", "0.02", "--quiet", "--marks", "disc"]
+    assert main([*argv, "--psf", "defocus", "--psf-radius", "1.2", "--surround", "0"]) == 0
+    geometry = load_geometry(out / "rig.toml")
+    assert all(m.shape == "disc" for m in geometry.model_marks + geometry.fiducials)
+    import json
+
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["appearance"]["psf"] == "defocus" and meta["appearance"]["surround_ratio"] == 0
+    capsys.readouterr()
+    # bead marks take the Gaussian only: one line naming the fix, nothing written
+    bad = tmp_path / "bad"
+    assert main(["synth", "--out", str(bad), "--duration", "0.02", "--psf", "defocus"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--marks disc" in err[0]
+    assert not bad.exists()

@@ -322,3 +322,47 @@ def test_synth_command_line_draws_flat_discs_with_other_optics(tmp_path, capsys)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--marks disc" in err[0]
     assert not bad.exists()
+
+
+def test_detector_finds_elliptical_marks_and_fits_their_regionprops_centroids():
+    # several foreshortened marks (skimage.draw ellipses, Gaussian PSF, pixel integration)
+    # on one frame: find_candidates must find each, and the spot fit must land on the
+    # centroid skimage.measure.regionprops takes of the drawn (up-sampled) ellipse
+    from skimage.measure import label, regionprops
+
+    from tracking._detect import find_candidates
+
+    rng = np.random.default_rng(21)
+    up, size = 8, 96
+    big = np.zeros((size * up, size * up))
+    truth = []
+    for cx, cy in ((20.3, 22.6), (70.8, 25.1), (24.4, 72.2), (68.1, 69.7)):
+        axes = (3.5, 3.5 * rng.uniform(0.7, 0.95))
+        angle = rng.uniform(0, np.pi)
+        rr, cc = draw_ellipse(
+            (cy + 0.5) * up - 0.5,
+            (cx + 0.5) * up - 0.5,
+            axes[1] * up,
+            axes[0] * up,
+            shape=big.shape,
+            rotation=angle,
+        )
+        big[rr, cc] = 1.0
+    for region in regionprops(label(big > 0.5)):
+        r, c = region.centroid
+        truth.append(((c + 0.5) / up - 0.5, (r + 0.5) / up - 0.5))
+    truth = np.array(sorted(truth, key=lambda p: (round(p[1] / 40), p[0])))
+    clean = 15 + 220 * downscale_local_mean(gaussian(big, 0.6 * up), (up, up))
+    sd = 4.0 * np.sqrt((clean / 255 + 0.05) / 1.05)
+    img = np.clip(np.round(clean + sd * rng.standard_normal(clean.shape)), 0, 255)
+    img = img.astype(np.uint8)
+    found = find_candidates(img, 3.2, 1, 255.0)
+    assert len(found) == 4  # each mark once, nothing else
+    order = [int(np.argmin(np.linalg.norm(truth - f, axis=1))) for f in found]
+    assert sorted(order) == [0, 1, 2, 3]
+    spots = fit_spots(img, truth + 0.3, np.full(4, 3.2), np.ones(4), 255.0)
+    assert spots.ok.all()
+    # a circle fitted to an ellipse is still centred on it (both centrally symmetric), and
+    # the drawn (pixelated) ellipse's centroid is the centre of the image drawn from it:
+    # grain of 4 levels leaves ~0.01 px, so 0.05 px is 5 of those
+    assert np.max(np.abs(spots.centres - truth)) < 0.05

@@ -518,11 +518,16 @@ def _fit_spots(
                     n_rim = 0
                     n_rim_lost = 0
                     rim_cost = 0.0
+                    # (one sweep also gives the standardised residuals: an outlying pixel,
+                    # dust or a scratch, calls for the robust passes)
+                    worst = 0.0
                     for k in range(n):
                         dx = xs[k] - p[0]
                         dy = ys[k] - p[1]
                         m, _, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
                         r = vs[k] - m
+                        res[k] = abs(r) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
+                        worst = max(worst, res[k])
                         if abs(u) > _FLAT_U:
                             flat_cost += wt[k] * r * r
                             flat_n += rws[k]
@@ -537,15 +542,6 @@ def _fit_spots(
                         scale_cov = max(math.sqrt(flat_cost / (flat_n - 2.0)), 1e-12)
                     if pas == n_pass - 1:
                         break
-                    # standardised residuals at the solution; an outlying pixel (dust, scratch)
-                    # calls for the robust passes
-                    worst = 0.0
-                    for k in range(n):
-                        dx = xs[k] - p[0]
-                        dy = ys[k] - p[1]
-                        m = _model(dx, dy, p, qm, inv)[0]
-                        res[k] = abs(vs[k] - m) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
-                        worst = max(worst, res[k])
                     if pas == 0 and worst <= outlier * scale:
                         break
                     scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - npar, 1)), 1e-12)

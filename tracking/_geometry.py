@@ -16,6 +16,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from tracking._camera import Camera
@@ -23,10 +24,18 @@ from tracking._errors import InputError
 
 GIMBAL_ORDERS = ("yaw-pitch",)
 POLARITIES = ("light", "dark")
+#: How a mark is imaged: "disc", a flat painted disc of the mark's radius and normal (a
+#: foreshortened ellipse whose centre is not the projection of the disc's centre), or
+#: "bead", a mark imaged as a circle centred on the projection of its centre.
+MARK_SHAPES = ("disc", "bead")
+#: Default unit normal of a mark: -x, facing downstream, towards the camera that views the
+#: model from behind (the normal of the model's flat base; in T for a fiducial on the
+#: test-section frame).
+DEFAULT_NORMAL = (-1.0, 0.0, 0.0)
 
 _CAMERA_KEYS = ("width", "height", "matrix", "distortion", "frame_rate", "mirrored", "rvec", "tvec")
 _GIMBAL_KEYS = ("order", "pivot", "zero_alpha", "zero_beta")
-_MARK_KEYS = ("name", "position", "radius", "polarity")
+_MARK_KEYS = ("name", "position", "radius", "polarity", "shape", "normal")
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,12 +53,20 @@ class Mark:
         Radius of the mark [length].
     polarity : {"light", "dark"}
         "light" on a darker surround or "dark" on a lighter one.
+    shape : {"disc", "bead"}
+        "disc": a flat disc of ``radius`` with unit ``normal``, imaged as a foreshortened
+        ellipse; "bead": imaged as a circle centred on the projection of ``position``.
+    normal : array_like of shape (3,)
+        Outward unit normal of a disc (in B for a model mark, in T for a fiducial); it is
+        normalised here. Default ``(-1, 0, 0)``: facing downstream, towards the camera.
     """
 
     name: str
     position: np.ndarray
     radius: float
     polarity: str = "light"
+    shape: str = "disc"
+    normal: np.ndarray = DEFAULT_NORMAL
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -64,6 +81,17 @@ class Mark:
             raise InputError(
                 f"mark {self.name!r} polarity: expected 'light' or 'dark', got {self.polarity!r}"
             )
+        if self.shape not in MARK_SHAPES:
+            raise InputError(
+                f"mark {self.name!r} shape: expected 'disc' or 'bead', got {self.shape!r}"
+            )
+        normal = _vector(self.normal, f"mark {self.name!r} normal")
+        length = float(np.linalg.norm(normal))
+        if length < 1e-6:
+            raise InputError(f"mark {self.name!r} normal: must be a non-zero vector, got {normal}")
+        normal = normal / length
+        normal.flags.writeable = False
+        object.__setattr__(self, "normal", normal)
 
     def __eq__(self, other):
         if not isinstance(other, Mark):
@@ -73,6 +101,8 @@ class Mark:
             and np.array_equal(self.position, other.position)
             and self.radius == other.radius
             and self.polarity == other.polarity
+            and self.shape == other.shape
+            and np.array_equal(self.normal, other.normal)
         )
 
     __hash__ = None
@@ -84,6 +114,8 @@ class Mark:
             "position": self.position.tolist(),
             "radius": self.radius,
             "polarity": self.polarity,
+            "shape": self.shape,
+            "normal": self.normal.tolist(),
         }
 
 
@@ -215,6 +247,11 @@ class RigGeometry:
         body = np.array([m.position for m in marks])
         body.flags.writeable = False
         object.__setattr__(self, "_marks_B", body)
+        object.__setattr__(self, "_normals_B", np.array([m.normal for m in marks]))
+        radii = np.array([m.radius for m in marks])
+        object.__setattr__(self, "_radii", radii)
+        object.__setattr__(self, "_is_disc", np.array([m.shape == "disc" for m in marks]))
+        object.__setattr__(self, "_rims_B", rim_offsets(self._normals_B, radii))
 
     def __eq__(self, other):
         if not isinstance(other, RigGeometry):
@@ -304,6 +341,37 @@ class RigGeometry:
         """Recorded pixel positions of the fiducials, shape (F, 2) [px]."""
         return self.camera.project(self.fiducials_T)
 
+    def mark_images(self, alpha, beta):
+        """The image ellipses of the model marks at incidence ``(alpha, beta)``.
+
+        See :func:`disc_images`; the offsets are what a spot fit's centre differs by from
+        :meth:`project_marks`.
+
+        Returns
+        -------
+        centres : ndarray of shape (M, 2) [px]
+            Centres of the marks' image ellipses in the recorded frame.
+        shapes : ndarray of shape (M, 2, 2) [px^2]
+            Ellipse matrices ``S``: the image outline is ``{c + v : v^T S^-1 v = 1}``.
+        projected : ndarray of shape (M, 2) [px]
+            Projections of the mark centres (:meth:`project_marks`).
+        """
+        rotation = self.body_to_tunnel(alpha, beta)
+        centres_T = self._marks_B @ rotation.T + self.pivot
+        rims_T = self._rims_B @ rotation.T + centres_T[:, None, :]
+        return disc_images(self.camera, centres_T, None, self._radii, self._is_disc, rims_T=rims_T)
+
+    def fiducial_images(self):
+        """The image ellipses of the fiducials: centres (F, 2), shapes (F, 2, 2), projected."""
+        fids = self.fiducials
+        return disc_images(
+            self.camera,
+            self.fiducials_T,
+            np.array([m.normal for m in fids]).reshape(-1, 3),
+            [m.radius for m in fids],
+            [m.shape == "disc" for m in fids],
+        )
+
     def replace(self, **changes):
         """Return a copy with the given fields replaced."""
         fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -325,6 +393,174 @@ class RigGeometry:
                 "fiducial": [m.to_dict() for m in self.fiducials],
             },
         }
+
+
+_RIM_POINTS = 12  # rim points per disc for the image ellipse (a conic through them)
+
+
+@numba.njit(cache=True)
+def _project_point(p, rc, tc, intr, dist, mirror_w, out):
+    """OpenCV's pinhole + k1 k2 p1 p2 k3 k4 k5 k6 projection of one point (and the flip)."""
+    x0 = rc[0, 0] * p[0] + rc[0, 1] * p[1] + rc[0, 2] * p[2] + tc[0]
+    y0 = rc[1, 0] * p[0] + rc[1, 1] * p[1] + rc[1, 2] * p[2] + tc[1]
+    z0 = rc[2, 0] * p[0] + rc[2, 1] * p[1] + rc[2, 2] * p[2] + tc[2]
+    x = x0 / z0
+    y = y0 / z0
+    r2 = x * x + y * y
+    k1, k2, p1, p2, k3, k4, k5, k6 = (
+        dist[0],
+        dist[1],
+        dist[2],
+        dist[3],
+        dist[4],
+        dist[5],
+        dist[6],
+        dist[7],
+    )
+    radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    u = intr[0] * xd + intr[2]
+    if mirror_w >= 0.0:
+        u = mirror_w - u
+    out[0] = u
+    out[1] = intr[1] * yd + intr[3]
+
+
+@numba.njit(cache=True)
+def _conic_kernel(centres, rims, rc, tc, intr, dist, mirror_w, out_c, out_s, out_p):
+    """Project disc centres and rims; least-squares conic through each rim (see disc_images)."""
+    k_n, p_n = rims.shape[0], rims.shape[1]
+    pix = np.empty(2)
+    nrm = np.empty((5, 5))
+    rhs = np.empty(5)
+    row = np.empty(5)
+    for k in range(k_n):
+        _project_point(centres[k], rc, tc, intr, dist, mirror_w, pix)
+        cx, cy = pix[0], pix[1]
+        out_p[k, 0], out_p[k, 1] = cx, cy
+        nrm[:, :] = 0.0
+        rhs[:] = 0.0
+        for q in range(p_n):
+            _project_point(rims[k, q], rc, tc, intr, dist, mirror_w, pix)
+            x = pix[0] - cx
+            y = pix[1] - cy
+            row[0], row[1], row[2], row[3], row[4] = x * x, x * y, y * y, x, y
+            for i in range(5):
+                rhs[i] += row[i]
+                for j in range(5):
+                    nrm[i, j] += row[i] * row[j]
+        coef = np.linalg.solve(nrm, rhs)
+        a, b, c, d, e = coef[0], coef[1], coef[2], coef[3], coef[4]
+        det = a * c - 0.25 * b * b
+        # Q^-1 for Q = [[a, b/2], [b/2, c]]
+        i00, i01, i11 = c / det, -0.5 * b / det, a / det
+        x0 = -0.5 * (i00 * d + i01 * e)
+        y0 = -0.5 * (i01 * d + i11 * e)
+        kappa = 1.0 + 0.25 * (d * (i00 * d + i01 * e) + e * (i01 * d + i11 * e))
+        out_c[k, 0], out_c[k, 1] = cx + x0, cy + y0
+        out_s[k, 0, 0], out_s[k, 0, 1] = kappa * i00, kappa * i01
+        out_s[k, 1, 0], out_s[k, 1, 1] = kappa * i01, kappa * i11
+
+
+def rim_offsets(normals, radii):
+    """Offsets from each disc's centre to ``_RIM_POINTS`` points of its rim, (K, P, 3)."""
+    n = np.asarray(normals, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(n, u)
+    phi = 2 * np.pi * np.arange(_RIM_POINTS) / _RIM_POINTS
+    return r[:, None, None] * (
+        np.cos(phi)[None, :, None] * u[:, None, :] + np.sin(phi)[None, :, None] * v[:, None, :]
+    )
+
+
+def disc_images(camera, centres_T, normals_T, radii, is_disc, rims_T=None):
+    """Image ellipses of flat discs (or beads) seen through a camera.
+
+    A disc of radius ``r``, centre ``C`` and unit normal ``n`` projects through a pinhole to
+    an exact ellipse, whose centre is not the projection of ``C``: it is the image of the
+    disc point ``P* = C - (r^2 / C_z) (e_z - n_z n)`` (camera frame, optical axis ``z``; the
+    pole of the line where the disc's plane meets the focal plane ``z = 0``), ``~ f r^2
+    sin(tilt) / C_z^2`` from the projection of ``C`` (0.004-0.007 px for the seed rig's
+    marks at 30-40 deg of tilt). Through the lens distortion the image is an ellipse only to
+    ~1e-3 px, and what a spot fit calls its centre is the centre of the ellipse that best
+    fits the distorted rim: that is what is returned, from a least-squares conic through 12
+    rim points projected with the full camera model (exact for an undistorted image; within
+    1e-5 px of a geometric fit to 3000 rim points for the seed rig). A bead is imaged as a
+    circle of radius ``f r / C_z`` centred on the projection of ``C``.
+
+    Parameters
+    ----------
+    camera : Camera
+    centres_T, normals_T : array_like of shape (K, 3)
+        Disc centres [length] and unit normals in the tunnel frame.
+    radii : array_like of shape (K,) [length]
+    is_disc : array_like of shape (K,) of bool
+        False for beads.
+    rims_T : ndarray of shape (K, P, 3), optional
+        Rim points in T (:func:`rim_offsets` added to the centres), if already at hand.
+
+    Returns
+    -------
+    centres : ndarray of shape (K, 2) [px]
+        Ellipse centres in the recorded image.
+    shapes : ndarray of shape (K, 2, 2) [px^2]
+        Ellipse matrices ``S`` (outline ``v^T S^-1 v = 1`` about the centre).
+    projected : ndarray of shape (K, 2) [px]
+        Projections of the disc centres.
+    """
+    c_T = np.ascontiguousarray(centres_T, dtype=float).reshape(-1, 3)
+    k = len(c_T)
+    if k == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2))
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    if rims_T is None:
+        rims_T = c_T[:, None, :] + rim_offsets(normals_T, r)
+    centres = np.empty((k, 2))
+    shapes = np.empty((k, 2, 2))
+    projected = np.empty((k, 2))
+    if len(camera.distortion) <= 8:
+        dist = np.zeros(8)
+        dist[: len(camera.distortion)] = camera.distortion
+        m = camera.matrix
+        _conic_kernel(
+            c_T,
+            np.ascontiguousarray(rims_T, dtype=float),
+            np.ascontiguousarray(camera.rotation),
+            np.ascontiguousarray(camera.tvec, dtype=float),
+            np.array([m[0, 0], m[1, 1], m[0, 2], m[1, 2]]),
+            dist,
+            float(camera.width - 1) if camera.mirrored else -1.0,
+            centres,
+            shapes,
+            projected,
+        )
+    else:
+        # thin-prism or tilt terms: OpenCV's projection, the same conic fit in numpy
+        px = camera.project(np.concatenate([c_T, np.asarray(rims_T).reshape(-1, 3)]))
+        projected[:] = px[:k]
+        rim = px[k:].reshape(k, -1, 2) - projected[:, None, :]
+        x, y = rim[..., 0], rim[..., 1]
+        design = np.stack([x * x, x * y, y * y, x, y], axis=-1)
+        coef = np.linalg.solve(
+            np.einsum("kpi,kpj->kij", design, design), design.sum(axis=1)[..., None]
+        )[..., 0]
+        a, b, c, d, e = coef.T
+        q_inv = np.linalg.inv(np.stack([np.stack([a, b / 2], -1), np.stack([b / 2, c], -1)], -2))
+        lin = np.stack([d, e], -1)
+        centres[:] = projected - 0.5 * np.einsum("kij,kj->ki", q_inv, lin)
+        kappa = 1.0 + 0.25 * np.einsum("ki,kij,kj->k", lin, q_inv, lin)
+        shapes[:] = kappa[:, None, None] * q_inv
+    bead = ~np.asarray(is_disc, dtype=bool).reshape(-1)
+    if bead.any():
+        depth = camera.to_camera(c_T[bead])[:, 2]
+        rad = camera.focal_length * r[bead] / depth
+        centres[bead] = projected[bead]
+        shapes[bead] = rad[:, None, None] ** 2 * np.eye(2)
+    return centres, shapes, projected
 
 
 # ---------------------------------------------------------------- reading and writing
@@ -382,6 +618,8 @@ def _parse_marks(entries, where):
                     entry["position"],
                     entry["radius"],
                     entry.get("polarity", "light"),
+                    entry.get("shape", "disc"),
+                    entry.get("normal", DEFAULT_NORMAL),
                 )
             )
         except InputError as exc:
@@ -475,6 +713,8 @@ _CAMERA_COMMENTS = {
 _MARK_COMMENTS = {
     "radius": "[length]",
     "polarity": '"light" on a darker surround or "dark" on a lighter one',
+    "shape": '"disc" (flat, painted) or "bead" (imaged as a circle)',
+    "normal": "unit normal of the disc (same frame as position)",
 }
 
 
@@ -591,18 +831,42 @@ def default_geometry():
 
     A virtual camera (640 x 480, f = 800 px, small barrel distortion, mirrored) 1.4 ft behind
     the pivot looking upstream at the 1-inch model, seven marks on the model's base and fin
-    tips, five fiducials on the tunnel window frame.
+    tips, five fiducials on the tunnel window frame, all beads (imaged as circles);
+    :func:`with_disc_marks` makes them flat discs facing downstream.
 
     Returns
     -------
     RigGeometry
     """
     d = SEED_DIAMETER
+    # beads: synth draws them as circles on their projections (its default footage)
     marks = tuple(
-        Mark(name, np.array(pos) * d, _SEED_MARK_RADIUS_D * d, "light")
+        Mark(name, np.array(pos) * d, _SEED_MARK_RADIUS_D * d, "light", "bead")
         for name, pos in _SEED_MARKS_D
     )
     fiducials = tuple(
-        Mark(name, pos, _SEED_FIDUCIAL_RADIUS, "light") for name, pos in _SEED_FIDUCIALS
+        Mark(name, pos, _SEED_FIDUCIAL_RADIUS, "light", "bead") for name, pos in _SEED_FIDUCIALS
     )
     return RigGeometry(camera=_seed_camera(), model_marks=marks, fiducials=fiducials)
+
+
+def with_disc_marks(geometry, normal=DEFAULT_NORMAL):
+    """The same rig with every mark and fiducial a flat disc of the given normal.
+
+    Parameters
+    ----------
+    geometry : RigGeometry
+    normal : array_like of shape (3,)
+        Unit normal of every disc (B for model marks, T for fiducials); default facing
+        downstream, towards the camera.
+
+    Returns
+    -------
+    RigGeometry
+    """
+    from dataclasses import replace
+
+    return geometry.replace(
+        model_marks=tuple(replace(m, shape="disc", normal=normal) for m in geometry.model_marks),
+        fiducials=tuple(replace(m, shape="disc", normal=normal) for m in geometry.fiducials),
+    )

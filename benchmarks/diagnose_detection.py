@@ -14,7 +14,8 @@ magnitude is the smallest grid value from which on at least 90 % are named.
 false-alarms: the fraction of records without any effect in which anything is named;
 ``--source white`` (default): exact motion plus 0.03 deg white noise; ``--source default`` or
 ``heavy``: the null motion rendered by synth with those film defects and tracked (the
-tracker's angles with their sigma columns, flagged frames as missing samples).
+tracker's angles with their sigma columns, flagged frames as missing samples); ``disc``:
+default defects with the marks drawn as flat painted discs, foreshortened and ray-traced.
 """
 
 import argparse
@@ -121,7 +122,14 @@ def tracked_record(motion, seed, defects, key=None):
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "film"
-        synth.render(motion, out, defects=defects, seed=seed, image_format="tiff")
+        rig = None
+        if defects == "disc":
+            # flat painted discs seen foreshortened, ray-traced (benchmarks/track_realism.py)
+            sys.path.insert(0, str(Path(__file__).resolve().parent))
+            from track_realism import make_rig
+
+            rig, defects = make_rig(True), "default"
+        synth.render(motion, out, rig=rig, defects=defects, seed=seed, image_format="tiff")
         result = tracking.track(out, out / "rig.toml")
         rig = fitting.load_rig(out / "rig.toml")
         ok = result.tracked
@@ -215,7 +223,7 @@ def main():
     parser.add_argument("--factors", default="3,30", help="named-alone: k x threshold")
     parser.add_argument("--cache", default=None, help="folder keeping tracked records")
     parser.add_argument("--seeds", type=int, default=None)
-    parser.add_argument("--source", choices=("white", "default", "heavy"), default="white")
+    parser.add_argument("--source", choices=("white", "default", "heavy", "disc"), default="white")
     parser.add_argument("--effects", default=None, help="comma-separated subset (thresholds)")
     args = parser.parse_args()
     global CACHE

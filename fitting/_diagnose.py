@@ -15,7 +15,7 @@ the candidates of the round (and over the frequencies searched, for periodic for
 best candidate enters when its corrected p-value is below ``level``, its size reaches the
 detection threshold of these records (the size the test would name in 90 % of such records,
 from the candidate's colour-corrected bound) *and* it predicts held-out data (interleaved
-blocks one period long) better than the current model by more than the sampling scatter
+blocks a quarter period long) better than the current model by more than the sampling scatter
 of that comparison (a Diebold-Mariano statistic above 1). For records carrying a tracker's
 sigma columns, what the effect explains (the RMS of the residual it removes) must also
 exceed the tracker's bias budget (BIAS_FRACTION of the median sigma).
@@ -54,6 +54,10 @@ LEVEL = 0.01
 MAX_EFFECTS = 3
 MIN_CYCLES = 3.0
 HOLDOUT_FRACTION = 1.0 / 3.0  # two folds: block classes 1 and 2 of 3
+# Hold-out block length in periods of the slower judged mode: short enough that every fold
+# holds out samples at every amplitude, long enough that a block is predicted, not
+# interpolated between neighbouring samples.
+HOLDOUT_BLOCK = 0.25
 # A candidate is fitted in full only when its score statistic reaches this fraction of the
 # selection threshold (the score approximates the likelihood ratio), and at most this many
 # per round, best scores first.
@@ -367,10 +371,10 @@ def _mask(record, held):
 
 
 def _holdout_folds(records, fraction, period):
-    """Per fold, per record, the samples held out: interleaved blocks of one period.
+    """Per fold, per record, the samples held out: interleaved blocks ``period`` long [s].
 
-    Each record is cut into blocks one slower-mode period long; with k = round(1 /
-    fraction) block classes (block index modulo k), fold c holds out class c for c = 1 ..
+    Each record is cut into blocks (HOLDOUT_BLOCK of a slower-mode period); with
+    k = round(1 / fraction) block classes (block index modulo k), fold c holds out class c for c = 1 ..
     k - 1. Class 0, which holds the release, always trains, so the initial state stays
     pinned; every fold holds blocks at large and at small amplitude alike.
     """
@@ -600,9 +604,9 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     max_effects : int
         Most effects named at once.
     holdout : float
-        Fraction of each record held out per fold, in interleaved blocks one slower-mode
-        period long, to confirm a candidate's prediction gain (0 < holdout < 0.5: 1/holdout
-        - 1 folds; 0 turns the confirmation off).
+        Fraction of each record held out per fold, in interleaved blocks a quarter of a
+        slower-mode period long, to confirm a candidate's prediction gain (0.05 <= holdout
+        < 0.5: 1/holdout - 1 folds; 0 turns the confirmation off).
 
     Returns
     -------
@@ -654,8 +658,8 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                          axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
     pool_all = [n for n in names if _searchable(n, axes, len(records))]
-    # hold-out blocks one period of the slower judged mode long
-    period = 1.0 / min(a["frequency_hz"] for a in axes.values() if a["judged"])
+    # hold-out blocks a fraction of a period of the slower judged mode long
+    period = HOLDOUT_BLOCK / min(a["frequency_hz"] for a in axes.values() if a["judged"])
     budget = _measurement_budget(records)
     current, selected, table = baseline, [], []
     holdout_cache = {}

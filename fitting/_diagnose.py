@@ -374,8 +374,8 @@ def _holdout_folds(records, fraction, period):
     """Per fold, per record, the samples held out: interleaved blocks ``period`` long [s].
 
     Each record is cut into blocks (HOLDOUT_BLOCK of a slower-mode period); with
-    k = round(1 / fraction) block classes (block index modulo k), fold c holds out class c for c = 1 ..
-    k - 1. Class 0, which holds the release, always trains, so the initial state stays
+    k = round(1 / fraction) block classes (block index modulo k), fold c holds out class c
+    for c = 1 .. k - 1. Class 0, which holds the release, always trains, so the initial state stays
     pinned; every fold holds blocks at large and at small amplitude alike.
     """
     k = max(2, int(round(1.0 / fraction)))

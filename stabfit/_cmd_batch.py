@@ -2,6 +2,8 @@
 
 import sys
 
+from stabfit._checks import frame_rate
+
 
 def register(sub):
     """Add the ``batch`` sub-command."""
@@ -32,7 +34,7 @@ def register(sub):
     )
     p.add_argument(
         "--frame-rate",
-        type=float,
+        type=frame_rate,
         metavar="FPS",
         help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
     )

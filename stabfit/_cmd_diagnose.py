@@ -5,7 +5,13 @@ import sys
 from pathlib import Path
 
 import fitting
-from stabfit._io import OutputExists, atomic_directory, check_writable, write_text_atomic
+from stabfit._io import (
+    OutputExists,
+    atomic_directory,
+    check_input_file,
+    write_text_atomic,
+    writing,
+)
 
 
 def register(sub):
@@ -32,14 +38,21 @@ def register(sub):
 def run(args):
     """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
     from fitting._report import write_report
+    from stabfit._checks import check_records, check_rig_file
 
-    check_writable(args.out, args.force)
-    if args.report:
-        check_writable(args.report, args.force)
-        if Path(args.report).absolute() == Path(args.out).absolute():
-            raise OutputExists(f"{args.report}: --report and --out must be different paths")
+    if args.report and Path(args.report).absolute() == Path(args.out).absolute():
+        raise OutputExists(f"{args.report}: --report and --out must be different paths")
+    check_rig_file(args.rig)
+    for path in args.angles:
+        check_input_file(path, "angles file")
+    with writing([args.out, args.report], args.force, [args.rig, *args.angles], ["file", "folder"]):
+        return _diagnose(args, write_report, check_records)
+
+
+def _diagnose(args, write_report, check_records):
     rig = fitting.load_rig(args.rig)
     records = [fitting.load_record(path) for path in args.angles]
+    check_records(records, args.angles)
     diagnosis = fitting.diagnose(records, rig)
     if diagnosis.baseline is None or not diagnosis.baseline:
         print(f"stabfit diagnose: error: {diagnosis.summary} Nothing written.", file=sys.stderr)

@@ -4,7 +4,7 @@ import json
 import sys
 
 import fitting
-from stabfit._io import check_writable, write_text_atomic
+from stabfit._io import check_input_file, write_text_atomic, writing
 
 
 def register(sub):
@@ -32,15 +32,21 @@ def register(sub):
 
 def run(args):
     """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
-    check_writable(args.out, args.force)
-    rig = fitting.load_rig(args.rig)
-    records = [fitting.load_record(path) for path in args.angles]
-    result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
-    if not result:
-        print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
-        return 3
-    write_text_atomic(
-        args.out, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n", args.force
-    )
+    from stabfit._checks import check_records, check_rig_file
+
+    check_rig_file(args.rig)
+    for path in args.angles:
+        check_input_file(path, "angles file")
+    with writing([args.out], args.force, inputs=[args.rig, *args.angles]):
+        rig = fitting.load_rig(args.rig)
+        records = [fitting.load_record(path) for path in args.angles]
+        check_records(records, args.angles)
+        result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
+        if not result:
+            print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
+            return 3
+        write_text_atomic(
+            args.out, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n", args.force
+        )
     print(result.report())
     return 0

@@ -4,7 +4,8 @@ import logging
 import sys
 from pathlib import Path
 
-from stabfit._io import OutputExists
+from stabfit._checks import frame_rate
+from stabfit._io import OutputExists, check_input_path, check_not_input, check_writable
 
 
 def register(sub):
@@ -24,7 +25,7 @@ def register(sub):
     p.add_argument("--workers", type=int, default=1, metavar="N", help="tracking processes")
     p.add_argument(
         "--frame-rate",
-        type=float,
+        type=frame_rate,
         metavar="FPS",
         help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
     )
@@ -43,21 +44,27 @@ def quiet_console():
 def check_rig(rig):
     """Read the rig's physics and geometry once, so a bad rig is one line before any work."""
     import fitting
+    from stabfit._checks import check_rig_file
     from tracking import load_geometry
 
+    check_rig_file(rig)
     fitting.load_rig(rig)
     load_geometry(rig)
 
 
 def run(args):
     """Run the pipeline; exit 0 with results, 3 when the run failed (its log is kept)."""
+    from stabfit._checks import InputError, check_frame_names
     from stabfit._pipeline import run_one
-    from tracking import InputError
 
     if args.workers < 1:
         raise InputError(f"--workers: expected a positive integer, got {args.workers}")
     if not Path(args.source).exists():
         raise FileNotFoundError(2, "no such film (file or folder)", args.source)
+    check_input_path(args.source, "film")
+    check_frame_names(args.source)
+    check_not_input([args.out], [args.source, args.rig])
+    check_writable(args.out, True, kind="folder")  # a bad path is one line before any work
     quiet_console()
     check_rig(args.rig)
 

@@ -97,13 +97,26 @@ def _effects(items):
 
 def run(args):
     """Build the motion, render it to --out, print one summary line."""
-    from stabfit._io import check_writable
+    from stabfit._checks import check_rig_file
+    from stabfit._io import check_input_file, writing
+
+    if args.rig:
+        check_rig_file(args.rig)
+    if args.motion:
+        check_input_file(args.motion, "motion file")
+    with writing([args.out], args.force, [args.rig, args.motion], ["folder"]):
+        return _synth(args)
+
+
+def _synth(args):
+    from stabfit._checks import check_synth_size
     from synth._defects import defects_preset
     from synth._motion import load_motion, scenario
     from synth._output import render, resolve_rig
 
-    check_writable(args.out, args.force)
     rig = resolve_rig(args.rig)
+    if not args.calibration and not args.motion:
+        check_synth_size(args.duration, rig.geometry.camera.frame_rate)
     defects = defects_preset(args.defects or ("none" if args.calibration else "default"))
     overrides = _pairs(args.defect, "defect")
     for name, value in overrides.items():

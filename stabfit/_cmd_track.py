@@ -5,7 +5,8 @@ import sys
 import numpy as np
 
 import fitting
-from stabfit._io import atomic_directory, check_writable, write_text_atomic
+from stabfit._checks import frame_rate
+from stabfit._io import atomic_directory, check_input_path, escape_line, write_text_atomic, writing
 from stabfit._pipeline import angles_record
 
 
@@ -31,7 +32,7 @@ def register(sub):
     p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
     p.add_argument(
         "--frame-rate",
-        type=float,
+        type=frame_rate,
         metavar="FPS",
         help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
     )
@@ -73,15 +74,23 @@ def _overlay_rows(result, spec):
 
 def run(args):
     """Track the film and write angles.csv (and overlays); nothing is written on bad input."""
-    from tracking import InputError, load_geometry, open_source
+    from stabfit._checks import InputError, check_frame_names, check_rig_file
+
+    if args.workers < 1:
+        raise InputError(f"--workers: expected a positive integer, got {args.workers}")
+    check_rig_file(args.rig)
+    check_input_path(args.source, "film")
+    check_frame_names(args.source)
+    outputs, inputs = [args.out, args.overlay], [args.source, args.rig]
+    with writing(outputs, args.force, inputs, ["file", "folder"]):
+        return _track(args)
+
+
+def _track(args):
+    from tracking import load_geometry, open_source
     from tracking._overlay import write_overlays
     from tracking._track import TrackOptions, track
 
-    check_writable(args.out, args.force)
-    if args.overlay:
-        check_writable(args.overlay, args.force)
-    if args.workers < 1:
-        raise InputError(f"--workers: expected a positive integer, got {args.workers}")
     geometry = load_geometry(args.rig)
     rate = args.frame_rate or geometry.camera.frame_rate
     with open_source(args.source, frame_rate=rate) as source:
@@ -102,12 +111,19 @@ def run(args):
         finally:
             if bar is not None:
                 bar.close()
+        if not result.tracked.any():
+            print(
+                f"stabfit track: error: {args.source}: {result.summary()}; no frame could be "
+                "tracked, nothing written (check the film and the rig's marks)",
+                file=sys.stderr,
+            )
+            return 3
         rows = _overlay_rows(result, args.overlay_frames) if args.overlay else []
         record = angles_record(result)
         comments = [
-            f"stabfit track: {result.source}",
-            f"rig: {args.rig}",
-            f"{result.summary()}",
+            f"stabfit track: {escape_line(result.source)}",
+            f"rig: {escape_line(args.rig)}",
+            f"{escape_line(result.summary())}",
             "quality: ok | partial (fewer marks) | unregistered (jitter not removed) | "
             "lost | unreadable | duplicate (empty angles for the last three)",
         ]

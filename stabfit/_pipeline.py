@@ -28,7 +28,6 @@ import math
 import os
 import re
 import shutil
-import tempfile
 import threading
 import time
 import traceback
@@ -36,7 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from stabfit._io import OutputExists
+from stabfit._io import (
+    OutputExists,
+    clean_stale,
+    escape_line,
+    file_mode,
+    make_temp_folder,
+    output_lock,
+    replace_folder,
+)
 
 logger = logging.getLogger("stabfit.pipeline")
 
@@ -296,8 +303,10 @@ def _expected_errors():
     import fitting
     import synth
     import tracking
+    from stabfit._checks import InputError
 
     return (
+        InputError,
         fitting.InputError,
         fitting.FailedFit,
         tracking.InputError,
@@ -343,6 +352,7 @@ def _fit_columns(row, result):
 def _write(folder, name, text, written):
     path = Path(folder) / name
     path.write_text(text, encoding="utf-8", newline="")
+    os.chmod(path, file_mode())  # the run folder is published as is: modes follow the umask
     written.append(name)
 
 
@@ -374,6 +384,9 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
         if progress is not None:
             progress(name, text)
 
+    from stabfit._checks import check_frame_names
+
+    check_frame_names(source)
     geometry = load_geometry(rig)
     physics = fitting.load_rig(rig)
     rate = frame_rate or geometry.camera.frame_rate
@@ -389,9 +402,9 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written):
     row.update(flagged=str(missing), flags=flags)
     record = angles_record(result, row["run"])
     comments = [
-        f"stabfit run: {result.source}",
-        f"rig: {rig}",
-        result.summary(),
+        f"stabfit run: {escape_line(result.source)}",
+        f"rig: {escape_line(rig)}",
+        escape_line(result.summary()),
         "quality: ok | partial (fewer marks) | unregistered (jitter not removed) | "
         "lost | unreadable | duplicate (empty angles for the last three)",
     ]
@@ -528,17 +541,24 @@ def _build(outdir, identity, row, force, work, **about):
     extra = {"skipped": False, "output": str(outdir)}
     if not outdir.absolute().parent.is_dir():
         raise OutputExists(f"{outdir}: folder {outdir.absolute().parent} does not exist")
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(output_lock(outdir))
+        except OutputExists as exc:  # another writer has it: its results are not ours to touch
+            row.update(status="exists", message=str(exc))
+            return {**row, **extra}
+        clean_stale(outdir)
+        return _build_locked(outdir, identity, row, force, work, extra, about)
+
+
+def _build_locked(outdir, identity, row, force, work, extra, about):
     if outdir.exists() or outdir.is_symlink():
         manifest = read_manifest(outdir)
         stored = None if force else _stored_row(outdir, identity, manifest, row["run"])
         if stored is not None:
             return stored
         if not force:
-            why = (
-                "holds results of other inputs (film, rig or stabfit version changed)"
-                if manifest is not None
-                else "exists and is not a complete stabfit run"
-            )
+            why = _why_not_stored(outdir, identity, manifest)
             row.update(status="exists", message=f"{outdir}: {why}; pass --force to replace it")
             return {**row, **extra}
         if outdir.is_symlink() or not outdir.is_dir():
@@ -546,7 +566,7 @@ def _build(outdir, identity, row, force, work, **about):
             return {**row, **extra}
 
     started = time.perf_counter()
-    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
+    tmp = make_temp_folder(outdir.absolute())
     written = []
     try:
         with _run_log(tmp / LOG):
@@ -569,23 +589,31 @@ def _build(outdir, identity, row, force, work, **about):
             "outputs": {n: (tmp / n).stat().st_size for n in [LOG, *written]},
             "row": row,
         }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-        _replace(tmp, outdir)
+        _write(tmp, MANIFEST, json.dumps(manifest, indent=2) + "\n", [])
+        replace_folder(tmp, outdir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {**row, **extra}
 
 
-def _replace(tmp, path):
-    """Move the finished folder ``tmp`` to ``path`` (replacing an old one only at the end)."""
-    if path.exists():
-        old = path.with_name(f".{path.name}.old.{os.getpid()}.{threading.get_ident()}")
-        os.replace(path, old)
-        os.replace(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, path)
+def _why_not_stored(outdir, identity, manifest):
+    """Why an existing run folder is not taken as the result of these inputs (one phrase)."""
+    if manifest is None:
+        return "exists and is not a complete stabfit run"
+    stored = manifest.get("identity") or {}
+    if stored == identity:
+        missing = [
+            name
+            for name, size in (manifest.get("outputs") or {}).items()
+            if not (outdir / name).is_file() or (outdir / name).stat().st_size != size
+        ]
+        return f"is an incomplete run of these inputs ({', '.join(missing)} missing or changed)"
+    names = {"input_sha256": "film", "rig_sha256": "rig", "stabfit": "stabfit version"}
+    names["frame_rate"] = "--frame-rate"
+    changed = [names.get(k, k) for k in sorted(set(stored) | set(identity))
+               if stored.get(k) != identity.get(k)]  # fmt: skip
+    return f"holds results of other inputs ({', '.join(changed)} changed)"
 
 
 # -- combined fit of several runs -----------------------------------------------------------
@@ -694,8 +722,9 @@ def discover(campaign, exclude=()):
     -------
     list of (name, path, reason)
         In natural order of the entry names; ``name`` is the run's output folder name
-        (:func:`safe_name`, made unique), ``reason`` is None for a run and says why the
-        entry is not one otherwise. Hidden entries are left out; a Photron recording is one
+        (:func:`run_name`), ``reason`` is None for a run and says why the entry is not one
+        otherwise (starting with :data:`CLASH` when two entries would share a run folder).
+        Hidden entries are left out; a Photron recording is one
         run however many of its ``.mraw``/``.cih``/``.cihx`` files are present.
     """
     from tracking._errors import InputError
@@ -708,9 +737,9 @@ def discover(campaign, exclude=()):
         raise InputError(
             f"{campaign}: a campaign is a folder of runs; for one film use stabfit run"
         )
-    skip = {Path(p).resolve() for p in exclude}
+    skip = {_resolved(p) for p in exclude}
     entries = sorted(
-        (p for p in campaign.iterdir() if not p.name.startswith(".") and p.resolve() not in skip),
+        (p for p in campaign.iterdir() if not p.name.startswith(".") and _resolved(p) not in skip),
         key=lambda p: natural_key(p.name),
     )
     images = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_FORMATS]
@@ -723,7 +752,7 @@ def discover(campaign, exclude=()):
     for p in entries:
         if p.is_file() and p.suffix.lower() in _PHOTRON:
             photron.setdefault(p.stem, []).append(p)
-    out, used = [], set()
+    out = []
     for p in entries:
         reason = None
         if p.is_file() and p.suffix.lower() in _PHOTRON:
@@ -737,14 +766,43 @@ def discover(campaign, exclude=()):
                 f"not a film ({what}); runs are folders of frames, videos, .cine or .mraw files"
             )
         elif not p.is_file() and not p.is_dir():
-            reason = "not a file or folder"
-        base = safe_name(p.name if p.is_dir() else p.stem)
-        name, k = base, 2
-        while name.lower() in used:
-            name, k = f"{base}-{k}", k + 1
-        used.add(name.lower())
-        out.append((name, p, reason))
+            reason = "not a file or folder (a symbolic link loop, a FIFO, a device?)"
+        out.append((run_name(p.name if p.is_dir() else p.stem), p, reason))
+    by_name = {}
+    for name, p, reason in out:
+        if reason is None:
+            by_name.setdefault(name.lower(), []).append(p.name)
+    clashes = {k: v for k, v in by_name.items() if len(v) > 1}
+    for i, (name, p, reason) in enumerate(out):
+        others = [n for n in clashes.get(name.lower(), ()) if n != p.name]
+        if reason is None and others:
+            out[i] = (name, p, CLASH + f"{' and '.join(map(repr, others))} would share the "
+                      f"run folder {name}; rename one of them")  # fmt: skip
     return out
+
+
+#: Start of the reason of an entry whose run folder name another entry also gets.
+CLASH = "run name clash: this entry and "
+
+
+def run_name(entry):
+    """The run folder name of a campaign entry: its own name if plain, else made plain.
+
+    A name that had to change (:func:`safe_name`) carries a short hash of the original,
+    so it depends on the entry alone: entries coming and going never rename another run.
+    """
+    name = safe_name(entry)
+    if name != entry and not re.fullmatch(r".*-[0-9a-f]{8}", name):
+        digest = hashlib.sha256(str(entry).encode()).hexdigest()[:8]
+        name = f"{name[: MAX_NAME - 9]}-{digest}"
+    return name
+
+
+def _resolved(path):
+    try:
+        return Path(path).resolve()
+    except (OSError, RuntimeError):  # a symbolic link loop
+        return Path(path).absolute()
 
 
 def _task(args):
@@ -787,6 +845,19 @@ def summary_csv(rows):
     for row in rows:
         writer.writerow(row)
     return buf.getvalue()
+
+
+def _check_outdir_placement(outdir, campaign, rig):
+    """OUTDIR may sit in CAMPAIGN (it is then no entry) but not be, hold or lie in a run."""
+    from stabfit._io import check_not_input, check_writable
+
+    check_writable(outdir, True, kind="folder")
+    check_not_input([outdir], [rig])
+    out = Path(outdir).resolve()
+    if out == campaign.resolve() or campaign.resolve().is_relative_to(out):
+        raise OutputExists(f"{outdir}: is or contains the campaign {campaign}; use another --out")
+    if out.is_relative_to(campaign.resolve()) and out.parent != campaign.resolve():
+        raise OutputExists(f"{outdir}: lies inside a run of the campaign; choose another --out")
 
 
 def _prepare_outdir(outdir):
@@ -906,12 +977,15 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers: expected a positive integer, got {workers!r}")
     campaign, rig = Path(campaign).absolute(), Path(rig).absolute()
+    _check_outdir_placement(outdir, campaign, rig)
     entries = discover(campaign, exclude=(outdir, rig))
     if not entries:
         raise InputError(f"{campaign}: holds no runs (no folders, no film files); check the path")
     with contextlib.ExitStack() as stack:
         # connect first: an unreachable scheduler is one line and no OUTDIR
         client = stack.enter_context(_connect(scheduler)) if scheduler else None
+        stack.enter_context(output_lock(outdir))
+        clean_stale(outdir)
         outdir = _prepare_outdir(outdir).absolute()
         return _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
                          on_row, started)  # fmt: skip
@@ -933,6 +1007,9 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
     tasks = []
     for name, path, reason in entries:
         relative = path.name
+        if reason is not None and reason.startswith(CLASH):
+            done(name, _failed(name, relative, reason, ""))
+            continue
         if reason is not None:
             done(name, {**ignored_row(name, relative, reason), "skipped": False, "output": ""})
             continue

@@ -18,9 +18,10 @@ import stabfit
 
 def _expected_errors():
     import fitting
+    from stabfit._checks import InputError
     from stabfit._io import OutputExists
 
-    errors = [fitting.InputError, OutputExists, FileNotFoundError, PermissionError]
+    errors = [fitting.InputError, InputError, OutputExists, OSError]
     for package in ("tracking", "synth"):
         module = importlib.import_module(package)
         if hasattr(module, "InputError"):

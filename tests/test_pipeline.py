@@ -8,6 +8,7 @@ scheduler.
 
 import json
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -18,7 +19,7 @@ import pytest
 import fitting
 from conftest import TABLE1
 from stabfit._io import OutputExists
-from stabfit._pipeline import COLUMNS, confined, run_one, safe_name
+from stabfit._pipeline import COLUMNS, confined, run_name, run_one, safe_name
 from stabfit.cli import main
 
 GOOD = {"a": (1.6, 1), "b": (1.2, 2)}  # run -> (duration [s], defect seed)
@@ -287,17 +288,17 @@ def test_campaign_names_cannot_escape(base, tmp_path):
     code = main(["batch", str(camp), "--rig", str(rig), "--out", str(out), "--workers", "1"])
     assert code == 3
     rows = read_summary(out / "summary.csv")
-    assert set(rows) == {"force", "x_y", "linked", "same_name", "same_name-2"}
+    # a name that had to be made plain carries a hash of the entry's own name: stable
+    # whatever other entries come and go, and never the name of another entry
+    changed = {n: run_name(n) for n in ("x..y", "--force", "same name")}
+    assert all(re.fullmatch(r"[A-Za-z0-9_-]+-[0-9a-f]{8}", v) for v in changed.values())
+    assert changed["x..y"].startswith("x_y-") and changed["same name"].startswith("same_name-")
+    assert set(rows) == {*changed.values(), "linked", "same_name"}
     assert "plain folder inside" in rows["linked"]["message"]
     assert list(outside.iterdir()) == []
-    assert sorted(p.name for p in out.iterdir()) == [
-        "force",
-        "linked",
-        "same_name",
-        "same_name-2",
-        "summary.csv",
-        "x_y",
-    ]
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [*changed.values(), "linked", "same_name", "summary.csv"]
+    )
 
 
 def test_demo(tmp_path, capsys):

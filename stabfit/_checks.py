@@ -10,8 +10,6 @@ less than half a revolution, a rig file is a page of TOML.
 import math
 import os
 
-import numpy as np
-
 from stabfit._io import check_input_path
 
 #: Frame rates accepted [frames/s]: below a frame a minute or above 10 million a second is
@@ -96,6 +94,8 @@ def check_records(records, paths):
     paths : sequence of path-like
         The file of each record (named in the message).
     """
+    import numpy as np
+
     for record, path in zip(records, paths, strict=True):
         t = np.asarray(record.t, float)
         if len(t) > 1:
@@ -155,7 +155,7 @@ def check_frame_names(source):
         folder = folder / "frames"
     if not folder.is_dir():
         return
-    limit = np.iinfo(np.int64).max
+    limit = 2**63 - 1  # int64
     for entry in os.scandir(folder):
         for digits in re.findall(r"\d+", entry.name):
             if len(digits) > 18 and int(digits) > limit:

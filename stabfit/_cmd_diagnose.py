@@ -4,7 +4,6 @@ import json
 import sys
 from pathlib import Path
 
-import fitting
 from stabfit._io import (
     OutputExists,
     atomic_directory,
@@ -50,6 +49,8 @@ def run(args):
 
 
 def _diagnose(args, write_report, check_records):
+    import fitting
+
     rig = fitting.load_rig(args.rig)
     records = [fitting.load_record(path) for path in args.angles]
     check_records(records, args.angles)

@@ -3,7 +3,6 @@
 import json
 import sys
 
-import fitting
 from stabfit._io import check_input_file, write_text_atomic, writing
 
 
@@ -22,7 +21,7 @@ def register(sub):
     p.add_argument(
         "--noise",
         default="auto",
-        choices=fitting.NOISE_MODES,
+        metavar="{auto,estimate,sigma}",  # fitting.NOISE_MODES, checked in run (no import here)
         help="noise model: sigma columns as relative weights (auto), ignore them (estimate), "
         "or take them as given (sigma)",
     )
@@ -32,8 +31,12 @@ def register(sub):
 
 def run(args):
     """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
-    from stabfit._checks import check_records, check_rig_file
+    import fitting
+    from stabfit._checks import InputError, check_records, check_rig_file
 
+    if args.noise not in fitting.NOISE_MODES:
+        modes = ", ".join(fitting.NOISE_MODES)
+        raise InputError(f"--noise {args.noise}: expected one of {modes}")
     check_rig_file(args.rig)
     for path in args.angles:
         check_input_file(path, "angles file")

@@ -2,7 +2,7 @@
 
 import sys
 
-from synth._errors import InputError
+from stabfit._checks import InputError
 
 
 def register(sub):

@@ -2,12 +2,8 @@
 
 import sys
 
-import numpy as np
-
-import fitting
 from stabfit._checks import frame_rate
 from stabfit._io import atomic_directory, check_input_path, escape_line, write_text_atomic, writing
-from stabfit._pipeline import angles_record
 
 
 def register(sub):
@@ -48,6 +44,8 @@ def register(sub):
 
 
 def _overlay_rows(result, spec):
+    import numpy as np
+
     import tracking._track as tt
 
     if not spec:
@@ -87,6 +85,8 @@ def run(args):
 
 
 def _track(args):
+    import fitting
+    from stabfit._pipeline import angles_record
     from tracking import load_geometry, open_source
     from tracking._overlay import write_overlays
     from tracking._track import TrackOptions, track

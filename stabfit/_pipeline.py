@@ -28,6 +28,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import threading
 import time
 import traceback
@@ -35,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stabfit._interrupt import Interrupted, commit, is_interrupt, requested, worker_init
 from stabfit._io import (
     OutputExists,
     clean_stale,
@@ -573,6 +575,8 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
             try:
                 work(tmp, written)
             except Exception as exc:  # one broken run must never stop the others
+                if is_interrupt(exc):  # e.g. Ctrl-C inside a numba kernel: SystemError
+                    raise Interrupted(requested() or signal.SIGINT) from exc
                 expected = isinstance(exc, _expected_errors())
                 row.update(status="failed", message=_one_line(exc))
                 logger.info("failed: %s", row["message"])
@@ -590,7 +594,8 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
             "row": row,
         }
         _write(tmp, MANIFEST, json.dumps(manifest, indent=2) + "\n", [])
-        replace_folder(tmp, outdir)
+        with commit():
+            replace_folder(tmp, outdir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -893,15 +898,48 @@ def _run_local(tasks, workers, on_result):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)),
+        mp_context=ctx,
+        initializer=worker_init,
+        initargs=(os.getpid(),),
+    )
+    try:
         futures = {pool.submit(_task, task): task for task in tasks}
         for future in as_completed(futures):
             task = futures[future]
             try:
                 row = future.result()
+            except KeyboardInterrupt:  # a worker told to stop: so are we
+                raise Interrupted(requested() or signal.SIGTERM) from None
             except Exception as exc:  # a worker process that died takes only its runs
                 row = _failed(task[4], task[0], f"worker process failed: {_one_line(exc)}", task[2])
             on_result(task, row)
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown()
+
+
+#: Seconds a worker gets to clean up its run after SIGTERM before it is killed.
+STOP_GRACE = 5.0
+
+
+def _stop_pool(pool):
+    """Drop queued runs and end the worker processes (SIGTERM, then SIGKILL)."""
+    with commit():  # a second Ctrl-C must not leave workers behind
+        processes = list((pool._processes or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            with contextlib.suppress(OSError, ValueError):
+                p.terminate()
+        deadline = time.monotonic() + STOP_GRACE
+        for p in processes:
+            with contextlib.suppress(OSError, ValueError, AssertionError):
+                p.join(max(0.0, deadline - time.monotonic()))
+                if p.is_alive():
+                    p.kill()
+                    p.join(1.0)
 
 
 #: How long to try reaching a Dask scheduler.
@@ -930,13 +968,18 @@ def _run_dask(tasks, client, on_result):
 
     futures = client.map(_task, tasks, pure=False)
     index = {f.key: task for f, task in zip(futures, tasks, strict=True)}
-    for future in as_completed(futures):
-        task = index[future.key]
-        try:
-            row = future.result()
-        except Exception as exc:  # a lost worker takes only its runs
-            row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
-        on_result(task, row)
+    try:
+        for future in as_completed(futures):
+            task = index[future.key]
+            try:
+                row = future.result()
+            except Exception as exc:  # a lost worker takes only its runs
+                row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
+            on_result(task, row)
+    except BaseException:
+        with commit(), contextlib.suppress(Exception):
+            client.cancel(futures)  # queued runs do not start after we stopped
+        raise
 
 
 def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_rate=None,
@@ -1025,10 +1068,16 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
         else:
             tasks.append(task)
 
-    if client is not None:
-        _run_dask(tasks, client, on_result)
-    else:
-        _run_local(tasks, workers, on_result)
+    try:
+        if client is not None:
+            _run_dask(tasks, client, on_result)
+        else:
+            _run_local(tasks, workers, on_result)
+    except KeyboardInterrupt:
+        # what finished is kept and summarised; the rest is redone by the next batch
+        with commit():
+            _write_summary(outdir, [rows[name] for name, _, _ in entries if name in rows])
+        raise
     ordered = [rows[name] for name, _, _ in entries]
     if combine:
         angles = [
@@ -1037,14 +1086,20 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
         row = combine_runs(angles, rig, confined(outdir, COMBINED), force=force)
         done(COMBINED, row)
         ordered.append(row)
-    text = summary_csv(ordered)
+    path, written = _write_summary(outdir, ordered)
+    return CampaignOutcome(ordered, path, written, time.perf_counter() - started)
+
+
+def _write_summary(outdir, rows):
+    """Write summary.csv unless it already holds exactly ``rows``; returns (path, written)."""
+    from stabfit._io import write_text_atomic
+
+    text = summary_csv(rows)
     path = outdir / SUMMARY
     try:
         unchanged = path.read_text(encoding="utf-8") == text
     except (OSError, UnicodeDecodeError):
         unchanged = False
     if not unchanged:
-        from stabfit._io import write_text_atomic
-
         write_text_atomic(path, text, force=True)
-    return CampaignOutcome(ordered, path, not unchanged, time.perf_counter() - started)
+    return path, not unchanged

@@ -17,16 +17,26 @@ import stabfit
 
 
 def _expected_errors():
-    import fitting
     from stabfit._checks import InputError
     from stabfit._io import OutputExists
 
-    errors = [fitting.InputError, InputError, OutputExists, OSError]
-    for package in ("tracking", "synth"):
-        module = importlib.import_module(package)
+    errors = [InputError, OutputExists, OSError]
+    # a package not imported raised nothing; importing it here could fail (half-imported
+    # after an interruption) and would cost seconds
+    for package in ("fitting", "tracking", "synth"):
+        module = sys.modules.get(package)
         if hasattr(module, "InputError"):
             errors.append(module.InputError)
     return tuple(errors)
+
+
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("stabfit")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,6 +53,7 @@ def build_parser():
         description="Stability coefficients and their diagnosis from wind-tunnel film.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("--version", action="version", version=f"stabfit {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(stabfit.__path__), key=lambda m: m.name):
         if info.name.startswith("_cmd_"):
@@ -52,21 +63,34 @@ def build_parser():
 
 def main(argv=None):
     """Entry point of the ``stabfit`` console script; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from stabfit import _interrupt
+
+    with _interrupt.installed():
+        return _main(argv, _interrupt)
+
+
+def _main(argv, _interrupt):
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt as exc:
+        print("stabfit: interrupted; nothing was written", file=sys.stderr)
+        return _interrupt.exit_code(exc)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
         return int(args.handler(args) or 0)
+    except KeyboardInterrupt as exc:
+        what = "nothing was written"
+        if args.command == "batch":
+            what = "finished runs are kept and listed in summary.csv; rerun to do the rest"
+        print(f"stabfit {args.command}: interrupted ({exc or 'SIGINT'}); {what}", file=sys.stderr)
+        return _interrupt.exit_code(exc)
     except _expected_errors() as exc:
         message = str(exc)
         if isinstance(exc, OSError) and exc.filename is not None:
             message = f"{exc.filename}: {exc.strerror}"
         print(f"stabfit {args.command}: error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        what = "finished runs are kept" if args.command == "batch" else "nothing was written"
-        print(f"stabfit {args.command}: interrupted; {what}", file=sys.stderr)
-        return 130

@@ -1,0 +1,118 @@
+"""Ctrl-C and ``kill``: honoured where they land, never mistaken for a failed run.
+
+The command line runs inside :func:`installed`: SIGINT and SIGTERM then raise :class:`Interrupted`
+(a ``KeyboardInterrupt``) and are remembered. A signal that lands inside a numba kernel
+surfaces as some other exception (``SystemError: CPUDispatcher(...) returned a result with an
+exception set``); :func:`is_interrupt` recognises it from the remembered signal or from the
+``KeyboardInterrupt`` in its chain, so the pipeline re-raises it instead of recording the run
+as failed. :func:`commit` defers the signals for the few renames that publish a result, so an
+output is never half replaced.
+"""
+
+import contextlib
+import ctypes
+import os
+import signal
+import threading
+import time
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_STATE = {"signum": None}
+
+
+class Interrupted(KeyboardInterrupt):
+    """The process was asked to stop (``signum``: the signal, SIGINT for Ctrl-C)."""
+
+    def __init__(self, signum=signal.SIGINT):
+        super().__init__(int(signum))  # args stay the number, so the exception pickles
+        self.signum = int(signum)
+
+    def __str__(self):
+        return signal.Signals(self.signum).name
+
+
+def _handler(signum, frame):
+    _STATE["signum"] = signum
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def installed():
+    """Make SIGINT and SIGTERM raise :class:`Interrupted` for the block (main thread only).
+
+    The handlers before are restored after it (the command line may run inside a test).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _STATE["signum"] = None
+    old = {s: signal.signal(s, _handler) for s in SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        _STATE["signum"] = None
+
+
+def requested():
+    """The signal number that asked this process to stop, or None."""
+    return _STATE["signum"]
+
+
+def is_interrupt(exc):
+    """Whether ``exc`` is, or was caused by, an interruption of this process."""
+    if _STATE["signum"] is not None:
+        return True
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def exit_code(exc):
+    """The shell's exit code for an interruption: 128 + the signal number."""
+    return 128 + int(getattr(exc, "signum", None) or requested() or signal.SIGINT)
+
+
+@contextlib.contextmanager
+def commit():
+    """Hold SIGINT and SIGTERM back for the block (they are delivered right after it)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # other threads never run Python signal handlers
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def worker_init(parent):
+    """Initializer of a campaign's worker processes.
+
+    Ctrl-C goes to the whole process group; the parent decides what stops, so workers ignore
+    SIGINT and stop on the SIGTERM the parent sends. A worker whose parent dies (SIGKILL, a
+    crash) gets SIGTERM from the kernel (Linux ``PR_SET_PDEATHSIG``) or, elsewhere, notices
+    within a second that it was re-parented, and exits.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _handler)
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # died before prctl took effect
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _watch_parent(parent):
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    if _STATE["signum"] is None:  # the kernel's SIGTERM has not come (not Linux)
+        os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(5.0)  # time for the run to clean its temporary folder
+    os._exit(1)

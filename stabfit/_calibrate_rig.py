@@ -53,15 +53,9 @@ def register(sub):
 
 def run_rig(args):
     """Handler of ``stabfit calibrate rig``; returns the exit code."""
-    from stabfit._io import check_writable, write_text_atomic
-    from tracking._calibrate_rig import (
-        calibrate_rig,
-        load_known_angles,
-        report_json,
-        rig_toml_with_geometry,
-    )
+    from stabfit._checks import check_rig_file
+    from stabfit._io import writing
     from tracking._errors import InputError
-    from tracking._geometry import load_geometry
 
     for option, value in (("--rig", args.rig), ("--frames", args.frames), ("--out", args.out)):
         if not value:
@@ -84,8 +78,23 @@ def run_rig(args):
     report = Path(args.report) if args.report else out.with_name(out.stem + ".report.json")
     if report.absolute() == out.absolute():
         raise InputError(f"--report {report}: must differ from --out")
-    check_writable(out, args.force)  # fail before the slow part
-    check_writable(report, args.force)
+    check_rig_file(args.rig)
+    inputs = [args.rig, args.frames, angles, args.camera]
+    with writing([out, report], args.force, inputs):
+        return _calibrate(args, out, report, angles, mark_sigma)
+
+
+def _calibrate(args, out, report, angles, mark_sigma):
+    from stabfit._io import write_text_atomic
+    from tracking._calibrate_rig import (
+        calibrate_rig,
+        load_known_angles,
+        report_json,
+        rig_toml_with_geometry,
+    )
+    from tracking._errors import InputError
+    from tracking._geometry import load_geometry
+
     prior = load_geometry(args.rig)
     text = Path(args.rig).read_text(encoding="utf-8")
     known = load_known_angles(angles)

@@ -156,10 +156,11 @@ def check_frame_names(source):
     if not folder.is_dir():
         return
     limit = 2**63 - 1  # int64
-    for entry in os.scandir(folder):
-        for digits in re.findall(r"\d+", entry.name):
-            if len(digits) > 18 and int(digits) > limit:
-                raise InputError(
-                    f"{entry.path}: frame number {digits[:12]}... is beyond a 64-bit integer; "
-                    "rename the frame files"
-                )
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            for digits in re.findall(r"\d+", entry.name):
+                if len(digits) > 18 and int(digits) > limit:
+                    raise InputError(
+                        f"{entry.path}: frame number {digits[:12]}... is beyond a 64-bit "
+                        "integer; rename the frame files"
+                    )

@@ -145,8 +145,7 @@ def _expand_images(items):
 
 def run_camera(args):
     """Handler of ``stabfit calibrate camera``; returns the exit code."""
-    from stabfit._io import check_writable, write_text_atomic
-    from tracking._calibrate import calibrate_camera
+    from stabfit._io import writing
     from tracking._errors import InputError
 
     if not args.out:
@@ -158,8 +157,15 @@ def run_camera(args):
     window = (
         None if args.subpix_window is None else _number(args.subpix_window, "--subpix-window", int)
     )
-    check_writable(args.out, args.force)  # fail before the slow part
     files = _expand_images(args.images)
+    with writing([args.out], args.force, inputs=files):  # fail before the slow part
+        return _calibrate_camera(args, files, board, window, factor, floor, min_images)
+
+
+def _calibrate_camera(args, files, board, window, factor, floor, min_images):
+    from stabfit._io import write_text_atomic
+    from tracking._calibrate import calibrate_camera
+
     calibration = calibrate_camera(
         files,
         board,

@@ -57,15 +57,22 @@ def _coefficients(fit):
 
 def run(args):
     """Render, run the pipeline, print the verdict and the truth-vs-estimate table."""
+    from stabfit._io import check_writable, output_lock
+
+    check_writable(args.outdir, args.force, kind="folder")
+    with output_lock(args.outdir):
+        return _demo(args)
+
+
+def _demo(args):
     from stabfit._cmd_run import quiet_console
-    from stabfit._io import atomic_directory, check_writable, write_text_atomic
+    from stabfit._io import atomic_directory, write_text_atomic
     from stabfit._pipeline import run_one
     from synth import TABLE1_SIMULATION
     from synth._defects import defects_preset
     from synth._motion import scenario
     from synth._output import render, resolve_rig
 
-    check_writable(args.outdir, args.force)
     quiet_console()
     rig = resolve_rig(None)
     started = time.perf_counter()

@@ -1047,28 +1047,31 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
         row["source"] = Path(task[0]).name
         done(task[4], row)
 
-    tasks = []
-    for name, path, reason in entries:
-        relative = path.name
-        if reason is not None and reason.startswith(CLASH):
-            done(name, _failed(name, relative, reason, ""))
-            continue
-        if reason is not None:
-            done(name, {**ignored_row(name, relative, reason), "skipped": False, "output": ""})
-            continue
-        try:
-            out = confined(outdir, name)
-        except OutputExists as exc:
-            done(name, _failed(name, relative, str(exc), outdir / name))
-            continue
-        task = (str(path), str(rig), str(out), force, name, frame_rate)
-        stored = None if force else unchanged_row(path, rig, out, name=name, frame_rate=frame_rate)
-        if stored is not None:
-            on_result(task, stored)
-        else:
-            tasks.append(task)
-
     try:
+        # from here an interruption leaves a summary of what finished
+        tasks = []
+        for name, path, reason in entries:
+            relative = path.name
+            if reason is not None and reason.startswith(CLASH):
+                done(name, _failed(name, relative, reason, ""))
+                continue
+            if reason is not None:
+                done(name, {**ignored_row(name, relative, reason), "skipped": False, "output": ""})
+                continue
+            try:
+                out = confined(outdir, name)
+            except OutputExists as exc:
+                done(name, _failed(name, relative, str(exc), outdir / name))
+                continue
+            task = (str(path), str(rig), str(out), force, name, frame_rate)
+            stored = None
+            if not force:
+                stored = unchanged_row(path, rig, out, name=name, frame_rate=frame_rate)
+            if stored is not None:
+                on_result(task, stored)
+            else:
+                tasks.append(task)
+
         if client is not None:
             _run_dask(tasks, client, on_result)
         else:

@@ -73,6 +73,8 @@ def _main(argv, _interrupt):
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, a usage error: already said, and done
+        return exc.code if isinstance(exc.code, int) else 2
     except KeyboardInterrupt as exc:
         print("stabfit: interrupted; nothing was written", file=sys.stderr)
         return _interrupt.exit_code(exc)

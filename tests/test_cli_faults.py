@@ -1,0 +1,310 @@
+"""The command line against a hostile or careless user (issue "Nothing lost, ever").
+
+Every case of the catalogue: the exit code, exactly one line on stderr, no traceback, nothing
+written anywhere in the work folder (hidden files included), the inputs byte for byte
+untouched (hashed before and after). Then the cases that are not one-line refusals: the
+single-writer lock, stale temporary folders, file modes, escaped comments, stable run names.
+"""
+
+import hashlib
+import os
+import stat
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fitting
+from conftest import TABLE1, reference_motion
+from stabfit._io import OutputExists, output_lock
+from stabfit._pipeline import CLASH, _build, discover, run_name
+from stabfit.cli import main
+
+
+def _rig_text():
+    from synth._output import resolve_rig
+
+    return resolve_rig(None).to_toml(header=("seed rig",))
+
+
+def _angles_csv(path, alpha=None, t=None):
+    """A clean Table-1 release (1.2 s at 250 frames/s, 0.01 deg noise) as angles.csv."""
+    rng = np.random.default_rng(5)
+    t = np.arange(300) / 250.0 if t is None else t
+    x = reference_motion(TABLE1, np.arange(300) / 250.0, np.radians([20.0, 0.0, 20.0, 0.0]))
+    a = x[:, 0] + rng.normal(0, 1.7e-4, 300) if alpha is None else alpha
+    b = x[:, 2] + rng.normal(0, 1.7e-4, 300)
+    record = fitting.record_from_arrays(t, a, b)
+    path.write_text(fitting.record_csv(record), encoding="utf-8")
+    return a
+
+
+def _tree(folder):
+    """Every path under ``folder`` (hidden ones too) with a hash of each file's bytes."""
+    out = {}
+    for root, dirs, files in os.walk(folder):
+        for name in dirs + files:
+            p = Path(root) / name
+            rel = str(p.relative_to(folder))
+            if p.is_symlink():
+                out[rel] = "-> " + os.readlink(p)
+            elif p.is_file() and stat.S_ISREG(p.stat().st_mode):
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+            else:
+                out[rel] = "dir" if p.is_dir() else "special"
+    return out
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """The inputs every case may use, in one folder."""
+    w = tmp_path_factory.mktemp("faults")
+    rig = w / "rig.toml"
+    rig.write_text(_rig_text(), encoding="utf-8")
+    a = _angles_csv(w / "a.csv")
+    t = np.arange(300) / 250.0
+    bad = a.copy()
+    bad[50] = 1000.0
+    _angles_csv(w / "big_angle.csv", alpha=bad)
+    bad[50] = 1e308
+    _angles_csv(w / "huge_cell.csv", alpha=bad)
+    _angles_csv(w / "long_step.csv", t=t * 1e300)
+    _angles_csv(w / "short_step.csv", t=t * 1e-300)
+    (w / "data").mkdir()
+    _angles_csv(w / "data" / "b.csv")
+    (w / "deep.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    (w / "slow_rig.toml").write_text(
+        _rig_text().replace("frame_rate = 250.0", "frame_rate = 1e-300")
+    )
+    assert "1e-300" in (w / "slow_rig.toml").read_text()
+    # a film folder: two frames (every refusal below happens before a frame is read)
+    film = w / "film"
+    (film / "frames").mkdir(parents=True)
+    img = np.full((480, 640), 90, np.uint8)
+    import cv2
+
+    for i in range(2):
+        cv2.imwrite(str(film / "frames" / f"frame_{i:06d}.png"), img)
+    (w / "blank").mkdir()
+    for i in range(12):
+        cv2.imwrite(str(w / "blank" / f"frame_{i:06d}.png"), img)
+    (w / "far").mkdir()
+    cv2.imwrite(str(w / "far" / "frame_000000.png"), img)
+    cv2.imwrite(str(w / "far" / ("frame_" + "9" * 25 + ".png")), img)
+    (w / "outdir").mkdir()
+    (w / "outdir" / "rig.toml").write_text(_rig_text())
+    (w / "a_folder").mkdir()
+    os.symlink(w / "nowhere", w / "dangling")
+    os.mkfifo(w / "fifo")
+    return w
+
+
+LONG = "x" * 300
+CATALOGUE = [
+    # (command, exit code, text of the one stderr line)
+    ("fit {w}/a.csv --rig {w}/rig.toml --out {w}/a.csv --force", 2, "is the input"),
+    ("fit {w}/data/b.csv --rig {w}/rig.toml --out {w}/data --force", 2, "contains the input"),
+    (
+        "diagnose {w}/data/b.csv --rig {w}/rig.toml --out {w}/d.json --report {w}/data --force",
+        2,
+        "contains the input",
+    ),  # fmt: skip
+    ("fit {w}/a.csv --rig {w}/rig.toml --out {w}/data --force", 2, "is a folder"),
+    ("fit {w}/data/b.csv --rig {w}/rig.toml --out {w}/data/b.csv/x", 2, "lies inside"),
+    ("run {w}/film --rig {w}/rig.toml --out {w}/film --force", 2, "is the input"),
+    ("run {w}/film --rig {w}/rig.toml --out {w}/film/frames/x", 2, "lies inside the input"),
+    ("run {w}/film/frames --rig {w}/rig.toml --out {w}/film --force", 2, "contains the input"),
+    ("run {w}/film --rig {w}/outdir/rig.toml --out {w}/outdir --force", 2, "contains the input"),
+    ("batch {w}/data --rig {w}/rig.toml --out {w}/data --force", 2, "is or contains the campaign"),
+    ("batch {w}/data --rig {w}/rig.toml --out {w}", 2, "contains the input"),
+    ("batch {w} --rig {w}/rig.toml --out {w}/film/x", 2, "lies inside a run of the campaign"),
+    ("fit {w}/a.csv --rig {w}/rig.toml --out {w}/dangling", 2, "dangling symbolic link"),
+    ("fit {w}/a.csv --rig {w}/rig.toml --out {w}/newdir/", 2, "names a folder"),
+    ("fit {w}/a.csv --rig {w}/rig.toml --out {w}/a_folder --force", 2, "is a folder"),
+    ("fit {w}/a.csv --rig {w}/rig.toml --out {w}/" + LONG, 2, "file name too long"),
+    ("run {w}/film --rig {w}/rig.toml --out {w}/" + LONG, 2, "file name too long"),
+    ("fit {w}/fifo --rig {w}/rig.toml --out {w}/f.json", 2, "is a FIFO"),
+    ("fit {w}/a.csv --rig {w}/fifo --out {w}/f.json", 2, "is a FIFO"),
+    ("track {w}/fifo --rig {w}/rig.toml --out {w}/f.csv", 2, "is a FIFO"),
+    ("run {w}/fifo --rig {w}/rig.toml --out {w}/o", 2, "is a FIFO"),
+    ("fit /dev/zero --rig {w}/rig.toml --out {w}/f.json", 2, "is a device"),
+    ("diagnose {w}/a.csv --rig /dev/zero --out {w}/f.json", 2, "is a device"),
+    ("fit {w}/a.csv --rig {w}/deep.toml --out {w}/f.json", 2, "nested too deeply"),
+    ("track {w}/film --rig {w}/slow_rig.toml --out {w}/f.csv", 2, "[camera] frame_rate"),
+    ("synth --out {w}/s --duration 1e7 --quiet", 2, "render it in parts"),
+    ("run {w}/film --rig {w}/rig.toml --out {w}/o --frame-rate -1", 2, "expected a frame rate"),
+    ("run {w}/film --rig {w}/rig.toml --out {w}/o --frame-rate 0", 2, "expected a frame rate"),
+    ("track {w}/film --rig {w}/rig.toml --out {w}/o --frame-rate 1e-300", 2, "a frame rate"),
+    ("batch {w} --rig {w}/rig.toml --out {w}/o --frame-rate nan", 2, "expected a frame rate"),
+    ("fit {w}/big_angle.csv --rig {w}/rig.toml --out {w}/f.json", 2, "alpha = 1000 rad"),
+    ("fit {w}/huge_cell.csv --rig {w}/rig.toml --out {w}/f.json", 2, "alpha = 1e+308 rad"),
+    ("diagnose {w}/long_step.csv --rig {w}/rig.toml --out {w}/f.json", 2, "longer than 60 s"),
+    ("fit {w}/short_step.csv --rig {w}/rig.toml --out {w}/f.json", 2, "shorter than 1e-07 s"),
+    ("track {w}/far --rig {w}/rig.toml --out {w}/f.csv", 2, "beyond a 64-bit integer"),
+    ("run {w}/far --rig {w}/rig.toml --out {w}/o", 2, "beyond a 64-bit integer"),
+    ("track {w}/blank --rig {w}/rig.toml --out {w}/f.csv --quiet", 3, "no frame could be tracked"),
+]
+
+
+@pytest.mark.parametrize(("command", "code", "expected"), CATALOGUE)
+def test_one_line_nothing_written_inputs_untouched(work, capsys, command, code, expected):
+    before = _tree(work)
+    argv = command.format(w=work).split()
+    assert main(argv) == code
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    # tracking logs a warning per blank frame; the error is the one line of stabfit itself
+    lines = [e for e in err if e.startswith("stabfit")]
+    assert len(lines) == 1 and expected in lines[0], captured.err
+    assert "Traceback" not in captured.err
+    assert _tree(work) == before  # nothing written, nothing changed, no lock or temp left
+
+
+def test_newline_in_a_path_is_escaped_in_comments(tmp_path):
+    """A newline in the film's path stays inside its comment line (angles.csv is still valid)."""
+    from test_pipeline import make_campaign
+
+    campaign, rig = make_campaign(tmp_path.parent / "stabfit_campaign")  # shared with test_pipeline
+    import shutil
+
+    film = tmp_path / "odd\nname"
+    film.mkdir()
+    shutil.copytree(campaign / "run_a" / "frames", film / "frames")
+    out = tmp_path / "angles.csv"
+    assert main(["track", str(film), "--rig", str(rig), "--out", str(out), "--quiet"]) == 0
+    record = fitting.load_record(out)  # the contract reader accepts it
+    assert any("odd\\nname" in c for c in record.comments), record.comments
+    assert len(record) == len(list((film / "frames").iterdir()))
+
+
+def test_second_writer_refused_naming_the_holder(work, tmp_path, capsys):
+    out = tmp_path / "fit.json"
+    with output_lock(out):
+        argv = ["fit", str(work / "a.csv"), "--rig", str(work / "rig.toml"), "--out", str(out)]
+        code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"being written by pid {os.getpid()}" in err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_stale_temporaries_of_dead_writers_are_cleaned(work, tmp_path):
+    """Temp folders and files of a killed writer of the same output go with the next write;
+    those of another output (even one whose name starts the same) stay."""
+    out = tmp_path / "fit.json"
+    dead = [tmp_path / ".fit.json.4242.k3j_x9a0.tmp", tmp_path / ".fit.json.old.4242.17"]
+    dead[0].mkdir()
+    (dead[0] / "half.json").write_text("{")
+    dead[1].write_text("old")
+    other = tmp_path / ".fit.json.b.4242.abcdefgh.tmp"
+    other.mkdir()
+    argv = ["fit", str(work / "a.csv"), "--rig", str(work / "rig.toml"), "--out", str(out)]
+    assert main(argv) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["fit.json", other.name])
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o077])
+def test_file_modes_follow_the_umask(work, tmp_path, mask):
+    old = os.umask(mask)
+    try:
+        out = tmp_path / "fit.json"
+        argv = ["fit", str(work / "a.csv"), "--rig", str(work / "rig.toml"), "--out", str(out)]
+        assert main(argv) == 0
+        assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
+        # a run folder and its files (through the run builder, with a trivial run)
+        folder = tmp_path / "run"
+        row = _trivial_run(folder, {"id": 1})
+        assert row["status"] == "ok"
+        assert stat.S_IMODE(folder.stat().st_mode) == 0o777 & ~mask
+        for p in folder.iterdir():
+            assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask, p
+    finally:
+        os.umask(old)
+
+
+def _trivial_run(folder, identity):
+    """A run through the run-folder builder whose work is writing one small fit.json."""
+    from stabfit._pipeline import _empty_row
+
+    row = _empty_row(folder.name, "film")
+
+    def work(tmp, written):
+        (Path(tmp) / "fit.json").write_text("{}\n")
+        written.append("fit.json")
+        row["status"] = "ok"
+
+    return _build(folder, identity, row, False, work)
+
+
+def test_deleted_output_is_named_not_blamed_on_changed_inputs(tmp_path):
+    folder = tmp_path / "run"
+    assert _trivial_run(folder, {"id": 1})["status"] == "ok"
+    assert _trivial_run(folder, {"id": 1})["skipped"]
+    (folder / "fit.json").unlink()
+    row = _trivial_run(folder, {"id": 1})
+    assert row["status"] == "exists"
+    assert "incomplete run of these inputs (fit.json missing" in row["message"]
+    row = _trivial_run(folder, {"id": 2})
+    assert "other inputs (id changed)" in row["message"]
+
+
+def test_run_folder_names_are_stable_and_clashes_named(tmp_path):
+    camp = tmp_path / "camp"
+    camp.mkdir()
+    for name in ("a b", "plain", "r1"):
+        (camp / name).mkdir()
+    names = {p.name: n for n, p, _ in discover(camp)}
+    assert names["plain"] == "plain" and names["a b"] == run_name("a b") != "a_b"
+    # entries coming and going never rename another run
+    (camp / "a_b").mkdir()
+    (camp / "a  b").mkdir()
+    (camp / "r1.avi").write_bytes(b"")
+    entries = {p.name: (n, reason) for n, p, reason in discover(camp)}
+    assert entries["a b"][0] == names["a b"] and entries["plain"][0] == "plain"
+    assert len({n for n, _ in entries.values()}) == len(entries) - 1  # only r1 / r1.avi share
+    for name, other in (("r1", "'r1.avi'"), ("r1.avi", "'r1'")):
+        reason = entries[name][1]
+        assert reason.startswith(CLASH) and other in reason and "rename one" in reason
+
+
+def test_symlink_loops_and_special_files_in_a_campaign_are_rows(tmp_path):
+    camp = tmp_path / "camp"
+    camp.mkdir()
+    os.symlink(camp / "loop_b", camp / "loop_a")
+    os.symlink(camp / "loop_a", camp / "loop_b")
+    os.mkfifo(camp / "pipe")
+    rows = {n: reason for n, _, reason in discover(camp)}
+    assert set(rows) == {"loop_a", "loop_b", "pipe"}
+    assert all("not a file or folder" in r for r in rows.values())
+
+
+def test_lock_is_released_by_a_dead_holder(tmp_path):
+    """flock dies with its process: a crashed writer never leaves the output locked."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "x.json"
+    code = (
+        "import os, sys, time; from stabfit._io import output_lock\n"
+        f"with output_lock({str(out)!r}):\n"
+        "    print('held', flush=True); time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        with pytest.raises(OutputExists, match=f"being written by pid {proc.pid}"):
+            with output_lock(out):
+                pass
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+    deadline = time.monotonic() + 5
+    while True:
+        try:
+            with output_lock(out):
+                break
+        except OutputExists:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)

@@ -17,7 +17,7 @@ import threading
 import time
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_STATE = {"signum": None}
+_STATE = {"signum": None, "finishing": False, "tasks": 0}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -32,27 +32,45 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _handler(signum, frame):
+    if _STATE["finishing"]:
+        return  # the work is done and its exit code decided: a late signal changes nothing
     _STATE["signum"] = signum
     raise Interrupted(signum)
 
 
+def finishing():
+    """Mark the work done: signals from now on are ignored, so the exit code stands.
+
+    Ignored by the kernel (``SIG_IGN``), not by a Python handler: interpreter shutdown puts
+    Python handlers back to the default, which would make a late Ctrl-C kill the process.
+    """
+    _STATE["finishing"] = True
+    if threading.current_thread() is threading.main_thread():
+        for s in SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
-def installed():
+def installed(restore=True):
     """Make SIGINT and SIGTERM raise :class:`Interrupted` for the block (main thread only).
 
-    The handlers before are restored after it (the command line may run inside a test).
+    With ``restore`` the handlers before are put back after it (the command line called
+    inside a test); without, the process is about to exit and they stay (ignoring signals
+    once :func:`finishing` was called).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _STATE["signum"] = None
+    _STATE.update(signum=None, finishing=False)
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
     try:
         yield
     finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        _STATE["signum"] = None
+        finishing()
+        if restore:
+            for s, handler in old.items():
+                signal.signal(s, handler)
+            _STATE.update(signum=None, finishing=False)
 
 
 def requested():
@@ -100,13 +118,29 @@ def worker_init(parent):
     within a second that it was re-parented, and exits.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _handler)
+    signal.signal(signal.SIGTERM, _worker_handler)
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     if os.getppid() != parent:  # died before prctl took effect
         os._exit(1)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _worker_handler(signum, frame):
+    if _STATE["tasks"] == 0:
+        os._exit(128 + signum)  # idle: nothing to clean up, and no traceback to print
+    _handler(signum, frame)
+
+
+@contextlib.contextmanager
+def in_task():
+    """Mark a worker busy with a run: SIGTERM then interrupts the run (which cleans up)."""
+    _STATE["tasks"] += 1
+    try:
+        yield
+    finally:
+        _STATE["tasks"] -= 1
 
 
 def _watch_parent(parent):

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stabfit._interrupt import Interrupted, commit, is_interrupt, requested, worker_init
+from stabfit._interrupt import Interrupted, commit, in_task, is_interrupt, requested, worker_init
 from stabfit._io import (
     OutputExists,
     clean_stale,
@@ -812,7 +812,8 @@ def _resolved(path):
 
 def _task(args):
     source, rig, out, force, name, frame_rate = args
-    return run_one(source, rig, out, force=force, name=name, frame_rate=frame_rate)
+    with in_task():
+        return run_one(source, rig, out, force=force, name=name, frame_rate=frame_rate)
 
 
 class CampaignOutcome:

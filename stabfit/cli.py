@@ -65,7 +65,9 @@ def main(argv=None):
     """Entry point of the ``stabfit`` console script; returns the exit code."""
     from stabfit import _interrupt
 
-    with _interrupt.installed():
+    # called as the console script (argv None) the process exits next: keep the handlers,
+    # so a signal after the work is done cannot turn its exit code into a kill
+    with _interrupt.installed(restore=argv is not None):
         return _main(argv, _interrupt)
 
 
@@ -76,6 +78,7 @@ def _main(argv, _interrupt):
     except SystemExit as exc:  # --help, --version, a usage error: already said, and done
         return exc.code if isinstance(exc.code, int) else 2
     except KeyboardInterrupt as exc:
+        _interrupt.finishing()
         print("stabfit: interrupted; nothing was written", file=sys.stderr)
         return _interrupt.exit_code(exc)
     logging.basicConfig(
@@ -83,14 +86,18 @@ def _main(argv, _interrupt):
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
+        _interrupt.finishing()
+        return code
     except KeyboardInterrupt as exc:
+        _interrupt.finishing()  # a second Ctrl-C does not cut the message short
         what = "nothing was written"
         if args.command == "batch":
             what = "finished runs are kept and listed in summary.csv; rerun to do the rest"
         print(f"stabfit {args.command}: interrupted ({exc or 'SIGINT'}); {what}", file=sys.stderr)
         return _interrupt.exit_code(exc)
     except _expected_errors() as exc:
+        _interrupt.finishing()
         message = str(exc)
         if isinstance(exc, OSError) and exc.filename is not None:
             message = f"{exc.filename}: {exc.strerror}"

@@ -1,0 +1,197 @@
+"""Ctrl-C, kill and a second writer against real `stabfit` processes.
+
+Each test starts the command line as a child process on short synth films (0.8 s) and
+signals it at random points (seeded): an interruption is never a committed failure, leaves
+no temporary folder and no worker process, a batch keeps summary.csv of what finished, and
+of two writers of one --out exactly one wins.
+"""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_pipeline import render_run
+
+pytestmark = pytest.mark.slow
+
+TRIES = 20
+
+
+@pytest.fixture(scope="module")
+def films(tmp_path_factory):
+    root = tmp_path_factory.mktemp("interrupt_films")
+    camp = root / "campaign"
+    camp.mkdir()
+    for k, seed in enumerate((3, 4)):
+        render_run(camp / f"film_{k}", 0.8, seed)
+    return camp, camp / "film_0" / "rig.toml"
+
+
+def _start(*args):
+    return subprocess.Popen(
+        [sys.executable, "-m", "stabfit", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _finish(proc, timeout=120):
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def _children(pid):
+    """Pids of the live processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(entry.name))
+    return found
+
+
+def _alive(pids):
+    alive = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(pid)
+    return alive
+
+
+def _wait_gone(pids, seconds):
+    deadline = time.monotonic() + seconds
+    while _alive(pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return _alive(pids)
+
+
+def _temporaries(folder):
+    return [p.name for p in Path(folder).iterdir() if p.name.startswith(".")]
+
+
+def _status(run_folder):
+    return json.loads((Path(run_folder) / "manifest.json").read_text())["row"]["status"]
+
+
+def test_sigint_at_random_points_of_run(films, tmp_path):
+    camp, rig = films
+    film = camp / "film_0"
+    started = time.monotonic()
+    code, _, err = _finish(_start("run", film, "--rig", rig, "--out", tmp_path / "whole"))
+    span = time.monotonic() - started
+    assert code == 0 and _status(tmp_path / "whole") == "ok", err
+    complete = (tmp_path / "whole" / "manifest.json").read_bytes()
+    rng = np.random.default_rng(14)
+    outcomes = []
+    for k in range(TRIES):
+        out = tmp_path / f"out_{k}"
+        force = k % 2 == 1  # every other try replaces a complete run with --force
+        if force:
+            shutil.copytree(tmp_path / "whole", out, symlinks=True)
+        proc = _start("run", film, "--rig", rig, "--out", out, *(["--force"] if force else []))
+        time.sleep(rng.uniform(0.3, span))
+        proc.send_signal(signal.SIGINT)
+        code, _, err = _finish(proc)
+        outcomes.append(code)
+        assert "Traceback" not in err, err
+        assert code in (0, 130), (code, err)
+        if code == 130:
+            assert err.strip().splitlines()[-1].startswith("stabfit run: interrupted"), err
+        if code == 0 or force:
+            # never a failure committed; an interrupted --force keeps the old complete run
+            assert _status(out) == "ok"
+            if code == 130:
+                assert (out / "manifest.json").read_bytes() == complete
+        else:
+            assert not out.exists()
+        assert _temporaries(tmp_path) == [], (k, _temporaries(tmp_path))
+    assert outcomes.count(130) >= TRIES // 2, outcomes  # the signals landed mid-run
+
+
+def test_sigint_at_random_points_of_a_two_worker_batch(films, tmp_path):
+    camp, rig = films
+    started = time.monotonic()
+    args = ("batch", camp, "--rig", rig, "--workers", "2", "--out")
+    code, _, err = _finish(_start(*args, tmp_path / "whole"))
+    span = time.monotonic() - started
+    assert code == 0, err
+    rng = np.random.default_rng(1414)
+    outcomes = []
+    for k in range(TRIES):
+        out = tmp_path / f"out_{k}"
+        proc = _start(*args, out)
+        time.sleep(rng.uniform(0.3, span))
+        workers = _children(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        workers += _children(proc.pid)
+        code, _, err = _finish(proc)
+        outcomes.append(code)
+        assert "Traceback" not in err, err
+        assert code in (0, 130), (code, err)
+        assert _wait_gone(workers, 5.0) == [], "worker processes left behind"
+        if out.exists():
+            rows = (out / "summary.csv").read_text().splitlines()[1:]
+            statuses = {line.split(",")[2] for line in rows}
+            assert statuses <= {"ok"}, rows  # finished runs only: no interruption recorded
+            assert _temporaries(out) == [], _temporaries(out)
+            if code == 0:
+                assert len(rows) == 2
+    assert outcomes.count(130) >= TRIES // 2, outcomes
+    # the next batch into an interrupted folder finishes the rest and leaves no temporaries
+    out = tmp_path / f"out_{outcomes.index(130)}"
+    code, _, err = _finish(_start(*args, out))
+    assert code == 0, err
+    assert _temporaries(out) == []
+
+
+def test_workers_exit_when_the_batch_is_killed(films, tmp_path):
+    camp, rig = films
+    proc = _start("batch", camp, "--rig", rig, "--workers", "2", "--out", tmp_path / "out")
+    deadline = time.monotonic() + 60
+    workers = []
+    while time.monotonic() < deadline:
+        workers = [
+            pid
+            for pid in _children(proc.pid)
+            if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        ]
+        if len(workers) == 2:
+            break
+        time.sleep(0.1)
+    assert len(workers) == 2, "the batch never started its two workers"
+    time.sleep(1.0)  # inside their runs
+    proc.kill()
+    _finish(proc)
+    assert _wait_gone(workers, 10.0) == []
+
+
+def test_two_writers_of_one_out(films, tmp_path):
+    camp, rig = films
+    out = tmp_path / "out"
+    procs = [_start("run", camp / f"film_{k}", "--rig", rig, "--out", out) for k in (0, 1)]
+    results = [_finish(p) for p in procs]
+    codes = sorted(code for code, _, _ in results)
+    assert codes == [0, 2], results
+    winner = next(k for k, (code, _, _) in enumerate(results) if code == 0)
+    loser_err = results[1 - winner][2]
+    assert loser_err.count("\n") == 1, loser_err
+    assert "being written by pid" in loser_err or "holds results of other inputs" in loser_err
+    source = json.loads((out / "manifest.json").read_text())["source"]
+    assert source.endswith(f"film_{winner}")
+    assert _temporaries(tmp_path) == []

@@ -412,3 +412,47 @@ def test_chain_from_chessboard_views_to_held_out_angles(footage, tmp_path, capsy
     err, quality = _held_out_errors_deg(load_geometry(out), root)
     assert np.all(quality == "ok")
     assert np.nanmax(np.abs(err)) <= 0.01, err
+
+
+def test_intrinsics_uncertainty_enters_the_rig_sigmas(footage, tmp_path):
+    """Intrinsics off by a draw from their covariance: without it the pose is many sigmas
+    off, with it (read from the camera file) every pose and zero error is within 3.5 sigma.
+
+    The covariance is of the size `calibrate camera` reports for 12 chessboard views
+    (0.5 px on fx fy cx cy, 1e-3 on k1 k2, 1e-4 on p1 p2, k3 fixed); the benchmark
+    benchmarks/calibration_sigma.py checks the RMS of |error|/sigma over 20 seeds.
+    """
+    root, truth = footage["root"], footage["truth"]
+    sd = np.array([0.5, 0.5, 0.5, 0.5, 1e-3, 1e-3, 1e-4, 1e-4, 0.0])
+    cov = np.diag(sd**2)
+    cov[0, 1] = cov[1, 0] = 0.9 * 0.25  # fx and fy move together
+    delta = np.random.default_rng(31).multivariate_normal(np.zeros(9), cov)
+    cam = truth.camera
+    k = cam.matrix.copy()
+    k[0, 0], k[1, 1], k[0, 2], k[1, 2] = np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2]]) + delta[:4]
+    dist = np.asarray(cam.distortion, float) + delta[4:]
+    camera = tmp_path / "camera.toml"
+    camera.write_text(
+        f"[camera]\nwidth = 640\nheight = 480\nmatrix = {k.tolist()}\n"
+        f"distortion = {dist.tolist()}\n\n[camera.calibration]\n"
+        'covariance_order = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]\n'
+        f"covariance = {cov.tolist()}\n"
+    )
+    args = (root / "cal" / "wind_off", root / "seed_rig.toml", root / "train.csv")
+    exact = calibrate_rig(*args, camera=camera, intrinsics_covariance=np.zeros((9, 9)))
+    honest = calibrate_rig(*args, camera=camera)
+    names = ["zero_alpha", "zero_beta", *(f"{v}[{i}]" for v in ("rvec", "tvec") for i in range(3))]
+    value = {"zero_alpha": truth.zero_alpha, "zero_beta": truth.zero_beta}
+    value.update({f"rvec[{i}]": cam.rvec[i] for i in range(3)})
+    value.update({f"tvec[{i}]": cam.tvec[i] for i in range(3)})
+
+    def z(cal):
+        return np.array([(cal.parameters[n]["value"] - value[n]) / cal.parameters[n]["std"]
+                         for n in names])  # fmt: skip
+
+    assert np.max(np.abs(z(exact))) > 10, z(exact)  # the intrinsics' error is not noise
+    assert np.max(np.abs(z(honest))) < 3.5, z(honest)
+    # the same estimates: only the sigmas change
+    for n in names:
+        assert honest.parameters[n]["value"] == exact.parameters[n]["value"]
+        assert honest.parameters[n]["std"] >= exact.parameters[n]["std"]

@@ -477,6 +477,9 @@ class CameraCalibration:
     mirrored : bool
         Whether the images were flipped left-right before detection (a mirrored rig's virtual
         camera, docs/rig.md).
+    covariance : ndarray of shape (9, 9) or None
+        Covariance of ``fx fy cx cy k1 k2 p1 p2 k3`` (:data:`INTRINSICS`), 0 rows for fixed
+        parameters; what ``calibrate rig --camera`` carries into the rig's sigmas.
     """
 
     image_size: tuple
@@ -492,6 +495,7 @@ class CameraCalibration:
     fixed: tuple
     k3_delta_bic: float | None = None
     mirrored: bool = False
+    covariance: np.ndarray | None = None
 
     @property
     def n_images(self):
@@ -541,6 +545,12 @@ class CameraCalibration:
         calibration.update(
             std_matrix=self.std_matrix.tolist(),
             std_distortion=self.std_distortion.tolist(),
+        )
+        if self.covariance is not None and np.all(np.isfinite(self.covariance)):
+            calibration.update(
+                covariance_order=list(INTRINSICS), covariance=self.covariance.tolist()
+            )
+        calibration.update(
             images_mirrored=bool(self.mirrored),
             opencv=cv2.__version__,
             images=[{"file": v.name, "rms_px": v.rms_px, "points": v.n_points} for v in self.views],
@@ -640,8 +650,19 @@ def _fit(object_points, image_points, image_size, flags):
     }
 
 
+#: Order of the intrinsics in :attr:`CameraCalibration.covariance`.
+INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+
+
 def _intrinsic_std(fit, object_points, flags):
-    """Standard deviations of ``fx fy cx cy k1 k2 p1 p2 k3`` (0 where fixed).
+    """Standard deviations of ``fx fy cx cy k1 k2 p1 p2 k3`` (0 where fixed)."""
+    cov = _intrinsic_covariance(fit, object_points, flags)
+    with np.errstate(invalid="ignore"):
+        return dict(zip(INTRINSICS, np.sqrt(np.diag(cov)), strict=True))
+
+
+def _intrinsic_covariance(fit, object_points, flags):
+    """Covariance (9, 9) of ``fx fy cx cy k1 k2 p1 p2 k3`` (0 rows where fixed, inf if unknown).
 
     From the Gauss-Newton information of the whole problem (intrinsics and every view's pose),
     the poses eliminated by a Schur complement and the residual variance estimated from the
@@ -685,12 +706,17 @@ def _intrinsic_std(fit, object_points, flags):
             var = np.diag(cov)
         except np.linalg.LinAlgError:
             var = np.full(n_int, np.inf)
-    var = np.where(np.isfinite(var) & (var >= 0), var, np.inf)
-    std = dict.fromkeys(column, 0.0)
-    std.update(zip(free, np.sqrt(var), strict=True))
+    ok = np.isfinite(var) & (var >= 0)
+    if not ok.all():
+        cov = np.diag(np.where(ok, var, np.inf))
+    # the free intrinsics' block in the full list; a fixed aspect ratio moves fx with fy
+    index = [INTRINSICS.index(name) for name in free]
+    full = np.zeros((len(INTRINSICS), len(INTRINSICS)))
+    full[np.ix_(index, index)] = cov
     if flags & cv2.CALIB_FIX_ASPECT_RATIO:
-        std["fx"] = aspect * std["fy"]  # fx moves with fy
-    return std
+        full[0, :] = aspect * full[1, :]
+        full[:, 0] = aspect * full[:, 1]
+    return full
 
 
 def _bic(fit, n_params):
@@ -830,7 +856,8 @@ def calibrate_points(
 
     matrix = fit["matrix"]
     flags_used = flags | (cv2.CALIB_FIX_K3 if k3_fixed else 0)
-    std = _intrinsic_std(fit, [object_points[i] for i in keep], flags_used)
+    covariance = _intrinsic_covariance(fit, [object_points[i] for i in keep], flags_used)
+    std = dict(zip(INTRINSICS, np.sqrt(np.diag(covariance)), strict=True))
     std_matrix = np.zeros((3, 3))
     std_matrix[0, 0], std_matrix[1, 1] = std["fx"], std["fy"]
     std_matrix[0, 2], std_matrix[1, 2] = std["cx"], std["cy"]
@@ -871,6 +898,7 @@ def calibrate_points(
         fixed=tuple(fixed),
         k3_delta_bic=None if delta_bic is None else float(delta_bic),
         mirrored=bool(mirrored),
+        covariance=covariance,
     )
 
 

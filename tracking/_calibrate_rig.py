@@ -699,6 +699,7 @@ def calibrate_rig(
     mark_sigma=None,
     fiducial_gate=3.0,
     mark_gate=10.0,
+    intrinsics_covariance=None,
 ):
     """Calibrate the rig geometry from wind-off frames at known incidences.
 
@@ -712,7 +713,9 @@ def calibrate_rig(
         Known incidences of the frames (:func:`load_known_angles`).
     camera : Camera or path-like, optional
         Intrinsics to use instead of the rig's (a ``stabfit calibrate camera`` file: its
-        width, height, matrix and distortion).
+        width, height, matrix and distortion). Their uncertainty (the file's
+        ``[camera.calibration] covariance``, else its standard deviations) is carried into
+        every reported std.
     mark_sigma : float, optional
         Prior standard deviation of each model-mark coordinate about its rig position
         [length]; default the mark's radius.
@@ -720,6 +723,9 @@ def calibrate_rig(
         Largest distance of a fiducial from the similarity-mapped prior projection [px].
     mark_gate : float
         Largest distance of a spot from a mark's predicted position [px].
+    intrinsics_covariance : ndarray of shape (9, 9), optional
+        Covariance of the intrinsics ``fx fy cx cy k1 k2 p1 p2 k3`` (default: read from the
+        ``camera`` file; None when the intrinsics are taken as exact).
 
     Returns
     -------
@@ -733,6 +739,8 @@ def calibrate_rig(
     geometry = rig if isinstance(rig, RigGeometry) else load_geometry(rig)
     if camera is not None:
         geometry = geometry.replace(camera=_intrinsics(geometry.camera, camera))
+        if intrinsics_covariance is None and not isinstance(camera, Camera):
+            intrinsics_covariance = _intrinsics_covariance(camera)
     if not isinstance(known, KnownAngles):
         known = load_known_angles(known)
     if len(geometry.fiducials) < MIN_FIDUCIALS:
@@ -860,7 +868,7 @@ def calibrate_rig(
             x0,
             jac_sparsity=sparsity,
             loss="soft_l1",
-            f_scale=3.0,
+            f_scale=_F_SCALE,
             x_scale="jac",
             xtol=1e-10,
             ftol=1e-10,
@@ -873,7 +881,7 @@ def calibrate_rig(
         mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
         model.sigma_px = max(mad, 1e-3)
     sol = least_squares(
-        model.residuals, x0, jac_sparsity=sparsity, loss="soft_l1", f_scale=3.0,
+        model.residuals, x0, jac_sparsity=sparsity, loss="soft_l1", f_scale=_F_SCALE,
         x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=2000,
     )  # fmt: skip
     x = sol.x
@@ -886,6 +894,10 @@ def calibrate_rig(
     s2 = float(np.sum(sol.fun**2) / dof)
     try:
         cov = np.linalg.pinv(jac.T @ jac) * s2
+        if intrinsics_covariance is not None:
+            # the intrinsics are estimates too: their errors move the whole solution
+            sens = _intrinsics_sensitivity(model, x, sol.fun, jac, intrinsics_covariance)
+            cov = cov + sens @ intrinsics_covariance @ sens.T
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         std = np.full(len(x), np.nan)
@@ -942,6 +954,84 @@ def calibrate_rig(
         cost=float(sol.cost),
         rejected=tuple(rejected),
     )
+
+
+#: Huber-like soft_l1 scale of the adjustment, in units of the detection sigma.
+_F_SCALE = 3.0
+
+
+def _intrinsics_vector(camera):
+    """``fx fy cx cy k1 k2 p1 p2 k3`` of a camera (the order of ``calibrate camera``)."""
+    k = camera.matrix
+    return np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], *np.ravel(camera.distortion)[:5]])
+
+
+def _with_intrinsics(camera, v):
+    matrix = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
+    return camera.replace(matrix=matrix, distortion=np.array(v[4:9]))
+
+
+def _intrinsics_sensitivity(model, x, fun, jac, covariance):
+    """d(solution)/d(intrinsics), shape (P, 9), at the solution ``x`` of the adjustment.
+
+    The adjustment minimises the robust cost of ``model.residuals(x; k)`` over ``x`` with the
+    intrinsics ``k`` held; moving ``k`` moves the minimum by ``-(J'J)^-1 J' W dr/dk`` (the
+    implicit-function theorem with the Gauss-Newton Hessian; ``J`` is least_squares' robust-
+    scaled Jacobian, ``W`` the same scaling of the residuals: ``(1 + z)^-3/4`` for soft_l1
+    with ``z = (r / f_scale)^2``). ``dr/dk`` by central differences of a tenth of each
+    intrinsic's sigma (the model is smooth there; fixed intrinsics have sigma 0 and stay out).
+    """
+    cam = model.cam
+    k0 = _intrinsics_vector(cam)
+    weight = (1.0 + (np.asarray(fun) / _F_SCALE) ** 2) ** -0.75
+    d = np.zeros((len(fun), len(k0)))
+    try:
+        for j in range(len(k0)):
+            sd = math.sqrt(max(float(covariance[j, j]), 0.0))
+            if not (sd > 0 and math.isfinite(sd)):
+                continue
+            h = 0.1 * sd
+            out = []
+            for step in (h, -h):
+                k = k0.copy()
+                k[j] += step
+                model.cam = _with_intrinsics(cam, k)
+                out.append(model.residuals(x))
+            d[:, j] = (out[0] - out[1]) / (2 * h)
+    finally:
+        model.cam = cam
+    return -np.linalg.pinv(jac.T @ jac) @ (jac.T @ (weight[:, None] * d))
+
+
+def _intrinsics_covariance(source):
+    """Covariance (9, 9) of a camera file's intrinsics, or None when it gives none.
+
+    ``[camera.calibration] covariance`` (written by ``stabfit calibrate camera``), else the
+    squares of its ``std_matrix`` / ``std_distortion`` on the diagonal.
+    """
+    from tracking._calibrate import INTRINSICS
+
+    try:
+        table = tomllib.loads(Path(source).read_text(encoding="utf-8"))["camera"]["calibration"]
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError):
+        return None
+    try:
+        if table.get("covariance_order") == list(INTRINSICS):
+            cov = np.array(table["covariance"], dtype=float)
+        else:
+            s, sd = np.array(table["std_matrix"], float), np.array(table["std_distortion"], float)
+            cov = np.diag(np.concatenate([[s[0, 0], s[1, 1], s[0, 2], s[1, 2]], sd[:5]]) ** 2)
+    except (KeyError, TypeError, ValueError, IndexError):
+        raise InputError(
+            f"{source}: [camera.calibration] covariance or std_matrix/std_distortion are "
+            "malformed; give a `stabfit calibrate camera` output"
+        ) from None
+    if cov.shape != (9, 9) or not np.all(np.isfinite(cov)):
+        raise InputError(
+            f"{source}: [camera.calibration] covariance must be a finite 9x9 matrix "
+            f"({', '.join(INTRINSICS)})"
+        )
+    return cov
 
 
 def _intrinsics(camera, source):

@@ -1,0 +1,110 @@
+"""Are the rig calibration's sigmas honest when the intrinsics come from `calibrate camera`?
+
+For each seed: chessboard views rendered through the true rig's camera (synth's
+``board_views``), ``calibrate_camera`` on them (intrinsics with their covariance), then
+``calibrate_rig`` on wind-off frames of a perturbed rig (the rig of tests/test_calibrate_rig.py:
+camera turned 1 deg and moved ~5 mm, zeros 0.2 / -0.15 deg, pivot ~1 mm off, marks ~0.5 mm off,
+drawn afresh for each seed) starting from the seed rig, with those intrinsics and the marks'
+prior sd set to the spread they were drawn from. The error of each zero, camera pose and
+pivot coordinate over its reported std is collected; honest sigmas give |error|/std with an
+RMS near 1 (the issue asks for [0.7, 1.4] over >= 20 seeds). The same with the intrinsics'
+covariance left out shows what the propagation adds.
+
+    .venv/bin/python benchmarks/calibration_sigma.py [--seeds 20] [--views 12]
+"""
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from test_calibrate_rig import TRAIN_DEG, _perturbed  # noqa: E402
+
+from synth._calibration_footage import CHESSBOARD, board_views, write_calibration_footage  # noqa: E402
+from synth._defects import defects_preset  # noqa: E402
+from synth._output import resolve_rig  # noqa: E402
+from tracking._calibrate import BoardSpec, calibrate_camera  # noqa: E402
+from tracking._calibrate_rig import calibrate_rig, rig_toml_with_geometry  # noqa: E402
+from tracking._geometry import default_geometry  # noqa: E402
+
+#: The spread the perturbed rig draws each mark coordinate from [ft] (~0.5 mm per mark): the
+#: marks' prior sd, so that the prior the adjustment assumes is the one the truth came from.
+MARK_SIGMA = 0.0016 / np.sqrt(3)
+
+GROUPS = {
+    "zero": ["zero_alpha", "zero_beta"],
+    "rvec": ["rvec[0]", "rvec[1]", "rvec[2]"],
+    "tvec": ["tvec[0]", "tvec[1]", "tvec[2]"],
+    "pivot": ["pivot[0]", "pivot[1]", "pivot[2]"],
+}
+
+
+def _truth_values(truth):
+    cam = truth.camera
+    out = {"zero_alpha": truth.zero_alpha, "zero_beta": truth.zero_beta}
+    out.update({f"rvec[{k}]": cam.rvec[k] for k in range(3)})
+    out.update({f"tvec[{k}]": cam.tvec[k] for k in range(3)})
+    out.update({f"pivot[{k}]": truth.pivot[k] for k in range(3)})
+    return out
+
+
+def one_seed(seed, views, root):
+    rng = np.random.default_rng(20261212 + seed)  # a rig drawn afresh for every seed
+    seed_text = resolve_rig(None).to_toml(header=("seed rig",))
+    (root / "seed_rig.toml").write_text(seed_text, encoding="utf-8")
+    truth = _perturbed(default_geometry(), rng)
+    (root / "truth_rig.toml").write_text(rig_toml_with_geometry(seed_text, truth), "utf-8")
+    defects = defects_preset("default").replace(exposure=0.0, dropped=0.0, duplicated=0.0)
+    write_calibration_footage(
+        root / "cal", rig=root / "truth_rig.toml", n_views=1, wind_off_deg=TRAIN_DEG,
+        defects=defects, seed=seed, force=True,
+    )  # fmt: skip
+    spec = CHESSBOARD
+    images = [v.image for v in board_views(truth.camera, spec, views, seed=10_000 + seed)]
+    board = BoardSpec.chessboard(*spec["size"], spec["square"])
+    camera = calibrate_camera(images, board, mirrored=truth.camera.mirrored)
+    (root / "camera.toml").write_text(camera.to_toml(), encoding="utf-8")
+    values = _truth_values(truth)
+    z = {}
+    for label, kwargs in (("with", {}), ("without", {"intrinsics_covariance": np.zeros((9, 9))})):
+        cal = calibrate_rig(
+            root / "cal" / "wind_off", root / "seed_rig.toml", root / "cal" / "wind_off" /
+            "truth.csv", camera=root / "camera.toml", mark_sigma=MARK_SIGMA, **kwargs,
+        )  # fmt: skip
+        p = cal.parameters
+        z[label] = {n: (p[n]["value"] - values[n]) / p[n]["std"] for n in values}
+    return z
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--views", type=int, default=12, help="chessboard views per seed")
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    collected = {"with": [], "without": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(args.seeds):
+            z = one_seed(seed, args.views, Path(tmp))
+            for label in collected:
+                collected[label].append(z[label])
+            line = "  ".join(f"{n}={z['with'][n]:+.2f}" for n in ("zero_alpha", "zero_beta"))
+            print(f"seed {seed}: {line}", flush=True)
+    print(f"\n{args.seeds} seeds, {args.views} chessboard views each, "
+          f"{time.perf_counter() - started:.0f} s")  # fmt: skip
+    print(f"{'group':<8}{'RMS |err|/std (propagated)':>30}{'(intrinsics taken as exact)':>30}")
+    for group, names in GROUPS.items():
+        rms = {
+            label: float(np.sqrt(np.mean([[zz[n] ** 2 for n in names] for zz in rows])))
+            for label, rows in collected.items()
+        }
+        print(f"{group:<8}{rms['with']:>30.2f}{rms['without']:>30.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -3,6 +3,7 @@
 import sys
 
 from stabfit._checks import frame_rate
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -30,7 +31,8 @@ def register(sub):
         type=int,
         default=None,
         metavar="N",
-        help="local processes (default: 2, or 1 on a one-core machine); ignored with --scheduler",
+        help="local processes (default 1, never slower; more help with 4+ cores and many runs, "
+        "see docs/pipeline.md); ignored with --scheduler",
     )
     p.add_argument(
         "--frame-rate",
@@ -55,6 +57,7 @@ def run(args):
 
     quiet_console()
     check_rig(args.rig)
+    announce("batch")
     done = [0]
 
     def report(row, total):

@@ -67,6 +67,7 @@ def run(args):
 def _demo(args):
     from stabfit._cmd_run import quiet_console
     from stabfit._io import atomic_directory, write_text_atomic
+    from stabfit._kernels import announce
     from stabfit._pipeline import run_one
     from synth import TABLE1_SIMULATION
     from synth._defects import defects_preset
@@ -74,6 +75,7 @@ def _demo(args):
     from synth._output import render, resolve_rig
 
     quiet_console()
+    announce("demo")
     rig = resolve_rig(None)
     started = time.perf_counter()
     with atomic_directory(args.outdir, args.force) as tmp:

@@ -11,6 +11,7 @@ from stabfit._io import (
     write_text_atomic,
     writing,
 )
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -54,6 +55,7 @@ def _diagnose(args, write_report, check_records):
     rig = fitting.load_rig(args.rig)
     records = [fitting.load_record(path) for path in args.angles]
     check_records(records, args.angles)
+    announce("diagnose")
     diagnosis = fitting.diagnose(records, rig)
     if diagnosis.baseline is None or not diagnosis.baseline:
         print(f"stabfit diagnose: error: {diagnosis.summary} Nothing written.", file=sys.stderr)

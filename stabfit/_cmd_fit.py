@@ -4,6 +4,7 @@ import json
 import sys
 
 from stabfit._io import check_input_file, write_text_atomic, writing
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -44,6 +45,7 @@ def run(args):
         rig = fitting.load_rig(args.rig)
         records = [fitting.load_record(path) for path in args.angles]
         check_records(records, args.angles)
+        announce("fit")
         result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
         if not result:
             print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)

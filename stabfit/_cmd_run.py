@@ -6,6 +6,7 @@ from pathlib import Path
 
 from stabfit._checks import frame_rate
 from stabfit._io import OutputExists, check_input_path, check_not_input, check_writable
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -67,6 +68,7 @@ def run(args):
     check_writable(args.out, True, kind="folder")  # a bad path is one line before any work
     quiet_console()
     check_rig(args.rig)
+    announce("run")
 
     def progress(stage, text):
         print(f"{stage}: {text}", file=sys.stderr, flush=True)

@@ -3,6 +3,7 @@
 import sys
 
 from stabfit._checks import InputError
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -153,6 +154,7 @@ def _synth(args):
             duration=args.duration,
             effects=effects or None,
         )
+    announce("synth")
     bar = None
     progress = None
     if not args.quiet:

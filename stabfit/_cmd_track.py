@@ -4,6 +4,7 @@ import sys
 
 from stabfit._checks import frame_rate
 from stabfit._io import atomic_directory, check_input_path, escape_line, write_text_atomic, writing
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -93,6 +94,7 @@ def _track(args):
 
     geometry = load_geometry(args.rig)
     rate = args.frame_rate or geometry.camera.frame_rate
+    announce("track")
     with open_source(args.source, frame_rate=rate) as source:
         progress = None
         bar = None

@@ -1000,7 +1000,7 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         Address of a Dask distributed scheduler; the runs then go to its workers (which must
         see the same paths). Default: local processes.
     workers : int, optional
-        Local processes (default 2, or 1 on a one-core machine).
+        Local processes (default 1; more pays only with spare cores, docs/pipeline.md).
     frame_rate : float, optional
     force : bool
         Redo runs whose folders exist.
@@ -1017,7 +1017,9 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
 
     started = time.perf_counter()
     if workers is None:
-        workers = min(2, os.cpu_count() or 1)
+        # one process: a run's tracking, fit and numpy calls already use more than one core,
+        # so two workers on a 2-core machine were slower than one (docs/pipeline.md)
+        workers = 1
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers: expected a positive integer, got {workers!r}")
     campaign, rig = Path(campaign).absolute(), Path(rig).absolute()

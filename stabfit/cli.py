@@ -39,6 +39,13 @@ def _version():
         return "unknown (not installed)"
 
 
+class _Version(argparse.Action):
+    """``--version``, looked up only when asked (importlib.metadata costs 30 ms)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.exit(0, f"stabfit {_version()}\n")
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line (``--help`` shows the usage)."""
 
@@ -53,7 +60,9 @@ def build_parser():
         description="Stability coefficients and their diagnosis from wind-tunnel film.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    parser.add_argument("--version", action="version", version=f"stabfit {_version()}")
+    parser.add_argument(
+        "--version", action=_Version, nargs=0, help="print the stabfit version and exit"
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(stabfit.__path__), key=lambda m: m.name):
         if info.name.startswith("_cmd_"):

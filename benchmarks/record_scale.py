@@ -1,0 +1,84 @@
+"""Long records: load time, peak memory and fit time from 20 000 to 2 000 000 samples.
+
+A 3 s Table-1 release (alpha = beta = 20 deg at rest, seed rig, 0.01 deg white noise) sampled
+so that it holds N samples, written as angles.csv; then, each in a fresh process (so the
+peak resident memory is that step's): `fitting.load_record` alone, and `stabfit fit` on
+the file (with a time limit). Issue 14 asks for memory proportional to the record (not
+1 KB per sample) and fit time proportional to its length; this measures where it stands.
+
+    .venv/bin/python benchmarks/record_scale.py [--samples 20000 200000 2000000]
+                                                 [--fit-limit 120]
+"""
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import fitting  # noqa: E402
+from conftest import PHYSICS_RIG_TOML, TABLE1, reference_motion  # noqa: E402
+
+LOAD = """
+import resource, sys, time
+import fitting
+t = time.perf_counter()
+r = fitting.load_record(sys.argv[1])
+print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, len(r))
+"""
+
+
+def write_record(path, n):
+    t = np.linspace(0.0, 3.0, n)
+    x = reference_motion(TABLE1, t, np.radians([20.0, 0.0, 20.0, 0.0]))
+    rng = np.random.default_rng(n)
+    noise = np.radians(0.01)
+    record = fitting.record_from_arrays(
+        t, x[:, 0] + rng.normal(0, noise, n), x[:, 2] + rng.normal(0, noise, n)
+    )
+    path.write_text(fitting.record_csv(record), encoding="utf-8")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, nargs="+", default=[20_000, 200_000, 2_000_000])
+    parser.add_argument("--fit-limit", type=float, default=120.0, help="seconds per fit")
+    args = parser.parse_args(argv)
+    print(f"{'samples':>10}{'file MB':>9}{'load s':>8}{'load peak MB':>13}{'B/sample':>9}"
+          f"{'fit s':>9}  fit")  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        rig = Path(tmp) / "rig.toml"
+        rig.write_text(PHYSICS_RIG_TOML, encoding="utf-8")
+        for n in args.samples:
+            path = Path(tmp) / f"angles_{n}.csv"
+            write_record(path, n)
+            out = subprocess.run(
+                [sys.executable, "-c", LOAD, str(path)], capture_output=True, text=True
+            )
+            seconds, peak_kb, _ = out.stdout.split()
+            peak = int(peak_kb) / 1024
+            started = time.perf_counter()
+            fit = Path(tmp) / f"fit_{n}.json"
+            try:
+                done = subprocess.run(
+                    [sys.executable, "-m", "stabfit", "fit", str(path), "--rig", str(rig),
+                     "--out", str(fit)], capture_output=True, text=True, timeout=args.fit_limit,
+                )  # fmt: skip
+                fit_s = f"{time.perf_counter() - started:.1f}"
+                what = "converged" if done.returncode == 0 else done.stderr.strip()[-80:]
+            except subprocess.TimeoutExpired:
+                fit_s, what = f">{args.fit_limit:g}", "not finished"
+            print(
+                f"{n:>10}{path.stat().st_size / 1e6:>9.1f}{float(seconds):>8.2f}{peak:>13.0f}"
+                f"{peak * 2**20 / n:>9.0f}{fit_s:>9}  {what}",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -2,6 +2,9 @@
 
 import sys
 
+from stabfit._checks import frame_rate
+from stabfit._kernels import announce
+
 
 def register(sub):
     """Add the ``batch`` sub-command."""
@@ -28,11 +31,12 @@ def register(sub):
         type=int,
         default=None,
         metavar="N",
-        help="local processes (default: 2, or 1 on a one-core machine); ignored with --scheduler",
+        help="local processes (default 1, never slower; more help with 4+ cores and many runs, "
+        "see docs/pipeline.md); ignored with --scheduler",
     )
     p.add_argument(
         "--frame-rate",
-        type=float,
+        type=frame_rate,
         metavar="FPS",
         help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
     )
@@ -79,10 +83,12 @@ def run(args):
     check_rig(args.rig)
     entries = discover(args.campaign, exclude=(args.out, args.rig))
     runs = sum(1 for _, _, reason in entries if reason is None)
-    where = f"on {args.scheduler}" if args.scheduler else f"on {args.workers or 'the default'} "
+    # run_campaign's default is one local process (docs/pipeline.md)
+    where = f"on {args.scheduler}" if args.scheduler else f"on {args.workers or 1} "
     where += "" if args.scheduler else "local process(es)"
     print(f"batch: {runs} run(s) in {args.campaign} {where}; a line as each one finishes "
           "(tracking takes seconds per hundred frames)", flush=True)  # fmt: skip
+    announce("batch")
     done = [0]
 
     with bar("batch", len(entries) + bool(args.combine), unit="run") as advance:

@@ -5,8 +5,8 @@ class LazyHelp(str):
     """An argparse help string whose text is made when the help is formatted.
 
     argparse expands a help string with ``help % params`` just before printing it; this
-    subclass builds its text there, so a list read from a heavy package (the effect names of
-    ``fitting.EFFECTS``) costs nothing unless that ``--help`` is asked for.
+    subclass builds its text there, so a long list (the effect names) costs nothing unless
+    that ``--help`` is asked for.
 
     Parameters
     ----------
@@ -24,8 +24,26 @@ class LazyHelp(str):
         return self._make() % params
 
 
+#: The effect names of the vocabulary (``fitting.EFFECTS``), written out so that ``stabfit
+#: fit --help`` and ``stabfit synth --help`` need not import fitting (seconds: numpy, scipy,
+#: numba) only to list them (issue 11). tests/test_docs.py holds them equal to
+#: ``fitting.EFFECTS``.
+EFFECT_NAMES = (
+    "asymmetric_stiffness_pitch",
+    "asymmetric_stiffness_yaw",
+    "axis_misalignment",
+    "coulomb_friction_pitch",
+    "coulomb_friction_yaw",
+    "cross_coupling_pitch_from_yaw",
+    "cross_coupling_yaw_from_pitch",
+    "dynamic_pressure_drift",
+    "periodic_forcing_pitch",
+    "periodic_forcing_yaw",
+    "quadratic_damping_pitch",
+    "quadratic_damping_yaw",
+)
+
+
 def effect_names():
     """The effect names of the vocabulary, comma-separated."""
-    import fitting
-
-    return ", ".join(sorted(fitting.EFFECTS))
+    return ", ".join(sorted(EFFECT_NAMES))

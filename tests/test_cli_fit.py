@@ -75,3 +75,23 @@ def test_force_replaces(files):
     out.write_text("{}")
     assert main(["fit", str(angles), "--rig", str(rig), "--out", str(out), "--force"]) == 0
     assert json.loads(out.read_text())["converged"]
+
+
+@pytest.mark.parametrize("axis", ["alpha", "beta"])
+def test_one_axis_record_in_degrees_is_fitted(files, axis, capsys):
+    # the command line's own bounds (stabfit/_checks.py) take what fitting.load_record takes:
+    # a one-axis release (the other axis locked at zero), here with its angles in degrees
+    tmp, angles, rig = files
+    record = fitting.load_record(angles)
+    values = np.degrees(record.alpha if axis == "alpha" else record.beta)
+    one = tmp / "one_axis" / "angles.csv"
+    one.parent.mkdir()
+    rows = "".join(f"{t:.17g},{v:.17g}\n" for t, v in zip(record.t, values, strict=True))
+    one.write_text(f"t_s,{axis}_deg\n" + rows)
+    out = tmp / "fit.json"
+    assert main(["fit", str(one), "--rig", str(rig), "--out", str(out)]) == 0, capsys.readouterr()
+    d = json.loads(out.read_text())
+    assert d["converged"] and "provenance" in d
+    mine, other = ("Cma0", "Cnb0") if axis == "alpha" else ("Cnb0", "Cma0")
+    assert d["coefficients"][mine]["value"] is not None
+    assert d["coefficients"][other]["value"] is None

@@ -78,6 +78,13 @@ def test_contracts_page_names_every_effect_with_its_parameters():
             assert symbol in text, f"{parameter.name} missing from docs/contracts.md"
 
 
+def test_help_effect_names_are_the_vocabulary():
+    # written out in stabfit/_help.py so that the help does not import fitting
+    from stabfit._help import EFFECT_NAMES
+
+    assert sorted(EFFECT_NAMES) == sorted(fitting.EFFECTS)
+
+
 @pytest.mark.parametrize("command", ["synth", "fit"])
 def test_help_lists_the_effect_names(command):
     out = subprocess.run(

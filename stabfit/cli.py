@@ -43,7 +43,8 @@ class _Version(argparse.Action):
     """``--version``, looked up only when asked (importlib.metadata costs 30 ms)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        parser.exit(0, f"stabfit {_version()}\n")
+        print(f"stabfit {_version()}")  # on stdout, as argparse's own version action
+        parser.exit(0)
 
 
 class _Parser(argparse.ArgumentParser):

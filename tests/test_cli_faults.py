@@ -308,3 +308,49 @@ def test_lock_is_released_by_a_dead_holder(tmp_path):
         except OutputExists:
             assert time.monotonic() < deadline
             time.sleep(0.05)
+
+
+@pytest.mark.parametrize("how", ["signal received", "chained"])
+def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
+    """Ctrl-C inside a numba kernel surfaces as SystemError; the run is interrupted, not failed."""
+    import signal
+
+    from stabfit import _interrupt
+    from stabfit._pipeline import _empty_row
+
+    folder = tmp_path / "run"
+    row = _empty_row("run", "film")
+
+    def work(tmp, written):
+        (Path(tmp) / "angles.csv").write_text("t_s,alpha_rad\n")
+        written.append("angles.csv")
+        if how == "chained":
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise SystemError("CPUDispatcher(<function _fit_spots>) returned a result "
+                                  "with an exception set") from None  # fmt: skip
+        _interrupt._STATE["signum"] = signal.SIGINT  # what the handler records
+        raise SystemError("CPUDispatcher(<function _fit_spots>) returned NULL")
+
+    with _interrupt.installed():
+        with pytest.raises(_interrupt.Interrupted):
+            _build(folder, {"id": 1}, row, False, work)
+    assert not folder.exists() and sorted(p.name for p in tmp_path.iterdir()) == []
+    assert row["status"] != "failed"
+
+
+def test_help_imports_no_numerical_package_and_version_answers():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\nfrom stabfit.cli import build_parser\nbuild_parser()\n"
+        "heavy = ('numpy', 'scipy', 'cv2', 'numba', 'matplotlib', 'fitting', 'tracking', 'synth')\n"
+        "print(','.join(m for m in heavy if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+    out = subprocess.run([sys.executable, "-m", "stabfit", "--version"], capture_output=True,
+                         text=True)  # fmt: skip
+    assert out.returncode == 0 and out.stdout.startswith("stabfit ")

@@ -201,6 +201,7 @@ def _select_columns(header, path):
         raise InputError(f"{path}: missing column 't_s' (time in seconds); header is {header}")
     selected["t_s"] = ("t_s", None)
     known = {f"{p}{a}_{u}" for p in ("", "sigma_") for a in AXES for u in ("rad", "deg")}
+    known |= {f"{a}_dot_rad_s" for a in AXES}  # the rates of synth's truth.csv, not read
     for column in header:
         if column.startswith(("alpha", "beta", "sigma")) and column not in known:
             stem = column.removesuffix("_rad").removesuffix("_deg")

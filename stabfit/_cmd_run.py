@@ -70,6 +70,7 @@ def print_final_model(folder):
 
 def run(args):
     """Run the pipeline; exit 0 with results, 3 when the run failed (its log is kept)."""
+    from stabfit import _interrupt
     from stabfit._checks import InputError, check_frame_names
     from stabfit._pipeline import run_one
     from stabfit._progress import bar
@@ -100,6 +101,8 @@ def run(args):
             progress=progress,
             track_progress=frames,
         )
+    # the run is published (or failed, its log kept): a late Ctrl-C changes nothing now
+    _interrupt.finishing()
     status = row["status"]
     if status == "exists":
         raise OutputExists(row["message"])

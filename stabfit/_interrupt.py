@@ -13,6 +13,7 @@ import contextlib
 import ctypes
 import os
 import signal
+import sys
 import threading
 import time
 
@@ -63,6 +64,9 @@ def installed(restore=True):
         return
     _STATE.update(signum=None, finishing=False)
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
+    old_hook = sys.unraisablehook
+    _STATE["unraisablehook"] = old_hook
+    sys.unraisablehook = _unraisable
     try:
         yield
     finally:
@@ -70,7 +74,19 @@ def installed(restore=True):
         if restore:
             for s, handler in old.items():
                 signal.signal(s, handler)
+            sys.unraisablehook = old_hook
             _STATE.update(signum=None, finishing=False)
+
+
+def _unraisable(unraisable):
+    """Keep quiet about an interruption raised inside a finalizer (``__del__``).
+
+    Python cannot raise from there and would print "Exception ignored" with a traceback; the
+    signal is remembered (:func:`requested`) and acted on before a result is published.
+    """
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _STATE["signum"] is not None:
+        return
+    (_STATE.get("unraisablehook") or sys.__unraisablehook__)(unraisable)
 
 
 def requested():

@@ -603,6 +603,8 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
         }
         _write(tmp, MANIFEST, json.dumps(manifest, indent=2) + "\n", [])
         with commit():
+            if requested() is not None:  # a signal swallowed on the way (in a __del__)
+                raise Interrupted(requested())
             replace_folder(tmp, outdir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -77,10 +77,19 @@ def _coefficients(fit):
 
 def run(args):
     """Render, run the pipeline, print the verdict and the truth-vs-estimate table."""
+    from stabfit._io import check_writable, output_lock
+
+    check_writable(args.outdir, args.force, kind="folder")
+    with output_lock(args.outdir):
+        return _demo(args)
+
+
+def _demo(args):
     import shutil
 
     from stabfit._cmd_run import print_final_model, quiet_console
-    from stabfit._io import atomic_directory, check_writable, write_text_atomic
+    from stabfit._io import atomic_directory, write_text_atomic
+    from stabfit._kernels import announce
     from stabfit._pipeline import run_one
     from stabfit._progress import bar
     from synth import TABLE1_SIMULATION
@@ -88,8 +97,8 @@ def run(args):
     from synth._motion import scenario
     from synth._output import render, resolve_rig
 
-    check_writable(args.outdir, args.force)
     quiet_console()
+    announce("demo")
     rig = resolve_rig(None)
     started = time.perf_counter()
     out = Path(args.outdir)

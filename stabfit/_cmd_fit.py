@@ -3,10 +3,10 @@
 import json
 import sys
 
-import fitting
 from stabfit._help import LazyHelp, effect_names
 from stabfit._inputs import load_records
-from stabfit._io import check_writable, write_text_atomic
+from stabfit._io import check_input_file, write_text_atomic, writing
+from stabfit._kernels import announce
 
 
 def register(sub):
@@ -34,7 +34,7 @@ def register(sub):
     p.add_argument(
         "--noise",
         default="auto",
-        choices=fitting.NOISE_MODES,
+        metavar="{auto,estimate,sigma}",  # fitting.NOISE_MODES, checked in run (no import here)
         help="noise model: sigma columns as relative weights (auto), ignore them (estimate), "
         "or take them as given (sigma)",
     )
@@ -44,15 +44,26 @@ def register(sub):
 
 def run(args):
     """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
-    check_writable(args.out, args.force)
-    rig = fitting.load_rig(args.rig)
-    records = load_records(args.angles)
-    result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
-    if not result:
-        print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
-        return 3
-    about = fitting.provenance(records, sources=args.angles, rig=args.rig)
-    text = json.dumps(result.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
-    write_text_atomic(args.out, text, args.force)
+    import fitting
+    from stabfit._checks import InputError, check_records, check_rig_file
+
+    if args.noise not in fitting.NOISE_MODES:
+        modes = ", ".join(fitting.NOISE_MODES)
+        raise InputError(f"--noise {args.noise}: expected one of {modes}")
+    check_rig_file(args.rig)
+    for path in args.angles:
+        check_input_file(path, "angles file")
+    with writing([args.out], args.force, inputs=[args.rig, *args.angles]):
+        rig = fitting.load_rig(args.rig)
+        records = load_records(args.angles)
+        check_records(records, args.angles)
+        announce("fit")
+        result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
+        if not result:
+            print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
+            return 3
+        about = fitting.provenance(records, sources=args.angles, rig=args.rig)
+        text = json.dumps(result.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
+        write_text_atomic(args.out, text, args.force)
     print(result.report())
     return 0

@@ -17,15 +17,34 @@ import stabfit
 
 
 def _expected_errors():
-    import fitting
+    from stabfit._checks import InputError
     from stabfit._io import OutputExists
 
-    errors = [fitting.InputError, OutputExists, FileNotFoundError, PermissionError]
-    for package in ("tracking", "synth"):
-        module = importlib.import_module(package)
+    errors = [InputError, OutputExists, OSError]
+    # a package not imported raised nothing; importing it here could fail (half-imported
+    # after an interruption) and would cost seconds
+    for package in ("fitting", "tracking", "synth"):
+        module = sys.modules.get(package)
         if hasattr(module, "InputError"):
             errors.append(module.InputError)
     return tuple(errors)
+
+
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("stabfit")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+class _Version(argparse.Action):
+    """``--version``, looked up only when asked (importlib.metadata costs 30 ms)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"stabfit {_version()}")  # on stdout, as argparse's own version action
+        parser.exit(0)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,6 +61,9 @@ def build_parser():
         description="Stability coefficients and their diagnosis from wind-tunnel film.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument(
+        "--version", action=_Version, nargs=0, help="print the stabfit version and exit"
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(stabfit.__path__), key=lambda m: m.name):
         if info.name.startswith("_cmd_"):
@@ -51,21 +73,43 @@ def build_parser():
 
 def main(argv=None):
     """Entry point of the ``stabfit`` console script; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from stabfit import _interrupt
+
+    # called as the console script (argv None) the process exits next: keep the handlers,
+    # so a signal after the work is done cannot turn its exit code into a kill
+    with _interrupt.installed(restore=argv is not None):
+        return _main(argv, _interrupt)
+
+
+def _main(argv, _interrupt):
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, a usage error: already said, and done
+        return exc.code if isinstance(exc.code, int) else 2
+    except KeyboardInterrupt as exc:
+        _interrupt.finishing()
+        print("stabfit: interrupted; nothing was written", file=sys.stderr)
+        return _interrupt.exit_code(exc)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
+        _interrupt.finishing()
+        return code
+    except KeyboardInterrupt as exc:
+        _interrupt.finishing()  # a second Ctrl-C does not cut the message short
+        what = "nothing was written"
+        if args.command == "batch":
+            what = "finished runs are kept and listed in summary.csv; rerun to do the rest"
+        print(f"stabfit {args.command}: interrupted ({exc or 'SIGINT'}); {what}", file=sys.stderr)
+        return _interrupt.exit_code(exc)
     except _expected_errors() as exc:
+        _interrupt.finishing()
         message = str(exc)
         if isinstance(exc, OSError) and exc.filename is not None:
             message = f"{exc.filename}: {exc.strerror}"
         print(f"stabfit {args.command}: error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        what = "finished runs are kept" if args.command == "batch" else "nothing was written"
-        print(f"stabfit {args.command}: interrupted; {what}", file=sys.stderr)
-        return 130

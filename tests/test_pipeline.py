@@ -19,7 +19,7 @@ import pytest
 import fitting
 from conftest import TABLE1
 from stabfit._io import OutputExists
-from stabfit._pipeline import COLUMNS, confined, run_one, safe_name
+from stabfit._pipeline import COLUMNS, confined, run_name, run_one, safe_name
 from stabfit.cli import main
 
 GOOD = {"a": (1.6, 1), "b": (1.2, 2)}  # run -> (duration [s], defect seed)
@@ -120,8 +120,10 @@ def test_campaign_summary(local, capsys):
             # the tracker works at its Cramer-Rao bound and the fit's sigma is honest (the
             # tracking and fitting tests show both), so 5 sigma holds unless something broke
             assert abs(value - truth) < 5 * sigma, (name, c, value, sigma)
-        # 1.2-1.6 s hold fewer than 3 cycles of the yaw mode: the diagnosis declines
-        assert row["verdict"].startswith("No verdict")
+        # 1.2-1.6 s hold fewer than 3 cycles of the yaw mode: the diagnosis does not judge
+        # the beta axis (and, below 3 cycles of the pitch mode too, gives no verdict at all)
+        verdict = row["verdict"]
+        assert verdict.startswith("No verdict") or "beta axis was not judged" in verdict
     bad = rows["run_corrupt"]
     assert bad["status"] == "flagged"
     assert bad["flagged"] == "1" and "1 unreadable" in bad["flags"]
@@ -298,17 +300,17 @@ def test_campaign_names_cannot_escape(base, tmp_path):
     code = main(["batch", str(camp), "--rig", str(rig), "--out", str(out), "--workers", "1"])
     assert code == 3
     rows = read_summary(out / "summary.csv")
-    assert set(rows) == {"force", "x_y", "linked", "same_name", "same_name-2"}
+    # a name that had to be made plain carries a hash of the entry's own name: stable
+    # whatever other entries come and go, and never the name of another entry
+    changed = {n: run_name(n) for n in ("x..y", "--force", "same name")}
+    assert all(re.fullmatch(r"[A-Za-z0-9_-]+-[0-9a-f]{8}", v) for v in changed.values())
+    assert changed["x..y"].startswith("x_y-") and changed["same name"].startswith("same_name-")
+    assert set(rows) == {*changed.values(), "linked", "same_name"}
     assert "plain folder inside" in rows["linked"]["message"]
     assert list(outside.iterdir()) == []
-    assert sorted(p.name for p in out.iterdir()) == [
-        "force",
-        "linked",
-        "same_name",
-        "same_name-2",
-        "summary.csv",
-        "x_y",
-    ]
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [*changed.values(), "linked", "same_name", "summary.csv"]
+    )
 
 
 def test_demo(tmp_path, capsys):

@@ -48,11 +48,14 @@ LEVELS = 7
 DETECTION = 0.9
 
 
-def thresholds(seeds, only=None):
+def thresholds(seeds, only=None, around=False):
     rig = fitting.default_rig()
     rows = []
     for name in only or fitting.EFFECTS:
         grid = GRID_TOP[name] / 2.0 ** np.arange(LEVELS - 1, -1, -1)
+        if around:
+            # a compact grid about the first version's threshold: 0.5x to 8x
+            grid = THRESHOLD[name] * 2.0 ** np.arange(-1, 4)
         rates = []
         for magnitude in grid:
             named = 0
@@ -61,7 +64,7 @@ def thresholds(seeds, only=None):
                 named += d.effects == (name,)
             rates.append(named / seeds)
         ok = np.array(rates) >= DETECTION
-        first = next((i for i in range(LEVELS) if ok[i:].all()), None)
+        first = next((i for i in range(len(grid)) if ok[i:].all()), None)
         minimum = grid[first] if first is not None else float("nan")
         rows.append((name, minimum, grid, rates))
         unit = fitting.EFFECTS[name].parameters[0].unit
@@ -222,6 +225,8 @@ def main():
     parser.add_argument("what", choices=("thresholds", "false-alarms", "named-alone"))
     parser.add_argument("--factors", default="3,30", help="named-alone: k x threshold")
     parser.add_argument("--cache", default=None, help="folder keeping tracked records")
+    parser.add_argument("--around", action="store_true",
+                        help="thresholds: a grid of 0.5x to 8x the first version's")  # fmt: skip
     parser.add_argument("--seeds", type=int, default=None)
     parser.add_argument("--source", choices=("white", "default", "heavy", "disc"), default="white")
     parser.add_argument("--effects", default=None, help="comma-separated subset (thresholds)")
@@ -229,7 +234,8 @@ def main():
     global CACHE
     CACHE = args.cache
     if args.what == "thresholds":
-        thresholds(args.seeds or 10, args.effects.split(",") if args.effects else None)
+        thresholds(args.seeds or 10, args.effects.split(",") if args.effects else None,
+                   args.around)  # fmt: skip
         return 0
     if args.what == "named-alone":
         factors = [float(f) for f in args.factors.split(",")]

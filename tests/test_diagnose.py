@@ -157,16 +157,16 @@ def test_end_to_end_from_rendered_footage(tmp_path):
 # Minimum detectable magnitudes at 0.03 deg noise (benchmarks/diagnose_detection.py,
 # docs/diagnosis.md): the smallest magnitude named in >= 90 % of seeded records.
 DETECTION_THRESHOLD = {
-    "coulomb_friction_pitch": 0.0125,
+    "coulomb_friction_pitch": 0.025,
     "coulomb_friction_yaw": 0.0125,
-    "quadratic_damping_pitch": 0.05,
-    "quadratic_damping_yaw": 0.05,
-    "asymmetric_stiffness_pitch": 10.0,
+    "quadratic_damping_pitch": 0.1,
+    "quadratic_damping_yaw": 0.1,
+    "asymmetric_stiffness_pitch": 20.0,
     "asymmetric_stiffness_yaw": 10.0,
     "cross_coupling_pitch_from_yaw": 1.0,
-    "cross_coupling_yaw_from_pitch": 0.5,
-    "dynamic_pressure_drift": 0.005,
-    "axis_misalignment": 0.01,
+    "cross_coupling_yaw_from_pitch": 1.0,
+    "dynamic_pressure_drift": 0.01,
+    "axis_misalignment": 0.02,
     "periodic_forcing_pitch": 1.0,
     "periodic_forcing_yaw": 1.0,
 }

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import fitting
-from conftest import hidden_record
+from conftest import NOISE_003, hidden_record
 
 RIG = fitting.default_rig()
 
@@ -192,6 +192,14 @@ def test_false_alarm_rate_on_null_records():
     assert sum(bool(e) for e in named) <= 2, named
 
 
+def _with_noise(motion, rng, noise=NOISE_003):
+    """Both axes of a motion plus white noise (0.03 deg, the issues' reference level)."""
+    n = len(motion.t)
+    return fitting.record_from_arrays(
+        motion.t, motion.alpha + rng.normal(0.0, noise, n), motion.beta + rng.normal(0.0, noise, n)
+    )
+
+
 def _one_axis_record(axis, seed, effects=None):
     """A Table-1 release of one axis (the other locked at zero), 0.03 deg noise."""
     from synth import TABLE1_SIMULATION, simulate
@@ -266,12 +274,7 @@ def test_quiet_axis_driven_through_coupling():
     motion = simulate(
         TABLE1_SIMULATION, initial=np.radians([0.0, 0.0, 30.0, 0.0]), effects=coupling
     )
-    noise = np.radians(0.03)
-    record = fitting.record_from_arrays(
-        motion.t,
-        motion.alpha + rng.normal(0.0, noise, len(motion.t)),
-        motion.beta + rng.normal(0.0, noise, len(motion.t)),
-    )
+    record = _with_noise(motion, rng)
     d = fitting.diagnose(record, RIG)
     assert d.judged
     assert "cross_coupling_pitch_from_yaw" in d.effects, d.report()
@@ -288,15 +291,9 @@ def test_unpinned_parameters_are_held_and_the_rest_have_honest_sigma():
     motion = simulate(
         TABLE1_SIMULATION, initial=np.radians([0.0, 0.0, 30.0, 0.0]), effects=coupling
     )
-    noise = np.radians(0.03)
     values, stds = [], []
     for seed in range(30):
-        rng = np.random.default_rng(500 + seed)
-        record = fitting.record_from_arrays(
-            motion.t,
-            motion.alpha + rng.normal(0.0, noise, len(motion.t)),
-            motion.beta + rng.normal(0.0, noise, len(motion.t)),
-        )
+        record = _with_noise(motion, np.random.default_rng(500 + seed))
         result = fitting.fit(record, RIG, effects=list(coupling))
         assert result, result.message  # converges instead of creeping to max_iterations
         assert "K2" in result.held and np.isnan(result.parameters["K2"][1])
@@ -320,12 +317,7 @@ def test_forcing_in_both_axes_is_named_with_its_frequency():
                "periodic_forcing_yaw": {"A": 3.0, "f": 9.0, "phi": -1.0}}  # fmt: skip
     motion = simulate(TABLE1_SIMULATION, initial=np.radians([25.0, 0.0, -22.0, 0.0]),
                       effects=forcing)  # fmt: skip
-    noise = np.radians(0.03)
-    record = fitting.record_from_arrays(
-        motion.t,
-        motion.alpha + rng.normal(0.0, noise, len(motion.t)),
-        motion.beta + rng.normal(0.0, noise, len(motion.t)),
-    )
+    record = _with_noise(motion, rng)
     d = fitting.diagnose(record, RIG)
     assert set(d.effects) == set(forcing), d.report()
     for name in forcing:

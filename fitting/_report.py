@@ -412,7 +412,9 @@ def _effects_html(final, readings):
             reading = [_esc(_unit(r["label"])), f"{rv} ± {rs}", _esc(_unit(r["unit"]))]
         else:
             reading = ["–", "–", ""]
-        rows.append([_esc(n), f"{value} ± {sigma}", _esc(units.get(n, "–")), *reading])
+        times = (r or {}).get("times_threshold")
+        above = f"{times:.3g}×" if times is not None and np.isfinite(times) else "–"
+        rows.append([_esc(n), f"{value} ± {sigma}", _esc(units.get(n, "–")), *reading, above])
     parts = [
         "<h3>Fitted parameters and what they mean</h3>",
         _table(
@@ -423,6 +425,7 @@ def _effects_html(final, readings):
                 "physical reading",
                 "reading ± 1σ",
                 "reading unit",
+                "size / detection threshold of these records [–]",
             ],
             rows,
             left=1,

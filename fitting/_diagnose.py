@@ -42,6 +42,7 @@ from fitting._residual_tests import (
     characterise,
     cross_correlation,
     decay_envelope,
+    modal_frequencies,
     spectrum,
     whiteness,
 )
@@ -215,17 +216,6 @@ def _channel_srsq(result):
         srsq += np.sum(np.where(ok, res, 0.0) ** 2, axis=0)
         n += ok.sum(axis=0)
     return srsq, n
-
-
-def modal_frequencies(result):
-    """Undamped natural frequencies of pitch and yaw [Hz] from K3 and K8 (NaN if unstable)."""
-    values = dict(zip(result.names, result.values, strict=True))
-    out = {}
-    for axis, k in (("pitch", "K3"), ("yaw", "K8")):
-        held = k in getattr(result, "held", {})
-        ok = values[k] < 0 and not held
-        out[axis] = float(np.sqrt(-values[k]) / (2 * np.pi)) if ok else float("nan")
-    return out
 
 
 def _new_kappa(trial, added):

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 from scipy import signal
 
-from fitting._diagnose import modal_frequencies
+from fitting._residual_tests import modal_frequencies
 from fitting._result import correlated_pairs
 from fitting._rig import COEFFICIENT_NAMES
 from fitting._units import from_rad
@@ -244,7 +244,7 @@ def plot_residual_spectrum(baseline, extended=None, *, record=0, channel=0, peak
     """Periodograms of the residuals of one channel up to Nyquist, with a noise-floor band.
 
     The pitch and yaw natural frequencies (from the baseline's K3 and K8,
-    :func:`fitting._diagnose.modal_frequencies`) are vertical lines; ``peaks`` (the
+    :func:`fitting._residual_tests.modal_frequencies`) are vertical lines; ``peaks`` (the
     frequencies the residual tests reported) are marked with triangles; the grey band is the
     95 % range of a white-noise periodogram at the level of the final model's residuals.
 

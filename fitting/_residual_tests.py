@@ -17,6 +17,17 @@ def _channels(result):
                 yield r, c, t, np.interp(t, t[ok], v[ok])
 
 
+def modal_frequencies(result):
+    """Undamped natural frequencies of pitch and yaw [Hz] from K3 and K8 (NaN if unstable)."""
+    values = dict(zip(result.names, result.values, strict=True))
+    out = {}
+    for axis, k in (("pitch", "K3"), ("yaw", "K8")):
+        held = k in getattr(result, "held", {})
+        ok = values[k] < 0 and not held
+        out[axis] = float(np.sqrt(-values[k]) / (2 * np.pi)) if ok else float("nan")
+    return out
+
+
 def autocorrelation(v, lags):
     """Normalised autocorrelation of v at lags 0..lags."""
     v = v - v.mean()
@@ -181,8 +192,6 @@ def characterise(result, budget=None):
     columns allow (a tracker's bias); structure below it is reported with
     ``within_measurement_budget`` true and is not called unexplained physics.
     """
-    from fitting._diagnose import modal_frequencies
-
     test = whiteness(result)
     out = {"white": test["white"], "whiteness_p": test["p_value"], "peak_hz": None}
     if test["white"]:

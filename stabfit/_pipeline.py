@@ -952,6 +952,12 @@ def _stop_pool(pool):
                 if p.is_alive():
                     p.kill()
                     p.join(1.0)
+        # The executor's manager thread closes its wake-up pipe on the way out; left
+        # running, it races the interpreter's exit hook, which writes to that pipe and
+        # prints "Bad file descriptor" on stderr. Wait for it to finish first.
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(STOP_GRACE)
 
 
 #: How long to try reaching a Dask scheduler.

@@ -622,21 +622,18 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     def elapsed():
         return time.perf_counter() - started
 
-    baseline = fit(records, rig)
+    baseline, n_outliers = fit(records, rig), 0
+    if baseline:
+        cleaned, n_outliers = _outliers(baseline, records)
+        if n_outliers:
+            records = cleaned
+            refit = fit(records, rig, initial=baseline)
+            baseline = refit if refit else fit(records, rig)
     if not baseline:
         return Diagnosis(False, f"No verdict: the baseline fit failed ({baseline.message}).",
                          (), baseline, None, gain=_no_gain(baseline, holdout),
-                         remaining=dict(_NOT_TESTED), seconds=elapsed())  # fmt: skip
-    cleaned, n_outliers = _outliers(baseline, records)
-    if n_outliers:
-        records = cleaned
-        refit = fit(records, rig, initial=baseline)
-        baseline = refit if refit else fit(records, rig)
-        if not baseline:
-            return Diagnosis(False, f"No verdict: the baseline fit failed ({baseline.message}).",
-                             (), baseline, None, gain=_no_gain(baseline, holdout),
-                             remaining=dict(_NOT_TESTED), outliers=n_outliers,
-                             seconds=elapsed())  # fmt: skip
+                         remaining=dict(_NOT_TESTED), outliers=n_outliers,
+                         seconds=elapsed())  # fmt: skip
     axes = _axes_status(baseline, records)
     tests = _baseline_tests(baseline, records)
     if not any(a["judged"] for a in axes.values()):

@@ -28,6 +28,20 @@ def modal_frequencies(result):
     return out
 
 
+def modal_relation(f, modal_hz, resolution=0.0):
+    """How frequency f [Hz] relates to the modes: "pitch frequency", "2x yaw frequency", ...
+
+    A match is within 8 % of 1, 2 or 3 times a modal frequency (or ``resolution`` [Hz],
+    the spectrum's own, when that is wider); None when there is none.
+    """
+    for name, fm in modal_hz.items():
+        for multiple in (1, 2, 3):
+            if np.isfinite(fm) and abs(f - multiple * fm) <= max(0.08 * fm, resolution):
+                prefix = f"{multiple}x " if multiple > 1 else ""
+                return f"{prefix}{name} frequency"
+    return None
+
+
 def autocorrelation(v, lags):
     """Normalised autocorrelation of v at lags 0..lags."""
     v = v - v.mean()
@@ -91,15 +105,7 @@ def spectrum(result, modal_hz):
         i = int(np.argmax(pxx))
         # how far above the median level: a peak of white noise is ~ln(N) times the median
         prominence = float(pxx[i] / np.median(pxx))
-        relation = None
-        for name, fm in modal_hz.items():
-            for multiple in (1, 2, 3):
-                if np.isfinite(fm) and abs(f[i] - multiple * fm) <= max(0.08 * fm, 2 * f[0]):
-                    prefix = f"{multiple}x " if multiple > 1 else ""
-                    relation = f"{prefix}{name} frequency"
-                    break
-            if relation:
-                break
+        relation = modal_relation(f[i], modal_hz, resolution=2 * f[0])
         peaks.append(
             {
                 "record": result.record_names[r],
@@ -231,14 +237,7 @@ def characterise(result, budget=None):
     motion_ratio = m2 / m1 if m1 > 0 else 1.0
     locked = ratio < np.sqrt(motion_ratio)
     kind = "motion-locked" if locked else "external"
-    relation = None
-    for name, fm in modal.items():
-        for multiple in (1, 2, 3):
-            if np.isfinite(fm) and abs(f - multiple * fm) <= 0.08 * fm:
-                relation = f"{multiple}x {name} frequency" if multiple > 1 else f"{name} frequency"
-                break
-        if relation:
-            break
+    relation = modal_relation(f, modal)
     channel = ("alpha", "beta")[c]
     where = f" ({relation})" if relation else ""
     description = (

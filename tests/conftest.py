@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import fitting
-from synth import TABLE1_SIMULATION, simulate
+from synth import simulate
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -21,23 +21,70 @@ Iy = 5.1e-4
 Iz = 4.5e-4
 """
 
-# The Note's Table 1, simulation column (synth flies it as seed-table1-sim).
-TABLE1 = dict(TABLE1_SIMULATION)
+# The Note's Table 1, simulation column (per rad^2), typed from the Note rather than taken
+# from synth, so that a wrong table in the code cannot agree with itself in the tests.
+TABLE1 = {
+    "Cma0": -60.0,
+    "Cma2": 0.1,
+    "Cmq0": -1500.0,
+    "Cmq2": -2.5,
+    "Cnb0": 40.0,
+    "Cnb2": 0.05,
+    "Cnr0": -1500.0,
+    "Cnr2": 7.0,
+}
+TABLE1_SIMULATION = TABLE1
 
 
-def reference_motion(coefficients, t, x0, rig=None, effects=(), extra=None):
-    """Truth by DOP853 at rtol 1e-13 (independent of our RK4), sampled at t.
+def literal_K(c, rig=None):
+    """K1..K10 from the Note's Eqs. 4-7, written out here (not fitting's conversion).
 
-    Returns (N, 4) states [alpha, alpha_dot, beta, beta_dot].
+    The rig gives only its physical constants: Q, S, d, u, Iy, Iz and the unit of delta.
     """
     rig = rig or fitting.default_rig()
-    params = fitting.coefficients_to_K(coefficients, rig)
-    params.update(extra or {})
-    model = fitting.build_model(effects)
-    theta = model.vector(params, default=0.0)
+    q, s, d, u = rig.dynamic_pressure, rig.reference_area, rig.reference_length, rig.speed
+    per2 = 1.0 if rig.polynomial_angle == "rad" else (180.0 / np.pi) ** 2  # *2 per deg^2
+    damp_y, stiff_y = q * s * d**2 / (2.0 * u * rig.Iy), q * s * d / rig.Iy
+    damp_z, stiff_z = q * s * d**2 / (2.0 * u * rig.Iz), q * s * d / rig.Iz
+    c = {name: float(c.get(name, 0.0)) for name in TABLE1}
+    return {
+        "K1": damp_y * c["Cmq0"],
+        "K2": damp_y * c["Cmq2"] * per2,
+        "K3": stiff_y * c["Cma0"],
+        "K4": stiff_y * c["Cma2"] * per2,
+        "K5": 0.0,
+        "K6": damp_z * c["Cnr0"],
+        "K7": damp_z * c["Cnr2"] * per2,
+        # Yaw: beta'' = ... - (QSd/Iz) Cnb(delta) beta, the sign of the Note's Eq. 6.
+        "K8": -stiff_z * c["Cnb0"],
+        "K9": -stiff_z * c["Cnb2"] * per2,
+        "K10": 0.0,
+    }
 
-    def rhs(tt, x):
-        a = model.accelerations(tt, x, theta)
+
+def literal_accelerations(K, x):
+    """The baseline equations of motion written out: [alpha'', beta''] [rad/s^2]."""
+    a, da, b, db = x
+    d2 = a * a + b * b
+    return (
+        (K["K1"] + K["K2"] * d2) * da + (K["K3"] + K["K4"] * d2) * a + K["K5"],
+        (K["K6"] + K["K7"] * d2) * db + (K["K8"] + K["K9"] * d2) * b + K["K10"],
+    )
+
+
+def reference_motion(coefficients, t, x0, rig=None, extra=None):
+    """Truth by DOP853 at rtol 1e-13 of the literal equations above, sampled at t.
+
+    ``extra`` may set the trims ``K5`` and ``K10`` [rad/s^2].
+    Returns (N, 4) states [alpha, alpha_dot, beta, beta_dot].
+    """
+    K = literal_K(coefficients, rig)
+    unknown = set(extra or {}) - {"K5", "K10"}
+    assert not unknown, f"reference_motion draws the baseline only, not {sorted(unknown)}"
+    K.update(extra or {})
+
+    def rhs(_t, x):
+        a = literal_accelerations(K, x)
         return [x[1], a[0], x[3], a[1]]
 
     sol = solve_ivp(rhs, (t[0], t[-1]), x0, method="DOP853", t_eval=t, rtol=1e-13, atol=1e-15)
@@ -103,7 +150,7 @@ def hidden_record(effects, seed, noise=NOISE_003, duration=3.0, frame_rate=250.0
     """A Table-1 release with hidden effects ({name: magnitude}), a random release and noise."""
     rng = np.random.default_rng(seed)
     spec = {name: effect_spec(name, m) for name, m in effects.items()}
-    motion = simulate(TABLE1_SIMULATION, initial=random_release(rng), effects=spec or None,
+    motion = simulate(TABLE1, initial=random_release(rng), effects=spec or None,
                       duration=duration, frame_rate=frame_rate)  # fmt: skip
     n = len(motion.t)
     return fitting.record_from_arrays(

@@ -105,8 +105,9 @@ def test_diagnosis_json_contract():
 
 
 def test_decay_envelope_shape():
+    from conftest import TABLE1 as TABLE1_SIMULATION
     from fitting._residual_tests import decay_envelope
-    from synth import TABLE1_SIMULATION, simulate
+    from synth import simulate
 
     # dry friction alone takes a fixed amplitude per cycle (a linear envelope); viscous
     # damping alone a fixed fraction (exponential). With no aerodynamic damping at all:
@@ -202,7 +203,8 @@ def _with_noise(motion, rng, noise=NOISE_003):
 
 def _one_axis_record(axis, seed, effects=None):
     """A Table-1 release of one axis (the other locked at zero), 0.03 deg noise."""
-    from synth import TABLE1_SIMULATION, simulate
+    from conftest import TABLE1 as TABLE1_SIMULATION
+    from synth import simulate
 
     rng = np.random.default_rng(seed)
     amplitude = np.radians(rng.uniform(25.0, 35.0))
@@ -266,7 +268,8 @@ def test_combined_fit_mixes_one_and_two_axis_records():
 
 
 def test_quiet_axis_driven_through_coupling():
-    from synth import TABLE1_SIMULATION, simulate
+    from conftest import TABLE1 as TABLE1_SIMULATION
+    from synth import simulate
 
     rng = np.random.default_rng(41)
     # yaw released, pitch at rest and driven only by the yaw motion through coupling
@@ -283,7 +286,8 @@ def test_quiet_axis_driven_through_coupling():
 
 @pytest.mark.slow
 def test_unpinned_parameters_are_held_and_the_rest_have_honest_sigma():
-    from synth import TABLE1_SIMULATION, simulate
+    from conftest import TABLE1 as TABLE1_SIMULATION
+    from synth import simulate
 
     # yaw released from 30 deg; pitch at rest, driven to 0.25 deg only through coupling:
     # the pitch delta^2 damping (K2) cannot be pinned by a pitch motion this small
@@ -309,7 +313,8 @@ def test_unpinned_parameters_are_held_and_the_rest_have_honest_sigma():
 
 
 def test_forcing_in_both_axes_is_named_with_its_frequency():
-    from synth import TABLE1_SIMULATION, simulate
+    from conftest import TABLE1 as TABLE1_SIMULATION
+    from synth import simulate
 
     rng = np.random.default_rng(61)
     # a 9 Hz disturbance on both axes (say a sting resonance), 3 rad/s^2: ~0.06 deg response

@@ -161,20 +161,24 @@ def test_campaign_outputs(local):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
-def test_rerun_skips_everything_and_changes_no_file(base, local, capsys):
-    out, _, first = local
+def test_rerun_skips_everything_and_changes_no_file(base, local, capsys, monkeypatch):
+    import tracking._track
+
+    out, _, _ = local
     before = snapshot(out)
     campaign, rig = make_campaign(base)
     capsys.readouterr()
-    started = time.perf_counter()
+
+    def no_tracking(*args, **kwargs):
+        raise AssertionError("the rerun tracked a film it should have skipped")
+
+    # The rerun only hashes the frames: tracking any film again (the first pass's cost) fails.
+    monkeypatch.setattr(tracking._track, "track", no_tracking)
     code = main(["batch", str(campaign), "--rig", str(rig), "--out", str(out)])
-    seconds = time.perf_counter() - started
     text = capsys.readouterr().out
     assert code == 3
     assert snapshot(out) == before  # same bytes, same modification times
     assert "5 unchanged, skipped" in text and "(unchanged)" in text
-    # the first pass tracked and fitted three runs; the rerun only hashes their frames
-    assert seconds < 0.25 * first, (seconds, first)
 
 
 def test_changed_input_refused_without_force_redone_with_it(base, tmp_path):

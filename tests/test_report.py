@@ -10,6 +10,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import fitting
+from conftest import TABLE1 as TABLE1_SIMULATION
 from conftest import hidden_record
 from fitting._report import (
     CURVES,
@@ -27,7 +28,7 @@ from fitting._report import (
     residual_spectrum,
     write_report,
 )
-from synth import TABLE1_SIMULATION, simulate
+from synth import simulate
 
 RIG = fitting.default_rig()
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

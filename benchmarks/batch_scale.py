@@ -20,8 +20,8 @@ from pathlib import Path
 
 
 def render_footage(out, n_frames):
+    from synth import scenario
     from synth._defects import defects_preset
-    from synth._motion import scenario
     from synth._output import render
 
     defects = defects_preset("default").replace(dropped=0.0, duplicated=0.0)

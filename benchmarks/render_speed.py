@@ -16,8 +16,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from synth import scenario  # noqa: E402
 from synth._defects import defects_preset  # noqa: E402
-from synth._motion import scenario  # noqa: E402
 from synth._output import iter_frames, render  # noqa: E402
 from synth._render import Renderer  # noqa: E402
 from synth._rigfile import seed_rig  # noqa: E402

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from synth._motion import scenario
+from synth import scenario
 from synth._output import render
 from synth._rigfile import seed_rig
 from synth._scene import Appearance

@@ -32,7 +32,7 @@ from tracking._track import ArraySource, track
 
 
 def render_footage(out, n_frames):
-    from synth._motion import scenario
+    from synth import scenario
     from synth._output import render
 
     render(scenario("seed-table1-sim", duration=n_frames / 250.0), out, defects="default", seed=1)

@@ -92,9 +92,8 @@ def _demo(args):
     from stabfit._kernels import announce
     from stabfit._pipeline import run_one
     from stabfit._progress import bar
-    from synth import TABLE1_SIMULATION
+    from synth import TABLE1_SIMULATION, scenario
     from synth._defects import defects_preset
-    from synth._motion import scenario
     from synth._output import render, resolve_rig
 
     quiet_console()

@@ -137,8 +137,8 @@ def run(args):
 
 def _synth(args):
     from stabfit._checks import check_synth_size
+    from synth import load_motion, scenario
     from synth._defects import defects_preset
-    from synth._motion import load_motion, scenario
     from synth._output import render, resolve_rig
 
     rig = resolve_rig(args.rig)

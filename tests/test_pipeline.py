@@ -27,8 +27,8 @@ GOOD = {"a": (1.6, 1), "b": (1.2, 2)}  # run -> (duration [s], defect seed)
 
 def render_run(out, duration, seed, effects=None):
     """A Table-1 release rendered with the default defects (no dropped/duplicated slots)."""
+    from synth import scenario
     from synth._defects import defects_preset
-    from synth._motion import scenario
     from synth._output import render, resolve_rig
 
     rig = resolve_rig(None)

@@ -7,10 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import fitting
-from synth._errors import InputError
-from synth._motion import (
+from synth import (
     EFFECT_DEFAULTS,
-    SEED_RELEASE,
     TABLE1_EXPERIMENTAL,
     TABLE1_SIMULATION,
     load_motion,
@@ -19,6 +17,8 @@ from synth._motion import (
     scenario_names,
     simulate,
 )
+from synth._defaults import SEED_RELEASE
+from synth._errors import InputError
 
 
 def design_rhs(K, effects):

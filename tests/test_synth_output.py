@@ -10,9 +10,9 @@ import tifffile
 
 import fitting
 from stabfit.cli import main
+from synth import motion_from_arrays, scenario
 from synth._defects import Defects, defects_preset
 from synth._errors import InputError
-from synth._motion import motion_from_arrays, scenario
 from synth._output import render
 from synth._rigfile import load_synth_rig, seed_rig, seed_rig_toml
 from tracking._geometry import default_geometry, load_geometry

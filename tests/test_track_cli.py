@@ -8,7 +8,7 @@ import pytest
 
 import fitting
 from stabfit.cli import main
-from synth._motion import scenario
+from synth import scenario
 from synth._output import render
 
 

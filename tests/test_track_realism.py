@@ -13,8 +13,8 @@ from skimage.filters import gaussian
 from skimage.measure import EllipseModel
 from skimage.transform import SimilarityTransform, downscale_local_mean
 
+from synth import scenario
 from synth._defects import Defects
-from synth._motion import scenario
 from synth._output import render
 from synth._render import Renderer
 from synth._rigfile import seed_rig

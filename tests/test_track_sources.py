@@ -6,7 +6,7 @@ import pytest
 from test_sources import write_cine, write_mraw
 from test_track_synth import truth_of
 
-from synth._motion import scenario
+from synth import scenario
 from synth._output import render
 from tracking._geometry import load_geometry
 from tracking._sources import open_source

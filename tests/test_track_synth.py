@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from synth._motion import scenario
+from synth import scenario
 from synth._output import render
 from tracking._geometry import load_geometry
 from tracking._pose import angle_crb, spot_information

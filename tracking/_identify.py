@@ -14,36 +14,8 @@ spots are identified from the rig geometry:
   tolerates missing marks and extra spots.
 """
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.spatial import cKDTree
-
-
-@dataclass(frozen=True, eq=False)
-class Identification:
-    """The outcome of identifying spots after a loss.
-
-    Attributes
-    ----------
-    alpha, beta : float [rad]
-        The grid pose that best explains the candidates.
-    marks : ndarray of shape (M, 2) [px]
-        Candidate assigned to each model mark (NaN where none).
-    fiducials : ndarray of shape (F, 2) [px]
-        Candidate assigned to each fiducial (NaN where none).
-    n_marks : int
-        Model marks assigned.
-    cost : float
-        Matching cost at the best pose [px^2].
-    """
-
-    alpha: float
-    beta: float
-    marks: np.ndarray
-    fiducials: np.ndarray
-    n_marks: int
-    cost: float
 
 
 class PatternGrid:

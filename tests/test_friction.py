@@ -5,19 +5,9 @@ import pytest
 
 import fitting
 import synth
+from conftest import TABLE1  # the Note's Table 1, literal (not from the code under test)
 
 RIG = fitting.default_rig()
-# The Note's Table 1, simulation column, kept literal (not imported from the code under test).
-TABLE1 = {
-    "Cma0": -60.0,
-    "Cma2": 0.1,
-    "Cmq0": -1500.0,
-    "Cmq2": -2.5,
-    "Cnb0": 40.0,
-    "Cnb2": 0.05,
-    "Cnr0": -1500.0,
-    "Cnr2": 7.0,
-}
 RELEASE = np.radians([25.0, 0.0, -25.0, 0.0])  # a ~35 deg release from rest [rad, rad/s]
 
 

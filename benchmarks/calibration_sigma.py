@@ -7,13 +7,15 @@ camera turned 1 deg and moved ~5 mm, zeros 0.2 / -0.15 deg, pivot ~1 mm off, mar
 drawn afresh for each seed) starting from the seed rig, with those intrinsics and the marks'
 prior sd set to the spread they were drawn from. The error of each zero, camera pose and
 pivot coordinate over its reported std is collected; honest sigmas give |error|/std with an
-RMS near 1 (the issue asks for [0.7, 1.4] over >= 20 seeds). The same with the intrinsics'
-covariance left out shows what the propagation adds.
+RMS near 1 (the issue asks for [0.7, 1.4] over >= 20 seeds; the RMS of n such values has a
+sampling spread of about 1/sqrt(2n), printed with it). Side by side, in the same run: the
+same calibration with the intrinsics taken as exact (their covariance left out).
 
-    .venv/bin/python benchmarks/calibration_sigma.py [--seeds 20] [--views 12]
+    .venv/bin/python benchmarks/calibration_sigma.py [--seeds 20] [--views 12] [--jobs 2]
 """
 
 import argparse
+import multiprocessing
 import sys
 import tempfile
 import time
@@ -81,29 +83,43 @@ def one_seed(seed, views, root):
     return z
 
 
+def _seed_job(job):
+    seed, views = job
+    with tempfile.TemporaryDirectory() as tmp:
+        return seed, one_seed(seed, views, Path(tmp))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--views", type=int, default=12, help="chessboard views per seed")
+    parser.add_argument("--jobs", type=int, default=1, help="seeds calibrated at once")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     collected = {"with": [], "without": []}
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(args.seeds):
-            z = one_seed(seed, args.views, Path(tmp))
+    jobs = [(seed, args.views) for seed in range(args.seeds)]
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        for seed, z in pool.imap_unordered(_seed_job, jobs):
             for label in collected:
                 collected[label].append(z[label])
-            line = "  ".join(f"{n}={z['with'][n]:+.2f}" for n in ("zero_alpha", "zero_beta"))
-            print(f"seed {seed}: {line}", flush=True)
-    print(f"\n{args.seeds} seeds, {args.views} chessboard views each, "
+            line = "  ".join(
+                f"{g} " + " ".join(f"{z['with'][n]:+.2f}" for n in names)
+                for g, names in GROUPS.items()
+            )
+            print(f"seed {seed}: |err|/std {line}", flush=True)
+    print(f"\n{args.seeds} seeds, {args.views} chessboard views each, {args.jobs} at once, "
           f"{time.perf_counter() - started:.0f} s")  # fmt: skip
-    print(f"{'group':<8}{'RMS |err|/std (propagated)':>30}{'(intrinsics taken as exact)':>30}")
+    print(f"{'group':<8}{'values':>7}{'RMS |err|/std (intrinsics re-estimated)':>42}"
+          f"{'(intrinsics taken as exact)':>30}")  # fmt: skip
     for group, names in GROUPS.items():
+        count = len(names) * args.seeds
         rms = {
             label: float(np.sqrt(np.mean([[zz[n] ** 2 for n in names] for zz in rows])))
             for label, rows in collected.items()
         }
-        print(f"{group:<8}{rms['with']:>30.2f}{rms['without']:>30.2f}")
+        # sampling sd of the RMS of `count` unit normals, relative: 1 / sqrt(2 count)
+        within = f"{rms['with']:.2f} +- {rms['with'] / np.sqrt(2 * count):.2f}"
+        print(f"{group:<8}{count:>7}{within:>42}{rms['without']:>30.2f}")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ import csv
 import io
 import math
 from dataclasses import dataclass, field, replace
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,10 @@ from fitting._errors import InputError
 from fitting._units import to_rad
 
 MIN_SAMPLES = 10
+#: Largest |angle| and sigma a record may hold [rad]: the gimbal turns less than half a
+#: revolution, so a larger value is a unit error (degrees in a ``_rad`` column) or a corrupt
+#: cell. The one bound of the library and the command line (docs/contracts.md).
+MAX_ANGLE_RAD = math.pi
 AXES = ("alpha", "beta")
 
 
@@ -110,6 +115,8 @@ def load_record(path):
 
     Units come from the column names (``alpha_rad`` or ``alpha_deg``, and likewise for beta
     and the sigma columns); ``#`` lines are metadata; an empty cell is a missing sample.
+    The file is read as a stream, :data:`_CHUNK_BYTES` at a time, each column parsed
+    by numpy: memory is that of the arrays (some tens of bytes per sample), not of the text.
 
     Parameters
     ----------
@@ -123,37 +130,160 @@ def load_record(path):
     ------
     InputError
         Empty or garbled file, missing or misnamed columns, non-numeric cells, time not
-        strictly increasing, too few samples, an all-missing channel.
+        strictly increasing, too few samples, an all-missing channel, an angle or sigma
+        beyond :data:`MAX_ANGLE_RAD`.
     """
     path = Path(path)
-    header, body, line_numbers, comments = read_csv_table(path, "angles")
-    if len(set(header)) != len(header):
-        raise InputError(f"{path}: repeated column name in header {header}")
-    for row, line in zip(body, line_numbers, strict=True):
-        if len(row) != len(header):
-            raise InputError(
-                f"{path}: line {line} has {len(row)} cells, the header has {len(header)}"
-            )
+    comments = []
+    header, numbers, parts, extras = None, [], {}, {}
+    for rows, lines in _data_chunks(path, "angles", comments):
+        if header is None:
+            header = [h.strip() for h in _split_quoted([lines[0]], rows[:1], 0, path)[0]]
+            if len(set(header)) != len(header):
+                raise InputError(f"{path}: repeated column name in header {header}")
+            selected = _select_columns(header, path)
+            parts = {key: [] for key in selected}
+            extras = {column: [] for column in ("quality", "frame") if column in header}
+            rows, lines = rows[1:], lines[1:]
+            if not lines:
+                continue
+        cells = _cells(lines, rows, len(header), path)
+        numbers.append(rows)
+        for key, (column, _) in selected.items():
+            parts[key].append(_floats(cells[header.index(column)], rows, path, column))
+        if "quality" in extras:
+            extras["quality"].append(np.array([c.strip() for c in cells[header.index("quality")]]))
+        if "frame" in extras:
+            extras["frame"].append(_frames(cells[header.index("frame")], path))
+    if header is None:
+        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
+    line_numbers = np.concatenate(numbers) if numbers else np.zeros(0, np.int64)
     arrays = {}
-    for key, (column, unit) in _select_columns(header, path).items():
-        index = header.index(column)
-        cells = zip(body, line_numbers, strict=True)
-        values = np.array([_number(row[index], path, line, column) for row, line in cells])
+    for key, (_, unit) in selected.items():
+        values = np.concatenate(parts.pop(key)) if numbers else np.zeros(0)
         arrays[key] = to_rad(values, unit) if unit else values
-    extras = {}
-    for column in ("quality", "frame"):
-        if column in header:
-            index = header.index(column)
-            extras[column] = [row[index].strip() for row in body]
     record = _validated(arrays, str(path), rows=line_numbers)
-    frame = None
-    if "frame" in extras:
-        try:
-            frame = np.array([int(v) if v else -1 for v in extras["frame"]])
-        except ValueError:
-            raise InputError(f"{path}: column 'frame' holds a non-integer cell") from None
-    quality = np.array(extras["quality"]) if "quality" in extras else None
+    frame = np.concatenate(extras["frame"]) if extras.get("frame") else None
+    quality = np.concatenate(extras["quality"]) if extras.get("quality") else None
     return replace(record, quality=quality, frame=frame, name=path.stem, comments=tuple(comments))
+
+
+#: Bytes of an angles.csv read and parsed at a time: the text in memory at once (some
+#: 30 000 lines), whatever the record's length.
+_CHUNK_BYTES = 1 << 21
+
+
+def _data_chunks(path, what, comments):
+    """A CSV file's non-blank, non-comment lines as a stream of chunks.
+
+    Yields ``(line numbers, lines)``: an int64 array and the lines as read (newline kept).
+    The ``#`` lines are appended to ``comments`` (without the ``#``) as they go by. A chunk
+    without comments or blank lines (the body of any long record) is passed on whole,
+    without a Python step per line.
+    """
+    number = 0
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            while lines := f.readlines(_CHUNK_BYTES):
+                first, number = number + 1, number + len(lines)
+                plain = not lines[0].startswith("#") and "\n#" not in "".join(lines)
+                if plain and all(map(str.strip, lines)):
+                    yield np.arange(first, number + 1, dtype=np.int64), lines
+                    continue
+                keep, numbers = [], []
+                for i, line in enumerate(lines, start=first):
+                    if line.startswith("#"):
+                        comments.append(line[1:].strip())
+                    elif line.strip():
+                        keep.append(line)
+                        numbers.append(i)
+                if keep:
+                    yield np.array(numbers, dtype=np.int64), keep
+    except FileNotFoundError:
+        raise InputError(f"{path}: {what} file not found") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text CSV file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the {what} file ({exc.strerror})") from None
+
+
+def _split_quoted(texts, numbers, n_columns, path):
+    """Rows of cells of lines with quotes, each line parsed alone (csv quoting rules)."""
+    rows = []
+    for text, number in zip(texts, numbers, strict=True):
+        try:
+            cells = next(csv.reader([text]), [])
+        except csv.Error as exc:
+            raise InputError(f"{path}: line {number}: garbled CSV ({exc})") from None
+        if n_columns and len(cells) != n_columns:
+            raise InputError(
+                f"{path}: line {number} has {len(cells)} cells, the header has {n_columns}"
+            )
+        rows.append(cells)
+    return rows
+
+
+def _cells(lines, rows, n_columns, path):
+    """The cells of a chunk of data lines, column by column (lists of str)."""
+    text = "".join(lines)
+    if '"' in text or "\0" in text:  # quoting (or a NUL): the csv module, line by line
+        texts = [line.rstrip("\r\n") for line in lines]
+        columns = zip(*_split_quoted(texts, rows, n_columns, path), strict=True)
+        return [list(column) for column in columns]
+    counts = np.fromiter(map(str.count, lines, repeat(",")), dtype=np.int64, count=len(lines))
+    if np.any(counts != n_columns - 1):
+        i = int(np.flatnonzero(counts != n_columns - 1)[0])
+        raise InputError(
+            f"{path}: line {rows[i]} has {counts[i] + 1} cells, the header has {n_columns}"
+        )
+    flat = text.removesuffix("\n").replace("\n", ",").split(",")
+    return [flat[k::n_columns] for k in range(n_columns)]
+
+
+def _floats(cells, rows, path, column):
+    """A column's cells as floats (NaN where empty); the first bad cell is named."""
+    try:
+        values = np.array(cells, dtype=float)  # the common case: every cell a number
+        blank = None
+    except ValueError:
+        blank = np.array([not c.strip() for c in cells])
+        filled = np.where(blank, "nan", np.array(cells, dtype=str))
+        try:
+            values = filled.astype(float)
+        except ValueError:
+            values = None
+    bad = None
+    if values is None:
+        bad = next(i for i, c in enumerate(cells) if c.strip() and not _parses(c))
+    else:
+        nonfinite = ~np.isfinite(values)
+        if blank is not None:
+            nonfinite &= ~blank
+        if nonfinite.any():
+            bad = int(np.flatnonzero(nonfinite)[0])
+    if bad is not None:
+        _number(cells[bad], path, int(rows[bad]), column)  # raises, naming line and column
+    return values
+
+
+def _parses(cell):
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _frames(cells, path):
+    """The ``frame`` column as int64 (-1 where empty)."""
+    try:
+        return np.array(cells, dtype=np.int64)
+    except (ValueError, OverflowError):
+        pass
+    try:
+        return np.array([int(c) if c.strip() else -1 for c in cells], dtype=np.int64)
+    except (ValueError, OverflowError):
+        raise InputError(f"{path}: column 'frame' holds a non-integer cell") from None
 
 
 def read_csv_table(path, what):
@@ -275,6 +405,15 @@ def _validated(arrays, source, rows):
         if n_valid < MIN_SAMPLES:
             raise InputError(
                 f"{source}: channel {key} has {n_valid} samples; at least {MIN_SAMPLES} needed"
+            )
+    for key in (k for k in arrays if k != "t_s"):
+        beyond = np.abs(arrays[key]) > MAX_ANGLE_RAD  # NaN (missing) compares False
+        if np.any(beyond):
+            i = int(np.flatnonzero(beyond)[0])
+            raise InputError(
+                f"{source}: {where(i)}: {key.removesuffix('_rad')} = {arrays[key][i]:.6g} rad "
+                "is more than half a turn; degrees in a _rad column? Name the column _deg "
+                "for degrees"
             )
     if len(axes) == 2 and ("sigma_alpha_rad" in arrays) != ("sigma_beta_rad" in arrays):
         given, other = (

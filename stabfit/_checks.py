@@ -17,9 +17,6 @@ from stabfit._io import check_input_path
 FRAME_RATE_RANGE = (1.0 / 60.0, 1.0e7)
 #: Largest rig file [bytes]: a rig is a page of TOML; anything larger is the wrong file.
 MAX_RIG_BYTES = 1 << 20
-#: Largest |angle| in an angles file [rad]: the gimbal turns less than half a revolution,
-#: so a larger value is a unit error (degrees in a _rad column) or a corrupt cell.
-MAX_ANGLE_RAD = math.pi
 #: Smallest and largest time step of a record [s] (10 million frames/s; a minute a frame),
 #: and its longest span [s] (a day).
 TIME_STEP_RANGE = (1.0e-7, 60.0)
@@ -86,7 +83,10 @@ def check_rig_file(path):
 
 
 def check_records(records, paths):
-    """Refuse records whose angles, σ or time steps are far outside a wind-tunnel release.
+    """Refuse records whose time steps are far outside a wind-tunnel release.
+
+    (Angles and sigmas beyond half a turn are refused by ``fitting.load_record`` itself,
+    for the library and the command line alike: one bound, docs/contracts.md.)
 
     Parameters
     ----------
@@ -112,21 +112,6 @@ def check_records(records, paths):
             if t[-1] - t[0] > MAX_SPAN_S:
                 raise InputError(
                     f"{path}: the record spans {t[-1] - t[0]:.3g} s, more than a day; check t_s"
-                )
-        columns = [("alpha", record.alpha), ("beta", record.beta)]
-        columns += [("sigma_alpha", record.sigma_alpha), ("sigma_beta", record.sigma_beta)]
-        measured = getattr(record, "axes", ("alpha", "beta"))
-        for name, values in columns:
-            if values is None or name.removeprefix("sigma_") not in measured:
-                continue  # a locked axis of a one-axis release: no measurement to bound
-            values = np.asarray(values, float)
-            bad = np.abs(values) > MAX_ANGLE_RAD
-            if bad.any():
-                k = int(np.flatnonzero(bad)[0])
-                raise InputError(
-                    f"{path}: {name} = {values[k]:.6g} rad at t = {float(t[k])!r} s "
-                    f"(sample {k + 1}) is more than half a turn; degrees in a _rad column? "
-                    "Name the column _deg for degrees"
                 )
 
 

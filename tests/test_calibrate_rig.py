@@ -7,6 +7,7 @@ starts from the seed rig and sees only training frames; the tracker then measure
 frames at other known angles with the calibrated rig.
 """
 
+import dataclasses
 import json
 import tomllib
 
@@ -20,6 +21,7 @@ from synth._defects import defects_preset
 from synth._output import resolve_rig
 from tracking._calibrate_rig import (
     KnownAngles,
+    _Model,
     calibrate_rig,
     identify_fiducials_robust,
     load_known_angles,
@@ -32,6 +34,7 @@ from tracking._geometry import (
     _rvec_from_rotation,
     default_geometry,
     load_geometry,
+    with_disc_marks,
 )
 from tracking._track import track
 
@@ -49,10 +52,11 @@ def _perturbed(seed_geometry, rng):
     rotation = turn @ cam.rotation
     centre = cam.position_T + rng.normal(size=3) * 0.01  # ~5 mm (ft)
     camera = cam.replace(rvec=_rvec_from_rotation(rotation), tvec=-rotation @ centre)
+    # ~0.5 mm (0.0016 ft) each; every mark keeps its shape, normal and polarity
     marks = tuple(
-        Mark(m.name, m.position + rng.normal(size=3) * 0.0016 / np.sqrt(3), m.radius)
+        dataclasses.replace(m, position=m.position + rng.normal(size=3) * 0.0016 / np.sqrt(3))
         for m in seed_geometry.model_marks
-    )  # ~0.5 mm (0.0016 ft) each
+    )
     return seed_geometry.replace(
         camera=camera,
         model_marks=marks,
@@ -162,6 +166,38 @@ def test_calibrated_geometry_matches_the_truth(footage, calibration):
     assert "zero_beta" in text and "base_top" in text and "converged" in text
 
 
+def test_calibrated_marks_keep_their_shape_and_normal(footage, calibration):
+    """Calibration moves the marks and nothing else of them: the seed's beads stay beads
+    (end to end), and flat discs with tilted normals keep shape, normal, radius and
+    polarity through the adjustment's geometry (the path calibrate_rig writes them by)."""
+    for mk, seed in zip(calibration.geometry.model_marks, footage["seed"].model_marks, strict=True):
+        assert (mk.name, mk.shape, mk.radius, mk.polarity) == (
+            seed.name, seed.shape, seed.radius, seed.polarity,
+        )  # fmt: skip
+        np.testing.assert_array_equal(mk.normal, seed.normal)
+    rng = np.random.default_rng(3)
+    discs = with_disc_marks(footage["seed"])
+    discs = discs.replace(
+        model_marks=tuple(
+            dataclasses.replace(m, normal=rng.normal(size=3), polarity=("light", "dark")[i % 2])
+            for i, m in enumerate(discs.model_marks)
+        )
+    )
+    n, m, f = 4, len(discs.model_marks), len(discs.fiducials)
+    model = _Model(
+        discs, np.zeros(n), np.zeros(n), np.zeros((n, m, 2)), np.zeros((n, f, 2)),
+        discs.marks_B, np.full(m, 1e-3),
+    )  # fmt: skip
+    x = model.pack(discs)
+    x[11 : 11 + 3 * m] += 1e-3  # every mark moved
+    moved = model.geometry(x)
+    for mk, before in zip(moved.model_marks, discs.model_marks, strict=True):
+        assert (mk.shape, mk.radius, mk.polarity) == ("disc", before.radius, before.polarity)
+        # Mark normalises its normal again on the way through: equal to the last bit or so
+        np.testing.assert_allclose(mk.normal, before.normal, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(mk.position, before.position + 1e-3, rtol=0, atol=1e-15)
+
+
 def test_cli_writes_the_full_rig_and_a_report(footage, tmp_path, capsys):
     root = footage["root"]
     out = tmp_path / "rig_calibrated.toml"
@@ -246,6 +282,14 @@ def test_known_angles_in_degrees_and_skipped_rows(tmp_path):
     np.testing.assert_array_equal(known.frame, [3, 9])
     np.testing.assert_allclose(known.alpha, np.radians([10, 0]))
     np.testing.assert_allclose(known.beta, np.radians([-5, 0]))
+
+
+def test_known_angles_errors_name_the_line_of_the_file(tmp_path):
+    """Comment and blank lines count: the bad cell of the 6th line is reported as line 6."""
+    path = tmp_path / "k.csv"
+    path.write_text("# source\n# rig\nframe,alpha_rad,beta_rad\n\n3,0.1,0\n4,zero,0\n")
+    with pytest.raises(InputError, match=r"k\.csv line 6: column 'alpha_rad' holds 'zero'"):
+        load_known_angles(path)
 
 
 def _write_png(path, image):
@@ -452,7 +496,12 @@ def test_intrinsics_uncertainty_enters_the_rig_sigmas(footage, tmp_path):
 
     assert np.max(np.abs(z(exact))) > 10, z(exact)  # the intrinsics' error is not noise
     assert np.max(np.abs(z(honest))) < 3.5, z(honest)
-    # the same estimates: only the sigmas change
-    for n in names:
-        assert honest.parameters[n]["value"] == exact.parameters[n]["value"]
-        assert honest.parameters[n]["std"] >= exact.parameters[n]["std"]
+    # the intrinsics are re-estimated with the file's values and covariance as their prior:
+    # reported with that prior, and known no worse than it (the frames only add information;
+    # 10 % for the residual-variance factor s^2 of a fit of some 1000 residuals)
+    for j, name in enumerate(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")):
+        prior = [k[0, 0], k[1, 1], k[0, 2], k[1, 2], *dist][j]
+        assert honest.parameters[name]["prior"] == pytest.approx(prior, rel=1e-12)
+        assert 0 < honest.parameters[name]["std"] <= 1.1 * sd[j], name
+    assert honest.parameters["k3"]["std"] == 0  # fixed in the file: stays fixed
+    assert "fx" not in exact.parameters

@@ -62,13 +62,14 @@ def work(tmp_path_factory):
     w = tmp_path_factory.mktemp("faults")
     rig = w / "rig.toml"
     rig.write_text(_rig_text(), encoding="utf-8")
-    a = _angles_csv(w / "a.csv")
+    _angles_csv(w / "a.csv")
     t = np.arange(300) / 250.0
-    bad = a.copy()
-    bad[50] = 1000.0
-    _angles_csv(w / "big_angle.csv", alpha=bad)
-    bad[50] = 1e308
-    _angles_csv(w / "huge_cell.csv", alpha=bad)
+    # angles beyond half a turn: written by hand (the library refuses to build such a record)
+    lines = (w / "a.csv").read_text().splitlines()
+    for name, cell in (("big_angle.csv", "1000.0"), ("huge_cell.csv", "1e308")):
+        cells = lines[51].split(",")
+        cells[1] = cell
+        (w / name).write_text("\n".join([*lines[:51], ",".join(cells), *lines[52:]]) + "\n")
     _angles_csv(w / "long_step.csv", t=t * 1e300)
     _angles_csv(w / "short_step.csv", t=t * 1e-300)
     (w / "data").mkdir()
@@ -137,8 +138,8 @@ CATALOGUE = [
     ("run {w}/film --rig {w}/rig.toml --out {w}/o --frame-rate 0", 2, "expected a frame rate"),
     ("track {w}/film --rig {w}/rig.toml --out {w}/o --frame-rate 1e-300", 2, "a frame rate"),
     ("batch {w} --rig {w}/rig.toml --out {w}/o --frame-rate nan", 2, "expected a frame rate"),
-    ("fit {w}/big_angle.csv --rig {w}/rig.toml --out {w}/f.json", 2, "alpha = 1000 rad"),
-    ("fit {w}/huge_cell.csv --rig {w}/rig.toml --out {w}/f.json", 2, "alpha = 1e+308 rad"),
+    ("fit {w}/big_angle.csv --rig {w}/rig.toml --out {w}/f.json", 2, "line 52: alpha = 1000 rad"),
+    ("diagnose {w}/huge_cell.csv --rig {w}/rig.toml --out {w}/f.json", 2, "alpha = 1e+308 rad"),
     ("diagnose {w}/long_step.csv --rig {w}/rig.toml --out {w}/f.json", 2, "longer than 60 s"),
     ("fit {w}/short_step.csv --rig {w}/rig.toml --out {w}/f.json", 2, "shorter than 1e-07 s"),
     ("track {w}/far --rig {w}/rig.toml --out {w}/f.csv", 2, "beyond a 64-bit integer"),

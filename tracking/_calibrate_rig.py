@@ -39,7 +39,7 @@ import logging
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -50,7 +50,6 @@ from tracking._camera import Camera
 from tracking._detect import find_candidates, fit_spots
 from tracking._errors import InputError
 from tracking._geometry import (
-    Mark,
     RigGeometry,
     body_to_tunnel,
     geometry_to_toml,
@@ -136,9 +135,16 @@ def load_known_angles(path):
         raise InputError(f"{path}: known-angles file not found; give an existing CSV") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read the known-angles CSV ({exc})") from None
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    # (file line number, text) of every line that is not blank or a comment: an error names
+    # the line of the file, comments and blank lines counted
+    numbered = [
+        (n, ln)
+        for n, ln in enumerate(text.splitlines(), start=1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    if not numbered:
         raise InputError(f"{path}: no header row; expected columns alpha_rad, beta_rad")
+    lines = [ln for _, ln in numbered]
     reader = csv.DictReader(lines)
     columns = [c.strip() for c in (reader.fieldnames or [])]
     reader.fieldnames = columns
@@ -153,7 +159,7 @@ def load_known_angles(path):
     has_frame = "frame" in columns
     frames, alpha, beta = [], [], []
     for i, row in enumerate(reader):
-        where = f"{path} row {i + 2}"
+        where = f"{path} line {numbered[reader.line_num - 1][0]}"
         values = {}
         for axis, (key, factor) in scale.items():
             v = _cell(row, key, where)
@@ -332,9 +338,15 @@ def camera_pose_from_fiducials(camera, fiducials_T, pixels):
 
 
 class _Model:
-    """Parameter vector <-> geometry, and the residuals of the adjustment."""
+    """Parameter vector <-> geometry, and the residuals of the adjustment.
 
-    def __init__(self, geometry, alpha, beta, marks, fids, mark_prior, mark_sigma):
+    ``intrinsics_basis`` (9, R): the intrinsics are ``k0 + basis @ u`` with ``u`` ~ N(0, I)
+    a priori (the camera file's covariance is ``basis @ basis.T``); R = 0 holds them exact.
+    """
+
+    def __init__(
+        self, geometry, alpha, beta, marks, fids, mark_prior, mark_sigma, intrinsics_basis=None
+    ):
         self.g = geometry
         self.cam = geometry.camera
         self.alpha, self.beta = np.asarray(alpha), np.asarray(beta)
@@ -349,8 +361,14 @@ class _Model:
         self.fid_ok = np.all(np.isfinite(fids), axis=2)
         self.lever = 0.5 * math.hypot(self.cam.width, self.cam.height)
         self.sigma_px = 0.05
+        # sd of the frames' mean registration (px at the lever arm): a tight gauge at first,
+        # then the film jitter's sd / sqrt(N) measured from the registrations themselves
+        self.gauge_sd = np.full(4, 1e-4)
+        self.k0 = _intrinsics_vector(self.cam)
+        self.basis = np.zeros((9, 0)) if intrinsics_basis is None else intrinsics_basis
+        self.r = self.basis.shape[1]
 
-    # layout: rvec 3, tvec 3, pivot 3, zeros 2, marks 3M, registrations 4N
+    # layout: rvec 3, tvec 3, pivot 3, zeros 2, marks 3M, registrations 4N, intrinsics R
     def pack(self, geometry, reg=None):
         cam = geometry.camera
         reg = np.zeros((self.n, 4)) if reg is None else reg
@@ -362,6 +380,7 @@ class _Model:
                 [geometry.zero_alpha, geometry.zero_beta],
                 geometry.marks_B.ravel(),
                 reg.ravel(),
+                np.zeros(self.r),
             ]
         )
 
@@ -370,23 +389,37 @@ class _Model:
         rvec, tvec, pivot = x[0:3], x[3:6], x[6:9]
         za, zb = x[9], x[10]
         marks = x[11 : 11 + 3 * m].reshape(m, 3)
-        reg = x[11 + 3 * m :].reshape(self.n, 4)
+        reg = x[11 + 3 * m : 11 + 3 * m + 4 * self.n].reshape(self.n, 4)
         return rvec, tvec, pivot, za, zb, marks, reg
 
+    def intrinsics(self, x):
+        """``fx fy cx cy k1 k2 p1 p2 k3`` of a parameter vector."""
+        return self.k0 + self.basis @ x[len(x) - self.r :] if self.r else self.k0
+
+    def camera(self, x):
+        rvec, tvec = self.unpack(x)[:2]
+        cam = _with_intrinsics(self.cam, self.intrinsics(x)) if self.r else self.cam
+        return cam.replace(rvec=np.array(rvec), tvec=np.array(tvec))
+
     def geometry(self, x):
-        rvec, tvec, pivot, za, zb, marks, _ = self.unpack(x)
-        cam = self.cam.replace(rvec=np.array(rvec), tvec=np.array(tvec))
+        _, _, pivot, za, zb, marks, _ = self.unpack(x)
+        cam = self.camera(x)
+        # the marks keep everything but their position (shape, normal, polarity, radius)
         new_marks = tuple(
-            Mark(mk.name, p, mk.radius, mk.polarity)
-            for mk, p in zip(self.g.model_marks, marks, strict=True)
+            replace(mk, position=p) for mk, p in zip(self.g.model_marks, marks, strict=True)
         )
         return self.g.replace(
             camera=cam, model_marks=new_marks, pivot=pivot, zero_alpha=za, zero_beta=zb
         )
 
-    def _project(self, rvec, tvec, points):
+    def _project(self, rvec, tvec, points, k=None):
         cam = self.cam
-        img, _ = cv2.projectPoints(points.reshape(-1, 3), rvec, tvec, cam.matrix, cam.distortion)
+        if k is None:
+            matrix, distortion = cam.matrix, cam.distortion
+        else:
+            matrix = np.array([[k[0], 0.0, k[2]], [0.0, k[1], k[3]], [0.0, 0.0, 1.0]])
+            distortion = np.asarray(k[4:9], dtype=float)
+        img, _ = cv2.projectPoints(points.reshape(-1, 3), rvec, tvec, matrix, distortion)
         img = img.reshape(-1, 2)
         if cam.mirrored:
             img[:, 0] = (cam.width - 1) - img[:, 0]
@@ -407,8 +440,9 @@ class _Model:
         rvec, tvec, pivot, za, zb, marks, _ = self.unpack(x)
         rot = body_to_tunnel(self.alpha + za, self.beta + zb, self.g.gimbal_order)  # (N,3,3)
         pts = np.einsum("nij,mj->nmi", rot, marks) + pivot
-        mk = self._project(rvec, tvec, pts).reshape(self.n, self.m, 2)
-        fd = self._project(rvec, tvec, self.fid_T) if self.f else np.zeros((0, 2))
+        k = self.intrinsics(x) if self.r else None
+        mk = self._project(rvec, tvec, pts, k).reshape(self.n, self.m, 2)
+        fd = self._project(rvec, tvec, self.fid_T, k) if self.f else np.zeros((0, 2))
         return mk, fd
 
     def pixel_residuals(self, x):
@@ -426,21 +460,33 @@ class _Model:
         _, _, _, _, _, marks, reg = self.unpack(x)
         prior = ((marks - self.prior) / self.mark_sigma[:, None]).ravel()
         # gauge: the frames' registrations average to the identity (in px at the lever arm)
-        mean = reg.mean(axis=0) * np.array([self.lever, self.lever, 1.0, 1.0])
-        gauge = mean / 1e-4
+        # within the jitter's own sd / sqrt(N): the film's mean offset is not known better
+        gauge = self.registration_mean(reg) / self.gauge_sd
         return np.concatenate(
             [
                 rm[self.mark_ok].ravel() / self.sigma_px,
                 rf[self.fid_ok].ravel() / self.sigma_px,
                 prior,
                 gauge,
+                x[len(x) - self.r :] if self.r else np.zeros(0),  # the intrinsics' prior
             ]
         )
+
+    def registration_mean(self, reg):
+        """Mean of the frames' registrations, in px at the lever arm, shape (4,)."""
+        return reg.mean(axis=0) * np.array([self.lever, self.lever, 1.0, 1.0])
+
+    def jitter_sd_of_mean(self, x):
+        """Spread of the frames' registrations / sqrt(N), in px at the lever arm, shape (4,)."""
+        reg = self.unpack(x)[6] * np.array([self.lever, self.lever, 1.0, 1.0])
+        if self.n < 3:
+            return np.full(4, 1e-4)
+        return np.maximum(reg.std(axis=0, ddof=1) / math.sqrt(self.n), 1e-4)
 
     def jac_sparsity(self):
         n, m, f = self.n, self.m, self.f
         n_glob = 11
-        p = n_glob + 3 * m + 4 * n
+        p = n_glob + 3 * m + 4 * n + self.r
         rows = []
         for i in range(n):
             for j in range(m):
@@ -449,6 +495,7 @@ class _Model:
                     r[:n_glob] = True
                     r[n_glob + 3 * j : n_glob + 3 * j + 3] = True
                     r[n_glob + 3 * m + 4 * i : n_glob + 3 * m + 4 * i + 4] = True
+                    r[p - self.r :] = True
                     rows += [r, r]
         for i in range(n):
             for j in range(f):
@@ -456,6 +503,7 @@ class _Model:
                     r = np.zeros(p, bool)
                     r[:6] = True
                     r[n_glob + 3 * m + 4 * i : n_glob + 3 * m + 4 * i + 4] = True
+                    r[p - self.r :] = True
                     rows += [r, r]
         for j in range(m):
             for _ in range(3):
@@ -464,7 +512,11 @@ class _Model:
                 rows.append(r)
         for c in range(4):
             r = np.zeros(p, bool)
-            r[n_glob + 3 * m + c :: 4] = True
+            r[n_glob + 3 * m + c : n_glob + 3 * m + 4 * n : 4] = True
+            rows.append(r)
+        for k in range(self.r):
+            r = np.zeros(p, bool)
+            r[p - self.r + k] = True
             rows.append(r)
         return np.array(rows)
 
@@ -847,7 +899,10 @@ def calibrate_rig(
     sigma_marks = np.array(
         [mk.radius if mark_sigma is None else float(mark_sigma) for mk in geometry.model_marks]
     )
-    model = _Model(posed, alpha, beta, marks, fids, posed.marks_B.copy(), sigma_marks)
+    model = _Model(
+        posed, alpha, beta, marks, fids, posed.marks_B.copy(), sigma_marks,
+        _intrinsics_basis(intrinsics_covariance),
+    )  # fmt: skip
     x_prior = model.pack(posed)
 
     # 3. zero readings alone, then the whole adjustment (twice: the noise scale is refitted)
@@ -880,6 +935,7 @@ def calibrate_rig(
         res = np.concatenate([rm[model.mark_ok].ravel(), rf[model.fid_ok].ravel()])
         mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
         model.sigma_px = max(mad, 1e-3)
+        model.gauge_sd = model.jitter_sd_of_mean(sol.x)
     sol = least_squares(
         model.residuals, x0, jac_sparsity=sparsity, loss="soft_l1", f_scale=_F_SCALE,
         x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=2000,
@@ -887,25 +943,32 @@ def calibrate_rig(
     x = sol.x
     calibrated = model.geometry(x)
 
-    # standard deviations from the Jacobian (registrations are nuisance parameters)
+    # standard deviations from the Jacobian (registrations are nuisance parameters); the
+    # intrinsics are parameters with their camera file's prior, so their uncertainty is in
+    # the covariance once (not again through an inflated noise scale)
     jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     n_res = len(sol.fun)
     dof = max(n_res - len(x), 1)
     s2 = float(np.sum(sol.fun**2) / dof)
     try:
         cov = np.linalg.pinv(jac.T @ jac) * s2
-        if intrinsics_covariance is not None:
-            # the intrinsics are estimates too: their errors move the whole solution
-            sens = _intrinsics_sensitivity(model, x, sol.fun, jac, intrinsics_covariance)
-            cov = cov + sens @ intrinsics_covariance @ sens.T
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
-        std = np.full(len(x), np.nan)
+        cov, std = None, np.full(len(x), np.nan)
     names = model.names()
     parameters = {
         name: {"prior": float(x_prior[i]), "value": float(x[i]), "std": float(std[i])}
         for i, name in enumerate(names)
     }
+    if model.r:
+        from tracking._calibrate import INTRINSICS
+
+        k = model.intrinsics(x)
+        u = slice(len(x) - model.r, len(x))
+        k_cov = model.basis @ cov[u, u] @ model.basis.T if cov is not None else None
+        for j, name in enumerate(INTRINSICS):
+            sd = math.sqrt(max(float(k_cov[j, j]), 0.0)) if k_cov is not None else math.nan
+            parameters[name] = {"prior": float(model.k0[j]), "value": float(k[j]), "std": sd}
 
     rm, rf = model.pixel_residuals(x)
     rm_prior, _ = model.pixel_residuals(x_prior)
@@ -971,36 +1034,21 @@ def _with_intrinsics(camera, v):
     return camera.replace(matrix=matrix, distortion=np.array(v[4:9]))
 
 
-def _intrinsics_sensitivity(model, x, fun, jac, covariance):
-    """d(solution)/d(intrinsics), shape (P, 9), at the solution ``x`` of the adjustment.
+def _intrinsics_basis(covariance):
+    """``B`` (9, R) with ``B @ B.T`` the intrinsics' covariance, or None when it is zero.
 
-    The adjustment minimises the robust cost of ``model.residuals(x; k)`` over ``x`` with the
-    intrinsics ``k`` held; moving ``k`` moves the minimum by ``-(J'J)^-1 J' W dr/dk`` (the
-    implicit-function theorem with the Gauss-Newton Hessian; ``J`` is least_squares' robust-
-    scaled Jacobian, ``W`` the same scaling of the residuals: ``(1 + z)^-3/4`` for soft_l1
-    with ``z = (r / f_scale)^2``). ``dr/dk`` by central differences of a tenth of each
-    intrinsic's sigma (the model is smooth there; fixed intrinsics have sigma 0 and stay out).
+    From the eigenvectors of the covariance: a fixed intrinsic (sd 0) and a direction the
+    covariance does not have (``fx`` moving with ``fy`` at a fixed aspect ratio) add no
+    parameter; every other one is re-estimated with its camera-file prior.
     """
-    cam = model.cam
-    k0 = _intrinsics_vector(cam)
-    weight = (1.0 + (np.asarray(fun) / _F_SCALE) ** 2) ** -0.75
-    d = np.zeros((len(fun), len(k0)))
-    try:
-        for j in range(len(k0)):
-            sd = math.sqrt(max(float(covariance[j, j]), 0.0))
-            if not (sd > 0 and math.isfinite(sd)):
-                continue
-            h = 0.1 * sd
-            out = []
-            for step in (h, -h):
-                k = k0.copy()
-                k[j] += step
-                model.cam = _with_intrinsics(cam, k)
-                out.append(model.residuals(x))
-            d[:, j] = (out[0] - out[1]) / (2 * h)
-    finally:
-        model.cam = cam
-    return -np.linalg.pinv(jac.T @ jac) @ (jac.T @ (weight[:, None] * d))
+    if covariance is None:
+        return None
+    cov = 0.5 * (np.asarray(covariance, float) + np.asarray(covariance, float).T)
+    values, vectors = np.linalg.eigh(cov)
+    keep = values > 1e-12 * max(float(values.max()), 0.0)
+    if not keep.any() or not values.max() > 0:
+        return None
+    return vectors[:, keep] * np.sqrt(values[keep])
 
 
 def _intrinsics_covariance(source):

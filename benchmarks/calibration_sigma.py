@@ -55,7 +55,7 @@ def _truth_values(truth):
     return out
 
 
-def one_seed(seed, views, root):
+def one_seed(seed, views, root, compare=True):
     rng = np.random.default_rng(20261212 + seed)  # a rig drawn afresh for every seed
     seed_text = resolve_rig(None).to_toml(header=("seed rig",))
     (root / "seed_rig.toml").write_text(seed_text, encoding="utf-8")
@@ -73,7 +73,8 @@ def one_seed(seed, views, root):
     (root / "camera.toml").write_text(camera.to_toml(), encoding="utf-8")
     values = _truth_values(truth)
     z = {}
-    for label, kwargs in (("with", {}), ("without", {"intrinsics_covariance": np.zeros((9, 9))})):
+    variants = [("with", {}), ("without", {"intrinsics_covariance": np.zeros((9, 9))})]
+    for label, kwargs in variants[: 1 + bool(compare)]:
         cal = calibrate_rig(
             root / "cal" / "wind_off", root / "seed_rig.toml", root / "cal" / "wind_off" /
             "truth.csv", camera=root / "camera.toml", mark_sigma=MARK_SIGMA, **kwargs,
@@ -84,9 +85,9 @@ def one_seed(seed, views, root):
 
 
 def _seed_job(job):
-    seed, views = job
+    seed, views, compare = job
     with tempfile.TemporaryDirectory() as tmp:
-        return seed, one_seed(seed, views, Path(tmp))
+        return seed, one_seed(seed, views, Path(tmp), compare)
 
 
 def main(argv=None):
@@ -94,13 +95,17 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--views", type=int, default=12, help="chessboard views per seed")
     parser.add_argument("--jobs", type=int, default=1, help="seeds calibrated at once")
+    parser.add_argument(
+        "--compare", type=int, default=None, help="seeds also calibrated with exact intrinsics"
+    )
     args = parser.parse_args(argv)
     started = time.perf_counter()
     collected = {"with": [], "without": []}
-    jobs = [(seed, args.views) for seed in range(args.seeds)]
+    compare = args.seeds if args.compare is None else args.compare
+    jobs = [(seed, args.views, seed < compare) for seed in range(args.seeds)]
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         for seed, z in pool.imap_unordered(_seed_job, jobs):
-            for label in collected:
+            for label in z:
                 collected[label].append(z[label])
             line = "  ".join(
                 f"{g} " + " ".join(f"{z['with'][n]:+.2f}" for n in names)
@@ -110,7 +115,7 @@ def main(argv=None):
     print(f"\n{args.seeds} seeds, {args.views} chessboard views each, {args.jobs} at once, "
           f"{time.perf_counter() - started:.0f} s")  # fmt: skip
     print(f"{'group':<8}{'values':>7}{'RMS |err|/std (intrinsics re-estimated)':>42}"
-          f"{'(intrinsics taken as exact)':>30}")  # fmt: skip
+          f"{f'(intrinsics exact, {compare} seeds)':>32}")  # fmt: skip
     for group, names in GROUPS.items():
         count = len(names) * args.seeds
         rms = {
@@ -119,7 +124,7 @@ def main(argv=None):
         }
         # sampling sd of the RMS of `count` unit normals, relative: 1 / sqrt(2 count)
         within = f"{rms['with']:.2f} +- {rms['with'] / np.sqrt(2 * count):.2f}"
-        print(f"{group:<8}{count:>7}{within:>42}{rms['without']:>30.2f}")
+        print(f"{group:<8}{count:>7}{within:>42}{rms['without']:>32.2f}")
 
 
 if __name__ == "__main__":

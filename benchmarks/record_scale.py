@@ -7,7 +7,7 @@ the file (with a time limit). Issue 14 asks for memory proportional to the recor
 1 KB per sample) and fit time proportional to its length; this measures where it stands.
 
     .venv/bin/python benchmarks/record_scale.py [--samples 20000 200000 2000000]
-                                                 [--fit-limit 120]
+                                                 [--fit-limit 120] [--load-only]
 """
 
 import argparse
@@ -24,13 +24,45 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import fitting  # noqa: E402
 from conftest import PHYSICS_RIG_TOML, TABLE1, reference_motion  # noqa: E402
 
-LOAD = """
-import resource, sys, time
+# Peak memory is the child's own VmHWM (/proc/self/status, Linux): ru_maxrss is not, since
+# Linux carries it across fork and exec, so it would start at this process's size.
+HWM = """
+def hwm_mb():
+    with open("/proc/self/status") as f:
+        return next(int(ln.split()[1]) for ln in f if ln.startswith("VmHWM")) / 1024
+"""
+
+LOAD = (
+    HWM
+    + """
+import sys, time
 import fitting
+base = hwm_mb()
 t = time.perf_counter()
 r = fitting.load_record(sys.argv[1])
-print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, len(r))
+print(time.perf_counter() - t, hwm_mb(), base, len(r))
 """
+)
+
+# The reference, side by side: the same file read the way the loader did before it streamed
+# (the whole text, the csv module's rows, a Python float per cell), in the same kind of
+# process.
+CSV_MODULE = (
+    HWM
+    + """
+import csv, io, sys, time
+import numpy as np
+import fitting
+base = hwm_mb()
+t = time.perf_counter()
+with open(sys.argv[1], encoding="utf-8") as f:
+    text = f.read()
+lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+rows = list(csv.reader(io.StringIO("\\n".join(lines))))
+columns = [np.array([float(row[k]) for row in rows[1:]]) for k in range(len(rows[0]))]
+print(time.perf_counter() - t, hwm_mb(), base, len(columns[0]))
+"""
+)
 
 
 def write_record(path, n):
@@ -48,8 +80,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, nargs="+", default=[20_000, 200_000, 2_000_000])
     parser.add_argument("--fit-limit", type=float, default=120.0, help="seconds per fit")
+    parser.add_argument("--load-only", action="store_true", help="measure the loading alone")
     args = parser.parse_args(argv)
-    print(f"{'samples':>10}{'file MB':>9}{'load s':>8}{'load peak MB':>13}{'B/sample':>9}"
+    # load peak: the process's peak RSS; record B/sample: that peak less the process's RSS
+    # before the load (Python, numpy, scipy, numba imported), per sample
+    print(f"{'samples':>10}{'file MB':>9}{'load s':>8}{'load peak MB':>13}{'import MB':>10}"
+          f"{'record B/sample':>16}{'csv-module s':>13}{'B/sample':>9}"
           f"{'fit s':>9}  fit")  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         rig = Path(tmp) / "rig.toml"
@@ -60,8 +96,19 @@ def main(argv=None):
             out = subprocess.run(
                 [sys.executable, "-c", LOAD, str(path)], capture_output=True, text=True
             )
-            seconds, peak_kb, _ = out.stdout.split()
-            peak = int(peak_kb) / 1024
+            seconds, peak, base, _ = map(float, out.stdout.split())
+            per_sample = (peak - base) * 2**20 / n
+            ref = subprocess.run(
+                [sys.executable, "-c", CSV_MODULE, str(path)], capture_output=True, text=True
+            ).stdout.split()
+            ref_s, ref_per_sample = float(ref[0]), (float(ref[1]) - float(ref[2])) * 2**20 / n
+            row = (
+                f"{n:>10}{path.stat().st_size / 1e6:>9.1f}{float(seconds):>8.2f}{peak:>13.0f}"
+                f"{base:>10.0f}{per_sample:>16.0f}{ref_s:>13.2f}{ref_per_sample:>9.0f}"
+            )
+            if args.load_only:
+                print(row, flush=True)
+                continue
             started = time.perf_counter()
             fit = Path(tmp) / f"fit_{n}.json"
             try:
@@ -73,11 +120,7 @@ def main(argv=None):
                 what = "converged" if done.returncode == 0 else done.stderr.strip()[-80:]
             except subprocess.TimeoutExpired:
                 fit_s, what = f">{args.fit_limit:g}", "not finished"
-            print(
-                f"{n:>10}{path.stat().st_size / 1e6:>9.1f}{float(seconds):>8.2f}{peak:>13.0f}"
-                f"{peak * 2**20 / n:>9.0f}{fit_s:>9}  {what}",
-                flush=True,
-            )
+            print(f"{row}{fit_s:>9}  {what}", flush=True)
 
 
 if __name__ == "__main__":

@@ -163,7 +163,8 @@ def test_one_line_nothing_written_inputs_untouched(work, capsys, command, code, 
 
 
 def test_newline_in_a_path_is_escaped_in_comments(tmp_path):
-    """A newline in the film's path stays inside its comment line (angles.csv is still valid)."""
+    """A newline in the film's and the rig's path stays inside its comment line (angles.csv
+    is still valid)."""
     from test_pipeline import make_campaign
 
     campaign, rig = make_campaign(tmp_path.parent / "stabfit_campaign")  # shared with test_pipeline
@@ -172,10 +173,13 @@ def test_newline_in_a_path_is_escaped_in_comments(tmp_path):
     film = tmp_path / "odd\nname"
     film.mkdir()
     shutil.copytree(campaign / "run_a" / "frames", film / "frames")
+    odd_rig = tmp_path / "odd\nrig.toml"
+    shutil.copyfile(rig, odd_rig)
     out = tmp_path / "angles.csv"
-    assert main(["track", str(film), "--rig", str(rig), "--out", str(out), "--quiet"]) == 0
+    assert main(["track", str(film), "--rig", str(odd_rig), "--out", str(out), "--quiet"]) == 0
     record = fitting.load_record(out)  # the contract reader accepts it
     assert any("odd\\nname" in c for c in record.comments), record.comments
+    assert any("odd\\nrig.toml" in c for c in record.comments), record.comments
     assert len(record) == len(list((film / "frames").iterdir()))
 
 

@@ -160,7 +160,9 @@ def test_sigint_at_random_points_of_a_two_worker_batch(films, tmp_path):
     assert _temporaries(out) == []
 
 
-def test_workers_exit_when_the_batch_is_killed(films, tmp_path):
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_workers_exit_when_the_batch_is_killed(films, tmp_path, how):
+    """SIGKILL: the workers notice their parent is gone; SIGTERM: the batch stops them."""
     camp, rig = films
     proc = _start("batch", camp, "--rig", rig, "--workers", "2", "--out", tmp_path / "out")
     deadline = time.monotonic() + 60
@@ -176,9 +178,13 @@ def test_workers_exit_when_the_batch_is_killed(films, tmp_path):
         time.sleep(0.1)
     assert len(workers) == 2, "the batch never started its two workers"
     time.sleep(1.0)  # inside their runs
-    proc.kill()
-    _finish(proc)
+    proc.send_signal(how)
+    code, _, err = _finish(proc)
     assert _wait_gone(workers, 10.0) == []
+    if how == signal.SIGTERM:  # honoured like Ctrl-C: one line, what finished summarised
+        assert code == 128 + signal.SIGTERM and "Traceback" not in err, (code, err)
+        assert (tmp_path / "out" / "summary.csv").exists()
+        assert _temporaries(tmp_path / "out") == [], _temporaries(tmp_path / "out")
 
 
 def test_two_writers_of_one_out(films, tmp_path):

@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -123,3 +125,86 @@ def test_rows_without_a_frame_number_round_trip(tmp_path):
     back = fitting.load_record(write(tmp_path, fitting.record_csv(record), "again.csv"))
     np.testing.assert_array_equal(back.frame, record.frame)
     assert fitting.record_csv(record).splitlines()[3].startswith(",0.008,")
+
+
+def _reference_load(path):
+    """The angles.csv contract read the plain way (whole text, csv module, a float per cell):
+    the oracle of the streaming reader."""
+    import csv
+
+    text = path.read_text(encoding="utf-8-sig")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    table = list(csv.reader(lines))
+    header = [h.strip() for h in table[0]]
+    return {name: [row[k].strip() for row in table[1:]] for k, name in enumerate(header)}, [
+        ln[1:].strip() for ln in text.splitlines() if ln.startswith("#")
+    ]
+
+
+@pytest.mark.parametrize("chunk", [40, 97, 1 << 21])
+def test_streaming_reader_matches_a_plain_reading(tmp_path, monkeypatch, chunk):
+    """Chunks of any size (boundaries inside every kind of line) give what a plain reading of
+    the whole file gives: comments anywhere, blank lines, CRLF endings, a quoted cell, empty
+    cells as missing samples, frames and quality flags."""
+    monkeypatch.setattr("fitting._records._CHUNK_BYTES", chunk)
+    rng = np.random.default_rng(8)
+    out = ["# source: a film", "frame,t_s,alpha_rad,beta_rad,quality"]
+    for i in range(60):
+        a, b = (float(v) for v in rng.normal(0, 0.3, 2))
+        cells = [str(i), repr(i * 0.004), repr(a), repr(b), "ok"]
+        if i % 7 == 3:
+            cells[2:4], cells[4] = ["", ""], "lost"
+        if i == 20:
+            cells[4] = '"partial"'
+        if i == 31:
+            cells[0] = ""  # a row without a frame number
+        out.append(",".join(cells))
+        if i in (10, 40):
+            out += ["# a comment mid-file", "", "   "]
+    path = tmp_path / "angles.csv"
+    path.write_bytes("\r\n".join(out).encode() + b"\r\n")
+    record = fitting.load_record(path)
+    columns, comments = _reference_load(path)
+    assert record.comments == tuple(comments)
+    for key, values in (("t_s", record.t), ("alpha_rad", record.alpha), ("beta_rad", record.beta)):
+        expected = [float(c) if c else np.nan for c in columns[key]]
+        np.testing.assert_array_equal(values, expected)  # the same float parse: bit for bit
+    assert list(record.quality) == [c.strip('"') for c in columns["quality"]]
+    assert list(record.frame) == [int(c) if c else -1 for c in columns["frame"]]
+
+
+@pytest.mark.parametrize("chunk", [50, 1 << 21])
+@pytest.mark.parametrize(
+    ("bad_line", "message"),
+    [
+        ("{t},zero,0.1", "line {n}, column 'alpha_rad': 'zero' is not a number"),
+        ("{t},nan,0.1", "line {n}, column 'alpha_rad': 'nan' is not finite"),
+        ("{t},0.1", "line {n} has 2 cells, the header has 3"),
+        ("{t},0.1,200", "line {n}: beta = 200 rad is more than half a turn"),
+    ],
+)
+def test_streaming_reader_names_the_line_of_the_file(
+    tmp_path, monkeypatch, chunk, bad_line, message
+):
+    """Errors past the first chunk and after comment lines name the line as the file counts."""
+    monkeypatch.setattr("fitting._records._CHUNK_BYTES", chunk)
+    lines = ["# one", "# two", "t_s,alpha_rad,beta_rad"]
+    lines += [f"{i * 0.004},0.01,0.02" for i in range(30)]
+    lines.insert(20, "# a comment between the rows")
+    n = 27
+    lines[n - 1] = bad_line.format(t=lines[n - 1].split(",")[0])  # line n of the file
+    path = write(tmp_path, "\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=re.escape(message.format(n=n))):
+        fitting.load_record(path)
+
+
+def test_angles_beyond_half_a_turn_are_refused_by_the_library(tmp_path):
+    """One bound (pi rad) for files and arrays; degrees are converted first, so 179 deg in a
+    _deg column is fine and 181 deg is not."""
+    t = np.arange(20) * 0.004
+    fitting.record_from_arrays(t, np.full(20, np.radians(179.0)), np.zeros(20))
+    with pytest.raises(InputError, match="alpha = 3.15905 rad is more than half a turn"):
+        fitting.record_from_arrays(t, np.full(20, np.radians(181.0)), np.zeros(20))
+    text = "t_s,alpha_deg,beta_deg\n" + "\n".join(f"{x},0,181" for x in t)
+    with pytest.raises(InputError, match="line 2: beta = 3.15905 rad"):
+        fitting.load_record(write(tmp_path, text))

@@ -25,7 +25,9 @@ CSV, e.g. synth's ``wind_off/truth.csv``) and a prior rig.toml:
    y_B is exactly a change of ``zero_alpha`` (``Ry(theta) Ry(d) = Ry(theta + d)``), and
    harmless, since such pairs track identically. (The model's distance along the line of
    sight against the pattern's size is only weakly determined, for the same reason
-   harmless; docs/calibration.md.)
+   harmless; docs/calibration.md.) The registrations' mean is held at the identity within
+   the sd of a mean of the frames' jitter (measured from their spread), and intrinsics
+   given with a covariance are re-estimated with it as their prior.
 
 Standard deviations of the parameters come from the Jacobian at the solution,
 ``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom. The report gives
@@ -573,7 +575,8 @@ class RigCalibration:
         and with the calibrated geometry (in-sample: these frames were fitted).
     parameters : dict
         Name -> {"prior", "value", "std"} for the camera pose, pivot, zeros and marks
-        [rad, length].
+        [rad, length], and the intrinsics ``fx`` ... ``k3`` [px, 1] when they were
+        re-estimated.
     sigma_px : float
         Detection noise the residuals were scaled by (estimated from them) [px].
     n_outliers : int
@@ -765,9 +768,10 @@ def calibrate_rig(
         Known incidences of the frames (:func:`load_known_angles`).
     camera : Camera or path-like, optional
         Intrinsics to use instead of the rig's (a ``stabfit calibrate camera`` file: its
-        width, height, matrix and distortion). Their uncertainty (the file's
-        ``[camera.calibration] covariance``, else its standard deviations) is carried into
-        every reported std.
+        width, height, matrix and distortion). With their uncertainty (the file's
+        ``[camera.calibration] covariance``, else its standard deviations) they are
+        re-estimated in the adjustment with it as their prior: the written geometry carries
+        the adjusted intrinsics, and every reported std includes their uncertainty.
     mark_sigma : float, optional
         Prior standard deviation of each model-mark coordinate about its rig position
         [length]; default the mark's radius.
@@ -776,8 +780,8 @@ def calibrate_rig(
     mark_gate : float
         Largest distance of a spot from a mark's predicted position [px].
     intrinsics_covariance : ndarray of shape (9, 9), optional
-        Covariance of the intrinsics ``fx fy cx cy k1 k2 p1 p2 k3`` (default: read from the
-        ``camera`` file; None when the intrinsics are taken as exact).
+        Covariance of the intrinsics ``fx fy cx cy k1 k2 p1 p2 k3`` [px, px, px, px, 1, 1,
+        1, 1, 1] (default: read from the ``camera`` file; zeros hold the intrinsics exact).
 
     Returns
     -------
@@ -947,11 +951,8 @@ def calibrate_rig(
     # intrinsics are parameters with their camera file's prior, so their uncertainty is in
     # the covariance once (not again through an inflated noise scale)
     jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    n_res = len(sol.fun)
-    dof = max(n_res - len(x), 1)
-    s2 = float(np.sum(sol.fun**2) / dof)
     try:
-        cov = np.linalg.pinv(jac.T @ jac) * s2
+        cov = _covariance(model, jac, sol.fun)
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         cov, std = None, np.full(len(x), np.nan)
@@ -1021,6 +1022,30 @@ def calibrate_rig(
 
 #: Huber-like soft_l1 scale of the adjustment, in units of the detection sigma.
 _F_SCALE = 3.0
+
+
+def _covariance(model, jac, fun):
+    """Gauss-Newton covariance of the adjustment, the detection noise re-estimated once.
+
+    ``jac`` is least_squares' robust-scaled Jacobian, ``fun`` the residuals (the detections'
+    first, in units of ``model.sigma_px``, then the priors and the gauge). Only the
+    detections' scale is re-estimated: ``s^2`` = the sum of their squared working residuals
+    (scaled like the Jacobian's rows, ``(1 + (r / f_scale)^2)^-3/4`` for soft_l1, so a
+    down-weighted outlier counts as little as it weighs) over their degrees of freedom,
+    ``n - trace(H)`` of their rows of the hat matrix. The priors' and the gauge's sds are
+    given, not estimated: scaling them by ``s^2`` as well (the textbook ``s^2 (J^T J)^-1``
+    over all rows) made the prior-dominated sigmas (``zero_alpha``, the marks) too large
+    by ``s`` (1.2-1.4 here, the detections' MAD under their RMS).
+    """
+    n_pix = 2 * int(model.mark_ok.sum() + model.fid_ok.sum())
+    work = (np.asarray(fun) * (1.0 + (np.asarray(fun) / _F_SCALE) ** 2) ** -0.75)[:n_pix]
+    scaled = np.array(jac, dtype=float)
+    for _ in range(2):  # the hat matrix depends a little on s^2 itself
+        cov = np.linalg.pinv(scaled.T @ scaled)
+        pix = scaled[:n_pix]
+        dof = max(n_pix - float(np.sum((pix @ cov) * pix)), 1.0)
+        scaled[:n_pix] = jac[:n_pix] / math.sqrt(float(np.sum(work**2)) / dof)
+    return np.linalg.pinv(scaled.T @ scaled)
 
 
 def _intrinsics_vector(camera):

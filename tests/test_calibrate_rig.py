@@ -505,3 +505,22 @@ def test_intrinsics_uncertainty_enters_the_rig_sigmas(footage, tmp_path):
         assert 0 < honest.parameters[name]["std"] <= 1.1 * sd[j], name
     assert honest.parameters["k3"]["std"] == 0  # fixed in the file: stays fixed
     assert "fx" not in exact.parameters
+
+
+def test_reestimated_intrinsics_keep_the_cameras_other_distortion_terms():
+    """Only fx fy cx cy k1 k2 p1 p2 k3 are adjusted: a rational model's k4.. stay, and a
+    4-term distortion reads as k3 = 0."""
+    from tracking._calibrate_rig import _intrinsics_vector, _with_intrinsics
+
+    cam = default_geometry().camera
+    for dist, k3 in (
+        ([0.1, 0.01, 1e-4, -1e-4], 0.0),
+        ([0.1, 0.01, 0, 0, 0.002, 0.2, 0.3, 0.4], 0.002),
+    ):
+        c = cam.replace(distortion=np.array(dist))
+        v = _intrinsics_vector(c)
+        assert len(v) == 9 and v[8] == k3
+        v[4] += 1e-3
+        out = np.asarray(_with_intrinsics(c, v).distortion)
+        np.testing.assert_array_equal(out[:5], v[4:])
+        np.testing.assert_array_equal(out[5:], dist[5:])

@@ -29,8 +29,9 @@ CSV, e.g. synth's ``wind_off/truth.csv``) and a prior rig.toml:
    the sd of a mean of the frames' jitter (measured from their spread), and intrinsics
    given with a covariance are re-estimated with it as their prior.
 
-Standard deviations of the parameters come from the Jacobian at the solution,
-``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom. The report gives
+Standard deviations of the parameters come from the Jacobian at the solution, ``(J^T J)^-1``
+with the detections' noise scale re-estimated from their residuals (the priors' sds are
+given; :func:`_covariance`). The report gives
 per-frame and per-mark RMS residuals [px] before and after, and the known-angle errors of a
 pose solved in each frame with the prior and with the calibrated geometry.
 """
@@ -419,8 +420,7 @@ class _Model:
         if k is None:
             matrix, distortion = cam.matrix, cam.distortion
         else:
-            matrix = np.array([[k[0], 0.0, k[2]], [0.0, k[1], k[3]], [0.0, 0.0, 1.0]])
-            distortion = np.asarray(k[4:9], dtype=float)
+            matrix, distortion = _matrix_and_distortion(cam, k)
         img, _ = cv2.projectPoints(points.reshape(-1, 3), rvec, tvec, matrix, distortion)
         img = img.reshape(-1, 2)
         if cam.mirrored:
@@ -484,43 +484,6 @@ class _Model:
         if self.n < 3:
             return np.full(4, 1e-4)
         return np.maximum(reg.std(axis=0, ddof=1) / math.sqrt(self.n), 1e-4)
-
-    def jac_sparsity(self):
-        n, m, f = self.n, self.m, self.f
-        n_glob = 11
-        p = n_glob + 3 * m + 4 * n + self.r
-        rows = []
-        for i in range(n):
-            for j in range(m):
-                if self.mark_ok[i, j]:
-                    r = np.zeros(p, bool)
-                    r[:n_glob] = True
-                    r[n_glob + 3 * j : n_glob + 3 * j + 3] = True
-                    r[n_glob + 3 * m + 4 * i : n_glob + 3 * m + 4 * i + 4] = True
-                    r[p - self.r :] = True
-                    rows += [r, r]
-        for i in range(n):
-            for j in range(f):
-                if self.fid_ok[i, j]:
-                    r = np.zeros(p, bool)
-                    r[:6] = True
-                    r[n_glob + 3 * m + 4 * i : n_glob + 3 * m + 4 * i + 4] = True
-                    r[p - self.r :] = True
-                    rows += [r, r]
-        for j in range(m):
-            for _ in range(3):
-                r = np.zeros(p, bool)
-                r[n_glob + 3 * j : n_glob + 3 * j + 3] = True
-                rows.append(r)
-        for c in range(4):
-            r = np.zeros(p, bool)
-            r[n_glob + 3 * m + c : n_glob + 3 * m + 4 * n : 4] = True
-            rows.append(r)
-        for k in range(self.r):
-            r = np.zeros(p, bool)
-            r[p - self.r + k] = True
-            rows.append(r)
-        return np.array(rows)
 
     def names(self):
         out = ["rvec[0]", "rvec[1]", "rvec[2]", "tvec[0]", "tvec[1]", "tvec[2]"]
@@ -919,13 +882,15 @@ def calibrate_rig(
     z = least_squares(zero_fun, x_prior[9:11], method="lm").x
     x0 = x_prior.copy()
     x0[9:11] = z
-    sparsity = model.jac_sparsity()
+    # a dense Jacobian and the exact trust-region solver: some 100 unknowns, and the
+    # intrinsics' and the camera's columns are dense anyway; the sparse (lsmr) solver took
+    # ten times the iterations and twice the time to a less converged optimum
     sol = None
     for _ in range(2):
         sol = least_squares(
             model.residuals,
             x0,
-            jac_sparsity=sparsity,
+            tr_solver="exact",
             loss="soft_l1",
             f_scale=_F_SCALE,
             x_scale="jac",
@@ -941,7 +906,7 @@ def calibrate_rig(
         model.sigma_px = max(mad, 1e-3)
         model.gauge_sd = model.jitter_sd_of_mean(sol.x)
     sol = least_squares(
-        model.residuals, x0, jac_sparsity=sparsity, loss="soft_l1", f_scale=_F_SCALE,
+        model.residuals, x0, tr_solver="exact", loss="soft_l1", f_scale=_F_SCALE,
         x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=2000,
     )  # fmt: skip
     x = sol.x
@@ -1049,14 +1014,31 @@ def _covariance(model, jac, fun):
 
 
 def _intrinsics_vector(camera):
-    """``fx fy cx cy k1 k2 p1 p2 k3`` of a camera (the order of ``calibrate camera``)."""
+    """``fx fy cx cy k1 k2 p1 p2 k3`` of a camera (the order of ``calibrate camera``).
+
+    A 4-coefficient distortion has k3 = 0; coefficients past k3 are not among them.
+    """
     k = camera.matrix
-    return np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], *np.ravel(camera.distortion)[:5]])
+    dist = np.zeros(5)
+    given = np.ravel(camera.distortion)[:5]
+    dist[: len(given)] = given
+    return np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], *dist])
+
+
+def _matrix_and_distortion(camera, v):
+    """Camera matrix and distortion with ``fx fy cx cy k1 k2 p1 p2 k3`` from ``v``.
+
+    Any further distortion coefficients of ``camera`` (k4 ...) are kept as they are.
+    """
+    matrix = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
+    given = np.ravel(camera.distortion)
+    dist = np.concatenate([np.asarray(v[4:9], dtype=float), given[5:]])
+    return matrix, dist
 
 
 def _with_intrinsics(camera, v):
-    matrix = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
-    return camera.replace(matrix=matrix, distortion=np.array(v[4:9]))
+    matrix, dist = _matrix_and_distortion(camera, v)
+    return camera.replace(matrix=matrix, distortion=dist)
 
 
 def _intrinsics_basis(covariance):

@@ -3,6 +3,8 @@
 import csv
 import io
 import math
+import os
+import stat
 from dataclasses import dataclass, field, replace
 from itertools import repeat
 from pathlib import Path
@@ -183,6 +185,10 @@ def _data_chunks(path, what, comments):
     """
     number = 0
     try:
+        mode = os.stat(path).st_mode
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            # a FIFO blocks the open, a device such as /dev/zero has no end: never open them
+            raise InputError(f"{path}: not a regular file; give an {what} CSV file")
         with open(path, encoding="utf-8-sig") as f:
             while lines := f.readlines(_CHUNK_BYTES):
                 first, number = number + 1, number + len(lines)

@@ -208,3 +208,14 @@ def test_angles_beyond_half_a_turn_are_refused_by_the_library(tmp_path):
     text = "t_s,alpha_deg,beta_deg\n" + "\n".join(f"{x},0,181" for x in t)
     with pytest.raises(InputError, match="line 2: beta = 3.15905 rad"):
         fitting.load_record(write(tmp_path, text))
+
+
+def test_special_files_are_refused_unopened(tmp_path):
+    """A FIFO would block the open and /dev/zero never ends: one line, nothing read."""
+    import os
+
+    fifo = tmp_path / "angles.csv"
+    os.mkfifo(fifo)
+    for path in (fifo, "/dev/zero"):
+        with pytest.raises(InputError, match="not a regular file"):
+            fitting.load_record(path)

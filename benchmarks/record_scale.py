@@ -82,8 +82,9 @@ def main(argv=None):
     parser.add_argument("--fit-limit", type=float, default=120.0, help="seconds per fit")
     parser.add_argument("--load-only", action="store_true", help="measure the loading alone")
     args = parser.parse_args(argv)
-    # load peak: the process's peak RSS; record B/sample: that peak less the process's RSS
-    # before the load (Python, numpy, scipy, numba imported), per sample
+    # load peak: the loading process's own peak RSS (VmHWM); record B/sample: that peak less
+    # its peak before the load (Python, numpy, scipy, numba imported), per sample; then the
+    # same two for the csv-module reference
     print(f"{'samples':>10}{'file MB':>9}{'load s':>8}{'load peak MB':>13}{'import MB':>10}"
           f"{'record B/sample':>16}{'csv-module s':>13}{'B/sample':>9}"
           f"{'fit s':>9}  fit")  # fmt: skip

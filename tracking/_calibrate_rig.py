@@ -25,10 +25,13 @@ CSV, e.g. synth's ``wind_off/truth.csv``) and a prior rig.toml:
    y_B is exactly a change of ``zero_alpha`` (``Ry(theta) Ry(d) = Ry(theta + d)``), and
    harmless, since such pairs track identically. (The model's distance along the line of
    sight against the pattern's size is only weakly determined, for the same reason
-   harmless; docs/calibration.md.)
+   harmless; docs/calibration.md.) The registrations' mean is held at the identity within
+   the sd of a mean of the frames' jitter (measured from their spread), and intrinsics
+   given with a covariance are re-estimated with it as their prior.
 
-Standard deviations of the parameters come from the Jacobian at the solution,
-``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom. The report gives
+Standard deviations of the parameters come from the Jacobian at the solution, ``(J^T J)^-1``
+with the detections' noise scale re-estimated from their residuals (the priors' sds are
+given; :func:`_covariance`). The report gives
 per-frame and per-mark RMS residuals [px] before and after, and the known-angle errors of a
 pose solved in each frame with the prior and with the calibrated geometry.
 """
@@ -39,7 +42,7 @@ import logging
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -50,7 +53,6 @@ from tracking._camera import Camera
 from tracking._detect import find_candidates, fit_spots
 from tracking._errors import InputError
 from tracking._geometry import (
-    Mark,
     RigGeometry,
     body_to_tunnel,
     geometry_to_toml,
@@ -136,9 +138,16 @@ def load_known_angles(path):
         raise InputError(f"{path}: known-angles file not found; give an existing CSV") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read the known-angles CSV ({exc})") from None
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    # (file line number, text) of every line that is not blank or a comment: an error names
+    # the line of the file, comments and blank lines counted
+    numbered = [
+        (n, ln)
+        for n, ln in enumerate(text.splitlines(), start=1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    if not numbered:
         raise InputError(f"{path}: no header row; expected columns alpha_rad, beta_rad")
+    lines = [ln for _, ln in numbered]
     reader = csv.DictReader(lines)
     columns = [c.strip() for c in (reader.fieldnames or [])]
     reader.fieldnames = columns
@@ -153,7 +162,7 @@ def load_known_angles(path):
     has_frame = "frame" in columns
     frames, alpha, beta = [], [], []
     for i, row in enumerate(reader):
-        where = f"{path} row {i + 2}"
+        where = f"{path} line {numbered[reader.line_num - 1][0]}"
         values = {}
         for axis, (key, factor) in scale.items():
             v = _cell(row, key, where)
@@ -332,9 +341,15 @@ def camera_pose_from_fiducials(camera, fiducials_T, pixels):
 
 
 class _Model:
-    """Parameter vector <-> geometry, and the residuals of the adjustment."""
+    """Parameter vector <-> geometry, and the residuals of the adjustment.
 
-    def __init__(self, geometry, alpha, beta, marks, fids, mark_prior, mark_sigma):
+    ``intrinsics_basis`` (9, R): the intrinsics are ``k0 + basis @ u`` with ``u`` ~ N(0, I)
+    a priori (the camera file's covariance is ``basis @ basis.T``); R = 0 holds them exact.
+    """
+
+    def __init__(
+        self, geometry, alpha, beta, marks, fids, mark_prior, mark_sigma, intrinsics_basis=None
+    ):
         self.g = geometry
         self.cam = geometry.camera
         self.alpha, self.beta = np.asarray(alpha), np.asarray(beta)
@@ -349,8 +364,14 @@ class _Model:
         self.fid_ok = np.all(np.isfinite(fids), axis=2)
         self.lever = 0.5 * math.hypot(self.cam.width, self.cam.height)
         self.sigma_px = 0.05
+        # sd of the frames' mean registration (px at the lever arm): a tight gauge at first,
+        # then the film jitter's sd / sqrt(N) measured from the registrations themselves
+        self.gauge_sd = np.full(4, 1e-4)
+        self.k0 = _intrinsics_vector(self.cam)
+        self.basis = np.zeros((9, 0)) if intrinsics_basis is None else intrinsics_basis
+        self.r = self.basis.shape[1]
 
-    # layout: rvec 3, tvec 3, pivot 3, zeros 2, marks 3M, registrations 4N
+    # layout: rvec 3, tvec 3, pivot 3, zeros 2, marks 3M, registrations 4N, intrinsics R
     def pack(self, geometry, reg=None):
         cam = geometry.camera
         reg = np.zeros((self.n, 4)) if reg is None else reg
@@ -362,6 +383,7 @@ class _Model:
                 [geometry.zero_alpha, geometry.zero_beta],
                 geometry.marks_B.ravel(),
                 reg.ravel(),
+                np.zeros(self.r),
             ]
         )
 
@@ -370,23 +392,36 @@ class _Model:
         rvec, tvec, pivot = x[0:3], x[3:6], x[6:9]
         za, zb = x[9], x[10]
         marks = x[11 : 11 + 3 * m].reshape(m, 3)
-        reg = x[11 + 3 * m :].reshape(self.n, 4)
+        reg = x[11 + 3 * m : 11 + 3 * m + 4 * self.n].reshape(self.n, 4)
         return rvec, tvec, pivot, za, zb, marks, reg
 
+    def intrinsics(self, x):
+        """``fx fy cx cy k1 k2 p1 p2 k3`` of a parameter vector."""
+        return self.k0 + self.basis @ x[len(x) - self.r :] if self.r else self.k0
+
+    def camera(self, x):
+        rvec, tvec = self.unpack(x)[:2]
+        cam = _with_intrinsics(self.cam, self.intrinsics(x)) if self.r else self.cam
+        return cam.replace(rvec=np.array(rvec), tvec=np.array(tvec))
+
     def geometry(self, x):
-        rvec, tvec, pivot, za, zb, marks, _ = self.unpack(x)
-        cam = self.cam.replace(rvec=np.array(rvec), tvec=np.array(tvec))
+        _, _, pivot, za, zb, marks, _ = self.unpack(x)
+        cam = self.camera(x)
+        # the marks keep everything but their position (shape, normal, polarity, radius)
         new_marks = tuple(
-            Mark(mk.name, p, mk.radius, mk.polarity)
-            for mk, p in zip(self.g.model_marks, marks, strict=True)
+            replace(mk, position=p) for mk, p in zip(self.g.model_marks, marks, strict=True)
         )
         return self.g.replace(
             camera=cam, model_marks=new_marks, pivot=pivot, zero_alpha=za, zero_beta=zb
         )
 
-    def _project(self, rvec, tvec, points):
+    def _project(self, rvec, tvec, points, k=None):
         cam = self.cam
-        img, _ = cv2.projectPoints(points.reshape(-1, 3), rvec, tvec, cam.matrix, cam.distortion)
+        if k is None:
+            matrix, distortion = cam.matrix, cam.distortion
+        else:
+            matrix, distortion = _matrix_and_distortion(cam, k)
+        img, _ = cv2.projectPoints(points.reshape(-1, 3), rvec, tvec, matrix, distortion)
         img = img.reshape(-1, 2)
         if cam.mirrored:
             img[:, 0] = (cam.width - 1) - img[:, 0]
@@ -407,8 +442,9 @@ class _Model:
         rvec, tvec, pivot, za, zb, marks, _ = self.unpack(x)
         rot = body_to_tunnel(self.alpha + za, self.beta + zb, self.g.gimbal_order)  # (N,3,3)
         pts = np.einsum("nij,mj->nmi", rot, marks) + pivot
-        mk = self._project(rvec, tvec, pts).reshape(self.n, self.m, 2)
-        fd = self._project(rvec, tvec, self.fid_T) if self.f else np.zeros((0, 2))
+        k = self.intrinsics(x) if self.r else None
+        mk = self._project(rvec, tvec, pts, k).reshape(self.n, self.m, 2)
+        fd = self._project(rvec, tvec, self.fid_T, k) if self.f else np.zeros((0, 2))
         return mk, fd
 
     def pixel_residuals(self, x):
@@ -426,47 +462,28 @@ class _Model:
         _, _, _, _, _, marks, reg = self.unpack(x)
         prior = ((marks - self.prior) / self.mark_sigma[:, None]).ravel()
         # gauge: the frames' registrations average to the identity (in px at the lever arm)
-        mean = reg.mean(axis=0) * np.array([self.lever, self.lever, 1.0, 1.0])
-        gauge = mean / 1e-4
+        # within the jitter's own sd / sqrt(N): the film's mean offset is not known better
+        gauge = self.registration_mean(reg) / self.gauge_sd
         return np.concatenate(
             [
                 rm[self.mark_ok].ravel() / self.sigma_px,
                 rf[self.fid_ok].ravel() / self.sigma_px,
                 prior,
                 gauge,
+                x[len(x) - self.r :] if self.r else np.zeros(0),  # the intrinsics' prior
             ]
         )
 
-    def jac_sparsity(self):
-        n, m, f = self.n, self.m, self.f
-        n_glob = 11
-        p = n_glob + 3 * m + 4 * n
-        rows = []
-        for i in range(n):
-            for j in range(m):
-                if self.mark_ok[i, j]:
-                    r = np.zeros(p, bool)
-                    r[:n_glob] = True
-                    r[n_glob + 3 * j : n_glob + 3 * j + 3] = True
-                    r[n_glob + 3 * m + 4 * i : n_glob + 3 * m + 4 * i + 4] = True
-                    rows += [r, r]
-        for i in range(n):
-            for j in range(f):
-                if self.fid_ok[i, j]:
-                    r = np.zeros(p, bool)
-                    r[:6] = True
-                    r[n_glob + 3 * m + 4 * i : n_glob + 3 * m + 4 * i + 4] = True
-                    rows += [r, r]
-        for j in range(m):
-            for _ in range(3):
-                r = np.zeros(p, bool)
-                r[n_glob + 3 * j : n_glob + 3 * j + 3] = True
-                rows.append(r)
-        for c in range(4):
-            r = np.zeros(p, bool)
-            r[n_glob + 3 * m + c :: 4] = True
-            rows.append(r)
-        return np.array(rows)
+    def registration_mean(self, reg):
+        """Mean of the frames' registrations, in px at the lever arm, shape (4,)."""
+        return reg.mean(axis=0) * np.array([self.lever, self.lever, 1.0, 1.0])
+
+    def jitter_sd_of_mean(self, x):
+        """Spread of the frames' registrations / sqrt(N), in px at the lever arm, shape (4,)."""
+        reg = self.unpack(x)[6] * np.array([self.lever, self.lever, 1.0, 1.0])
+        if self.n < 3:
+            return np.full(4, 1e-4)
+        return np.maximum(reg.std(axis=0, ddof=1) / math.sqrt(self.n), 1e-4)
 
     def names(self):
         out = ["rvec[0]", "rvec[1]", "rvec[2]", "tvec[0]", "tvec[1]", "tvec[2]"]
@@ -521,7 +538,8 @@ class RigCalibration:
         and with the calibrated geometry (in-sample: these frames were fitted).
     parameters : dict
         Name -> {"prior", "value", "std"} for the camera pose, pivot, zeros and marks
-        [rad, length].
+        [rad, length], and the intrinsics ``fx`` ... ``k3`` [px, 1] when they were
+        re-estimated.
     sigma_px : float
         Detection noise the residuals were scaled by (estimated from them) [px].
     n_outliers : int
@@ -713,9 +731,10 @@ def calibrate_rig(
         Known incidences of the frames (:func:`load_known_angles`).
     camera : Camera or path-like, optional
         Intrinsics to use instead of the rig's (a ``stabfit calibrate camera`` file: its
-        width, height, matrix and distortion). Their uncertainty (the file's
-        ``[camera.calibration] covariance``, else its standard deviations) is carried into
-        every reported std.
+        width, height, matrix and distortion). With their uncertainty (the file's
+        ``[camera.calibration] covariance``, else its standard deviations) they are
+        re-estimated in the adjustment with it as their prior: the written geometry carries
+        the adjusted intrinsics, and every reported std includes their uncertainty.
     mark_sigma : float, optional
         Prior standard deviation of each model-mark coordinate about its rig position
         [length]; default the mark's radius.
@@ -724,8 +743,8 @@ def calibrate_rig(
     mark_gate : float
         Largest distance of a spot from a mark's predicted position [px].
     intrinsics_covariance : ndarray of shape (9, 9), optional
-        Covariance of the intrinsics ``fx fy cx cy k1 k2 p1 p2 k3`` (default: read from the
-        ``camera`` file; None when the intrinsics are taken as exact).
+        Covariance of the intrinsics ``fx fy cx cy k1 k2 p1 p2 k3`` [px, px, px, px, 1, 1,
+        1, 1, 1] (default: read from the ``camera`` file; zeros hold the intrinsics exact).
 
     Returns
     -------
@@ -847,7 +866,10 @@ def calibrate_rig(
     sigma_marks = np.array(
         [mk.radius if mark_sigma is None else float(mark_sigma) for mk in geometry.model_marks]
     )
-    model = _Model(posed, alpha, beta, marks, fids, posed.marks_B.copy(), sigma_marks)
+    model = _Model(
+        posed, alpha, beta, marks, fids, posed.marks_B.copy(), sigma_marks,
+        _intrinsics_basis(intrinsics_covariance),
+    )  # fmt: skip
     x_prior = model.pack(posed)
 
     # 3. zero readings alone, then the whole adjustment (twice: the noise scale is refitted)
@@ -860,13 +882,15 @@ def calibrate_rig(
     z = least_squares(zero_fun, x_prior[9:11], method="lm").x
     x0 = x_prior.copy()
     x0[9:11] = z
-    sparsity = model.jac_sparsity()
+    # a dense Jacobian and the exact trust-region solver: some 100 unknowns, and the
+    # intrinsics' and the camera's columns are dense anyway; the sparse (lsmr) solver took
+    # ten times the iterations and twice the time to a less converged optimum
     sol = None
     for _ in range(2):
         sol = least_squares(
             model.residuals,
             x0,
-            jac_sparsity=sparsity,
+            tr_solver="exact",
             loss="soft_l1",
             f_scale=_F_SCALE,
             x_scale="jac",
@@ -880,32 +904,37 @@ def calibrate_rig(
         res = np.concatenate([rm[model.mark_ok].ravel(), rf[model.fid_ok].ravel()])
         mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
         model.sigma_px = max(mad, 1e-3)
+        model.gauge_sd = model.jitter_sd_of_mean(sol.x)
     sol = least_squares(
-        model.residuals, x0, jac_sparsity=sparsity, loss="soft_l1", f_scale=_F_SCALE,
+        model.residuals, x0, tr_solver="exact", loss="soft_l1", f_scale=_F_SCALE,
         x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=2000,
     )  # fmt: skip
     x = sol.x
     calibrated = model.geometry(x)
 
-    # standard deviations from the Jacobian (registrations are nuisance parameters)
+    # standard deviations from the Jacobian (registrations are nuisance parameters); the
+    # intrinsics are parameters with their camera file's prior, so their uncertainty is in
+    # the covariance once (not again through an inflated noise scale)
     jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    n_res = len(sol.fun)
-    dof = max(n_res - len(x), 1)
-    s2 = float(np.sum(sol.fun**2) / dof)
     try:
-        cov = np.linalg.pinv(jac.T @ jac) * s2
-        if intrinsics_covariance is not None:
-            # the intrinsics are estimates too: their errors move the whole solution
-            sens = _intrinsics_sensitivity(model, x, sol.fun, jac, intrinsics_covariance)
-            cov = cov + sens @ intrinsics_covariance @ sens.T
+        cov = _covariance(model, jac, sol.fun)
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
-        std = np.full(len(x), np.nan)
+        cov, std = None, np.full(len(x), np.nan)
     names = model.names()
     parameters = {
         name: {"prior": float(x_prior[i]), "value": float(x[i]), "std": float(std[i])}
         for i, name in enumerate(names)
     }
+    if model.r:
+        from tracking._calibrate import INTRINSICS
+
+        k = model.intrinsics(x)
+        u = slice(len(x) - model.r, len(x))
+        k_cov = model.basis @ cov[u, u] @ model.basis.T if cov is not None else None
+        for j, name in enumerate(INTRINSICS):
+            sd = math.sqrt(max(float(k_cov[j, j]), 0.0)) if k_cov is not None else math.nan
+            parameters[name] = {"prior": float(model.k0[j]), "value": float(k[j]), "std": sd}
 
     rm, rf = model.pixel_residuals(x)
     rm_prior, _ = model.pixel_residuals(x_prior)
@@ -960,47 +989,73 @@ def calibrate_rig(
 _F_SCALE = 3.0
 
 
+def _covariance(model, jac, fun):
+    """Gauss-Newton covariance of the adjustment, the detection noise re-estimated once.
+
+    ``jac`` is least_squares' robust-scaled Jacobian, ``fun`` the residuals (the detections'
+    first, in units of ``model.sigma_px``, then the priors and the gauge). Only the
+    detections' scale is re-estimated: ``s^2`` = the sum of their squared working residuals
+    (scaled like the Jacobian's rows, ``(1 + (r / f_scale)^2)^-3/4`` for soft_l1, so a
+    down-weighted outlier counts as little as it weighs) over their degrees of freedom,
+    ``n - trace(H)`` of their rows of the hat matrix. The priors' and the gauge's sds are
+    given, not estimated: scaling them by ``s^2`` as well (the textbook ``s^2 (J^T J)^-1``
+    over all rows) made the prior-dominated sigmas (``zero_alpha``, the marks) too large
+    by ``s`` (1.2-1.4 here, the detections' MAD under their RMS).
+    """
+    n_pix = 2 * int(model.mark_ok.sum() + model.fid_ok.sum())
+    work = (np.asarray(fun) * (1.0 + (np.asarray(fun) / _F_SCALE) ** 2) ** -0.75)[:n_pix]
+    scaled = np.array(jac, dtype=float)
+    for _ in range(2):  # the hat matrix depends a little on s^2 itself
+        cov = np.linalg.pinv(scaled.T @ scaled)
+        pix = scaled[:n_pix]
+        dof = max(n_pix - float(np.sum((pix @ cov) * pix)), 1.0)
+        scaled[:n_pix] = jac[:n_pix] / math.sqrt(float(np.sum(work**2)) / dof)
+    return np.linalg.pinv(scaled.T @ scaled)
+
+
 def _intrinsics_vector(camera):
-    """``fx fy cx cy k1 k2 p1 p2 k3`` of a camera (the order of ``calibrate camera``)."""
+    """``fx fy cx cy k1 k2 p1 p2 k3`` of a camera (the order of ``calibrate camera``).
+
+    A 4-coefficient distortion has k3 = 0; coefficients past k3 are not among them.
+    """
     k = camera.matrix
-    return np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], *np.ravel(camera.distortion)[:5]])
+    dist = np.zeros(5)
+    given = np.ravel(camera.distortion)[:5]
+    dist[: len(given)] = given
+    return np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2], *dist])
+
+
+def _matrix_and_distortion(camera, v):
+    """Camera matrix and distortion with ``fx fy cx cy k1 k2 p1 p2 k3`` from ``v``.
+
+    Any further distortion coefficients of ``camera`` (k4 ...) are kept as they are.
+    """
+    matrix = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
+    given = np.ravel(camera.distortion)
+    dist = np.concatenate([np.asarray(v[4:9], dtype=float), given[5:]])
+    return matrix, dist
 
 
 def _with_intrinsics(camera, v):
-    matrix = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
-    return camera.replace(matrix=matrix, distortion=np.array(v[4:9]))
+    matrix, dist = _matrix_and_distortion(camera, v)
+    return camera.replace(matrix=matrix, distortion=dist)
 
 
-def _intrinsics_sensitivity(model, x, fun, jac, covariance):
-    """d(solution)/d(intrinsics), shape (P, 9), at the solution ``x`` of the adjustment.
+def _intrinsics_basis(covariance):
+    """``B`` (9, R) with ``B @ B.T`` the intrinsics' covariance, or None when it is zero.
 
-    The adjustment minimises the robust cost of ``model.residuals(x; k)`` over ``x`` with the
-    intrinsics ``k`` held; moving ``k`` moves the minimum by ``-(J'J)^-1 J' W dr/dk`` (the
-    implicit-function theorem with the Gauss-Newton Hessian; ``J`` is least_squares' robust-
-    scaled Jacobian, ``W`` the same scaling of the residuals: ``(1 + z)^-3/4`` for soft_l1
-    with ``z = (r / f_scale)^2``). ``dr/dk`` by central differences of a tenth of each
-    intrinsic's sigma (the model is smooth there; fixed intrinsics have sigma 0 and stay out).
+    From the eigenvectors of the covariance: a fixed intrinsic (sd 0) and a direction the
+    covariance does not have (``fx`` moving with ``fy`` at a fixed aspect ratio) add no
+    parameter; every other one is re-estimated with its camera-file prior.
     """
-    cam = model.cam
-    k0 = _intrinsics_vector(cam)
-    weight = (1.0 + (np.asarray(fun) / _F_SCALE) ** 2) ** -0.75
-    d = np.zeros((len(fun), len(k0)))
-    try:
-        for j in range(len(k0)):
-            sd = math.sqrt(max(float(covariance[j, j]), 0.0))
-            if not (sd > 0 and math.isfinite(sd)):
-                continue
-            h = 0.1 * sd
-            out = []
-            for step in (h, -h):
-                k = k0.copy()
-                k[j] += step
-                model.cam = _with_intrinsics(cam, k)
-                out.append(model.residuals(x))
-            d[:, j] = (out[0] - out[1]) / (2 * h)
-    finally:
-        model.cam = cam
-    return -np.linalg.pinv(jac.T @ jac) @ (jac.T @ (weight[:, None] * d))
+    if covariance is None:
+        return None
+    cov = 0.5 * (np.asarray(covariance, float) + np.asarray(covariance, float).T)
+    values, vectors = np.linalg.eigh(cov)
+    keep = values > 1e-12 * max(float(values.max()), 0.0)
+    if not keep.any() or not values.max() > 0:
+        return None
+    return vectors[:, keep] * np.sqrt(values[keep])
 
 
 def _intrinsics_covariance(source):

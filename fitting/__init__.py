@@ -17,7 +17,7 @@ from fitting._rig import (
     load_rig,
     rig_from_dict,
 )
-from fitting._terms import EFFECTS
+from fitting._terms import EFFECTS, TRENDS
 
 __all__ = [
     "COEFFICIENT_NAMES",
@@ -32,6 +32,7 @@ __all__ = [
     "Options",
     "Record",
     "Rig",
+    "TRENDS",
     "accelerations",
     "build_model",
     "coefficients_to_K",

@@ -1,7 +1,10 @@
 """Output-error estimation: Gauss-Newton with Levenberg-Marquardt safeguarding.
 
 Unknowns: the global model parameters (K1..K10 and effect parameters) shared by all
-records, and four initial conditions per record. Per-channel noise variances are estimated
+records, and four initial conditions per record. Records flown at different tunnel conditions
+share the parameters of the first record's rig; each record's own are those times a diagonal
+factor from its rig (``fitting._rig.parameter_scales``), so what they share is the
+aerodynamic coefficients (and the torques, rates and angles of the other effects). Per-channel noise variances are estimated
 from the residuals at every iteration (relaxation); the objective is then the concentrated
 likelihood ``sum_c N_c ln SRSQ_c``, whose Gauss-Newton step is the weighted least-squares
 step with weights 1/R_c. With ``noise="sigma"`` the records' sigma columns are the weights
@@ -20,8 +23,8 @@ from fitting._initial import equation_error, initial_state, smooth
 from fitting._model import build_model, canonical_effects
 from fitting._records import Record, load_record
 from fitting._result import FitResult
-from fitting._rig import Rig, load_rig
-from fitting._terms import EFFECTS, STATE_NAMES
+from fitting._rig import as_rigs, conditions, parameter_scales
+from fitting._terms import STATE_NAMES, TRENDS, effect
 
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
@@ -86,10 +89,13 @@ class Options:
 class _Problem:
     """The data and the bookkeeping of one fit; owns no control flow."""
 
-    def __init__(self, records, model, base_weights, fixed_weights, ends=None):
+    def __init__(self, records, model, base_weights, fixed_weights, ends=None, scales=None):
         self.records = records
         self.model = model
         self.n_global = len(model.parameters)
+        # per record, the factor from the shared parameters to the record's own (its rig)
+        self.scales = np.ones((len(records), self.n_global)) if scales is None else scales
+        self.varies = bool(np.any(self.scales != 1.0))
         self.n = self.n_global + 4 * len(records)
         self.z = [np.nan_to_num(r.measured) for r in records]
         # a locked axis of a one-axis release is not a measurement
@@ -136,10 +142,17 @@ class _Problem:
         ]
         return theta, x0
 
+    def record_theta(self, theta, r):
+        """Record r's own global parameters from the shared ones."""
+        return theta * self.scales[r] if self.varies else theta
+
     def plan(self, p):
         """RK4 step plans of every record at unknowns p (see ``Model.plan``)."""
         theta, x0 = self.unpack(p)
-        return [self.model.plan(r.t, theta, x) for r, x in zip(self.records, x0, strict=True)]
+        return [
+            self.model.plan(rec.t, self.record_theta(theta, r), x0[r])
+            for r, rec in enumerate(self.records)
+        ]
 
     def evaluate(self, p, plans, sens):
         """Predictions, residuals and per-channel weighted SRSQ at parameters p.
@@ -150,8 +163,11 @@ class _Problem:
         out = {"y": [], "v": [], "J": [], "X": [], "ok": True}
         srsq = np.zeros(2)
         for r, record in enumerate(self.records):
-            X, S, ok = self.model.simulate(record.t, theta, x0[r], plans[r], sens)
-            y, J = self.model.output(X, S if sens else None, theta)
+            own = self.record_theta(theta, r)
+            X, S, ok = self.model.simulate(record.t, own, x0[r], plans[r], sens)
+            y, J = self.model.output(X, S if sens else None, own)
+            if sens and self.varies:
+                J[:, :, : self.n_global] *= self.scales[r]  # d(own)/d(shared) is diagonal
             out["X"].append(X)
             if not ok or not np.all(np.isfinite(y)):
                 out["ok"] = False
@@ -221,11 +237,11 @@ def _check_axes(records, model):
         return
     quiet = ("alpha", "beta")[int(np.flatnonzero(~measured)[0])]
     for name in model.effects:
-        effect = EFFECTS[name]
-        axes = {t.axis for t in effect.terms} | {t.variable // 2 for t in effect.terms}
-        if effect.axis is not None:
-            axes.add(effect.axis)
-        if effect.kind == "output" or any(not measured[a] for a in axes):
+        effect_ = effect(name)
+        axes = {t.axis for t in effect_.terms} | {t.variable // 2 for t in effect_.terms}
+        if effect_.axis is not None:
+            axes.add(effect_.axis)
+        if effect_.kind == "output" or any(not measured[a] for a in axes):
             raise InputError(
                 f"effect {name!r} needs both axes, but no record measures {quiet} "
                 "(one-axis releases)"
@@ -263,7 +279,7 @@ def _start(model, smoothed, problem, step):
     x0 = np.concatenate([initial_state(s) for s in smoothed])
     best = None
     for linear_only in (False, True):
-        theta = equation_error(model, smoothed, linear_only)
+        theta = equation_error(model, smoothed, linear_only, problem.scales)
         p = np.r_[theta, x0]
         ev = problem.evaluate(p, [step] * len(smoothed), sens=False)
         if ev["ok"]:
@@ -289,7 +305,8 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
         if isinstance(new_parameters, dict):
             new |= {k: float(v) for k, v in new_parameters.items() if k in new}
         elif new_parameters == "equation_error":
-            new = dict(zip(model.names, equation_error(model, smoothed), strict=True))
+            theta = equation_error(model, smoothed, scales=problem.scales)
+            new = dict(zip(model.names, theta, strict=True))
         values = new | dict(zip(initial.names, initial.values, strict=True))
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
     p = _automatic_start(problem, smoothed, hmax)
@@ -320,8 +337,8 @@ def _warm(initial, records):
     )
 
 
-def _setup(records, effects, options, initial):
-    """The problem to solve and its starting unknowns."""
+def _setup(records, effects, options, initial, rigs=None):
+    """The problem to solve and its starting unknowns (``rigs``: one per record, or None)."""
     smoothed = [smooth(r) for r in records]
     if _warm(initial, records):
         width = initial.model.coulomb_width
@@ -331,8 +348,15 @@ def _setup(records, effects, options, initial):
     model = build_model(effects, coulomb_width=width)
     n_unknowns = len(model.parameters) + 4 * len(records)
     _check_axes(records, model)
+    trends = [e for e in model.effects if e in TRENDS]
+    if trends and (rigs is None or conditions(rigs) < 2):
+        raise InputError(
+            f"effect {trends[0]!r} needs records at two or more dynamic pressures (a rig per "
+            "record); at one tunnel condition it is the coefficient itself"
+        )
+    scales = parameter_scales(model.parameters, rigs) if rigs is not None else None
     base, fixed = _weights(records, options.noise)
-    problem = _Problem(records, model, base, fixed)
+    problem = _Problem(records, model, base, fixed, scales=scales)
     if _warm(initial, records):
         problem.held.update({n: why for n, why in initial.held.items() if n in problem.names})
     n_unknowns -= len(problem.held)
@@ -395,7 +419,7 @@ def score_test(records, effects, current, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     records = _as_records(records)
-    problem, p, _ = _setup(records, effects, options, current)
+    problem, p, _ = _setup(records, effects, options, current, current.rigs)
     # the new terms are zero at the start: the motion, hence its step plan, is current's
     plans = [options.hmax] * len(records) if options.hmax else current.plans
     ev = problem.evaluate(p, plans, sens=True)
@@ -436,10 +460,13 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     Parameters
     ----------
     records : Record, path, or sequence of them
-        Releases sharing one set of aerodynamic parameters (each has its own initial
+        Releases sharing one set of aerodynamic coefficients (each has its own initial
         conditions).
-    rig : Rig or path
-        The rig physics (for the K <-> C conversion).
+    rig : Rig or path, or a sequence of them
+        The rig physics: one for all records, or one per record (releases at several tunnel
+        conditions: speed, density or dynamic pressure, model inertia). The shared
+        parameters, ``values`` and K1..K10, are those of the first record's rig; each
+        record's own are its rig's scale times the shared coefficients (``record_scales``).
     effects : iterable of str or comma-separated str
         Effects added to the baseline model (the vocabulary of docs/contracts.md).
     initial : mapping or FitResult, optional
@@ -457,15 +484,14 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     effects = canonical_effects(effects)  # names checked before any work on the records
-    if not isinstance(rig, Rig):
-        rig = load_rig(rig)
     records = _as_records(records)
+    rigs = as_rigs(rig, len(records))
     started = time.perf_counter()
-    problem, p, smoothed = _setup(records, effects, options, initial)
+    problem, p, smoothed = _setup(records, effects, options, initial, rigs)
     outcome = _levenberg_marquardt(problem, p, options)
     outcome = _settle_stops(problem, outcome, options, smoothed)
     seconds = time.perf_counter() - started
-    return FitResult.build(problem, rig, outcome, seconds, options.coloured)
+    return FitResult.build(problem, rigs, outcome, seconds, options.coloured)
 
 
 @dataclass
@@ -510,7 +536,8 @@ def _settle_stops(problem, outcome, options, smoothed):
         ends.append(end)
     if not stops:
         return outcome
-    window = _Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends)
+    window = _Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends,
+                      problem.scales)  # fmt: skip
     window.held = dict(problem.held)
     if int(window.n_obs.sum()) < 2 * window.n:
         return outcome
@@ -653,8 +680,8 @@ def _levenberg_marquardt(problem, p, options):
             # flip between two states as the parameters move, and the search never settles.
             theta = p[: problem.n_global]
             renewed = [
-                np.maximum(problem.model.plan_from(r.t, X, theta), plan)
-                for r, X, plan in zip(problem.records, ev["X"], plans, strict=True)
+                np.maximum(problem.model.plan_from(r.t, X, problem.record_theta(theta, i)), plan)
+                for i, (r, X, plan) in enumerate(zip(problem.records, ev["X"], plans, strict=True))
             ]
             if any(not np.array_equal(a, b) for a, b in zip(renewed, plans, strict=True)):
                 plans = renewed

@@ -110,7 +110,7 @@ def smooth(record):
     return Smoothed(grid, X, acc, interior, f, window, first)
 
 
-def equation_error(model, smoothed, linear_only=False):
+def equation_error(model, smoothed, linear_only=False, scales=None):
     """Least-squares K (and linear effect parameters) from smoothed accelerations.
 
     Parameters
@@ -120,6 +120,9 @@ def equation_error(model, smoothed, linear_only=False):
     linear_only : bool
         Regress only the constant-coefficient baseline terms (K1, K3, K5, K6, K8, K10),
         leaving the rest at zero: a safer start when the data hardly pin the others.
+    scales : ndarray of shape (n_records, n_params), optional
+        Per record, the factor from the shared parameters to the record's own (records at
+        different tunnel conditions, see ``fitting._rig.parameter_scales``); default ones.
 
     Returns
     -------
@@ -132,7 +135,7 @@ def equation_error(model, smoothed, linear_only=False):
         if linear_only:
             rows = [i for i in rows if model.names[model.term_int[i, 3]] in linear_names]
         columns, target = [], []
-        for s in smoothed:
+        for r, s in enumerate(smoothed):
             x = s.X[s.interior]
             d2 = x[:, 0] ** 2 + x[:, 2] ** 2
             block = np.empty((len(x), len(rows)))
@@ -145,6 +148,8 @@ def equation_error(model, smoothed, linear_only=False):
                     width = max(width, EE_SIGN_WIDTH * np.max(np.abs(s.X[:, v])))
                 g, _, _ = regressor(kind, x[:, v], d2, width)
                 block[:, c] = model.term_sign[i] * g
+                if scales is not None:
+                    block[:, c] *= scales[r, model.term_int[i, 3]]
             columns.append(block)
             target.append(s.acc[s.interior, axis])
         A = np.vstack(columns)

@@ -6,7 +6,7 @@ import numpy as np
 
 from fitting._errors import InputError
 from fitting._integrate import integrate
-from fitting._terms import BASELINE, EFFECTS, TANH, effect, regressor
+from fitting._terms import BASELINE, EFFECTS, TANH, TRENDS, effect, regressor
 
 # Smooth-sign width of Coulomb friction as a fraction of the record's peak angular rate: narrow
 # enough that the smooth model stays within the noise of an exact sign(rate) friction.
@@ -287,7 +287,7 @@ def canonical_effects(effects):
     names = {e.strip() for e in effects if e.strip()}
     for name in names:
         effect(name)
-    return tuple(name for name in EFFECTS if name in names)
+    return tuple(name for name in (*EFFECTS, *TRENDS) if name in names)
 
 
 def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH, exact_friction=True):

@@ -7,8 +7,8 @@ from datetime import UTC, datetime
 import numpy as np
 
 from fitting._model import as_plan
-from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_to_coefficients
-from fitting._terms import BASELINE, EFFECTS, STATE_NAMES
+from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
+from fitting._terms import BASELINE, EFFECTS, STATE_NAMES, TREND_K, TRENDS
 from fitting._uncertainty import coloured_covariance, correlation
 
 SCHEMA = "stabfit.fit/1"
@@ -58,8 +58,8 @@ def provenance(records=(), *, sources=None, rig=None):
         (flagged rows of a tracked film: lost, unreadable or duplicate frames).
     sources : sequence of str, optional
         The files or films the records came from, in the same order.
-    rig : str, optional
-        The rig file.
+    rig : str or sequence of str, optional
+        The rig file, or one per record (records at several tunnel conditions).
 
     Returns
     -------
@@ -77,7 +77,9 @@ def provenance(records=(), *, sources=None, rig=None):
     }
     if sources is not None:
         out["sources"] = [str(s) for s in sources]
-    if rig is not None:
+    if isinstance(rig, list | tuple):
+        out["rig"] = [str(r) for r in rig]
+    elif rig is not None:
         out["rig"] = str(rig)
     return out
 
@@ -98,7 +100,7 @@ def _unit(text):
 
 def _parameter_units():
     units = {p.name: _unit(p.unit) for p in BASELINE.parameters}
-    for e in EFFECTS.values():
+    for e in (*EFFECTS.values(), *TRENDS.values()):
         units.update({p.name: _unit(p.unit) for p in e.parameters})
     return units
 
@@ -292,6 +294,8 @@ class FitResult:
     plans : list of ndarray of shape (N,) of int
         Per record, the RK4 substeps of each sample interval.
     rig : Rig
+        The reference rig: the first record's. ``values``, K1..K10 and the coefficients'
+        K <-> C conversion refer to it.
     model : Model
         The compiled model (with its Coulomb smooth-sign width), to predict from the fit.
     white_covariance : ndarray of shape (n, n) or None
@@ -300,6 +304,11 @@ class FitResult:
         Unknowns not estimated -> why: an axis a one-axis release locks, or a direction the
         records cannot pin (held at its start value, delta^2 terms at zero). Their std is
         NaN and their covariance rows are zero.
+    rigs : tuple of Rig
+        One per record (all ``rig`` when the records share one tunnel condition).
+    record_scales : ndarray of shape (n_records, n_params) or None
+        Per record, the factor from ``values`` to the record's own parameters (None: all
+        ones, one tunnel condition).
     """
 
     success: bool
@@ -337,6 +346,8 @@ class FitResult:
     model: object = field(repr=False, default=None)
     white_covariance: np.ndarray | None = field(repr=False, default=None)
     held: dict = field(default_factory=dict)
+    rigs: tuple = field(repr=False, default=())
+    record_scales: np.ndarray | None = field(repr=False, default=None)
 
     def __bool__(self):
         return self.success
@@ -363,8 +374,9 @@ class FitResult:
         }
 
     @classmethod
-    def build(cls, problem, rig, outcome, seconds, coloured):
+    def build(cls, problem, rigs, outcome, seconds, coloured):
         """Assemble the result from the estimator's final state (internal)."""
+        rig = rigs[0]
         model = problem.model
         n_g = problem.n_global
         ev = outcome.evaluation
@@ -478,6 +490,8 @@ class FitResult:
             ],
             rig=rig,
             model=model,
+            rigs=tuple(rigs),
+            record_scales=problem.scales.copy() if problem.varies else None,
         )
 
     def predict(self, record=0, t=None):
@@ -487,9 +501,57 @@ class FitResult:
         """
         t = self.times[record] if t is None else np.asarray(t, dtype=float)
         x0 = self.initial_conditions[record]
-        plan = self.model.plan(t, self.values, x0)
-        y, _, ok = self.model.predict(t, self.values, x0, plan)
+        theta = self.record_values(record)
+        plan = self.model.plan(t, theta, x0)
+        y, _, ok = self.model.predict(t, theta, x0, plan)
         return y if ok else np.full((len(t), 2), np.nan)
+
+    def record_values(self, record):
+        """Record ``record``'s own global parameters (its rig's K), shape (n_params,)."""
+        if self.record_scales is None:
+            return self.values
+        return self.values * self.record_scales[record]
+
+    def record_K(self, record):
+        """Record ``record``'s own K1..K10 (trend effects included) and their covariance.
+
+        Returns
+        -------
+        K : dict
+        covariance : ndarray of shape (10, 10) or None
+        """
+        scale = self.record_scales[record] if self.record_scales is not None else None
+        W = np.zeros((10, len(self.names)))
+        for j in range(10):
+            W[j, j] = 1.0 if scale is None else scale[j]
+        for i, n in enumerate(self.names):
+            if n in TREND_K:
+                W[K_NAMES.index(TREND_K[n]), i] = scale[i] if scale is not None else 0.0
+        K = dict(zip(K_NAMES, W @ self.values, strict=True))
+        n = len(self.names)
+        cov = W @ self.covariance[:n, :n] @ W.T if self.covariance is not None else None
+        return K, cov
+
+    def _conditions(self):
+        """fit.json ``records``: each record's tunnel condition, own K and coefficients."""
+        out = {}
+        for r, name in enumerate(self.record_names):
+            rig = self.rigs[r]
+            K, cov = self.record_K(r)
+            k_std = np.sqrt(np.diag(cov)) if cov is not None else np.full(10, np.nan)
+            c_values, c_cov = K_to_coefficients(K, rig, cov)
+            c_std = np.sqrt(np.diag(c_cov)) if c_cov is not None else np.full(8, np.nan)
+            out[name] = {
+                "speed": rig.speed,
+                "dynamic_pressure": rig.dynamic_pressure,
+                "Iy": rig.Iy,
+                "Iz": rig.Iz,
+                "K": {k: {"value": float(K[k]), "std": float(sd)}
+                      for k, sd in zip(K_NAMES, k_std, strict=True)},  # fmt: skip
+                "coefficients": {c: {"value": float(c_values[c]), "std": float(sd)}
+                                 for c, sd in zip(COEFFICIENT_NAMES, c_std, strict=True)},
+            }  # fmt: skip
+        return out
 
     def integrator(self):
         """How the equations were integrated: RK4 and its substeps [s]."""
@@ -581,7 +643,9 @@ class FitResult:
                     "system": self.rig.system,
                     "polynomial_angle": self.rig.polynomial_angle,
                     "dynamic_pressure": self.rig.dynamic_pressure,
-                },
+                }
+                | ({"reference_record": self.record_names[0], "speed": self.rig.speed}
+                   if self.record_scales is not None else {}),  # fmt: skip
                 "integrator": self.integrator(),
                 "correlation": {
                     "names": list(self.unknown_names),
@@ -590,6 +654,8 @@ class FitResult:
                 "provenance": provenance or _default_provenance(self.record_names),
             }
         )
+        if self.record_scales is not None:
+            out["records"] = self._conditions()
         return json_safe(out)
 
     def report(self):

@@ -73,16 +73,35 @@ class Rig:
         """Names of the length, mass, force and torque units of ``system``."""
         return UNIT_SYSTEMS[self.system]
 
+    def physics_factors(self):
+        """The rig factor of each parameter scaling (see ``fitting._terms.SCALINGS``).
+
+        Returns
+        -------
+        dict
+            ``pitch_damping`` = Q S d^2 / (2 u Iy) [1/s per 1/rad], ``pitch_stiffness`` =
+            Q S d / Iy [1/s^2 per 1/rad], ``pitch_inertia`` = 1 / Iy, the yaw ones with Iz,
+            ``none`` = 1.
+        """
+        q, s, d, u = self.dynamic_pressure, self.reference_area, self.reference_length, self.speed
+        return {
+            "pitch_damping": q * s * d**2 / (2.0 * u * self.Iy),
+            "pitch_stiffness": q * s * d / self.Iy,
+            "pitch_inertia": 1.0 / self.Iy,
+            "yaw_damping": q * s * d**2 / (2.0 * u * self.Iz),
+            "yaw_stiffness": q * s * d / self.Iz,
+            "yaw_inertia": 1.0 / self.Iz,
+            "none": 1.0,
+        }
+
     def k_scales(self):
         """Return the factor ``f`` with ``K = f * C`` for each coefficient (delta in rad).
 
         ``K8 = -(Q S d / Iz) Cnb0`` and ``K9`` likewise carry the sign of the yaw equation.
         """
-        q, s, d, u = self.dynamic_pressure, self.reference_area, self.reference_length, self.speed
-        pitch_damping = q * s * d**2 / (2.0 * u * self.Iy)
-        pitch_stiffness = q * s * d / self.Iy
-        yaw_damping = q * s * d**2 / (2.0 * u * self.Iz)
-        yaw_stiffness = q * s * d / self.Iz
+        f = self.physics_factors()
+        pitch_damping, pitch_stiffness = f["pitch_damping"], f["pitch_stiffness"]
+        yaw_damping, yaw_stiffness = f["yaw_damping"], f["yaw_stiffness"]
         scale2 = polynomial_scale(self.polynomial_angle)  # delta_unit^2 per delta_rad^2
         return {
             "Cmq0": pitch_damping,
@@ -247,3 +266,68 @@ def K_to_coefficients(K, rig, covariance=None):
     for i, c in enumerate(COEFFICIENT_NAMES):
         T[i, K_NAMES.index(COEFFICIENT_K[c])] = 1.0 / scales[c]
     return values, T @ np.asarray(covariance) @ T.T
+
+
+def as_rigs(rig, n_records):
+    """One :class:`Rig` per record from a rig (or path), or a sequence of one per record.
+
+    Raises
+    ------
+    InputError
+        A count that matches neither one nor ``n_records``, or rigs in different unit systems
+        or polynomial-angle units (the shared coefficients would mean different things).
+    """
+    if isinstance(rig, Rig | str | Path):
+        return [rig if isinstance(rig, Rig) else load_rig(rig)] * n_records
+    rigs = [r if isinstance(r, Rig) else load_rig(r) for r in rig]
+    if len(rigs) == 1:
+        return rigs * n_records
+    if len(rigs) != n_records:
+        raise InputError(
+            f"{len(rigs)} rigs for {n_records} records; give one rig for all records or one "
+            "per record, in the records' order"
+        )
+    first = rigs[0]
+    for i, r in enumerate(rigs[1:], start=2):
+        if (r.system, r.polynomial_angle) != (first.system, first.polynomial_angle):
+            raise InputError(
+                f"rig of record {i}: [units] system = {r.system!r}, polynomial_angle = "
+                f"{r.polynomial_angle!r}, but the first record's rig has {first.system!r}, "
+                f"{first.polynomial_angle!r}; give every rig in one unit system"
+            )
+    return rigs
+
+
+def conditions(rigs):
+    """How many distinct dynamic pressures the rigs hold (relative difference above 1e-9)."""
+    qs = sorted(r.dynamic_pressure for r in rigs)
+    return 1 + sum(1 for a, b in zip(qs, qs[1:], strict=False) if b - a > 1e-9 * b)
+
+
+def parameter_scales(parameters, rigs):
+    """Per record, the factor from the shared parameters to that record's own.
+
+    The shared parameters are the record-0 (reference) rig's; a record's parameter ``i`` is
+    ``s[r, i]`` times it, with ``s[r, i]`` the ratio of the record's rig factor to the
+    reference's for the parameter's scaling, times ``Q_r / Q_ref - 1`` for a trend parameter.
+
+    Parameters
+    ----------
+    parameters : sequence of Parameter
+        A model's global parameters.
+    rigs : sequence of Rig
+        One per record.
+
+    Returns
+    -------
+    ndarray of shape (n_records, n_parameters)
+        All ones when every record has the reference rig's physics (and no trend parameter).
+    """
+    ref = rigs[0].physics_factors()
+    out = np.empty((len(rigs), len(parameters)))
+    for r, rig in enumerate(rigs):
+        own = rig.physics_factors()
+        x = rig.dynamic_pressure / rigs[0].dynamic_pressure - 1.0
+        for i, p in enumerate(parameters):
+            out[r, i] = own[p.scaling] / ref[p.scaling] * (x if p.trend else 1.0)
+    return out

@@ -70,13 +70,36 @@ class Term:
     dynamic_pressure: bool = False
 
 
+# How a shared parameter carries over between tunnel conditions (docs/fitting.md, "Campaigns
+# across tunnel conditions"): the rig factor its value is proportional to at a fixed physical
+# quantity. "pitch_damping" is Q S d^2 / (2 u Iy) (a damping coefficient is what is shared),
+# "pitch_stiffness" Q S d / Iy (a moment coefficient), "pitch_inertia" 1 / Iy (a torque), the
+# yaw ones likewise with Iz; "none": the value itself is shared (a rate, an angle, a frequency).
+SCALINGS = (
+    "pitch_damping",
+    "pitch_stiffness",
+    "pitch_inertia",
+    "yaw_damping",
+    "yaw_stiffness",
+    "yaw_inertia",
+    "none",
+)
+
+
 @dataclass(frozen=True)
 class Parameter:
-    """A model parameter with its unit and a typical magnitude (for scaling and seeding)."""
+    """A model parameter with its unit and how it carries over between tunnel conditions.
+
+    ``scaling`` is one of :data:`SCALINGS`; ``trend`` marks a parameter that acts in
+    proportion to a record's relative dynamic pressure, ``Q / Q_ref - 1`` (the
+    ``*_varies_with_q`` effects of :data:`TRENDS`).
+    """
 
     name: str
     unit: str
     description: str
+    scaling: str = "none"
+    trend: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,23 +120,24 @@ class Effect:
     axis: int | None = None
 
 
-def _K(i, unit, description):
-    return Parameter(f"K{i}", unit, description)
+def _K(i, unit, description, scaling):
+    return Parameter(f"K{i}", unit, description, scaling)
 
 
 BASELINE = Effect(
     name="baseline",
     parameters=(
-        _K(1, "1/s", "pitch damping, (Q S d^2 / 2 u Iy) Cmq0"),
-        _K(2, "1/(s rad^2)", "pitch damping, delta^2 term"),
-        _K(3, "1/s^2", "pitch stiffness, (Q S d / Iy) Cma0"),
-        _K(4, "1/(s^2 rad^2)", "pitch stiffness, delta^2 term"),
-        _K(5, "rad/s^2", "pitch trim, M_de de / Iy"),
-        _K(6, "1/s", "yaw damping, (Q S d^2 / 2 u Iz) Cnr0"),
-        _K(7, "1/(s rad^2)", "yaw damping, delta^2 term"),
-        _K(8, "1/s^2", "yaw stiffness, -(Q S d / Iz) Cnb0"),
-        _K(9, "1/(s^2 rad^2)", "yaw stiffness, delta^2 term"),
-        _K(10, "rad/s^2", "yaw trim, N_dr dr / Iz"),
+        _K(1, "1/s", "pitch damping, (Q S d^2 / 2 u Iy) Cmq0", "pitch_damping"),
+        _K(2, "1/(s rad^2)", "pitch damping, delta^2 term", "pitch_damping"),
+        _K(3, "1/s^2", "pitch stiffness, (Q S d / Iy) Cma0", "pitch_stiffness"),
+        _K(4, "1/(s^2 rad^2)", "pitch stiffness, delta^2 term", "pitch_stiffness"),
+        # a control deflection's moment is aerodynamic: Q S d Cm_de de / Iy
+        _K(5, "rad/s^2", "pitch trim, M_de de / Iy", "pitch_stiffness"),
+        _K(6, "1/s", "yaw damping, (Q S d^2 / 2 u Iz) Cnr0", "yaw_damping"),
+        _K(7, "1/(s rad^2)", "yaw damping, delta^2 term", "yaw_damping"),
+        _K(8, "1/s^2", "yaw stiffness, -(Q S d / Iz) Cnb0", "yaw_stiffness"),
+        _K(9, "1/(s^2 rad^2)", "yaw stiffness, delta^2 term", "yaw_stiffness"),
+        _K(10, "rad/s^2", "yaw trim, N_dr dr / Iz", "yaw_stiffness"),
     ),
     terms=(
         Term("K1", 0, LIN, ALPHA_DOT, dynamic_pressure=True),
@@ -131,7 +155,7 @@ BASELINE = Effect(
 )
 
 
-def _axis_effects(stem, description, unit, symbol, kind, variable, sign, axis_rate):
+def _axis_effects(stem, description, unit, symbol, kind, variable, sign, axis_rate, scaling):
     """The _pitch and _yaw variants of a single-parameter effect on one axis."""
     out = []
     for axis, suffix in ((0, "pitch"), (1, "yaw")):
@@ -140,7 +164,8 @@ def _axis_effects(stem, description, unit, symbol, kind, variable, sign, axis_ra
         out.append(
             Effect(
                 name=name,
-                parameters=(Parameter(f"{name}.{symbol}", unit, description),),
+                parameters=(Parameter(f"{name}.{symbol}", unit, description,
+                                      f"{suffix}_{scaling}"),),  # fmt: skip
                 terms=(Term(f"{name}.{symbol}", axis, kind, var, sign),),
                 description=f"{description} ({suffix})",
             )
@@ -152,7 +177,8 @@ EFFECTS = {
     e.name: e
     for e in (
         *_axis_effects(
-            "coulomb_friction", "dry bearing friction", "rad/s^2", "F", TANH, ALPHA_DOT, -1.0, True
+            "coulomb_friction", "dry bearing friction", "rad/s^2", "F", TANH, ALPHA_DOT, -1.0, True,
+            "inertia",
         ),
         *_axis_effects(
             "quadratic_damping",
@@ -163,6 +189,7 @@ EFFECTS = {
             ALPHA_DOT,
             -1.0,
             True,
+            "inertia",
         ),
         *_axis_effects(
             "asymmetric_stiffness",
@@ -173,12 +200,15 @@ EFFECTS = {
             ALPHA,
             1.0,
             True,
+            "stiffness",
         ),
         Effect(
             "cross_coupling_pitch_from_yaw",
             (
-                Parameter("cross_coupling_pitch_from_yaw.k_beta", "1/s^2", "alpha'' per beta"),
-                Parameter("cross_coupling_pitch_from_yaw.k_r", "1/s", "alpha'' per beta_dot"),
+                Parameter("cross_coupling_pitch_from_yaw.k_beta", "1/s^2", "alpha'' per beta",
+                          "pitch_stiffness"),
+                Parameter("cross_coupling_pitch_from_yaw.k_r", "1/s", "alpha'' per beta_dot",
+                          "pitch_damping"),
             ),
             (
                 Term("cross_coupling_pitch_from_yaw.k_beta", 0, LIN, BETA),
@@ -189,8 +219,10 @@ EFFECTS = {
         Effect(
             "cross_coupling_yaw_from_pitch",
             (
-                Parameter("cross_coupling_yaw_from_pitch.k_alpha", "1/s^2", "beta'' per alpha"),
-                Parameter("cross_coupling_yaw_from_pitch.k_q", "1/s", "beta'' per alpha_dot"),
+                Parameter("cross_coupling_yaw_from_pitch.k_alpha", "1/s^2", "beta'' per alpha",
+                          "yaw_stiffness"),
+                Parameter("cross_coupling_yaw_from_pitch.k_q", "1/s", "beta'' per alpha_dot",
+                          "yaw_damping"),
             ),
             (
                 Term("cross_coupling_yaw_from_pitch.k_alpha", 1, LIN, ALPHA),
@@ -208,7 +240,8 @@ EFFECTS = {
             Effect(
                 f"periodic_forcing_{suffix}",
                 (
-                    Parameter(f"periodic_forcing_{suffix}.A", "rad/s^2", "forcing amplitude"),
+                    Parameter(f"periodic_forcing_{suffix}.A", "rad/s^2", "forcing amplitude",
+                              f"{suffix}_inertia"),
                     Parameter(f"periodic_forcing_{suffix}.f", "Hz", "forcing frequency"),
                     Parameter(f"periodic_forcing_{suffix}.phi", "rad", "phase at the start"),
                 ),
@@ -229,13 +262,56 @@ EFFECTS = {
 }
 
 
+
+
+def _trend(stem, coefficient, k, axis, variable, scaling):
+    """A campaign effect: coefficient ``coefficient`` linear in the dynamic pressure.
+
+    Its parameter ``b`` [unit of ``k`` at the reference rig] enters like ``k`` times
+    ``x = Q / Q_ref - 1``: a record flown at Q has ``k = scale(Q) * (C + (b / scale_ref) x)``,
+    so ``b / scale_ref`` is the coefficient's change per relative change of Q and
+    ``b / (scale_ref Q_ref)`` its slope dC/dQ.
+    """
+    name = f"{stem}_varies_with_q"
+    unit = "1/s" if variable in (ALPHA_DOT, BETA_DOT) else "1/s^2"
+    text = f"{k} per relative change of Q, Q / Q_ref - 1 (the trend of {coefficient})"
+    return Effect(
+        name=name,
+        parameters=(Parameter(f"{name}.b", unit, text, scaling, trend=True),),
+        terms=(Term(f"{name}.b", axis, LIN, variable, dynamic_pressure=True),),
+        description=f"{coefficient} changing linearly with the dynamic pressure "
+        "(records at two or more tunnel conditions)",
+    )
+
+
+#: Campaign effects: a coefficient that changes with the tunnel condition. They need records
+#: at two or more dynamic pressures (in one tunnel condition they are the coefficient itself).
+TRENDS = {
+    e.name: e
+    for e in (
+        _trend("cmq", "Cmq0", "K1", 0, ALPHA_DOT, "pitch_damping"),
+        _trend("cma", "Cma0", "K3", 0, ALPHA, "pitch_stiffness"),
+        _trend("cnr", "Cnr0", "K6", 1, BETA_DOT, "yaw_damping"),
+        _trend("cnb", "Cnb0", "K8", 1, BETA, "yaw_stiffness"),
+    )
+}
+
+#: The K each trend parameter adds to at a record's condition.
+TREND_K = {
+    p.name: next(b.parameter for b in BASELINE.terms if b.axis == t.axis and b.kind == t.kind
+                 and b.variable == t.variable)  # fmt: skip
+    for e in TRENDS.values()
+    for p, t in zip(e.parameters, e.terms, strict=True)
+}
+
+
 def effect(name):
     """Look up a named effect of the vocabulary; InputError names the choices."""
     from fitting._errors import InputError
 
-    try:
-        return EFFECTS[name]
-    except KeyError:
+    found = EFFECTS.get(name) or TRENDS.get(name)
+    if found is None:
         raise InputError(
-            f"unknown effect {name!r}; choose from {', '.join(sorted(EFFECTS))}"
-        ) from None
+            f"unknown effect {name!r}; choose from {', '.join(sorted(EFFECTS) + list(TRENDS))}"
+        )
+    return found

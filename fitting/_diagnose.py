@@ -47,8 +47,13 @@ from fitting._residual_tests import (
     whiteness,
 )
 from fitting._result import json_safe
-from fitting._rig import COEFFICIENT_NAMES, Rig, load_rig
-from fitting._terms import EFFECTS, TANH, regressor
+from fitting._rig import COEFFICIENT_NAMES, as_rigs, conditions
+from fitting._terms import EFFECTS as SINGLE_EFFECTS
+from fitting._terms import TANH, TRENDS, regressor
+
+# The search vocabulary: the effects one record can show, then the campaign trends (a
+# coefficient changing with the dynamic pressure), searched only across tunnel conditions.
+EFFECTS = {**SINGLE_EFFECTS, **TRENDS}
 
 SCHEMA = "stabfit.diagnosis/1"
 LEVEL = 0.01
@@ -248,11 +253,13 @@ def _score(current, candidate, added, dof, search):
 def _candidate_signals(result):
     """Each candidate's regressors along the baseline's motion, per record and channel."""
     states = [
-        result.model.simulate(t, result.values, x0, plan)[0]
-        for t, x0, plan in zip(result.times, result.initial_conditions, result.plans, strict=True)
+        result.model.simulate(t, result.record_values(r), x0, plan)[0]
+        for r, (t, x0, plan) in enumerate(
+            zip(result.times, result.initial_conditions, result.plans, strict=True)
+        )
     ]
     signals = {}
-    for name, effect in EFFECTS.items():
+    for name, effect in SINGLE_EFFECTS.items():
         if effect.kind != "dynamic":
             continue
         per_record = []
@@ -585,10 +592,13 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     ----------
     records : Record, path or sequence of them
         One- and two-axis records may be mixed.
-    rig : Rig or path
+    rig : Rig or path, or a sequence of them
+        One rig for all records, or one per record (releases at several tunnel conditions:
+        the coefficients then refer to the first record's rig, and the ``*_varies_with_q``
+        trends are searched as well when the records span two or more dynamic pressures).
     candidates : iterable of str, optional
-        Effects to consider (default: the whole vocabulary). A comma-separated string is
-        accepted too.
+        Effects to consider (default: the whole vocabulary, trends included). A
+        comma-separated string is accepted too.
     level : float
         Family-wise false-alarm level of each selection round.
     max_effects : int
@@ -615,9 +625,8 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         raise InputError(f"holdout = {holdout!r} must be 0 (off) or lie in [0.05, 0.5)")
     if int(max_effects) != max_effects or max_effects < 0:
         raise InputError(f"max_effects = {max_effects!r} must be a whole number >= 0")
-    if not isinstance(rig, Rig):
-        rig = load_rig(rig)
     records = _as_records(records)
+    rig = as_rigs(rig, len(records))  # one per record
 
     def elapsed():
         return time.perf_counter() - started
@@ -644,7 +653,11 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                          remaining=characterise(baseline, _measurement_budget(records)),
                          axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
-    pool_all = [n for n in names if _searchable(n, axes, len(records))]
+    pool_all = [
+        n
+        for n in names
+        if _searchable(n, axes, len(records)) and (n not in TRENDS or conditions(rig) > 1)
+    ]
     # hold-out blocks a fraction of a period of the slower judged mode long
     period = HOLDOUT_BLOCK / min(a["frequency_hz"] for a in axes.values() if a["judged"])
     budget = _measurement_budget(records)
@@ -767,7 +780,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     reads = {}
     n_pool = max(len(pool_all), 1)
     for n, v, s in zip(extended.names, extended.values, extended.std, strict=True):
-        r = readings(n, v, s, rig) if "." in n else None
+        r = readings(n, v, s, rig[0]) if "." in n else None
         if r:
             reads[n] = {"label": r[0], "value": r[1], "std": r[2], "unit": r[3]}
             effect = n.split(".")[0]

@@ -15,6 +15,7 @@ def readings(name, value, std, rig):
     stiffness = {"pitch": q * s * d / rig.Iy, "yaw": q * s * d / rig.Iz}
     damping = {"pitch": q * s * d**2 / (2 * u * rig.Iy), "yaw": q * s * d**2 / (2 * u * rig.Iz)}
     inertia = {"pitch": rig.Iy, "yaw": rig.Iz}
+    per_q = f"1/rad per {rig.units['force']}/{rig.units['length']}^2"
     table = {
         "coulomb_friction_pitch.F": ("friction torque", inertia["pitch"], torque),
         "coulomb_friction_yaw.F": ("friction torque", inertia["yaw"], torque),
@@ -34,6 +35,12 @@ def readings(name, value, std, rig):
         "periodic_forcing_pitch.f": ("forcing frequency", 1.0, "Hz"),
         "periodic_forcing_yaw.A": ("forcing moment amplitude", inertia["yaw"], torque),
         "periodic_forcing_yaw.f": ("forcing frequency", 1.0, "Hz"),
+        # a trend: the coefficient's slope with Q at the reference rig (yaw stiffness: K8
+        # carries minus Cnb0)
+        "cmq_varies_with_q.b": ("dCmq0/dQ", 1 / damping["pitch"] / q, per_q),
+        "cma_varies_with_q.b": ("dCma0/dQ", 1 / stiffness["pitch"] / q, per_q),
+        "cnr_varies_with_q.b": ("dCnr0/dQ", 1 / damping["yaw"] / q, per_q),
+        "cnb_varies_with_q.b": ("dCnb0/dQ", -1 / stiffness["yaw"] / q, per_q),
     }  # fmt: skip
     if name not in table:
         return None

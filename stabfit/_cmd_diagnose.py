@@ -1,4 +1,4 @@
-"""``stabfit diagnose ANGLES... --rig R --out diagnosis.json [--report DIR] [--force]``."""
+"""``stabfit diagnose ANGLES... --rig R [--rig R2 ...] --out diagnosis.json [--report DIR]``."""
 
 import json
 import sys
@@ -11,6 +11,7 @@ from stabfit._io import (
     write_text_atomic,
     writing,
 )
+from stabfit._cmd_fit import add_rig_option, load_rigs, rig_files
 from stabfit._kernels import announce
 
 
@@ -19,14 +20,14 @@ def register(sub):
     p = sub.add_parser(
         "diagnose",
         help="name what the equations of motion miss, and what modelling it gains",
-        description="Fit the baseline equations to one or more angles.csv records sharing one "
-        "rig, test the residuals, select effects from the vocabulary by likelihood ratio, and "
+        description="Fit the baseline equations to one or more angles.csv records (one rig for "
+        "all, or one per record at different tunnel conditions), test the residuals, select effects from the vocabulary by likelihood ratio, and "
         "write diagnosis.json (and an HTML report); prints the verdict and the candidate "
         "table. A record too short to judge gets a statement instead of a verdict (exit 0); "
         "a baseline fit that fails writes nothing (exit 3).",
     )
     p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
-    p.add_argument("--rig", required=True, metavar="R", help="rig.toml")
+    add_rig_option(p)
     p.add_argument("--out", required=True, metavar="DIAGNOSIS", help="output diagnosis.json")
     p.add_argument(
         "--report", metavar="DIR", help="write the HTML report and its figures into this new folder"
@@ -38,30 +39,31 @@ def register(sub):
 def run(args):
     """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
     from fitting._report import write_report
-    from stabfit._checks import check_records, check_rig_file
+    from stabfit._checks import check_records
 
     if args.report and Path(args.report).absolute() == Path(args.out).absolute():
         raise OutputExists(f"{args.report}: --report and --out must be different paths")
-    check_rig_file(args.rig)
+    paths = rig_files(args)
     for path in args.angles:
         check_input_file(path, "angles file")
-    with writing([args.out, args.report], args.force, [args.rig, *args.angles], ["file", "folder"]):
-        return _diagnose(args, write_report, check_records)
+    inputs = [*dict.fromkeys(paths), *args.angles]
+    with writing([args.out, args.report], args.force, inputs, ["file", "folder"]):
+        return _diagnose(args, paths, write_report, check_records)
 
 
-def _diagnose(args, write_report, check_records):
+def _diagnose(args, paths, write_report, check_records):
     import fitting
     from stabfit._inputs import diagnosis_dict, load_records
 
-    rig = fitting.load_rig(args.rig)
+    rigs, rig_label = load_rigs(paths)
     records = load_records(args.angles)
     check_records(records, args.angles)
     announce("diagnose")
-    diagnosis = fitting.diagnose(records, rig)
+    diagnosis = fitting.diagnose(records, rigs)
     if diagnosis.baseline is None or not diagnosis.baseline:
         print(f"stabfit diagnose: error: {diagnosis.summary} Nothing written.", file=sys.stderr)
         return 3
-    about = fitting.provenance(records, sources=args.angles, rig=args.rig)
+    about = fitting.provenance(records, sources=args.angles, rig=rig_label)
     text = json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n"
     if args.report:
         # the report folder appears only if the JSON was written too

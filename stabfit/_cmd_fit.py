@@ -1,4 +1,4 @@
-"""``stabfit fit ANGLES... --rig R --out fit.json [--effects a,b] [--force]``."""
+"""``stabfit fit ANGLES... --rig R [--rig R2 ...] --out fit.json [--effects a,b] [--force]``."""
 
 import json
 import sys
@@ -15,10 +15,11 @@ def register(sub):
         "fit",
         help="fit the equations of motion to angle records",
         description="Output-error fit of the Note's equations (plus chosen effects) to one or "
-        "more angles.csv records sharing one rig; writes fit.json and prints a summary.",
+        "more angles.csv records sharing one set of aerodynamic coefficients; writes fit.json "
+        "and prints a summary. Records flown at different tunnel conditions take a rig each.",
     )
     p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
-    p.add_argument("--rig", required=True, metavar="R", help="rig.toml")
+    add_rig_option(p)
     p.add_argument("--out", required=True, metavar="FIT", help="output fit.json")
     p.add_argument(
         "--effects",
@@ -42,27 +43,63 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
+def add_rig_option(p):
+    """The repeatable ``--rig``: one rig.toml for all ANGLES, or one per ANGLES in order."""
+    p.add_argument(
+        "--rig",
+        required=True,
+        action="append",
+        metavar="R",
+        help="rig.toml; give it once for all ANGLES, or once per ANGLES in their order "
+        "(releases at different tunnel conditions: the coefficients refer to the first rig)",
+    )
+
+
+def rig_files(args):
+    """One rig path per angles file from the repeated ``--rig`` (InputError if they differ)."""
+    from stabfit._checks import InputError, check_rig_file
+
+    if len(args.rig) not in (1, len(args.angles)):
+        raise InputError(
+            f"--rig given {len(args.rig)} times for {len(args.angles)} angles files; give one "
+            "rig for all, or one per ANGLES in the same order"
+        )
+    for path in dict.fromkeys(args.rig):
+        check_rig_file(path)
+    return list(args.rig) if len(args.rig) > 1 else list(args.rig) * len(args.angles)
+
+
+def load_rigs(paths):
+    """The rigs of :func:`rig_files`, each file read once; returns (rigs, rig or list)."""
+    import fitting
+
+    loaded = {p: fitting.load_rig(p) for p in dict.fromkeys(paths)}
+    rigs = [loaded[p] for p in paths]
+    # provenance: one rig file stays a string (as before); several are listed per record
+    return rigs, paths[0] if len(loaded) == 1 else list(paths)
+
+
 def run(args):
     """Fit and write fit.json; exit 3 when the fit does not converge (nothing written)."""
     import fitting
-    from stabfit._checks import InputError, check_records, check_rig_file
+    from stabfit._checks import InputError, check_records
 
     if args.noise not in fitting.NOISE_MODES:
         modes = ", ".join(fitting.NOISE_MODES)
         raise InputError(f"--noise {args.noise}: expected one of {modes}")
-    check_rig_file(args.rig)
+    paths = rig_files(args)
     for path in args.angles:
         check_input_file(path, "angles file")
-    with writing([args.out], args.force, inputs=[args.rig, *args.angles]):
-        rig = fitting.load_rig(args.rig)
+    with writing([args.out], args.force, inputs=[*dict.fromkeys(paths), *args.angles]):
+        rigs, rig_label = load_rigs(paths)
         records = load_records(args.angles)
         check_records(records, args.angles)
         announce("fit")
-        result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
+        result = fitting.fit(records, rigs, effects=args.effects, noise=args.noise)
         if not result:
             print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
             return 3
-        about = fitting.provenance(records, sources=args.angles, rig=args.rig)
+        about = fitting.provenance(records, sources=args.angles, rig=rig_label)
         text = json.dumps(result.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
         write_text_atomic(args.out, text, args.force)
     print(result.report())

@@ -4,11 +4,12 @@ Unknowns: the global model parameters (K1..K10 and effect parameters) shared by 
 records, and four initial conditions per record. Records flown at different tunnel conditions
 share the parameters of the first record's rig; each record's own are those times a diagonal
 factor from its rig (``fitting._rig.parameter_scales``), so what they share is the
-aerodynamic coefficients (and the torques, rates and angles of the other effects). Per-channel noise variances are estimated
-from the residuals at every iteration (relaxation); the objective is then the concentrated
-likelihood ``sum_c N_c ln SRSQ_c``, whose Gauss-Newton step is the weighted least-squares
-step with weights 1/R_c. With ``noise="sigma"`` the records' sigma columns are the weights
-as given and the objective is chi-square.
+aerodynamic coefficients (and the torques, rates and angles of the other effects).
+Per-channel noise variances are estimated from the residuals at every iteration
+(relaxation); the objective is then the concentrated likelihood ``sum_c N_c ln SRSQ_c``,
+whose Gauss-Newton step is the weighted least-squares step with weights 1/R_c. With
+``noise="sigma"`` the records' sigma columns are the weights as given and the objective is
+chi-square.
 """
 
 import time

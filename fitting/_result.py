@@ -644,8 +644,11 @@ class FitResult:
                     "polynomial_angle": self.rig.polynomial_angle,
                     "dynamic_pressure": self.rig.dynamic_pressure,
                 }
-                | ({"reference_record": self.record_names[0], "speed": self.rig.speed}
-                   if self.record_scales is not None else {}),  # fmt: skip
+                | (
+                    {"reference_record": self.record_names[0], "speed": self.rig.speed}
+                    if self.record_scales is not None
+                    else {}
+                ),  # fmt: skip
                 "integrator": self.integrator(),
                 "correlation": {
                     "names": list(self.unknown_names),

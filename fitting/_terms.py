@@ -164,8 +164,9 @@ def _axis_effects(stem, description, unit, symbol, kind, variable, sign, axis_ra
         out.append(
             Effect(
                 name=name,
-                parameters=(Parameter(f"{name}.{symbol}", unit, description,
-                                      f"{suffix}_{scaling}"),),  # fmt: skip
+                parameters=(
+                    Parameter(f"{name}.{symbol}", unit, description, f"{suffix}_{scaling}"),
+                ),  # fmt: skip
                 terms=(Term(f"{name}.{symbol}", axis, kind, var, sign),),
                 description=f"{description} ({suffix})",
             )
@@ -177,7 +178,14 @@ EFFECTS = {
     e.name: e
     for e in (
         *_axis_effects(
-            "coulomb_friction", "dry bearing friction", "rad/s^2", "F", TANH, ALPHA_DOT, -1.0, True,
+            "coulomb_friction",
+            "dry bearing friction",
+            "rad/s^2",
+            "F",
+            TANH,
+            ALPHA_DOT,
+            -1.0,
+            True,
             "inertia",
         ),
         *_axis_effects(
@@ -205,10 +213,18 @@ EFFECTS = {
         Effect(
             "cross_coupling_pitch_from_yaw",
             (
-                Parameter("cross_coupling_pitch_from_yaw.k_beta", "1/s^2", "alpha'' per beta",
-                          "pitch_stiffness"),
-                Parameter("cross_coupling_pitch_from_yaw.k_r", "1/s", "alpha'' per beta_dot",
-                          "pitch_damping"),
+                Parameter(
+                    "cross_coupling_pitch_from_yaw.k_beta",
+                    "1/s^2",
+                    "alpha'' per beta",
+                    "pitch_stiffness",
+                ),
+                Parameter(
+                    "cross_coupling_pitch_from_yaw.k_r",
+                    "1/s",
+                    "alpha'' per beta_dot",
+                    "pitch_damping",
+                ),
             ),
             (
                 Term("cross_coupling_pitch_from_yaw.k_beta", 0, LIN, BETA),
@@ -219,10 +235,18 @@ EFFECTS = {
         Effect(
             "cross_coupling_yaw_from_pitch",
             (
-                Parameter("cross_coupling_yaw_from_pitch.k_alpha", "1/s^2", "beta'' per alpha",
-                          "yaw_stiffness"),
-                Parameter("cross_coupling_yaw_from_pitch.k_q", "1/s", "beta'' per alpha_dot",
-                          "yaw_damping"),
+                Parameter(
+                    "cross_coupling_yaw_from_pitch.k_alpha",
+                    "1/s^2",
+                    "beta'' per alpha",
+                    "yaw_stiffness",
+                ),
+                Parameter(
+                    "cross_coupling_yaw_from_pitch.k_q",
+                    "1/s",
+                    "beta'' per alpha_dot",
+                    "yaw_damping",
+                ),
             ),
             (
                 Term("cross_coupling_yaw_from_pitch.k_alpha", 1, LIN, ALPHA),
@@ -240,8 +264,12 @@ EFFECTS = {
             Effect(
                 f"periodic_forcing_{suffix}",
                 (
-                    Parameter(f"periodic_forcing_{suffix}.A", "rad/s^2", "forcing amplitude",
-                              f"{suffix}_inertia"),
+                    Parameter(
+                        f"periodic_forcing_{suffix}.A",
+                        "rad/s^2",
+                        "forcing amplitude",
+                        f"{suffix}_inertia",
+                    ),
                     Parameter(f"periodic_forcing_{suffix}.f", "Hz", "forcing frequency"),
                     Parameter(f"periodic_forcing_{suffix}.phi", "rad", "phase at the start"),
                 ),
@@ -260,8 +288,6 @@ EFFECTS = {
         ),
     )
 }
-
-
 
 
 def _trend(stem, coefficient, k, axis, variable, scaling):
@@ -298,8 +324,11 @@ TRENDS = {
 
 #: The K each trend parameter adds to at a record's condition.
 TREND_K = {
-    p.name: next(b.parameter for b in BASELINE.terms if b.axis == t.axis and b.kind == t.kind
-                 and b.variable == t.variable)  # fmt: skip
+    p.name: next(
+        b.parameter
+        for b in BASELINE.terms
+        if b.axis == t.axis and b.kind == t.kind and b.variable == t.variable
+    )  # fmt: skip
     for e in TRENDS.values()
     for p, t in zip(e.parameters, e.terms, strict=True)
 }

@@ -4,6 +4,7 @@ import json
 import sys
 from pathlib import Path
 
+from stabfit._cmd_fit import add_rig_option, load_rigs, rig_files
 from stabfit._io import (
     OutputExists,
     atomic_directory,
@@ -11,7 +12,6 @@ from stabfit._io import (
     write_text_atomic,
     writing,
 )
-from stabfit._cmd_fit import add_rig_option, load_rigs, rig_files
 from stabfit._kernels import announce
 
 
@@ -21,10 +21,11 @@ def register(sub):
         "diagnose",
         help="name what the equations of motion miss, and what modelling it gains",
         description="Fit the baseline equations to one or more angles.csv records (one rig for "
-        "all, or one per record at different tunnel conditions), test the residuals, select effects from the vocabulary by likelihood ratio, and "
-        "write diagnosis.json (and an HTML report); prints the verdict and the candidate "
-        "table. A record too short to judge gets a statement instead of a verdict (exit 0); "
-        "a baseline fit that fails writes nothing (exit 3).",
+        "all, or one per record at different tunnel conditions), test the residuals, select "
+        "effects from the vocabulary by likelihood ratio, and write diagnosis.json (and an "
+        "HTML report); prints the verdict and the candidate table. A record too short to "
+        "judge gets a statement instead of a verdict (exit 0); a baseline fit that fails "
+        "writes nothing (exit 3).",
     )
     p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
     add_rig_option(p)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import fitting
-from fitting._estimate import _setup
 from fitting._estimate import Options as FitOptions
+from fitting._estimate import _setup
 from stabfit.cli import main
 from synth import simulate
 

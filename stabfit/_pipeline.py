@@ -636,17 +636,32 @@ def _why_not_stored(outdir, identity, manifest):
 COMBINED = "_combined"
 
 
-def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
-    """Fit and diagnose several runs made at one tunnel condition together.
+RUN_RIG = "rig.toml"
 
-    The runs share the aerodynamic parameters; each keeps its own initial conditions.
+
+def run_rig(path, rig):
+    """The rig of one campaign run: its folder's own rig.toml, else the campaign's ``rig``.
+
+    A run folder that carries a rig.toml was flown at that rig's tunnel condition (synth's
+    footage folders carry theirs); a video file, or a folder without one, takes ``rig``.
+    """
+    own = Path(path) / RUN_RIG
+    return own if Path(path).is_dir() and own.is_file() else Path(rig)
+
+
+def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
+    """Fit and diagnose several runs together, at one tunnel condition or several.
+
+    The runs share the aerodynamic coefficients; each keeps its own initial conditions
+    (and, with a rig per run, its own tunnel condition: the coefficients then refer to the
+    first run's rig, see ``fitting.fit``).
 
     Parameters
     ----------
     angle_files : sequence of path-like
         The runs' angles.csv files.
-    rig : path-like
-        rig.toml of the common condition.
+    rig : path-like or sequence of path-like
+        rig.toml of the common condition, or one per angles file.
     outdir : path-like
         Output folder (diagnosis.json, fit.json, report.html, run.log, manifest.json).
     force : bool
@@ -660,13 +675,21 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
     """
     outdir = Path(outdir)
     files = [Path(f) for f in angle_files]
+    rigs = [Path(r) for r in rig] if isinstance(rig, list | tuple) else [Path(rig)] * len(files)
+    distinct = list(dict.fromkeys(rigs))
+    if len(distinct) == 1:
+        rig, rig_sha = distinct[0], rig_hash(distinct[0])
+    else:
+        # the identity covers every run's rig, in the runs' order
+        digests = b"".join(bytes.fromhex(rig_hash(r)) for r in rigs)
+        rig, rig_sha = distinct[0], hashlib.sha256(digests).hexdigest()
     row = _empty_row(outdir.name, f"{len(files)} runs: " + " ".join(f.parent.name for f in files))
     h = hashlib.sha256()
     for f in files:
         h.update(f"{f.parent.name}\0".encode() + bytes.fromhex(_file_digest(f)))
     identity = {
         "input_sha256": h.hexdigest(),
-        "rig_sha256": rig_hash(rig),
+        "rig_sha256": rig_sha,
         "stabfit": stabfit_version(),
         "runs": [f.parent.name for f in files],
     }
@@ -679,8 +702,10 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         if len(files) < 2:
             raise fitting.InputError("a combined fit needs at least two runs with results")
         records = [dataclasses.replace(fitting.load_record(f), name=f.parent.name) for f in files]
-        diagnosis = fitting.diagnose(records, fitting.load_rig(rig))
-        about = fitting.provenance(records, sources=[str(f) for f in files], rig=str(rig))
+        loaded = {r: fitting.load_rig(r) for r in distinct}
+        diagnosis = fitting.diagnose(records, [loaded[r] for r in rigs])
+        label = str(rig) if len(distinct) == 1 else [str(r) for r in rigs]
+        about = fitting.provenance(records, sources=[str(f) for f in files], rig=label)
         _write(
             folder,
             "diagnosis.json",
@@ -711,7 +736,8 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         if progress is not None:
             progress("combined", diagnosis.summary)
 
-    return _build(outdir, identity, row, force, work, rig=rig)
+    about = rig if len(distinct) == 1 else "; ".join(str(r) for r in rigs)
+    return _build(outdir, identity, row, force, work, rig=about)
 
 
 # -- campaigns ----------------------------------------------------------------------------
@@ -1056,7 +1082,7 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
 
 def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine, on_row, started):
     total = len(entries) + bool(combine)
-    rows = {}
+    rows, rigs_of = {}, {}
 
     def done(name, row):
         rows[name] = row
@@ -1083,10 +1109,11 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
             except OutputExists as exc:
                 done(name, _failed(name, relative, str(exc), outdir / name))
                 continue
-            task = (str(path), str(rig), str(out), force, name, frame_rate)
+            own_rig = rigs_of[name] = run_rig(path, rig)
+            task = (str(path), str(own_rig), str(out), force, name, frame_rate)
             stored = None
             if not force:
-                stored = unchanged_row(path, rig, out, name=name, frame_rate=frame_rate)
+                stored = unchanged_row(path, own_rig, out, name=name, frame_rate=frame_rate)
             if stored is not None:
                 on_result(task, stored)
             else:
@@ -1103,10 +1130,10 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
         raise
     ordered = [rows[name] for name, _, _ in entries]
     if combine:
-        angles = [
-            outdir / r["run"] / "angles.csv" for r in ordered if r["status"] in ("ok", "flagged")
-        ]
-        row = combine_runs(angles, rig, confined(outdir, COMBINED), force=force)
+        runs = [r["run"] for r in ordered if r["status"] in ("ok", "flagged")]
+        angles = [outdir / run / "angles.csv" for run in runs]
+        rigs = [rigs_of.get(run, rig) for run in runs]
+        row = combine_runs(angles, rigs, confined(outdir, COMBINED), force=force)
         done(COMBINED, row)
         ordered.append(row)
     path, written = _write_summary(outdir, ordered)

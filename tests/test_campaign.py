@@ -183,3 +183,36 @@ def test_cli_fit_takes_a_rig_per_record(tmp_path, two_speeds, capsys):
     assert d["provenance"]["rig"] == rig_paths
     assert d["coefficients"]["Cnb0"]["value"] == pytest.approx(40.0, rel=1e-6)
     assert set(d["records"]) == {"u40", "u60"}
+
+
+@pytest.mark.slow
+def test_combined_runs_at_two_speeds(tmp_path, two_speeds):
+    """batch --combine's path: run folders with their own rig.toml are fitted together."""
+    from stabfit._pipeline import combine_runs, run_rig
+
+    rigs, _ = two_speeds
+    records = [release(r, noise=NOISE, seed=21 + i, name=f"u{r.speed:.0f}")
+               for i, r in enumerate(rigs)]  # fmt: skip
+    files, rig_files = [], []
+    for rec, rig in zip(records, rigs, strict=True):
+        run = tmp_path / "campaign" / rec.name
+        run.mkdir(parents=True)
+        (run / "rig.toml").write_text(rig_toml(rig.speed), encoding="utf-8")
+        out = tmp_path / "out" / rec.name
+        out.mkdir(parents=True)
+        (out / "angles.csv").write_text(fitting.record_csv(rec), encoding="utf-8")
+        files.append(out / "angles.csv")
+        rig_files.append(run_rig(run, tmp_path / "campaign.toml"))
+    assert rig_files[1] == tmp_path / "campaign" / "u60" / "rig.toml"
+    # a run without its own rig.toml (or a video file) takes the campaign's
+    assert run_rig(tmp_path / "out" / "u40", "campaign.toml").name == "campaign.toml"
+    row = combine_runs(files, rig_files, tmp_path / "out" / "_combined")
+    assert row["status"] == "ok", row.get("message")
+    fit = json.loads((tmp_path / "out" / "_combined" / "fit.json").read_text(encoding="utf-8"))
+    assert fit["provenance"]["rig"] == [str(r) for r in rig_files]
+    assert fit["rig"]["reference_record"] == "u40"
+    assert set(fit["records"]) == {"u40", "u60"}
+    for c, truth in TABLE1.items():
+        entry = fit["coefficients"][c]
+        # an honest bound holds 99.7 % of estimates within 3 sigma
+        assert abs(entry["value"] - truth) < 3 * entry["std"], c

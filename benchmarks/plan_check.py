@@ -54,8 +54,12 @@ def schedules():
             (rig_at(40.0), rig_at(60.0)),
             Schedule(
                 "single-axis 30° at 40 and 60 ft/s",
-                (Release(a30, None, 1.5, 0), Release(None, a30, 1.5, 0),
-                 Release(a30, None, 1.5, 1), Release(None, a30, 1.5, 1)),
+                (
+                    Release(a30, None, 1.5, 0),
+                    Release(None, a30, 1.5, 0),
+                    Release(a30, None, 1.5, 1),
+                    Release(None, a30, 1.5, 1),
+                ),
             ),  # fmt: skip
         ),
     ]

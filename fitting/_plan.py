@@ -24,9 +24,15 @@ from fitting._errors import InputError
 from fitting._estimate import _Problem
 from fitting._model import build_model
 from fitting._records import record_from_arrays
-from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_NAMES, as_rigs, coefficients_to_K
+from fitting._rig import (
+    COEFFICIENT_K,
+    COEFFICIENT_NAMES,
+    K_NAMES,
+    as_rigs,
+    coefficients_to_K,
+    parameter_scales,
+)
 from fitting._rig import conditions as n_conditions
-from fitting._rig import parameter_scales
 from fitting._terms import EFFECTS, TRENDS
 
 #: The diagnosis's selection level and the power of its detection threshold.
@@ -39,6 +45,10 @@ DELTA2_DAMPING = ("Cmq2", "Cnr2")
 FIXED = {"periodic_forcing_pitch": {"f": 9.0, "phi": 0.5},
          "periodic_forcing_yaw": {"f": 9.0, "phi": 0.5}}  # fmt: skip
 KINDS = ("combined", "single-axis")
+#: The issues' reference measurement noise, 0.03 deg [rad], and a gimbal's usual largest safe
+#: release, 35 deg [rad] (the detection benchmark releases from 20-35 deg).
+DEFAULT_NOISE = float(np.radians(0.03))
+DEFAULT_MAX_AMPLITUDE = float(np.radians(35.0))
 
 
 @dataclass(frozen=True)
@@ -364,8 +374,8 @@ def candidate_schedules(n_conditions_, film_seconds, max_amplitude, amplitudes=N
     return out
 
 
-def plan(rig, prior, *, noise=np.radians(0.03), frame_rate=250.0, film_seconds=3.0,
-         max_amplitude=np.radians(35.0), target=DELTA2_DAMPING, schedules=None,
+def plan(rig, prior, *, noise=DEFAULT_NOISE, frame_rate=250.0, film_seconds=3.0,
+         max_amplitude=DEFAULT_MAX_AMPLITUDE, target=DELTA2_DAMPING, schedules=None,
          thresholds=True):  # fmt: skip
     """Predict the bounds of candidate release schedules and recommend one.
 
@@ -410,8 +420,12 @@ def plan(rig, prior, *, noise=np.radians(0.03), frame_rate=250.0, film_seconds=3
     for name, value in prior.items():
         if not np.isfinite(value):
             raise InputError(f"prior: {name} = {value!r} is not a finite number")
-    for label, value in (("noise", noise), ("frame_rate", frame_rate),
-                         ("film_seconds", film_seconds), ("max_amplitude", max_amplitude)):
+    for label, value in (
+        ("noise", noise),
+        ("frame_rate", frame_rate),
+        ("film_seconds", film_seconds),
+        ("max_amplitude", max_amplitude),
+    ):
         if not (np.isfinite(value) and value > 0):
             raise InputError(f"{label} = {value!r} must be a positive number")  # fmt: skip
     if max_amplitude >= np.radians(90.0):

@@ -4,6 +4,7 @@ from fitting._diagnose import Diagnosis, diagnose
 from fitting._errors import InputError
 from fitting._estimate import NOISE_MODES, Options, fit
 from fitting._model import accelerations, build_model
+from fitting._plan import Plan, Release, Schedule, plan, plot_plan, predict
 from fitting._records import Record, load_record, record_csv, record_from_arrays
 from fitting._report import write_report
 from fitting._result import FailedFit, FitResult, fit_table, format_estimate, provenance
@@ -30,8 +31,11 @@ __all__ = [
     "NOISE_MODES",
     "K_to_coefficients",
     "Options",
+    "Plan",
     "Record",
+    "Release",
     "Rig",
+    "Schedule",
     "TRENDS",
     "accelerations",
     "build_model",
@@ -43,6 +47,9 @@ __all__ = [
     "format_estimate",
     "load_record",
     "load_rig",
+    "plan",
+    "plot_plan",
+    "predict",
     "provenance",
     "record_csv",
     "record_from_arrays",

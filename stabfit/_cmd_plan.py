@@ -1,0 +1,188 @@
+"""``stabfit plan --rig R [--rig R2 ...] [--prior table1|FIT] [--out plan.json] [...]``.
+
+Further options: ``--noise-deg S`` or ``--noise-from ANGLES``, ``--frame-rate FPS``,
+``--film-seconds T``, ``--max-amplitude-deg A``, ``--target C,C``, ``--plot sigma.png``,
+``--force``.
+"""
+
+import contextlib
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from stabfit._checks import frame_rate
+from stabfit._io import check_input_file, check_writable, file_mode, write_text_atomic, writing
+
+
+def register(sub):
+    """Add the ``plan`` sub-command."""
+    p = sub.add_parser(
+        "plan",
+        help="predict the coefficients' bounds of candidate release schedules, before filming",
+        description="Experiment design: for candidate schedules of releases (amplitude, number "
+        "of releases, combined or single-axis, tunnel conditions) at one total film length, "
+        "predict the Cramér-Rao 1σ of every coefficient from the exact sensitivities at prior "
+        "coefficients (no simulation, no fit) and the detection threshold of every effect, "
+        "and recommend the schedule that pins the target coefficients best (default the δ² "
+        "damping terms Cmq2, Cnr2).",
+    )
+    p.add_argument(
+        "--rig",
+        required=True,
+        action="append",
+        metavar="R",
+        help="rig.toml of a tunnel condition available; repeat for several (the coefficients "
+        "refer to the first)",
+    )
+    p.add_argument(
+        "--prior",
+        default="table1",
+        metavar="PRIOR",
+        help="prior coefficients: 'table1' (the Note's simulation column, the default) or a "
+        "fit.json",
+    )
+    noise = p.add_mutually_exclusive_group()
+    noise.add_argument(
+        "--noise-deg",
+        type=float,
+        default=None,
+        metavar="S",
+        help="measurement noise, 1σ on alpha and beta [deg] (default 0.03)",
+    )
+    noise.add_argument(
+        "--noise-from",
+        metavar="ANGLES",
+        help="take the noise from a tracked film: the median of its sigma columns",
+    )
+    p.add_argument("--frame-rate", type=frame_rate, default=250.0, metavar="FPS",
+                   help="camera frame rate [frames/s] (default 250)")  # fmt: skip
+    p.add_argument("--film-seconds", type=float, default=3.0, metavar="T",
+                   help="total film length every schedule shares [s] (default 3)")  # fmt: skip
+    p.add_argument("--max-amplitude-deg", type=float, default=35.0, metavar="A",
+                   help="largest safe release angle of the rig [deg] (default 35)")  # fmt: skip
+    p.add_argument("--target", default="Cmq2,Cnr2", metavar="C,C",
+                   help="coefficients whose relative σ the recommendation minimises")  # fmt: skip
+    p.add_argument("--out", metavar="PLAN", help="write plan.json")
+    p.add_argument("--plot", metavar="PNG", help="draw σ of the first target against amplitude")
+    p.add_argument("--force", action="store_true", help="replace existing outputs")
+    p.set_defaults(handler=run)
+
+
+def _prior(spec):
+    """Prior coefficients from 'table1' or a fit.json (InputError naming the file and key)."""
+    from stabfit._checks import InputError
+
+    if spec == "table1":
+        from synth import TABLE1_SIMULATION
+
+        return dict(TABLE1_SIMULATION)
+    check_input_file(spec, "prior fit.json")
+    try:
+        data = json.loads(Path(spec).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{spec}: not a readable fit.json ({exc})") from None
+    coefficients = data.get("coefficients") if isinstance(data, dict) else None
+    if not isinstance(coefficients, dict) or not coefficients:
+        raise InputError(f"{spec}: no 'coefficients' (a fit that converged writes them); use "
+                         "--prior table1 or another fit.json")  # fmt: skip
+    out = {}
+    for name, entry in coefficients.items():
+        value = entry.get("value") if isinstance(entry, dict) else None
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise InputError(f"{spec}: coefficients.{name}.value = {value!r} is not a number")
+        out[name] = float(value)
+    return out
+
+
+def _noise(args):
+    """Noise [rad]: --noise-deg, the median sigma of --noise-from, or 0.03 deg."""
+    import numpy as np
+
+    from stabfit._checks import InputError
+
+    if args.noise_from:
+        import fitting
+
+        check_input_file(args.noise_from, "angles file")
+        record = fitting.load_record(args.noise_from)
+        if record.sigma is None:
+            raise InputError(f"{args.noise_from}: no sigma_alpha/sigma_beta columns (a tracked "
+                             "film's angles.csv has them); give --noise-deg instead")  # fmt: skip
+        sigma = record.sigma[np.isfinite(record.measured) & record.measured_axes[None, :]]
+        if not len(sigma):
+            raise InputError(f"{args.noise_from}: no measured sample carries a sigma")
+        return float(np.median(sigma))
+    value = 0.03 if args.noise_deg is None else args.noise_deg
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"--noise-deg {value!r}: expected a positive noise level in degrees")
+    return math.radians(value)
+
+
+def _write_bytes_atomic(path, data, force):
+    """As ``write_text_atomic`` for bytes (the figure)."""
+    path = Path(path)
+    check_writable(path, force, kind="file")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp",
+                               dir=path.absolute().parent)  # fmt: skip
+    try:
+        os.fchmod(fd, file_mode())
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def run(args):
+    """Predict, print the table and the recommendation; write plan.json and the plot."""
+    from stabfit._checks import InputError, check_rig_file
+
+    for path in dict.fromkeys(args.rig):
+        check_rig_file(path)
+    if args.plot and args.out and Path(args.plot).absolute() == Path(args.out).absolute():
+        raise InputError(f"{args.plot}: --plot and --out must be different paths")
+    for label, value in (("--film-seconds", args.film_seconds),
+                         ("--max-amplitude-deg", args.max_amplitude_deg)):  # fmt: skip
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"{label} {value!r}: expected a positive number")
+    if args.max_amplitude_deg >= 90:
+        raise InputError(f"--max-amplitude-deg {args.max_amplitude_deg!r}: a gimbal release "
+                         "starts below 90 deg")  # fmt: skip
+    target = [t.strip() for t in args.target.split(",") if t.strip()]
+    inputs = [*args.rig] + ([args.prior] if args.prior != "table1" else [])
+    inputs += [args.noise_from] if args.noise_from else []
+    with writing([args.out, args.plot], args.force, inputs):
+        import fitting
+
+        prior = _prior(args.prior)
+        noise = _noise(args)
+        rigs = [fitting.load_rig(p) for p in args.rig]
+        result = fitting.plan(rigs, prior, noise=noise, frame_rate=args.frame_rate,
+                              film_seconds=args.film_seconds,
+                              max_amplitude=math.radians(args.max_amplitude_deg),
+                              target=target)  # fmt: skip
+        # both outputs are made before either is written: a failure writes nothing
+        text = json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n"
+        png = None
+        if args.plot:
+            ax = fitting.plot_plan(result)
+            buf = io.BytesIO()
+            ax.figure.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+            png = buf.getvalue()
+        if args.out:
+            write_text_atomic(args.out, text, args.force)
+        if png is not None:
+            _write_bytes_atomic(args.plot, png, args.force)
+    print(result.report())
+    return 0

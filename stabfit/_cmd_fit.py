@@ -28,7 +28,9 @@ def register(sub):
         help=LazyHelp(
             lambda: (
                 "effects to add to the model, comma-separated, from: "
-                f"{effect_names()} (docs/contracts.md)"
+                f"{effect_names()}; with records at several dynamic pressures also "
+                "cma_varies_with_q, cmq_varies_with_q, cnb_varies_with_q, cnr_varies_with_q "
+                "(docs/contracts.md)"
             )
         ),
     )

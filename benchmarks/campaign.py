@@ -123,9 +123,9 @@ def trend(seeds, candidates):
         hits += "cmq_varies_with_q" in found.effects
         times.append(time.perf_counter() - started - times[-1])
         reading = found.readings.get("cmq_varies_with_q.b", {})
-        times = reading.get("times_threshold") or 0
+        above = reading.get("times_threshold") or 0
         print(f"  seed {8000 + s}: unchanged {d.effects or '-'}; Cmq0 +10 % "
-              f"{found.effects or '-'} ({times:.0f}x threshold)", flush=True)  # fmt: skip
+              f"{found.effects or '-'} ({above:.0f}x threshold)", flush=True)  # fmt: skip
     rate = len(false) / seeds
     print(f"candidates {candidates}: a trend named in {len(false)} of {seeds} unchanged campaigns "
           f"({rate:.1%}; target <= 5 %); cmq_varies_with_q named in {hits} of {seeds} campaigns "

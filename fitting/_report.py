@@ -199,7 +199,6 @@ def effect_sizes(result):
                           "share_pct": float(100.0 * abs(np.sin(phi))), "unit": "deg"})  # fmt: skip
             continue
         own = [n for n in result.names if n.startswith(effect + ".")]
-        without = {**values, **dict.fromkeys(own, 0.0)}
         kind = next((v for k, v in _COMPETES.items() if effect.startswith(k)), "aerodynamic")
         for axis in _axes_of(effect):
             peak_effect = peak_aero = 0.0
@@ -208,10 +207,13 @@ def effect_sizes(result):
                 x = _state(result, r)
                 if not np.all(np.isfinite(x)):
                     continue
-                full = accelerations(t[:, None], x, values, result.effects)
+                # each record at its own tunnel condition (a campaign's records differ)
+                own_values = dict(zip(result.names, result.record_values(r), strict=True))
+                without = {**own_values, **dict.fromkeys(own, 0.0)}
+                full = accelerations(t[:, None], x, own_values, result.effects)
                 less = accelerations(t[:, None], x, without, result.effects)
                 terms = {k: 0.0 for k in ("K1", "K3", "K6", "K8")}
-                terms.update({k: values[k] for k in _TERMS[kind][axis]})
+                terms.update({k: own_values[k] for k in _TERMS[kind][axis]})
                 aero = accelerations(t[:, None], x, terms, ())
                 peak_effect = max(peak_effect, float(np.max(np.abs(full - less)[:, axis])))
                 peak_aero = max(peak_aero, float(np.max(np.abs(aero[:, axis]))))

@@ -216,3 +216,21 @@ def test_combined_runs_at_two_speeds(tmp_path, two_speeds):
         entry = fit["coefficients"][c]
         # an honest bound holds 99.7 % of estimates within 3 sigma
         assert abs(entry["value"] - truth) < 3 * entry["std"], c
+
+
+@pytest.mark.slow
+def test_diagnosis_names_a_cmq_that_changes_with_speed(tmp_path):
+    """Cmq0 10 % larger at 60 ft/s: the trend is named, its reading has the right sign."""
+    rigs = [rig_at(40.0), rig_at(60.0)]
+    changed = dict(TABLE1, Cmq0=TABLE1["Cmq0"] * 1.1)
+    records = [release(rigs[0], noise=NOISE, seed=41, name="u40"),
+               release(rigs[1], changed, noise=NOISE, seed=42, name="u60")]  # fmt: skip
+    d = fitting.diagnose(records, rigs, candidates=list(fitting.TRENDS))
+    assert d.effects == ("cmq_varies_with_q",), d.summary
+    reading = d.readings["cmq_varies_with_q.b"]
+    slope = 0.1 * TABLE1["Cmq0"] / (rigs[1].dynamic_pressure - rigs[0].dynamic_pressure)
+    # an honest bound: within 3 sigma of the true slope (and far above its threshold)
+    assert abs(reading["value"] - slope) < 3 * reading["std"]
+    assert reading["times_threshold"] > 5
+    fitting.write_report(d, tmp_path)
+    assert "cmq_varies_with_q" in (tmp_path / "report.html").read_text(encoding="utf-8")

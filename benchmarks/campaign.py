@@ -144,6 +144,7 @@ def main():
     b.add_argument("--candidates", choices=("trends", "all"), default="trends")
     args = parser.parse_args()
     ok = two_speeds(args.seeds) if args.what == "two-speeds" else trend(args.seeds, args.candidates)
+    print(f"targets: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 
 

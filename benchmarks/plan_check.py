@@ -177,6 +177,7 @@ def main():
         ok = thresholds(args.draws)
     else:
         ok = recommend()
+    print(f"targets: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 
 

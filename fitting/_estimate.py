@@ -25,7 +25,8 @@ from fitting._model import build_model, canonical_effects
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import as_rigs, conditions, parameter_scales
-from fitting._terms import STATE_NAMES, TRENDS, effect
+from fitting._terms import STATE_NAMES, TRENDS
+from fitting._terms import effect as lookup_effect
 
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
@@ -143,6 +144,10 @@ class _Problem:
         ]
         return theta, x0
 
+    def record_scales(self):
+        """The per-record factors, or None at one tunnel condition."""
+        return self.scales if self.varies else None
+
     def record_theta(self, theta, r):
         """Record r's own global parameters from the shared ones."""
         return theta * self.scales[r] if self.varies else theta
@@ -238,11 +243,11 @@ def _check_axes(records, model):
         return
     quiet = ("alpha", "beta")[int(np.flatnonzero(~measured)[0])]
     for name in model.effects:
-        effect_ = effect(name)
-        axes = {t.axis for t in effect_.terms} | {t.variable // 2 for t in effect_.terms}
-        if effect_.axis is not None:
-            axes.add(effect_.axis)
-        if effect_.kind == "output" or any(not measured[a] for a in axes):
+        effect = lookup_effect(name)
+        axes = {t.axis for t in effect.terms} | {t.variable // 2 for t in effect.terms}
+        if effect.axis is not None:
+            axes.add(effect.axis)
+        if effect.kind == "output" or any(not measured[a] for a in axes):
             raise InputError(
                 f"effect {name!r} needs both axes, but no record measures {quiet} "
                 "(one-axis releases)"
@@ -280,7 +285,7 @@ def _start(model, smoothed, problem, step):
     x0 = np.concatenate([initial_state(s) for s in smoothed])
     best = None
     for linear_only in (False, True):
-        theta = equation_error(model, smoothed, linear_only, problem.scales)
+        theta = equation_error(model, smoothed, linear_only, problem.record_scales())
         p = np.r_[theta, x0]
         ev = problem.evaluate(p, [step] * len(smoothed), sens=False)
         if ev["ok"]:
@@ -306,7 +311,7 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
         if isinstance(new_parameters, dict):
             new |= {k: float(v) for k, v in new_parameters.items() if k in new}
         elif new_parameters == "equation_error":
-            theta = equation_error(model, smoothed, scales=problem.scales)
+            theta = equation_error(model, smoothed, scales=problem.record_scales())
             new = dict(zip(model.names, theta, strict=True))
         values = new | dict(zip(initial.names, initial.values, strict=True))
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
@@ -420,7 +425,7 @@ def score_test(records, effects, current, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     records = _as_records(records)
-    problem, p, _ = _setup(records, effects, options, current, current.rigs)
+    problem, p, _ = _setup(records, effects, options, current, current.rigs or None)
     # the new terms are zero at the start: the motion, hence its step plan, is current's
     plans = [options.hmax] * len(records) if options.hmax else current.plans
     ev = problem.evaluate(p, plans, sens=True)

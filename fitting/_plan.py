@@ -12,7 +12,8 @@ likelihood-ratio and size rules: the estimate must pass the Bonferroni-corrected
 sigma) *and* reach the records' own threshold ``(z + 1.28) sigma``
 (``fitting._diagnose._detection_threshold``), which an effect of true size
 ``(z + 2 x 1.28) sigma`` does in 90 % of records. The hold-out confirmation is not modelled:
-it raises the measured thresholds further (docs/diagnosis.md, "Planning").
+it raises the measured thresholds further (docs/diagnosis.md, "Across tunnel conditions,
+and planning").
 """
 
 from dataclasses import dataclass, field

@@ -234,3 +234,24 @@ def test_diagnosis_names_a_cmq_that_changes_with_speed(tmp_path):
     assert reading["times_threshold"] > 5
     fitting.write_report(d, tmp_path)
     assert "cmq_varies_with_q" in (tmp_path / "report.html").read_text(encoding="utf-8")
+
+
+def test_parameter_scales_follow_the_physics():
+    """What each parameter shares between conditions (docs/fitting.md table), by hand."""
+    from fitting._rig import parameter_scales
+
+    ref = rig_at(40.0)
+    other = fitting.rig_from_dict(
+        {"flow": {"speed": 60.0, "density": 0.002377},
+         "model": {"reference_length": 1.0 / 12.0, "Iy": 6.0e-4, "Iz": 4.0e-4}})  # fmt: skip
+    model = fitting.build_model(["coulomb_friction_pitch", "cross_coupling_yaw_from_pitch",
+                                 "axis_misalignment", "cmq_varies_with_q"])  # fmt: skip
+    s = dict(zip(model.names, parameter_scales(model.parameters, [ref, other])[1], strict=True))
+    q = (60.0 / 40.0) ** 2  # same density: Q grows with u^2
+    assert s["K1"] == pytest.approx(q * (40.0 / 60.0) * 5.1e-4 / 6.0e-4)  # Q/u / Iy
+    assert s["K3"] == pytest.approx(q * 5.1e-4 / 6.0e-4)  # Q / Iy
+    assert s["K8"] == pytest.approx(q * 4.5e-4 / 4.0e-4)  # Q / Iz (the sign cancels)
+    assert s["coulomb_friction_pitch.F"] == pytest.approx(5.1e-4 / 6.0e-4)  # a torque
+    assert s["cross_coupling_yaw_from_pitch.k_q"] == pytest.approx(s["K6"])  # yaw damping
+    assert s["axis_misalignment.phi"] == 1.0  # the camera's roll, whatever the flow
+    assert s["cmq_varies_with_q.b"] == pytest.approx(s["K1"] * (q - 1.0))  # K1's times x

@@ -1,7 +1,9 @@
 """Tracking accuracy on footage drawn as the camera really sees the marks, per condition.
 
     .venv/bin/python benchmarks/track_realism.py [--seconds 0.8] [--seeds 3] [--conditions a,b]
-    .venv/bin/python benchmarks/track_realism.py null-films OUTDIR [--seeds 40] [--seconds 3]
+    .venv/bin/python benchmarks/track_realism.py null-films OUTDIR [--seeds 40] [--keep-films]
+    .venv/bin/python benchmarks/track_realism.py null-retrack OUTDIR    # kept films, tracked anew
+    .venv/bin/python benchmarks/track_realism.py null-diagnose OUTDIR   # false-alarm count
 
 The marks are flat discs facing downstream (foreshortened ellipses at incidence, ray-traced
 by synth over sub-pixels and integrated over each pixel; the tracker fits its own blurred
@@ -18,7 +20,10 @@ nuisance).
 
 ``null-films`` renders N seeds of the `null` motion (no effect) as flat-disc footage with
 the default defects, tracks each and writes OUTDIR/seed_<k>/angles.csv (with truth.csv and
-rig.toml) for the diagnosis.
+rig.toml) for the diagnosis; ``--keep-films`` keeps the frames (OUTDIR/seed_<k>/film, ~0.2
+GB a seed) so that ``null-retrack`` can track them again after a tracker change without
+rendering. ``null-diagnose`` runs ``fitting.diagnose`` on every seed and counts the seeds
+with a named effect.
 """
 
 import argparse
@@ -237,50 +242,100 @@ def print_row(row):
         )
 
 
-def null_films(out, seeds, seconds):
+def _write_angles(result, target):
+    import fitting
+
+    record = fitting.record_from_arrays(
+        result.t_s,
+        result.alpha,
+        result.beta,
+        sigma_alpha=result.sigma_alpha,
+        sigma_beta=result.sigma_beta,
+    )
+    tmp = target / "angles.csv.tmp"
+    tmp.write_text(fitting.record_csv(record))
+    tmp.replace(target / "angles.csv")
+
+
+def null_films(out, seeds, seconds, keep_films=False):
+    """Render, track and (with ``keep_films``) keep ``seeds`` films of the null motion."""
     out = Path(out)
     if out.exists():
-        print(f"{out}: exists; give a new folder", file=sys.stderr)
+        print(f"{out}: exists; give a new folder (or --retrack / --diagnose it)", file=sys.stderr)
         sys.exit(2)
     out.mkdir(parents=True)
     rig = make_rig(True)
     for k in range(seeds):
+        target = out / f"seed_{k:03d}"
         tmp = Path(tempfile.mkdtemp(prefix="null_film_"))
         try:
             folder = tmp / "film"
+            t0 = time.perf_counter()
             render(scenario("null", duration=seconds), folder, rig=rig, defects="default", seed=k)
+            t_render = time.perf_counter() - t0
             result = track(folder, load_geometry(folder / "rig.toml"))
-            import fitting
-
-            target = out / f"seed_{k:03d}"
             target.mkdir()
-            record = fitting.record_from_arrays(
-                result.t_s,
-                result.alpha,
-                result.beta,
-                sigma_alpha=result.sigma_alpha,
-                sigma_beta=result.sigma_beta,
-            )
-            (target / "angles.csv").write_text(fitting.record_csv(record))
+            _write_angles(result, target)
             shutil.copy(folder / "truth.csv", target / "truth.csv")
             shutil.copy(folder / "rig.toml", target / "rig.toml")
-            print(f"seed {k}: {result.summary()}", flush=True)
+            if keep_films:
+                shutil.move(str(folder), str(target / "film"))
+            print(f"seed {k}: {result.summary()} (render {t_render:.0f} s)", flush=True)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def null_retrack(out):
+    """Track the kept films of a ``null-films --keep-films`` folder again (new tracker)."""
+    for target in sorted(Path(out).glob("seed_*")):
+        if not (target / "film").is_dir():
+            continue
+        result = track(target / "film", load_geometry(target / "rig.toml"))
+        _write_angles(result, target)
+        print(f"{target.name}: {result.summary()}", flush=True)
+
+
+def null_diagnose(out):
+    """Diagnose every seed's angles.csv; prints the effects named and the false-alarm count."""
+    import fitting
+
+    seeds = sorted(p for p in Path(out).glob("seed_*") if (p / "angles.csv").is_file())
+    named = 0
+    for target in seeds:
+        result = fitting.diagnose(target / "angles.csv", target / "rig.toml")
+        effects = ", ".join(result.effects) if result.effects else "none"
+        named += bool(result.effects)
+        print(f"{target.name}: judged {result.judged}, effects {effects}", flush=True)
+    n = len(seeds)
+    share = 100.0 * (n - named) / n if n else float("nan")
+    print(f"no named effect in {n - named} of {n} seeds ({share:.1f} %; target >= 95 %)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("mode", nargs="?", default="conditions", choices=("conditions", "null-films"))
+    ap.add_argument(
+        "mode",
+        nargs="?",
+        default="conditions",
+        choices=("conditions", "null-films", "null-retrack", "null-diagnose"),
+    )
     ap.add_argument("out", nargs="?")
     ap.add_argument("--seconds", type=float, default=0.8)
     ap.add_argument("--seeds", type=int, default=3, help="films per condition (null-films: 40)")
     ap.add_argument("--conditions", default=",".join(CONDITIONS))
+    ap.add_argument("--keep-films", action="store_true", help="null-films: keep the frames")
     args = ap.parse_args()
+    if args.mode.startswith("null-") and not args.out:
+        ap.error(f"{args.mode} needs OUTDIR")
     if args.mode == "null-films":
-        if not args.out:
-            ap.error("null-films needs OUTDIR")
-        null_films(args.out, args.seeds, args.seconds if args.seconds != 0.8 else 3.0)
+        seconds = args.seconds if args.seconds != 0.8 else 3.0
+        null_films(args.out, args.seeds, seconds, args.keep_films)
+        return
+    if args.mode == "null-retrack":
+        null_retrack(args.out)
+        return
+    if args.mode == "null-diagnose":
+        null_diagnose(args.out)
         return
     names = [n for n in args.conditions.split(",") if n]
     unknown = [n for n in names if n not in CONDITIONS]

@@ -68,43 +68,93 @@ def _draw_spot(img, ox, oy, cx, cy, radius, sigma, level):
                 img[j, i] += a * (level - img[j, i])
 
 
-@numba.njit(cache=True)
-def _disc_rho(rho, x0, y0, sub, rays, ainv, c, n):
-    """Distance [length] from the disc centre ``c`` of the ray-plane hit of every sub-pixel.
-
-    ``rho`` has one sub-pixel of padding on each side; sub-pixel (jj, ii) of the unpadded
-    grid sits at recorded x = x0 - 0.5 + (ii + 0.5) / sub. ``ainv`` maps recorded pixels to
-    the camera's (un-jittered) pixels, ``rays`` holds their normalised rays (x/z, y/z).
-    """
-    hs, ws = rho.shape
+@numba.njit(cache=True, inline="always")
+def _plane_rho(xr, yr, rays, ainv, c, n, nc):
+    """Distance [length] from the disc centre ``c`` of the ray-plane hit at recorded (xr, yr)."""
     h, w = rays.shape[0], rays.shape[1]
+    px = ainv[0, 0] * xr + ainv[0, 1] * yr + ainv[0, 2]
+    py = ainv[1, 0] * xr + ainv[1, 1] * yr + ainv[1, 2]
+    ix = min(max(int(math.floor(px)), 0), w - 2)
+    iy = min(max(int(math.floor(py)), 0), h - 2)
+    fx = px - ix
+    fy = py - iy
+    dx = (1 - fy) * ((1 - fx) * rays[iy, ix, 0] + fx * rays[iy, ix + 1, 0]) + fy * (
+        (1 - fx) * rays[iy + 1, ix, 0] + fx * rays[iy + 1, ix + 1, 0]
+    )
+    dy = (1 - fy) * ((1 - fx) * rays[iy, ix, 1] + fx * rays[iy, ix + 1, 1]) + fy * (
+        (1 - fx) * rays[iy + 1, ix, 1] + fx * rays[iy + 1, ix + 1, 1]
+    )
+    den = n[0] * dx + n[1] * dy + n[2]
+    if abs(den) < 1e-12:
+        return 1e30
+    t = nc / den
+    ex = t * dx - c[0]
+    ey = t * dy - c[1]
+    ez = t - c[2]
+    return math.sqrt(ex * ex + ey * ey + ez * ez)
+
+
+@numba.njit(cache=True)
+def _disc_covers(x0, y0, sub, rays, ainv, c, n, radii, weight, acc):
+    """Add ``weight`` x the covered fraction of each sub-pixel for discs of ``radii``.
+
+    ``acc[q]`` (sub-pixel grid, sub-pixel (jj, ii) at recorded x = x0 - 0.5 + (ii + 0.5) /
+    sub) receives the disc of radius ``radii[q]`` centred on ``c`` in the plane of normal
+    ``n``. The distances ``rho`` are taken at the pixel corners first: a pixel whose rho
+    range, widened by its own spread, keeps clear of a rim is wholly in or out of that disc
+    (every sub-pixel's cover is then exactly 0 or 1, as the sub-pixel sums would give);
+    only pixels that a rim crosses are split into sub-pixels, each sub-pixel's rim taken as
+    straight with the distance and normal of the local gradient of rho (the covered area of
+    the square is then exact; curvature leaves ~(sub-pixel)^2 / radius).
+    """
+    n_disc, hs, ws = acc.shape
+    ny, nx = hs // sub, ws // sub
     nc = n[0] * c[0] + n[1] * c[1] + n[2] * c[2]
     inv = 1.0 / sub
-    for jj in range(hs):
-        yr = y0 - 0.5 + (jj - 0.5) * inv
-        for ii in range(ws):
-            xr = x0 - 0.5 + (ii - 0.5) * inv
-            px = ainv[0, 0] * xr + ainv[0, 1] * yr + ainv[0, 2]
-            py = ainv[1, 0] * xr + ainv[1, 1] * yr + ainv[1, 2]
-            ix = min(max(int(math.floor(px)), 0), w - 2)
-            iy = min(max(int(math.floor(py)), 0), h - 2)
-            fx = px - ix
-            fy = py - iy
-            dx = (1 - fy) * ((1 - fx) * rays[iy, ix, 0] + fx * rays[iy, ix + 1, 0]) + fy * (
-                (1 - fx) * rays[iy + 1, ix, 0] + fx * rays[iy + 1, ix + 1, 0]
-            )
-            dy = (1 - fy) * ((1 - fx) * rays[iy, ix, 1] + fx * rays[iy, ix + 1, 1]) + fy * (
-                (1 - fx) * rays[iy + 1, ix, 1] + fx * rays[iy + 1, ix + 1, 1]
-            )
-            den = n[0] * dx + n[1] * dy + n[2]
-            if abs(den) < 1e-12:
-                rho[jj, ii] = 1e30
+    corner = np.empty((ny + 1, nx + 1))
+    for j in range(ny + 1):
+        for i in range(nx + 1):
+            corner[j, i] = _plane_rho(x0 - 0.5 + i, y0 - 0.5 + j, rays, ainv, c, n, nc)
+    patch = np.empty((sub + 2, sub + 2))
+    for j in range(ny):
+        for i in range(nx):
+            r00, r01 = corner[j, i], corner[j, i + 1]
+            r10, r11 = corner[j + 1, i], corner[j + 1, i + 1]
+            lo = min(min(r00, r01), min(r10, r11))
+            hi = max(max(r00, r01), max(r10, r11))
+            spread = hi - lo
+            # rho is smooth across a pixel (it bends by ~spread^2 / rho): the spread itself
+            # is a wide margin
+            lo -= spread
+            hi += spread
+            split = hi > 1e29
+            for q in range(n_disc):
+                if not (hi < radii[q] or lo > radii[q]):
+                    split = True
+            if not split:
+                for q in range(n_disc):
+                    if hi < radii[q]:
+                        for jj in range(j * sub, j * sub + sub):
+                            for ii in range(i * sub, i * sub + sub):
+                                acc[q, jj, ii] += weight
                 continue
-            t = nc / den
-            ex = t * dx - c[0]
-            ey = t * dy - c[1]
-            ez = t - c[2]
-            rho[jj, ii] = math.sqrt(ex * ex + ey * ey + ez * ez)
+            for pj in range(sub + 2):
+                yr = y0 - 0.5 + j + (pj - 0.5) * inv
+                for pi in range(sub + 2):
+                    xr = x0 - 0.5 + i + (pi - 0.5) * inv
+                    patch[pj, pi] = _plane_rho(xr, yr, rays, ainv, c, n, nc)
+            for sj in range(sub):
+                for si in range(sub):
+                    r0 = patch[sj + 1, si + 1]
+                    gx = 0.5 * (patch[sj + 1, si + 2] - patch[sj + 1, si])
+                    gy = 0.5 * (patch[sj + 2, si + 1] - patch[sj, si + 1])
+                    g = math.sqrt(gx * gx + gy * gy)
+                    for q in range(n_disc):
+                        if g > 0.0:
+                            a = _square_cover(-(r0 - radii[q]) / g, abs(gx) / g, abs(gy) / g)
+                        else:
+                            a = 1.0 if r0 <= radii[q] else 0.0
+                        acc[q, j * sub + sj, i * sub + si] += weight * a
 
 
 @numba.njit(cache=True, inline="always")
@@ -135,25 +185,23 @@ def _square_cover_upper(t, a, b):
 
 
 @numba.njit(cache=True)
-def _disc_cover(rho, radius, weight, acc):
-    """Add ``weight`` x the covered fraction of each sub-pixel.
+def _bin_rows(cover, kernel, sub, lead):
+    """Convolve each row with ``kernel`` and keep every ``sub``-th sample: (ny, nx / sub).
 
-    The rim is taken as straight across a sub-pixel, at the distance and with the normal
-    that the local gradient of ``rho`` gives; the covered area of the square is then exact
-    (curvature leaves ~(sub-pixel)^2 / radius).
+    ``out[r, X] = sum_u kernel[u] cover[r, X sub + lead - u]``, zero beyond the grid.
     """
-    hs, ws = acc.shape
-    for jj in range(hs):
-        for ii in range(ws):
-            r0 = rho[jj + 1, ii + 1]
-            gx = 0.5 * (rho[jj + 1, ii + 2] - rho[jj + 1, ii])
-            gy = 0.5 * (rho[jj + 2, ii + 1] - rho[jj, ii + 1])
-            g = math.sqrt(gx * gx + gy * gy)
-            if g > 0.0:
-                a = _square_cover(-(r0 - radius) / g, abs(gx) / g, abs(gy) / g)
-            else:
-                a = 1.0 if r0 <= radius else 0.0
-            acc[jj, ii] += weight * a
+    hs, ws = cover.shape
+    nx = ws // sub
+    nk = kernel.shape[0]
+    out = np.zeros((hs, nx))
+    for r in range(hs):
+        for x in range(nx):
+            top = x * sub + lead
+            acc = 0.0
+            for u in range(max(top - ws + 1, 0), min(nk, top + 1)):
+                acc += kernel[u] * cover[r, top - u]
+            out[r, x] = acc
+    return out
 
 
 @numba.njit(cache=True)
@@ -474,6 +522,29 @@ class Renderer:
             self._rays = np.ascontiguousarray(rays.reshape(self.height, self.width, 2))
         return self._rays
 
+    def _psf_pixels(self, cover):
+        """A sub-pixel coverage grid convolved with the point-spread function, per pixel.
+
+        The convolution followed by the mean over each pixel's sub-pixels. For a Gaussian
+        both are one separable kernel (the sampled Gaussian convolved with the pixel's box
+        of ``supersample`` sub-pixels), evaluated at the pixel centres only: the same sums
+        as blurring every sub-pixel and averaging, ~10x fewer operations.
+        """
+        ap = self.appearance
+        sub = ap.supersample
+        ny, nx = cover.shape[0] // sub, cover.shape[1] // sub
+        if ap.psf == "gaussian" and ap.psf_sigma > 0:
+            if self._psf_kernel is None:
+                sigma = ap.psf_sigma * sub
+                # OpenCV's own choice of Gaussian kernel for float images (4 sigma each side)
+                gauss = cv2.getGaussianKernel(int(round(sigma * 8 + 1)) | 1, sigma, cv2.CV_64F)
+                self._psf_kernel = np.convolve(gauss.ravel(), np.full(sub, 1.0 / sub))
+            kernel = self._psf_kernel
+            lead = sub - 1 + (len(kernel) - sub) // 2
+            rows = _bin_rows(cover, kernel, sub, lead)
+            return np.ascontiguousarray(_bin_rows(rows.T.copy(), kernel, sub, lead).T)
+        return self._apply_psf(cover).reshape(ny, sub, nx, sub).mean(axis=(1, 3))
+
     def _apply_psf(self, cover):
         """Convolve a sub-pixel coverage grid with the optics' point-spread function."""
         ap = self.appearance
@@ -530,21 +601,22 @@ class Renderer:
             x1 = int(math.ceil(px[:, k, 0].max() + reach))
             y1 = int(math.ceil(px[:, k, 1].max() + reach))
             nx, ny = x1 - x0 + 1, y1 - y0 + 1
-            rho = np.empty((ny * sub + 2, nx * sub + 2))
-            dot = np.zeros((ny * sub, nx * sub))
-            surround = np.zeros_like(dot) if ratio > 0 else None
+            disc_radii = np.array([radii[k], radii[k] * ratio] if ratio > 0 else [radii[k]])
+            covers = np.zeros((len(disc_radii), ny * sub, nx * sub))
             for q in range(n_sub):
-                _disc_rho(rho, x0, y0, sub, rays, ainv, c_cam[q, k], n_cam[q, k])
-                _disc_cover(rho, radii[k], 1.0 / n_sub, dot)
-                if surround is not None:
-                    _disc_cover(rho, radii[k] * ratio, 1.0 / n_sub, surround)
+                _disc_covers(
+                    x0, y0, sub, rays, ainv, c_cam[q, k], n_cam[q, k], disc_radii, 1.0 / n_sub,
+                    covers,
+                )  # fmt: skip
+            dot = covers[0]
+            surround = covers[1] if ratio > 0 else None
             level, other = (
                 (ap.mark_light, ap.mark_dark) if light[k] else (ap.mark_dark, ap.mark_light)
             )
             if surround is not None:
-                cover = self._apply_psf(surround).reshape(ny, sub, nx, sub).mean(axis=(1, 3))
+                cover = self._psf_pixels(surround)
                 _blend(frame, x0, y0, cover.astype(np.float32), other)
-            cover = self._apply_psf(dot).reshape(ny, sub, nx, sub).mean(axis=(1, 3))
+            cover = self._psf_pixels(dot)
             _blend(frame, x0, y0, cover.astype(np.float32), level)
 
     def _draw_model_discs(self, frame, alphas, betas, affine):

@@ -214,3 +214,17 @@ def test_silhouette_edges_sit_on_the_geometry():
     # Mean edge offset (coverage error per unit length): OpenCV alone is +0.7 px; inset,
     # within 0.1 px (measured -0.04 +- 0.02).
     assert abs(np.mean(offsets)) < 0.1 and np.std(offsets) < 0.05
+
+
+@pytest.mark.parametrize("psf_sigma", [0.35, 0.5, 1.5])
+def test_pixel_binned_psf_equals_blurring_every_sub_pixel_then_averaging(psf_sigma):
+    # the renderer evaluates the Gaussian and the pixel's box as one separable kernel at the
+    # pixel centres; OpenCV's blur of the whole sub-pixel grid, then the mean over each
+    # pixel, is the same sum (to rounding)
+    ren = Renderer(default_geometry(), default_shape(), Appearance(psf_sigma=psf_sigma))
+    rng = np.random.default_rng(3)
+    sub = Appearance().supersample
+    cover = np.zeros((20 * sub, 18 * sub))
+    cover[30:130, 20:120] = rng.random((100, 100))
+    ref = ren._apply_psf(cover).reshape(20, sub, 18, sub).mean(axis=(1, 3))
+    np.testing.assert_allclose(ren._psf_pixels(cover), ref, rtol=0, atol=1e-12)

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from synth._motion import scenario
+from synth._motion import TABLE1_SIMULATION, scenario, simulate
 from synth._output import render
 from synth._rigfile import seed_rig
 from synth._scene import Appearance
@@ -141,50 +141,108 @@ def stats(err, sigma):
     return rms, float(np.mean(err)), ratio
 
 
-def run_condition(name, seconds, seeds, tmp):
-    """Render and track ``seeds`` films of a condition; the frames are pooled."""
-    appearance, changes, discs = CONDITIONS[name]
-    motion = scenario("seed-table1-sim", duration=seconds)
-    defects = defects_of(changes)
+#: Directions [deg] of the band films' releases (atan2(beta, alpha)), at rest at 39 deg of
+#: total incidence; in their 0.06 s (15 frames) the incidence falls to 30-32 deg
+BAND_DIRECTIONS = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+BAND_INCIDENCE = 39.0
+BAND_SECONDS = 0.06
+
+
+def band_motion(direction_deg):
+    """A release at rest at ``BAND_INCIDENCE`` of total incidence in a direction."""
+    d = math.radians(BAND_INCIDENCE)
+    a0 = math.degrees(d) * math.cos(math.radians(direction_deg))
+    b0 = math.degrees(d) * math.sin(math.radians(direction_deg))
+    return simulate(
+        TABLE1_SIMULATION,
+        initial=(math.radians(a0), 0.0, math.radians(b0), 0.0),
+        duration=BAND_SECONDS,
+        source=f"release at ({a0:.1f}, {b0:.1f}) deg",
+    )
+
+
+def film(name, motion, seed, tmp, discs, defects, appearance):
+    """Render and track one film; returns per-frame columns and the counts."""
     exposure = 0.0 if defects == "none" else defects.exposure
-    t_render = t_track = 0.0
-    cols = {k: [] for k in ("ea", "eb", "sa", "sb", "a", "b")}
-    n_frames = n_tracked = n_partial = 0
-    crb_parts = []
-    for seed in seeds:
-        folder = tmp / f"{name}_{seed}"
-        t0 = time.perf_counter()
-        render(
-            motion, folder, rig=make_rig(discs), defects=defects, appearance=appearance, seed=seed
-        )
-        t_render += time.perf_counter() - t0
-        geometry = load_geometry(folder / "rig.toml")
-        t0 = time.perf_counter()
-        result = track(folder, geometry)
-        t_track += time.perf_counter() - t0
-        truth = truth_of(folder, motion, exposure)
-        ref = np.array([truth.get(int(k), (np.nan, np.nan)) for k in result.frame])
-        ok = result.tracked & np.isfinite(ref[:, 0])
-        cols["ea"].append((result.alpha - ref[:, 0])[ok])
-        cols["eb"].append((result.beta - ref[:, 1])[ok])
-        cols["sa"].append(result.sigma_alpha[ok])
-        cols["sb"].append(result.sigma_beta[ok])
-        cols["a"].append(ref[ok, 0])
-        cols["b"].append(ref[ok, 1])
-        n_frames += len(result)
-        n_tracked += int(result.tracked.sum())
-        n_partial += int(np.sum(result.quality == "partial"))
-        if discs and seed == seeds[0]:
-            crb_parts.append((folder, geometry))
-    ea, eb, sa, sb, a_true, b_true = (np.concatenate(cols[k]) for k in cols)
-    row = {
-        "name": name,
-        "frames": n_frames,
-        "tracked": n_tracked / n_frames,
-        "partial": n_partial,
+    folder = tmp / f"{name}_{seed}"
+    t0 = time.perf_counter()
+    render(motion, folder, rig=make_rig(discs), defects=defects, appearance=appearance, seed=seed)
+    t_render = time.perf_counter() - t0
+    geometry = load_geometry(folder / "rig.toml")
+    t0 = time.perf_counter()
+    result = track(folder, geometry)
+    t_track = time.perf_counter() - t0
+    truth = truth_of(folder, motion, exposure)
+    ref = np.array([truth.get(int(k), (np.nan, np.nan)) for k in result.frame])
+    ok = result.tracked & np.isfinite(ref[:, 0])
+    cols = {
+        "ea": (result.alpha - ref[:, 0])[ok],
+        "eb": (result.beta - ref[:, 1])[ok],
+        "sa": result.sigma_alpha[ok],
+        "sb": result.sigma_beta[ok],
+        "a": ref[ok, 0],
+        "b": ref[ok, 1],
+    }
+    counts = {
+        "frames": len(result),
+        "tracked": int(result.tracked.sum()),
+        "partial": int(np.sum(result.quality == "partial")),
         "render_s": t_render,
         "track_s": t_track,
     }
+    return cols, counts, folder, geometry
+
+
+def band_ratio_interval(e, s, film_id, rng, n_boot=2000):
+    """5-95 % interval of the median sigma / RMS of one band, resampling whole films."""
+    films = np.unique(film_id)
+    if len(films) < 3:
+        return (float("nan"), float("nan"))
+    groups = [np.flatnonzero(film_id == f) for f in films]
+    out = []
+    for _ in range(n_boot):
+        pick = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
+        out.append(stats(e[pick], s[pick])[2])
+    return tuple(float(v) for v in np.percentile(out, [5, 95]))
+
+
+def run_condition(name, seconds, seeds, tmp, band_seeds=()):
+    """Render and track ``seeds`` films of a condition; the frames are pooled.
+
+    For flat-disc conditions, ``band_seeds`` x :data:`BAND_DIRECTIONS` short releases at
+    rest from 39 deg of total incidence add independent frames at 30-40 deg (where the
+    Table-1 films spend only their first ~16 frames, all at one pose): they enter the
+    per-band figures only, not the overall ones.
+    """
+    appearance, changes, discs = CONDITIONS[name]
+    motion = scenario("seed-table1-sim", duration=seconds)
+    defects = defects_of(changes)
+    keys = ("ea", "eb", "sa", "sb", "a", "b")
+    cols = {k: [] for k in keys}
+    band_cols = {k: [] for k in (*keys, "film")}
+    totals = {"frames": 0, "tracked": 0, "partial": 0, "render_s": 0.0, "track_s": 0.0}
+    crb_parts = []
+    films = [(motion, seed, True) for seed in seeds]
+    if discs:
+        films += [
+            (band_motion(direction), 100 * (k + 1) + j, False)
+            for k in band_seeds
+            for j, direction in enumerate(BAND_DIRECTIONS)
+        ]
+    for n_film, (mot, seed, main) in enumerate(films):
+        part, counts, folder, geometry = film(name, mot, seed, tmp, discs, defects, appearance)
+        shutil.rmtree(folder / "frames", ignore_errors=True)
+        for k in totals:
+            totals[k] += counts[k] if main or k.endswith("_s") else 0
+        for k in keys:
+            if main:
+                cols[k].append(part[k])
+            band_cols[k].append(part[k])
+        band_cols["film"].append(np.full(len(part["ea"]), n_film))
+        if discs and not crb_parts:
+            crb_parts.append((folder, geometry))
+    ea, eb, sa, sb, a_true, b_true = (np.concatenate(cols[k]) for k in keys)
+    row = {"name": name, **totals, "tracked": totals["tracked"] / totals["frames"]}
     for axis, e, s, x in (("alpha", ea, sa, a_true), ("beta", eb, sb, b_true)):
         rms, bias, ratio = stats(e, s)
         slope = float(np.polyfit(x, e, 1)[0])
@@ -197,7 +255,11 @@ def run_condition(name, seconds, seeds, tmp):
         }
     if discs:
         folder, geometry = crb_parts[0]
+        ea, eb, sa, sb, a_true, b_true, film_id = (
+            np.concatenate(band_cols[k]) for k in (*keys, "film")
+        )
         delta = np.degrees(np.hypot(a_true, b_true))
+        rng = np.random.default_rng(0)
         bands = []
         for lo in range(0, 40, 10):
             pick = (delta >= lo) & (delta < lo + 10)
@@ -210,9 +272,14 @@ def run_condition(name, seconds, seeds, tmp):
                 {
                     "band": f"{lo}-{lo + 10}",
                     "n": int(pick.sum()),
+                    "films": len(np.unique(film_id[pick])),
                     "rms_deg": (math.degrees(ra[0]), math.degrees(rb[0])),
                     "bias_deg": (math.degrees(ra[1]), math.degrees(rb[1])),
                     "sigma_ratio": (ra[2], rb[2]),
+                    "sigma_ratio_90": (
+                        band_ratio_interval(ea[pick], sa[pick], film_id[pick], rng),
+                        band_ratio_interval(eb[pick], sb[pick], film_id[pick], rng),
+                    ),
                     "rms_over_crb": (ra[0] / crb[0], rb[0] / crb[1]),
                 }
             )
@@ -233,10 +300,12 @@ def print_row(row):
     )
     for band in row.get("bands", []):
         print(
-            f"    delta {band['band']:>5s} deg (n {band['n']:3d}): RMS "
+            f"    delta {band['band']:>5s} deg (n {band['n']:4d}, {band['films']:2d} films): RMS "
             f"{band['rms_deg'][0]:.5f} {band['rms_deg'][1]:.5f}  bias {band['bias_deg'][0]:+.5f} "
             f"{band['bias_deg'][1]:+.5f}  sigma/RMS {band['sigma_ratio'][0]:.2f} "
-            f"{band['sigma_ratio'][1]:.2f}  RMS/CRB {band['rms_over_crb'][0]:.2f} "
+            f"{band['sigma_ratio'][1]:.2f} (5-95 %: {band['sigma_ratio_90'][0][0]:.2f}-"
+            f"{band['sigma_ratio_90'][0][1]:.2f}, {band['sigma_ratio_90'][1][0]:.2f}-"
+            f"{band['sigma_ratio_90'][1][1]:.2f})  RMS/CRB {band['rms_over_crb'][0]:.2f} "
             f"{band['rms_over_crb'][1]:.2f}",
             flush=True,
         )
@@ -257,7 +326,7 @@ def _write_angles(result, target):
     tmp.replace(target / "angles.csv")
 
 
-def null_films(out, seeds, seconds, keep_films=False):
+def null_films(out, seeds, seconds, keep_films=False, first=0):
     """Render, track and (with ``keep_films``) keep ``seeds`` films of the null motion."""
     out = Path(out)
     if out.exists():
@@ -265,7 +334,7 @@ def null_films(out, seeds, seconds, keep_films=False):
         sys.exit(2)
     out.mkdir(parents=True)
     rig = make_rig(True)
-    for k in range(seeds):
+    for k in range(first, first + seeds):
         target = out / f"seed_{k:03d}"
         tmp = Path(tempfile.mkdtemp(prefix="null_film_"))
         try:
@@ -322,14 +391,21 @@ def main():
     ap.add_argument("out", nargs="?")
     ap.add_argument("--seconds", type=float, default=0.8)
     ap.add_argument("--seeds", type=int, default=3, help="films per condition (null-films: 40)")
+    ap.add_argument(
+        "--band-seeds",
+        type=int,
+        default=2,
+        help="flat discs: releases from 39 deg in each of 8 directions, per seed (30-40 deg band)",
+    )
     ap.add_argument("--conditions", default=",".join(CONDITIONS))
     ap.add_argument("--keep-films", action="store_true", help="null-films: keep the frames")
+    ap.add_argument("--first-seed", type=int, default=0, help="null-films: seeds from this one")
     args = ap.parse_args()
     if args.mode.startswith("null-") and not args.out:
         ap.error(f"{args.mode} needs OUTDIR")
     if args.mode == "null-films":
         seconds = args.seconds if args.seconds != 0.8 else 3.0
-        null_films(args.out, args.seeds, seconds, args.keep_films)
+        null_films(args.out, args.seeds, seconds, args.keep_films, args.first_seed)
         return
     if args.mode == "null-retrack":
         null_retrack(args.out)
@@ -346,7 +422,8 @@ def main():
         seeds = list(range(1, args.seeds + 1))
         print(f"Table-1 release, {args.seeds} films of {args.seconds} s per condition")
         for name in names:
-            print_row(run_condition(name, args.seconds, seeds, tmp))
+            band_seeds = list(range(args.band_seeds))
+            print_row(run_condition(name, args.seconds, seeds, tmp, band_seeds))
             for leftover in tmp.iterdir():
                 shutil.rmtree(leftover, ignore_errors=True)
     finally:

@@ -194,10 +194,19 @@ def film(name, motion, seed, tmp, discs, defects, appearance):
 
 
 def band_ratio_interval(e, s, film_id, rng, n_boot=2000):
-    """5-95 % interval of the median sigma / RMS of one band, resampling whole films."""
+    """5-95 % sampling interval of the median sigma / RMS of one band.
+
+    Resampling whole films (a film's frames share its noise draws' film-wide parts, if
+    any) when the band has frames from 8 films or more; with fewer, a bootstrap over films
+    says little, and the interval is the one of independent frames (the RMS of n frames
+    scatters by 1 / sqrt(2 n); the errors of successive frames correlate by -0.03 at the
+    release pose, measured over 30 films).
+    """
     films = np.unique(film_id)
-    if len(films) < 3:
-        return (float("nan"), float("nan"))
+    if len(films) < 8:
+        ratio = stats(e, s)[2]
+        half = 1.645 / math.sqrt(2 * len(e))
+        return (ratio / (1 + half), ratio / (1 - half))
     groups = [np.flatnonzero(film_id == f) for f in films]
     out = []
     for _ in range(n_boot):

@@ -1,6 +1,7 @@
 """Tracking speed: frames/s end to end beside the decode-only rate, in one run.
 
     .venv/bin/python benchmarks/track_speed.py [--frames 750] [--workers 2] [--footage DIR]
+    .venv/bin/python benchmarks/track_speed.py --against TREE [--frames 400] [--rounds 3] [--discs]
 
 Renders (or reuses, with --footage) a synth folder of the Table-1 motion with default
 defects: 640x480 8-bit PNG frames. Then, in one run:
@@ -14,10 +15,19 @@ defects: 640x480 8-bit PNG frames. Then, in one run:
 
 Targets (issue 4): end to end >= 70 % of the decode-only rate; >= 1000 frames/s from an
 uncompressed source; peak memory flat as the run grows.
+
+``--against TREE`` compares this tree's tracker with another checkout's (e.g. ``git archive
+REV | tar -x -C TREE``) on the same frames in memory: each round tracks them once with
+each tree's code in its own process (alternating, so that the machine's load falls on both
+alike; the first round also fills each tree's numba cache and is not counted), and the best
+round of each is compared. ``--discs`` uses flat-disc footage instead of the seed rig's
+beads.
 """
 
 import argparse
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 import tracemalloc
@@ -76,12 +86,84 @@ def peak_memory(source, geometry, stop):
     return peak
 
 
+_TIMED = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from tracking._geometry import load_geometry
+import tracking._track
+from tracking._track import ArraySource, track
+assert tracking._track.__file__.startswith(sys.argv[1]), tracking._track.__file__
+images = np.load(sys.argv[2])
+geometry = load_geometry(sys.argv[3])
+source = ArraySource(images, geometry.camera.frame_rate)
+track(source, geometry, stop=5)
+t0 = time.perf_counter()
+result = track(source, geometry)
+print(len(result) / (time.perf_counter() - t0), int(result.tracked.sum()))
+"""
+
+
+def against(tree, n_frames, rounds, discs):
+    """Frames/s of this tree's tracker and of ``tree``'s, alternated, on the same frames."""
+    from dataclasses import replace
+
+    from synth._motion import scenario
+    from synth._output import render
+    from synth._rigfile import seed_rig
+    from tracking._geometry import with_disc_marks
+
+    here = Path(__file__).resolve().parents[1]
+    tmp = Path(tempfile.mkdtemp(prefix="track_speed_ab_"))
+    try:
+        rig = seed_rig()
+        if discs:
+            rig = replace(rig, geometry=with_disc_marks(rig.geometry))
+        footage = tmp / "footage"
+        motion = scenario("seed-table1-sim", duration=n_frames / 250.0)
+        render(motion, footage, rig=rig, defects="default", seed=1)
+        geometry = load_geometry(footage / "rig.toml")
+        with open_source(footage / "frames", frame_rate=geometry.camera.frame_rate) as src:
+            images = np.stack([src.read(i).image for i in range(src.n_frames)])
+        np.save(tmp / "frames.npy", images)
+        trees = {"this tree": here, "other": Path(tree).resolve()}
+        rates = {k: [] for k in trees}
+        kind = "flat-disc" if discs else "bead"
+        print(f"{len(images)} frames of {kind} footage in memory, {rounds} rounds + 1 warm-up")
+        for r in range(rounds + 1):
+            line = []
+            for name, root in trees.items():
+                out = subprocess.run(
+                    [sys.executable, "-c", _TIMED, str(root), str(tmp / "frames.npy"),
+                     str(footage / "rig.toml")],
+                    check=True, capture_output=True, text=True, cwd=root,
+                )  # fmt: skip
+                rate, tracked = out.stdout.split()
+                if r:
+                    rates[name].append(float(rate))
+                line.append(f"{name} {float(rate):6.0f} frames/s ({tracked} tracked)")
+            print(("warm-up: " if not r else f"round {r}: ") + ", ".join(line), flush=True)
+        best = {k: max(v) for k, v in rates.items()}
+        print(
+            f"best: this tree {best['this tree']:.0f}, other ({tree}) {best['other']:.0f} "
+            f"frames/s; ratio {best['this tree'] / best['other']:.2f} (target >= 0.8)"
+        )
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=750)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--footage", type=Path, help="reuse (or keep) the synth folder here")
+    ap.add_argument("--against", type=Path, help="another checkout to compare with")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--discs", action="store_true", help="--against: flat-disc footage")
     args = ap.parse_args()
+    if args.against is not None:
+        against(args.against, args.frames, args.rounds, args.discs)
+        return
 
     tmp = Path(tempfile.mkdtemp(prefix="track_speed_"))
     try:

@@ -19,10 +19,13 @@ How a frame is made (docs/synth.md has the full account):
    into ``supersample``^2 sub-pixels, the ray through each (the camera's exact inverse
    distortion, interpolated from a per-pixel table) is intersected with the disc's plane,
    and the sub-pixel's covered fraction comes from its distance to the disc's rim in that
-   plane. The coverage is averaged over the sub-exposures, convolved on the sub-pixel grid
-   with the optics' point-spread function (Gaussian or defocus disc) and summed over each
-   pixel's area: a foreshortened, motion-blurred, optically blurred ellipse integrated
-   over the pixel, drawn by a model other than the tracker's blurred-disc spot.
+   plane (only pixels a rim crosses are split: the others are wholly in or out, which the
+   distances at their corners show). The coverage is averaged over the sub-exposures,
+   convolved on the sub-pixel grid with the optics' point-spread function (Gaussian or
+   defocus disc) and summed over each pixel's area (for a Gaussian, one separable kernel
+   evaluated at the pixel centres): a foreshortened, motion-blurred, optically blurred
+   ellipse integrated over the pixel, drawn by a model other than the tracker's
+   blurred-disc spot.
 4. Sub-exposures are averaged (motion blur), then defocus, dust, scratches, vignetting,
    flicker and grain are applied, and the frame is quantised to 8 or 16 bits.
 """

@@ -10,8 +10,12 @@ by synth over sub-pixels and integrated over each pixel; the tracker fits its ow
 spot model); the motion is the Table-1 release from alpha = beta = 28 deg (total incidence
 ~40 deg), default film defects unless stated. Each condition pools --seeds films of the
 first --seconds of the release (the largest incidences, so that every 10 deg band has
-frames). The truth is the exposure's mean angle (what a motion-blurred picture shows). For
-each condition it prints the share of frames tracked, the RMS error, the bias (mean error,
+frames). Those films spend only their first ~16 frames at 30-40 deg, all near the release
+pose; for the per-band figures of the flat-disc conditions, --band-seeds x 8 short
+releases at rest from 39 deg of total incidence in 8 directions (15 frames each, all at
+30-40 deg) give that band independent frames, and each band's sigma / RMS comes with its
+5-95 % sampling interval. The truth is the exposure's mean angle (what a motion-blurred
+picture shows). For each condition it prints the share of frames tracked, the RMS error, the bias (mean error,
 and the angle-proportional part: the slope of the error on the angle times 40 deg), the
 median reported sigma over the RMS error, and for the flat-disc conditions the same per
 10 deg band of total incidence together with the RMS error over the Cramer-Rao bound of

@@ -15,12 +15,12 @@ pose; for the per-band figures of the flat-disc conditions, --band-seeds x 8 sho
 releases at rest from 39 deg of total incidence in 8 directions (15 frames each, all at
 30-40 deg) give that band independent frames, and each band's sigma / RMS comes with its
 5-95 % sampling interval. The truth is the exposure's mean angle (what a motion-blurred
-picture shows). For each condition it prints the share of frames tracked, the RMS error, the bias (mean error,
-and the angle-proportional part: the slope of the error on the angle times 40 deg), the
-median reported sigma over the RMS error, and for the flat-disc conditions the same per
-10 deg band of total incidence together with the RMS error over the Cramer-Rao bound of
-the marks (blurred ellipses approximated by blurred circles of the same area; jitter a
-nuisance).
+picture shows). For each condition it prints the share of frames tracked, the RMS error,
+the bias (mean error, and the angle-proportional part: the slope of the error on the
+angle times 40 deg), the median reported sigma over the RMS error, and for the flat-disc
+conditions the same per 10 deg band of total incidence together with the RMS error over
+the Cramer-Rao bound of the marks (blurred ellipses approximated by blurred circles of the
+same area; jitter a nuisance).
 
 ``null-films`` renders N seeds of the `null` motion (no effect) as flat-disc footage with
 the default defects, tracks each and writes OUTDIR/seed_<k>/angles.csv (with truth.csv and

@@ -22,6 +22,7 @@ from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import Rig, load_rig
 from fitting._terms import EFFECTS, STATE_NAMES
+from fitting._uncertainty import sandwich_covariance
 
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
@@ -124,6 +125,12 @@ class _Problem:
             float(np.nanmax(np.where(m, r.measured, 0.0) ** 2 @ np.ones(2)))
             for r, m in zip(records, self.mask, strict=True)
         )
+        # step plans of the automatic start's own integration (None: plan from scratch)
+        self.start_plans = None
+
+    def columns(self, r):
+        """Indices of record r's unknowns: the global parameters, then its initial state."""
+        return np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
 
     def free(self):
         """Boolean mask of the unknowns being estimated."""
@@ -144,14 +151,23 @@ class _Problem:
     def evaluate(self, p, plans, sens):
         """Predictions, residuals and per-channel weighted SRSQ at parameters p.
 
-        ``plans``: per record, a step plan or a longest step [s].
+        ``plans``: per record, a step plan or a longest step [s]. With ``sens`` the
+        per-channel normal equations of each record are summed during the integration
+        (``"normal"``: per record, (M_c, g_c) over its columns, see :meth:`columns`); the
+        Jacobian itself is never stored.
         """
         theta, x0 = self.unpack(p)
-        out = {"y": [], "v": [], "J": [], "X": [], "ok": True}
+        out = {"y": [], "v": [], "normal": [], "X": [], "ok": True}
         srsq = np.zeros(2)
         for r, record in enumerate(self.records):
-            X, S, ok = self.model.simulate(record.t, theta, x0[r], plans[r], sens)
-            y, J = self.model.output(X, S if sens else None, theta)
+            if sens:
+                X, _, Mc, gc, _, ok = self.model.normal(
+                    record.t, theta, x0[r], plans[r], self.z[r], self.base[r]
+                )
+                out["normal"].append((Mc, gc))
+            else:
+                X, _, ok = self.model.simulate(record.t, theta, x0[r], plans[r])
+            y, _ = self.model.output(X, None, theta)
             out["X"].append(X)
             if not ok or not np.all(np.isfinite(y)):
                 out["ok"] = False
@@ -160,7 +176,6 @@ class _Problem:
             srsq += np.sum(self.base[r] * v * v, axis=0)
             out["y"].append(y)
             out["v"].append(v)
-            out["J"].append(J)
         out["srsq"] = srsq
         return out
 
@@ -177,22 +192,50 @@ class _Problem:
         return float(np.sum(self.n_obs * np.log(np.maximum(srsq, 1e-300))))
 
     def normal_equations(self, ev, R):
-        """Information matrix, gradient and the whitened per-record pieces."""
+        """Information matrix, gradient and the whitened residuals at noise scale R.
+
+        Each record fills only its own block (the global parameters and its initial
+        state): the cost grows with the records, not with their square.
+
+        Returns
+        -------
+        M, g, columns, whitened_v
+            ``columns``: per record, the indices of its unknowns.
+        """
         M = np.zeros((self.n, self.n))
         g = np.zeros(self.n)
-        whitened_J, whitened_v = [], []
-        for r, (J, v) in enumerate(zip(ev["J"], ev["v"], strict=True)):
-            w = np.sqrt(self.base[r] / R)  # (N, 2); zero at missing samples
-            Jw = np.zeros((len(v), 2, self.n))
-            cols = np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
-            Jw[:, :, cols] = J * w[:, :, None]
-            vw = v * w
-            flat = Jw.reshape(-1, self.n)
-            M += flat.T @ flat
-            g += flat.T @ vw.ravel()
-            whitened_J.append(Jw)
-            whitened_v.append(vw)
-        return M, g, whitened_J, whitened_v
+        columns, whitened_v = [], []
+        for r, ((Mc, gc), v) in enumerate(zip(ev["normal"], ev["v"], strict=True)):
+            cols = self.columns(r)
+            M[np.ix_(cols, cols)] += Mc[0] / R[0] + Mc[1] / R[1]
+            g[cols] += gc[0] / R[0] + gc[1] / R[1]
+            columns.append(cols)
+            whitened_v.append(v * np.sqrt(self.base[r] / R))
+        return M, g, columns, whitened_v
+
+    def covariance(self, outcome, free, correct):
+        """Covariance of the free unknowns at a converged outcome (see ``_uncertainty``).
+
+        The middle of the coloured-residual sandwich needs products of the Jacobian at
+        lags: one more integration per record sums them on the fly.
+        """
+        theta, x0 = self.unpack(outcome.p)
+
+        def middle(lag_weights):
+            total = np.zeros((self.n, self.n))
+            for r, record in enumerate(self.records):
+                w = self.base[r] / outcome.R
+                *_, lagged, ok = self.model.normal(
+                    record.t, theta, x0[r], outcome.plans[r], self.z[r], w, lag_weights
+                )
+                if not ok:
+                    return None
+                cols = self.columns(r)
+                total[np.ix_(cols, cols)] += lagged
+            return total[np.ix_(free, free)]
+
+        information = outcome.M[np.ix_(free, free)]
+        return sandwich_covariance(middle, outcome.whitened_v, self.mask, information, correct)
 
 
 # The delta^2 term of each baseline pair and the linear term it corrects.
@@ -258,24 +301,35 @@ def _weights(records, noise):
     return [np.ones((len(r), 2)) for r in records], False
 
 
-def _start(model, smoothed, problem, step):
-    """Pick the better of the full and the linear-only equation-error starts."""
+def _start(model, smoothed, problem, hmax):
+    """Pick the better of the full and the linear-only equation-error starts.
+
+    Each candidate is integrated at the step its own local rate asks for along the
+    smoothed motion (or ``hmax``), whatever the sampling rate. Returns the start and the
+    step plans for its integrated motion (None with ``hmax``).
+    """
     x0 = np.concatenate([initial_state(s) for s in smoothed])
     best = None
     for linear_only in (False, True):
         theta = equation_error(model, smoothed, linear_only)
         p = np.r_[theta, x0]
-        ev = problem.evaluate(p, [step] * len(smoothed), sens=False)
+        steps = [hmax or model.step_for(s.t, s.X, theta) for s in smoothed]
+        ev = problem.evaluate(p, steps, sens=False)
         if ev["ok"]:
             cost = problem.objective(ev["srsq"])
             if best is None or cost < best[0]:
-                best = (cost, p)
+                best = (cost, p, ev["X"])
     if best is None:
         raise InputError(
             "could not find a starting point: the equation-error model diverges; "
             "check that the record is a free oscillation in radians"
         )
-    return best[1]
+    _, p, motions = best
+    if hmax:
+        return p, None
+    theta = p[: problem.n_global]
+    plans = [model.plan_from(r.t, X, theta) for r, X in zip(problem.records, motions, strict=True)]
+    return p, plans
 
 
 def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
@@ -298,13 +352,15 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
     if initial:
         theta = model.vector(dict(initial), default=np.nan)
         p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
+        problem.start_plans = None  # the start's motion is no longer this one
     return p
 
 
 def _automatic_start(problem, smoothed, hmax):
     """The equation-error start of every unknown (see :func:`_start`)."""
-    dt_min = min(float(np.min(np.diff(r.t))) for r in problem.records)
-    return _zero_held(problem, _start(problem.model, smoothed, problem, hmax or dt_min / 4))
+    p, plans = _start(problem.model, smoothed, problem, hmax)
+    problem.start_plans = plans
+    return _zero_held(problem, p)
 
 
 def _warm(initial, records):
@@ -462,7 +518,7 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     records = _as_records(records)
     started = time.perf_counter()
     problem, p, smoothed = _setup(records, effects, options, initial)
-    outcome = _levenberg_marquardt(problem, p, options)
+    outcome = _levenberg_marquardt(problem, p, options, problem.start_plans)
     outcome = _settle_stops(problem, outcome, options, smoothed)
     seconds = time.perf_counter() - started
     return FitResult.build(problem, rig, outcome, seconds, options.coloured)
@@ -591,16 +647,20 @@ def _hold_unpinned(problem, p, M, free):
     return newly
 
 
-def _levenberg_marquardt(problem, p, options):
+def _levenberg_marquardt(problem, p, options, plans=None):
     """The one loop of the estimator: test convergence, step, accept or damp.
 
     With automatic steps the RK4 step plan follows the parameters: it is renewed after
     every accepted step (terms that grow during the fit, such as a friction term started
     at zero, can make the motion locally faster). Unknowns the data cannot pin are held
-    (``_hold_unpinned``) and the search goes on without them.
+    (``_hold_unpinned``) and the search goes on without them. ``plans``: step plans
+    already made for the motion at p (the automatic start's), or None to make them.
     """
     fixed_step = options.hmax is not None
-    plans = [options.hmax] * len(problem.records) if fixed_step else problem.plan(p)
+    if fixed_step:
+        plans = [options.hmax] * len(problem.records)
+    elif plans is None:
+        plans = problem.plan(p)
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,

@@ -17,6 +17,11 @@ from fitting._terms import TANH, regressor
 POLYORDER = 4
 WINDOW_FRACTION = 1.0 / 3.0  # of the dominant period
 EE_SIGN_WIDTH = 1e-2  # of the peak rate: the smooth-sign width used in the regression
+# Samples per dominant period on the analysis grid: ~40 in the Savitzky-Golay window, plenty
+# for a quartic over a third of a period, and a record at 250 frames/s of a 2 Hz motion
+# (125 per period) keeps its own samples.
+ANALYSIS_PER_PERIOD = 120
+FREQUENCY_SAMPLES = 1 << 15  # at most this many (block-averaged) samples for the periodogram
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,9 +73,28 @@ def _distance_to_nearest(points, sorted_samples):
     return np.minimum(left, right)
 
 
+def _block_means(y, q):
+    """Means of consecutive blocks of q samples (the last, partial block dropped).
+
+    A block mean is a low-pass filter and keeps each block's time at its centre: the
+    decimation that puts any sampling rate on the same analysis grid.
+    """
+    if q <= 1:
+        return y
+    n = len(y) // q * q
+    return y[:n].reshape(-1, q, *y.shape[1:]).mean(axis=1)
+
+
 @functools.lru_cache(maxsize=32)
 def smooth(record):
     """Resample ``record`` on a uniform grid, smooth it and differentiate it twice.
+
+    The analysis grid depends on the motion, not on the camera: samples are averaged in
+    blocks down to about ANALYSIS_PER_PERIOD per dominant period (a record sampled more
+    coarsely keeps its own spacing), so the Savitzky-Golay window, a fixed fraction of the
+    period, spans the same time and about the same number of points at 250 or 50 000
+    frames/s (a window of thousands of points makes its polynomial fit ill-conditioned,
+    and its cost grows with the rate).
 
     Cached per record object (records are immutable): a diagnosis fits one record many
     times.
@@ -85,14 +109,28 @@ def smooth(record):
         channels.append(np.interp(grid, t[ok], y[ok]))
         # a grid point is unreliable when it is far from any measured sample
         gaps |= _distance_to_nearest(grid, t[ok]) > 1.5 * dt
-    f = max(dominant_frequency(grid, channels[0]), dominant_frequency(grid, channels[1]))
+    # the dominant frequency from block means of at most FREQUENCY_SAMPLES (its resolution
+    # is set by the record's duration, not by its rate)
+    q0 = -(-n // FREQUENCY_SAMPLES)
+    coarse_t = _block_means(grid, q0)
+    f = max(dominant_frequency(coarse_t, _block_means(c, q0)) for c in channels)
+    q = max(1, int(1.0 / f / dt / ANALYSIS_PER_PERIOD)) if f > 0 else max(1, q0)
+    if q > 1 and n // q < 4 * (POLYORDER + 3):
+        q = 1
+    if q > 1:
+        grid = _block_means(grid, q)
+        channels = [_block_means(c, q) for c in channels]
+        gaps = _block_means(gaps.astype(float), q) > 0
+        dt = dt * q
+        n = len(grid)
     period = 1.0 / f / dt if f > 0 else n / 4
     window = int(round(period * WINDOW_FRACTION)) | 1
     window = int(np.clip(window, POLYORDER + 3, max(POLYORDER + 3, (n // 3) | 1)))
     X = np.empty((n, 4))
     acc = np.empty((n, 2))
     first = np.empty(4)
-    local = grid[:window] - grid[0]
+    # the first window's polynomial, evaluated at the record's first time
+    local = grid[:window] - t[0]
     for axis, y in enumerate(channels):
         # interior by convolution (the ends are cut from the regression below); the first
         # sample's value and rate, which seed the initial conditions, by a one-sided fit

@@ -264,6 +264,122 @@ def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, forcin
 
 
 @numba.njit(cache=True)
+def _start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
+           friction_sign, y, modes, bounds, A, B, work):  # fmt: skip
+    """Initial packed state y, friction modes and bounds; returns whether any axis has friction."""
+    n_theta = theta.shape[0]
+    m = n_theta + 4 if sens else 0
+    y[:] = 0.0
+    y[:4] = x0
+    if sens:
+        for k in range(4):
+            y[4 + k * m + n_theta + k] = 1.0
+    modes[:] = 0
+    bounds[:] = 0.0
+    has_friction = False
+    for axis in range(2):
+        if friction[axis] < 0:
+            continue
+        has_friction = True
+        bounds[axis] = -friction_sign[axis] * theta[friction[axis]]
+        rate = y[2 * axis + 1]
+        if rate != 0.0:
+            modes[axis] = 1 if rate > 0.0 else -1
+        else:
+            a = _other(times0, y, axis, theta, term_int, term_sign, term_width,
+                       drift, forcing, A, B, work)  # fmt: skip
+            modes[axis] = 0 if abs(a) <= bounds[axis] else (1 if a > 0.0 else -1)
+            if modes[axis] == 0 and sens:
+                # held at rest: a small initial rate dies within the first instant
+                for j in range(m):
+                    y[4 + (2 * axis + 1) * m + j] = 0.0
+    return has_friction
+
+
+@numba.njit(cache=True)
+def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, drift, forcing,
+              sens, has_friction, friction, friction_sign, modes, bounds, A, B, kst, tmp, trial,
+              kst4, tmp4, out4, work):  # fmt: skip
+    """Advance the packed state y over one sample interval of ``steps`` RK4 substeps, in place.
+
+    Friction events are located inside the substeps. Returns False if the events stopped
+    making progress or the state stopped being finite.
+    """
+    n_theta = theta.shape[0]
+    m = n_theta + 4 if sens else 0
+    steps = max(1, steps)
+    h = span / steps
+    for step in range(steps):
+        t = t0 + step * h
+        left = h
+        stalls = 0
+        while left > 0.0:
+            # the RK4 step, written out here (the hot loop: no call per substep);
+            # with friction it goes to a trial copy that the events may reject
+            target = y
+            if has_friction:
+                trial[:] = y
+                target = trial
+            for stage in range(4):
+                if stage == 0:
+                    tmp[:] = target
+                else:
+                    c = 1.0 if stage == 3 else 0.5
+                    for j in range(size):
+                        tmp[j] = target[j] + c * left * kst[stage - 1, j]
+                tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
+                _derivative(
+                    tt, tmp, theta, term_int, term_sign, term_width,
+                    drift, forcing, n_theta,
+                    sens, A, B, kst[stage],
+                )  # fmt: skip
+                if has_friction:
+                    _add_friction(theta, n_theta, sens, friction, friction_sign, modes,
+                                  kst[stage])  # fmt: skip
+            for j in range(size):
+                target[j] += (
+                    left / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+                )
+            if not has_friction:
+                break
+            # a slipping axis can only have had an event if its rate reached zero
+            # (checked here, without a call); a stuck one needs its torques
+            suspect = False
+            for axis in range(2):
+                if friction[axis] >= 0:
+                    suspect |= modes[axis] == 0 or modes[axis] * trial[2 * axis + 1] <= 0.0
+            first, tau = -1, left
+            if suspect:
+                first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
+                                          term_width, drift, forcing, friction,
+                                          friction_sign, modes, bounds, A, B, kst4, tmp4,
+                                          out4, work)  # fmt: skip
+            if first < 0:
+                y[:] = trial
+                break
+            if tau < left:
+                trial[:] = y
+                _rk4(
+                    t, tau, trial, size, theta, term_int, term_sign, term_width,
+                    drift, forcing,
+                    n_theta, sens, True, friction, friction_sign, modes, A, B, kst, tmp,
+                )  # fmt: skip
+            y[:] = trial
+            _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width,
+                    drift, forcing,
+                    sens, friction, friction_sign, modes, A, B, work)  # fmt: skip
+            stalls = stalls + 1 if tau <= 1e-12 * h else 0
+            if stalls > 8:
+                return False
+            t += tau
+            left -= tau
+    for j in range(size):
+        if not np.isfinite(y[j]) or abs(y[j]) > 1e150:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
 def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens,
               friction, friction_sign):  # fmt: skip
     """Integrate from ``times[0]`` and sample at every ``times[i]``.
@@ -316,10 +432,6 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     m = n_theta + 4 if sens else 0
     size = 4 + 4 * m
     y = np.zeros(size)
-    y[:4] = x0
-    if sens:
-        for k in range(4):
-            y[4 + k * m + n_theta + k] = 1.0
     kst = np.empty((4, size))  # the four RK4 stage derivatives
     tmp = np.empty(size)
     trial = np.empty(size)
@@ -333,98 +445,15 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     S = np.zeros((n, 4, m))
     modes = np.zeros(2, dtype=np.int64)
     bounds = np.zeros(2)
-    has_friction = False
-    for axis in range(2):
-        if friction[axis] < 0:
-            continue
-        has_friction = True
-        bounds[axis] = -friction_sign[axis] * theta[friction[axis]]
-        rate = y[2 * axis + 1]
-        if rate != 0.0:
-            modes[axis] = 1 if rate > 0.0 else -1
-        else:
-            a = _other(times[0], y, axis, theta, term_int, term_sign, term_width,
-                       drift, forcing, A, B, work)  # fmt: skip
-            modes[axis] = 0 if abs(a) <= bounds[axis] else (1 if a > 0.0 else -1)
-            if modes[axis] == 0 and sens:
-                # held at rest: a small initial rate dies within the first instant
-                for j in range(m):
-                    y[4 + (2 * axis + 1) * m + j] = 0.0
+    has_friction = _start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
+                          sens, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
     for i in range(n):
         if i > 0:
-            span = times[i] - times[i - 1]
-            steps = max(1, substeps[i])
-            h = span / steps
-            for step in range(steps):
-                t = times[i - 1] + step * h
-                left = h
-                stalls = 0
-                while left > 0.0:
-                    # the RK4 step, written out here (the hot loop: no call per substep);
-                    # with friction it goes to a trial copy that the events may reject
-                    target = y
-                    if has_friction:
-                        trial[:] = y
-                        target = trial
-                    for stage in range(4):
-                        if stage == 0:
-                            tmp[:] = target
-                        else:
-                            c = 1.0 if stage == 3 else 0.5
-                            for j in range(size):
-                                tmp[j] = target[j] + c * left * kst[stage - 1, j]
-                        tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
-                        _derivative(
-                            tt, tmp, theta, term_int, term_sign, term_width,
-                            drift, forcing, n_theta,
-                            sens, A, B, kst[stage],
-                        )  # fmt: skip
-                        if has_friction:
-                            _add_friction(theta, n_theta, sens, friction, friction_sign, modes,
-                                          kst[stage])  # fmt: skip
-                    for j in range(size):
-                        target[j] += (
-                            left / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
-                        )
-                    if not has_friction:
-                        break
-                    # a slipping axis can only have had an event if its rate reached zero
-                    # (checked here, without a call); a stuck one needs its torques
-                    suspect = False
-                    for axis in range(2):
-                        if friction[axis] >= 0:
-                            suspect |= modes[axis] == 0 or modes[axis] * trial[2 * axis + 1] <= 0.0
-                    first, tau = -1, left
-                    if suspect:
-                        first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
-                                                  term_width, drift, forcing, friction,
-                                                  friction_sign, modes, bounds, A, B, kst4, tmp4,
-                                                  out4, work)  # fmt: skip
-                    if first < 0:
-                        y[:] = trial
-                        break
-                    if tau < left:
-                        trial[:] = y
-                        _rk4(
-                            t, tau, trial, size, theta, term_int, term_sign, term_width,
-                            drift, forcing,
-                            n_theta, sens, True, friction, friction_sign, modes, A, B, kst, tmp,
-                        )  # fmt: skip
-                    y[:] = trial
-                    _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width,
-                            drift, forcing,
-                            sens, friction, friction_sign, modes, A, B, work)  # fmt: skip
-                    stalls = stalls + 1 if tau <= 1e-12 * h else 0
-                    if stalls > 8:
-                        return X, S, False
-                    t += tau
-                    left -= tau
-            finite = True
-            for j in range(size):
-                if not np.isfinite(y[j]) or abs(y[j]) > 1e150:
-                    finite = False
-                    break
-            if not finite:
+            ok = _interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
+                           term_int, term_sign, term_width, drift, forcing, sens, has_friction,
+                           friction, friction_sign, modes, bounds, A, B, kst, tmp, trial, kst4,
+                           tmp4, out4, work)  # fmt: skip
+            if not ok:
                 return X, S, False
         for k in range(4):
             X[i, k] = y[k]
@@ -433,3 +462,183 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
                 for j in range(m):
                     S[i, k, j] = y[4 + k * m + j]
     return X, S, True
+
+
+@numba.njit(cache=True)
+def integrate_normal(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing,
+                     friction, friction_sign, z, w, n_params, rotation, lag_weights):  # fmt: skip
+    """Integrate with sensitivities and accumulate the normal equations sample by sample.
+
+    The Jacobian is never stored: at each sample its two rows (the recorded angles'
+    sensitivities) enter the per-channel sums directly, so memory is the state history
+    alone, whatever the record's length.
+
+    Parameters
+    ----------
+    times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, friction, \
+friction_sign
+        As for :func:`integrate`.
+    z : ndarray of shape (N, 2) [rad]
+        Measured (alpha, beta), any finite value where ``w`` is zero.
+    w : ndarray of shape (N, 2)
+        Weight of each value [1/rad^2] (zero: not measured).
+    n_params : int
+        Columns of the Jacobian before the initial conditions (the dynamic parameters
+        first, then output-only ones, whose columns are zero but for the rotation's).
+    rotation : ndarray of shape (3,)
+        Recorded axes' rotation (cos phi, sin phi, column of phi in the Jacobian, or -1 for
+        none).
+    lag_weights : ndarray of shape (L + 1, 2, 2)
+        For the coloured-residual correction (L >= 0): the lag window times the residual
+        correlation between channels a (lag k earlier) and b; empty to skip it. The rows
+        then enter whitened, by sqrt(w).
+
+    Returns
+    -------
+    X : ndarray of shape (N, 4)
+    srsq : ndarray of shape (2,)
+        Weighted sum of squared residuals per channel.
+    M : ndarray of shape (2, n_params + 4, n_params + 4)
+        Per channel, sum of w J^T J.
+    g : ndarray of shape (2, n_params + 4)
+        Per channel, sum of w J^T (z - y).
+    middle : ndarray of shape (n_params + 4, n_params + 4)
+        sum over lags k and channels a, b of lag_weights[k, a, b] J_a(i - k)^T J_b(i) (and
+        its transpose for k > 0), in whitened rows: the middle of the sandwich covariance.
+    ok : bool
+    """
+    n = times.shape[0]
+    n_theta = theta.shape[0]
+    m = n_theta + 4
+    size = 4 + 4 * m
+    nj = n_params + 4
+    y = np.zeros(size)
+    kst = np.empty((4, size))
+    tmp = np.empty(size)
+    trial = np.empty(size)
+    kst4 = np.empty((4, 4))
+    tmp4 = np.empty(4)
+    out4 = np.empty(4)
+    work = np.empty(4)
+    A = np.zeros((2, 4))
+    B = np.zeros((2, n_theta))
+    X = np.full((n, 4), np.nan)
+    srsq = np.zeros(2)
+    M = np.zeros((2, nj, nj))
+    g = np.zeros((2, nj))
+    middle = np.zeros((nj, nj))
+    n_lags = lag_weights.shape[0]
+    ring = np.zeros((max(n_lags, 1), 2, nj))  # whitened rows of the last n_lags samples
+    h = np.zeros((2, nj))
+    row = np.zeros((2, nj))
+    cos_phi, sin_phi, phi_col = rotation[0], rotation[1], int(rotation[2])
+    modes = np.zeros(2, dtype=np.int64)
+    bounds = np.zeros(2)
+    has_friction = _start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
+                          True, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
+    for i in range(n):
+        if i > 0:
+            ok = _interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
+                           term_int, term_sign, term_width, drift, forcing, True, has_friction,
+                           friction, friction_sign, modes, bounds, A, B, kst, tmp, trial, kst4,
+                           tmp4, out4, work)  # fmt: skip
+            if not ok:
+                return X, srsq, M, g, middle, False
+        for k in range(4):
+            X[i, k] = y[k]
+        # the Jacobian's two rows at this sample: d(alpha, beta)/d(parameters, x0)
+        for c in range(2):
+            base = 4 + 2 * c * m
+            for j in range(n_theta):
+                row[c, j] = y[base + j]
+            for j in range(n_theta, n_params):
+                row[c, j] = 0.0
+            for k in range(4):
+                row[c, n_params + k] = y[base + n_theta + k]
+        p0, p1 = y[0], y[2]
+        if phi_col >= 0:
+            for j in range(nj):
+                r0, r1 = row[0, j], row[1, j]
+                row[0, j] = cos_phi * r0 - sin_phi * r1
+                row[1, j] = sin_phi * r0 + cos_phi * r1
+            row[0, phi_col] = -sin_phi * p0 - cos_phi * p1
+            row[1, phi_col] = cos_phi * p0 - sin_phi * p1
+            p0, p1 = cos_phi * p0 - sin_phi * p1, sin_phi * p0 + cos_phi * p1
+        for c in range(2):
+            wc = w[i, c]
+            if wc == 0.0:
+                continue
+            v = z[i, c] - (p0 if c == 0 else p1)
+            srsq[c] += wc * v * v
+            for a in range(nj):
+                ra = wc * row[c, a]
+                g[c, a] += ra * v
+                for b in range(a, nj):
+                    M[c, a, b] += ra * row[c, b]
+        if n_lags > 0:
+            slot = i % n_lags
+            for c in range(2):
+                root = np.sqrt(w[i, c])
+                for j in range(nj):
+                    ring[slot, c, j] = row[c, j] * root
+            # h_b = sum over lags k and channels a of lag_weights[k, a, b] row_a(i - k)
+            for b in range(2):
+                for j in range(nj):
+                    h[b, j] = 0.0
+                for k in range(min(n_lags, i + 1)):
+                    past = (i - k) % n_lags
+                    for a in range(2):
+                        c = lag_weights[k, a, b] * (0.5 if k == 0 else 1.0)
+                        if c != 0.0:
+                            for j in range(nj):
+                                h[b, j] += c * ring[past, a, j]
+                for p in range(nj):
+                    hp = h[b, p]
+                    if hp != 0.0:
+                        for q in range(nj):
+                            middle[p, q] += hp * ring[slot, b, q]
+    for c in range(2):
+        for a in range(nj):
+            for b in range(a):
+                M[c, a, b] = M[c, b, a]
+    # the lag-0 half and the lags' transposes: middle + middle^T
+    out = middle + middle.T
+    return X, srsq, M, g, out, True
+
+
+@numba.njit(cache=True)
+def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing,
+                real_root_weight):  # fmt: skip
+    """The rate [1/s] that sets the RK4 step at each state (see ``Model.local_rate``).
+
+    Per axis, the eigenvalues of its second-order block [[0, 1], [k, c]] of df/dx (a real
+    root counted at ``real_root_weight``), plus the cross-axis terms as a perturbation
+    bound; the largest over the axes. Exact friction is piecewise constant in the state
+    and does not enter.
+    """
+    n = times.shape[0]
+    n_theta = theta.shape[0]
+    A = np.zeros((2, 4))
+    B = np.zeros((2, n_theta))
+    dy = np.empty(4 + 4 * (n_theta + 4))
+    y = np.zeros(4 + 4 * (n_theta + 4))
+    out = np.empty(n)
+    for i in range(n):
+        for k in range(4):
+            y[k] = X[i, k]
+        _derivative(times[i], y, theta, term_int, term_sign, term_width, drift, forcing,
+                    n_theta, True, A, B, dy)  # fmt: skip
+        rate = 0.0
+        for axis in range(2):
+            angle, speed = 2 * axis, 2 * axis + 1
+            other_angle, other_speed = 2 - 2 * axis, 3 - 2 * axis
+            k, c = A[axis, angle], A[axis, speed]
+            discriminant = c * c / 4 + k
+            if discriminant > 0:
+                block = real_root_weight * (abs(c / 2) + np.sqrt(discriminant))
+            else:
+                block = np.sqrt(abs(k))  # |lambda| of the pair c/2 +- i sqrt(-discriminant)
+            block += abs(A[axis, other_speed]) + np.sqrt(abs(A[axis, other_angle]))
+            rate = max(rate, block) if np.isfinite(block) else np.inf
+        out[i] = rate
+    return out

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fitting._errors import InputError
-from fitting._integrate import integrate
+from fitting._integrate import integrate, integrate_normal, local_rates
 from fitting._terms import BASELINE, EFFECTS, TANH, effect, regressor
 
 # Smooth-sign width of Coulomb friction as a fraction of the record's peak angular rate: narrow
@@ -104,6 +104,59 @@ class Model:
             bool(sens),
             self.friction,
             self.friction_sign,
+        )
+
+    def normal(self, t, theta, x0, steps, z, w, lag_weights=None):
+        """Integrate with sensitivities and sum the normal equations along the way.
+
+        The Jacobian of the recorded angles is never stored (see
+        :func:`fitting._integrate.integrate_normal`): memory is the state history alone.
+
+        Parameters
+        ----------
+        t, theta, x0, steps
+            As for :meth:`simulate`.
+        z : ndarray of shape (N, 2) [rad]
+            Measured (alpha, beta), finite (any value where ``w`` is zero).
+        w : ndarray of shape (N, 2) [1/rad^2]
+            Weights; zero where a value is not measured.
+        lag_weights : ndarray of shape (L + 1, 2, 2), optional
+            Lag window times residual correlations, for the middle of the coloured-residual
+            sandwich (rows whitened by sqrt(w)).
+
+        Returns
+        -------
+        X : ndarray of shape (N, 4)
+        srsq : ndarray of shape (2,)
+        M : ndarray of shape (2, n_params + 4, n_params + 4)
+        g : ndarray of shape (2, n_params + 4)
+        middle : ndarray of shape (n_params + 4, n_params + 4)
+        ok : bool
+        """
+        t = np.ascontiguousarray(t, dtype=float)
+        if self.misalignment >= 0:
+            phi = float(theta[self.misalignment])
+            rotation = np.array([np.cos(phi), np.sin(phi), self.misalignment])
+        else:
+            rotation = np.array([1.0, 0.0, -1.0])
+        lags = np.zeros((0, 2, 2)) if lag_weights is None else np.ascontiguousarray(lag_weights)
+        return integrate_normal(
+            t - t[0],
+            as_plan(t, steps),
+            np.ascontiguousarray(x0, dtype=float),
+            np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
+            self.kernel_int,
+            self.kernel_sign,
+            self.kernel_width,
+            self.drift,
+            self.forcing,
+            self.friction,
+            self.friction_sign,
+            np.ascontiguousarray(z, dtype=float),
+            np.ascontiguousarray(w, dtype=float),
+            len(self.parameters),
+            rotation,
+            lags,
         )
 
     def plan(self, t, theta, x0, steps=None):
@@ -243,19 +296,19 @@ class Model:
         followed, which RK4 does to ~(0.2)^4/120 per step at |lambda| h = 0.2. That keeps
         a stuck bearing (the stiff smooth sign at rest) from costing a hundredfold.
         """
-        F = self.jacobian(t, X, theta)
-        rate = np.zeros(len(F))
-        for axis, (angle, speed) in enumerate(((0, 1), (2, 3))):
-            row = F[:, 2 * axis + 1]
-            other_angle, other_speed = (2, 3) if axis == 0 else (0, 1)
-            k, c = row[:, angle], row[:, speed]
-            discriminant = c * c / 4 + k
-            root = np.sqrt(np.abs(discriminant))
-            real_rate = REAL_ROOT_WEIGHT * (np.abs(c / 2) + root)
-            complex_rate = np.sqrt(np.abs(k))  # |lambda| of the pair c/2 +- i root
-            block = np.where(discriminant > 0, real_rate, complex_rate)
-            cross = np.abs(row[:, other_speed]) + np.sqrt(np.abs(row[:, other_angle]))
-            rate = np.maximum(rate, block + cross)
+        # compiled: the same eigenvalue bound as from :meth:`jacobian`, without its (N, 4, 4)
+        t = np.ascontiguousarray(t, dtype=float)
+        rate = local_rates(
+            t - t.ravel()[0],
+            np.ascontiguousarray(X, dtype=float),
+            np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
+            self.kernel_int,
+            self.kernel_sign,
+            self.kernel_width,
+            self.drift,
+            self.forcing,
+            REAL_ROOT_WEIGHT,
+        )
         for a, f, _ in self.forcing:
             if a >= 0:
                 # the forcing's own period must be followed as well as the motion's

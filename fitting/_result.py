@@ -9,7 +9,7 @@ import numpy as np
 from fitting._model import as_plan
 from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_to_coefficients
 from fitting._terms import BASELINE, EFFECTS, STATE_NAMES
-from fitting._uncertainty import coloured_covariance, correlation
+from fitting._uncertainty import correlation
 
 SCHEMA = "stabfit.fit/1"
 #: |rho| above which two estimates are called out as strongly correlated.
@@ -373,13 +373,7 @@ class FitResult:
         free = outcome.free if outcome.free is not None else np.ones(problem.n, dtype=bool)
         n_free = int(free.sum())
         if outcome.M is not None and outcome.status == "converged":
-            cov = coloured_covariance(
-                [J[:, :, free] for J in outcome.whitened_J],
-                outcome.whitened_v,
-                problem.mask,
-                outcome.M[np.ix_(free, free)],
-                coloured,
-            )
+            cov = problem.covariance(outcome, free, coloured)
             bandwidth, colour = cov.bandwidth, cov.colour_factor
             if cov.covariance is not None:
                 # held unknowns are fixed: zero rows and columns (their std is reported NaN)

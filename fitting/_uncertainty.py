@@ -73,6 +73,55 @@ def coloured_covariance(jacobians, residuals, masks, information, correct=True):
     -------
     Covariance
     """
+
+    def middle(lag_weights):
+        out = np.zeros_like(information)
+        for J in jacobians:
+            for k in range(len(lag_weights)):
+                for a in range(2):
+                    for b in range(2):
+                        if lag_weights[k, a, b] == 0:
+                            continue
+                        term = lag_weights[k, a, b] * (J[: len(J) - k, a, :].T @ J[k:, b, :])
+                        out += term if k == 0 else term + term.T
+        return out
+
+    return sandwich_covariance(middle, residuals, masks, information, correct)
+
+
+def lag_weights(residuals, masks, bandwidth):
+    """Parzen weight times the pooled residual correlation, shape (bandwidth + 1, 2, 2).
+
+    Entry [k, a, b] weighs channel a at lag k before channel b. Each correlation is
+    normalised by the number of measured pairs it sums.
+    """
+    rho = np.zeros((bandwidth + 1, 2, 2))
+    pairs = np.zeros((bandwidth + 1, 2, 2))
+    for e, m in zip(residuals, masks, strict=True):
+        w = m.astype(float)
+        for k in range(bandwidth + 1):
+            rho[k] += e[: len(e) - k].T @ e[k:]
+            pairs[k] += w[: len(w) - k].T @ w[k:]
+    rho = np.divide(rho, pairs, out=np.zeros_like(rho), where=pairs > 0)
+    return rho * np.array([parzen(k, bandwidth) for k in range(bandwidth + 1)])[:, None, None]
+
+
+def sandwich_covariance(middle, residuals, masks, information, correct=True):
+    """Covariance M^-1 [middle] M^-1 with the middle from a lag-weighted Jacobian sum.
+
+    Parameters
+    ----------
+    middle : callable
+        ``middle(lag_weights)`` -> ndarray of shape (n, n): sum over records, lags k and
+        channels a, b of lag_weights[k, a, b] J_a(i)^T J_b(i + k) (plus its transpose for
+        k > 0) in whitened rows, or None when it cannot be had.
+    residuals, masks, information, correct
+        As for :func:`coloured_covariance`.
+
+    Returns
+    -------
+    Covariance
+    """
     try:
         factor = scipy.linalg.cho_factor(information)
         inverse = scipy.linalg.cho_solve(factor, np.eye(len(information)))
@@ -82,29 +131,10 @@ def coloured_covariance(jacobians, residuals, masks, information, correct=True):
         return Covariance(inverse, 0, 1.0, inverse)
     n_time = sum(len(e) for e in residuals)
     bandwidth = andrews_bandwidth(residuals, n_time / max(len(residuals), 1))
-    # pooled auto- and cross-correlation of the whitened residuals, lags 0..L, each
-    # normalised by the number of measured pairs it sums
-    lags = range(bandwidth + 1)
-    rho = np.zeros((bandwidth + 1, 2, 2))
-    pairs = np.zeros((bandwidth + 1, 2, 2))
-    for e, m in zip(residuals, masks, strict=True):
-        w = m.astype(float)
-        for k in lags:
-            rho[k] += e[: len(e) - k].T @ e[k:]
-            pairs[k] += w[: len(w) - k].T @ w[k:]
-    rho = np.divide(rho, pairs, out=np.zeros_like(rho), where=pairs > 0)
-    middle = np.zeros_like(information)
-    for J, _ in zip(jacobians, residuals, strict=True):
-        for k in lags:
-            weight = parzen(k, bandwidth)
-            for a in range(2):
-                for b in range(2):
-                    if rho[k, a, b] == 0:
-                        continue
-                    block = J[: len(J) - k, a, :].T @ J[k:, b, :]
-                    term = weight * rho[k, a, b] * block
-                    middle += term if k == 0 else term + term.T
-    covariance = inverse @ middle @ inverse
+    central = middle(lag_weights(residuals, masks, bandwidth))
+    if central is None:
+        return Covariance(None, 0, np.nan)
+    covariance = inverse @ central @ inverse
     covariance = 0.5 * (covariance + covariance.T)
     ratio = np.diag(covariance) / np.diag(inverse)
     return Covariance(covariance, bandwidth, float(np.mean(ratio)), inverse)

@@ -157,14 +157,17 @@ class _Problem:
         Jacobian itself is never stored.
         """
         theta, x0 = self.unpack(p)
-        out = {"y": [], "v": [], "normal": [], "X": [], "ok": True}
+        out = {"y": [], "v": [], "normal": [], "rows": [], "X": [], "ok": True}
         srsq = np.zeros(2)
         for r, record in enumerate(self.records):
             if sens:
+                keep = len(record) <= KEEP_ROWS_SAMPLES
+                rows = np.empty((len(record), 2, self.n_global + 4)) if keep else None
                 X, _, Mc, gc, _, ok = self.model.normal(
-                    record.t, theta, x0[r], plans[r], self.z[r], self.base[r]
+                    record.t, theta, x0[r], plans[r], self.z[r], self.base[r], rows=rows
                 )
                 out["normal"].append((Mc, gc))
+                out["rows"].append(rows)
             else:
                 X, _, ok = self.model.simulate(record.t, theta, x0[r], plans[r])
             y, _ = self.model.output(X, None, theta)
@@ -217,19 +220,33 @@ class _Problem:
         """Covariance of the free unknowns at a converged outcome (see ``_uncertainty``).
 
         The middle of the coloured-residual sandwich needs products of the Jacobian at
-        lags: one more integration per record sums them on the fly.
+        lags: from the rows a short record kept, or summed on the fly by one more
+        integration of a long one.
         """
         theta, x0 = self.unpack(outcome.p)
+        kept = outcome.evaluation.get("rows") or [None] * len(self.records)
 
         def middle(lag_weights):
             total = np.zeros((self.n, self.n))
             for r, record in enumerate(self.records):
                 w = self.base[r] / outcome.R
-                *_, lagged, ok = self.model.normal(
-                    record.t, theta, x0[r], outcome.plans[r], self.z[r], w, lag_weights
-                )
-                if not ok:
-                    return None
+                if kept[r] is not None:
+                    J = kept[r] * np.sqrt(w)[:, :, None]
+                    lagged = np.zeros((self.n_global + 4,) * 2)
+                    for k in range(len(lag_weights)):
+                        for a in range(2):
+                            for b in range(2):
+                                if lag_weights[k, a, b] == 0:
+                                    continue
+                                block = J[: len(J) - k, a, :].T @ J[k:, b, :]
+                                term = lag_weights[k, a, b] * block
+                                lagged += term if k == 0 else term + term.T
+                else:
+                    *_, lagged, ok = self.model.normal(
+                        record.t, theta, x0[r], outcome.plans[r], self.z[r], w, lag_weights
+                    )
+                    if not ok:
+                        return None
                 cols = self.columns(r)
                 total[np.ix_(cols, cols)] += lagged
             return total[np.ix_(free, free)]
@@ -240,6 +257,10 @@ class _Problem:
 
 # The delta^2 term of each baseline pair and the linear term it corrects.
 _DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
+# Records up to this many samples keep their Jacobian rows (N x 2 x (n_params + 4) doubles,
+# 0.5 MB for a 3 s record at 1000 frames/s) for the coloured-residual correction; longer ones
+# are integrated once more to sum its lagged products, so memory stays ~50 bytes a sample.
+KEEP_ROWS_SAMPLES = 4000
 # A scaled information matrix with an eigenvalue below this fraction of its largest has a
 # direction the data do not pin (at double precision, steps along it are noise).
 CONDITION_FLOOR = 1e-13

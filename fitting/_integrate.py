@@ -95,6 +95,11 @@ def _derivative(
             dy[4 + 3 * m + j] = r1
 
 
+# the hot loop's copy, inlined into ``_interval`` (a call per RK4 stage passes every array
+# field by value; inlined, the term table's loads hoist out of the stages)
+_derivative_inline = numba.njit(cache=True, inline="always")(_derivative.py_func)
+
+
 @numba.njit(cache=True, inline="always")
 def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
     """Exact Coulomb friction in the current modes, added to dy/dt of the smooth terms.
@@ -328,7 +333,7 @@ def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, 
                     for j in range(size):
                         tmp[j] = target[j] + c * left * kst[stage - 1, j]
                 tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
-                _derivative(
+                _derivative_inline(
                     tt, tmp, theta, term_int, term_sign, term_width,
                     drift, forcing, n_theta,
                     sens, A, B, kst[stage],
@@ -466,7 +471,8 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
 
 @numba.njit(cache=True)
 def integrate_normal(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing,
-                     friction, friction_sign, z, w, n_params, rotation, lag_weights):  # fmt: skip
+                     friction, friction_sign, z, w, n_params, rotation, lag_weights,
+                     rows):  # fmt: skip
     """Integrate with sensitivities and accumulate the normal equations sample by sample.
 
     The Jacobian is never stored: at each sample its two rows (the recorded angles'
@@ -492,6 +498,9 @@ friction_sign
         For the coloured-residual correction (L >= 0): the lag window times the residual
         correlation between channels a (lag k earlier) and b; empty to skip it. The rows
         then enter whitened, by sqrt(w).
+    rows : ndarray of shape (N, 2, n_params + 4) or (0, 2, n_params + 4)
+        Filled with the Jacobian's rows when it has N of them (for a record small enough to
+        keep them); left alone when empty.
 
     Returns
     -------
@@ -564,6 +573,10 @@ friction_sign
             row[0, phi_col] = -sin_phi * p0 - cos_phi * p1
             row[1, phi_col] = cos_phi * p0 - sin_phi * p1
             p0, p1 = cos_phi * p0 - sin_phi * p1, sin_phi * p0 + cos_phi * p1
+        if rows.shape[0] == n:
+            for c in range(2):
+                for j in range(nj):
+                    rows[i, c, j] = row[c, j]
         for c in range(2):
             wc = w[i, c]
             if wc == 0.0:

@@ -106,7 +106,7 @@ class Model:
             self.friction_sign,
         )
 
-    def normal(self, t, theta, x0, steps, z, w, lag_weights=None):
+    def normal(self, t, theta, x0, steps, z, w, lag_weights=None, rows=None):
         """Integrate with sensitivities and sum the normal equations along the way.
 
         The Jacobian of the recorded angles is never stored (see
@@ -123,6 +123,8 @@ class Model:
         lag_weights : ndarray of shape (L + 1, 2, 2), optional
             Lag window times residual correlations, for the middle of the coloured-residual
             sandwich (rows whitened by sqrt(w)).
+        rows : ndarray of shape (N, 2, n_params + 4), optional
+            Filled with the Jacobian d(alpha, beta)/d(parameters, x0) when given.
 
         Returns
         -------
@@ -140,6 +142,8 @@ class Model:
         else:
             rotation = np.array([1.0, 0.0, -1.0])
         lags = np.zeros((0, 2, 2)) if lag_weights is None else np.ascontiguousarray(lag_weights)
+        if rows is None:
+            rows = np.zeros((0, 2, len(self.parameters) + 4))
         return integrate_normal(
             t - t[0],
             as_plan(t, steps),
@@ -157,6 +161,7 @@ class Model:
             len(self.parameters),
             rotation,
             lags,
+            rows,
         )
 
     def plan(self, t, theta, x0, steps=None):

@@ -8,7 +8,9 @@ step with weights 1/R_c. With ``noise="sigma"`` the records' sigma columns are t
 as given and the objective is chi-square.
 """
 
+import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -17,12 +19,15 @@ import scipy.linalg
 
 from fitting._errors import InputError
 from fitting._initial import equation_error, initial_state, smooth
+from fitting._integrate import lagged_products
 from fitting._model import build_model, canonical_effects
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import Rig, load_rig
 from fitting._terms import EFFECTS, STATE_NAMES
 from fitting._uncertainty import sandwich_covariance
+
+_log = logging.getLogger("fitting")
 
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
@@ -56,6 +61,10 @@ class Options:
         With a warm start (``initial`` a FitResult of the same records), where the
         parameters the earlier fit did not have start: zero, their equation-error
         estimates, or given values by name (the rest at zero).
+    progress : callable or None
+        Called as ``progress(iteration, objective)`` after each Levenberg-Marquardt
+        iteration (the command line drives a progress bar with it on long records; the
+        same goes to the ``fitting`` logger at INFO level).
     """
 
     max_iterations: int = 60
@@ -64,6 +73,7 @@ class Options:
     coloured: bool = True
     hmax: float | None = None
     warm_start_new: str | dict = "zero"
+    progress: Callable | None = None
 
     def __post_init__(self):
         if self.noise not in NOISE_MODES:
@@ -82,6 +92,8 @@ class Options:
             raise InputError(f"tolerance={self.tolerance!r} must be positive")
         if self.hmax is not None and not self.hmax > 0:
             raise InputError(f"hmax={self.hmax!r} must be positive (or None)")
+        if self.progress is not None and not callable(self.progress):
+            raise InputError(f"progress={self.progress!r} must be callable (or None)")
 
 
 class _Problem:
@@ -231,16 +243,7 @@ class _Problem:
             for r, record in enumerate(self.records):
                 w = self.base[r] / outcome.R
                 if kept[r] is not None:
-                    J = kept[r] * np.sqrt(w)[:, :, None]
-                    lagged = np.zeros((self.n_global + 4,) * 2)
-                    for k in range(len(lag_weights)):
-                        for a in range(2):
-                            for b in range(2):
-                                if lag_weights[k, a, b] == 0:
-                                    continue
-                                block = J[: len(J) - k, a, :].T @ J[k:, b, :]
-                                term = lag_weights[k, a, b] * block
-                                lagged += term if k == 0 else term + term.T
+                    lagged = lagged_products(kept[r], w, lag_weights)
                 else:
                     *_, lagged, ok = self.model.normal(
                         record.t, theta, x0[r], outcome.plans[r], self.z[r], w, lag_weights
@@ -258,9 +261,9 @@ class _Problem:
 # The delta^2 term of each baseline pair and the linear term it corrects.
 _DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
 # Records up to this many samples keep their Jacobian rows (N x 2 x (n_params + 4) doubles,
-# 0.5 MB for a 3 s record at 1000 frames/s) for the coloured-residual correction; longer ones
+# 2 MB for a 3 s record at 3000 frames/s) for the coloured-residual correction; longer ones
 # are integrated once more to sum its lagged products, so memory stays ~50 bytes a sample.
-KEEP_ROWS_SAMPLES = 4000
+KEEP_ROWS_SAMPLES = 10_000
 # A scaled information matrix with an eigenvalue below this fraction of its largest has a
 # direction the data do not pin (at double precision, steps along it are noise).
 CONDITION_FLOOR = 1e-13
@@ -744,6 +747,9 @@ def _levenberg_marquardt(problem, p, options, plans=None):
                     return _Outcome(p, "diverged", "the model stopped integrating", iteration,
                                     ev, R, None, Jw, vw, plans, free)  # fmt: skip
         cost = problem.objective(ev["srsq"])
+        _log.info("iteration %d: objective %.9g, damping %.1e", iteration, cost, lam)
+        if options.progress is not None:
+            options.progress(iteration, cost)
     R = problem.noise_scale(ev["srsq"])
     M, g, Jw, vw = problem.normal_equations(ev, R)
     message = f"not converged after {options.max_iterations} iterations"

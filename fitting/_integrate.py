@@ -470,6 +470,63 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
 
 
 @numba.njit(cache=True)
+def _add_lags(i, row, w, lag_weights, ring, h, middle):
+    """Add sample i's Jacobian rows (2, nj) to the lagged sum of ``integrate_normal``.
+
+    ``ring`` holds the whitened rows of the last L + 1 samples; ``middle`` collects half the
+    lag-0 term and the lags' one-sided terms (the caller adds the transpose).
+    """
+    n_lags = lag_weights.shape[0]
+    nj = row.shape[1]
+    slot = i % n_lags
+    for c in range(2):
+        root = np.sqrt(w[c])
+        for j in range(nj):
+            ring[slot, c, j] = row[c, j] * root
+    # h_b = sum over lags k and channels a of lag_weights[k, a, b] row_a(i - k)
+    for b in range(2):
+        for j in range(nj):
+            h[b, j] = 0.0
+        for k in range(min(n_lags, i + 1)):
+            past = (i - k) % n_lags
+            for a in range(2):
+                c = lag_weights[k, a, b] * (0.5 if k == 0 else 1.0)
+                if c != 0.0:
+                    for j in range(nj):
+                        h[b, j] += c * ring[past, a, j]
+        for p in range(nj):
+            hp = h[b, p]
+            if hp != 0.0:
+                for q in range(nj):
+                    middle[p, q] += hp * ring[slot, b, q]
+
+
+@numba.njit(cache=True)
+def lagged_products(rows, w, lag_weights):
+    """The ``middle`` of :func:`integrate_normal` from Jacobian rows kept earlier.
+
+    Parameters
+    ----------
+    rows : ndarray of shape (N, 2, nj)
+    w : ndarray of shape (N, 2)
+    lag_weights : ndarray of shape (L + 1, 2, 2)
+
+    Returns
+    -------
+    ndarray of shape (nj, nj)
+    """
+    nj = rows.shape[2]
+    ring = np.zeros((lag_weights.shape[0], 2, nj))
+    h = np.zeros((2, nj))
+    middle = np.zeros((nj, nj))
+    row = np.empty((2, nj))
+    for i in range(rows.shape[0]):
+        row[:, :] = rows[i]
+        _add_lags(i, row, w[i], lag_weights, ring, h, middle)
+    return middle + middle.T
+
+
+@numba.njit(cache=True)
 def integrate_normal(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing,
                      friction, friction_sign, z, w, n_params, rotation, lag_weights,
                      rows):  # fmt: skip
@@ -589,27 +646,7 @@ friction_sign
                 for b in range(a, nj):
                     M[c, a, b] += ra * row[c, b]
         if n_lags > 0:
-            slot = i % n_lags
-            for c in range(2):
-                root = np.sqrt(w[i, c])
-                for j in range(nj):
-                    ring[slot, c, j] = row[c, j] * root
-            # h_b = sum over lags k and channels a of lag_weights[k, a, b] row_a(i - k)
-            for b in range(2):
-                for j in range(nj):
-                    h[b, j] = 0.0
-                for k in range(min(n_lags, i + 1)):
-                    past = (i - k) % n_lags
-                    for a in range(2):
-                        c = lag_weights[k, a, b] * (0.5 if k == 0 else 1.0)
-                        if c != 0.0:
-                            for j in range(nj):
-                                h[b, j] += c * ring[past, a, j]
-                for p in range(nj):
-                    hp = h[b, p]
-                    if hp != 0.0:
-                        for q in range(nj):
-                            middle[p, q] += hp * ring[slot, b, q]
+            _add_lags(i, row, w[i], lag_weights, ring, h, middle)
     for c in range(2):
         for a in range(nj):
             for b in range(a):

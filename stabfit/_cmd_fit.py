@@ -2,11 +2,15 @@
 
 import json
 import sys
+from contextlib import nullcontext
 
 from stabfit._help import LazyHelp, effect_names
 from stabfit._inputs import load_records
 from stabfit._io import check_input_file, write_text_atomic, writing
 from stabfit._kernels import announce
+from stabfit._progress import bar
+
+PROGRESS_SAMPLES = 100_000  # records this long take a second or more an iteration
 
 
 def register(sub):
@@ -58,7 +62,13 @@ def run(args):
         records = load_records(args.angles)
         check_records(records, args.angles)
         announce("fit")
-        result = fitting.fit(records, rig, effects=args.effects, noise=args.noise)
+        # a long record takes seconds an iteration: show them (a bar on a terminal only)
+        long = sum(len(r) for r in records) >= PROGRESS_SAMPLES
+        with bar("fit", None, unit="iteration") if long else nullcontext() as update:
+            progress = (lambda _iteration, _cost: update(1)) if update else None
+            result = fitting.fit(
+                records, rig, effects=args.effects, noise=args.noise, progress=progress
+            )
         if not result:
             print(f"stabfit fit: error: {result.message}; nothing written", file=sys.stderr)
             return 3

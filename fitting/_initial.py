@@ -10,7 +10,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.ndimage import convolve1d
+from scipy.signal import savgol_coeffs
 
 from fitting._terms import TANH, regressor
 
@@ -73,6 +74,16 @@ def _distance_to_nearest(points, sorted_samples):
     return np.minimum(left, right)
 
 
+@functools.lru_cache(maxsize=64)
+def _savgol_kernels(window, dt):
+    """Savitzky-Golay convolution kernels of value, rate and acceleration (as savgol_filter).
+
+    Cached: a campaign's records share a few windows, and the kernels' least-squares
+    solutions cost more than filtering a record.
+    """
+    return tuple(savgol_coeffs(window, POLYORDER, deriv=d, delta=dt) for d in range(3))
+
+
 def _block_means(y, q):
     """Means of consecutive blocks of q samples (the last, partial block dropped).
 
@@ -131,12 +142,13 @@ def smooth(record):
     first = np.empty(4)
     # the first window's polynomial, evaluated at the record's first time
     local = grid[:window] - t[0]
+    value, rate, acceleration = _savgol_kernels(window, dt)
     for axis, y in enumerate(channels):
         # interior by convolution (the ends are cut from the regression below); the first
         # sample's value and rate, which seed the initial conditions, by a one-sided fit
-        X[:, 2 * axis] = savgol_filter(y, window, POLYORDER, mode="mirror")
-        X[:, 2 * axis + 1] = savgol_filter(y, window, POLYORDER, deriv=1, delta=dt, mode="mirror")
-        acc[:, axis] = savgol_filter(y, window, POLYORDER, deriv=2, delta=dt, mode="mirror")
+        X[:, 2 * axis] = convolve1d(y, value, mode="mirror")
+        X[:, 2 * axis + 1] = convolve1d(y, rate, mode="mirror")
+        acc[:, axis] = convolve1d(y, acceleration, mode="mirror")
         coef = np.polynomial.polynomial.polyfit(local, y[:window], POLYORDER)
         first[2 * axis : 2 * axis + 2] = coef[:2]
     interior = np.zeros(n, dtype=bool)

@@ -8,6 +8,8 @@ step with weights 1/R_c. With ``noise="sigma"`` the records' sigma columns are t
 as given and the objective is chi-square.
 """
 
+import contextlib
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -443,6 +445,27 @@ def _held_at_zero(problem):
     }
 
 
+@functools.cache
+def _blas():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+def _serial_blas(records):
+    """BLAS and LAPACK on one thread for the duration of a fit of several records.
+
+    A combined fit's matrices have tens of unknowns; OpenBLAS's threads, woken and spinning
+    for each such call, doubled the CPU time of a 16-release fit on 2 cores and made its
+    cost grow faster than the records (benchmarks/fit_scale.py). With one or two records
+    (at most 22 unknowns) the calls stay on one thread anyway, and switching the pool costs
+    more than the fit's linear algebra (measured: +30 % of a Table-1 fit).
+    """
+    if len(records) <= 2:
+        return contextlib.nullcontext()
+    return _blas().limit(limits=1, user_api="blas")
+
+
 def _options(options, kwargs):
     unknown = sorted(set(kwargs) - set(Options.__dataclass_fields__))
     if unknown:
@@ -475,6 +498,11 @@ def score_test(records, effects, current, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     records = _as_records(records)
+    with _serial_blas(records):
+        return _score_test(records, effects, current, options)
+
+
+def _score_test(records, effects, current, options):
     problem, p, _ = _setup(records, effects, options, current)
     # the new terms are zero at the start: the motion, hence its step plan, is current's
     plans = [options.hmax] * len(records) if options.hmax else current.plans
@@ -541,11 +569,12 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         rig = load_rig(rig)
     records = _as_records(records)
     started = time.perf_counter()
-    problem, p, smoothed = _setup(records, effects, options, initial)
-    outcome = _levenberg_marquardt(problem, p, options, problem.start_plans)
-    outcome = _settle_stops(problem, outcome, options, smoothed)
-    seconds = time.perf_counter() - started
-    return FitResult.build(problem, rig, outcome, seconds, options.coloured)
+    with _serial_blas(records):
+        problem, p, smoothed = _setup(records, effects, options, initial)
+        outcome = _levenberg_marquardt(problem, p, options, problem.start_plans)
+        outcome = _settle_stops(problem, outcome, options, smoothed)
+        seconds = time.perf_counter() - started
+        return FitResult.build(problem, rig, outcome, seconds, options.coloured)
 
 
 @dataclass

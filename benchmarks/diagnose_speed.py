@@ -5,7 +5,8 @@
 Records: Table-1 coefficients, a random 20-35 deg release, 0.03 deg noise, 3 s at 250
 frames/s; without an effect, with dry friction in pitch (and strong friction in yaw, with
 long stick phases), with cross-coupling into yaw, and with a 9 Hz forcing in pitch.
-Target: <= 1 s each (median of the repeats, after a warm-up that compiles the kernels).
+Target: <= 0.3 s each (issue 11; median of the repeats, after a warm-up that compiles the
+kernels), wall time, with the CPU time of the process beside it (the machine is shared).
 """
 
 import argparse
@@ -18,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import fitting  # noqa: E402
 from conftest import hidden_record  # noqa: E402
 
-TARGET_S = 1.0
+TARGET_S = 0.3
 CASES = {
     "no effect": {},
     "coulomb_friction_pitch 0.2": {"coulomb_friction_pitch": 0.2},
@@ -35,18 +36,20 @@ def main():
     rig = fitting.default_rig()
     fitting.diagnose(hidden_record({"coulomb_friction_pitch": 0.2}, 0), rig)  # warm-up
     worst = 0.0
-    print(f"{'record':36}{'median [s]':>12}{'verdict':>40}")
+    print(f"{'record':36}{'wall [s]':>12}{'CPU [s]':>10}{'verdict':>40}")
     for label, effects in CASES.items():
         record = hidden_record(effects, 42)
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeats):
-            started = time.perf_counter()
+            started, started_cpu = time.perf_counter(), time.process_time()
             d = fitting.diagnose(record, rig)
             times.append(time.perf_counter() - started)
+            cpu.append(time.process_time() - started_cpu)
         median = statistics.median(times)
         worst = max(worst, median)
-        print(f"{label:36}{median:>12.3f}{', '.join(d.effects) or '(none)':>40}")
-    print(f"slowest median {worst:.3f} s (target <= {TARGET_S:.0f} s)")
+        print(f"{label:36}{median:>12.3f}{statistics.median(cpu):>10.3f}"
+              f"{', '.join(d.effects) or '(none)':>40}")  # fmt: skip
+    print(f"slowest median {worst:.3f} s (target <= {TARGET_S:g} s)")
     print("PASS" if worst <= TARGET_S else "FAIL")
     return 0 if worst <= TARGET_S else 1
 

@@ -95,11 +95,6 @@ def _derivative(
             dy[4 + 3 * m + j] = r1
 
 
-# the hot loop's copy, inlined into ``_interval`` (a call per RK4 stage passes every array
-# field by value; inlined, the term table's loads hoist out of the stages)
-_derivative_inline = numba.njit(cache=True, inline="always")(_derivative.py_func)
-
-
 @numba.njit(cache=True, inline="always")
 def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
     """Exact Coulomb friction in the current modes, added to dy/dt of the smooth terms.
@@ -333,7 +328,7 @@ def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, 
                     for j in range(size):
                         tmp[j] = target[j] + c * left * kst[stage - 1, j]
                 tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
-                _derivative_inline(
+                _derivative(
                     tt, tmp, theta, term_int, term_sign, term_width,
                     drift, forcing, n_theta,
                     sens, A, B, kst[stage],
@@ -384,7 +379,6 @@ def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, 
     return True
 
 
-@numba.njit(cache=True)
 def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens,
               friction, friction_sign):  # fmt: skip
     """Integrate from ``times[0]`` and sample at every ``times[i]``.
@@ -432,41 +426,17 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     taken to it with the sensitivities, the mode switches (with the saltation of S) and the
     rest of the substep follows from there.
     """
+    # one compiled stepping kernel serves every use (each compiled caller of the stepping
+    # code costs its own seconds of first-run compile)
     n = times.shape[0]
-    n_theta = theta.shape[0]
-    m = n_theta + 4 if sens else 0
-    size = 4 + 4 * m
-    y = np.zeros(size)
-    kst = np.empty((4, size))  # the four RK4 stage derivatives
-    tmp = np.empty(size)
-    trial = np.empty(size)
-    kst4 = np.empty((4, 4))
-    tmp4 = np.empty(4)
-    out4 = np.empty(4)
-    work = np.empty(4)
-    A = np.zeros((2, 4))
-    B = np.zeros((2, n_theta))
-    X = np.full((n, 4), np.nan)
+    m = theta.shape[0] + 4 if sens else 0
     S = np.zeros((n, 4, m))
-    modes = np.zeros(2, dtype=np.int64)
-    bounds = np.zeros(2)
-    has_friction = _start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
-                          sens, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
-    for i in range(n):
-        if i > 0:
-            ok = _interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
-                           term_int, term_sign, term_width, drift, forcing, sens, has_friction,
-                           friction, friction_sign, modes, bounds, A, B, kst, tmp, trial, kst4,
-                           tmp4, out4, work)  # fmt: skip
-            if not ok:
-                return X, S, False
-        for k in range(4):
-            X[i, k] = y[k]
-        if sens:
-            for k in range(4):
-                for j in range(m):
-                    S[i, k, j] = y[4 + k * m + j]
-    return X, S, True
+    X, _, _, _, _, ok = integrate_normal(
+        times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, friction,
+        friction_sign, np.zeros((0, 2)), np.zeros((0, 2)), theta.shape[0], np.array([1.0, 0, -1]),
+        np.zeros((0, 2, 2)), np.zeros((0, 2, m)), S if sens else np.zeros((0, 4, 0)),
+    )  # fmt: skip
+    return X, S, ok
 
 
 @numba.njit(cache=True)
@@ -529,7 +499,7 @@ def lagged_products(rows, w, lag_weights):
 @numba.njit(cache=True)
 def integrate_normal(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing,
                      friction, friction_sign, z, w, n_params, rotation, lag_weights,
-                     rows):  # fmt: skip
+                     rows, states):  # fmt: skip
     """Integrate with sensitivities and accumulate the normal equations sample by sample.
 
     The Jacobian is never stored: at each sample its two rows (the recorded angles'
@@ -558,6 +528,9 @@ friction_sign
     rows : ndarray of shape (N, 2, n_params + 4) or (0, 2, n_params + 4)
         Filled with the Jacobian's rows when it has N of them (for a record small enough to
         keep them); left alone when empty.
+    states : ndarray of shape (N, 4, n_theta + 4) or (0, 4, 0)
+        Filled with the state sensitivities S when it has N rows; when it is (0, 4, 0) and
+        ``w`` is empty, no sensitivities are integrated at all (a plain simulation).
 
     Returns
     -------
@@ -575,7 +548,9 @@ friction_sign
     """
     n = times.shape[0]
     n_theta = theta.shape[0]
-    m = n_theta + 4
+    accumulate = w.shape[0] == n
+    sens = accumulate or states.shape[0] == n
+    m = n_theta + 4 if sens else 0
     size = 4 + 4 * m
     nj = n_params + 4
     y = np.zeros(size)
@@ -601,17 +576,23 @@ friction_sign
     modes = np.zeros(2, dtype=np.int64)
     bounds = np.zeros(2)
     has_friction = _start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
-                          True, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
+                          sens, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
     for i in range(n):
         if i > 0:
             ok = _interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
-                           term_int, term_sign, term_width, drift, forcing, True, has_friction,
+                           term_int, term_sign, term_width, drift, forcing, sens, has_friction,
                            friction, friction_sign, modes, bounds, A, B, kst, tmp, trial, kst4,
                            tmp4, out4, work)  # fmt: skip
             if not ok:
                 return X, srsq, M, g, middle, False
         for k in range(4):
             X[i, k] = y[k]
+        if states.shape[0] == n:
+            for k in range(4):
+                for j in range(m):
+                    states[i, k, j] = y[4 + k * m + j]
+        if not accumulate:
+            continue
         # the Jacobian's two rows at this sample: d(alpha, beta)/d(parameters, x0)
         for c in range(2):
             base = 4 + 2 * c * m

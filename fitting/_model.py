@@ -162,6 +162,7 @@ class Model:
             rotation,
             lags,
             rows,
+            np.zeros((0, 4, 0)),
         )
 
     def plan(self, t, theta, x0, steps=None):

@@ -586,7 +586,7 @@ class _Outcome:
     evaluation: dict
     R: np.ndarray
     M: np.ndarray | None
-    whitened_J: list
+    columns: list  # per record, the indices of its unknowns (see _Problem.columns)
     whitened_v: list
     plans: list
     free: np.ndarray | None = None

@@ -12,7 +12,11 @@ whose Gauss-Newton step is the weighted least-squares step with weights 1/R_c. W
 chi-square.
 """
 
+import contextlib
+import functools
+import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -21,12 +25,16 @@ import scipy.linalg
 
 from fitting._errors import InputError
 from fitting._initial import equation_error, initial_state, smooth
+from fitting._integrate import lagged_products
 from fitting._model import build_model, canonical_effects
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import as_rigs, conditions, parameter_scales
 from fitting._terms import STATE_NAMES, TRENDS
 from fitting._terms import effect as lookup_effect
+from fitting._uncertainty import sandwich_covariance
+
+_log = logging.getLogger("fitting")
 
 NOISE_MODES = ("auto", "estimate", "sigma")
 # Residuals this small relative to the data are floating-point rounding: exact data.
@@ -60,6 +68,10 @@ class Options:
         With a warm start (``initial`` a FitResult of the same records), where the
         parameters the earlier fit did not have start: zero, their equation-error
         estimates, or given values by name (the rest at zero).
+    progress : callable or None
+        Called as ``progress(iteration, objective)`` after each Levenberg-Marquardt
+        iteration (the command line drives a progress bar with it on long records; the
+        same goes to the ``fitting`` logger at INFO level).
     """
 
     max_iterations: int = 60
@@ -68,6 +80,7 @@ class Options:
     coloured: bool = True
     hmax: float | None = None
     warm_start_new: str | dict = "zero"
+    progress: Callable | None = None
 
     def __post_init__(self):
         if self.noise not in NOISE_MODES:
@@ -86,6 +99,8 @@ class Options:
             raise InputError(f"tolerance={self.tolerance!r} must be positive")
         if self.hmax is not None and not self.hmax > 0:
             raise InputError(f"hmax={self.hmax!r} must be positive (or None)")
+        if self.progress is not None and not callable(self.progress):
+            raise InputError(f"progress={self.progress!r} must be callable (or None)")
 
 
 class _Problem:
@@ -132,6 +147,12 @@ class _Problem:
             float(np.nanmax(np.where(m, r.measured, 0.0) ** 2 @ np.ones(2)))
             for r, m in zip(records, self.mask, strict=True)
         )
+        # step plans of the automatic start's own integration (None: plan from scratch)
+        self.start_plans = None
+
+    def columns(self, r):
+        """Indices of record r's unknowns: the global parameters, then its initial state."""
+        return np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
 
     def free(self):
         """Boolean mask of the unknowns being estimated."""
@@ -148,6 +169,10 @@ class _Problem:
         """The per-record factors, or None at one tunnel condition."""
         return self.scales if self.varies else None
 
+    def chain(self, r):
+        """d(record r's own unknowns)/d(its shared ones), diagonal; None at one condition."""
+        return np.r_[self.scales[r], np.ones(4)] if self.varies else None
+
     def record_theta(self, theta, r):
         """Record r's own global parameters from the shared ones."""
         return theta * self.scales[r] if self.varies else theta
@@ -163,17 +188,32 @@ class _Problem:
     def evaluate(self, p, plans, sens):
         """Predictions, residuals and per-channel weighted SRSQ at parameters p.
 
-        ``plans``: per record, a step plan or a longest step [s].
+        ``plans``: per record, a step plan or a longest step [s]. With ``sens`` the
+        per-channel normal equations of each record are summed during the integration
+        (``"normal"``: per record, (M_c, g_c) over its columns, see :meth:`columns`); the
+        Jacobian itself is never stored.
         """
         theta, x0 = self.unpack(p)
-        out = {"y": [], "v": [], "J": [], "X": [], "ok": True}
+        out = {"y": [], "v": [], "normal": [], "rows": [], "X": [], "ok": True}
         srsq = np.zeros(2)
         for r, record in enumerate(self.records):
             own = self.record_theta(theta, r)
-            X, S, ok = self.model.simulate(record.t, own, x0[r], plans[r], sens)
-            y, J = self.model.output(X, S if sens else None, own)
-            if sens and self.varies:
-                J[:, :, : self.n_global] *= self.scales[r]  # d(own)/d(shared) is diagonal
+            if sens:
+                keep = len(record) <= KEEP_ROWS_SAMPLES
+                rows = np.empty((len(record), 2, self.n_global + 4)) if keep else None
+                X, _, Mc, gc, _, ok = self.model.normal(
+                    record.t, own, x0[r], plans[r], self.z[r], self.base[r], rows=rows
+                )
+                d = self.chain(r)
+                if d is not None:  # d(own)/d(shared) is diagonal: scale rows and columns
+                    Mc, gc = Mc * d[:, None] * d[None, :], gc * d
+                    if rows is not None:
+                        rows *= d
+                out["normal"].append((Mc, gc))
+                out["rows"].append(rows)
+            else:
+                X, _, ok = self.model.simulate(record.t, own, x0[r], plans[r])
+            y, _ = self.model.output(X, None, own)
             out["X"].append(X)
             if not ok or not np.all(np.isfinite(y)):
                 out["ok"] = False
@@ -182,7 +222,6 @@ class _Problem:
             srsq += np.sum(self.base[r] * v * v, axis=0)
             out["y"].append(y)
             out["v"].append(v)
-            out["J"].append(J)
         out["srsq"] = srsq
         return out
 
@@ -199,26 +238,67 @@ class _Problem:
         return float(np.sum(self.n_obs * np.log(np.maximum(srsq, 1e-300))))
 
     def normal_equations(self, ev, R):
-        """Information matrix, gradient and the whitened per-record pieces."""
+        """Information matrix, gradient and the whitened residuals at noise scale R.
+
+        Each record fills only its own block (the global parameters and its initial
+        state): the cost grows with the records, not with their square.
+
+        Returns
+        -------
+        M, g, columns, whitened_v
+            ``columns``: per record, the indices of its unknowns.
+        """
         M = np.zeros((self.n, self.n))
         g = np.zeros(self.n)
-        whitened_J, whitened_v = [], []
-        for r, (J, v) in enumerate(zip(ev["J"], ev["v"], strict=True)):
-            w = np.sqrt(self.base[r] / R)  # (N, 2); zero at missing samples
-            Jw = np.zeros((len(v), 2, self.n))
-            cols = np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
-            Jw[:, :, cols] = J * w[:, :, None]
-            vw = v * w
-            flat = Jw.reshape(-1, self.n)
-            M += flat.T @ flat
-            g += flat.T @ vw.ravel()
-            whitened_J.append(Jw)
-            whitened_v.append(vw)
-        return M, g, whitened_J, whitened_v
+        columns, whitened_v = [], []
+        for r, ((Mc, gc), v) in enumerate(zip(ev["normal"], ev["v"], strict=True)):
+            cols = self.columns(r)
+            M[np.ix_(cols, cols)] += Mc[0] / R[0] + Mc[1] / R[1]
+            g[cols] += gc[0] / R[0] + gc[1] / R[1]
+            columns.append(cols)
+            whitened_v.append(v * np.sqrt(self.base[r] / R))
+        return M, g, columns, whitened_v
+
+    def covariance(self, outcome, free, correct):
+        """Covariance of the free unknowns at a converged outcome (see ``_uncertainty``).
+
+        The middle of the coloured-residual sandwich needs products of the Jacobian at
+        lags: from the rows a short record kept, or summed on the fly by one more
+        integration of a long one.
+        """
+        theta, x0 = self.unpack(outcome.p)
+        kept = outcome.evaluation.get("rows") or [None] * len(self.records)
+
+        def middle(lag_weights):
+            total = np.zeros((self.n, self.n))
+            for r, record in enumerate(self.records):
+                w = self.base[r] / outcome.R
+                if kept[r] is not None:
+                    lagged = lagged_products(kept[r], w, lag_weights)
+                else:
+                    *_, lagged, ok = self.model.normal(
+                        record.t, self.record_theta(theta, r), x0[r], outcome.plans[r],
+                        self.z[r], w, lag_weights,
+                    )  # fmt: skip
+                    if not ok:
+                        return None
+                    d = self.chain(r)
+                    if d is not None:
+                        lagged = lagged * d[:, None] * d[None, :]
+                cols = self.columns(r)
+                total[np.ix_(cols, cols)] += lagged
+            return total[np.ix_(free, free)]
+
+        information = outcome.M[np.ix_(free, free)]
+        return sandwich_covariance(middle, outcome.whitened_v, self.mask, information, correct)
 
 
 # The delta^2 term of each baseline pair and the linear term it corrects.
 _DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
+# Records up to this many samples keep their Jacobian rows (N x 2 x (n_params + 4) doubles,
+# 2 MB for a 3 s record at 3000 frames/s) for the coloured-residual correction; longer ones
+# are integrated once more to sum its lagged products, so memory stays ~50 bytes a sample.
+KEEP_ROWS_SAMPLES = 10_000
 # A scaled information matrix with an eigenvalue below this fraction of its largest has a
 # direction the data do not pin (at double precision, steps along it are noise).
 CONDITION_FLOOR = 1e-13
@@ -280,24 +360,41 @@ def _weights(records, noise):
     return [np.ones((len(r), 2)) for r in records], False
 
 
-def _start(model, smoothed, problem, step):
-    """Pick the better of the full and the linear-only equation-error starts."""
+def _start(model, smoothed, problem, hmax):
+    """Pick the better of the full and the linear-only equation-error starts.
+
+    Each candidate is integrated at the step its own local rate asks for along the
+    smoothed motion (or ``hmax``), whatever the sampling rate. Returns the start and the
+    step plans for its integrated motion (None with ``hmax``).
+    """
     x0 = np.concatenate([initial_state(s) for s in smoothed])
     best = None
     for linear_only in (False, True):
         theta = equation_error(model, smoothed, linear_only, problem.record_scales())
         p = np.r_[theta, x0]
-        ev = problem.evaluate(p, [step] * len(smoothed), sens=False)
+        steps = [
+            hmax or model.step_for(s.t, s.X, problem.record_theta(theta, r))
+            for r, s in enumerate(smoothed)
+        ]
+        ev = problem.evaluate(p, steps, sens=False)
         if ev["ok"]:
             cost = problem.objective(ev["srsq"])
             if best is None or cost < best[0]:
-                best = (cost, p)
+                best = (cost, p, ev["X"])
     if best is None:
         raise InputError(
             "could not find a starting point: the equation-error model diverges; "
             "check that the record is a free oscillation in radians"
         )
-    return best[1]
+    _, p, motions = best
+    if hmax:
+        return p, None
+    theta = p[: problem.n_global]
+    plans = [
+        model.plan_from(r.t, X, problem.record_theta(theta, i))
+        for i, (r, X) in enumerate(zip(problem.records, motions, strict=True))
+    ]
+    return p, plans
 
 
 def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
@@ -321,13 +418,15 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
     if initial:
         theta = model.vector(dict(initial), default=np.nan)
         p[: len(theta)] = np.where(np.isnan(theta), p[: len(theta)], theta)
+        problem.start_plans = None  # the start's motion is no longer this one
     return p
 
 
 def _automatic_start(problem, smoothed, hmax):
     """The equation-error start of every unknown (see :func:`_start`)."""
-    dt_min = min(float(np.min(np.diff(r.t))) for r in problem.records)
-    return _zero_held(problem, _start(problem.model, smoothed, problem, hmax or dt_min / 4))
+    p, plans = _start(problem.model, smoothed, problem, hmax)
+    problem.start_plans = plans
+    return _zero_held(problem, p)
 
 
 def _warm(initial, records):
@@ -393,6 +492,27 @@ def _held_at_zero(problem):
     }
 
 
+@functools.cache
+def _blas():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+def _serial_blas(records):
+    """BLAS and LAPACK on one thread for the duration of a fit of several records.
+
+    A combined fit's matrices have tens of unknowns; OpenBLAS's threads, woken and spinning
+    for each such call, doubled the CPU time of a 16-release fit on 2 cores and made its
+    cost grow faster than the records (benchmarks/fit_scale.py). With one or two records
+    (at most 22 unknowns) the calls stay on one thread anyway, and switching the pool costs
+    more than the fit's linear algebra (measured: +30 % of a Table-1 fit).
+    """
+    if len(records) <= 2:
+        return contextlib.nullcontext()
+    return _blas().limit(limits=1, user_api="blas")
+
+
 def _options(options, kwargs):
     unknown = sorted(set(kwargs) - set(Options.__dataclass_fields__))
     if unknown:
@@ -425,6 +545,11 @@ def score_test(records, effects, current, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     records = _as_records(records)
+    with _serial_blas(records):
+        return _score_test(records, effects, current, options)
+
+
+def _score_test(records, effects, current, options):
     problem, p, _ = _setup(records, effects, options, current, current.rigs or None)
     # the new terms are zero at the start: the motion, hence its step plan, is current's
     plans = [options.hmax] * len(records) if options.hmax else current.plans
@@ -493,11 +618,12 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     records = _as_records(records)
     rigs = as_rigs(rig, len(records))
     started = time.perf_counter()
-    problem, p, smoothed = _setup(records, effects, options, initial, rigs)
-    outcome = _levenberg_marquardt(problem, p, options)
-    outcome = _settle_stops(problem, outcome, options, smoothed)
-    seconds = time.perf_counter() - started
-    return FitResult.build(problem, rigs, outcome, seconds, options.coloured)
+    with _serial_blas(records):
+        problem, p, smoothed = _setup(records, effects, options, initial, rigs)
+        outcome = _levenberg_marquardt(problem, p, options, problem.start_plans)
+        outcome = _settle_stops(problem, outcome, options, smoothed)
+        seconds = time.perf_counter() - started
+        return FitResult.build(problem, rigs, outcome, seconds, options.coloured)
 
 
 @dataclass
@@ -509,7 +635,7 @@ class _Outcome:
     evaluation: dict
     R: np.ndarray
     M: np.ndarray | None
-    whitened_J: list
+    columns: list  # per record, the indices of its unknowns (see _Problem.columns)
     whitened_v: list
     plans: list
     free: np.ndarray | None = None
@@ -624,16 +750,20 @@ def _hold_unpinned(problem, p, M, free):
     return newly
 
 
-def _levenberg_marquardt(problem, p, options):
+def _levenberg_marquardt(problem, p, options, plans=None):
     """The one loop of the estimator: test convergence, step, accept or damp.
 
     With automatic steps the RK4 step plan follows the parameters: it is renewed after
     every accepted step (terms that grow during the fit, such as a friction term started
     at zero, can make the motion locally faster). Unknowns the data cannot pin are held
-    (``_hold_unpinned``) and the search goes on without them.
+    (``_hold_unpinned``) and the search goes on without them. ``plans``: step plans
+    already made for the motion at p (the automatic start's), or None to make them.
     """
     fixed_step = options.hmax is not None
-    plans = [options.hmax] * len(problem.records) if fixed_step else problem.plan(p)
+    if fixed_step:
+        plans = [options.hmax] * len(problem.records)
+    elif plans is None:
+        plans = problem.plan(p)
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
@@ -696,6 +826,9 @@ def _levenberg_marquardt(problem, p, options):
                     return _Outcome(p, "diverged", "the model stopped integrating", iteration,
                                     ev, R, None, Jw, vw, plans, free)  # fmt: skip
         cost = problem.objective(ev["srsq"])
+        _log.info("iteration %d: objective %.9g, damping %.1e", iteration, cost, lam)
+        if options.progress is not None:
+            options.progress(iteration, cost)
     R = problem.noise_scale(ev["srsq"])
     M, g, Jw, vw = problem.normal_equations(ev, R)
     message = f"not converged after {options.max_iterations} iterations"

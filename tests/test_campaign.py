@@ -108,7 +108,7 @@ def test_scaled_sensitivities_match_finite_differences(two_speeds):
     for i in range(problem.n_global):
         # a step that moves the angles by ~1e-4 rad: rounding (~1e-14 rad) and the central
         # difference's truncation (~(1e-4)^2 relative) both stay far below the tolerance
-        peak = max(np.abs(J[:, :, i]).max() for J in ev["J"])
+        peak = max(np.abs(J[:, :, i]).max() for J in ev["rows"])
         h = 1e-4 / peak
         up, down = p.copy(), p.copy()
         up[i] += h
@@ -117,8 +117,15 @@ def test_scaled_sensitivities_match_finite_differences(two_speeds):
         yd = problem.evaluate(down, steps, sens=False)["y"]
         for r in range(len(records)):
             fd = (yu[r] - yd[r]) / (2 * h)
-            J = ev["J"][r][:, :, i]
+            J = ev["rows"][r][:, :, i]
             assert np.abs(fd - J).max() < 1e-5 * peak, (problem.names[i], r)
+    # the normal equations summed in the kernel carry the same chain factor as the rows
+    for r, (M, g) in enumerate(ev["normal"]):
+        rows, w, v = ev["rows"][r], problem.base[r], ev["v"][r]
+        for c in range(2):
+            expected = rows[:, c, :].T @ (w[:, c, None] * rows[:, c, :])
+            assert np.allclose(M[c], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+            assert np.allclose(g[c], rows[:, c, :].T @ (w[:, c] * v[:, c]), rtol=1e-7, atol=0)
 
 
 def test_trend_recovers_a_ten_percent_change_of_cmq():

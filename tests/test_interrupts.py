@@ -42,7 +42,9 @@ def _start(*args):
     )
 
 
-def _finish(proc, timeout=120):
+def _finish(proc, timeout=300):
+    # a guard against a hang, not a speed check: a 2-worker batch of these films takes ~10 s
+    # alone and took over 120 s on 2 cores shared with three other test suites
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
 

@@ -107,10 +107,13 @@ def test_sigint_at_random_points_of_run(films, tmp_path):
         if force:
             shutil.copytree(tmp_path / "whole", out, symlinks=True)
         proc = _start("run", film, "--rig", rig, "--out", out, *(["--force"] if force else []))
+        begun = time.monotonic()
         time.sleep(rng.uniform(0.3, span))
         proc.send_signal(signal.SIGINT)
         code, _, err = _finish(proc)
         outcomes.append(code)
+        if code == 0:  # the machine got faster (a shared one): aim the next signals inside
+            span = min(span, time.monotonic() - begun)
         assert "Traceback" not in err, err
         assert code in (0, 130), (code, err)
         if code == 130:
@@ -138,12 +141,15 @@ def test_sigint_at_random_points_of_a_two_worker_batch(films, tmp_path):
     for k in range(TRIES):
         out = tmp_path / f"out_{k}"
         proc = _start(*args, out)
+        begun = time.monotonic()
         time.sleep(rng.uniform(0.3, span))
         workers = _children(proc.pid)
         proc.send_signal(signal.SIGINT)
         workers += _children(proc.pid)
         code, _, err = _finish(proc)
         outcomes.append(code)
+        if code == 0:  # the machine got faster (a shared one): aim the next signals inside
+            span = min(span, time.monotonic() - begun)
         assert "Traceback" not in err, err
         assert code in (0, 130), (code, err)
         assert _wait_gone(workers, 5.0) == [], "worker processes left behind"

@@ -112,7 +112,7 @@ def record_from_arrays(t, alpha, beta, sigma_alpha=None, sigma_beta=None, name="
     return _validated(arrays, name, rows=None)
 
 
-def load_record(path):
+def load_record(path, progress=None):
     """Read an angles.csv file (the contract of docs/contracts.md).
 
     Units come from the column names (``alpha_rad`` or ``alpha_deg``, and likewise for beta
@@ -123,6 +123,10 @@ def load_record(path):
     Parameters
     ----------
     path : path-like
+    progress : callable, optional
+        Called after each chunk with the characters read since the previous call (bytes,
+        for the ASCII of any angles.csv): a long record's reading can drive a progress bar
+        whose total is the file's size.
 
     Returns
     -------
@@ -138,7 +142,7 @@ def load_record(path):
     path = Path(path)
     comments = []
     header, numbers, parts, extras = None, [], {}, {}
-    for rows, lines in _data_chunks(path, "angles", comments):
+    for rows, lines in _data_chunks(path, "angles", comments, progress):
         if header is None:
             header = [h.strip() for h in _split_quoted([lines[0]], rows[:1], 0, path)[0]]
             if len(set(header)) != len(header):
@@ -175,13 +179,13 @@ def load_record(path):
 _CHUNK_BYTES = 1 << 21
 
 
-def _data_chunks(path, what, comments):
+def _data_chunks(path, what, comments, progress=None):
     """A CSV file's non-blank, non-comment lines as a stream of chunks.
 
     Yields ``(line numbers, lines)``: an int64 array and the lines as read (newline kept).
     The ``#`` lines are appended to ``comments`` (without the ``#``) as they go by. A chunk
     without comments or blank lines (the body of any long record) is passed on whole,
-    without a Python step per line.
+    without a Python step per line. ``progress(n)`` hears the characters of each chunk read.
     """
     number = 0
     try:
@@ -191,6 +195,8 @@ def _data_chunks(path, what, comments):
             raise InputError(f"{path}: not a regular file; give an {what} CSV file")
         with open(path, encoding="utf-8-sig") as f:
             while lines := f.readlines(_CHUNK_BYTES):
+                if progress is not None:
+                    progress(sum(map(len, lines)))
                 first, number = number + 1, number + len(lines)
                 plain = not lines[0].startswith("#") and "\n#" not in "".join(lines)
                 if plain and all(map(str.strip, lines)):

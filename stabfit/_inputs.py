@@ -31,13 +31,31 @@ def record_names(paths):
     return names
 
 
+#: Files at least this large (some 300 000 samples, a few seconds' reading) show a bar.
+PROGRESS_BYTES = 20 << 20
+
+
 def load_records(paths):
-    """Read angles.csv files (``fitting.load_record``) under the names of :func:`record_names`."""
+    """Read angles.csv files (``fitting.load_record``) under the names of :func:`record_names`.
+
+    A long file's reading drives a progress bar on a terminal (:mod:`stabfit._progress`).
+    """
     import dataclasses
 
     import fitting
+    from stabfit._progress import bar
 
-    records = [fitting.load_record(p) for p in paths]
+    records = []
+    for p in paths:
+        try:
+            size = Path(p).stat().st_size
+        except OSError:
+            size = 0  # load_record names what is wrong with the path
+        if size < PROGRESS_BYTES:
+            records.append(fitting.load_record(p))
+            continue
+        with bar(f"read {Path(p).name}", size, unit="B", scale=True) as update:
+            records.append(fitting.load_record(p, progress=update))
     return [
         dataclasses.replace(r, name=n) for r, n in zip(records, record_names(paths), strict=True)
     ]

@@ -173,6 +173,21 @@ def test_streaming_reader_matches_a_plain_reading(tmp_path, monkeypatch, chunk):
     assert list(record.frame) == [int(c) if c else -1 for c in columns["frame"]]
 
 
+@pytest.mark.parametrize("chunk", [64, 1 << 21])
+def test_reading_reports_its_progress_to_the_end_of_the_file(tmp_path, monkeypatch, chunk):
+    monkeypatch.setattr("fitting._records._CHUNK_BYTES", chunk)
+    lines = ["# a film", "t_s,alpha_rad,beta_rad"]
+    lines += [f"{i * 0.004!r},{0.01 * i!r},-0.02" for i in range(200)]
+    path = write(tmp_path, "\n".join(lines) + "\n")
+    heard = []
+    record = fitting.load_record(path, progress=heard.append)
+    # ASCII: the characters heard are the file's bytes, each once; small chunks are many calls
+    assert sum(heard) == path.stat().st_size
+    assert len(heard) > 1 if chunk < path.stat().st_size else len(heard) == 1
+    plain = fitting.load_record(path)
+    np.testing.assert_array_equal(record.alpha, plain.alpha)
+
+
 @pytest.mark.parametrize("chunk", [50, 1 << 21])
 @pytest.mark.parametrize(
     ("bad_line", "message"),
@@ -219,3 +234,23 @@ def test_special_files_are_refused_unopened(tmp_path):
     for path in (fifo, "/dev/zero"):
         with pytest.raises(InputError, match="not a regular file"):
             fitting.load_record(path)
+
+
+def test_a_long_file_reads_behind_a_bar_on_a_terminal(tmp_path, monkeypatch):
+    import io
+
+    import stabfit._inputs
+    import stabfit._progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    terminal = Terminal()
+    monkeypatch.setattr(stabfit._progress.sys, "stderr", terminal)
+    monkeypatch.setattr(stabfit._inputs, "PROGRESS_BYTES", 0)  # every file counts as long
+    lines = ["t_s,alpha_rad,beta_rad"] + [f"{i * 0.004!r},0.01,-0.02" for i in range(50)]
+    path = write(tmp_path, "\n".join(lines) + "\n")
+    (record,) = stabfit._inputs.load_records([path])
+    assert len(record) == 50
+    assert "read angles.csv" in terminal.getvalue()

@@ -3,6 +3,7 @@ against the diagnosis benchmark, and the recommended schedule against the Note's
 
     .venv/bin/python benchmarks/plan_check.py monte-carlo [--campaigns 100]
     .venv/bin/python benchmarks/plan_check.py thresholds [--draws 20]
+    .venv/bin/python benchmarks/plan_check.py thresholds --measure [--seeds 20] [--jobs 2]
     .venv/bin/python benchmarks/plan_check.py recommend
 
 monte-carlo: for three schedules (the Note's one release from 28 deg in both axes; two
@@ -16,6 +17,10 @@ detection benchmark's records (a random 20-35 deg release in each axis with rand
 releases of each release's own predicted threshold), against the minimum detectable magnitude
 measured by ``benchmarks/diagnose_detection.py thresholds --seeds 10`` (docs/diagnosis.md: the
 90 % point log-interpolated between the grid values that bracket it). Target: a factor 1.5.
+With ``--measure`` the measured side is not read from that table (a factor-2 grid of 10
+seeds, itself uncertain by up to a factor 2) but measured in the same run by the same rule,
+on a factor-sqrt(2) grid from 1/2 to 4 x each effect's prediction, ``--seeds`` records a
+point (the detection benchmark's records and seeds: ``hidden_record``, seeds 1000 + k).
 recommend: the recommended schedule for 3 s of film against the Note's, on the seed rig.
 """
 
@@ -29,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import fitting  # noqa: E402
 import synth  # noqa: E402
-from conftest import NOISE_003, TABLE1, random_release  # noqa: E402
+from conftest import NOISE_003, TABLE1, hidden_record, random_release  # noqa: E402
 from fitting._plan import Release, Schedule, note_schedule, plan, predict  # noqa: E402
 
 FRAME_RATE = 250.0
@@ -134,7 +139,33 @@ def measured_point(low, p_low, high, p_high):
     return float(np.exp(np.log(low) + w * (np.log(high) - np.log(low))))
 
 
-def thresholds(draws):
+def named_alone(job):
+    """1 if the diagnosis of the detection benchmark's record names exactly this effect."""
+    name, magnitude, seed = job
+    d = fitting.diagnose(hidden_record({name: magnitude}, 1000 + seed), fitting.default_rig())
+    return int(d.effects == (name,))
+
+
+def measured_threshold(name, predicted, seeds, pool_map):
+    """The 90 % point by the detection benchmark's rule on a sqrt(2) grid about a prediction.
+
+    The smallest grid value from which on every rate is >= 90 %, log-interpolated with the
+    grid value below it (as ``measured_point``); returns (point, grid, rates).
+    """
+    grid = predicted * 2.0 ** (np.arange(-2, 5) / 2.0)  # 1/2 x to 4 x, factor sqrt(2)
+    jobs = [(name, float(m), k) for m in grid for k in range(seeds)]
+    hits = np.array(pool_map(named_alone, jobs)).reshape(len(grid), seeds)
+    rates = hits.mean(axis=1)
+    ok = rates >= 0.9
+    first = next((i for i in range(len(grid)) if ok[i:].all()), None)
+    if first is None:
+        return float("nan"), grid, rates
+    if first == 0:
+        return float(grid[0]), grid, rates  # at or below the grid's bottom: an upper bound
+    return measured_point(grid[first - 1], rates[first - 1], grid[first], rates[first]), grid, rates
+
+
+def thresholds(draws, measure=False, seeds=20, jobs=1):
     rig = rig_at(50.0)
     rng = np.random.default_rng(5)
     per = {name: [] for name in MEASURED}
@@ -144,6 +175,8 @@ def thresholds(draws):
         p = predict(s, (rig,), TABLE1, NOISE_003, FRAME_RATE, thresholds=True)
         for name in MEASURED:
             per[name].append(p.thresholds[name])
+    if measure:
+        return _measured_thresholds(per, seeds, jobs)
     print(f"{'effect':32s}{'predicted':>12s}{'measured':>12s}{'ratio':>8s}  grid (rates)")
     worst = 1.0
     for name, grid in MEASURED.items():
@@ -153,6 +186,29 @@ def thresholds(draws):
         worst = max(worst, ratio, 1 / ratio)
         print(f"{name:32s}{pred:12.4g}{meas:12.4g}{ratio:8.2f}  "
               f"{grid[0]:g}: {grid[1]:.0%}, {grid[2]:g}: {grid[3]:.0%}")  # fmt: skip
+    print(f"largest factor between predicted and measured: {worst:.2f} (target <= 1.5)")
+    return worst <= 1.5
+
+
+def _measured_thresholds(per, seeds, jobs):
+    import multiprocessing
+
+    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
+    pool_map = pool.map if pool else lambda f, xs: [f(x) for x in xs]
+    print(f"{'effect':32s}{'predicted':>12s}{'measured':>12s}{'ratio':>8s}  grid: rate "
+          f"({seeds} records a point, measured in this run)", flush=True)  # fmt: skip
+    worst = 1.0
+    try:
+        for name in MEASURED:
+            pred = float(np.percentile(per[name], 90))
+            meas, grid, rates = measured_threshold(name, pred, seeds, pool_map)
+            ratio = pred / meas
+            worst = max(worst, ratio, 1 / ratio) if np.isfinite(ratio) else np.inf
+            cells = " ".join(f"{m:.3g}:{r:.0%}" for m, r in zip(grid, rates, strict=True))
+            print(f"{name:32s}{pred:12.4g}{meas:12.4g}{ratio:8.2f}  {cells}", flush=True)
+    finally:
+        if pool:
+            pool.close()
     print(f"largest factor between predicted and measured: {worst:.2f} (target <= 1.5)")
     return worst <= 1.5
 
@@ -168,13 +224,17 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
     sub.add_parser("monte-carlo").add_argument("--campaigns", type=int, default=100)
-    sub.add_parser("thresholds").add_argument("--draws", type=int, default=30)
+    th = sub.add_parser("thresholds")
+    th.add_argument("--draws", type=int, default=30)
+    th.add_argument("--measure", action="store_true", help="measure the thresholds here")
+    th.add_argument("--seeds", type=int, default=20, help="--measure: records a grid point")
+    th.add_argument("--jobs", type=int, default=1, help="--measure: processes")
     sub.add_parser("recommend")
     args = parser.parse_args()
     if args.what == "monte-carlo":
         ok = monte_carlo(args.campaigns)
     elif args.what == "thresholds":
-        ok = thresholds(args.draws)
+        ok = thresholds(args.draws, args.measure, args.seeds, args.jobs)
     else:
         ok = recommend()
     print(f"targets: {'PASS' if ok else 'FAIL'}")

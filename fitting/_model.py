@@ -89,9 +89,18 @@ class Model:
         S : ndarray of shape (N, 4, n_dynamic + 4)
         ok : bool
         """
+        return integrate(
+            *self._kernel_arguments(t, theta, x0, steps),
+            bool(sens),
+            self.friction,
+            self.friction_sign,
+        )
+
+    def _kernel_arguments(self, t, theta, x0, steps):
+        """The arguments both stepping kernels begin with: times, plan, state, terms."""
         t = np.ascontiguousarray(t, dtype=float)
         # time in the equations runs from the record's first sample (the drift's origin)
-        return integrate(
+        return (
             t - t[0],
             as_plan(t, steps),
             np.ascontiguousarray(x0, dtype=float),
@@ -101,9 +110,6 @@ class Model:
             self.kernel_width,
             self.drift,
             self.forcing,
-            bool(sens),
-            self.friction,
-            self.friction_sign,
         )
 
     def normal(self, t, theta, x0, steps, z, w, lag_weights=None, rows=None):
@@ -135,7 +141,6 @@ class Model:
         middle : ndarray of shape (n_params + 4, n_params + 4)
         ok : bool
         """
-        t = np.ascontiguousarray(t, dtype=float)
         if self.misalignment >= 0:
             phi = float(theta[self.misalignment])
             rotation = np.array([np.cos(phi), np.sin(phi), self.misalignment])
@@ -145,15 +150,7 @@ class Model:
         if rows is None:
             rows = np.zeros((0, 2, len(self.parameters) + 4))
         return integrate_normal(
-            t - t[0],
-            as_plan(t, steps),
-            np.ascontiguousarray(x0, dtype=float),
-            np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
-            self.kernel_int,
-            self.kernel_sign,
-            self.kernel_width,
-            self.drift,
-            self.forcing,
+            *self._kernel_arguments(t, theta, x0, steps),
             self.friction,
             self.friction_sign,
             np.ascontiguousarray(z, dtype=float),

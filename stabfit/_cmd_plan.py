@@ -5,16 +5,18 @@ Further options: ``--noise-deg S`` or ``--noise-from ANGLES``, ``--frame-rate FP
 ``--force``.
 """
 
-import contextlib
 import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 from stabfit._checks import frame_rate
-from stabfit._io import check_input_file, check_writable, file_mode, write_text_atomic, writing
+from stabfit._io import (
+    check_input_file,
+    write_bytes_atomic,
+    write_text_atomic,
+    writing,
+)
 
 
 def register(sub):
@@ -125,25 +127,6 @@ def _noise(args):
     return math.radians(value)
 
 
-def _write_bytes_atomic(path, data, force):
-    """As ``write_text_atomic`` for bytes (the figure)."""
-    path = Path(path)
-    check_writable(path, force, kind="file")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp",
-                               dir=path.absolute().parent)  # fmt: skip
-    try:
-        os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def run(args):
     """Predict, print the table and the recommendation; write plan.json and the plot."""
     from stabfit._checks import InputError, check_rig_file
@@ -183,6 +166,6 @@ def run(args):
         if args.out:
             write_text_atomic(args.out, text, args.force)
         if png is not None:
-            _write_bytes_atomic(args.plot, png, args.force)
+            write_bytes_atomic(args.plot, png, args.force)
     print(result.report())
     return 0

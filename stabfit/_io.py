@@ -312,6 +312,11 @@ def write_text_atomic(path, text, force=False):
     A reader never sees a half-written file, and a failure leaves nothing behind. The file
     gets the mode the umask gives a new file.
     """
+    write_bytes_atomic(path, text.encode("utf-8"), force)
+
+
+def write_bytes_atomic(path, data, force=False):
+    """As :func:`write_text_atomic`, for bytes (a figure, an image)."""
     path = Path(path)
     check_writable(path, force, kind="file")
     fd, tmp = tempfile.mkstemp(
@@ -319,8 +324,8 @@ def write_text_atomic(path, text, force=False):
     )
     try:
         os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -310,30 +310,21 @@ def read_csv_table(path, what):
     Raises
     ------
     InputError
-        A missing, unreadable, non-text or garbled file, or one without a header row.
+        A missing, unreadable, non-text, special (FIFO, device) or garbled file, or one
+        without a header row.
     """
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: {what} file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text CSV file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the {what} file ({exc.strerror})") from None
-    comments, lines = [], []
-    for number, line in enumerate(text.splitlines(), start=1):
-        if line.startswith("#"):
-            comments.append(line[1:].strip())
-        elif line.strip():
-            lines.append((number, line))
+    comments, lines, numbers = [], [], []
+    for chunk_numbers, chunk in _data_chunks(Path(path), what, comments):
+        lines += chunk
+        numbers += chunk_numbers.tolist()
     if not lines:
         raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
     try:
-        rows = list(csv.reader(io.StringIO("\n".join(line for _, line in lines))))
+        rows = list(csv.reader(io.StringIO("".join(lines))))
     except csv.Error as exc:
         raise InputError(f"{path}: garbled CSV ({exc})") from None
     header = [h.strip() for h in rows[0]]
-    return header, rows[1:], [n for n, _ in lines[1:]], comments
+    return header, rows[1:], numbers[1:], comments
 
 
 def _select_columns(header, path):

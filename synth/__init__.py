@@ -1,5 +1,6 @@
 """Known motions and realistic mirror-view footage of them."""
 
+from synth._board import calibration_poses, render_board
 from synth._calibration_footage import board_views, write_calibration_footage
 from synth._defaults import EFFECT_DEFAULTS, TABLE1_EXPERIMENTAL, TABLE1_SIMULATION
 from synth._defects import Defects, defects_preset
@@ -26,6 +27,7 @@ __all__ = [
     "Renderer",
     "SynthRig",
     "board_views",
+    "calibration_poses",
     "default_shape",
     "defects_preset",
     "iter_frames",
@@ -33,6 +35,7 @@ __all__ = [
     "load_synth_rig",
     "motion_from_arrays",
     "render",
+    "render_board",
     "scenario",
     "scenario_names",
     "seed_rig",

@@ -2,7 +2,7 @@
 
 - Boards: a chessboard and a ChArUco board, each rendered in many poses through the rig's
   virtual camera (its intrinsics and distortion, anti-aliased, by
-  ``tracking._calibrate.render_board``) and, for a mirrored rig, flipped left-right as the
+  ``synth.render_board``) and, for a mirrored rig, flipped left-right as the
   mirror records it; their true poses (board -> virtual camera) are written alongside.
 - Wind-off frames: the model held still at known (alpha, beta), rendered exactly as the
   footage of a run (``synth.render``), for the zero angles and the rig's pose.
@@ -67,7 +67,7 @@ class BoardView:
 
 
 def _board_spec(spec):
-    from tracking._calibrate import BoardSpec
+    from tracking import BoardSpec
 
     if isinstance(spec, BoardSpec):
         return spec
@@ -99,7 +99,7 @@ def board_views(camera, board=None, n_views=20, seed=0, blur_px=0.7, noise=1.5):
     -------
     list of BoardView
     """
-    from tracking._calibrate import calibration_poses, render_board
+    from synth._board import calibration_poses, render_board
 
     if not isinstance(n_views, int) or n_views < 1:
         raise InputError(f"n_views: expected a positive integer, got {n_views!r}")

@@ -8,16 +8,15 @@ import numpy as np
 import pytest
 
 from stabfit.cli import main
+from synth import calibration_poses, render_board
 from tracking._calibrate import (
     BoardSpec,
     board_pose,
     calibrate_camera,
     calibrate_points,
-    calibration_poses,
     detect_board,
     detect_markers,
     load_image,
-    render_board,
 )
 from tracking._errors import InputError
 

@@ -5,8 +5,16 @@ from fitting._errors import InputError
 from fitting._estimate import NOISE_MODES, Options, fit
 from fitting._model import accelerations, build_model
 from fitting._plan import Plan, Release, Schedule, plan, plot_plan, predict
-from fitting._records import Record, load_record, record_csv, record_from_arrays
-from fitting._report import write_report
+from fitting._plots import (
+    plot_coefficient_curve,
+    plot_correlation,
+    plot_lissajous,
+    plot_residual_spectrum,
+    plot_residuals,
+    plot_time_history,
+)
+from fitting._records import Record, load_record, read_csv_table, record_csv, record_from_arrays
+from fitting._report import effect_sizes, write_report
 from fitting._result import FailedFit, FitResult, fit_table, format_estimate, provenance
 from fitting._rig import (
     COEFFICIENT_NAMES,
@@ -22,13 +30,14 @@ from fitting._terms import EFFECTS, TRENDS
 
 __all__ = [
     "COEFFICIENT_NAMES",
-    "Diagnosis",
     "EFFECTS",
+    "K_NAMES",
+    "NOISE_MODES",
+    "TRENDS",
+    "Diagnosis",
     "FailedFit",
     "FitResult",
     "InputError",
-    "K_NAMES",
-    "NOISE_MODES",
     "K_to_coefficients",
     "Options",
     "Plan",
@@ -36,21 +45,28 @@ __all__ = [
     "Release",
     "Rig",
     "Schedule",
-    "TRENDS",
     "accelerations",
     "build_model",
     "coefficients_to_K",
     "default_rig",
     "diagnose",
+    "effect_sizes",
     "fit",
     "fit_table",
     "format_estimate",
     "load_record",
     "load_rig",
     "plan",
+    "plot_coefficient_curve",
+    "plot_correlation",
+    "plot_lissajous",
     "plot_plan",
+    "plot_residual_spectrum",
+    "plot_residuals",
+    "plot_time_history",
     "predict",
     "provenance",
+    "read_csv_table",
     "record_csv",
     "record_from_arrays",
     "rig_from_dict",

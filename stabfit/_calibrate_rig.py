@@ -54,8 +54,8 @@ def register(sub):
 def run_rig(args):
     """Handler of ``stabfit calibrate rig``; returns the exit code."""
     from stabfit._checks import check_rig_file
-    from stabfit._io import writing
-    from tracking._errors import InputError
+    from stabfit_common import writing
+    from tracking import InputError
 
     for option, value in (("--rig", args.rig), ("--frames", args.frames), ("--out", args.out)):
         if not value:
@@ -85,15 +85,15 @@ def run_rig(args):
 
 
 def _calibrate(args, out, report, angles, mark_sigma):
-    from stabfit._io import write_text_atomic
-    from tracking._calibrate_rig import (
+    from stabfit_common import write_text_atomic
+    from tracking import (
+        InputError,
         calibrate_rig,
+        load_geometry,
         load_known_angles,
         report_json,
         rig_toml_with_geometry,
     )
-    from tracking._errors import InputError
-    from tracking._geometry import load_geometry
 
     prior = load_geometry(args.rig)
     text = Path(args.rig).read_text(encoding="utf-8")

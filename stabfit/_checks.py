@@ -10,7 +10,7 @@ less than half a revolution, a rig file is a page of TOML.
 import math
 import os
 
-from stabfit._io import check_input_path
+from stabfit_common import check_input_path
 
 #: Frame rates accepted [frames/s]: below a frame a minute or above 10 million a second is
 #: a typing error (or an unset value), not a camera.

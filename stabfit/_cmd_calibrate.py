@@ -90,7 +90,7 @@ def _register_camera(sub):
 
 
 def _number(text, option, kind=float):
-    from tracking._errors import InputError
+    from tracking import InputError
 
     try:
         value = kind(text)
@@ -100,8 +100,7 @@ def _number(text, option, kind=float):
 
 
 def _board_from_args(args):
-    from tracking._calibrate import BoardSpec, parse_board_size
-    from tracking._errors import InputError
+    from tracking import BoardSpec, InputError, parse_board_size
 
     if args.chessboard and args.charuco:
         raise InputError("give either --chessboard or --charuco, not both")
@@ -123,8 +122,7 @@ def _board_from_args(args):
 
 
 def _expand_images(items):
-    from tracking._calibrate import IMAGE_SUFFIXES
-    from tracking._errors import InputError
+    from tracking import IMAGE_SUFFIXES, InputError
 
     files = []
     for item in items:
@@ -145,8 +143,8 @@ def _expand_images(items):
 
 def run_camera(args):
     """Handler of ``stabfit calibrate camera``; returns the exit code."""
-    from stabfit._io import writing
-    from tracking._errors import InputError
+    from stabfit_common import writing
+    from tracking import InputError
 
     if not args.out:
         raise InputError("--out: give the output file, e.g. --out camera.toml")
@@ -163,8 +161,8 @@ def run_camera(args):
 
 
 def _calibrate_camera(args, files, board, window, factor, floor, min_images):
-    from stabfit._io import write_text_atomic
-    from tracking._calibrate import calibrate_camera
+    from stabfit_common import write_text_atomic
+    from tracking import calibrate_camera
 
     calibration = calibrate_camera(
         files,

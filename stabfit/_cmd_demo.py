@@ -77,7 +77,7 @@ def _coefficients(fit):
 
 def run(args):
     """Render, run the pipeline, print the verdict and the truth-vs-estimate table."""
-    from stabfit._io import check_writable, output_lock
+    from stabfit_common import check_writable, output_lock
 
     check_writable(args.outdir, args.force, kind="folder")
     with output_lock(args.outdir):
@@ -88,13 +88,11 @@ def _demo(args):
     import shutil
 
     from stabfit._cmd_run import print_final_model, quiet_console
-    from stabfit._io import atomic_directory, write_text_atomic
     from stabfit._kernels import announce
     from stabfit._pipeline import run_one
     from stabfit._progress import bar
-    from synth import TABLE1_SIMULATION, scenario
-    from synth._defects import defects_preset
-    from synth._output import render, resolve_rig
+    from stabfit_common import atomic_directory, write_text_atomic
+    from synth import TABLE1_SIMULATION, defects_preset, render, resolve_rig, scenario
 
     quiet_console()
     announce("demo")

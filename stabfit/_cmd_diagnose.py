@@ -5,14 +5,14 @@ import sys
 from pathlib import Path
 
 from stabfit._cmd_fit import add_rig_option, load_rigs, rig_files
-from stabfit._io import (
+from stabfit._kernels import announce
+from stabfit_common import (
     OutputExists,
     atomic_directory,
     check_input_file,
     write_text_atomic,
     writing,
 )
-from stabfit._kernels import announce
 
 
 def register(sub):
@@ -39,7 +39,7 @@ def register(sub):
 
 def run(args):
     """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
-    from fitting._report import write_report
+    from fitting import write_report
     from stabfit._checks import check_records
 
     if args.report and Path(args.report).absolute() == Path(args.out).absolute():

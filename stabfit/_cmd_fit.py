@@ -6,9 +6,9 @@ from contextlib import nullcontext
 
 from stabfit._help import LazyHelp, effect_names
 from stabfit._inputs import load_records
-from stabfit._io import check_input_file, write_text_atomic, writing
 from stabfit._kernels import announce
 from stabfit._progress import bar
+from stabfit_common import check_input_file, write_text_atomic, writing
 
 PROGRESS_SAMPLES = 100_000  # records this long take a second or more an iteration
 

@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 
 from stabfit._checks import frame_rate
-from stabfit._io import (
+from stabfit_common import (
     check_input_file,
     write_bytes_atomic,
     write_text_atomic,

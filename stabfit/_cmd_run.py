@@ -5,8 +5,8 @@ import sys
 from pathlib import Path
 
 from stabfit._checks import frame_rate
-from stabfit._io import OutputExists, check_input_path, check_not_input, check_writable
 from stabfit._kernels import announce
+from stabfit_common import OutputExists, check_input_path, check_not_input, check_writable
 
 
 def register(sub):

@@ -125,7 +125,7 @@ def _effects(items):
 def run(args):
     """Build the motion, render it to --out, print one summary line."""
     from stabfit._checks import check_rig_file
-    from stabfit._io import check_input_file, writing
+    from stabfit_common import check_input_file, writing
 
     if args.rig:
         check_rig_file(args.rig)
@@ -137,9 +137,7 @@ def run(args):
 
 def _synth(args):
     from stabfit._checks import check_synth_size
-    from synth import load_motion, scenario
-    from synth._defects import defects_preset
-    from synth._output import render, resolve_rig
+    from synth import defects_preset, load_motion, render, resolve_rig, scenario
 
     rig = resolve_rig(args.rig)
     if not args.calibration and not args.motion:
@@ -147,7 +145,7 @@ def _synth(args):
     if args.marks == "disc":
         from dataclasses import replace
 
-        from tracking._geometry import with_disc_marks
+        from tracking import with_disc_marks
 
         rig = replace(rig, geometry=with_disc_marks(rig.geometry))
     optics = {
@@ -160,8 +158,7 @@ def _synth(args):
         )
         if value is not None
     }
-    from synth._render import check_appearance
-    from synth._scene import Appearance
+    from synth import Appearance, check_appearance
 
     appearance = Appearance(**optics)
     check_appearance(rig.geometry, appearance)
@@ -174,7 +171,7 @@ def _synth(args):
         defects = defects.replace(**overrides)
     effects = _effects(args.effect)
     if args.calibration:
-        from synth._calibration_footage import write_calibration_footage
+        from synth import write_calibration_footage
 
         if effects:
             raise InputError("--effect applies to a simulated --scenario, not to --calibration")

@@ -3,8 +3,14 @@
 import sys
 
 from stabfit._checks import frame_rate
-from stabfit._io import atomic_directory, check_input_path, escape_line, write_text_atomic, writing
 from stabfit._kernels import announce
+from stabfit_common import (
+    atomic_directory,
+    check_input_path,
+    escape_line,
+    write_text_atomic,
+    writing,
+)
 
 
 def register(sub):
@@ -47,7 +53,7 @@ def register(sub):
 def _overlay_rows(result, spec):
     import numpy as np
 
-    import tracking._track as tt
+    import tracking as tt
 
     if not spec:
         return tt.default_overlay_rows(result)
@@ -88,9 +94,7 @@ def run(args):
 def _track(args):
     import fitting
     from stabfit._pipeline import angles_record
-    from tracking import load_geometry, open_source
-    from tracking._overlay import write_overlays
-    from tracking._track import TrackOptions, track
+    from tracking import TrackOptions, load_geometry, open_source, track, write_overlays
 
     geometry = load_geometry(args.rig)
     rate = args.frame_rate or geometry.camera.frame_rate

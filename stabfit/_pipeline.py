@@ -38,7 +38,7 @@ import numpy as np
 
 from stabfit._inputs import diagnosis_dict
 from stabfit._interrupt import Interrupted, commit, in_task, is_interrupt, requested, worker_init
-from stabfit._io import (
+from stabfit_common import (
     OutputExists,
     clean_stale,
     escape_line,
@@ -108,8 +108,7 @@ def input_files(source):
     list of pathlib.Path
         Empty for an empty folder or a missing path.
     """
-    from tracking._errors import InputError
-    from tracking._src_folder import list_frames
+    from tracking import InputError, list_frames
 
     source = Path(source)
     if source.is_dir():
@@ -379,9 +378,8 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
              track_progress=None):  # fmt: skip
     """Track, fit, diagnose and report into ``folder``; fills ``row``; raises on failure."""
     import fitting
-    from fitting._report import write_report
-    from tracking import load_geometry, open_source
-    from tracking._track import track
+    from fitting import write_report
+    from tracking import load_geometry, open_source, track
 
     def stage(name, text):
         logger.info("%s: %s", name, text)
@@ -696,7 +694,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
 
     def work(folder, written):
         import fitting
-        from fitting._report import write_report
+        from fitting import write_report
 
         logger.info("combined fit of %d runs: %s", len(files), ", ".join(identity["runs"]))
         if len(files) < 2:
@@ -746,7 +744,7 @@ SUMMARY = "summary.csv"
 
 
 def _is_run_file(path):
-    from tracking._src_video import VIDEO_SUFFIXES
+    from tracking import VIDEO_SUFFIXES
 
     return path.suffix.lower() in FILM_SUFFIXES + tuple(VIDEO_SUFFIXES)
 
@@ -769,8 +767,7 @@ def discover(campaign, exclude=()):
         Hidden entries are left out; a Photron recording is one
         run however many of its ``.mraw``/``.cih``/``.cihx`` files are present.
     """
-    from tracking._errors import InputError
-    from tracking._src_folder import IMAGE_FORMATS, natural_key
+    from tracking import IMAGE_FORMATS, InputError, natural_key
 
     campaign = Path(campaign)
     if not campaign.exists():
@@ -892,7 +889,7 @@ def summary_csv(rows):
 
 def _check_outdir_placement(outdir, campaign, rig):
     """OUTDIR may sit in CAMPAIGN (it is then no entry) but not be, hold or lie in a run."""
-    from stabfit._io import check_not_input, check_writable
+    from stabfit_common import check_not_input, check_writable
 
     check_writable(outdir, True, kind="folder")
     check_not_input([outdir], [rig])
@@ -992,7 +989,7 @@ SCHEDULER_TIMEOUT = "15s"
 
 def _connect(scheduler):
     """A Dask client of the scheduler at ``scheduler``; one clear line when unreachable."""
-    from tracking._errors import InputError
+    from tracking import InputError
 
     try:
         from distributed import Client
@@ -1056,7 +1053,7 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
     -------
     CampaignOutcome
     """
-    from tracking._errors import InputError
+    from tracking import InputError
 
     started = time.perf_counter()
     if workers is None:
@@ -1142,7 +1139,7 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
 
 def _write_summary(outdir, rows):
     """Write summary.csv unless it already holds exactly ``rows``; returns (path, written)."""
-    from stabfit._io import write_text_atomic
+    from stabfit_common import write_text_atomic
 
     text = summary_csv(rows)
     path = outdir / SUMMARY

@@ -18,7 +18,7 @@ import stabfit
 
 def _expected_errors():
     from stabfit._checks import InputError
-    from stabfit._io import OutputExists
+    from stabfit_common import OutputExists
 
     errors = [InputError, OutputExists, OSError]
     # a package not imported raised nothing; importing it here could fail (half-imported

@@ -7,8 +7,8 @@ from synth._defects import Defects, defects_preset
 from synth._errors import InputError
 from synth._motion import Motion, motion_from_arrays
 from synth._motion_file import load_motion
-from synth._output import RenderSummary, iter_frames, render
-from synth._render import Renderer
+from synth._output import RenderSummary, iter_frames, render, resolve_rig
+from synth._render import Renderer, check_appearance
 from synth._rigfile import SynthRig, load_synth_rig, seed_rig, seed_rig_toml
 from synth._scenarios import scenario, scenario_names
 from synth._scene import Appearance, ModelShape, default_shape
@@ -28,6 +28,7 @@ __all__ = [
     "SynthRig",
     "board_views",
     "calibration_poses",
+    "check_appearance",
     "default_shape",
     "defects_preset",
     "iter_frames",
@@ -36,6 +37,7 @@ __all__ = [
     "motion_from_arrays",
     "render",
     "render_board",
+    "resolve_rig",
     "scenario",
     "scenario_names",
     "seed_rig",

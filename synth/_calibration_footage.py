@@ -158,7 +158,7 @@ def write_calibration_footage(
     pathlib.Path
         ``out``.
     """
-    from stabfit._io import atomic_directory, check_writable
+    from stabfit_common import atomic_directory, check_writable
 
     synth_rig = resolve_rig(rig)
     camera = synth_rig.geometry.camera

@@ -14,7 +14,7 @@ logger = logging.getLogger(__name__)
 
 def _read_motion_csv(path):
     from fitting import InputError as RecordError
-    from fitting._records import read_csv_table
+    from fitting import read_csv_table
 
     path = Path(path)
     try:

@@ -291,7 +291,7 @@ def render(
         Bad settings, or angles that would take a mark out of the frame (before anything
         is written).
     """
-    from stabfit._io import atomic_directory, check_writable
+    from stabfit_common import atomic_directory, check_writable
 
     if image_format not in FORMATS:
         raise InputError(f"format: expected one of {list(FORMATS)}, got {image_format!r}")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from synth._errors import InputError
 from synth._scene import ModelShape, default_shape, shape_from_table
-from tracking._geometry import default_geometry, geometry_to_toml, load_geometry, toml_value
+from tracking import default_geometry, geometry_to_toml, load_geometry, toml_value
 
 SEED_PHYSICS = {
     "units": {"system": "imperial", "polynomial_angle": "rad"},

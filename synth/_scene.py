@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from synth._errors import InputError
-from tracking._geometry import SEED_DIAMETER
+from tracking import SEED_DIAMETER
 
 _SHAPE_COMMENTS = {
     "base_x": "x of the flat base (aft end) [length]",

@@ -221,7 +221,7 @@ def test_force_replaces_outputs(inputs, tmp_path):
 
 
 def test_a_failing_report_leaves_nothing(inputs, tmp_path, monkeypatch):
-    import fitting._report
+    import fitting
 
     _, angles, _, _, rig = inputs
 
@@ -229,7 +229,7 @@ def test_a_failing_report_leaves_nothing(inputs, tmp_path, monkeypatch):
         (directory / "half.png").write_bytes(b"\x89PNG")
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(fitting._report, "write_report", broken)
+    monkeypatch.setattr(fitting, "write_report", broken)
     out, report = tmp_path / "diagnosis.json", tmp_path / "report"
     argv = ["diagnose", str(angles), "--rig", str(rig), "--out", str(out), "--report", str(report)]
     with pytest.raises(RuntimeError, match="disk full"):

@@ -17,9 +17,9 @@ import pytest
 
 import fitting
 from conftest import TABLE1, reference_motion
-from stabfit._io import OutputExists, output_lock
 from stabfit._pipeline import CLASH, _build, discover, run_name
 from stabfit.cli import main
+from stabfit_common import OutputExists, output_lock
 
 
 def _rig_text():
@@ -291,7 +291,7 @@ def test_lock_is_released_by_a_dead_holder(tmp_path):
 
     out = tmp_path / "x.json"
     code = (
-        "import os, sys, time; from stabfit._io import output_lock\n"
+        "import os, sys, time; from stabfit_common import output_lock\n"
         f"with output_lock({str(out)!r}):\n"
         "    print('held', flush=True); time.sleep(60)\n"
     )

@@ -18,9 +18,9 @@ import pytest
 
 import fitting
 from conftest import TABLE1
-from stabfit._io import OutputExists
 from stabfit._pipeline import COLUMNS, confined, run_name, run_one, safe_name
 from stabfit.cli import main
+from stabfit_common import OutputExists
 
 GOOD = {"a": (1.6, 1), "b": (1.2, 2)}  # run -> (duration [s], defect seed)
 
@@ -162,7 +162,7 @@ def test_campaign_outputs(local):
 
 
 def test_rerun_skips_everything_and_changes_no_file(base, local, capsys, monkeypatch):
-    import tracking._track
+    import tracking
 
     out, _, _ = local
     before = snapshot(out)
@@ -173,7 +173,7 @@ def test_rerun_skips_everything_and_changes_no_file(base, local, capsys, monkeyp
         raise AssertionError("the rerun tracked a film it should have skipped")
 
     # The rerun only hashes the frames: tracking any film again (the first pass's cost) fails.
-    monkeypatch.setattr(tracking._track, "track", no_tracking)
+    monkeypatch.setattr(tracking, "track", no_tracking)
     code = main(["batch", str(campaign), "--rig", str(rig), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 3
@@ -428,12 +428,12 @@ def test_logs_of_concurrent_runs_stay_apart(base, tmp_path):
 
 
 def test_report_failure_loses_no_result(base, tmp_path, monkeypatch):
-    import fitting._report
+    import fitting
 
     def broken(diagnosis, directory, provenance=None):
         raise RuntimeError("figure backend exploded")
 
-    monkeypatch.setattr(fitting._report, "write_report", broken)
+    monkeypatch.setattr(fitting, "write_report", broken)
     campaign, rig = make_campaign(base)
     row = run_one(campaign / "run_b", rig, tmp_path / "out")
     assert row["status"] == "ok"

@@ -1,6 +1,7 @@
 """Frames in, reference marks found, alpha and beta out (knows nothing of aerodynamics)."""
 
 from tracking._calibrate import (
+    IMAGE_SUFFIXES,
     BoardSpec,
     CameraCalibration,
     board_pose,
@@ -8,17 +9,46 @@ from tracking._calibrate import (
     calibrate_points,
     detect_board,
     detect_markers,
+    parse_board_size,
 )
-from tracking._calibrate_rig import KnownAngles, RigCalibration, calibrate_rig, load_known_angles
+from tracking._calibrate_rig import (
+    KnownAngles,
+    RigCalibration,
+    calibrate_rig,
+    load_known_angles,
+    report_json,
+    rig_toml_with_geometry,
+)
 from tracking._camera import Camera
 from tracking._errors import InputError
-from tracking._geometry import RigGeometry, default_geometry, load_geometry
+from tracking._geometry import (
+    SEED_DIAMETER,
+    RigGeometry,
+    default_geometry,
+    geometry_to_toml,
+    load_geometry,
+    toml_value,
+    with_disc_marks,
+)
 from tracking._overlay import draw_overlay, write_overlays
 from tracking._sources import Frame, FrameSource, open_source
-from tracking._track import QUALITY_FLAGS, ArraySource, TrackOptions, TrackResult, track
+from tracking._src_folder import IMAGE_FORMATS, list_frames, natural_key
+from tracking._src_video import VIDEO_SUFFIXES
+from tracking._track import (
+    QUALITY_FLAGS,
+    ArraySource,
+    TrackOptions,
+    TrackResult,
+    default_overlay_rows,
+    track,
+)
 
 __all__ = [
+    "IMAGE_FORMATS",
+    "IMAGE_SUFFIXES",
     "QUALITY_FLAGS",
+    "SEED_DIAMETER",
+    "VIDEO_SUFFIXES",
     "ArraySource",
     "BoardSpec",
     "Camera",
@@ -36,12 +66,21 @@ __all__ = [
     "calibrate_points",
     "calibrate_rig",
     "default_geometry",
+    "default_overlay_rows",
     "detect_board",
     "detect_markers",
     "draw_overlay",
+    "geometry_to_toml",
+    "list_frames",
     "load_geometry",
     "load_known_angles",
+    "natural_key",
     "open_source",
+    "parse_board_size",
+    "report_json",
+    "rig_toml_with_geometry",
+    "toml_value",
     "track",
+    "with_disc_marks",
     "write_overlays",
 ]

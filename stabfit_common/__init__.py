@@ -1,0 +1,48 @@
+"""Plumbing shared by every stabfit package: safe files for any writer.
+
+It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` command line
+above them) and imports none of them: atomic writes, one writer per output, outputs that
+never land on an input, and the checks of input paths (FIFOs, devices, symlink loops).
+"""
+
+from stabfit_common._files import (
+    OutputBusy,
+    OutputExists,
+    atomic_directory,
+    check_input_file,
+    check_input_path,
+    check_not_input,
+    check_writable,
+    clean_stale,
+    escape_line,
+    file_mode,
+    folder_mode,
+    lock_path,
+    make_temp_folder,
+    output_lock,
+    replace_folder,
+    write_bytes_atomic,
+    write_text_atomic,
+    writing,
+)
+
+__all__ = [
+    "OutputBusy",
+    "OutputExists",
+    "atomic_directory",
+    "check_input_file",
+    "check_input_path",
+    "check_not_input",
+    "check_writable",
+    "clean_stale",
+    "escape_line",
+    "file_mode",
+    "folder_mode",
+    "lock_path",
+    "make_temp_folder",
+    "output_lock",
+    "replace_folder",
+    "write_bytes_atomic",
+    "write_text_atomic",
+    "writing",
+]

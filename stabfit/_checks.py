@@ -10,6 +10,7 @@ less than half a revolution, a rig file is a page of TOML.
 import math
 import os
 
+import stabfit_common
 from stabfit_common import check_input_path
 
 #: Frame rates accepted [frames/s]: below a frame a minute or above 10 million a second is
@@ -26,7 +27,7 @@ MAX_SPAN_S = 86_400.0
 MAX_SYNTH_FRAMES = 300_000
 
 
-class InputError(ValueError):
+class InputError(stabfit_common.InputError):
     """Bad input found by the command line's own checks."""
 
 

@@ -303,19 +303,10 @@ def _one_line(exc):
 
 def _expected_errors():
     import fitting
-    import synth
-    import tracking
-    from stabfit._checks import InputError
+    from stabfit_common import InputError
 
-    return (
-        InputError,
-        fitting.InputError,
-        fitting.FailedFit,
-        tracking.InputError,
-        synth.InputError,
-        OutputExists,
-        OSError,
-    )
+    # InputError is the base of every package's own (fitting's, tracking's, synth's, ours)
+    return (InputError, fitting.FailedFit, OutputExists, OSError)
 
 
 def _flags(result):

@@ -17,17 +17,10 @@ import stabfit
 
 
 def _expected_errors():
-    from stabfit._checks import InputError
-    from stabfit_common import OutputExists
+    # every package's InputError is one of these: nothing is imported to name them
+    from stabfit_common import InputError, OutputExists
 
-    errors = [InputError, OutputExists, OSError]
-    # a package not imported raised nothing; importing it here could fail (half-imported
-    # after an interruption) and would cost seconds
-    for package in ("fitting", "tracking", "synth"):
-        module = sys.modules.get(package)
-        if hasattr(module, "InputError"):
-            errors.append(module.InputError)
-    return tuple(errors)
+    return (InputError, OutputExists, OSError)
 
 
 def _version():

@@ -1,10 +1,12 @@
 """Plumbing shared by every stabfit package: safe files for any writer.
 
 It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` command line
-above them) and imports none of them: atomic writes, one writer per output, outputs that
-never land on an input, and the checks of input paths (FIFOs, devices, symlink loops).
+above them) and imports none of them: the one base of every package's ``InputError``,
+atomic writes, one writer per output, outputs that never land on an input, and the checks
+of input paths (FIFOs, devices, symlink loops).
 """
 
+from stabfit_common._errors import InputError
 from stabfit_common._files import (
     OutputBusy,
     OutputExists,
@@ -27,6 +29,7 @@ from stabfit_common._files import (
 )
 
 __all__ = [
+    "InputError",
     "OutputBusy",
     "OutputExists",
     "atomic_directory",

@@ -93,16 +93,34 @@ def _main(argv, _interrupt):
         _interrupt.finishing()
         return code
     except KeyboardInterrupt as exc:
-        _interrupt.finishing()  # a second Ctrl-C does not cut the message short
-        what = "nothing was written"
-        if args.command == "batch":
-            what = "finished runs are kept and listed in summary.csv; rerun to do the rest"
-        print(f"stabfit {args.command}: interrupted ({exc or 'SIGINT'}); {what}", file=sys.stderr)
-        return _interrupt.exit_code(exc)
+        return _interrupted(args, exc, _interrupt)
     except _expected_errors() as exc:
+        if _interrupt.is_interrupt(exc):
+            return _interrupted(args, exc, _interrupt)
         _interrupt.finishing()
         message = str(exc)
         if isinstance(exc, OSError) and exc.filename is not None:
             message = f"{exc.filename}: {exc.strerror}"
         print(f"stabfit {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        # a signal inside an import or a library's own machinery can surface as another
+        # error (RuntimeError from a class body cut short): still an interruption
+        if _interrupt.is_interrupt(exc):
+            return _interrupted(args, exc, _interrupt)
+        raise
+
+
+def _interrupted(args, exc, _interrupt):
+    import signal
+
+    _interrupt.finishing()  # a second Ctrl-C does not cut the message short
+    what = "nothing was written"
+    if args.command == "batch":
+        what = "finished runs are kept and listed in summary.csv; rerun to do the rest"
+    name = str(exc) if isinstance(exc, KeyboardInterrupt) and str(exc) else None
+    if name is None:
+        signum = _interrupt.requested()
+        name = signal.Signals(signum).name if signum else "SIGINT"
+    print(f"stabfit {args.command}: interrupted ({name}); {what}", file=sys.stderr)
+    return _interrupt.exit_code(exc)

@@ -104,6 +104,12 @@ class Model:
             t - t[0],
             as_plan(t, steps),
             np.ascontiguousarray(x0, dtype=float),
+            *self._term_arguments(theta),
+        )
+
+    def _term_arguments(self, theta):
+        """The model's terms as every compiled kernel takes them, after its times and state."""
+        return (
             np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
             self.kernel_int,
             self.kernel_sign,
@@ -304,12 +310,7 @@ class Model:
         rate = local_rates(
             t - t.ravel()[0],
             np.ascontiguousarray(X, dtype=float),
-            np.ascontiguousarray(theta[: self.n_dynamic], dtype=float),
-            self.kernel_int,
-            self.kernel_sign,
-            self.kernel_width,
-            self.drift,
-            self.forcing,
+            *self._term_arguments(theta),
             REAL_ROOT_WEIGHT,
         )
         for a, f, _ in self.forcing:

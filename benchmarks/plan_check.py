@@ -165,7 +165,7 @@ def measured_threshold(name, predicted, seeds, pool_map):
     return measured_point(grid[first - 1], rates[first - 1], grid[first], rates[first]), grid, rates
 
 
-def thresholds(draws, measure=False, seeds=20, jobs=1):
+def thresholds(draws, measure=False, seeds=20, jobs=1, only=None):
     rig = rig_at(50.0)
     rng = np.random.default_rng(5)
     per = {name: [] for name in MEASURED}
@@ -176,7 +176,7 @@ def thresholds(draws, measure=False, seeds=20, jobs=1):
         for name in MEASURED:
             per[name].append(p.thresholds[name])
     if measure:
-        return _measured_thresholds(per, seeds, jobs)
+        return _measured_thresholds({n: per[n] for n in (only or per)}, seeds, jobs)
     print(f"{'effect':32s}{'predicted':>12s}{'measured':>12s}{'ratio':>8s}  grid (rates)")
     worst = 1.0
     for name, grid in MEASURED.items():
@@ -199,7 +199,7 @@ def _measured_thresholds(per, seeds, jobs):
           f"({seeds} records a point, measured in this run)", flush=True)  # fmt: skip
     worst = 1.0
     try:
-        for name in MEASURED:
+        for name in per:
             pred = float(np.percentile(per[name], 90))
             meas, grid, rates = measured_threshold(name, pred, seeds, pool_map)
             ratio = pred / meas
@@ -229,12 +229,14 @@ def main():
     th.add_argument("--measure", action="store_true", help="measure the thresholds here")
     th.add_argument("--seeds", type=int, default=20, help="--measure: records a grid point")
     th.add_argument("--jobs", type=int, default=1, help="--measure: processes")
+    th.add_argument("--only", nargs="+", choices=sorted(MEASURED), metavar="EFFECT",
+                    help="--measure: these effects only (default: all)")  # fmt: skip
     sub.add_parser("recommend")
     args = parser.parse_args()
     if args.what == "monte-carlo":
         ok = monte_carlo(args.campaigns)
     elif args.what == "thresholds":
-        ok = thresholds(args.draws, args.measure, args.seeds, args.jobs)
+        ok = thresholds(args.draws, args.measure, args.seeds, args.jobs, args.only)
     else:
         ok = recommend()
     print(f"targets: {'PASS' if ok else 'FAIL'}")

@@ -88,7 +88,10 @@ def run(args):
     where += "" if args.scheduler else "local process(es)"
     print(f"batch: {runs} run(s) in {args.campaign} {where}; a line as each one finishes "
           "(tracking takes seconds per hundred frames)", flush=True)  # fmt: skip
-    announce("batch")
+    if not args.scheduler:  # a scheduler's workers compile (and cache) their own kernels
+        announce("batch")
+    elif args.combine:
+        announce("fit")  # the combined fit runs here
     done = [0]
 
     with bar("batch", len(entries) + bool(args.combine), unit="run") as advance:

@@ -89,6 +89,22 @@ def _unraisable(unraisable):
     (_STATE.get("unraisablehook") or sys.__unraisablehook__)(unraisable)
 
 
+def leave(code):
+    """End an interrupted process now, with ``code``, skipping the interpreter's shutdown.
+
+    By then the run has removed what it made, published nothing half-done and said so on
+    stderr. What is left is the shutdown itself, and a signal that cut a native library
+    short (numba's dispatcher, an OpenBLAS or llvmlite thread pool) can make it abort
+    ("Fatal Python error: PyThreadState_Get ... finalizing", exit -6) after the message was
+    printed. Worker processes need nothing from it: they stop on the SIGTERM the campaign
+    sent them, or on their parent's death.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 def requested():
     """The signal number that asked this process to stop, or None."""
     return _STATE["signum"]

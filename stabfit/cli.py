@@ -71,7 +71,10 @@ def main(argv=None):
     # called as the console script (argv None) the process exits next: keep the handlers,
     # so a signal after the work is done cannot turn its exit code into a kill
     with _interrupt.installed(restore=argv is not None):
-        return _main(argv, _interrupt)
+        code = _main(argv, _interrupt)
+    if argv is None and _interrupt.requested() is not None:
+        _interrupt.leave(code)  # does not return
+    return code
 
 
 def _main(argv, _interrupt):

@@ -24,7 +24,9 @@ def cluster():
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        # None still starts the scheduler's HTTP server on 8787 (a busy port on a shared
+        # machine: a warning, or a second cluster's retries); ":0" takes any free port
+        dashboard_address=":0",
     ) as c:
         yield c
 

@@ -3,7 +3,7 @@
 It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` command line
 above them) and imports none of them: the one base of every package's ``InputError``,
 atomic writes, one writer per output, outputs that never land on an input, and the checks
-of input paths (FIFOs, devices, symlink loops).
+of input paths (FIFOs, devices, symlink loops), and the one TOML writer and editor.
 """
 
 from stabfit_common._errors import InputError
@@ -27,6 +27,7 @@ from stabfit_common._files import (
     write_text_atomic,
     writing,
 )
+from stabfit_common._toml import replace_toml_tables, toml_document, toml_table, toml_value
 
 __all__ = [
     "InputError",
@@ -45,6 +46,10 @@ __all__ = [
     "make_temp_folder",
     "output_lock",
     "replace_folder",
+    "replace_toml_tables",
+    "toml_document",
+    "toml_table",
+    "toml_value",
     "write_bytes_atomic",
     "write_text_atomic",
     "writing",

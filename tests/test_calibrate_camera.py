@@ -1,5 +1,6 @@
 """Camera intrinsics: real OpenCV photos, synthetic round trips, and a bad-input catalogue."""
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -378,6 +379,13 @@ def test_toml_is_the_rig_camera_table(synthetic_views):
     np.testing.assert_array_equal(c["std_distortion"], cal.std_distortion)
     assert [i["file"] for i in c["images"]] == [f"c{i}.png" for i in range(6)]
     assert [i["rms_px"] for i in c["images"]] == [v.rms_px for v in cal.views]
+    # TOML holds no inf: a sigma the views cannot pin is left out and said so, never "inf"
+    unknown = dataclasses.replace(cal, std_distortion=np.full(5, np.inf))
+    text = unknown.to_toml()
+    assert "std_distortion left out" in text and "inf" not in text
+    c = tomllib.loads(text)["camera"]["calibration"]
+    assert "std_distortion" not in c
+    np.testing.assert_array_equal(c["std_matrix"], cal.std_matrix)
 
 
 # ------------------------------------------------------------------------------------------

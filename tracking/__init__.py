@@ -1,5 +1,6 @@
 """Frames in, reference marks found, alpha and beta out (knows nothing of aerodynamics)."""
 
+from stabfit_common import toml_value
 from tracking._calibrate import (
     IMAGE_SUFFIXES,
     BoardSpec,
@@ -27,7 +28,6 @@ from tracking._geometry import (
     default_geometry,
     geometry_to_toml,
     load_geometry,
-    toml_value,
     with_disc_marks,
 )
 from tracking._overlay import draw_overlay, write_overlays

@@ -16,7 +16,6 @@ pixel (OpenCV's convention, docs/rig.md). Board lengths are in whatever unit the
 """
 
 import dataclasses
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from stabfit_common import toml_document, toml_table
 from tracking._errors import InputError
 
 logger = logging.getLogger(__name__)
@@ -575,44 +575,24 @@ class CameraCalibration:
         d = self.to_dict()
         cal = d.pop("calibration")
         images, rejected = cal.pop("images"), cal.pop("rejected")
-        lines = [
-            "# Camera intrinsics from `stabfit calibrate camera` "
-            f"(OpenCV {cv2.__version__}), {self.n_images} of "
-            f"{self.n_images + len(self.rejected)} images.",
-            "# Copy the [camera] keys into rig.toml; frame_rate, mirrored, rvec and tvec come "
+        header = [
+            f"Camera intrinsics from `stabfit calibrate camera` (OpenCV {cv2.__version__}), "
+            f"{self.n_images} of {self.n_images + len(self.rejected)} images.",
+            "Copy the [camera] keys into rig.toml; frame_rate, mirrored, rvec and tvec come "
             "from the rig",
-            "# (`stabfit calibrate rig`). Pixel (x, y) = (column, row), origin at the centre of "
+            "(`stabfit calibrate rig`). Pixel (x, y) = (column, row), origin at the centre of "
             "the top-left pixel.",
-            "",
-            "[camera]",
         ]
-        lines += [f"{key} = {_toml_value(value)}" for key, value in d.items()]
-        lines += ["", "[camera.calibration]"]
-        lines += [f"{key} = {_toml_value(value)}" for key, value in cal.items()]
+        unknown = [k for k in ("std_matrix", "std_distortion") if not np.all(np.isfinite(cal[k]))]
+        for key in unknown:
+            del cal[key]  # TOML holds no inf: an unknown sigma is left out, and said so
+        if unknown:
+            header.append(f"{' and '.join(unknown)} left out: these views do not pin them.")
+        tables = [("camera", toml_table(d)), ("camera.calibration", toml_table(cal))]
         for table, rows in (("images", images), ("rejected", rejected)):
-            for row in rows:
-                lines += ["", f"[[camera.calibration.{table}]]"]
-                lines += [f"{key} = {_toml_value(value)}" for key, value in row.items()]
-        return "\n".join(lines) + "\n"
-
-
-def _toml_value(value):
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        value = float(value)
-        if np.isnan(value):
-            return "nan"
-        if np.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+            if rows:
+                tables.append((f"camera.calibration.{table}", [toml_table(r) for r in rows]))
+        return toml_document(tables, header)
 
 
 def _fit(object_points, image_points, image_size, flags):

@@ -40,7 +40,6 @@ import csv
 import json
 import logging
 import math
-import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -49,10 +48,12 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from stabfit_common import replace_toml_tables
 from tracking._camera import Camera
 from tracking._detect import find_candidates, fit_spots
 from tracking._errors import InputError
 from tracking._geometry import (
+    GEOMETRY_HEADER,
     RigGeometry,
     body_to_tunnel,
     geometry_to_toml,
@@ -1117,9 +1118,7 @@ def _intrinsics(camera, source):
 
 # ---------------------------------------------------------------- rig.toml output
 
-_HEADER = re.compile(r"^\s*\[\[?\s*([A-Za-z_][\w.\-]*)\s*\]\]?\s*(#.*)?$")
 _GEOMETRY_TABLES = ("camera", "gimbal", "marks")
-_GEOMETRY_COMMENT = "# ---- geometry (tracking, synth)"  # geometry_to_toml's header
 
 
 def rig_toml_with_geometry(text, geometry, note=()):
@@ -1130,38 +1129,25 @@ def rig_toml_with_geometry(text, geometry, note=()):
     text : str
         The original rig.toml.
     geometry : RigGeometry
-        The new geometry (written by :func:`tracking._geometry.geometry_to_toml`).
+        The new geometry (written by :func:`tracking.geometry_to_toml`).
     note : sequence of str
         Comment lines put before the geometry.
 
     Returns
     -------
     str
-        The physics tables (and any others, such as synth's ``[shape]``) byte for byte, the
-        old ``[camera]`` (with ``[camera.calibration]``), ``[gimbal]`` and ``[[marks.*]]``
-        tables replaced by the new geometry.
+        The physics tables (and any others, such as synth's ``[shape]``) with the user's
+        comments, the old ``[camera]`` (with ``[camera.calibration]``), ``[gimbal]`` and
+        ``[[marks.*]]`` tables replaced by the new geometry.
     """
-    kept, drop = [], False
-    for line in text.splitlines():
-        match = _HEADER.match(line)
-        if match:
-            root = match.group(1).split(".")[0]
-            drop = root in _GEOMETRY_TABLES
-        if line.startswith(_GEOMETRY_COMMENT):
-            continue
-        if not drop:
-            kept.append(line)
-    while kept and not kept[-1].strip():
-        kept.pop()
-    out = "\n".join(kept) + "\n\n"
-    out += "".join(f"# {n}\n" for n in note)
-    out += geometry_to_toml(geometry)
-    # the contract: every other table unchanged, the geometry read back exactly
-    old, new = tomllib.loads(text), tomllib.loads(out)
-    for key in set(old) | set(new):
-        if key not in _GEOMETRY_TABLES and old.get(key) != new.get(key):
-            raise RuntimeError(f"rig.toml rewrite changed table [{key}]")  # a bug, not input
-    if load_geometry(new) != geometry:
+    out = replace_toml_tables(
+        text,
+        _GEOMETRY_TABLES,
+        geometry_to_toml(geometry),
+        drop_comments=("# " + GEOMETRY_HEADER,),
+        note=note,
+    )
+    if load_geometry(tomllib.loads(out)) != geometry:
         raise RuntimeError("rig.toml rewrite does not read back to the calibrated geometry")
     return out
 

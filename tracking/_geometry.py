@@ -19,6 +19,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from stabfit_common import toml_document, toml_table
 from tracking._camera import Camera
 from tracking._errors import InputError
 
@@ -679,25 +680,6 @@ def load_geometry(source):
         raise InputError(f"{label}: {exc}") from None
 
 
-def toml_value(value):
-    """A Python value as a TOML literal (floats round-trip exactly)."""
-    if isinstance(value, bool | np.bool_):
-        return "true" if value else "false"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        text = repr(float(value))
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write a non-finite number {value!r} to TOML")
-        return text
-    if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
-        return f'"{escaped}"'
-    if isinstance(value, list | tuple | np.ndarray):
-        return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
-
-
 _CAMERA_COMMENTS = {
     "width": "[px]",
     "height": "[px]",
@@ -709,6 +691,18 @@ _CAMERA_COMMENTS = {
     "tvec": "[length]",
 }
 
+
+_GIMBAL_COMMENTS = {
+    "order": "R_TB = Rz(psi) Ry(theta)",
+    "pivot": "pivot in T [length]",
+    "zero_alpha": "reading at alpha = 0",
+    "zero_beta": "reading at beta = 0",
+}
+
+_CAMERA_NOTE = "the virtual camera seen through the mirror"
+
+#: The comment line that opens the geometry tables of a rig.toml.
+GEOMETRY_HEADER = "---- geometry (tracking, synth): see docs/rig.md ----"
 
 _MARK_COMMENTS = {
     "radius": "[length]",
@@ -733,23 +727,17 @@ def geometry_to_toml(geometry, header=True):
         TOML text that :func:`load_geometry` reads back to an equal ``RigGeometry``.
     """
     d = geometry.to_dict()
-    lines = ["# ---- geometry (tracking, synth): see docs/rig.md ----", ""] if header else []
-    lines.append("[camera]                     # the virtual camera seen through the mirror")
-    for key in _CAMERA_KEYS:
-        lines.append(f"{key} = {toml_value(d['camera'][key])}  # {_CAMERA_COMMENTS[key]}")
-    lines += ["", "[gimbal]"]
-    lines.append(f"order = {toml_value(d['gimbal']['order'])}  # R_TB = Rz(psi) Ry(theta)")
-    lines.append(f"pivot = {toml_value(d['gimbal']['pivot'])}  # pivot in T [length]")
-    lines.append(f"zero_alpha = {toml_value(d['gimbal']['zero_alpha'])}  # reading at alpha = 0")
-    lines.append(f"zero_beta = {toml_value(d['gimbal']['zero_beta'])}  # reading at beta = 0")
+    gimbal = toml_table(d["gimbal"], _GIMBAL_COMMENTS)
+    tables = [
+        ("camera", toml_table(d["camera"], _CAMERA_COMMENTS, _CAMERA_NOTE)),
+        ("gimbal", gimbal),
+    ]
     for kind, comment in (("model", "in B, relative to the pivot"), ("fiducial", "in T")):
-        for mark in d["marks"][kind]:
-            lines += ["", f"[[marks.{kind}]]  # position {comment} [length]"]
-            for key in _MARK_KEYS:
-                note = _MARK_COMMENTS.get(key)
-                text = f"{key} = {toml_value(mark[key])}"
-                lines.append(f"{text}  # {note}" if note else text)
-    return "\n".join(lines) + "\n"
+        note = f"position {comment} [length]"
+        rows = [toml_table(mark, _MARK_COMMENTS, note) for mark in d["marks"][kind]]
+        if rows:
+            tables.append((f"marks.{kind}", rows))
+    return toml_document(tables, header=[GEOMETRY_HEADER] if header else ())
 
 
 # ---------------------------------------------------------------- the seed rig

@@ -15,7 +15,7 @@ AWKWARD_STRINGS = [
     "two\nlines\r\nand a tab\t",
     "ünïcödé α β — 風洞",
     "control \x01 \x1f \x7f",
-    "'single' and \"\"\"triple\"\"\"",
+    '\'single\' and """triple"""',
     "",
 ]
 
@@ -23,7 +23,7 @@ AWKWARD_STRINGS = [
 @pytest.mark.parametrize("text", AWKWARD_STRINGS)
 def test_strings_read_back_to_the_same_characters(text):
     assert tomllib.loads(f"s = {toml_value(text)}\n")["s"] == text
-    doc = toml_document([("t", toml_table({"s": text}, notes={"s": "α — 風洞 \"quoted\""}))])
+    doc = toml_document([("t", toml_table({"s": text}, notes={"s": 'α — 風洞 "quoted"'}))])
     assert tomllib.loads(doc)["t"]["s"] == text
 
 

@@ -39,6 +39,10 @@ import numpy as np
 from stabfit._inputs import diagnosis_dict
 from stabfit._interrupt import Interrupted, commit, in_task, is_interrupt, requested, worker_init
 from stabfit_common import (
+    FILM_SUFFIXES,
+    IMAGE_FORMATS,
+    PHOTRON_SUFFIXES,
+    VIDEO_SUFFIXES,
     OutputExists,
     clean_stale,
     escape_line,
@@ -71,8 +75,6 @@ COLUMNS = (
 #: may not be replaced without force (``exists``), an entry of a campaign that is not a run
 #: (``ignored``).
 STATUSES = ("ok", "flagged", "failed", "exists", "ignored")
-FILM_SUFFIXES = (".cine", ".mraw", ".cih", ".cihx")
-_PHOTRON = (".mraw", ".cih", ".cihx")
 
 
 def stabfit_version():
@@ -123,11 +125,11 @@ def input_files(source):
             )
         return list(files)
     if source.is_file():
-        if source.suffix.lower() in _PHOTRON:
+        if source.suffix.lower() in PHOTRON_SUFFIXES:
             return sorted(
                 p
                 for p in source.parent.iterdir()
-                if p.stem == source.stem and p.suffix.lower() in _PHOTRON and p.is_file()
+                if p.stem == source.stem and p.suffix.lower() in PHOTRON_SUFFIXES and p.is_file()
             )
         return [source]
     return []
@@ -735,9 +737,8 @@ SUMMARY = "summary.csv"
 
 
 def _is_run_file(path):
-    from tracking import VIDEO_SUFFIXES
 
-    return path.suffix.lower() in FILM_SUFFIXES + tuple(VIDEO_SUFFIXES)
+    return path.suffix.lower() in FILM_SUFFIXES + VIDEO_SUFFIXES
 
 
 def discover(campaign, exclude=()):
@@ -758,7 +759,7 @@ def discover(campaign, exclude=()):
         Hidden entries are left out; a Photron recording is one
         run however many of its ``.mraw``/``.cih``/``.cihx`` files are present.
     """
-    from tracking import IMAGE_FORMATS, InputError, natural_key
+    from tracking import InputError, natural_key
 
     campaign = Path(campaign)
     if not campaign.exists():
@@ -780,12 +781,12 @@ def discover(campaign, exclude=()):
         )
     photron = {}
     for p in entries:
-        if p.is_file() and p.suffix.lower() in _PHOTRON:
+        if p.is_file() and p.suffix.lower() in PHOTRON_SUFFIXES:
             photron.setdefault(p.stem, []).append(p)
     out = []
     for p in entries:
         reason = None
-        if p.is_file() and p.suffix.lower() in _PHOTRON:
+        if p.is_file() and p.suffix.lower() in PHOTRON_SUFFIXES:
             group = photron[p.stem]
             mraw = [q for q in group if q.suffix.lower() == ".mraw"]
             if p != (mraw[0] if mraw else group[0]):

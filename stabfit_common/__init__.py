@@ -3,7 +3,8 @@
 It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` command line
 above them) and imports none of them: the one base of every package's ``InputError``,
 atomic writes, one writer per output, outputs that never land on an input, and the checks
-of input paths (FIFOs, devices, symlink loops), and the one TOML writer and editor.
+of input paths (FIFOs, devices, symlink loops), the one TOML writer and editor, and the
+one list of image, video and film suffixes.
 """
 
 from stabfit_common._errors import InputError
@@ -27,9 +28,23 @@ from stabfit_common._files import (
     write_text_atomic,
     writing,
 )
+from stabfit_common._suffixes import (
+    FILM_SUFFIXES,
+    IMAGE_FORMATS,
+    IMAGE_SUFFIXES,
+    PHANTOM_SUFFIXES,
+    PHOTRON_SUFFIXES,
+    VIDEO_SUFFIXES,
+)
 from stabfit_common._toml import replace_toml_tables, toml_document, toml_table, toml_value
 
 __all__ = [
+    "FILM_SUFFIXES",
+    "IMAGE_FORMATS",
+    "IMAGE_SUFFIXES",
+    "PHANTOM_SUFFIXES",
+    "PHOTRON_SUFFIXES",
+    "VIDEO_SUFFIXES",
     "InputError",
     "OutputBusy",
     "OutputExists",

@@ -1,8 +1,7 @@
 """Frames in, reference marks found, alpha and beta out (knows nothing of aerodynamics)."""
 
-from stabfit_common import toml_value
+from stabfit_common import IMAGE_FORMATS, IMAGE_SUFFIXES, VIDEO_SUFFIXES, toml_value
 from tracking._calibrate import (
-    IMAGE_SUFFIXES,
     BoardSpec,
     CameraCalibration,
     board_pose,
@@ -32,8 +31,7 @@ from tracking._geometry import (
 )
 from tracking._overlay import draw_overlay, write_overlays
 from tracking._sources import Frame, FrameSource, open_source
-from tracking._src_folder import IMAGE_FORMATS, list_frames, natural_key
-from tracking._src_video import VIDEO_SUFFIXES
+from tracking._src_folder import list_frames, natural_key
 from tracking._track import (
     QUALITY_FLAGS,
     ArraySource,

@@ -35,8 +35,6 @@ DICTIONARIES = {
     if name.startswith("DICT_") and name.upper() == name
 }
 
-#: File suffixes taken as images when a folder is given.
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm")
 
 # Fewest ChArUco corners an image must show to take part: the per-view homography that seeds
 # calibrateCamera needs 4 non-collinear points, 6 leaves a margin against a bad one.

@@ -32,12 +32,13 @@ import math
 import tomllib
 from pathlib import Path
 
+from stabfit_common import IMAGE_FORMATS, PHANTOM_SUFFIXES, PHOTRON_SUFFIXES, VIDEO_SUFFIXES
 from tracking._errors import InputError
 from tracking._src_base import Frame, FrameSource, check_frame_rate, logger
-from tracking._src_folder import IMAGE_FORMATS, FolderSource
+from tracking._src_folder import FolderSource
 from tracking._src_phantom import CineSource
 from tracking._src_photron import PhotronSource
-from tracking._src_video import VIDEO_SUFFIXES, VideoSource
+from tracking._src_video import VideoSource
 
 __all__ = ["Frame", "FrameSource", "open_source"]
 
@@ -105,9 +106,9 @@ def open_source(path, frame_rate=None):
             )
         return FolderSource(folder, frame_rate)
     suffix = path.suffix.lower()
-    if suffix == ".cine":
+    if suffix in PHANTOM_SUFFIXES:
         source = CineSource(path)
-    elif suffix in (".mraw", ".cih", ".cihx"):
+    elif suffix in PHOTRON_SUFFIXES:
         source = PhotronSource(path)
     elif suffix in VIDEO_SUFFIXES:
         return VideoSource(path, frame_rate)

@@ -27,17 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from stabfit_common import IMAGE_FORMATS
 from tracking._errors import InputError
 from tracking._src_base import FrameError, FrameSource, to_grey
 
-IMAGE_FORMATS = {
-    ".png": "PNG",
-    ".tif": "TIFF",
-    ".tiff": "TIFF",
-    ".jpg": "JPEG",
-    ".jpeg": "JPEG",
-    ".bmp": "BMP",
-}
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 

@@ -16,8 +16,6 @@ import numpy as np
 from tracking._errors import InputError
 from tracking._src_base import FrameError, FrameSource, logger, to_grey
 
-VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg", ".mpeg", ".webm")
-
 
 class VideoSource(FrameSource):
     """Frames of a video file through ``cv2.VideoCapture``.

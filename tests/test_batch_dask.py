@@ -73,9 +73,9 @@ def test_dask_gives_the_local_results(base, cluster, capsys):
 
 
 def test_unreachable_scheduler_is_one_line(base, tmp_path, capsys, monkeypatch):
-    import stabfit._pipeline
+    import stabfit._executors
 
-    monkeypatch.setattr(stabfit._pipeline, "SCHEDULER_TIMEOUT", "2s")
+    monkeypatch.setattr(stabfit._executors, "SCHEDULER_TIMEOUT", "2s")
     campaign, rig = make_campaign(base)
     code = main(
         ["batch", str(campaign), "--rig", str(rig), "--out", str(tmp_path / "o"), "--scheduler",

@@ -17,7 +17,8 @@ import pytest
 
 import fitting
 from conftest import TABLE1, reference_motion
-from stabfit._pipeline import CLASH, _build, discover, run_name
+from stabfit._discover import CLASH, discover, run_name
+from stabfit._run_folder import _build
 from stabfit.cli import main
 from stabfit_common import OutputExists, output_lock
 
@@ -230,7 +231,7 @@ def test_file_modes_follow_the_umask(work, tmp_path, mask):
 
 def _trivial_run(folder, identity):
     """A run through the run-folder builder whose work is writing one small fit.json."""
-    from stabfit._pipeline import _empty_row
+    from stabfit._run_folder import _empty_row
 
     row = _empty_row(folder.name, "film")
 
@@ -321,7 +322,7 @@ def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
     import signal
 
     from stabfit import _interrupt
-    from stabfit._pipeline import _empty_row
+    from stabfit._run_folder import _empty_row
 
     folder = tmp_path / "run"
     row = _empty_row("run", "film")

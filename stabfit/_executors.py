@@ -1,0 +1,119 @@
+"""Where a campaign's runs execute: in this process, on local processes, or on Dask.
+
+Each executor calls ``on_result(task, row)`` as a run finishes; a worker that dies takes
+only its own runs (they become failed rows), and an interruption stops every worker.
+"""
+
+import contextlib
+import os
+import signal
+import time
+
+from stabfit._interrupt import Interrupted, commit, in_task, requested, worker_init
+from stabfit._run_folder import _failed, _one_line
+from stabfit._run_one import run_one
+
+
+def _task(args):
+    source, rig, out, force, name, frame_rate = args
+    with in_task():
+        return run_one(source, rig, out, force=force, name=name, frame_rate=frame_rate)
+
+
+def _run_local(tasks, workers, on_result):
+    if workers <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            on_result(task, _task(task))
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)),
+        mp_context=ctx,
+        initializer=worker_init,
+        initargs=(os.getpid(),),
+    )
+    try:
+        futures = {pool.submit(_task, task): task for task in tasks}
+        for future in as_completed(futures):
+            task = futures[future]
+            try:
+                row = future.result()
+            except KeyboardInterrupt:  # a worker told to stop: so are we
+                raise Interrupted(requested() or signal.SIGTERM) from None
+            except Exception as exc:  # a worker process that died takes only its runs
+                row = _failed(task[4], task[0], f"worker process failed: {_one_line(exc)}", task[2])
+            on_result(task, row)
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown()
+
+
+#: Seconds a worker gets to clean up its run after SIGTERM before it is killed.
+STOP_GRACE = 5.0
+
+
+def _stop_pool(pool):
+    """Drop queued runs and end the worker processes (SIGTERM, then SIGKILL)."""
+    with commit():  # a second Ctrl-C must not leave workers behind
+        processes = list((pool._processes or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            with contextlib.suppress(OSError, ValueError):
+                p.terminate()
+        deadline = time.monotonic() + STOP_GRACE
+        for p in processes:
+            with contextlib.suppress(OSError, ValueError, AssertionError):
+                p.join(max(0.0, deadline - time.monotonic()))
+                if p.is_alive():
+                    p.kill()
+                    p.join(1.0)
+        # The executor's manager thread closes its wake-up pipe on the way out; left
+        # running, it races the interpreter's exit hook, which writes to that pipe and
+        # prints "Bad file descriptor" on stderr. Wait for it to finish first.
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(STOP_GRACE)
+
+
+#: How long to try reaching a Dask scheduler.
+SCHEDULER_TIMEOUT = "15s"
+
+
+def _connect(scheduler):
+    """A Dask client of the scheduler at ``scheduler``; one clear line when unreachable."""
+    from tracking import InputError
+
+    try:
+        from distributed import Client
+    except ImportError:  # pragma: no cover - dask[distributed] is a dependency
+        msg = "--scheduler needs dask[distributed]: pip install 'dask[distributed]'"
+        raise InputError(msg) from None
+    try:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, ValueError, TypeError) as exc:
+        raise InputError(
+            f"--scheduler {scheduler}: cannot connect ({_one_line(exc)}); check the address"
+        ) from None
+
+
+def _run_dask(tasks, client, on_result):
+    from distributed import as_completed
+
+    futures = client.map(_task, tasks, pure=False)
+    index = {f.key: task for f, task in zip(futures, tasks, strict=True)}
+    try:
+        for future in as_completed(futures):
+            task = index[future.key]
+            try:
+                row = future.result()
+            except Exception as exc:  # a lost worker takes only its runs
+                row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
+            on_result(task, row)
+    except BaseException:
+        with commit(), contextlib.suppress(Exception):
+            client.cancel(futures)  # queued runs do not start after we stopped
+        raise

@@ -30,8 +30,8 @@ from test_calibrate_rig import TRAIN_DEG, _perturbed  # noqa: E402
 from synth._calibration_footage import CHESSBOARD, board_views, write_calibration_footage  # noqa: E402
 from synth._defects import defects_preset  # noqa: E402
 from synth._output import resolve_rig  # noqa: E402
+from tracking import calibrate_rig, rig_toml_with_geometry  # noqa: E402
 from tracking._calibrate import BoardSpec, calibrate_camera  # noqa: E402
-from tracking._calibrate_rig import calibrate_rig, rig_toml_with_geometry  # noqa: E402
 from tracking._geometry import default_geometry  # noqa: E402
 
 #: The spread the perturbed rig draws each mark coordinate from [ft] (~0.5 mm per mark): the

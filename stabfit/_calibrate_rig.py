@@ -1,7 +1,7 @@
 """``stabfit calibrate rig``: camera pose, zero angles and mark geometry from wind-off frames.
 
 Found by ``stabfit/_cmd_calibrate.py`` (modules ``stabfit/_calibrate_*.py`` add sub-commands
-of ``calibrate``); the work is done by :func:`tracking._calibrate_rig.calibrate_rig`.
+of ``calibrate``); the work is done by :func:`tracking.calibrate_rig`.
 """
 
 import logging

@@ -19,14 +19,7 @@ from stabfit.cli import main
 from synth._calibration_footage import write_calibration_footage
 from synth._defects import defects_preset
 from synth._output import resolve_rig
-from tracking._calibrate_rig import (
-    KnownAngles,
-    _Model,
-    calibrate_rig,
-    identify_fiducials_robust,
-    load_known_angles,
-    rig_toml_with_geometry,
-)
+from tracking._calibrate_rig import calibrate_rig
 from tracking._errors import InputError
 from tracking._geometry import (
     Mark,
@@ -36,6 +29,10 @@ from tracking._geometry import (
     load_geometry,
     with_disc_marks,
 )
+from tracking._known_angles import KnownAngles, load_known_angles
+from tracking._rig_adjustment import _Model
+from tracking._rig_fiducials import identify_fiducials_robust
+from tracking._rig_result import rig_toml_with_geometry
 from tracking._track import track
 
 TRAIN_DEG = [
@@ -510,7 +507,7 @@ def test_intrinsics_uncertainty_enters_the_rig_sigmas(footage, tmp_path):
 def test_reestimated_intrinsics_keep_the_cameras_other_distortion_terms():
     """Only fx fy cx cy k1 k2 p1 p2 k3 are adjusted: a rational model's k4.. stay, and a
     4-term distortion reads as k3 = 0."""
-    from tracking._calibrate_rig import _intrinsics_vector, _with_intrinsics
+    from tracking._rig_intrinsics import _intrinsics_vector, _with_intrinsics
 
     cam = default_geometry().camera
     for dist, k3 in (

@@ -11,14 +11,7 @@ from tracking._calibrate import (
     detect_markers,
     parse_board_size,
 )
-from tracking._calibrate_rig import (
-    KnownAngles,
-    RigCalibration,
-    calibrate_rig,
-    load_known_angles,
-    report_json,
-    rig_toml_with_geometry,
-)
+from tracking._calibrate_rig import calibrate_rig
 from tracking._camera import Camera
 from tracking._errors import InputError
 from tracking._geometry import (
@@ -29,7 +22,9 @@ from tracking._geometry import (
     load_geometry,
     with_disc_marks,
 )
+from tracking._known_angles import KnownAngles, load_known_angles
 from tracking._overlay import draw_overlay, write_overlays
+from tracking._rig_result import RigCalibration, report_json, rig_toml_with_geometry
 from tracking._sources import Frame, FrameSource, open_source
 from tracking._src_folder import list_frames, natural_key
 from tracking._track import (

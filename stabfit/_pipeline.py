@@ -13,7 +13,7 @@ The command line and the tests import from here.
 """
 
 from stabfit._campaign import SUMMARY, CampaignOutcome, run_campaign, summary_csv
-from stabfit._combine import COMBINED, RUN_RIG, combine_runs
+from stabfit._combine import COMBINED, RUN_RIG, combine_runs, run_rig
 from stabfit._discover import CLASH, discover, run_name
 from stabfit._executors import SCHEDULER_TIMEOUT, STOP_GRACE
 from stabfit._run_folder import (
@@ -69,6 +69,7 @@ __all__ = [
     "run_campaign",
     "run_name",
     "run_one",
+    "run_rig",
     "safe_name",
     "stabfit_version",
     "summary_csv",

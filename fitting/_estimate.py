@@ -33,6 +33,16 @@ from fitting._rig import as_rigs, conditions, parameter_scales
 from fitting._terms import STATE_NAMES, TRENDS
 from fitting._terms import effect as lookup_effect
 from fitting._uncertainty import sandwich_covariance
+from stabfit_common import (
+    a_callable,
+    boolean,
+    checked_options,
+    none,
+    number_mapping,
+    one_of,
+    positive,
+    whole,
+)
 
 _log = logging.getLogger("fitting")
 
@@ -44,6 +54,16 @@ NUMERICAL_FLOOR = 1e-9
 COULOMB_WIDTH_FRACTION = 1e-4
 
 
+@checked_options(
+    InputError,
+    max_iterations=whole(1),
+    tolerance=positive(),
+    noise=one_of(*NOISE_MODES),
+    coloured=boolean(),
+    hmax=positive() | none(),
+    warm_start_new=one_of("zero", "equation_error") | number_mapping(),
+    progress=a_callable() | none(),
+)
 @dataclass(frozen=True)
 class Options:
     """Estimator settings (all have working defaults).
@@ -81,26 +101,6 @@ class Options:
     hmax: float | None = None
     warm_start_new: str | dict = "zero"
     progress: Callable | None = None
-
-    def __post_init__(self):
-        if self.noise not in NOISE_MODES:
-            raise InputError(f"noise={self.noise!r}; choose from {', '.join(NOISE_MODES)}")
-        if not isinstance(self.warm_start_new, dict) and self.warm_start_new not in (
-            "zero",
-            "equation_error",
-        ):
-            raise InputError(
-                f"warm_start_new={self.warm_start_new!r}; choose 'zero', 'equation_error' "
-                "or a mapping of start values"
-            )
-        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
-            raise InputError(f"max_iterations={self.max_iterations!r} must be a whole number >= 1")
-        if not self.tolerance > 0:
-            raise InputError(f"tolerance={self.tolerance!r} must be positive")
-        if self.hmax is not None and not self.hmax > 0:
-            raise InputError(f"hmax={self.hmax!r} must be positive (or None)")
-        if self.progress is not None and not callable(self.progress):
-            raise InputError(f"progress={self.progress!r} must be callable (or None)")
 
 
 class _Problem:

@@ -4,7 +4,7 @@ It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` comma
 above them) and imports none of them: the one base of every package's ``InputError``,
 atomic writes, one writer per output, outputs that never land on an input, and the checks
 of input paths (FIFOs, devices, symlink loops), the one TOML writer and editor, and the
-one list of image, video and film suffixes.
+one list of image, video and film suffixes, and options objects that check themselves.
 """
 
 from stabfit_common._errors import InputError
@@ -28,6 +28,19 @@ from stabfit_common._files import (
     write_text_atomic,
     writing,
 )
+from stabfit_common._options import (
+    Rule,
+    a_callable,
+    boolean,
+    checked_options,
+    instance_of,
+    non_negative,
+    none,
+    number_mapping,
+    one_of,
+    positive,
+    whole,
+)
 from stabfit_common._suffixes import (
     FILM_SUFFIXES,
     IMAGE_FORMATS,
@@ -48,6 +61,10 @@ __all__ = [
     "InputError",
     "OutputBusy",
     "OutputExists",
+    "Rule",
+    "a_callable",
+    "boolean",
+    "checked_options",
     "atomic_directory",
     "check_input_file",
     "check_input_path",
@@ -57,9 +74,15 @@ __all__ = [
     "escape_line",
     "file_mode",
     "folder_mode",
+    "instance_of",
     "lock_path",
     "make_temp_folder",
+    "non_negative",
+    "none",
+    "number_mapping",
+    "one_of",
     "output_lock",
+    "positive",
     "replace_folder",
     "replace_toml_tables",
     "toml_document",
@@ -67,5 +90,6 @@ __all__ = [
     "toml_value",
     "write_bytes_atomic",
     "write_text_atomic",
+    "whole",
     "writing",
 ]

@@ -13,6 +13,7 @@ from tracking._calibrate import (
 )
 from tracking._calibrate_rig import calibrate_rig
 from tracking._camera import Camera
+from tracking._detect import DetectOptions
 from tracking._errors import InputError
 from tracking._geometry import (
     SEED_DIAMETER,
@@ -45,6 +46,7 @@ __all__ = [
     "ArraySource",
     "BoardSpec",
     "Camera",
+    "DetectOptions",
     "CameraCalibration",
     "Frame",
     "FrameSource",

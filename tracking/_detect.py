@@ -41,6 +41,9 @@ import cv2
 import numba
 import numpy as np
 
+from stabfit_common import checked_options, non_negative, positive, whole
+from tracking._errors import InputError
+
 #: Status codes of a spot fit.
 OK, EDGE, NO_SPOT, BAD_FIT, FAR, CLUTTER = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = {
@@ -64,6 +67,16 @@ _SQRT2 = math.sqrt(2.0)
 _SQRTPI = math.sqrt(math.pi)
 
 
+@checked_options(
+    InputError,
+    noise_floor=positive(),
+    min_snr=non_negative(),
+    max_shift=positive(),
+    huber=positive(),
+    tukey=positive(),
+    outlier=positive(allow_inf=True),
+    max_iter=whole(1),
+)
 @dataclass(frozen=True)
 class DetectOptions:
     """Settings of the spot fit.

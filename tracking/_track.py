@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from stabfit_common import boolean, checked_options, instance_of, positive, whole
 from tracking._detect import OK, DetectOptions, find_candidates, fit_spots
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
@@ -53,6 +54,16 @@ QUALITY_FLAGS = ("ok", "partial", "unregistered", "lost", "unreadable", "duplica
 TRACKED_FLAGS = ("ok", "partial", "unregistered")
 
 
+@checked_options(
+    InputError,
+    detect=instance_of(DetectOptions),
+    min_marks=whole(2),
+    reject=positive(allow_inf=True),
+    fiducial_gate=positive(),
+    mark_gate=positive(),
+    max_coast=whole(0),
+    flag_repeats=boolean(),
+)
 @dataclass(frozen=True)
 class TrackOptions:
     """Settings of the tracker.

@@ -10,15 +10,9 @@ import pytest
 
 from stabfit.cli import main
 from synth import calibration_poses, render_board
-from tracking._calibrate import (
-    BoardSpec,
-    board_pose,
-    calibrate_camera,
-    calibrate_points,
-    detect_board,
-    detect_markers,
-    load_image,
-)
+from tracking._board_detect import board_pose, detect_board, detect_markers, load_image
+from tracking._calibrate import calibrate_camera, calibrate_points
+from tracking._calibration_board import BoardSpec
 from tracking._errors import InputError
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -1,17 +1,10 @@
 """Frames in, reference marks found, alpha and beta out (knows nothing of aerodynamics)."""
 
 from stabfit_common import IMAGE_FORMATS, IMAGE_SUFFIXES, VIDEO_SUFFIXES, toml_value
-from tracking._calibrate import (
-    BoardSpec,
-    CameraCalibration,
-    board_pose,
-    calibrate_camera,
-    calibrate_points,
-    detect_board,
-    detect_markers,
-    parse_board_size,
-)
+from tracking._board_detect import board_pose, detect_board, detect_markers
+from tracking._calibrate import CameraCalibration, calibrate_camera, calibrate_points
 from tracking._calibrate_rig import calibrate_rig
+from tracking._calibration_board import BoardSpec, parse_board_size
 from tracking._camera import Camera
 from tracking._detect import DetectOptions
 from tracking._errors import InputError

@@ -43,6 +43,16 @@ def frame_rate(text):
     return value
 
 
+def add_frame_rate(parser):
+    """Add ``--frame-rate FPS`` (for folders and videos) to a sub-command's parser."""
+    parser.add_argument(
+        "--frame-rate",
+        type=frame_rate,
+        metavar="FPS",
+        help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
+    )
+
+
 def check_frame_rate(value, where, error=InputError):
     """Refuse a frame rate that is not finite or outside :data:`FRAME_RATE_RANGE`."""
     low, high = FRAME_RATE_RANGE

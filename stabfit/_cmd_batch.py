@@ -2,7 +2,7 @@
 
 import sys
 
-from stabfit._checks import frame_rate
+from stabfit._checks import add_frame_rate
 from stabfit._kernels import announce
 
 
@@ -34,12 +34,7 @@ def register(sub):
         help="local processes (default 1, never slower; more help with 4+ cores and many runs, "
         "see docs/pipeline.md); ignored with --scheduler",
     )
-    p.add_argument(
-        "--frame-rate",
-        type=frame_rate,
-        metavar="FPS",
-        help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
-    )
+    add_frame_rate(p)
     p.add_argument(
         "--combine",
         action="store_true",

@@ -4,7 +4,7 @@ import logging
 import sys
 from pathlib import Path
 
-from stabfit._checks import frame_rate
+from stabfit._checks import add_frame_rate
 from stabfit._kernels import announce
 from stabfit_common import OutputExists, check_input_path, check_not_input, check_writable
 
@@ -24,12 +24,7 @@ def register(sub):
     p.add_argument("--rig", required=True, metavar="R", help="rig.toml (physics and geometry)")
     p.add_argument("--out", required=True, metavar="OUTDIR", help="output folder")
     p.add_argument("--workers", type=int, default=1, metavar="N", help="tracking processes")
-    p.add_argument(
-        "--frame-rate",
-        type=frame_rate,
-        metavar="FPS",
-        help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
-    )
+    add_frame_rate(p)
     p.add_argument("--force", action="store_true", help="replace an existing OUTDIR")
     p.set_defaults(handler=run)
 

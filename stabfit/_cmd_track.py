@@ -2,7 +2,7 @@
 
 import sys
 
-from stabfit._checks import frame_rate
+from stabfit._checks import add_frame_rate
 from stabfit._kernels import announce
 from stabfit_common import (
     atomic_directory,
@@ -33,12 +33,7 @@ def register(sub):
         help="frame numbers to annotate (default: 8 spread over the run and the first flagged)",
     )
     p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
-    p.add_argument(
-        "--frame-rate",
-        type=frame_rate,
-        metavar="FPS",
-        help="frame rate for folders and videos (default: the rig's [camera] frame_rate)",
-    )
+    add_frame_rate(p)
     p.add_argument(
         "--keep-repeats",
         action="store_true",

@@ -25,14 +25,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from test_calibrate_rig import TRAIN_DEG, _perturbed  # noqa: E402
+from test_calibrate_rig import TRAIN_DEG, write_rigs  # noqa: E402
 
 from synth._calibration_footage import CHESSBOARD, board_views, write_calibration_footage  # noqa: E402
 from synth._defects import defects_preset  # noqa: E402
-from synth._output import resolve_rig  # noqa: E402
-from tracking import calibrate_rig, rig_toml_with_geometry  # noqa: E402
+from tracking import calibrate_rig  # noqa: E402
 from tracking._calibrate import BoardSpec, calibrate_camera  # noqa: E402
-from tracking._geometry import default_geometry  # noqa: E402
 
 #: The spread the perturbed rig draws each mark coordinate from [ft] (~0.5 mm per mark): the
 #: marks' prior sd, so that the prior the adjustment assumes is the one the truth came from.
@@ -57,10 +55,7 @@ def _truth_values(truth):
 
 def one_seed(seed, views, root, compare=True):
     rng = np.random.default_rng(20261212 + seed)  # a rig drawn afresh for every seed
-    seed_text = resolve_rig(None).to_toml(header=("seed rig",))
-    (root / "seed_rig.toml").write_text(seed_text, encoding="utf-8")
-    truth = _perturbed(default_geometry(), rng)
-    (root / "truth_rig.toml").write_text(rig_toml_with_geometry(seed_text, truth), "utf-8")
+    truth = write_rigs(root, rng)
     defects = defects_preset("default").replace(exposure=0.0, dropped=0.0, duplicated=0.0)
     write_calibration_footage(
         root / "cal", rig=root / "truth_rig.toml", n_views=1, wind_off_deg=TRAIN_DEG,

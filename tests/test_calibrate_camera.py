@@ -452,6 +452,7 @@ def _bad_inputs(tmp):
     chess = [str(p) for p in chess_files()]
     charuco = str(CHARUCO / "choriginal.jpg")
     chess_args = ["--chessboard", "9x6", "--square", "0.025"]
+    charuco_args = ["--square", "0.04", "--marker", "0.02"]
     cases = [
         ("no board", [str(blank), *chess_args], "no board found in any of the 3 images"),
         ("too few", [*chess[:2], *chess_args], "too few usable images: 2 of 2 (need 4)"),
@@ -462,22 +463,12 @@ def _bad_inputs(tmp):
         ),
         (
             "wrong charuco size",
-            [charuco, "--charuco", "7x5", "--square", "0.04", "--marker", "0.02"],
+            [charuco, "--charuco", "7x5", *charuco_args],
             "17 markers but no ChArUco corners",
         ),
         (
             "wrong dictionary",
-            [
-                charuco,
-                "--charuco",
-                "5x7",
-                "--square",
-                "0.04",
-                "--marker",
-                "0.02",
-                "--dictionary",
-                "DICT_4X4_50",
-            ],
+            [charuco, "--charuco", "5x7", *charuco_args, "--dictionary", "DICT_4X4_50"],
             "no DICT_4X4_50 markers found",
         ),
         (
@@ -509,17 +500,7 @@ def _bad_inputs(tmp):
         ),
         (
             "unknown dictionary",
-            [
-                charuco,
-                "--charuco",
-                "5x7",
-                "--square",
-                "0.04",
-                "--marker",
-                "0.02",
-                "--dictionary",
-                "DICT_9X9",
-            ],
+            [charuco, "--charuco", "5x7", *charuco_args, "--dictionary", "DICT_9X9"],
             "unknown name 'DICT_9X9'",
         ),
         (

@@ -63,14 +63,23 @@ def _perturbed(seed_geometry, rng):
     )
 
 
-@pytest.fixture(scope="module")
-def footage(tmp_path_factory):
-    rng = np.random.default_rng(20261212)
-    root = tmp_path_factory.mktemp("calrig")
+def write_rigs(root, rng):
+    """``root/seed_rig.toml`` and ``root/truth_rig.toml`` (its geometry perturbed by ``rng``).
+
+    Returns the truth geometry.
+    """
     seed_text = resolve_rig(None).to_toml(header=("seed rig",))
     (root / "seed_rig.toml").write_text(seed_text, encoding="utf-8")
     truth = _perturbed(default_geometry(), rng)
     (root / "truth_rig.toml").write_text(rig_toml_with_geometry(seed_text, truth), "utf-8")
+    return truth
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    rng = np.random.default_rng(20261212)
+    root = tmp_path_factory.mktemp("calrig")
+    truth = write_rigs(root, rng)
     # Film defects of a good film (grain, blur, vignetting, flicker, registration jitter,
     # dust) but an instantaneous shutter and no dropped/duplicated slots: the held frames
     # are rows of a motion file, and synth interpolates between rows during an exposure
@@ -304,28 +313,28 @@ def _bad_cases(root, tmp):
         p.write_text(text)
         return str(p)
 
+    def with_angles(name, text):
+        """The arguments with a known-angles CSV of ``text``."""
+        return ["--rig", seed, "--frames", frames, "--angles", csv(name, text)]
+
     cases["missing column"] = (
-        ["--rig", seed, "--frames", frames, "--angles", csv("a.csv", "frame,alpha_rad\n0,0\n")],
+        with_angles("a.csv", "frame,alpha_rad\n0,0\n"),
         "no column beta_rad or beta_deg",
     )
     cases["not a number"] = (
-        ["--rig", seed, "--frames", frames,
-         "--angles", csv("b.csv", "frame,alpha_rad,beta_rad\n0,zero,0\n")],
+        with_angles("b.csv", "frame,alpha_rad,beta_rad\n0,zero,0\n"),
         "column 'alpha_rad' holds 'zero', expected a number",
-    )  # fmt: skip
+    )
     cases["frame not in source"] = (
-        ["--rig", seed, "--frames", frames,
-         "--angles", csv("c.csv", "frame,alpha_rad,beta_rad\n0,0,0\n99,0,0\n")],
+        with_angles("c.csv", "frame,alpha_rad,beta_rad\n0,0,0\n99,0,0\n"),
         "frame 99 is not in",
     )  # fmt: skip
     cases["too few frames"] = (
-        ["--rig", seed, "--frames", frames,
-         "--angles", csv("d.csv", "frame,alpha_deg,beta_deg\n0,0,0\n1,-25,0\n2,-10,0\n")],
+        with_angles("d.csv", "frame,alpha_deg,beta_deg\n0,0,0\n1,-25,0\n2,-10,0\n"),
         "calibration needs at least 4",
     )  # fmt: skip
     cases["repeated frame"] = (
-        ["--rig", seed, "--frames", frames,
-         "--angles", csv("e.csv", "frame,alpha_rad,beta_rad\n0,0,0\n0,0,0\n")],
+        with_angles("e.csv", "frame,alpha_rad,beta_rad\n0,0,0\n0,0,0\n"),
         "frame 0 appears twice",
     )  # fmt: skip
     cases["missing angles file"] = (

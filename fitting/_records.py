@@ -1,10 +1,7 @@
 """Angle records: the angles.csv contract (docs/contracts.md)."""
 
 import csv
-import io
 import math
-import os
-import stat
 from dataclasses import dataclass, field, replace
 from itertools import repeat
 from pathlib import Path
@@ -13,6 +10,8 @@ import numpy as np
 
 from fitting._errors import InputError
 from fitting._units import to_rad
+from stabfit_common import csv_chunks
+from stabfit_common import read_csv_table as _read_csv_table
 
 MIN_SAMPLES = 10
 #: Largest |angle| and sigma a record may hold [rad]: the gimbal turns less than half a
@@ -162,7 +161,7 @@ def load_record(path, progress=None):
         if "frame" in extras:
             extras["frame"].append(_frames(cells[header.index("frame")], path))
     if header is None:
-        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
+        raise InputError(f"{path}: no header row; expected columns {_EXPECTED}")
     line_numbers = np.concatenate(numbers) if numbers else np.zeros(0, np.int64)
     arrays = {}
     for key, (_, unit) in selected.items():
@@ -177,46 +176,13 @@ def load_record(path, progress=None):
 #: Bytes of an angles.csv read and parsed at a time: the text in memory at once (some
 #: 30 000 lines), whatever the record's length.
 _CHUNK_BYTES = 1 << 21
+#: The columns named when an angles file has no header row.
+_EXPECTED = "t_s, alpha_rad, beta_rad"
 
 
 def _data_chunks(path, what, comments, progress=None):
-    """A CSV file's non-blank, non-comment lines as a stream of chunks.
-
-    Yields ``(line numbers, lines)``: an int64 array and the lines as read (newline kept).
-    The ``#`` lines are appended to ``comments`` (without the ``#``) as they go by. A chunk
-    without comments or blank lines (the body of any long record) is passed on whole,
-    without a Python step per line. ``progress(n)`` hears the characters of each chunk read.
-    """
-    number = 0
-    try:
-        mode = os.stat(path).st_mode
-        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-            # a FIFO blocks the open, a device such as /dev/zero has no end: never open them
-            raise InputError(f"{path}: not a regular file; give an {what} CSV file")
-        with open(path, encoding="utf-8-sig") as f:
-            while lines := f.readlines(_CHUNK_BYTES):
-                if progress is not None:
-                    progress(sum(map(len, lines)))
-                first, number = number + 1, number + len(lines)
-                plain = not lines[0].startswith("#") and "\n#" not in "".join(lines)
-                if plain and all(map(str.strip, lines)):
-                    yield np.arange(first, number + 1, dtype=np.int64), lines
-                    continue
-                keep, numbers = [], []
-                for i, line in enumerate(lines, start=first):
-                    if line.startswith("#"):
-                        comments.append(line[1:].strip())
-                    elif line.strip():
-                        keep.append(line)
-                        numbers.append(i)
-                if keep:
-                    yield np.array(numbers, dtype=np.int64), keep
-    except FileNotFoundError:
-        raise InputError(f"{path}: {what} file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text CSV file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the {what} file ({exc.strerror})") from None
+    """A CSV file's data lines in chunks of :data:`_CHUNK_BYTES` (``stabfit_common.csv_chunks``)."""
+    return csv_chunks(path, what, comments, progress, InputError, _CHUNK_BYTES)
 
 
 def _split_quoted(texts, numbers, n_columns, path):
@@ -301,6 +267,8 @@ def _frames(cells, path):
 def read_csv_table(path, what):
     """Header, rows, their line numbers and the ``#`` comments of a CSV file.
 
+    ``stabfit_common.read_csv_table`` with this package's :class:`InputError`.
+
     Parameters
     ----------
     path : Path
@@ -313,18 +281,7 @@ def read_csv_table(path, what):
         A missing, unreadable, non-text, special (FIFO, device) or garbled file, or one
         without a header row.
     """
-    comments, lines, numbers = [], [], []
-    for chunk_numbers, chunk in _data_chunks(Path(path), what, comments):
-        lines += chunk
-        numbers += chunk_numbers.tolist()
-    if not lines:
-        raise InputError(f"{path}: no header row; expected columns t_s, alpha_rad, beta_rad")
-    try:
-        rows = list(csv.reader(io.StringIO("".join(lines))))
-    except csv.Error as exc:
-        raise InputError(f"{path}: garbled CSV ({exc})") from None
-    header = [h.strip() for h in rows[0]]
-    return header, rows[1:], numbers[1:], comments
+    return _read_csv_table(path, what, _EXPECTED, InputError, _CHUNK_BYTES)
 
 
 def _select_columns(header, path):

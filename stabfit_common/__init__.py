@@ -1,12 +1,14 @@
-"""Plumbing shared by every stabfit package: safe files for any writer.
+"""Plumbing shared by every stabfit package: safe files and the readers and writers of all.
 
 It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` command line
 above them) and imports none of them: the one base of every package's ``InputError``,
-atomic writes, one writer per output, outputs that never land on an input, and the checks
-of input paths (FIFOs, devices, symlink loops), the one TOML writer and editor, and the
-one list of image, video and film suffixes, and options objects that check themselves.
+atomic writes, one writer per output, outputs that never land on an input, the checks of
+input paths (FIFOs, devices, symlink loops), the one CSV table reader, the one TOML writer
+and editor, the one list of image, video and film suffixes, and options objects that check
+themselves.
 """
 
+from stabfit_common._csv import csv_chunks, read_csv_table
 from stabfit_common._errors import InputError
 from stabfit_common._files import (
     OutputBusy,
@@ -71,6 +73,7 @@ __all__ = [
     "check_not_input",
     "check_writable",
     "clean_stale",
+    "csv_chunks",
     "escape_line",
     "file_mode",
     "folder_mode",
@@ -82,6 +85,7 @@ __all__ = [
     "number_mapping",
     "one_of",
     "output_lock",
+    "read_csv_table",
     "positive",
     "replace_folder",
     "replace_toml_tables",

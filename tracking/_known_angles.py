@@ -1,12 +1,12 @@
 """The known incidences of wind-off calibration frames, read from a known-angles CSV."""
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from stabfit_common import read_csv_table
 from tracking._errors import InputError
 
 
@@ -68,25 +68,9 @@ def load_known_angles(path):
         Missing file, missing column, a cell that is not a number, a repeated frame, no rows.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: known-angles file not found; give an existing CSV") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read the known-angles CSV ({exc})") from None
-    # (file line number, text) of every line that is not blank or a comment: an error names
-    # the line of the file, comments and blank lines counted
-    numbered = [
-        (n, ln)
-        for n, ln in enumerate(text.splitlines(), start=1)
-        if ln.strip() and not ln.lstrip().startswith("#")
-    ]
-    if not numbered:
-        raise InputError(f"{path}: no header row; expected columns alpha_rad, beta_rad")
-    lines = [ln for _, ln in numbered]
-    reader = csv.DictReader(lines)
-    columns = [c.strip() for c in (reader.fieldnames or [])]
-    reader.fieldnames = columns
+    columns, cells, line_numbers, _ = read_csv_table(
+        path, "known-angles", "alpha_rad, beta_rad", InputError
+    )
     scale = {}
     for axis in ("alpha", "beta"):
         if f"{axis}_rad" in columns:
@@ -97,8 +81,9 @@ def load_known_angles(path):
             raise InputError(f"{path}: no column {axis}_rad or {axis}_deg; the header is {columns}")
     has_frame = "frame" in columns
     frames, alpha, beta = [], [], []
-    for i, row in enumerate(reader):
-        where = f"{path} line {numbered[reader.line_num - 1][0]}"
+    for i, (line, row) in enumerate(zip(line_numbers, cells, strict=True)):
+        where = f"{path} line {line}"
+        row = dict(zip(columns, row, strict=False))
         values = {}
         for axis, (key, factor) in scale.items():
             v = _cell(row, key, where)

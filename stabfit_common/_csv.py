@@ -12,8 +12,6 @@ import os
 import stat
 from pathlib import Path
 
-import numpy as np
-
 from stabfit_common._errors import InputError
 
 #: Bytes of a CSV file read and parsed at a time: the text in memory at once (some
@@ -45,6 +43,8 @@ def csv_chunks(path, what, comments, progress=None, error=InputError, chunk_byte
         comments or blank lines (the body of any long record) is passed on whole, without a
         Python step per line.
     """
+    import numpy as np  # here, not at import: the command line's --help loads no numpy
+
     number = 0
     try:
         mode = os.stat(path).st_mode

@@ -11,8 +11,6 @@ import math
 import tomllib
 from collections.abc import Mapping, Sequence
 
-import tomlkit
-
 
 def _plain(value, key):
     """``value`` as the plain Python types TOML holds (numpy scalars and arrays included)."""
@@ -53,6 +51,8 @@ def toml_value(value, key="value"):
     TypeError
         For a type TOML cannot hold.
     """
+    import tomlkit  # here, not at import: the command line's --help stays light
+
     return tomlkit.item(_plain(value, key)).as_string()
 
 
@@ -72,6 +72,8 @@ def toml_table(values, notes=None, note=None):
     -------
     tomlkit.items.Table
     """
+    import tomlkit
+
     notes = notes or {}
     table = tomlkit.table()
     for key, value in values.items():
@@ -99,6 +101,8 @@ def toml_document(tables, header=()):
     -------
     str
     """
+    import tomlkit
+
     doc = tomlkit.document()
     for line in header:
         doc.add(tomlkit.comment(line))
@@ -148,6 +152,8 @@ def replace_toml_tables(text, drop, new_text, drop_comments=(), note=()):
     RuntimeError
         When the result does not read back to the old tables plus the new ones (a bug).
     """
+    import tomlkit
+
     doc = tomlkit.parse(text)
     for key in drop:
         if key in doc:

@@ -1,11 +1,14 @@
-"""Plumbing shared by every stabfit package: safe files for any writer.
+"""Plumbing shared by every stabfit package: safe files and the readers and writers of all.
 
 It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` command line
 above them) and imports none of them: the one base of every package's ``InputError``,
-atomic writes, one writer per output, outputs that never land on an input, and the checks
-of input paths (FIFOs, devices, symlink loops).
+atomic writes, one writer per output, outputs that never land on an input, the checks of
+input paths (FIFOs, devices, symlink loops), the one CSV table reader, the one TOML writer
+and editor, the one list of image, video and film suffixes, and options objects that check
+themselves.
 """
 
+from stabfit_common._csv import csv_chunks, read_csv_table
 from stabfit_common._errors import InputError
 from stabfit_common._files import (
     OutputBusy,
@@ -27,25 +30,70 @@ from stabfit_common._files import (
     write_text_atomic,
     writing,
 )
+from stabfit_common._options import (
+    Rule,
+    a_callable,
+    boolean,
+    checked_options,
+    instance_of,
+    non_negative,
+    none,
+    number_mapping,
+    one_of,
+    positive,
+    whole,
+)
+from stabfit_common._suffixes import (
+    FILM_SUFFIXES,
+    IMAGE_FORMATS,
+    IMAGE_SUFFIXES,
+    PHANTOM_SUFFIXES,
+    PHOTRON_SUFFIXES,
+    VIDEO_SUFFIXES,
+)
+from stabfit_common._toml import replace_toml_tables, toml_document, toml_table, toml_value
 
 __all__ = [
+    "FILM_SUFFIXES",
+    "IMAGE_FORMATS",
+    "IMAGE_SUFFIXES",
+    "PHANTOM_SUFFIXES",
+    "PHOTRON_SUFFIXES",
+    "VIDEO_SUFFIXES",
     "InputError",
     "OutputBusy",
     "OutputExists",
+    "Rule",
+    "a_callable",
+    "boolean",
+    "checked_options",
     "atomic_directory",
     "check_input_file",
     "check_input_path",
     "check_not_input",
     "check_writable",
     "clean_stale",
+    "csv_chunks",
     "escape_line",
     "file_mode",
     "folder_mode",
+    "instance_of",
     "lock_path",
     "make_temp_folder",
+    "non_negative",
+    "none",
+    "number_mapping",
+    "one_of",
     "output_lock",
+    "read_csv_table",
+    "positive",
     "replace_folder",
+    "replace_toml_tables",
+    "toml_document",
+    "toml_table",
+    "toml_value",
     "write_bytes_atomic",
     "write_text_atomic",
+    "whole",
     "writing",
 ]

@@ -1,5 +1,6 @@
 """Camera intrinsics: real OpenCV photos, synthetic round trips, and a bad-input catalogue."""
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -9,15 +10,9 @@ import pytest
 
 from stabfit.cli import main
 from synth import calibration_poses, render_board
-from tracking._calibrate import (
-    BoardSpec,
-    board_pose,
-    calibrate_camera,
-    calibrate_points,
-    detect_board,
-    detect_markers,
-    load_image,
-)
+from tracking._board_detect import board_pose, detect_board, detect_markers, load_image
+from tracking._calibrate import calibrate_camera, calibrate_points
+from tracking._calibration_board import BoardSpec
 from tracking._errors import InputError
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -378,6 +373,13 @@ def test_toml_is_the_rig_camera_table(synthetic_views):
     np.testing.assert_array_equal(c["std_distortion"], cal.std_distortion)
     assert [i["file"] for i in c["images"]] == [f"c{i}.png" for i in range(6)]
     assert [i["rms_px"] for i in c["images"]] == [v.rms_px for v in cal.views]
+    # TOML holds no inf: a sigma the views cannot pin is left out and said so, never "inf"
+    unknown = dataclasses.replace(cal, std_distortion=np.full(5, np.inf))
+    text = unknown.to_toml()
+    assert "std_distortion left out" in text and "inf" not in text
+    c = tomllib.loads(text)["camera"]["calibration"]
+    assert "std_distortion" not in c
+    np.testing.assert_array_equal(c["std_matrix"], cal.std_matrix)
 
 
 # ------------------------------------------------------------------------------------------
@@ -450,6 +452,7 @@ def _bad_inputs(tmp):
     chess = [str(p) for p in chess_files()]
     charuco = str(CHARUCO / "choriginal.jpg")
     chess_args = ["--chessboard", "9x6", "--square", "0.025"]
+    charuco_args = ["--square", "0.04", "--marker", "0.02"]
     cases = [
         ("no board", [str(blank), *chess_args], "no board found in any of the 3 images"),
         ("too few", [*chess[:2], *chess_args], "too few usable images: 2 of 2 (need 4)"),
@@ -460,22 +463,12 @@ def _bad_inputs(tmp):
         ),
         (
             "wrong charuco size",
-            [charuco, "--charuco", "7x5", "--square", "0.04", "--marker", "0.02"],
+            [charuco, "--charuco", "7x5", *charuco_args],
             "17 markers but no ChArUco corners",
         ),
         (
             "wrong dictionary",
-            [
-                charuco,
-                "--charuco",
-                "5x7",
-                "--square",
-                "0.04",
-                "--marker",
-                "0.02",
-                "--dictionary",
-                "DICT_4X4_50",
-            ],
+            [charuco, "--charuco", "5x7", *charuco_args, "--dictionary", "DICT_4X4_50"],
             "no DICT_4X4_50 markers found",
         ),
         (
@@ -507,17 +500,7 @@ def _bad_inputs(tmp):
         ),
         (
             "unknown dictionary",
-            [
-                charuco,
-                "--charuco",
-                "5x7",
-                "--square",
-                "0.04",
-                "--marker",
-                "0.02",
-                "--dictionary",
-                "DICT_9X9",
-            ],
+            [charuco, "--charuco", "5x7", *charuco_args, "--dictionary", "DICT_9X9"],
             "unknown name 'DICT_9X9'",
         ),
         (

@@ -1,25 +1,12 @@
 """Frames in, reference marks found, alpha and beta out (knows nothing of aerodynamics)."""
 
-from tracking._calibrate import (
-    IMAGE_SUFFIXES,
-    BoardSpec,
-    CameraCalibration,
-    board_pose,
-    calibrate_camera,
-    calibrate_points,
-    detect_board,
-    detect_markers,
-    parse_board_size,
-)
-from tracking._calibrate_rig import (
-    KnownAngles,
-    RigCalibration,
-    calibrate_rig,
-    load_known_angles,
-    report_json,
-    rig_toml_with_geometry,
-)
+from stabfit_common import IMAGE_FORMATS, IMAGE_SUFFIXES, VIDEO_SUFFIXES, toml_value
+from tracking._board_detect import board_pose, detect_board, detect_markers
+from tracking._calibrate import CameraCalibration, calibrate_camera, calibrate_points
+from tracking._calibrate_rig import calibrate_rig
+from tracking._calibration_board import BoardSpec, parse_board_size
 from tracking._camera import Camera
+from tracking._detect import DetectOptions
 from tracking._errors import InputError
 from tracking._geometry import (
     SEED_DIAMETER,
@@ -27,13 +14,13 @@ from tracking._geometry import (
     default_geometry,
     geometry_to_toml,
     load_geometry,
-    toml_value,
     with_disc_marks,
 )
+from tracking._known_angles import KnownAngles, load_known_angles
 from tracking._overlay import draw_overlay, write_overlays
+from tracking._rig_result import RigCalibration, report_json, rig_toml_with_geometry
 from tracking._sources import Frame, FrameSource, open_source
-from tracking._src_folder import IMAGE_FORMATS, list_frames, natural_key
-from tracking._src_video import VIDEO_SUFFIXES
+from tracking._src_folder import list_frames, natural_key
 from tracking._track import (
     QUALITY_FLAGS,
     ArraySource,
@@ -52,6 +39,7 @@ __all__ = [
     "ArraySource",
     "BoardSpec",
     "Camera",
+    "DetectOptions",
     "CameraCalibration",
     "Frame",
     "FrameSource",

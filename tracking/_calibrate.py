@@ -13,403 +13,25 @@ Synthetic views of a board (for round trips and calibration footage) are synth's
 Pixel coordinates are ``(x, y) = (column, row)`` with the origin at the centre of the top-left
 pixel (OpenCV's convention, docs/rig.md). Board lengths are in whatever unit the caller uses
 (the rig's length unit); intrinsics do not depend on it.
+
+Boards are :mod:`tracking._calibration_board`; finding them in a photo and the pose of a
+board, :mod:`tracking._board_detect`; this module is the fit and its result.
 """
 
 import dataclasses
-import json
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from stabfit_common import toml_document, toml_table
+from tracking._board_detect import _unusable_reason, detect_board, load_image
+from tracking._calibration_board import BoardSpec
 from tracking._errors import InputError
 
 logger = logging.getLogger(__name__)
-
-#: Names of OpenCV's predefined ArUco dictionaries accepted for ChArUco boards.
-DICTIONARIES = {
-    name: getattr(cv2.aruco, name)
-    for name in dir(cv2.aruco)
-    if name.startswith("DICT_") and name.upper() == name
-}
-
-#: File suffixes taken as images when a folder is given.
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm")
-
-# Fewest ChArUco corners an image must show to take part: the per-view homography that seeds
-# calibrateCamera needs 4 non-collinear points, 6 leaves a margin against a bad one.
-MIN_CHARUCO_CORNERS = 6
-
-
-def _positive(value, name):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"board {name}: expected a positive length, got {value!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise InputError(f"board {name}: expected a positive length, got {value!r}")
-    return value
-
-
-@dataclass(frozen=True)
-class BoardSpec:
-    """A calibration target: a plain chessboard or a ChArUco board.
-
-    Parameters
-    ----------
-    kind : {"chessboard", "charuco"}
-        Type of target.
-    size : tuple of (int, int)
-        Chessboard: inner corners ``(cols, rows)`` (OpenCV's ``patternSize``, e.g. ``(9, 6)``).
-        ChArUco: squares ``(squares_x, squares_y)`` (e.g. ``(5, 7)``).
-    square : float
-        Side of one square [length unit of the caller, e.g. m].
-    marker : float, optional
-        ChArUco only: side of one ArUco marker, smaller than ``square`` [same unit].
-    dictionary : str, optional
-        ChArUco only: name of an OpenCV predefined dictionary, e.g. ``"DICT_6X6_250"``.
-    legacy_pattern : bool
-        ChArUco only: the board follows the layout of OpenCV < 4.6 (and calib.io), which differs
-        from today's for an even number of rows.
-    """
-
-    kind: str
-    size: tuple
-    square: float
-    marker: float | None = None
-    dictionary: str | None = None
-    legacy_pattern: bool = False
-
-    def __post_init__(self):
-        if self.kind not in ("chessboard", "charuco"):
-            raise InputError(f"board kind: expected 'chessboard' or 'charuco', got {self.kind!r}")
-        try:
-            size = tuple(int(n) for n in self.size)
-        except (TypeError, ValueError):
-            raise InputError(f"board size: expected two integers, got {self.size!r}") from None
-        smallest = 2 if self.kind == "chessboard" else 3
-        what = "inner corners" if self.kind == "chessboard" else "squares"
-        if len(size) != 2 or min(size) < smallest:
-            raise InputError(
-                f"board size: expected two counts of {what} >= {smallest}, got {self.size!r}"
-            )
-        object.__setattr__(self, "size", size)
-        object.__setattr__(self, "square", _positive(self.square, "square"))
-        if self.kind == "chessboard":
-            if self.marker is not None or self.dictionary is not None:
-                raise InputError("board: a chessboard takes no marker size or dictionary")
-            return
-        if self.marker is None:
-            raise InputError("board marker: a ChArUco board needs the marker side (--marker)")
-        marker = _positive(self.marker, "marker")
-        if marker >= self.square:
-            raise InputError(
-                f"board marker: the marker side {marker:g} must be smaller than the square "
-                f"side {self.square:g}"
-            )
-        object.__setattr__(self, "marker", marker)
-        if self.dictionary not in DICTIONARIES:
-            known = ", ".join(sorted(DICTIONARIES))
-            raise InputError(f"board dictionary: unknown name {self.dictionary!r}; known: {known}")
-        n_markers = size[0] * size[1] // 2
-        capacity = cv2.aruco.getPredefinedDictionary(DICTIONARIES[self.dictionary]).bytesList
-        if n_markers > capacity.shape[0]:
-            raise InputError(
-                f"board dictionary: {self.dictionary} holds {capacity.shape[0]} markers, a "
-                f"{size[0]}x{size[1]} board needs {n_markers}"
-            )
-
-    @classmethod
-    def chessboard(cls, cols, rows, square):
-        """A chessboard with ``cols x rows`` inner corners and squares of side ``square``."""
-        return cls("chessboard", (cols, rows), square)
-
-    @classmethod
-    def charuco(cls, squares_x, squares_y, square, marker, dictionary, legacy_pattern=False):
-        """A ChArUco board of ``squares_x x squares_y`` squares."""
-        return cls("charuco", (squares_x, squares_y), square, marker, dictionary, legacy_pattern)
-
-    @property
-    def n_corners(self):
-        """Number of chessboard corners the board carries."""
-        if self.kind == "chessboard":
-            return self.size[0] * self.size[1]
-        return (self.size[0] - 1) * (self.size[1] - 1)
-
-    @property
-    def object_points(self):
-        """Corner positions on the board plane, ndarray of shape (n_corners, 3) [length].
-
-        Row ``i`` is the corner with id ``i``; ``z = 0`` on the board. Chessboard corners are
-        in OpenCV's detection order, ``(col, row) -> (col * square, row * square)``.
-        """
-        if self.kind == "charuco":
-            return np.asarray(self.opencv_board().getChessboardCorners(), dtype=float)
-        cols, rows = self.size
-        grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2)
-        return np.column_stack([grid * self.square, np.zeros(len(grid))])
-
-    @property
-    def extent(self):
-        """Board-plane rectangle covered by squares: ``(x0, y0, x1, y1)`` [length]."""
-        s = self.square
-        if self.kind == "chessboard":
-            return (-s, -s, self.size[0] * s, self.size[1] * s)
-        return (0.0, 0.0, self.size[0] * s, self.size[1] * s)
-
-    def aruco_dictionary(self):
-        """The ``cv2.aruco`` dictionary of the spec's markers."""
-        return cv2.aruco.getPredefinedDictionary(DICTIONARIES[self.dictionary])
-
-    def opencv_board(self):
-        """The ``cv2.aruco.CharucoBoard`` of a ChArUco spec."""
-        if self.kind != "charuco":
-            raise InputError("board: only a ChArUco board has an OpenCV board object")
-        board = cv2.aruco.CharucoBoard(self.size, self.square, self.marker, self.aruco_dictionary())
-        board.setLegacyPattern(bool(self.legacy_pattern))
-        return board
-
-    def describe(self):
-        """One-line human description, e.g. ``chessboard 9x6 inner corners, square 0.025``."""
-        if self.kind == "chessboard":
-            return f"chessboard {self.size[0]}x{self.size[1]} inner corners, square {self.square:g}"
-        legacy = ", legacy layout" if self.legacy_pattern else ""
-        return (
-            f"ChArUco {self.size[0]}x{self.size[1]} squares, square {self.square:g}, "
-            f"marker {self.marker:g}, {self.dictionary}{legacy}"
-        )
-
-    def to_dict(self):
-        """JSON/TOML-safe description."""
-        out = {"board": self.kind, "board_size": list(self.size), "square": self.square}
-        if self.kind == "charuco":
-            out.update(
-                marker=self.marker, dictionary=self.dictionary, legacy_pattern=self.legacy_pattern
-            )
-        return out
-
-
-def parse_board_size(text, option):
-    """Parse ``"9x6"`` into ``(9, 6)``; ``option`` names the command-line option in errors."""
-    parts = str(text).lower().split("x")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        size = (int(parts[0]), int(parts[1]))
-    except ValueError:
-        raise InputError(f"{option} {text}: expected two counts like 9x6") from None
-    return size
-
-
-# ---------------------------------------------------------------------------------------------
-# images and detection
-
-
-def load_image(path):
-    """Read one calibration image as 2-D grey.
-
-    Parameters
-    ----------
-    path : path-like
-        Any format OpenCV reads; colour is converted to grey, 16-bit is kept.
-
-    Returns
-    -------
-    ndarray of shape (height, width), uint8 or uint16
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such image file")
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
-    if image is None or image.size == 0:
-        raise InputError(f"{path}: cannot be read as an image (not a format OpenCV reads?)")
-    return image
-
-
-def _grey8(image):
-    image = np.asarray(image)
-    if image.ndim == 3 and image.shape[2] in (3, 4):
-        image = cv2.cvtColor(
-            image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
-        )
-    if image.ndim != 2 or min(image.shape) < 8:
-        raise InputError(f"image: expected a 2-D grey or BGR colour image, got shape {image.shape}")
-    if image.dtype == np.uint8:
-        return np.ascontiguousarray(image)
-    if not np.issubdtype(image.dtype, np.number):
-        raise InputError(f"image: expected numeric pixels, got dtype {image.dtype}")
-    # High-bit-depth frames: stretch robustly so the detector's thresholds see a full range.
-    lo, hi = np.percentile(image, [0.5, 99.5])
-    if not hi > lo:
-        return np.zeros(image.shape, np.uint8)
-    scaled = (image.astype(float) - lo) * (255.0 / (hi - lo))
-    return np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
-
-
-@dataclass(frozen=True, eq=False)
-class BoardDetection:
-    """Board corners found in one image.
-
-    Attributes
-    ----------
-    corners : ndarray of shape (N, 2) [px]
-        Sub-pixel corner positions.
-    ids : ndarray of shape (N,), int
-        Corner ids (row of :attr:`BoardSpec.object_points`).
-    object_points : ndarray of shape (N, 3) [length]
-        The same corners on the board plane.
-    marker_ids : ndarray of shape (M,), int
-        ChArUco only: ids of the ArUco markers found (empty for a chessboard).
-    marker_corners : ndarray of shape (M, 4, 2) [px]
-        ChArUco only: their four corners, clockwise.
-    """
-
-    corners: np.ndarray
-    ids: np.ndarray
-    object_points: np.ndarray
-    marker_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    marker_corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 2)))
-
-    @property
-    def n_corners(self):
-        """Number of corners found."""
-        return len(self.ids)
-
-
-def _subpix_half_window(corners, size):
-    # cornerSubPix is biased once its window reaches the edges of the neighbouring squares: on
-    # OpenCV's left02.jpg (corner spacing 22 px) a half-window of 0.41, 0.46 and 0.50 spacings
-    # leaves 0.35, 0.91 and 1.22 px reprojection rms where 0.15-0.35 spacings give 0.17 px.
-    # Keep it at a third of the smallest spacing, within 3-11 px (11 is OpenCV's sample's).
-    grid = corners.reshape(size[1], size[0], 2)
-    spacing = min(
-        np.linalg.norm(np.diff(grid, axis=1), axis=2).min(),
-        np.linalg.norm(np.diff(grid, axis=0), axis=2).min(),
-    )
-    return int(np.clip(np.floor(spacing / 3), 3, 11))
-
-
-def detect_board(image, board, camera_matrix=None, distortion=None, subpix_half_window=None):
-    """Find the board's corners in one image.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W) or (H, W, 3)
-        Grey (any integer or float depth) or BGR colour image.
-    board : BoardSpec
-        The target.
-    camera_matrix, distortion : ndarray, optional
-        ChArUco only: a known camera, which lets the detector interpolate corners through an
-        approximate board pose rather than local homographies.
-    subpix_half_window : int, optional
-        Chessboard only: half-size of the ``cornerSubPix`` window [px]; by default a third of
-        the smallest corner spacing, within 3-11 px (OpenCV's calibration sample uses 11).
-
-    Returns
-    -------
-    BoardDetection
-        Empty (``n_corners == 0``) when the board is not found; a chessboard is found whole or
-        not at all.
-    """
-    grey = _grey8(image)
-    if board.kind == "chessboard":
-        flags = (
-            cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
-        )
-        found, corners = cv2.findChessboardCorners(grey, board.size, flags=flags)
-        if not found or corners is None or len(corners) != board.n_corners:
-            return BoardDetection(np.zeros((0, 2)), np.zeros(0, int), np.zeros((0, 3)))
-        corners = corners.reshape(-1, 2).astype(np.float32)
-        if subpix_half_window is None:
-            half = _subpix_half_window(corners, board.size)
-        else:
-            half = int(subpix_half_window)
-            if half < 1:
-                raise InputError(f"subpix window: expected a half-size >= 1 px, got {half}")
-        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
-        corners = cv2.cornerSubPix(
-            grey, corners.reshape(-1, 1, 2), (half, half), (-1, -1), criteria
-        )
-        ids = np.arange(board.n_corners)
-        return BoardDetection(corners.reshape(-1, 2).astype(float), ids, board.object_points)
-
-    cv_board = board.opencv_board()
-    charuco_params = cv2.aruco.CharucoParameters()
-    if camera_matrix is not None:
-        charuco_params.cameraMatrix = np.asarray(camera_matrix, dtype=float)
-        charuco_params.distCoeffs = np.asarray(
-            np.zeros(5) if distortion is None else distortion, dtype=float
-        )
-    detector = cv2.aruco.CharucoDetector(cv_board, charuco_params, cv2.aruco.DetectorParameters())
-    ch_corners, ch_ids, m_corners, m_ids = detector.detectBoard(grey)
-    marker_ids = np.zeros(0, int) if m_ids is None else np.asarray(m_ids).reshape(-1).astype(int)
-    marker_corners = (
-        np.zeros((0, 4, 2))
-        if m_ids is None
-        else np.asarray(m_corners, dtype=float).reshape(-1, 4, 2)
-    )
-    if ch_ids is None or len(ch_ids) == 0:
-        return BoardDetection(
-            np.zeros((0, 2)), np.zeros(0, int), np.zeros((0, 3)), marker_ids, marker_corners
-        )
-    ids = np.asarray(ch_ids).reshape(-1).astype(int)
-    corners = np.asarray(ch_corners, dtype=float).reshape(-1, 2)
-    return BoardDetection(corners, ids, board.object_points[ids], marker_ids, marker_corners)
-
-
-def detect_markers(image, dictionary):
-    """Find loose ArUco markers.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W) or (H, W, 3)
-        Grey or BGR colour image.
-    dictionary : str
-        Name of an OpenCV predefined dictionary, e.g. ``"DICT_6X6_250"``.
-
-    Returns
-    -------
-    ids : ndarray of shape (M,), int
-    corners : ndarray of shape (M, 4, 2) [px]
-        The four corners of each marker, clockwise from its top-left.
-    """
-    if dictionary not in DICTIONARIES:
-        raise InputError(
-            f"dictionary: unknown name {dictionary!r}; known: {', '.join(sorted(DICTIONARIES))}"
-        )
-    detector = cv2.aruco.ArucoDetector(
-        cv2.aruco.getPredefinedDictionary(DICTIONARIES[dictionary]), cv2.aruco.DetectorParameters()
-    )
-    corners, ids, _ = detector.detectMarkers(_grey8(image))
-    if ids is None:
-        return np.zeros(0, int), np.zeros((0, 4, 2))
-    return np.asarray(ids).reshape(-1).astype(int), np.asarray(corners, dtype=float).reshape(
-        -1, 4, 2
-    )
-
-
-def _unusable_reason(detection, board):
-    """Why a detection cannot take part in calibration, or None when it can."""
-    if board.kind == "chessboard":
-        return None if detection.n_corners else "no board found"
-    if detection.n_corners == 0:
-        if len(detection.marker_ids) == 0:
-            return f"no {board.dictionary} markers found"
-        if np.any(detection.marker_ids < board.size[0] * board.size[1] // 2):
-            n = len(detection.marker_ids)
-            return f"{n} markers but no ChArUco corners (wrong size or layout?)"
-        return f"{len(detection.marker_ids)} markers, none of this board"
-    if detection.n_corners < MIN_CHARUCO_CORNERS:
-        return f"only {detection.n_corners} ChArUco corners (need {MIN_CHARUCO_CORNERS})"
-    if board.opencv_board().checkCharucoCornersCollinear(detection.ids.astype(np.int32)):
-        return f"the {detection.n_corners} ChArUco corners found lie on one line"
-    return None
-
-
-# ---------------------------------------------------------------------------------------------
-# calibration
 
 
 @dataclass(frozen=True, eq=False)
@@ -575,44 +197,24 @@ class CameraCalibration:
         d = self.to_dict()
         cal = d.pop("calibration")
         images, rejected = cal.pop("images"), cal.pop("rejected")
-        lines = [
-            "# Camera intrinsics from `stabfit calibrate camera` "
-            f"(OpenCV {cv2.__version__}), {self.n_images} of "
-            f"{self.n_images + len(self.rejected)} images.",
-            "# Copy the [camera] keys into rig.toml; frame_rate, mirrored, rvec and tvec come "
+        header = [
+            f"Camera intrinsics from `stabfit calibrate camera` (OpenCV {cv2.__version__}), "
+            f"{self.n_images} of {self.n_images + len(self.rejected)} images.",
+            "Copy the [camera] keys into rig.toml; frame_rate, mirrored, rvec and tvec come "
             "from the rig",
-            "# (`stabfit calibrate rig`). Pixel (x, y) = (column, row), origin at the centre of "
+            "(`stabfit calibrate rig`). Pixel (x, y) = (column, row), origin at the centre of "
             "the top-left pixel.",
-            "",
-            "[camera]",
         ]
-        lines += [f"{key} = {_toml_value(value)}" for key, value in d.items()]
-        lines += ["", "[camera.calibration]"]
-        lines += [f"{key} = {_toml_value(value)}" for key, value in cal.items()]
+        unknown = [k for k in ("std_matrix", "std_distortion") if not np.all(np.isfinite(cal[k]))]
+        for key in unknown:
+            del cal[key]  # TOML holds no inf: an unknown sigma is left out, and said so
+        if unknown:
+            header.append(f"{' and '.join(unknown)} left out: these views do not pin them.")
+        tables = [("camera", toml_table(d)), ("camera.calibration", toml_table(cal))]
         for table, rows in (("images", images), ("rejected", rejected)):
-            for row in rows:
-                lines += ["", f"[[camera.calibration.{table}]]"]
-                lines += [f"{key} = {_toml_value(value)}" for key, value in row.items()]
-        return "\n".join(lines) + "\n"
-
-
-def _toml_value(value):
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        value = float(value)
-        if np.isnan(value):
-            return "nan"
-        if np.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+            if rows:
+                tables.append((f"camera.calibration.{table}", [toml_table(r) for r in rows]))
+        return toml_document(tables, header)
 
 
 def _fit(object_points, image_points, image_size, flags):
@@ -997,42 +599,3 @@ def calibrate_camera(
     order = {name: n for n, name in enumerate(names)}
     rejected = tuple(sorted(calibration.rejected, key=lambda r: order[r.name]))
     return dataclasses.replace(calibration, rejected=rejected)
-
-
-def board_pose(detection, camera_matrix, distortion):
-    """Pose of a detected board through a known camera, and its reprojection error.
-
-    Parameters
-    ----------
-    detection : BoardDetection
-        At least 4 corners.
-    camera_matrix : ndarray of shape (3, 3) [px]
-    distortion : ndarray of shape (4,), (5,), ...
-
-    Returns
-    -------
-    rvec, tvec : ndarray of shape (3,)
-        ``x_cam = R(rvec) X_board + tvec`` [rad], [length].
-    errors : ndarray of shape (N,)
-        Reprojection error of each corner [px].
-    """
-    if detection.n_corners < 4:
-        raise InputError(f"board pose: needs at least 4 corners, got {detection.n_corners}")
-    matrix = np.asarray(camera_matrix, dtype=float)
-    dist = np.asarray(distortion, dtype=float).reshape(-1)
-    ok, rvec, tvec = cv2.solvePnP(detection.object_points, detection.corners, matrix, dist)
-    if not ok:
-        raise InputError("board pose: solvePnP found no pose")
-    ok, rvec, tvec = cv2.solvePnP(
-        detection.object_points,
-        detection.corners,
-        matrix,
-        dist,
-        rvec,
-        tvec,
-        True,
-        cv2.SOLVEPNP_ITERATIVE,
-    )
-    proj, _ = cv2.projectPoints(detection.object_points, rvec, tvec, matrix, dist)
-    errors = np.linalg.norm(proj.reshape(-1, 2) - detection.corners, axis=1)
-    return rvec.reshape(3), tvec.reshape(3), errors

@@ -29,21 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import fitting  # noqa: E402
 from conftest import PRIMARY, hidden_record  # noqa: E402
 
-# Top of each grid: a clearly visible magnitude (parameter units as in fitting.EFFECTS).
-GRID_TOP = {
-    "coulomb_friction_pitch": 0.8,
-    "coulomb_friction_yaw": 0.8,
-    "quadratic_damping_pitch": 0.2,
-    "quadratic_damping_yaw": 0.2,
-    "cross_coupling_pitch_from_yaw": 4.0,
-    "cross_coupling_yaw_from_pitch": 4.0,
-    "asymmetric_stiffness_pitch": 20.0,
-    "asymmetric_stiffness_yaw": 20.0,
-    "dynamic_pressure_drift": 0.02,
-    "axis_misalignment": 0.01,
-    "periodic_forcing_pitch": 2.0,
-    "periodic_forcing_yaw": 2.0,
-}
+# Top of each grid: a clearly visible magnitude (parameter units as in fitting.EFFECTS), from
+# each effect's declared detection in the registry (fitting.effects).
+GRID_TOP = {name: e.detection.grid_top for name, e in fitting.EFFECTS.items()}
 LEVELS = 7
 DETECTION = 0.9
 
@@ -84,27 +72,12 @@ def tracked_null_record(seed, defects):
     return tracked_record(motion, seed, defects, key=f"null_{defects}_{seed}")
 
 
-# Documented thresholds at 0.03 deg white noise (docs/diagnosis.md): the unit of "k x".
-THRESHOLD = {
-    "coulomb_friction_pitch": 0.0125,
-    "coulomb_friction_yaw": 0.0125,
-    "quadratic_damping_pitch": 0.05,
-    "quadratic_damping_yaw": 0.05,
-    "asymmetric_stiffness_pitch": 10.0,
-    "asymmetric_stiffness_yaw": 10.0,
-    "cross_coupling_pitch_from_yaw": 1.0,
-    "cross_coupling_yaw_from_pitch": 0.5,
-    "dynamic_pressure_drift": 0.005,
-    "axis_misalignment": 0.01,
-    "periodic_forcing_pitch": 1.0,
-    "periodic_forcing_yaw": 1.0,
-}
-# Physical ceilings: a camera rolled by more than ~6 deg or a tunnel drifting by more than
-# 5 %/s is not a record to diagnose but a rig to fix, and an asymmetric stiffness above
-# ~100 1/(s^2 rad) outweighs the yaw stiffness itself (K8 ~ -120 1/s^2) at 35 deg: the
-# model would not oscillate about zero at all.
-CEILING = {"axis_misalignment": 0.1, "dynamic_pressure_drift": 0.05,
-           "asymmetric_stiffness_pitch": 100.0, "asymmetric_stiffness_yaw": 100.0}  # fmt: skip
+# The first version's thresholds at 0.03 deg white noise (docs/diagnosis.md): the unit of
+# "k x", and the physical ceilings on what named-alone flies (e.g. a camera rolled by more
+# than ~6 deg is a rig to fix, not a record to diagnose), both declared in the registry.
+THRESHOLD = {name: e.detection.first for name, e in fitting.EFFECTS.items()}
+CEILING = {name: e.detection.ceiling for name, e in fitting.EFFECTS.items()
+           if e.detection.ceiling is not None}  # fmt: skip
 
 
 CACHE = None  # a folder keeping tracked records between runs (--cache)
@@ -161,8 +134,7 @@ def named_alone(seeds, source, factors, only=None):
             hits, verdicts = 0, []
             for seed in range(seeds):
                 rng = np.random.default_rng(9000 + 97 * seed + int(factor))
-                sign = 1.0 if name.startswith(("coulomb", "quadratic", "periodic")) else (
-                    rng.choice([-1.0, 1.0]))  # fmt: skip
+                sign = rng.choice([-1.0, 1.0]) if fitting.EFFECTS[name].signed else 1.0
                 spec = {name: effect_spec(name, sign * magnitude)}
                 try:
                     motion = synth.simulate(synth.TABLE1_SIMULATION, initial=random_release(rng),

@@ -113,22 +113,10 @@ def monte_carlo(campaigns):
     return worst <= 0.25
 
 
-# benchmarks/diagnose_detection.py thresholds --seeds 10, as docs/diagnosis.md lists it:
-# effect -> (grid value below the 90 % point, its rate, grid value at or above it, its rate)
-MEASURED = {
-    "coulomb_friction_pitch": (0.0125, 0.7, 0.025, 1.0),
-    "coulomb_friction_yaw": (0.00625, 0.2, 0.0125, 1.0),
-    "quadratic_damping_pitch": (0.05, 0.8, 0.1, 1.0),
-    "quadratic_damping_yaw": (0.05, 0.8, 0.1, 1.0),
-    "asymmetric_stiffness_pitch": (10.0, 0.8, 20.0, 1.0),
-    "asymmetric_stiffness_yaw": (5.0, 0.3, 10.0, 0.9),
-    "cross_coupling_pitch_from_yaw": (0.5, 0.8, 1.0, 1.0),
-    "cross_coupling_yaw_from_pitch": (0.5, 0.6, 1.0, 1.0),
-    "dynamic_pressure_drift": (0.005, 0.8, 0.01, 1.0),
-    "axis_misalignment": (0.01, 0.7, 0.02, 1.0),
-    "periodic_forcing_pitch": (1.0 / 2, 0.6, 1.0, 1.0),
-    "periodic_forcing_yaw": (1.0 / 2, 0.7, 1.0, 1.0),
-}
+# benchmarks/diagnose_detection.py thresholds --seeds 10, as docs/diagnosis.md lists it and
+# the registry (fitting.effects) declares it: effect -> (grid value below the 90 % point, its
+# rate, grid value at or above it, its rate)
+MEASURED = {name: e.detection.measured for name, e in fitting.EFFECTS.items()}
 
 
 def measured_point(low, p_low, high, p_high):

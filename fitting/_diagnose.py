@@ -660,6 +660,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     ]
     # hold-out blocks a fraction of a period of the slower judged mode long
     period = HOLDOUT_BLOCK / min(a["frequency_hz"] for a in axes.values() if a["judged"])
+    duration = max(r.t[-1] - r.t[0] for r in records)
     budget = _measurement_budget(records)
     current, selected, table = baseline, [], []
     holdout_cache = {}
@@ -735,6 +736,15 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         for p_value, _, entry, trial in scored:
             if p_value >= level:
                 break
+            effect = EFFECTS[entry["effect"]]
+            if effect.kind == "forcing":
+                # a sinusoid that completes less than one cycle over the record is a trend
+                # (a drifting zero, say), not a fixed-frequency disturbance: the seed search
+                # already excludes such frequencies and the refinement may not reach them
+                f = abs(trial.values[trial.names.index(f"{effect.name}.f")])
+                entry["cycles"] = float(f * duration)
+                if f * duration < 1.0:
+                    continue
             # named only when its size reaches what these records detect 90 % of the time:
             # a marginal pass on coloured tracker error is not an effect
             # and only when what it explains stands above the tracker's own bias budget

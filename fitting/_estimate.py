@@ -213,7 +213,7 @@ class _Problem:
                 out["rows"].append(rows)
             else:
                 X, _, ok = self.model.simulate(record.t, own, x0[r], plans[r])
-            y, _ = self.model.output(X, None, own)
+            y, _ = self.model.output(X, None, own, record.t)
             out["X"].append(X)
             if not ok or not np.all(np.isfinite(y)):
                 out["ok"] = False

@@ -434,7 +434,8 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     X, _, _, _, _, ok = integrate_normal(
         times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, friction,
         friction_sign, np.zeros((0, 2)), np.zeros((0, 2)), theta.shape[0], np.array([1.0, 0, -1]),
-        np.zeros((0, 2, 2)), np.zeros((0, 2, m)), S if sens else np.zeros((0, 4, 0)),
+        np.zeros((0, 3), dtype=np.int64), np.zeros((0, 2, 2)), np.zeros((0, 2, m)),
+        S if sens else np.zeros((0, 4, 0)),
     )  # fmt: skip
     return X, S, ok
 
@@ -498,7 +499,7 @@ def lagged_products(rows, w, lag_weights):
 
 @numba.njit(cache=True)
 def integrate_normal(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing,
-                     friction, friction_sign, z, w, n_params, rotation, lag_weights,
+                     friction, friction_sign, z, w, n_params, rotation, readout, lag_weights,
                      rows, states):  # fmt: skip
     """Integrate with sensitivities and accumulate the normal equations sample by sample.
 
@@ -521,6 +522,9 @@ friction_sign
     rotation : ndarray of shape (3,)
         Recorded axes' rotation (cos phi, sin phi, column of phi in the Jacobian, or -1 for
         none).
+    readout : ndarray of shape (n_readout, 3) of int64
+        Readout terms p t**power added to the recorded angles after the rotation: (axis,
+        column of p, power). Their value is not added here: ``z`` comes without it.
     lag_weights : ndarray of shape (L + 1, 2, 2)
         For the coloured-residual correction (L >= 0): the lag window times the residual
         correlation between channels a (lag k earlier) and b; empty to skip it. The rows
@@ -611,6 +615,8 @@ friction_sign
             row[0, phi_col] = -sin_phi * p0 - cos_phi * p1
             row[1, phi_col] = cos_phi * p0 - sin_phi * p1
             p0, p1 = cos_phi * p0 - sin_phi * p1, sin_phi * p0 + cos_phi * p1
+        for k in range(readout.shape[0]):
+            row[readout[k, 0], readout[k, 1]] = times[i] ** readout[k, 2]
         if rows.shape[0] == n:
             for c in range(2):
                 for j in range(nj):

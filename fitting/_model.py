@@ -33,6 +33,9 @@ class Model:
     exact_friction : bool
         Whether Coulomb friction is integrated exactly (stick-slip events, the default) or
         through the smooth sign tanh(rate / coulomb_width).
+    readout : ndarray of shape (n_readout, 3) of int64
+        Readout terms of output effects: (recorded axis, parameter index, power); each adds
+        ``theta[index] * t**power`` to that recorded angle, t from the record's first sample.
     """
 
     effects: tuple
@@ -51,6 +54,7 @@ class Model:
     kernel_width: np.ndarray
     friction: np.ndarray
     friction_sign: np.ndarray
+    readout: np.ndarray
 
     @property
     def names(self):
@@ -155,6 +159,8 @@ class Model:
         lags = np.zeros((0, 2, 2)) if lag_weights is None else np.ascontiguousarray(lag_weights)
         if rows is None:
             rows = np.zeros((0, 2, len(self.parameters) + 4))
+        # readout terms do not depend on the state: the kernel compares z minus them
+        z = np.asarray(z, dtype=float) - self.readout_offsets(t, theta)
         return integrate_normal(
             *self._kernel_arguments(t, theta, x0, steps),
             self.friction,
@@ -163,6 +169,7 @@ class Model:
             np.ascontiguousarray(w, dtype=float),
             len(self.parameters),
             rotation,
+            self.readout,
             lags,
             rows,
             np.zeros((0, 4, 0)),
@@ -219,13 +226,22 @@ class Model:
         ok : bool
         """
         X, S, ok = self.simulate(t, theta, x0, steps, sens)
-        y, J = self.output(X, S if sens else None, theta)
+        y, J = self.output(X, S if sens else None, theta, t)
         return y, J, ok
 
-    def output(self, X, S, theta):
+    def readout_offsets(self, t, theta):
+        """What the readout terms add to the recorded angles at times t, shape (N, 2) [rad]."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((len(t), 2))
+        for axis, p, power in self.readout:
+            out[:, axis] += theta[p] * (t - t[0]) ** power
+        return out
+
+    def output(self, X, S, theta, t=None):
         """Recorded angles (N, 2) from states X (N, 4), and their Jacobian from S (or None).
 
-        The only measurement-side effect is the rotation of the recorded axes.
+        The measurement-side effects: the rotation of the recorded axes, then the readout
+        terms, which need the sample times ``t`` [s].
         """
         y = X[:, [0, 2]]
         J = None
@@ -243,6 +259,14 @@ class Model:
                 J = np.einsum("ab,nbp->nap", R, J)
                 J[:, :, self.misalignment] = y @ dR.T
             y = y @ R.T
+        if len(self.readout):
+            if t is None:
+                raise ValueError("a model with readout terms needs the sample times")
+            y = y + self.readout_offsets(t, theta)
+            if J is not None:
+                elapsed = np.asarray(t, dtype=float) - t[0]
+                for axis, p, power in self.readout:
+                    J[:, axis, p] += elapsed**power
         return y, J
 
     def accelerations(self, t, state, theta):
@@ -403,8 +427,8 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH, exact_friction=
         term_int=term_int,
         term_sign=term_sign,
         term_width=term_width,
-        drift=index.get("dynamic_pressure_drift.r", -1),
-        misalignment=index.get("axis_misalignment.phi", -1),
+        drift=next((index[e.parameters[0].name] for e in chosen if e.kind == "drift"), -1),
+        misalignment=next((index[e.parameters[0].name] for e in chosen if e.rotation), -1),
         coulomb_width=float(coulomb_width),
         forcing=forcing,
         exact_friction=bool(exact_friction),
@@ -413,6 +437,10 @@ def build_model(effects=(), coulomb_width=DEFAULT_COULOMB_WIDTH, exact_friction=
         kernel_width=np.ascontiguousarray(term_width[smooth]),
         friction=friction,
         friction_sign=friction_sign,
+        readout=np.array(
+            [(r.axis, index[r.parameter], r.power) for e in chosen for r in e.readout],
+            dtype=np.int64,
+        ).reshape(-1, 3),
     )
 
 
@@ -428,7 +456,7 @@ def accelerations(t, state, parameters, effects=(), coulomb_width=DEFAULT_COULOM
     parameters : mapping
         ``K1`` .. ``K10`` and ``"<effect>.<name>"`` values; absent effect parameters are zero.
     effects : iterable of str
-        Effect names; measurement-side effects (``axis_misalignment``) do not act here.
+        Effect names; measurement-side effects (``output`` kind) do not act here.
 
     Returns
     -------

@@ -48,6 +48,7 @@ from fitting._result import (
 )
 from fitting._rig import COEFFICIENT_NAMES
 from fitting._units import from_rad
+from fitting.effects import AXIS_NAMES, EFFECTS
 
 __all__ = [
     "CURVES",
@@ -168,7 +169,7 @@ def effect_sizes(result):
     velocity-squared damping, the restoring moment for stiffness, coupling and forcing terms,
     all aerodynamic terms for a drifting dynamic pressure. Moments are the accelerations times
     the axis' moment of inertia. A camera roll (``axis_misalignment``) is sized by the angle
-    it mixes from one axis into the other.
+    it mixes from one axis into the other, a drifting zero by the angle it adds.
 
     Parameters
     ----------
@@ -180,7 +181,8 @@ def effect_sizes(result):
     list of dict
         One per effect and axis: ``effect``, ``axis`` ("pitch"/"yaw"), ``peak_torque`` and
         ``competing_peak_torque`` [rig torque unit], ``share_pct`` [%] (peak over peak),
-        ``competes_with`` (text), ``unit``; for a camera roll ``peak_angle_deg`` instead.
+        ``competes_with`` (text), ``unit``; for a camera roll ``peak_angle_deg`` instead, and
+        for a readout term (a drifting zero) ``peak_angle_deg`` with ``angle_is`` "offset".
     """
     from fitting._model import accelerations
 
@@ -197,6 +199,20 @@ def effect_sizes(result):
             sizes.append({"effect": effect, "axis": "both", "competes_with": "the measured angle",
                           "peak_angle_deg": float(np.degrees(abs(phi) * peak)),
                           "share_pct": float(100.0 * abs(np.sin(phi))), "unit": "deg"})  # fmt: skip
+            continue
+        readout = EFFECTS[effect].readout if effect in EFFECTS else ()
+        for term in readout:
+            # a readout term (a drifting zero) is sized by the angle it adds to the record by
+            # the end of the longest record, against the recorded angle's peak
+            span = max(float(t[-1] - t[0]) for t in result.times)
+            peak = abs(float(values.get(term.parameter, 0.0))) * span**term.power
+            recorded = max(float(np.nanmax(np.abs(y[:, term.axis]))) for y in result.predicted)
+            sizes.append({"effect": effect, "axis": AXIS_NAMES[term.axis],
+                          "competes_with": "the measured angle",
+                          "peak_angle_deg": float(np.degrees(peak)), "angle_is": "offset",
+                          "share_pct": 100.0 * peak / recorded if recorded > 0 else None,
+                          "unit": "deg"})  # fmt: skip
+        if readout:
             continue
         own = [n for n in result.names if n.startswith(effect + ".")]
         kind = next((v for k, v in _COMPETES.items() if effect.startswith(k)), "aerodynamic")
@@ -439,7 +455,9 @@ def _effects_html(final, readings):
         rows = []
         for z in sizes:
             if "peak_angle_deg" in z:
-                size = f"{_fmt(z['peak_angle_deg'], '.3g')} deg of cross-talk"
+                size = (
+                    f"{_fmt(z['peak_angle_deg'], '.3g')} deg of {z.get('angle_is', 'cross-talk')}"
+                )
                 rows.append([_esc(z["effect"]), z["axis"], size, _esc(z["competes_with"]), "–",
                              _fmt(z["share_pct"], ".3g")])  # fmt: skip
                 continue

@@ -4,25 +4,39 @@ Every dynamic term adds ``sign * p * q(t) * g(x)`` to alpha'' or beta'', where `
 parameter, ``g`` a regressor of the state ``x = [alpha, alpha_dot, beta, beta_dot]`` and
 ``q(t) = 1 + r t`` when the term scales with dynamic pressure and ``dynamic_pressure_drift``
 is in the model (1 otherwise); in a fit, t counts from each record's first sample. The
-regressor kinds below and their derivatives are all the integrator needs, so an effect made
-of existing kinds is one table entry here, and a new kind is one more branch of
-:func:`regressor`; neither touches the integrator or the estimator.
-Measurement-side effects change the recorded angles instead (``output`` effects).
+regressor kinds and their derivatives are all the integrator needs, so an effect made of
+existing kinds is one module of the registry (``fitting.effects``, where every named effect is
+declared), and a new kind is one more branch of :func:`regressor`; neither touches the
+integrator or the estimator. Measurement-side effects change the recorded angles instead
+(``output`` effects: a rotation, or readout terms ``p t**power``).
 """
-
-from dataclasses import dataclass
 
 import numpy as np
 
-# Regressor kinds g(x_v, delta^2); x_v is the state component the term reads.
-CONST = 0  # 1
-LIN = 1  # x_v
-D2LIN = 2  # delta^2 x_v
-ABSLIN = 3  # x_v |x_v|
-TANH = 4  # tanh(x_v / width): a smooth sign(x_v)
+from fitting.effects import (
+    ABSLIN,
+    ALPHA,
+    ALPHA_DOT,
+    BETA,
+    BETA_DOT,
+    CONST,
+    D2LIN,
+    EFFECTS,
+    LIN,
+    SCALINGS,
+    STATE_NAMES,
+    TANH,
+    Effect,
+    Parameter,
+    Reading,
+    Term,
+    damping,
+    stiffness,
+)
 
-ALPHA, ALPHA_DOT, BETA, BETA_DOT = range(4)
-STATE_NAMES = ("alpha", "alpha_dot", "beta", "beta_dot")
+__all__ = ["ABSLIN", "ALPHA", "ALPHA_DOT", "BETA", "BETA_DOT", "CONST", "D2LIN", "EFFECTS",
+           "LIN", "SCALINGS", "STATE_NAMES", "TANH", "BASELINE", "TRENDS", "TREND_K", "Effect",
+           "Parameter", "Term", "effect", "regressor"]  # fmt: skip
 
 
 def regressor(kind, xv, d2, width):
@@ -56,68 +70,6 @@ def regressor(kind, xv, d2, width):
         return xv * a, 2.0 * a, 0.0 * xv
     th = np.tanh(xv / width)
     return th, (1.0 - th * th) / width, 0.0 * xv
-
-
-@dataclass(frozen=True)
-class Term:
-    """One additive term of alpha'' (axis 0) or beta'' (axis 1)."""
-
-    parameter: str
-    axis: int
-    kind: int
-    variable: int
-    sign: float = 1.0
-    dynamic_pressure: bool = False
-
-
-# How a shared parameter carries over between tunnel conditions (docs/fitting.md, "Campaigns
-# across tunnel conditions"): the rig factor its value is proportional to at a fixed physical
-# quantity. "pitch_damping" is Q S d^2 / (2 u Iy) (a damping coefficient is what is shared),
-# "pitch_stiffness" Q S d / Iy (a moment coefficient), "pitch_inertia" 1 / Iy (a torque), the
-# yaw ones likewise with Iz; "none": the value itself is shared (a rate, an angle, a frequency).
-SCALINGS = (
-    "pitch_damping",
-    "pitch_stiffness",
-    "pitch_inertia",
-    "yaw_damping",
-    "yaw_stiffness",
-    "yaw_inertia",
-    "none",
-)
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """A model parameter with its unit and how it carries over between tunnel conditions.
-
-    ``scaling`` is one of :data:`SCALINGS`; ``trend`` marks a parameter that acts in
-    proportion to a record's relative dynamic pressure, ``Q / Q_ref - 1`` (the
-    ``*_varies_with_q`` effects of :data:`TRENDS`).
-    """
-
-    name: str
-    unit: str
-    description: str
-    scaling: str = "none"
-    trend: bool = False
-
-
-@dataclass(frozen=True)
-class Effect:
-    """A named physical effect: parameters and the terms they enter.
-
-    ``kind`` is "dynamic" (terms added to the accelerations), "drift" (the dynamic-pressure
-    factor ``1 + r t`` on the baseline aerodynamic terms), "forcing" (a sinusoid of fitted
-    amplitude, frequency and phase added to one axis's acceleration; ``axis`` says which)
-    or "output" (a change of the recorded angles).
-    """
-
-    name: str
-    parameters: tuple
-    terms: tuple = ()
-    kind: str = "dynamic"
-    description: str = ""
-    axis: int | None = None
 
 
 def _K(i, unit, description, scaling):
@@ -155,148 +107,14 @@ BASELINE = Effect(
 )
 
 
-def _axis_effects(stem, description, unit, symbol, kind, variable, sign, axis_rate, scaling):
-    """The _pitch and _yaw variants of a single-parameter effect on one axis."""
-    out = []
-    for axis, suffix in ((0, "pitch"), (1, "yaw")):
-        name = f"{stem}_{suffix}"
-        var = variable + 2 * axis if axis_rate else variable
-        out.append(
-            Effect(
-                name=name,
-                parameters=(
-                    Parameter(f"{name}.{symbol}", unit, description, f"{suffix}_{scaling}"),
-                ),  # fmt: skip
-                terms=(Term(f"{name}.{symbol}", axis, kind, var, sign),),
-                description=f"{description} ({suffix})",
-            )
-        )
-    return out
-
-
-EFFECTS = {
-    e.name: e
-    for e in (
-        *_axis_effects(
-            "coulomb_friction",
-            "dry bearing friction",
-            "rad/s^2",
-            "F",
-            TANH,
-            ALPHA_DOT,
-            -1.0,
-            True,
-            "inertia",
-        ),
-        *_axis_effects(
-            "quadratic_damping",
-            "velocity-squared damping of the rig",
-            "1/rad",
-            "c",
-            ABSLIN,
-            ALPHA_DOT,
-            -1.0,
-            True,
-            "inertia",
-        ),
-        *_axis_effects(
-            "asymmetric_stiffness",
-            "restoring moment not odd in angle",
-            "1/(s^2 rad)",
-            "a",
-            ABSLIN,
-            ALPHA,
-            1.0,
-            True,
-            "stiffness",
-        ),
-        Effect(
-            "cross_coupling_pitch_from_yaw",
-            (
-                Parameter(
-                    "cross_coupling_pitch_from_yaw.k_beta",
-                    "1/s^2",
-                    "alpha'' per beta",
-                    "pitch_stiffness",
-                ),
-                Parameter(
-                    "cross_coupling_pitch_from_yaw.k_r",
-                    "1/s",
-                    "alpha'' per beta_dot",
-                    "pitch_damping",
-                ),
-            ),
-            (
-                Term("cross_coupling_pitch_from_yaw.k_beta", 0, LIN, BETA),
-                Term("cross_coupling_pitch_from_yaw.k_r", 0, LIN, BETA_DOT),
-            ),
-            description="aerodynamic cross-coupling into pitch",
-        ),
-        Effect(
-            "cross_coupling_yaw_from_pitch",
-            (
-                Parameter(
-                    "cross_coupling_yaw_from_pitch.k_alpha",
-                    "1/s^2",
-                    "beta'' per alpha",
-                    "yaw_stiffness",
-                ),
-                Parameter(
-                    "cross_coupling_yaw_from_pitch.k_q",
-                    "1/s",
-                    "beta'' per alpha_dot",
-                    "yaw_damping",
-                ),
-            ),
-            (
-                Term("cross_coupling_yaw_from_pitch.k_alpha", 1, LIN, ALPHA),
-                Term("cross_coupling_yaw_from_pitch.k_q", 1, LIN, ALPHA_DOT),
-            ),
-            description="aerodynamic cross-coupling into yaw",
-        ),
-        Effect(
-            "dynamic_pressure_drift",
-            (Parameter("dynamic_pressure_drift.r", "1/s", "relative drift rate of Q"),),
-            kind="drift",
-            description="tunnel dynamic pressure drifting during the run",
-        ),
-        *(
-            Effect(
-                f"periodic_forcing_{suffix}",
-                (
-                    Parameter(
-                        f"periodic_forcing_{suffix}.A",
-                        "rad/s^2",
-                        "forcing amplitude",
-                        f"{suffix}_inertia",
-                    ),
-                    Parameter(f"periodic_forcing_{suffix}.f", "Hz", "forcing frequency"),
-                    Parameter(f"periodic_forcing_{suffix}.phi", "rad", "phase at the start"),
-                ),
-                kind="forcing",
-                description=f"a fixed-frequency disturbance ({suffix}): buffet, shedding, "
-                "tunnel or sting resonance",
-                axis=axis,
-            )
-            for axis, suffix in ((0, "pitch"), (1, "yaw"))
-        ),
-        Effect(
-            "axis_misalignment",
-            (Parameter("axis_misalignment.phi", "rad", "camera/mirror roll about the view"),),
-            kind="output",
-            description="measured (alpha, beta) rotated by phi",
-        ),
-    )
-}
-
-
-def _trend(stem, coefficient, k, axis, variable, scaling):
+def _trend(stem, coefficient, k, axis, variable, scaling, factor):
     """A campaign effect: coefficient ``coefficient`` linear in the dynamic pressure.
 
     Its parameter ``b`` [unit of ``k`` at the reference rig] enters like ``k`` times
     ``x = Q / Q_ref - 1``: a record flown at Q has ``k = scale(Q) * (C + (b / scale_ref) x)``,
     so ``b / scale_ref`` is the coefficient's change per relative change of Q and
-    ``b / (scale_ref Q_ref)`` its slope dC/dQ.
+    ``b / (scale_ref Q_ref)`` its slope dC/dQ, the reading (``factor(rig)`` is the
+    coefficient per K of the axis, signed).
     """
     name = f"{stem}_varies_with_q"
     unit = "1/s" if variable in (ALPHA_DOT, BETA_DOT) else "1/s^2"
@@ -307,6 +125,13 @@ def _trend(stem, coefficient, k, axis, variable, scaling):
         terms=(Term(f"{name}.b", axis, LIN, variable, dynamic_pressure=True),),
         description=f"{coefficient} changing linearly with the dynamic pressure "
         "(records at two or more tunnel conditions)",
+        readings={
+            f"{name}.b": Reading(
+                f"d{coefficient}/dQ",
+                lambda rig: factor(rig) / rig.dynamic_pressure,
+                "1/rad per {force}/{length}^2",
+            )
+        },
     )
 
 
@@ -315,10 +140,11 @@ def _trend(stem, coefficient, k, axis, variable, scaling):
 TRENDS = {
     e.name: e
     for e in (
-        _trend("cmq", "Cmq0", "K1", 0, ALPHA_DOT, "pitch_damping"),
-        _trend("cma", "Cma0", "K3", 0, ALPHA, "pitch_stiffness"),
-        _trend("cnr", "Cnr0", "K6", 1, BETA_DOT, "yaw_damping"),
-        _trend("cnb", "Cnb0", "K8", 1, BETA, "yaw_stiffness"),
+        # the slope with Q at the reference rig (yaw stiffness: K8 carries minus Cnb0)
+        _trend("cmq", "Cmq0", "K1", 0, ALPHA_DOT, "pitch_damping", lambda r: 1 / damping(r, 0)),
+        _trend("cma", "Cma0", "K3", 0, ALPHA, "pitch_stiffness", lambda r: 1 / stiffness(r, 0)),
+        _trend("cnr", "Cnr0", "K6", 1, BETA_DOT, "yaw_damping", lambda r: 1 / damping(r, 1)),
+        _trend("cnb", "Cnb0", "K8", 1, BETA, "yaw_stiffness", lambda r: -1 / stiffness(r, 1)),
     )
 }
 

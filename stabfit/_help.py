@@ -24,26 +24,12 @@ class LazyHelp(str):
         return self._make() % params
 
 
-#: The effect names of the vocabulary (``fitting.EFFECTS``), written out so that ``stabfit
-#: fit --help`` and ``stabfit synth --help`` need not import fitting (seconds: numpy, scipy,
-#: numba) only to list them (issue 11). tests/test_docs.py holds them equal to
-#: ``fitting.EFFECTS``.
-EFFECT_NAMES = (
-    "asymmetric_stiffness_pitch",
-    "asymmetric_stiffness_yaw",
-    "axis_misalignment",
-    "coulomb_friction_pitch",
-    "coulomb_friction_yaw",
-    "cross_coupling_pitch_from_yaw",
-    "cross_coupling_yaw_from_pitch",
-    "dynamic_pressure_drift",
-    "periodic_forcing_pitch",
-    "periodic_forcing_yaw",
-    "quadratic_damping_pitch",
-    "quadratic_damping_yaw",
-)
-
-
 def effect_names():
-    """The effect names of the vocabulary, comma-separated."""
+    """The effect names of the vocabulary, comma-separated.
+
+    Read from the effect registry, ``fitting.effects``, which imports nothing numerical: a
+    ``--help`` that lists them stays fast (issue 11), and a new effect is listed by itself.
+    """
+    from fitting.effects import EFFECT_NAMES
+
     return ", ".join(sorted(EFFECT_NAMES))

@@ -20,18 +20,21 @@ ATOL = 1e-13
 _MAX_SEGMENTS = 200000
 _HOLD_MARGIN = 0.02  # s integrated past the last sample (sub-exposures reach past it)
 
-_NON_NEGATIVE = {
-    "coulomb_friction_pitch.F",
-    "coulomb_friction_yaw.F",
-    "quadratic_damping_pitch.c",
-    "quadratic_damping_yaw.c",
-    "periodic_forcing_pitch.A",
-    "periodic_forcing_pitch.f",
-    "periodic_forcing_yaw.A",
-    "periodic_forcing_yaw.f",
-}
-_COULOMB = {"coulomb_friction_pitch": 0, "coulomb_friction_yaw": 1}
-_MEASUREMENT = {"axis_misalignment"}
+
+def _registry():
+    """Non-negative magnitudes, exact-friction effects (name -> axis), measurement-side ones.
+
+    All three read from the effect registry.
+    """
+    import fitting
+    from fitting.effects import TANH
+
+    non_negative = {p.name for e in fitting.EFFECTS.values() for p in e.parameters
+                    if p.non_negative}  # fmt: skip
+    coulomb = {name: e.terms[0].axis for name, e in fitting.EFFECTS.items()
+               if any(t.kind == TANH for t in e.terms)}  # fmt: skip
+    measurement = {name for name, e in fitting.EFFECTS.items() if e.kind == "output"}
+    return non_negative, coulomb, measurement
 
 
 def _effect_parameters(effects):
@@ -43,6 +46,7 @@ def _effect_parameters(effects):
     if isinstance(effects, str | list | tuple):
         effects = {name: None for name in ([effects] if isinstance(effects, str) else effects)}
     names, values = [], {}
+    non_negative, _, _ = _registry()
     for name, spec in effects.items():
         if name not in fitting.EFFECTS:
             raise InputError(
@@ -67,7 +71,7 @@ def _effect_parameters(effects):
                 raise InputError(
                     f"effect parameter {full}: expected a finite number, got {value!r}"
                 )
-            if full in _NON_NEGATIVE and value < 0:
+            if full in non_negative and value < 0:
                 raise InputError(
                     f"effect parameter {full}: a magnitude must be >= 0, got {value!r}"
                 )
@@ -215,13 +219,31 @@ def _segments_evaluator(segments, x0, t_start):
     return evaluate
 
 
-def _misaligned(states, phi):
-    c, s = math.cos(phi), math.sin(phi)
+def _recorded(states, t, effects, values):
+    """The recorded angles and rates of dynamic ``states`` (N, 4) at times t [s].
+
+    The measurement-side effects in ``effects``: the rotation of the recorded axes, then
+    the readout terms ``p t**power`` added to the recorded angles (their rates follow).
+    """
+    import fitting
+
     out = states.copy()
-    out[:, 0] = c * states[:, 0] - s * states[:, 2]
-    out[:, 2] = s * states[:, 0] + c * states[:, 2]
-    out[:, 1] = c * states[:, 1] - s * states[:, 3]
-    out[:, 3] = s * states[:, 1] + c * states[:, 3]
+    for name in effects:
+        effect = fitting.EFFECTS[name]
+        if effect.rotation:
+            phi = values.get(effect.parameters[0].name, 0.0)
+            c, s = math.cos(phi), math.sin(phi)
+            rotated = out.copy()
+            for a, b in ((0, 2), (1, 3)):  # (alpha, beta), then their rates
+                rotated[:, a] = c * out[:, a] - s * out[:, b]
+                rotated[:, b] = s * out[:, a] + c * out[:, b]
+            out = rotated
+    for name in effects:
+        for term in fitting.EFFECTS[name].readout:
+            p = values.get(term.parameter, 0.0)
+            out[:, 2 * term.axis] += p * t**term.power
+            if term.power:
+                out[:, 2 * term.axis + 1] += p * term.power * t ** (term.power - 1)
     return out
 
 
@@ -259,8 +281,8 @@ def simulate(
     effects : mapping or iterable of str, optional
         Effect name -> ``{parameter: value}`` (or one number for a one-parameter effect, or
         None for its documented default, :data:`EFFECT_DEFAULTS`); names from the
-        vocabulary of docs/contracts.md. ``axis_misalignment`` rotates the recorded
-        angles, not the dynamics.
+        vocabulary of docs/contracts.md. Measurement-side effects (the ``output`` kind:
+        ``axis_misalignment`` and readout terms) change the recorded angles, not the dynamics.
     source : str
         Label (the scenario name).
 
@@ -298,22 +320,24 @@ def simulate(
     if n < 2:
         raise InputError(f"simulate: duration {duration} s at {frame_rate} frames/s is < 2 frames")
     t = np.arange(n) / frame_rate
+    _, coulomb, measurement = _registry()
     friction = {
         axis: values[f"{name}.F"]
-        for name, axis in _COULOMB.items()
+        for name, axis in coulomb.items()
         if name in names and values.get(f"{name}.F", 0.0) > 0
     }
-    dynamic = [e for e in names if e not in _COULOMB and e not in _MEASUREMENT]
+    dynamic = [e for e in names if e not in coulomb and e not in measurement]
     model = fitting.build_model(dynamic)
     params.update(values)
     theta = model.vector(params, default=0.0)
     segments, sticks = _integrate(model, theta, x0, t[-1] + _HOLD_MARGIN, friction)
     dyn_eval = _segments_evaluator(segments, x0, 0.0)
-    phi = values.get("axis_misalignment.phi", 0.0) if "axis_misalignment" in names else 0.0
-    if phi:
+    measured = [e for e in names if e in measurement]
+    if measured:
 
         def evaluate(tt):
-            return _misaligned(dyn_eval(tt), phi)
+            tt = np.asarray(tt, dtype=float)
+            return _recorded(dyn_eval(tt), tt, measured, values)
 
     else:
         evaluate = dyn_eval
@@ -349,6 +373,6 @@ def simulate(
         states=evaluate(t),
         source=source,
         settings=settings,
-        dynamic_states=dynamic_states if phi else None,
+        dynamic_states=dynamic_states if measured else None,
         _evaluate=evaluate,
     )

@@ -110,21 +110,25 @@ def noisy_record(t, X, sigma, seed, name="record"):
     )
 
 
-# Each effect's magnitude is the size of its first parameter; the others keep this ratio.
-SECONDARY = {
-    "cross_coupling_pitch_from_yaw": {"k_r": 0.04},
-    "cross_coupling_yaw_from_pitch": {"k_q": 0.04},
-}
-PRIMARY = {
-    name: effect.parameters[0].name.split(".", 1)[1] for name, effect in fitting.EFFECTS.items()
-}
-
-
 # Parameters that are not sizes keep fixed values: a 9 Hz forcing (between the modes' second
 # and fifth harmonics, as buffet or shedding would be), phase 0.5 rad at the release.
 FIXED = {
     "periodic_forcing_pitch": {"f": 9.0, "phi": 0.5},
     "periodic_forcing_yaw": {"f": 9.0, "phi": 0.5},
+}
+# Each effect's magnitude is the size of its first parameter; the other sizes keep the ratio
+# of the effect's default in the registry (e.g. cross-coupling k_r = 0.04 k_beta).
+PRIMARY = {
+    name: effect.parameters[0].name.split(".", 1)[1] for name, effect in fitting.EFFECTS.items()
+}
+SECONDARY = {
+    name: {
+        p.name.split(".", 1)[1]: effect.default[p.name] / effect.default[effect.primary.name]
+        for p in effect.parameters[1:]
+        if p.name.split(".", 1)[1] not in FIXED.get(name, {})
+    }
+    for name, effect in fitting.EFFECTS.items()
+    if len(effect.parameters) > 1
 }
 
 

@@ -156,21 +156,9 @@ def test_end_to_end_from_rendered_footage(tmp_path):
 
 
 # Minimum detectable magnitudes at 0.03 deg noise (benchmarks/diagnose_detection.py,
-# docs/diagnosis.md): the smallest magnitude named in >= 90 % of seeded records.
-DETECTION_THRESHOLD = {
-    "coulomb_friction_pitch": 0.025,
-    "coulomb_friction_yaw": 0.0125,
-    "quadratic_damping_pitch": 0.1,
-    "quadratic_damping_yaw": 0.1,
-    "asymmetric_stiffness_pitch": 20.0,
-    "asymmetric_stiffness_yaw": 10.0,
-    "cross_coupling_pitch_from_yaw": 1.0,
-    "cross_coupling_yaw_from_pitch": 1.0,
-    "dynamic_pressure_drift": 0.01,
-    "axis_misalignment": 0.02,
-    "periodic_forcing_pitch": 1.0,
-    "periodic_forcing_yaw": 1.0,
-}
+# docs/diagnosis.md): the smallest magnitude named in >= 90 % of seeded records, as each
+# effect declares it in the registry (fitting.effects).
+DETECTION_THRESHOLD = {name: e.detection.threshold for name, e in fitting.EFFECTS.items()}
 
 
 @pytest.mark.slow
@@ -180,7 +168,7 @@ def test_every_effect_is_named_above_its_threshold(name):
     # a random magnitude 2-4x the documented threshold (where detection measured >= 99 %),
     # random sign where the physics allows one, a random release and noise
     magnitude = DETECTION_THRESHOLD[name] * rng.uniform(2.0, 4.0)
-    if not name.startswith(("coulomb", "quadratic", "periodic")):
+    if fitting.EFFECTS[name].signed:
         magnitude *= rng.choice([-1.0, 1.0])
     d = fitting.diagnose(hidden_record({name: magnitude}, seed=int(rng.integers(1e6))), RIG)
     assert d.effects == (name,), d.report()

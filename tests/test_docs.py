@@ -78,11 +78,16 @@ def test_contracts_page_names_every_effect_with_its_parameters():
             assert symbol in text, f"{parameter.name} missing from docs/contracts.md"
 
 
-def test_help_effect_names_are_the_vocabulary():
-    # written out in stabfit/_help.py so that the help does not import fitting
-    from stabfit._help import EFFECT_NAMES
-
-    assert sorted(EFFECT_NAMES) == sorted(fitting.EFFECTS)
+def test_help_reads_the_vocabulary_from_the_registry_without_numerical_imports():
+    # the help lists the registry's names; reading them must not load numpy, scipy or numba
+    code = (
+        "import sys\nfrom stabfit._help import effect_names\nprint(effect_names())\n"
+        "print(','.join(m for m in ('numpy', 'scipy', 'numba') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    names, heavy = out.stdout.splitlines()
+    assert names.split(", ") == sorted(fitting.EFFECTS)
+    assert heavy == ""
 
 
 @pytest.mark.parametrize("command", ["synth", "fit"])
@@ -97,3 +102,34 @@ def test_help_lists_the_effect_names(command):
     for name in fitting.EFFECTS:
         assert name in out, f"stabfit {command} --help does not list {name}"
     assert "docs/contracts.md" in out
+
+
+def _rows(path):
+    """The table rows of a Markdown page: first cell (backticks dropped) -> the whole row."""
+    out = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.startswith("| "):
+            out.setdefault(line.split("|")[1].strip().replace("`", ""), []).append(line)
+    return out
+
+
+def test_vocabulary_tables_follow_the_registry():
+    # every effect of the registry has its row in the vocabulary tables (its parameters
+    # named), its scenario in synth's table, and its minimum detectable magnitude, as the
+    # registry declares it, in the diagnosis page's measured table
+    diagnosis = _rows(ROOT / "docs" / "diagnosis.md")
+    scenarios = _rows(ROOT / "docs" / "synth.md")
+    for name, effect in fitting.EFFECTS.items():
+        stem = re.sub(r"_(pitch|yaw)$", "", name)
+        keys = (name, f"{stem}_pitch / _yaw")
+        vocabulary = [row for key in keys for row in diagnosis.get(key, [])]
+        assert vocabulary, f"docs/diagnosis.md has no vocabulary row for {name}"
+        for parameter in effect.parameters:
+            symbol = parameter.name.split(".", 1)[1]
+            assert any(symbol in row for row in vocabulary), (name, symbol)
+        assert any(key in scenarios for key in keys), f"docs/synth.md has no scenario {name}"
+        measured = [row for row in diagnosis.get(name, []) if "minimum" not in row]
+        threshold = f"{effect.detection.threshold:g}"
+        assert any(row.split("|")[3].strip().startswith(threshold) for row in measured), (
+            f"docs/diagnosis.md: {name}'s minimum detectable magnitude is not {threshold}"
+        )

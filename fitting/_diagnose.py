@@ -489,6 +489,11 @@ def _effect_axes(effect):
     return acts, reads
 
 
+def _budget(effect):
+    """The fitting budget a candidate competes in: "forcing", "output" or "other"."""
+    return effect.kind if effect.kind in ("forcing", "output") else "other"
+
+
 def _searchable(name, status, n_records):
     """Whether the judged axes can reveal effect ``name``."""
     effect = EFFECTS[name]
@@ -689,11 +694,13 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 search[name], dof[name] = 1.0, len(effect.parameters)
             threshold = stats.chi2.isf(level / (len(pool) * search[name]), dof[name])
             screen[name] = statistic / threshold if np.isfinite(statistic) else np.inf
-        # score tests and periodogram peaks are not on one scale: each kind ranks apart
+        # score tests and periodogram peaks are not on one scale: forcing ranks apart; and
+        # measurement-side effects (a change of the record, not of the motion) have their
+        # own fitting budget, so that they cannot crowd the equations' terms out of it
         ranked = sorted(pool, key=lambda n: -screen[n])
         rank = {}
-        for kind in ("forcing", "other"):
-            same = [n for n in ranked if (EFFECTS[n].kind == "forcing") == (kind == "forcing")]
+        for kind in ("forcing", "output", "other"):
+            same = [n for n in ranked if _budget(EFFECTS[n]) == kind]
             rank.update({n: i for i, n in enumerate(same)})
         scored = []
         for name in ranked:

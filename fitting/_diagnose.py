@@ -489,6 +489,11 @@ def _effect_axes(effect):
     return acts, reads
 
 
+def _budget(effect):
+    """The fitting budget a candidate competes in: "forcing", "output" or "other"."""
+    return effect.kind if effect.kind in ("forcing", "output") else "other"
+
+
 def _searchable(name, status, n_records):
     """Whether the judged axes can reveal effect ``name``."""
     effect = EFFECTS[name]
@@ -660,6 +665,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     ]
     # hold-out blocks a fraction of a period of the slower judged mode long
     period = HOLDOUT_BLOCK / min(a["frequency_hz"] for a in axes.values() if a["judged"])
+    duration = max(r.t[-1] - r.t[0] for r in records)
     budget = _measurement_budget(records)
     current, selected, table = baseline, [], []
     holdout_cache = {}
@@ -688,11 +694,13 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 search[name], dof[name] = 1.0, len(effect.parameters)
             threshold = stats.chi2.isf(level / (len(pool) * search[name]), dof[name])
             screen[name] = statistic / threshold if np.isfinite(statistic) else np.inf
-        # score tests and periodogram peaks are not on one scale: each kind ranks apart
+        # score tests and periodogram peaks are not on one scale: forcing ranks apart; and
+        # measurement-side effects (a change of the record, not of the motion) have their
+        # own fitting budget, so that they cannot crowd the equations' terms out of it
         ranked = sorted(pool, key=lambda n: -screen[n])
         rank = {}
-        for kind in ("forcing", "other"):
-            same = [n for n in ranked if (EFFECTS[n].kind == "forcing") == (kind == "forcing")]
+        for kind in ("forcing", "output", "other"):
+            same = [n for n in ranked if _budget(EFFECTS[n]) == kind]
             rank.update({n: i for i, n in enumerate(same)})
         scored = []
         for name in ranked:
@@ -735,6 +743,15 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         for p_value, _, entry, trial in scored:
             if p_value >= level:
                 break
+            effect = EFFECTS[entry["effect"]]
+            if effect.kind == "forcing":
+                # a sinusoid that completes less than one cycle over the record is a trend
+                # (a drifting zero, say), not a fixed-frequency disturbance: the seed search
+                # already excludes such frequencies and the refinement may not reach them
+                f = abs(trial.values[trial.names.index(f"{effect.name}.f")])
+                entry["cycles"] = float(f * duration)
+                if f * duration < 1.0:
+                    continue
             # named only when its size reaches what these records detect 90 % of the time:
             # a marginal pass on coloured tracker error is not an effect
             # and only when what it explains stands above the tracker's own bias budget

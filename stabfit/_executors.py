@@ -12,6 +12,7 @@ import time
 from stabfit._interrupt import Interrupted, commit, in_task, requested, worker_init
 from stabfit._run_folder import _failed, _one_line
 from stabfit._run_one import run_one
+from stabfit_common import OutputExists, clean_stale, output_lock
 
 
 def _task(args):
@@ -47,7 +48,7 @@ def _run_local(tasks, workers, on_result):
                 row = _failed(task[4], task[0], f"worker process failed: {_one_line(exc)}", task[2])
             on_result(task, row)
     except BaseException:
-        _stop_pool(pool)
+        _stop_pool(pool, [task[2] for task in tasks])
         raise
     pool.shutdown()
 
@@ -56,8 +57,13 @@ def _run_local(tasks, workers, on_result):
 STOP_GRACE = 5.0
 
 
-def _stop_pool(pool):
-    """Drop queued runs and end the worker processes (SIGTERM, then SIGKILL)."""
+def _stop_pool(pool, outs=()):
+    """Drop queued runs and end the worker processes (SIGTERM, then SIGKILL).
+
+    A worker still inside a compiled kernel (or a numba compile) when the grace runs out
+    is killed before it can remove its run's temporary folder and lock file; those of the
+    run folders ``outs`` are then removed here, where no live writer holds their lock.
+    """
     with commit():  # a second Ctrl-C must not leave workers behind
         processes = list((pool._processes or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
@@ -65,18 +71,24 @@ def _stop_pool(pool):
             with contextlib.suppress(OSError, ValueError):
                 p.terminate()
         deadline = time.monotonic() + STOP_GRACE
+        killed = False
         for p in processes:
             with contextlib.suppress(OSError, ValueError, AssertionError):
                 p.join(max(0.0, deadline - time.monotonic()))
                 if p.is_alive():
                     p.kill()
                     p.join(1.0)
+                    killed = True
         # The executor's manager thread closes its wake-up pipe on the way out; left
         # running, it races the interpreter's exit hook, which writes to that pipe and
         # prints "Bad file descriptor" on stderr. Wait for it to finish first.
         manager = getattr(pool, "_executor_manager_thread", None)
         if manager is not None:
             manager.join(STOP_GRACE)
+        if killed:
+            for out in outs:
+                with contextlib.suppress(OutputExists, OSError), output_lock(out):
+                    clean_stale(out)
 
 
 #: How long to try reaching a Dask scheduler.

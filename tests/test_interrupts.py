@@ -209,3 +209,43 @@ def test_two_writers_of_one_out(films, tmp_path):
     source = json.loads((out / "manifest.json").read_text())["source"]
     assert source.endswith(f"film_{winner}")
     assert _temporaries(tmp_path) == []
+
+
+def _ignore_sigterm():
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a worker deaf to SIGTERM: inside a kernel
+
+
+def _hold(started):
+    Path(started).touch()
+    time.sleep(60.0)
+
+
+def test_a_worker_killed_after_the_grace_leaves_no_temporaries(tmp_path, monkeypatch):
+    # A worker inside a compiled kernel (or a numba compile) cannot run its SIGTERM handler;
+    # once the grace is over it is killed before it can remove its temporary folder and
+    # lock file: the batch removes them for it.
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import stabfit._executors as executors
+    from stabfit_common import lock_path, make_temp_folder
+
+    monkeypatch.setattr(executors, "STOP_GRACE", 0.5)
+    out, other = tmp_path / "film_1", tmp_path / "film_10"
+    pool = ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), _ignore_sigterm)
+    pool.submit(_hold, tmp_path / "started")
+    deadline = time.monotonic() + 120  # a guard against a hang: the worker must start
+    while not (tmp_path / "started").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = list(pool._processes)
+    # what the killed run left (its lock released by the kernel), and another output's
+    make_temp_folder(out.absolute())
+    lock_path(out).write_text("pid 1\n")
+    make_temp_folder(other.absolute())
+    started = time.monotonic()
+    executors._stop_pool(pool, [out])
+    assert time.monotonic() - started < 30  # a guard against a hang, not a speed check
+    assert _alive(workers) == []
+    assert (tmp_path / "started").exists()
+    assert [n for n in _temporaries(tmp_path) if ".film_1." in n] == []
+    assert len([n for n in _temporaries(tmp_path) if ".film_10." in n]) == 1  # not its own

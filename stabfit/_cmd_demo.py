@@ -86,9 +86,59 @@ def run(args):
 
 def _demo(args):
     import shutil
+    import tempfile
+
+    from stabfit._kernels import start_warming, stop_warming
+
+    # compile fitting's kernels in a second process from the start, the tracker's as soon as
+    # there are frames to track (see _warm_tracking); this process renders meanwhile
+    warmers = {"fitting": start_warming("fitting")}
+    scratch = Path(tempfile.mkdtemp(prefix="stabfit-demo-"))
+    try:
+        return _demo_run(args, warmers, scratch)
+    finally:
+        for process in warmers.values():
+            stop_warming(process)
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+#: Frames the second process tracks to compile the tracker's kernels.
+WARM_FRAMES = 8
+
+
+def _warm_tracking(motion, rig, defects, seed, warmers, folder):
+    """Render the film's first frames in memory and have a second process track them.
+
+    Compiling the tracker's kernels (the longest compile) then overlaps the rendering; the
+    first frames are rendered here, so synth's own kernels are compiled (and cached) by this
+    process alone before the second one starts.
+    """
+    import numpy as np
+
+    from stabfit._kernels import pending_group, start_warming
+    from synth import Appearance, Renderer, iter_frames
+
+    if not pending_group("tracking"):
+        return
+    geometry = rig.geometry
+    geometry = geometry.replace(camera=geometry.camera.replace(frame_rate=motion.frame_rate))
+    renderer = Renderer(geometry, rig.shape, Appearance(), defects, 8)
+    frames = []
+    for image, _, copies in iter_frames(motion, renderer, seed):
+        if copies and image is not None:
+            frames.append(image)
+        if len(frames) == WARM_FRAMES:
+            break
+    path = Path(folder) / "warm_frames.npy"
+    np.save(path, np.stack(frames))
+    warmers["tracking"] = start_warming("tracking", str(path))
+
+
+def _demo_run(args, warmers, scratch):
+    import shutil
 
     from stabfit._cmd_run import print_final_model, quiet_console
-    from stabfit._kernels import announce
+    from stabfit._kernels import announce, finish_warming
     from stabfit._pipeline import run_one
     from stabfit._progress import bar
     from stabfit_common import atomic_directory, write_text_atomic
@@ -107,6 +157,8 @@ def _demo(args):
         duration=DURATION,
         effects={EFFECT: MAGNITUDE},
     )
+    defects = defects_preset("default")
+    _warm_tracking(motion, rig, defects, args.seed, warmers, scratch)
     _say(
         f"synth: rendering {len(motion.t)} frames of 640x480 footage, Table-1 release from "
         "28 deg, default film defects, a hidden effect ..."
@@ -119,7 +171,7 @@ def _demo(args):
             motion,
             tmp / "footage",
             rig=rig,
-            defects=defects_preset("default"),
+            defects=defects,
             seed=args.seed,
             progress=_cumulative(frames),
             extra_meta={"stabfit demo": {"hidden_effect": {PARAMETER: MAGNITUDE}}},
@@ -127,11 +179,14 @@ def _demo(args):
     _say(f"synth: {summary.n_files} frames written in {time.perf_counter() - t0:.1f} s")
 
     def progress(stage, text):
+        # the second processes' compiles land in the cache before this one calls a kernel
         if stage == "open":
+            finish_warming(warmers.get("tracking"))
             _say(f"track: reading {text} ...")
         else:
             _say(f"{stage}: {text}")
         if stage == "track":
+            finish_warming(warmers.get("fitting"))
             _say("diagnose: fitting the baseline and testing the effect vocabulary ...")
 
     footage = out / "footage"

@@ -11,6 +11,7 @@ source) can still compile unannounced; those cost a second or two, not the whole
 
 import os
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -81,3 +82,92 @@ def announce(command):
             file=sys.stderr,
             flush=True,
         )
+
+
+def start_warming(group, *arguments):
+    """Compile ``group``'s kernels in a second process; None when they are cached already.
+
+    numba's ``cache=True`` writes the second process's machine code where this one loads it
+    at its first call. Its cache writes each file atomically (a temporary file renamed), but
+    two processes compiling *different* signatures of one kernel at once can both claim the
+    same data file; so the caller must not call the group's kernels until
+    :func:`finish_warming` has returned.
+
+    Parameters
+    ----------
+    group : {"tracking", "fitting"}
+    *arguments : str
+        For "tracking", the path of an ``.npy`` stack of frames (N, H, W) to track.
+    """
+    if not pending_group(group):
+        return None
+    return subprocess.Popen(
+        [sys.executable, "-m", "stabfit._kernels", group, *arguments],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def finish_warming(process):
+    """Wait for a process of :func:`start_warming` (None: nothing to wait for).
+
+    A failed warm-up costs nothing but time: the caller's first call compiles instead.
+    """
+    if process is not None:
+        process.wait()
+
+
+def stop_warming(process):
+    """End a warming process early (an interrupted or failed command)."""
+    if process is not None and process.poll() is None:
+        process.kill()
+        process.wait()
+
+
+def pending_group(group):
+    """Whether ``group``'s kernel modules lack a cache (see :func:`pending`)."""
+    if os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        return False
+    return any(_stale(p, m) for p, m in MODULES[group])
+
+
+def _warm_tracking(frames_path):
+    """Track a few frames: compiles every kernel the tracker calls on such a film."""
+    import numpy as np
+
+    from synth import resolve_rig
+    from tracking import track
+
+    frames = np.load(frames_path)
+    geometry = resolve_rig(None).geometry
+    track(frames, geometry, frame_rate=geometry.camera.frame_rate)
+
+
+def _warm_fitting():
+    """Diagnose a short noisy Table-1 release with a hidden effect (every fitting kernel)."""
+    import numpy as np
+
+    from fitting import diagnose, record_from_arrays
+    from synth import resolve_rig, scenario
+
+    rig = resolve_rig(None)
+    motion = scenario(
+        "seed-table1-sim",
+        rig=rig.physics,
+        frame_rate=rig.geometry.camera.frame_rate,
+        duration=1.0,
+        effects={"quadratic_damping_pitch": 0.1},
+    )
+    rng = np.random.default_rng(0)
+    sigma = np.full(len(motion.t), np.radians(0.001))
+    alpha = motion.states[:, 0] + rng.normal(0.0, sigma)
+    beta = motion.states[:, 2] + rng.normal(0.0, sigma)
+    diagnose(record_from_arrays(motion.t, alpha, beta, sigma, sigma), rig.physics)
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "tracking":
+        _warm_tracking(sys.argv[2])
+    else:
+        _warm_fitting()

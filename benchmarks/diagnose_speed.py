@@ -1,23 +1,31 @@
 """Diagnosis speed: a full diagnosis of a 750-sample record, in-process (issue 6).
 
-    .venv/bin/python benchmarks/diagnose_speed.py [--repeats 5]
+    .venv/bin/python benchmarks/diagnose_speed.py [--repeats 5] [--against DIR]
 
 Records: Table-1 coefficients, a random 20-35 deg release, 0.03 deg noise, 3 s at 250
 frames/s; without an effect, with dry friction in pitch (and strong friction in yaw, with
 long stick phases), with cross-coupling into yaw, and with a 9 Hz forcing in pitch.
 Target: <= 0.3 s each (issue 11; median of the repeats, after a warm-up that compiles the
 kernels), wall time, with the CPU time of the process beside it (the machine is shared).
+
+``--against DIR`` also times another version of ``fitting`` side by side in the same run:
+DIR holds its ``fitting`` and ``stabfit_common`` packages (e.g. ``git archive main fitting
+stabfit_common | tar -x -C DIR``). Each version runs in its own process with DIR (or this
+checkout) first on ``PYTHONPATH``, alternating, twice; the table gives each version's
+median CPU time per record over both rounds and the ratio.
 """
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-import fitting  # noqa: E402
-from conftest import hidden_record  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
 
 TARGET_S = 0.3
 CASES = {
@@ -29,27 +37,75 @@ CASES = {
 }
 
 
-def main():
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+def measure(repeats):
+    """Per case: wall and CPU times of every repeat [s], and the effects named."""
+    import fitting
+    from conftest import hidden_record
+
     rig = fitting.default_rig()
     fitting.diagnose(hidden_record({"coulomb_friction_pitch": 0.2}, 0), rig)  # warm-up
-    worst = 0.0
-    print(f"{'record':36}{'wall [s]':>12}{'CPU [s]':>10}{'verdict':>40}")
+    out = {}
     for label, effects in CASES.items():
         record = hidden_record(effects, 42)
         times, cpu = [], []
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             started, started_cpu = time.perf_counter(), time.process_time()
             d = fitting.diagnose(record, rig)
             times.append(time.perf_counter() - started)
             cpu.append(time.process_time() - started_cpu)
-        median = statistics.median(times)
+        out[label] = {"wall": times, "cpu": cpu, "named": list(d.effects)}
+    return out
+
+
+def _child(path, repeats):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(path), str(ROOT)]))
+    done = subprocess.run(
+        [sys.executable, __file__, "--repeats", str(repeats), "--json"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(done.stdout)
+
+
+def side_by_side(other, repeats):
+    runs = {"this": [], "other": []}
+    for _ in range(2):
+        runs["this"].append(_child(ROOT, repeats))
+        runs["other"].append(_child(other, repeats))
+    head = f"{'record':40}{'CPU this [s]':>14}{'CPU other [s]':>15}{'other/this':>12}"
+    print(f"{head}  named (this; other)")
+    for label in CASES:
+        mine = statistics.median(c for r in runs["this"] for c in r[label]["cpu"])
+        theirs = statistics.median(c for r in runs["other"] for c in r[label]["cpu"])
+        names = (
+            f"{', '.join(runs['this'][0][label]['named']) or '(none)'}; "
+            f"{', '.join(runs['other'][0][label]['named']) or '(none)'}"
+        )
+        print(f"{label:40}{mine:>14.3f}{theirs:>15.3f}{theirs / mine:>11.2f}x  {names}")
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--against", help="folder with another version's fitting package")
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.json:
+        print(json.dumps(measure(args.repeats)))
+        return 0
+    results = measure(args.repeats)
+    worst = 0.0
+    print(f"{'record':40}{'wall [s]':>10}{'CPU [s]':>10}  verdict")
+    for label, r in results.items():
+        median = statistics.median(r["wall"])
         worst = max(worst, median)
-        print(f"{label:36}{median:>12.3f}{statistics.median(cpu):>10.3f}"
-              f"{', '.join(d.effects) or '(none)':>40}")  # fmt: skip
-    print(f"slowest median {worst:.3f} s (target <= {TARGET_S:g} s)")
+        print(f"{label:40}{median:>10.3f}{statistics.median(r['cpu']):>10.3f}  "
+              f"{', '.join(r['named']) or '(none)'}")  # fmt: skip
+    if args.against:
+        side_by_side(Path(args.against).resolve(), args.repeats)
+    print(f"slowest median {worst:.3f} s wall (target <= {TARGET_S:g} s)")
     print("PASS" if worst <= TARGET_S else "FAIL")
     return 0 if worst <= TARGET_S else 1
 

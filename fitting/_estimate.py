@@ -411,6 +411,10 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
             theta = equation_error(model, smoothed, scales=problem.record_scales())
             new = dict(zip(model.names, theta, strict=True))
         values = new | dict(zip(initial.names, initial.values, strict=True))
+        # its step plans still hold: they were renewed along its own search up to its
+        # optimum, where the new terms start (at zero, or small), and the search renews them
+        # after every accepted step (see _levenberg_marquardt)
+        problem.start_plans = [np.asarray(plan, dtype=np.int64) for plan in initial.plans]
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
     p = _automatic_start(problem, smoothed, hmax)
     if isinstance(initial, FitResult):
@@ -760,11 +764,16 @@ def _levenberg_marquardt(problem, p, options, plans=None):
     already made for the motion at p (the automatic start's), or None to make them.
     """
     fixed_step = options.hmax is not None
+    given = plans is not None and not fixed_step
     if fixed_step:
         plans = [options.hmax] * len(problem.records)
     elif plans is None:
         plans = problem.plan(p)
     ev = problem.evaluate(p, plans, sens=True)
+    if not ev["ok"] and given:
+        # plans made for a nearby motion (a warm start's) can be too coarse for this one
+        plans = problem.plan(p)
+        ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
                         np.ones(2), None, [], [], plans, problem.free())  # fmt: skip

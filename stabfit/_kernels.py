@@ -16,13 +16,16 @@ import sys
 from pathlib import Path
 
 #: Kernel modules each command calls, and roughly how long their first compile takes on a
-#: 2-core machine [s] (measured with an empty cache, see docs/pipeline.md).
+#: 2-core machine [s] (CPU time of numba's compile events with an empty cache, the machine
+#: at load 3-4, see docs/pipeline.md).
 MODULES = {
     "tracking": (("tracking", "_detect"), ("tracking", "_register"), ("tracking", "_pose")),
     "fitting": (("fitting", "_integrate"),),
     "synth": (("synth", "_render"),),
 }
-SECONDS = {"tracking": 12, "fitting": 4, "synth": 3}
+SECONDS = {"tracking": 27, "fitting": 16, "synth": 2}
+#: Commands that compile these groups in parallel, each in its own process (the demo).
+PARALLEL = {"demo": ("tracking", "fitting")}
 COMMANDS = {
     "track": ("tracking",),
     "run": ("tracking", "fitting"),
@@ -69,8 +72,11 @@ def pending(command):
     """
     if os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("NUMBA_DISABLE_JIT") == "1":
         return 0
-    groups = COMMANDS.get(command, ())
-    return sum(SECONDS[g] for g in groups if any(_stale(p, m) for p, m in MODULES[g]))
+    groups = [g for g in COMMANDS.get(command, ()) if any(_stale(p, m) for p, m in MODULES[g])]
+    side = [SECONDS[g] for g in groups if g in PARALLEL.get(command, ())]
+    return sum(SECONDS[g] for g in groups if g not in PARALLEL.get(command, ())) + max(
+        side, default=0
+    )
 
 
 def announce(command):

@@ -677,10 +677,11 @@ def _settle_stops(problem, outcome, options, smoothed):
     window.held = dict(problem.held)
     if int(window.n_obs.sum()) < 2 * window.n:
         return outcome
-    early = _levenberg_marquardt(window, outcome.p, options)
+    # each search starts where the last ended, on the plans renewed up to there
+    early = _levenberg_marquardt(window, outcome.p, options, outcome.plans)
     if early.status != "converged":
         return outcome
-    again = _levenberg_marquardt(problem, early.p, options)
+    again = _levenberg_marquardt(problem, early.p, options, early.plans)
     return again if _better(problem, again, outcome) else outcome
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import fitting
-from conftest import TABLE1, noisy_record, reference_motion
+from conftest import TABLE1, hidden_record, noisy_record, reference_motion
 
 NOISE = np.radians(0.03)
 
@@ -136,3 +136,22 @@ def test_table1_experimental_column_from_the_automatic_start():
     for name, value in TABLE1_EXPERIMENTAL.items():
         estimate, std = result.coefficients[name]
         assert abs(estimate - value) < 3 * std, name
+
+
+def test_warm_start_reaches_the_automatic_start_optimum():
+    # dry friction in pitch drawn by synth's exact stick-slip simulation; the fit adding it
+    # from the baseline fit (its optimum and step plans) and the fit from the automatic
+    # start must reach the same least-squares optimum
+    record = hidden_record({"coulomb_friction_pitch": 0.2}, 5)
+    rig = fitting.default_rig()
+    baseline = fitting.fit(record, rig)
+    effect = "coulomb_friction_pitch"
+    warm = fitting.fit(record, rig, effect, initial=baseline, warm_start_new="equation_error")
+    cold = fitting.fit(record, rig, effect)
+    assert baseline and warm and cold
+    assert warm.names == cold.names
+    # both optima sit on plans of |lambda| h <= 0.02 (RK4 error ~1e-9 relative), their
+    # difference is the search's stopping tolerance, far inside 0.05 sigma
+    assert np.all(np.abs(warm.values - cold.values) <= 0.05 * cold.std)
+    # the warm fit's plans refine the baseline's, never coarsen them
+    assert all(np.all(w >= b) for w, b in zip(warm.plans, baseline.plans, strict=True))

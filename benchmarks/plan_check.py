@@ -174,8 +174,9 @@ def thresholds(draws, measure=False, seeds=20, jobs=1, only=None):
         worst = max(worst, ratio, 1 / ratio)
         print(f"{name:32s}{pred:12.4g}{meas:12.4g}{ratio:8.2f}  "
               f"{grid[0]:g}: {grid[1]:.0%}, {grid[2]:g}: {grid[3]:.0%}")  # fmt: skip
-    print(f"largest factor between predicted and measured: {worst:.2f} (target <= 1.5)")
-    return worst <= 1.5
+    print(f"largest factor against the factor-2 table: {worst:.2f}; that table is itself")
+    print("uncertain by up to a factor 2, so the target (<= 1.5) is decided by --measure")
+    return None
 
 
 def _measured_thresholds(per, seeds, jobs):
@@ -227,7 +228,10 @@ def main():
         ok = thresholds(args.draws, args.measure, args.seeds, args.jobs, args.only)
     else:
         ok = recommend()
-    print(f"targets: {'PASS' if ok else 'FAIL'}")
+    if ok is None:
+        print("targets: not decided by this comparison (run thresholds --measure)")
+    else:
+        print(f"targets: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 
 

@@ -163,3 +163,28 @@ def hidden_record(effects, seed, noise=NOISE_003, duration=3.0, frame_rate=250.0
         motion.beta + rng.normal(0.0, noise, n),
         name=f"seed{seed}",
     )
+
+
+def assert_sensitivities_match(model, t, theta, x0, h):
+    """Check ``model.predict``'s sensitivities against central differences; returns them.
+
+    Central differences at 1e-6 relative: truncation ~1e-12 and rounding ~1e-10/1e-6, far
+    below 1e-5 of the sensitivity's size; a wrong term would be off by O(1).
+    """
+    y, J, ok = model.predict(t, theta, x0, h, sens=True)
+    assert ok
+    p = np.r_[theta, x0]
+    n = len(theta)
+    for j in range(len(p)):
+        step = 1e-6 * max(1.0, abs(p[j]))
+        plus, minus = p.copy(), p.copy()
+        plus[j] += step
+        minus[j] -= step
+        yp = model.predict(t, plus[:n], plus[n:], h)[0]
+        ym = model.predict(t, minus[:n], minus[n:], h)[0]
+        fd = (yp - ym) / (2 * step)
+        scale = np.max(np.abs(J[:, :, j]))
+        assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
+            model.names[j] if j < n else j
+        )
+    return J

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import fitting
-from conftest import TABLE1, reference_motion
+from conftest import TABLE1, assert_sensitivities_match, reference_motion
 
 
 def table1_model(effects=(), extra=None):
@@ -51,24 +51,7 @@ def test_sensitivities_match_finite_differences(effects):
     t = np.arange(300) / 250.0
     x0 = np.radians([20.0, 10.0, -15.0, 5.0])
     h = 5e-4
-    y, J, ok = model.predict(t, theta, x0, h, sens=True)
-    assert ok
-    p = np.r_[theta, x0]
-    n = len(theta)
-    for j in range(len(p)):
-        step = 1e-6 * max(1.0, abs(p[j]))
-        plus, minus = p.copy(), p.copy()
-        plus[j] += step
-        minus[j] -= step
-        yp = model.predict(t, plus[:n], plus[n:], h)[0]
-        ym = model.predict(t, minus[:n], minus[n:], h)[0]
-        fd = (yp - ym) / (2 * step)
-        scale = np.max(np.abs(J[:, :, j]))
-        # central differences at 1e-6 relative: truncation ~1e-12 and rounding ~1e-10/1e-6,
-        # far below 1e-5 of the sensitivity's size; a wrong term would be off by O(1).
-        assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
-            model.names[j] if j < n else j
-        )
+    assert_sensitivities_match(model, t, theta, x0, h)
 
 
 def test_uneven_sampling_and_accelerations():

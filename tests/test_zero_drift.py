@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import fitting
-from conftest import NOISE_003, TABLE1, hidden_record, reference_motion
+from conftest import NOISE_003, TABLE1, assert_sensitivities_match, hidden_record, reference_motion
 from stabfit.cli import main
 from synth import simulate
 
@@ -44,23 +44,7 @@ def test_sensitivities_match_finite_differences():
     t = 0.7 + np.arange(300) / 250.0  # t counts from the record's first sample, not from 0
     x0 = np.radians([20.0, 10.0, -15.0, 5.0])
     h = 5e-4
-    y, J, ok = model.predict(t, theta, x0, h, sens=True)
-    assert ok
-    p = np.r_[theta, x0]
-    n = len(theta)
-    for j in range(len(p)):
-        step = 1e-6 * max(1.0, abs(p[j]))
-        plus, minus = p.copy(), p.copy()
-        plus[j] += step
-        minus[j] -= step
-        fd = (model.predict(t, plus[:n], plus[n:], h)[0]
-              - model.predict(t, minus[:n], minus[n:], h)[0]) / (2 * step)  # fmt: skip
-        scale = np.max(np.abs(J[:, :, j]))
-        # central differences at 1e-6 relative: truncation ~1e-12 and rounding ~1e-10/1e-6,
-        # far below 1e-5 of the sensitivity's size; a wrong term would be off by O(1)
-        assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
-            model.names[j] if j < n else j
-        )
+    J = assert_sensitivities_match(model, t, theta, x0, h)
     # the drift's own column is exactly the elapsed time on its axis
     i = model.names.index("zero_drift_yaw.d")
     np.testing.assert_allclose(J[:, 1, i], t - t[0], rtol=0, atol=1e-15)

@@ -9,7 +9,7 @@ import numpy as np
 from synth._defaults import EFFECT_DEFAULTS, SEED_DURATION, TABLE1_EXPERIMENTAL, TABLE1_SIMULATION
 from synth._errors import InputError
 from synth._motion import Motion, motion_from_arrays
-from synth._simulate import _check_number, simulate
+from synth._simulate import sample_times, simulate
 
 
 def scenario_names():
@@ -70,12 +70,11 @@ def scenario(name, rig=None, frame_rate=250.0, duration=SEED_DURATION, effects=N
     if name == "still":
         if effects:
             raise InputError("scenario still holds the model still; effects do not apply to it")
-        frame_rate = _check_number(frame_rate, "scenario frame_rate", positive=True)
-        duration = _check_number(duration, "scenario duration", positive=True)
-        n = int(round(duration * frame_rate))
-        if n < 2:
-            raise InputError(f"scenario still: duration {duration} s gives fewer than 2 frames")
-        t = np.arange(n) / frame_rate
+        t, frame_rate, duration = sample_times(
+            frame_rate, duration, "scenario",
+            "scenario still: duration {duration} s gives fewer than 2 frames",
+        )  # fmt: skip
+        n = len(t)
         zero = np.zeros(n)
         motion = motion_from_arrays(t, zero, zero, zero, zero, name)
         return Motion(

@@ -90,6 +90,21 @@ def _check_number(value, label, positive=False):
     return float(value)
 
 
+def sample_times(frame_rate, duration, caller, too_short):
+    """The sample times of ``duration`` s filmed at ``frame_rate``, both checked.
+
+    Returns (t, frame_rate, duration); ``caller`` names the values in a bad-number message
+    and ``too_short`` (formatted with ``duration`` and ``frame_rate``) is the message when
+    that makes fewer than 2 frames.
+    """
+    frame_rate = _check_number(frame_rate, f"{caller} frame_rate", positive=True)
+    duration = _check_number(duration, f"{caller} duration", positive=True)
+    n = int(round(duration * frame_rate))
+    if n < 2:
+        raise InputError(too_short.format(duration=duration, frame_rate=frame_rate))
+    return np.arange(n) / frame_rate, frame_rate, duration
+
+
 class _Coulomb:
     """Exact Coulomb friction on up to two axes: slip with a fixed sign, or stick."""
 
@@ -314,12 +329,11 @@ def simulate(
             f"simulate initial: expected [alpha, alpha_dot, beta, beta_dot], got {initial!r}"
         )
     x0 = np.array([_check_number(v, "simulate initial") for v in initial])
-    frame_rate = _check_number(frame_rate, "simulate frame_rate", positive=True)
-    duration = _check_number(duration, "simulate duration", positive=True)
-    n = int(round(duration * frame_rate))
-    if n < 2:
-        raise InputError(f"simulate: duration {duration} s at {frame_rate} frames/s is < 2 frames")
-    t = np.arange(n) / frame_rate
+    t, frame_rate, duration = sample_times(
+        frame_rate, duration, "simulate",
+        "simulate: duration {duration} s at {frame_rate} frames/s is < 2 frames",
+    )  # fmt: skip
+    n = len(t)
     _, coulomb, measurement = _registry()
     friction = {
         axis: values[f"{name}.F"]

@@ -64,9 +64,7 @@ def installed(restore=True):
         return
     _STATE.update(signum=None, finishing=False)
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
-    old_hook = sys.unraisablehook
-    _STATE["unraisablehook"] = old_hook
-    sys.unraisablehook = _unraisable
+    old_hook = _quiet_unraisable()
     try:
         yield
     finally:
@@ -78,15 +76,40 @@ def installed(restore=True):
             _STATE.update(signum=None, finishing=False)
 
 
-def _unraisable(unraisable):
-    """Keep quiet about an interruption raised inside a finalizer (``__del__``).
+def _quiet_unraisable():
+    """Install :func:`_unraisable` as ``sys.unraisablehook``; return the hook it replaces."""
+    old_hook = sys.unraisablehook
+    if old_hook is not _unraisable:
+        _STATE["unraisablehook"] = old_hook
+        sys.unraisablehook = _unraisable
+    return old_hook
 
-    Python cannot raise from there and would print "Exception ignored" with a traceback; the
-    signal is remembered (:func:`requested`) and acted on before a result is published.
+
+def _unraisable(unraisable):
+    """Keep quiet about an interruption raised where Python cannot raise.
+
+    A signal handler that runs inside a finalizer (``__del__``) or a ctypes callback (llvmlite
+    calls one while numba writes its cache) raises there; Python would print "Exception
+    ignored" with a traceback and carry on. The signal is remembered (:func:`requested`),
+    acted on before a result is published, and sent again a moment later so that it lands
+    where it can stop the work.
     """
-    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _STATE["signum"] is not None:
+    signum = _STATE["signum"]
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and signum is not None:
+        if not _STATE["finishing"]:
+            timer = threading.Timer(_REDELIVER_S, _redeliver, args=(signum,))
+            timer.daemon = True
+            timer.start()
         return
     (_STATE.get("unraisablehook") or sys.__unraisablehook__)(unraisable)
+
+
+_REDELIVER_S = 0.1  # long enough to leave the callback, short against the 5 s stop grace
+
+
+def _redeliver(signum):
+    if not _STATE["finishing"]:
+        os.kill(os.getpid(), signum)
 
 
 def leave(code):
@@ -151,6 +174,7 @@ def worker_init(parent):
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _worker_handler)
+    _quiet_unraisable()
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG

@@ -346,6 +346,38 @@ def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
     assert row["status"] != "failed"
 
 
+def test_a_worker_sigterm_inside_a_callback_prints_nothing_and_still_stops():
+    """SIGTERM landing where Python cannot raise (a ``__del__``; llvmlite's ctypes callback
+    while numba writes its cache) is not printed as "Exception ignored ... Traceback" by a
+    campaign worker; it is delivered again and stops the task where the task can clean up."""
+    import signal
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal, time\n"
+        "from stabfit import _interrupt\n"
+        "_interrupt.worker_init(os.getppid())\n"
+        "class Finaliser:\n"
+        "    def __del__(self):\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        time.sleep(0.5)\n"  # the handler raises here; Python swallows it
+        "with _interrupt.in_task():\n"
+        "    start = time.monotonic()\n"
+        "    try:\n"
+        "        del_me = Finaliser()\n"
+        "        del del_me\n"
+        "        while time.monotonic() - start < 10:\n"
+        "            time.sleep(0.01)\n"
+        "        print('not stopped')\n"
+        "    except _interrupt.Interrupted as exc:\n"
+        "        print('stopped', exc, _interrupt.requested(), flush=True)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stderr == ""
+    assert out.stdout == f"stopped SIGTERM {signal.SIGTERM:d}\n"
+
+
 def test_help_imports_no_numerical_package_and_version_answers():
     import subprocess
     import sys

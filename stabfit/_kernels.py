@@ -21,7 +21,7 @@ from pathlib import Path
 MODULES = {
     "tracking": (("tracking", "_detect"), ("tracking", "_register"), ("tracking", "_pose")),
     "fitting": (("fitting", "_integrate"),),
-    "synth": (("synth", "_render"),),
+    "synth": (("synth", "_raster"),),
 }
 SECONDS = {"tracking": 27, "fitting": 16, "synth": 2}
 #: Commands that compile these groups in parallel, each in its own process (the demo).

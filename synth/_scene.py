@@ -1,4 +1,4 @@
-"""What the renderer draws: the model's shape, the tones, and the rig geometry.
+"""What the renderer draws: the model's shape and its outline points, the tones, the rig geometry.
 
 The model (docs/contracts.md, the Note): a body of diameter d with a pointed nose and a flat base,
 and cruciform rectangular lifting surfaces at the tail. The horizontal pair (span along y_B;
@@ -9,12 +9,15 @@ docs/rig.md); lengths are in the rig's length unit, x in the body frame B relati
 pivot.
 """
 
+import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
 from synth._errors import InputError
 from tracking import SEED_DIAMETER
+
+_RING = 32  # points per body ring
 
 _SHAPE_COMMENTS = {
     "base_x": "x of the flat base (aft end) [length]",
@@ -214,3 +217,46 @@ class Appearance:
             raise InputError(
                 f"appearance supersample: expected an integer 2..16, got {self.supersample!r}"
             )
+
+
+def _ring(x, radius, n=_RING):
+    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.column_stack([np.full(n, x), radius * np.cos(phi), radius * np.sin(phi)])
+
+
+def _box(x0, x1, y0, y1, z0, z1):
+    return np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)])
+
+
+class _ModelPoints:
+    """Outline points of the model in B, concatenated, with the slices of each part."""
+
+    def __init__(self, shape: ModelShape):
+        r = shape.diameter / 2
+        body = [_ring(shape.base_x, r), _ring(shape.shoulder_x, r)]
+        nose = shape.nose_x - shape.shoulder_x
+        for f in (0.3, 0.55, 0.75, 0.9):
+            body.append(_ring(shape.shoulder_x + f * nose, r * math.sqrt(1 - f * f), 16))
+        body.append(np.array([[shape.nose_x, 0.0, 0.0]]))
+        body = np.concatenate(body)
+        base = _ring(shape.base_x, r, 48)
+        te, le = shape.fin_trailing_edge_x, shape.fin_trailing_edge_x + shape.fin_chord
+        t = shape.fin_thickness / 2
+        ys, zs = shape.fin_span_pitch / 2, shape.fin_span_yaw / 2
+        root = r * 0.98  # just inside the surface so no gap shows at the root
+        fins = [
+            _box(te, le, root, ys, -t, t),
+            _box(te, le, -ys, -root, -t, t),
+            _box(te, le, -t, t, root, zs),
+            _box(te, le, -t, t, -zs, -root),
+        ]
+        # Points on the axis at the fins' mid-chord: the depth the fins are sorted against.
+        axis = np.array([[(te + le) / 2, 0.0, 0.0]])
+        parts = [body, base, *fins, axis]
+        self.points = np.concatenate(parts)
+        bounds = np.cumsum([0] + [len(p) for p in parts])
+        self.body = slice(bounds[0], bounds[1])
+        self.base = slice(bounds[1], bounds[2])
+        self.fins = [slice(bounds[2 + k], bounds[3 + k]) for k in range(4)]
+        self.axis = bounds[6]
+        self.base_centre = np.array([shape.base_x, 0.0, 0.0])

@@ -10,29 +10,31 @@ Per-channel noise variances are estimated from the residuals at every iteration
 whose Gauss-Newton step is the weighted least-squares step with weights 1/R_c. With
 ``noise="sigma"`` the records' sigma columns are the weights as given and the objective is
 chi-square.
+
+This module sets a fit up (options, records, weights, the automatic or warm start) and holds
+the entry points :func:`fit`, :func:`score_test` and :func:`initial_guess`; the bookkeeping
+of one fit is ``fitting._problem``, the loop that solves it ``fitting._solver``.
 """
 
 import contextlib
 import functools
-import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
 from fitting._errors import InputError
 from fitting._initial import equation_error, initial_state, smooth
-from fitting._integrate import lagged_products
 from fitting._model import build_model, canonical_effects
+from fitting._problem import _Problem
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import as_rigs, conditions, parameter_scales
-from fitting._terms import STATE_NAMES, TRENDS
+from fitting._solver import _levenberg_marquardt, _settle_stops, _solve
+from fitting._terms import TRENDS
 from fitting._terms import effect as lookup_effect
-from fitting._uncertainty import sandwich_covariance
 from stabfit_common import (
     a_callable,
     boolean,
@@ -44,11 +46,7 @@ from stabfit_common import (
     whole,
 )
 
-_log = logging.getLogger("fitting")
-
 NOISE_MODES = ("auto", "estimate", "sigma")
-# Residuals this small relative to the data are floating-point rounding: exact data.
-NUMERICAL_FLOOR = 1e-9
 # The Coulomb smooth-sign width relative to the record's peak angular rate (the fit itself
 # integrates friction exactly; the smooth sign serves the starting regressions and screening).
 COULOMB_WIDTH_FRACTION = 1e-4
@@ -101,219 +99,6 @@ class Options:
     hmax: float | None = None
     warm_start_new: str | dict = "zero"
     progress: Callable | None = None
-
-
-class _Problem:
-    """The data and the bookkeeping of one fit; owns no control flow."""
-
-    def __init__(self, records, model, base_weights, fixed_weights, ends=None, scales=None):
-        self.records = records
-        self.model = model
-        self.n_global = len(model.parameters)
-        # per record, the factor from the shared parameters to the record's own (its rig)
-        self.scales = np.ones((len(records), self.n_global)) if scales is None else scales
-        self.varies = bool(np.any(self.scales != 1.0))
-        self.n = self.n_global + 4 * len(records)
-        self.z = [np.nan_to_num(r.measured) for r in records]
-        # a locked axis of a one-axis release is not a measurement
-        self.mask = [np.isfinite(r.measured) & r.measured_axes[None, :] for r in records]
-        if ends is not None:
-            # a window: each record's samples after its end time leave the objective
-            self.mask = [m & (r.t <= end)[:, None] for m, r, end in zip(self.mask, records, ends,
-                                                                        strict=True)]  # fmt: skip
-        self.base_weights = base_weights
-        self.base = [np.where(m, w, 0.0) for m, w in zip(self.mask, base_weights, strict=True)]
-        self.fixed_weights = fixed_weights
-        self.n_obs = np.array([sum(int(m[:, c].sum()) for m in self.mask) for c in (0, 1)])
-        # per-channel RMS of the data, the yardstick of the numerical floor
-        squares = sum(
-            np.sum(np.where(m, z, 0.0) ** 2, axis=0) for m, z in zip(self.mask, self.z, strict=True)
-        )
-        self.scale = np.sqrt(squares / np.maximum(self.n_obs, 1))
-        self.names = model.names + tuple(
-            f"{r.name}.{state}" for r in records for state in STATE_NAMES
-        )
-        # unknowns not estimated: name -> why (a locked axis, a direction the data cannot pin)
-        self.held = {}
-        for r, record in enumerate(records):
-            for axis in np.flatnonzero(~record.measured_axes):
-                for k in (2 * axis, 2 * axis + 1):
-                    self.held[self.names[self.n_global + 4 * r + k]] = "axis locked"
-        for axis in np.flatnonzero(~np.any([r.measured_axes for r in records], axis=0)):
-            for name in _axis_parameters(model, axis):
-                self.held[name] = f"no record measures {('alpha', 'beta')[axis]}"
-        # largest delta^2 of the data: the yardstick of the delta^2 terms' identifiability
-        self.delta2_max = max(
-            float(np.nanmax(np.where(m, r.measured, 0.0) ** 2 @ np.ones(2)))
-            for r, m in zip(records, self.mask, strict=True)
-        )
-        # step plans of the automatic start's own integration (None: plan from scratch)
-        self.start_plans = None
-
-    def columns(self, r):
-        """Indices of record r's unknowns: the global parameters, then its initial state."""
-        return np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
-
-    def free(self):
-        """Boolean mask of the unknowns being estimated."""
-        return np.array([n not in self.held for n in self.names])
-
-    def unpack(self, p):
-        theta = p[: self.n_global]
-        x0 = [
-            p[self.n_global + 4 * r : self.n_global + 4 * r + 4] for r in range(len(self.records))
-        ]
-        return theta, x0
-
-    def record_scales(self):
-        """The per-record factors, or None at one tunnel condition."""
-        return self.scales if self.varies else None
-
-    def chain(self, r):
-        """d(record r's own unknowns)/d(its shared ones), diagonal; None at one condition."""
-        return np.r_[self.scales[r], np.ones(4)] if self.varies else None
-
-    def record_theta(self, theta, r):
-        """Record r's own global parameters from the shared ones."""
-        return theta * self.scales[r] if self.varies else theta
-
-    def plan(self, p):
-        """RK4 step plans of every record at unknowns p (see ``Model.plan``)."""
-        theta, x0 = self.unpack(p)
-        return [
-            self.model.plan(rec.t, self.record_theta(theta, r), x0[r])
-            for r, rec in enumerate(self.records)
-        ]
-
-    def evaluate(self, p, plans, sens):
-        """Predictions, residuals and per-channel weighted SRSQ at parameters p.
-
-        ``plans``: per record, a step plan or a longest step [s]. With ``sens`` the
-        per-channel normal equations of each record are summed during the integration
-        (``"normal"``: per record, (M_c, g_c) over its columns, see :meth:`columns`); the
-        Jacobian itself is never stored.
-        """
-        theta, x0 = self.unpack(p)
-        out = {"y": [], "v": [], "normal": [], "rows": [], "X": [], "ok": True}
-        srsq = np.zeros(2)
-        for r, record in enumerate(self.records):
-            own = self.record_theta(theta, r)
-            if sens:
-                keep = len(record) <= KEEP_ROWS_SAMPLES
-                rows = np.empty((len(record), 2, self.n_global + 4)) if keep else None
-                X, _, Mc, gc, _, ok = self.model.normal(
-                    record.t, own, x0[r], plans[r], self.z[r], self.base[r], rows=rows
-                )
-                d = self.chain(r)
-                if d is not None:  # d(own)/d(shared) is diagonal: scale rows and columns
-                    Mc, gc = Mc * d[:, None] * d[None, :], gc * d
-                    if rows is not None:
-                        rows *= d
-                out["normal"].append((Mc, gc))
-                out["rows"].append(rows)
-            else:
-                X, _, ok = self.model.simulate(record.t, own, x0[r], plans[r])
-            y, _ = self.model.output(X, None, own, record.t)
-            out["X"].append(X)
-            if not ok or not np.all(np.isfinite(y)):
-                out["ok"] = False
-                return out
-            v = np.where(self.mask[r], self.z[r] - y, 0.0)
-            srsq += np.sum(self.base[r] * v * v, axis=0)
-            out["y"].append(y)
-            out["v"].append(v)
-        out["srsq"] = srsq
-        return out
-
-    def noise_scale(self, srsq):
-        """Per-channel variance scale R_c (1 when the weights are fixed)."""
-        if self.fixed_weights:
-            return np.ones(2)
-        tiny = 1e-300 * np.maximum(self.n_obs, 1)
-        return np.maximum(srsq, tiny) / np.maximum(self.n_obs, 1)
-
-    def objective(self, srsq):
-        if self.fixed_weights:
-            return float(np.sum(srsq))
-        return float(np.sum(self.n_obs * np.log(np.maximum(srsq, 1e-300))))
-
-    def normal_equations(self, ev, R):
-        """Information matrix, gradient and the whitened residuals at noise scale R.
-
-        Each record fills only its own block (the global parameters and its initial
-        state): the cost grows with the records, not with their square.
-
-        Returns
-        -------
-        M, g, columns, whitened_v
-            ``columns``: per record, the indices of its unknowns.
-        """
-        M = np.zeros((self.n, self.n))
-        g = np.zeros(self.n)
-        columns, whitened_v = [], []
-        for r, ((Mc, gc), v) in enumerate(zip(ev["normal"], ev["v"], strict=True)):
-            cols = self.columns(r)
-            M[np.ix_(cols, cols)] += Mc[0] / R[0] + Mc[1] / R[1]
-            g[cols] += gc[0] / R[0] + gc[1] / R[1]
-            columns.append(cols)
-            whitened_v.append(v * np.sqrt(self.base[r] / R))
-        return M, g, columns, whitened_v
-
-    def covariance(self, outcome, free, correct):
-        """Covariance of the free unknowns at a converged outcome (see ``_uncertainty``).
-
-        The middle of the coloured-residual sandwich needs products of the Jacobian at
-        lags: from the rows a short record kept, or summed on the fly by one more
-        integration of a long one.
-        """
-        theta, x0 = self.unpack(outcome.p)
-        kept = outcome.evaluation.get("rows") or [None] * len(self.records)
-
-        def middle(lag_weights):
-            total = np.zeros((self.n, self.n))
-            for r, record in enumerate(self.records):
-                w = self.base[r] / outcome.R
-                if kept[r] is not None:
-                    lagged = lagged_products(kept[r], w, lag_weights)
-                else:
-                    *_, lagged, ok = self.model.normal(
-                        record.t, self.record_theta(theta, r), x0[r], outcome.plans[r],
-                        self.z[r], w, lag_weights,
-                    )  # fmt: skip
-                    if not ok:
-                        return None
-                    d = self.chain(r)
-                    if d is not None:
-                        lagged = lagged * d[:, None] * d[None, :]
-                cols = self.columns(r)
-                total[np.ix_(cols, cols)] += lagged
-            return total[np.ix_(free, free)]
-
-        information = outcome.M[np.ix_(free, free)]
-        return sandwich_covariance(middle, outcome.whitened_v, self.mask, information, correct)
-
-
-# The delta^2 term of each baseline pair and the linear term it corrects.
-_DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
-# Records up to this many samples keep their Jacobian rows (N x 2 x (n_params + 4) doubles,
-# 2 MB for a 3 s record at 3000 frames/s) for the coloured-residual correction; longer ones
-# are integrated once more to sum its lagged products, so memory stays ~50 bytes a sample.
-KEEP_ROWS_SAMPLES = 10_000
-# A scaled information matrix with an eigenvalue below this fraction of its largest has a
-# direction the data do not pin (at double precision, steps along it are noise).
-CONDITION_FLOOR = 1e-13
-
-
-def _axis_parameters(model, axis):
-    """Names of the parameters that act on ``axis`` only (held when it is not measured)."""
-    names = set()
-    for i in range(len(model.term_int)):
-        if model.term_int[i, 0] == axis:
-            names.add(model.names[model.term_int[i, 3]])
-    for a, f, phi in model.forcing[axis : axis + 1]:
-        if a >= 0:
-            names.update(model.names[j] for j in (a, f, phi))
-    return sorted(names)
 
 
 def _check_axes(records, model):
@@ -628,219 +413,3 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         outcome = _settle_stops(problem, outcome, options, smoothed)
         seconds = time.perf_counter() - started
         return FitResult.build(problem, rigs, outcome, seconds, options.coloured)
-
-
-@dataclass
-class _Outcome:
-    p: np.ndarray
-    status: str
-    message: str
-    iterations: int
-    evaluation: dict
-    R: np.ndarray
-    M: np.ndarray | None
-    columns: list  # per record, the indices of its unknowns (see _Problem.columns)
-    whitened_v: list
-    plans: list
-    free: np.ndarray | None = None
-
-
-def _settle_stops(problem, outcome, options, smoothed):
-    """Refit a friction fit whose motion comes to rest, from a window without the stop.
-
-    Exact dry friction makes the likelihood multimodal: one basin per half-cycle at which
-    the motion stops for good, a few percent of F apart, and a start whose F is a little
-    low (the equation-error start's usually is) converges to a stop one reversal late.
-    Before the stop the motion only slips, and there the likelihood is smooth: each record
-    is first fitted up to a period before the model's first stick, and the whole record
-    is then fitted from there. The better of the two outcomes is kept.
-    """
-    model = problem.model
-    if not np.any(model.friction >= 0) or not outcome.evaluation.get("ok"):
-        return outcome
-    rates = [2 * axis + 1 for axis in range(2) if model.friction[axis] >= 0]
-    ends, stops = [], False
-    for record, X, s in zip(problem.records, outcome.evaluation["X"], smoothed, strict=True):
-        stuck = np.flatnonzero(np.any(X[1:, rates] == 0.0, axis=1)) + 1
-        period = 1.0 / s.dominant_hz if s.dominant_hz > 0 else np.inf
-        end = record.t[stuck[0]] - period if len(stuck) else record.t[-1]
-        # a window must hold a period and a half at least, or it pins too little
-        if len(stuck) and end - record.t[0] >= 1.5 * period:
-            stops = True
-        else:
-            end = record.t[-1]
-        ends.append(end)
-    if not stops:
-        return outcome
-    window = _Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends,
-                      problem.scales)  # fmt: skip
-    window.held = dict(problem.held)
-    if int(window.n_obs.sum()) < 2 * window.n:
-        return outcome
-    # each search starts where the last ended, on the plans renewed up to there
-    early = _levenberg_marquardt(window, outcome.p, options, outcome.plans)
-    if early.status != "converged":
-        return outcome
-    again = _levenberg_marquardt(problem, early.p, options, early.plans)
-    return again if _better(problem, again, outcome) else outcome
-
-
-def _better(problem, a, b):
-    """Whether outcome a beats b: converged first, then the lower objective."""
-    if (a.status == "converged") != (b.status == "converged"):
-        return a.status == "converged"
-    cost_a = problem.objective(a.evaluation["srsq"]) if "srsq" in a.evaluation else np.inf
-    cost_b = problem.objective(b.evaluation["srsq"]) if "srsq" in b.evaluation else np.inf
-    return cost_a < cost_b
-
-
-def _solve(Ms, gs, lam):
-    """Scaled LM step (Ms + lam I) step = gs, or None when the matrix is not positive."""
-    try:
-        factor = scipy.linalg.cho_factor(Ms + lam * np.eye(len(Ms)))
-    except np.linalg.LinAlgError:
-        return None
-    return scipy.linalg.cho_solve(factor, gs)
-
-
-def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free):
-    """No step lowers the objective: converged if the residual is at rounding level."""
-    rms = np.sqrt(ev["srsq"] / np.maximum(problem.n_obs, 1))
-    if np.all(rms <= NUMERICAL_FLOOR * problem.scale):
-        message = f"converged to the numerical floor (residual RMS {rms.max():.1e} rad)"
-        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
-    message = "stalled: no step lowers the objective (damping exhausted)"
-    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw, plans, free)
-
-
-def _hold_unpinned(problem, p, M, free):
-    """Hold the unknowns the data cannot pin; True when any was newly held.
-
-    Two tests (a parameter with no information at all makes the fit singular instead): a
-    direction of the scaled information matrix below CONDITION_FLOOR (the global parameter
-    leading it is held at its current value); a delta^2 term whose Cramer-Rao bound times
-    the largest delta^2 of the data exceeds the linear term it corrects (the records cannot
-    tell the correction from zero at any amplitude they reach: held at zero, its prior).
-    """
-    names = [n for n, f in zip(problem.names, free, strict=True) if f]
-    Mf = M[np.ix_(free, free)]
-    d = np.sqrt(np.clip(np.diag(Mf), 0.0, None))
-    if not np.all(d > 0):
-        return False  # no information at all: the loop reports the fit singular
-    Ms = Mf / np.outer(d, d)
-    w, V = np.linalg.eigh(Ms)
-    if w[0] < CONDITION_FLOOR * w[-1]:
-        weights = np.abs(V[:, 0]) * np.array([n in problem.model.names for n in names])
-        if weights.max() > 0:
-            problem.held[names[int(np.argmax(weights))]] = (
-                "not identified: the records cannot separate it from the other parameters"
-            )
-            return True
-    # diag(Mf^-1) from the eigen-decomposition of the scaled matrix: Mf^-1 = D^-1 Ms^-1 D^-1
-    crb = (V**2 @ (1.0 / w)) / d**2
-    values = dict(zip(problem.names, p, strict=True))
-    position = {n: i for i, n in enumerate(names)}
-    newly = False
-    for quad, linear in _DELTA2_PAIRS.items():
-        if quad not in position or linear not in values:
-            continue
-        spread = np.sqrt(max(crb[position[quad]], 0.0)) * problem.delta2_max
-        if spread > abs(values[linear]):
-            problem.held[quad] = (
-                f"delta^2 term not identified: its bound over the records' largest delta^2 "
-                f"({np.degrees(np.sqrt(problem.delta2_max)):.2g} deg) exceeds {linear}"
-            )
-            p[problem.names.index(quad)] = 0.0
-            newly = True
-    return newly
-
-
-def _levenberg_marquardt(problem, p, options, plans=None):
-    """The one loop of the estimator: test convergence, step, accept or damp.
-
-    With automatic steps the RK4 step plan follows the parameters: it is renewed after
-    every accepted step (terms that grow during the fit, such as a friction term started
-    at zero, can make the motion locally faster). Unknowns the data cannot pin are held
-    (``_hold_unpinned``) and the search goes on without them. ``plans``: step plans
-    already made for the motion at p (the automatic start's), or None to make them.
-    """
-    fixed_step = options.hmax is not None
-    given = plans is not None and not fixed_step
-    if fixed_step:
-        plans = [options.hmax] * len(problem.records)
-    elif plans is None:
-        plans = problem.plan(p)
-    ev = problem.evaluate(p, plans, sens=True)
-    if not ev["ok"] and given:
-        # plans made for a nearby motion (a warm start's) can be too coarse for this one
-        plans = problem.plan(p)
-        ev = problem.evaluate(p, plans, sens=True)
-    if not ev["ok"]:
-        return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
-                        np.ones(2), None, [], [], plans, problem.free())  # fmt: skip
-    lam = 1e-4
-    cost = problem.objective(ev["srsq"])
-    for iteration in range(1, options.max_iterations + 1):
-        R = problem.noise_scale(ev["srsq"])
-        M, g, Jw, vw = problem.normal_equations(ev, R)
-        free = problem.free()
-        while free.any() and _hold_unpinned(problem, p, M, free):
-            free = problem.free()
-            ev = problem.evaluate(p, plans, sens=True)
-            if not ev["ok"]:
-                return _Outcome(p, "diverged", "the model stopped integrating", iteration,
-                                ev, R, None, Jw, vw, plans, free)  # fmt: skip
-            R = problem.noise_scale(ev["srsq"])
-            M, g, Jw, vw = problem.normal_equations(ev, R)
-            cost = problem.objective(ev["srsq"])
-        Mf, gf = M[np.ix_(free, free)], g[free]
-        d = np.sqrt(np.diag(Mf))
-        if not np.all(d > 0):
-            names = [n for n, f in zip(problem.names, free, strict=True) if f]
-            blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
-            what = ", ".join(n for n in blind if n in problem.model.names) or "an initial condition"
-            return _Outcome(p, "singular", f"the data carry no information on {what}",
-                            iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
-        Ms, gs = Mf / np.outer(d, d), gf / d
-        # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
-        gn = _solve(Ms, gs, 1e-12)
-        predicted = float(gs @ gn) if gn is not None else np.inf
-        if predicted < options.tolerance:
-            message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
-            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
-        while True:
-            step = _solve(Ms, gs, lam) if lam > 0 else gn
-            if step is not None:
-                trial = p.copy()
-                trial[free] += step / d
-                ev_trial = problem.evaluate(trial, plans, sens=True)
-                if ev_trial["ok"] and problem.objective(ev_trial["srsq"]) < cost:
-                    p, ev = trial, ev_trial
-                    lam = lam / 10 if lam > 1e-9 else 0.0
-                    break
-            lam = max(lam * 10, 1e-6)
-            if lam > 1e10:
-                return _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free)
-        if not fixed_step:
-            # Plans only ever refine within a fit: a plan that could also coarsen can
-            # flip between two states as the parameters move, and the search never settles.
-            theta = p[: problem.n_global]
-            renewed = [
-                np.maximum(problem.model.plan_from(r.t, X, problem.record_theta(theta, i)), plan)
-                for i, (r, X, plan) in enumerate(zip(problem.records, ev["X"], plans, strict=True))
-            ]
-            if any(not np.array_equal(a, b) for a, b in zip(renewed, plans, strict=True)):
-                plans = renewed
-                ev = problem.evaluate(p, plans, sens=True)
-                if not ev["ok"]:
-                    return _Outcome(p, "diverged", "the model stopped integrating", iteration,
-                                    ev, R, None, Jw, vw, plans, free)  # fmt: skip
-        cost = problem.objective(ev["srsq"])
-        _log.info("iteration %d: objective %.9g, damping %.1e", iteration, cost, lam)
-        if options.progress is not None:
-            options.progress(iteration, cost)
-    R = problem.noise_scale(ev["srsq"])
-    M, g, Jw, vw = problem.normal_equations(ev, R)
-    message = f"not converged after {options.max_iterations} iterations"
-    return _Outcome(p, "max_iterations", message, options.max_iterations, ev, R, M, Jw, vw,
-                    plans, problem.free())  # fmt: skip

@@ -22,8 +22,8 @@ import numpy as np
 from scipy import stats
 
 from fitting._errors import InputError
-from fitting._estimate import _Problem
 from fitting._model import build_model
+from fitting._problem import _Problem
 from fitting._records import record_from_arrays
 from fitting._rig import (
     COEFFICIENT_K,

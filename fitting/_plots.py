@@ -16,8 +16,8 @@ from matplotlib.ticker import NullLocator
 from scipy import signal
 
 from fitting._residual_tests import modal_frequencies
-from fitting._result import correlated_pairs
 from fitting._rig import COEFFICIENT_NAMES
+from fitting._tables import correlated_pairs
 from fitting._units import from_rad
 
 CHANNELS = ("alpha", "beta")

@@ -4,20 +4,20 @@
 caller has made; the page embeds the same PNGs as base64 so it stands alone. The plots are
 in :mod:`fitting._plots` (each takes ``ax=None``); this module lays out the page: provenance,
 verdict, the final model's estimates with their Cramér-Rao bounds, the size of each named
-effect against the aerodynamic moment it competes with, the figures, and the tests.
+effect against the aerodynamic moment it competes with (computed in
+:mod:`fitting._effect_sizes`), the figures, and the tests, from the HTML pieces of
+:mod:`fitting._html`.
 """
 
-import base64
-import html
-import io
 from pathlib import Path
 
 import numpy as np
 
+from fitting._effect_sizes import effect_sizes
+from fitting._html import _CSS, _esc, _fmt, _img, _p, _p_is, _png, _section, _table
 from fitting._plots import (
     CHANNELS,
     CURVES,
-    DPI,
     coefficient_curve,
     coefficient_figure,
     correlation_figure,
@@ -37,18 +37,17 @@ from fitting._plots import (
     shows,
     strong_pairs,
 )
-from fitting._result import (
+from fitting._provenance import _default_provenance
+from fitting._rig import COEFFICIENT_NAMES
+from fitting._tables import (
     STRONG_CORRELATION,
-    _default_provenance,
     _parameter_units,
     _relative,
     _unit,
     coefficient_unit,
     format_estimate,
 )
-from fitting._rig import COEFFICIENT_NAMES
 from fitting._units import from_rad
-from fitting.effects import AXIS_NAMES, EFFECTS
 
 __all__ = [
     "CURVES",
@@ -94,223 +93,6 @@ SECTIONS = (
 # 0.001 %, a 0.035 % change is 50 sigma and still irrelevant to anyone using the number.
 MOVED_SIGMAS = 2.0
 MOVED_PERCENT = 1.0
-
-
-def _esc(value):
-    return html.escape(str(value))
-
-
-def _fmt(value, spec=".4g"):
-    if value is None:
-        return "–"
-    value = float(value)
-    if not np.isfinite(value):
-        return "–"
-    return format(value, spec)
-
-
-def _p_is(value):
-    """'p = 0.21' or 'p &lt; 1e-300', for a sentence."""
-    text = _p(value)
-    return f"p {text}" if text.startswith("&lt;") else f"p = {text}"
-
-
-def _p(value):
-    if value is None:
-        return "–"
-    # chi-square tail probabilities underflow to 0 below ~1e-300
-    return "&lt; 1e-300" if value == 0 else _fmt(value, ".2g")
-
-
-# ---------------------------------------------------------------- effect sizes
-
-# What each effect competes with: the aerodynamic damping or stiffness moment of the axis it
-# acts on (friction and velocity-squared damping dissipate, as the aerodynamic damping does;
-# the others add to or against the restoring moment).
-_COMPETES = {
-    "coulomb_friction": "damping",
-    "quadratic_damping": "damping",
-    "asymmetric_stiffness": "stiffness",
-    "cross_coupling": "stiffness",
-    "periodic_forcing": "stiffness",
-    "dynamic_pressure_drift": "aerodynamic",
-}
-_TERMS = {
-    "damping": (("K1", "K2"), ("K6", "K7")),
-    "stiffness": (("K3", "K4"), ("K8", "K9")),
-    "aerodynamic": (("K1", "K2", "K3", "K4"), ("K6", "K7", "K8", "K9")),
-}
-_MOMENT = {"damping": "aerodynamic damping moment", "stiffness": "aerodynamic restoring moment",
-           "aerodynamic": "aerodynamic moment"}  # fmt: skip
-
-
-def _axes_of(effect):
-    if effect.endswith("_pitch") or effect.endswith("pitch_from_yaw"):
-        return (0,)
-    if effect.endswith("_yaw") or effect.endswith("yaw_from_pitch"):
-        return (1,)
-    return (0, 1)
-
-
-def _state(result, record):
-    """[alpha, alpha_dot, beta, beta_dot] along the final model's prediction [rad, rad/s]."""
-    t = result.times[record]
-    y = result.predicted[record]
-    rates = np.gradient(y, t, axis=0)
-    return np.column_stack([y[:, 0], rates[:, 0], y[:, 1], rates[:, 1]])
-
-
-def effect_sizes(result):
-    """Each named effect's size in physical terms and as a share of what it competes with.
-
-    Along the final model's predicted motion of every record, the effect's contribution to
-    alpha'' or beta'' (the model with and without the effect's parameters) is compared with
-    the aerodynamic moment it competes with: the damping moment for friction and
-    velocity-squared damping, the restoring moment for stiffness, coupling and forcing terms,
-    all aerodynamic terms for a drifting dynamic pressure. Moments are the accelerations times
-    the axis' moment of inertia. A camera roll (``axis_misalignment``) is sized by the angle
-    it mixes from one axis into the other, a drifting zero by the angle it adds.
-
-    Parameters
-    ----------
-    result : FitResult
-        The final model's fit.
-
-    Returns
-    -------
-    list of dict
-        One per effect and axis: ``effect``, ``axis`` ("pitch"/"yaw"), ``peak_torque`` and
-        ``competing_peak_torque`` [rig torque unit], ``share_pct`` [%] (peak over peak),
-        ``competes_with`` (text), ``unit``; for a camera roll ``peak_angle_deg`` instead, and
-        for a readout term (a drifting zero) ``peak_angle_deg`` with ``angle_is`` "offset".
-    """
-    from fitting._model import accelerations
-
-    if not result or not result.effects:
-        return []
-    rig = result.rig
-    inertia = (rig.Iy, rig.Iz)
-    values = dict(zip(result.names, result.values, strict=True))
-    sizes = []
-    for effect in result.effects:
-        if effect == "axis_misalignment":
-            phi = values.get("axis_misalignment.phi", 0.0)
-            peak = max_delta(result)
-            sizes.append({"effect": effect, "axis": "both", "competes_with": "the measured angle",
-                          "peak_angle_deg": float(np.degrees(abs(phi) * peak)),
-                          "share_pct": float(100.0 * abs(np.sin(phi))), "unit": "deg"})  # fmt: skip
-            continue
-        readout = EFFECTS[effect].readout if effect in EFFECTS else ()
-        for term in readout:
-            # a readout term (a drifting zero) is sized by the angle it adds to the record by
-            # the end of the longest record, against the recorded angle's peak
-            span = max(float(t[-1] - t[0]) for t in result.times)
-            peak = abs(float(values.get(term.parameter, 0.0))) * span**term.power
-            recorded = max(float(np.nanmax(np.abs(y[:, term.axis]))) for y in result.predicted)
-            sizes.append({"effect": effect, "axis": AXIS_NAMES[term.axis],
-                          "competes_with": "the measured angle",
-                          "peak_angle_deg": float(np.degrees(peak)), "angle_is": "offset",
-                          "share_pct": 100.0 * peak / recorded if recorded > 0 else None,
-                          "unit": "deg"})  # fmt: skip
-        if readout:
-            continue
-        own = [n for n in result.names if n.startswith(effect + ".")]
-        kind = next((v for k, v in _COMPETES.items() if effect.startswith(k)), "aerodynamic")
-        for axis in _axes_of(effect):
-            peak_effect = peak_aero = 0.0
-            for r in range(len(result.times)):
-                t = result.times[r] - result.times[r][0]
-                x = _state(result, r)
-                if not np.all(np.isfinite(x)):
-                    continue
-                # each record at its own tunnel condition (a campaign's records differ)
-                own_values = dict(zip(result.names, result.record_values(r), strict=True))
-                without = {**own_values, **dict.fromkeys(own, 0.0)}
-                full = accelerations(t[:, None], x, own_values, result.effects)
-                less = accelerations(t[:, None], x, without, result.effects)
-                terms = {k: 0.0 for k in ("K1", "K3", "K6", "K8")}
-                terms.update({k: own_values[k] for k in _TERMS[kind][axis]})
-                aero = accelerations(t[:, None], x, terms, ())
-                peak_effect = max(peak_effect, float(np.max(np.abs(full - less)[:, axis])))
-                peak_aero = max(peak_aero, float(np.max(np.abs(aero[:, axis]))))
-            sizes.append(
-                {
-                    "effect": effect,
-                    "axis": ("pitch", "yaw")[axis],
-                    "peak_acceleration_rad_s2": peak_effect,
-                    "peak_torque": peak_effect * inertia[axis],
-                    "competes_with": _MOMENT[kind],
-                    "competing_peak_torque": peak_aero * inertia[axis],
-                    "share_pct": 100.0 * peak_effect / peak_aero if peak_aero > 0 else None,
-                    "unit": rig.units["torque"],
-                }
-            )
-    return sizes
-
-
-# ---------------------------------------------------------------- HTML pieces
-
-_CSS = """
-body { font-family: system-ui, sans-serif; max-width: 1320px; margin: 1.5em auto; color: #222;
-       line-height: 1.4; padding: 0 1em; }
-h1 { margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
-h3 { margin-bottom: 0.2em; }
-.verdict { font-size: 1.35em; font-weight: 600; border-left: 6px solid #1f77b4;
-           background: #eef4fa; padding: 0.7em 1em; }
-.verdict.none { border-color: #888; background: #f2f2f2; }
-dl.provenance { display: grid; grid-template-columns: max-content auto; gap: 0.1em 1.2em;
-                font-size: 0.9em; color: #333; margin: 0.4em 0 1em; }
-dl.provenance dt { font-weight: 600; } dl.provenance dd { margin: 0; word-break: break-all; }
-table { border-collapse: collapse; margin: 0.6em 0 1.2em; font-size: 0.9em; }
-th, td { border-bottom: 1px solid #ddd; padding: 0.22em 0.7em; text-align: right; }
-th { background: #f5f5f5; } td.l, th.l { text-align: left; }
-td { font-variant-numeric: tabular-nums; }
-tr.selected td { font-weight: 600; background: #eef4fa; }
-tr.screened td { color: #888; }
-td.moved { font-weight: 600; color: #b3541e; }
-td.strong { font-weight: 600; color: #b3541e; }
-img { max-width: 100%; } figure { margin: 1em 0; }
-figcaption { color: #555; font-size: 0.9em; }
-.meta, .note { color: #444; }
-details summary { cursor: pointer; color: #333; }
-.columns { display: flex; flex-wrap: wrap; gap: 0 2.5em; align-items: flex-start; }
-"""
-
-
-def _table(header, rows, left=1, row_classes=None):
-    """An HTML table; the first ``left`` columns are left-aligned; cells are HTML already."""
-    out = ["<table>", "<tr>"]
-    out += [
-        f'<th class="l">{h}</th>' if i < left else f"<th>{h}</th>" for i, h in enumerate(header)
-    ]
-    out.append("</tr>")
-    for k, row in enumerate(rows):
-        cls = f' class="{row_classes[k]}"' if row_classes and row_classes[k] else ""
-        out.append(f"<tr{cls}>")
-        for i, cell in enumerate(row):
-            if isinstance(cell, tuple):  # (html, css class)
-                cell, extra = cell
-            else:
-                extra = ""
-            classes = " ".join(c for c in ("l" if i < left else "", extra) if c)
-            out.append(f'<td class="{classes}">{cell}</td>' if classes else f"<td>{cell}</td>")
-        out.append("</tr>")
-    out.append("</table>")
-    return "\n".join(out)
-
-
-def _img(data, alt, caption):
-    encoded = base64.b64encode(data).decode("ascii")
-    return (
-        f'<figure><img src="data:image/png;base64,{encoded}" alt="{_esc(alt)}">'
-        f"<figcaption>{caption}</figcaption></figure>"
-    )
-
-
-def _png(fig):
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
-    return buffer.getvalue()
 
 
 def _provenance_html(diagnosis, about):
@@ -632,10 +414,6 @@ def _peaks(diagnosis, record_name):
         for c in (0, 1):
             out[c].append(float(final_peak))
     return out
-
-
-def _section(sid, title, *content):
-    return f'<section id="{sid}">\n<h2>{title}</h2>\n' + "\n".join(content) + "\n</section>"
 
 
 # ---------------------------------------------------------------- the page

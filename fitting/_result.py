@@ -1,19 +1,21 @@
-"""The typed result of a fit, its text report and its fit.json form."""
+"""The typed result of a fit, its text report and its fit.json form.
 
-import importlib.metadata
+How its numbers print (units, estimates with bounds, the coefficient table) is
+``fitting._tables``; where the data came from, ``fitting._provenance``.
+"""
+
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 
 import numpy as np
 
 from fitting._model import as_plan
+from fitting._provenance import _default_provenance
 from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
-from fitting._terms import BASELINE, EFFECTS, STATE_NAMES, TREND_K, TRENDS
+from fitting._tables import _symmetric_unit, fit_table
+from fitting._terms import STATE_NAMES, TREND_K
 from fitting._uncertainty import correlation
 
 SCHEMA = "stabfit.fit/1"
-#: |rho| above which two estimates are called out as strongly correlated.
-STRONG_CORRELATION = 0.9
 _IC_KEYS = ("alpha_rad", "alpha_dot_rad_s", "beta_rad", "beta_dot_rad_s")
 
 
@@ -40,207 +42,10 @@ def _held_entry(held, name):
     return {"held": held[name]} if name in held else {}
 
 
-def stabfit_version():
-    """The installed stabfit version ("unknown" when not installed)."""
-    try:
-        return importlib.metadata.version("stabfit")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
-
-
-def provenance(records=(), *, sources=None, rig=None):
-    """Where a fit's numbers come from: the ``provenance`` block of fit.json and diagnosis.json.
-
-    Parameters
-    ----------
-    records : sequence of Record
-        The records fitted; their names, and the count of their frames without angles
-        (flagged rows of a tracked film: lost, unreadable or duplicate frames).
-    sources : sequence of str, optional
-        The files or films the records came from, in the same order.
-    rig : str or sequence of str, optional
-        The rig file, or one per record (records at several tunnel conditions).
-
-    Returns
-    -------
-    dict
-        ``stabfit_version``, ``created_utc`` (ISO 8601), ``records``, ``flagged_frames``
-        (record name -> count) and, when given, ``sources`` and ``rig``.
-    """
-    out = {
-        "stabfit_version": stabfit_version(),
-        "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "records": [r.name for r in records],
-        "flagged_frames": {
-            r.name: int(np.sum(~(np.isfinite(r.alpha) | np.isfinite(r.beta)))) for r in records
-        },
-    }
-    if sources is not None:
-        out["sources"] = [str(s) for s in sources]
-    if isinstance(rig, list | tuple):
-        out["rig"] = [str(r) for r in rig]
-    elif rig is not None:
-        out["rig"] = str(rig)
-    return out
-
-
-# ---------------------------------------------------------------- numbers and units
-
-_UNIT_TEXT = {"^2": "²", "^3": "³", " rad": "·rad", "s rad": "s·rad"}
-
-
 # ---------------------------------------------------------------- numbers and units
 
 
-def _unit(text):
-    for a, b in _UNIT_TEXT.items():
-        text = text.replace(a, b)
-    return text
-
-
-def _parameter_units():
-    units = {p.name: _unit(p.unit) for p in BASELINE.parameters}
-    for e in (*EFFECTS.values(), *TRENDS.values()):
-        units.update({p.name: _unit(p.unit) for p in e.parameters})
-    return units
-
-
-def coefficient_unit(name, polynomial_angle):
-    """Unit of an aerodynamic coefficient: per rad, the ``*2`` ones per rad per delta-unit²."""
-    if not name.endswith("2"):
-        return "1/rad"
-    return "1/rad³" if polynomial_angle == "rad" else "1/(rad·deg²)"
-
-
-def format_estimate(value, std):
-    """An estimate and its 1-sigma bound as text, the value's digits following sigma.
-
-    Sigma keeps two significant digits and the value is rounded to the same decimal place
-    (``-60.00060``, ``0.00042``); very small or very large numbers use an exponent.
-
-    Returns
-    -------
-    value, std : str
-    """
-    if value is None or not np.isfinite(value):
-        return "–", "–"
-    if std is None or not np.isfinite(std) or std <= 0:
-        return format(float(value), ".5g"), "–"
-    decimals = 1 - int(np.floor(np.log10(std)))
-    magnitude = abs(value)
-    if decimals > 6 or magnitude >= 1e6:
-        exponent = int(np.floor(np.log10(magnitude))) if magnitude > 0 else 0
-        return format(value, f".{max(decimals + exponent, 1)}e"), format(std, ".2g")
-    decimals = max(decimals, 0)
-    return format(value, f".{decimals}f"), format(std, f".{decimals}f")
-
-
-def _relative(value, std):
-    """Sigma as a percentage of abs(value)."""
-    if value is None or std is None or not (np.isfinite(value) and np.isfinite(std)):
-        return "–"
-    if value == 0:
-        return "–"
-    pct = 100.0 * abs(std / value)
-    return format(pct, ".0f") if pct >= 100 else format(pct, ".2g")
-
-
-def correlated_pairs(names, matrix, threshold=None):
-    """Pairs of unknowns whose estimates correlate by more than ``threshold`` in magnitude.
-
-    Parameters
-    ----------
-    names : sequence of str
-    matrix : array_like of shape (n, n) or None
-        Correlation matrix (None entries or NaN where it cannot be had).
-    threshold : float, optional
-        Default :data:`STRONG_CORRELATION` (0.9).
-
-    Returns
-    -------
-    list of (str, str, float)
-        (name, name, rho), strongest first.
-    """
-    if matrix is None:
-        return []
-    threshold = STRONG_CORRELATION if threshold is None else threshold
-    rho = np.array(matrix, dtype=float)
-    pairs = [
-        (names[i], names[j], float(rho[i, j]))
-        for i in range(len(names))
-        for j in range(i + 1, len(names))
-        if np.isfinite(rho[i, j]) and abs(rho[i, j]) > threshold
-    ]
-    return sorted(pairs, key=lambda p: -abs(p[2]))
-
-
-def fit_table(fit, parameters="effects"):
-    """The final model's estimates as a text table, from a fit.json dict.
-
-    Parameters
-    ----------
-    fit : dict
-        A converged fit's ``to_dict()`` (the content of fit.json).
-    parameters : {"effects", "all"}
-        Which system parameters to list after the coefficients: the effect parameters only,
-        or K1..K10 as well.
-
-    Returns
-    -------
-    str
-        Coefficient, value, Cramér-Rao 1 sigma, sigma as % of the value, unit; values
-        rounded to the digits their sigma supports; then the noise level per channel.
-    """
-    angle = fit.get("rig", {}).get("polynomial_angle", "rad")
-    units = _parameter_units()
-    rows = [(c, e["value"], e["std"], coefficient_unit(c, angle))
-            for c, e in fit.get("coefficients", {}).items()]  # fmt: skip
-    rows += [(n, e["value"], e["std"], units.get(n, ""))
-             for n, e in fit.get("parameters", {}).items()
-             if parameters == "all" or "." in n]  # fmt: skip
-    cells = [(n, *format_estimate(v, s), _relative(v, s), u) for n, v, s, u in rows]
-    entries = {**fit.get("coefficients", {}), **fit.get("parameters", {})}
-    cells = [
-        (c[0], c[1], "held", c[3], c[4]) if "held" in entries.get(c[0], {}) else c for c in cells
-    ]
-    width = max([len(c[0]) for c in cells] + [11])
-    header = ("coefficient", "value", "Cramér-Rao 1σ", "1σ [%]", "unit")
-    widths = (width, max([len(c[1]) for c in cells] + [5]), 13, 7)
-    line = lambda c: (f"{c[0]:<{widths[0]}}  {c[1]:>{widths[1]}}  {c[2]:>{widths[2]}}  "  # noqa: E731
-                      f"{c[3]:>{widths[3]}}  {c[4]}").rstrip()  # fmt: skip
-    lines = [line(header), *(line(c) for c in cells)]
-    corr = fit.get("correlation") or {}
-    pairs = correlated_pairs(corr.get("names", []), corr.get("matrix"))
-    if pairs:
-        text = ", ".join(f"{a} ~ {b} {rho:+.3f}" for a, b, rho in pairs[:6])
-        more = f" and {len(pairs) - 6} more" if len(pairs) > 6 else ""
-        lines.append(f"strongly correlated estimates (|ρ| > {STRONG_CORRELATION}): {text}{more}")
-    noise = fit.get("noise_std_rad")
-    if noise:
-        level = {
-            k: f"{np.degrees(v):.3g} deg" if v is not None else "not measured"
-            for k, v in noise.items()
-        }
-        lines.append(f"noise σ: alpha {level['alpha']}, beta {level['beta']}")
-    held = fit.get("held") or {}
-    if held:
-        lines.append("held (not estimated): " + "; ".join(f"{n}: {w}" for n, w in held.items()))
-    return "\n".join(lines)
-
-
-def _symmetric_unit(rho):
-    """A correlation matrix exactly symmetric with a unit diagonal (rounding removed)."""
-    rho = 0.5 * (rho + rho.T)
-    np.fill_diagonal(rho, np.where(np.isfinite(np.diag(rho)), 1.0, np.nan))
-    return rho
-
-
-def _default_provenance(record_names):
-    return {
-        "stabfit_version": stabfit_version(),
-        "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "records": list(record_names),
-    }
+# ---------------------------------------------------------------- numbers and units
 
 
 class FailedFit(RuntimeError):

@@ -20,7 +20,7 @@ from pathlib import Path
 #: at load 3-4, see docs/pipeline.md).
 MODULES = {
     "tracking": (("tracking", "_detect"), ("tracking", "_register"), ("tracking", "_pose")),
-    "fitting": (("fitting", "_integrate"),),
+    "fitting": (("fitting", "_rk4"), ("fitting", "_integrate")),
     "synth": (("synth", "_raster"),),
 }
 SECONDS = {"tracking": 27, "fitting": 16, "synth": 2}

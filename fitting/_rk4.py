@@ -1,0 +1,373 @@
+"""The RK4 substeps of one sample interval and the friction events inside them, in numba.
+
+:func:`_derivative` is the right-hand side of the equations of motion with their
+sensitivity equations; :func:`_interval` advances the packed state over one sample interval
+in its planned substeps (the RK4 written out in the hot loop), locating each stick or slip
+of Coulomb friction inside a substep and applying the saltation jump of the sensitivities
+there (:func:`_switch`). The record-level drivers that call them are ``fitting._integrate``.
+"""
+
+import numba
+import numpy as np
+
+from fitting._terms import regressor
+
+_regressor = numba.njit(cache=True, inline="always")(regressor)
+
+
+@numba.njit(cache=True)
+def _derivative(
+    t, y, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B, dy
+):
+    """dy/dt for the packed vector y = [x (4), S (4 x m) row-major]; m = n_theta + 4.
+
+    ``A`` (2, 4) and ``B`` (2, n_theta) are work arrays. ``forcing[axis]`` holds the
+    indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
+    or -1.
+    """
+    m = n_theta + 4
+    a0, a2 = y[0], y[2]
+    d2 = a0 * a0 + a2 * a2
+    q = 1.0 + theta[drift] * t if drift >= 0 else 1.0
+    acc0 = 0.0
+    acc1 = 0.0
+    # A[axis, k] = d(acceleration of axis)/d x_k; B[axis, j] = d(acceleration)/d theta_j.
+    A[:] = 0.0
+    B[:] = 0.0
+    for i in range(term_int.shape[0]):
+        axis = term_int[i, 0]
+        kind = term_int[i, 1]
+        v = term_int[i, 2]
+        p = term_int[i, 3]
+        scaled = term_int[i, 4] != 0 and drift >= 0
+        g, dg_dxv, dg_dd2 = _regressor(kind, y[v], d2, term_width[i])
+        s = term_sign[i] * (q if scaled else 1.0)
+        c = s * theta[p]
+        if axis == 0:
+            acc0 += c * g
+        else:
+            acc1 += c * g
+        if sens:
+            A[axis, v] += c * dg_dxv
+            A[axis, 0] += c * dg_dd2 * 2.0 * a0
+            A[axis, 2] += c * dg_dd2 * 2.0 * a2
+            B[axis, p] += s * g
+            if scaled:
+                B[axis, drift] += term_sign[i] * theta[p] * t * g
+    for axis in range(2):
+        if forcing[axis, 0] >= 0:
+            amplitude = theta[forcing[axis, 0]]
+            omega = 2.0 * np.pi * theta[forcing[axis, 1]]
+            phase = omega * t + theta[forcing[axis, 2]]
+            sine, cosine = np.sin(phase), np.cos(phase)
+            if axis == 0:
+                acc0 += amplitude * sine
+            else:
+                acc1 += amplitude * sine
+            if sens:
+                B[axis, forcing[axis, 0]] += sine
+                B[axis, forcing[axis, 1]] += amplitude * cosine * 2.0 * np.pi * t
+                B[axis, forcing[axis, 2]] += amplitude * cosine
+    dy[0] = y[1]
+    dy[1] = acc0
+    dy[2] = y[3]
+    dy[3] = acc1
+    if sens:
+        for j in range(m):
+            s0 = y[4 + j]
+            s1 = y[4 + m + j]
+            s2 = y[4 + 2 * m + j]
+            s3 = y[4 + 3 * m + j]
+            dy[4 + j] = s1
+            dy[4 + 2 * m + j] = s3
+            r0 = A[0, 0] * s0 + A[0, 1] * s1 + A[0, 2] * s2 + A[0, 3] * s3
+            r1 = A[1, 0] * s0 + A[1, 1] * s1 + A[1, 2] * s2 + A[1, 3] * s3
+            if j < n_theta:
+                r0 += B[0, j]
+                r1 += B[1, j]
+            dy[4 + m + j] = r0
+            dy[4 + 3 * m + j] = r1
+
+
+@numba.njit(cache=True, inline="always")
+def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
+    """Exact Coulomb friction in the current modes, added to dy/dt of the smooth terms.
+
+    Per axis, ``friction[axis]`` is the index of its friction parameter in ``theta`` (or -1)
+    and ``modes[axis]`` is +1/-1 (slip with that sign of the rate) or 0 (stuck).
+    """
+    m = n_theta + 4
+    for axis in range(2):
+        p = friction[axis]
+        if p < 0:
+            continue
+        rate = 2 * axis + 1
+        if modes[axis] == 0:
+            # stuck: angle frozen, rate zero, and so are their sensitivities' derivatives
+            dy[2 * axis] = 0.0
+            dy[rate] = 0.0
+            if sens:
+                for j in range(m):
+                    dy[4 + 2 * axis * m + j] = 0.0
+                    dy[4 + rate * m + j] = 0.0
+        else:
+            dy[rate] += friction_sign[axis] * theta[p] * modes[axis]
+            if sens:
+                dy[4 + rate * m + p] += friction_sign[axis] * modes[axis]
+
+
+@numba.njit(cache=True)
+def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens,
+         has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+    """One classical RK4 step of the first ``size`` entries of y, in place."""
+    for stage in range(4):
+        if stage == 0:
+            tmp[:size] = y[:size]
+        else:
+            c = 1.0 if stage == 3 else 0.5
+            for j in range(size):
+                tmp[j] = y[j] + c * h * kst[stage - 1, j]
+        tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
+        _derivative(
+            tt, tmp, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B,
+            kst[stage],
+        )  # fmt: skip
+        if has_friction:
+            _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
+    for j in range(size):
+        y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+
+
+@numba.njit(cache=True)
+def _other(t, x, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work):
+    """The smooth (non-friction) acceleration of ``axis`` at state x [rad/s^2]."""
+    _derivative(t, x, theta, term_int, term_sign, term_width, drift, forcing, 0, False, A, B, work)
+    return work[2 * axis + 1]
+
+
+@numba.njit(cache=True)
+def _guard(
+    t, x, axis, mode, bound, theta, term_int, term_sign, term_width, drift, forcing, A, B, work
+):
+    """Event function of an axis: positive while its mode holds, crossing zero at the event.
+
+    Slip: the rate times its sign. Stick: the friction bound minus |other torques|.
+    """
+    if mode != 0:
+        return mode * x[2 * axis + 1]
+    a = _other(t, x, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work)
+    return bound - abs(a)
+
+
+@numba.njit(cache=True)
+def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift, forcing, friction,
+            friction_sign, modes, A, B, kst4, tmp4, out4, work):  # fmt: skip
+    """Substep length in (0, h] at which the axis's event function of the RK4 step vanishes.
+
+    Illinois (safeguarded regula falsi) on the state-only RK4 step of the trial length, so
+    the event is a root of the very map the integrator follows; returns the end of the final
+    bracket, where the event has happened.
+    """
+    bound = -friction_sign[axis] * theta[friction[axis]]
+    lo, hi, g_lo, g_hi = 0.0, h, g0, g1
+    side = 0
+    for _ in range(100):
+        if hi - lo <= 1e-14 * h or g_hi == 0.0:
+            break
+        tau = hi - g_hi * (hi - lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
+        if not lo < tau < hi:
+            tau = 0.5 * (lo + hi)
+        out4[:] = y[:4]
+        _rk4(
+            t, tau, out4, 4, theta, term_int, term_sign, term_width, drift, forcing, 0, False, True,
+            friction, friction_sign, modes, A, B, kst4, tmp4,
+        )  # fmt: skip
+        g = _guard(t + tau, out4, axis, modes[axis], bound, theta, term_int, term_sign,
+                   term_width, drift, forcing, A, B, work)  # fmt: skip
+        if g > 0.0:
+            lo, g_lo = tau, g
+            if side == 1:
+                g_hi *= 0.5
+            side = 1
+        else:
+            hi, g_hi = tau, g
+            if side == -1:
+                g_lo *= 0.5
+            side = -1
+    return hi
+
+
+@numba.njit(cache=True)
+def _first_event(t, h, y, trial, theta, term_int, term_sign, term_width, drift, forcing, friction,
+                 friction_sign, modes, bounds, A, B, kst4, tmp4, out4, work):  # fmt: skip
+    """The earliest event within the substep of length h from y to ``trial``.
+
+    Returns the axis (-1 for none) and the substep length to the event.
+    """
+    first, tau_first = -1, h
+    for axis in range(2):
+        if friction[axis] < 0:
+            continue
+        g0 = _guard(t, y, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
+                    term_width, drift, forcing, A, B, work)  # fmt: skip
+        g1 = _guard(t + h, trial, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
+                    term_width, drift, forcing, A, B, work)  # fmt: skip
+        if g1 < 0.0 or (g1 == 0.0 and g0 > 0.0):
+            tau = _locate(t, h, y, axis, max(g0, 0.0), g1, theta, term_int, term_sign,
+                          term_width,
+                          drift, forcing, friction, friction_sign, modes, A, B, kst4, tmp4,
+                          out4, work)  # fmt: skip
+            if first < 0 or tau < tau_first:
+                first, tau_first = axis, tau
+    return first, tau_first
+
+
+@numba.njit(cache=True)
+def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
+            friction_sign, modes, A, B, work):  # fmt: skip
+    """Apply the event of ``axis`` at state y (time t): new mode, and the saltation of S.
+
+    Slip -> stick or reversal (the rate reached zero): with f-/f+ the rate's derivative
+    before/after, the event time moves by dt_e/dtheta = -S_rate / f- and the saltation
+    S+ = S- - (f+ - f-) dt_e/dtheta changes only the rate row: S+_rate = S-_rate f+ / f-
+    (zero when it sticks). The angle rows are continuous (the rate is zero on both sides).
+    Stick -> slip (|other torques| reached F): the friction balances the other torques
+    exactly there, so f+ = f- and S is continuous.
+    """
+    rate = 2 * axis + 1
+    p = friction[axis]
+    bound = -friction_sign[axis] * theta[p]
+    mode = modes[axis]
+    y[rate] = 0.0
+    a = _other(t, y, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work)
+    if mode == 0:
+        modes[axis] = 1 if a > 0.0 else -1
+        return
+    f_minus = a + friction_sign[axis] * theta[p] * mode
+    if abs(a) <= bound:
+        new = 0
+        f_plus = 0.0
+    else:
+        new = -mode
+        f_plus = a + friction_sign[axis] * theta[p] * new
+    modes[axis] = new
+    if sens:
+        ratio = f_plus / f_minus if f_minus != 0.0 else 0.0
+        for j in range(m):
+            y[4 + rate * m + j] *= ratio
+
+
+@numba.njit(cache=True)
+def _start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
+           friction_sign, y, modes, bounds, A, B, work):  # fmt: skip
+    """Initial packed state y, friction modes and bounds; returns whether any axis has friction."""
+    n_theta = theta.shape[0]
+    m = n_theta + 4 if sens else 0
+    y[:] = 0.0
+    y[:4] = x0
+    if sens:
+        for k in range(4):
+            y[4 + k * m + n_theta + k] = 1.0
+    modes[:] = 0
+    bounds[:] = 0.0
+    has_friction = False
+    for axis in range(2):
+        if friction[axis] < 0:
+            continue
+        has_friction = True
+        bounds[axis] = -friction_sign[axis] * theta[friction[axis]]
+        rate = y[2 * axis + 1]
+        if rate != 0.0:
+            modes[axis] = 1 if rate > 0.0 else -1
+        else:
+            a = _other(times0, y, axis, theta, term_int, term_sign, term_width,
+                       drift, forcing, A, B, work)  # fmt: skip
+            modes[axis] = 0 if abs(a) <= bounds[axis] else (1 if a > 0.0 else -1)
+            if modes[axis] == 0 and sens:
+                # held at rest: a small initial rate dies within the first instant
+                for j in range(m):
+                    y[4 + (2 * axis + 1) * m + j] = 0.0
+    return has_friction
+
+
+@numba.njit(cache=True)
+def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, drift, forcing,
+              sens, has_friction, friction, friction_sign, modes, bounds, A, B, kst, tmp, trial,
+              kst4, tmp4, out4, work):  # fmt: skip
+    """Advance the packed state y over one sample interval of ``steps`` RK4 substeps, in place.
+
+    Friction events are located inside the substeps. Returns False if the events stopped
+    making progress or the state stopped being finite.
+    """
+    n_theta = theta.shape[0]
+    m = n_theta + 4 if sens else 0
+    steps = max(1, steps)
+    h = span / steps
+    for step in range(steps):
+        t = t0 + step * h
+        left = h
+        stalls = 0
+        while left > 0.0:
+            # the RK4 step, written out here (the hot loop: no call per substep);
+            # with friction it goes to a trial copy that the events may reject
+            target = y
+            if has_friction:
+                trial[:] = y
+                target = trial
+            for stage in range(4):
+                if stage == 0:
+                    tmp[:] = target
+                else:
+                    c = 1.0 if stage == 3 else 0.5
+                    for j in range(size):
+                        tmp[j] = target[j] + c * left * kst[stage - 1, j]
+                tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
+                _derivative(
+                    tt, tmp, theta, term_int, term_sign, term_width,
+                    drift, forcing, n_theta,
+                    sens, A, B, kst[stage],
+                )  # fmt: skip
+                if has_friction:
+                    _add_friction(theta, n_theta, sens, friction, friction_sign, modes,
+                                  kst[stage])  # fmt: skip
+            for j in range(size):
+                target[j] += (
+                    left / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+                )
+            if not has_friction:
+                break
+            # a slipping axis can only have had an event if its rate reached zero
+            # (checked here, without a call); a stuck one needs its torques
+            suspect = False
+            for axis in range(2):
+                if friction[axis] >= 0:
+                    suspect |= modes[axis] == 0 or modes[axis] * trial[2 * axis + 1] <= 0.0
+            first, tau = -1, left
+            if suspect:
+                first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
+                                          term_width, drift, forcing, friction,
+                                          friction_sign, modes, bounds, A, B, kst4, tmp4,
+                                          out4, work)  # fmt: skip
+            if first < 0:
+                y[:] = trial
+                break
+            if tau < left:
+                trial[:] = y
+                _rk4(
+                    t, tau, trial, size, theta, term_int, term_sign, term_width,
+                    drift, forcing,
+                    n_theta, sens, True, friction, friction_sign, modes, A, B, kst, tmp,
+                )  # fmt: skip
+            y[:] = trial
+            _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width,
+                    drift, forcing,
+                    sens, friction, friction_sign, modes, A, B, work)  # fmt: skip
+            stalls = stalls + 1 if tau <= 1e-12 * h else 0
+            if stalls > 8:
+                return False
+            t += tau
+            left -= tau
+    for j in range(size):
+        if not np.isfinite(y[j]) or abs(y[j]) > 1e150:
+            return False
+    return True

@@ -1,0 +1,242 @@
+"""The one loop of the estimator: Gauss-Newton with Levenberg-Marquardt safeguarding.
+
+:func:`_levenberg_marquardt` owns the control flow of a fit (test convergence, step,
+accept or damp, renew the step plans, hold what the data cannot pin) and ends in an
+:class:`_Outcome` with its status; :func:`_settle_stops` refits a friction fit whose motion
+comes to rest from a window before the stop. The problem it works on is
+``fitting._problem._Problem``.
+"""
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from fitting._problem import _Problem
+
+_log = logging.getLogger("fitting")
+
+# Residuals this small relative to the data are floating-point rounding: exact data.
+NUMERICAL_FLOOR = 1e-9
+# The delta^2 term of each baseline pair and the linear term it corrects.
+_DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
+# A scaled information matrix with an eigenvalue below this fraction of its largest has a
+# direction the data do not pin (at double precision, steps along it are noise).
+CONDITION_FLOOR = 1e-13
+
+
+@dataclass
+class _Outcome:
+    p: np.ndarray
+    status: str
+    message: str
+    iterations: int
+    evaluation: dict
+    R: np.ndarray
+    M: np.ndarray | None
+    columns: list  # per record, the indices of its unknowns (see _Problem.columns)
+    whitened_v: list
+    plans: list
+    free: np.ndarray | None = None
+
+
+def _settle_stops(problem, outcome, options, smoothed):
+    """Refit a friction fit whose motion comes to rest, from a window without the stop.
+
+    Exact dry friction makes the likelihood multimodal: one basin per half-cycle at which
+    the motion stops for good, a few percent of F apart, and a start whose F is a little
+    low (the equation-error start's usually is) converges to a stop one reversal late.
+    Before the stop the motion only slips, and there the likelihood is smooth: each record
+    is first fitted up to a period before the model's first stick, and the whole record
+    is then fitted from there. The better of the two outcomes is kept.
+    """
+    model = problem.model
+    if not np.any(model.friction >= 0) or not outcome.evaluation.get("ok"):
+        return outcome
+    rates = [2 * axis + 1 for axis in range(2) if model.friction[axis] >= 0]
+    ends, stops = [], False
+    for record, X, s in zip(problem.records, outcome.evaluation["X"], smoothed, strict=True):
+        stuck = np.flatnonzero(np.any(X[1:, rates] == 0.0, axis=1)) + 1
+        period = 1.0 / s.dominant_hz if s.dominant_hz > 0 else np.inf
+        end = record.t[stuck[0]] - period if len(stuck) else record.t[-1]
+        # a window must hold a period and a half at least, or it pins too little
+        if len(stuck) and end - record.t[0] >= 1.5 * period:
+            stops = True
+        else:
+            end = record.t[-1]
+        ends.append(end)
+    if not stops:
+        return outcome
+    window = _Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends,
+                      problem.scales)  # fmt: skip
+    window.held = dict(problem.held)
+    if int(window.n_obs.sum()) < 2 * window.n:
+        return outcome
+    # each search starts where the last ended, on the plans renewed up to there
+    early = _levenberg_marquardt(window, outcome.p, options, outcome.plans)
+    if early.status != "converged":
+        return outcome
+    again = _levenberg_marquardt(problem, early.p, options, early.plans)
+    return again if _better(problem, again, outcome) else outcome
+
+
+def _better(problem, a, b):
+    """Whether outcome a beats b: converged first, then the lower objective."""
+    if (a.status == "converged") != (b.status == "converged"):
+        return a.status == "converged"
+    cost_a = problem.objective(a.evaluation["srsq"]) if "srsq" in a.evaluation else np.inf
+    cost_b = problem.objective(b.evaluation["srsq"]) if "srsq" in b.evaluation else np.inf
+    return cost_a < cost_b
+
+
+def _solve(Ms, gs, lam):
+    """Scaled LM step (Ms + lam I) step = gs, or None when the matrix is not positive."""
+    try:
+        factor = scipy.linalg.cho_factor(Ms + lam * np.eye(len(Ms)))
+    except np.linalg.LinAlgError:
+        return None
+    return scipy.linalg.cho_solve(factor, gs)
+
+
+def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free):
+    """No step lowers the objective: converged if the residual is at rounding level."""
+    rms = np.sqrt(ev["srsq"] / np.maximum(problem.n_obs, 1))
+    if np.all(rms <= NUMERICAL_FLOOR * problem.scale):
+        message = f"converged to the numerical floor (residual RMS {rms.max():.1e} rad)"
+        return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
+    message = "stalled: no step lowers the objective (damping exhausted)"
+    return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw, plans, free)
+
+
+def _hold_unpinned(problem, p, M, free):
+    """Hold the unknowns the data cannot pin; True when any was newly held.
+
+    Two tests (a parameter with no information at all makes the fit singular instead): a
+    direction of the scaled information matrix below CONDITION_FLOOR (the global parameter
+    leading it is held at its current value); a delta^2 term whose Cramer-Rao bound times
+    the largest delta^2 of the data exceeds the linear term it corrects (the records cannot
+    tell the correction from zero at any amplitude they reach: held at zero, its prior).
+    """
+    names = [n for n, f in zip(problem.names, free, strict=True) if f]
+    Mf = M[np.ix_(free, free)]
+    d = np.sqrt(np.clip(np.diag(Mf), 0.0, None))
+    if not np.all(d > 0):
+        return False  # no information at all: the loop reports the fit singular
+    Ms = Mf / np.outer(d, d)
+    w, V = np.linalg.eigh(Ms)
+    if w[0] < CONDITION_FLOOR * w[-1]:
+        weights = np.abs(V[:, 0]) * np.array([n in problem.model.names for n in names])
+        if weights.max() > 0:
+            problem.held[names[int(np.argmax(weights))]] = (
+                "not identified: the records cannot separate it from the other parameters"
+            )
+            return True
+    # diag(Mf^-1) from the eigen-decomposition of the scaled matrix: Mf^-1 = D^-1 Ms^-1 D^-1
+    crb = (V**2 @ (1.0 / w)) / d**2
+    values = dict(zip(problem.names, p, strict=True))
+    position = {n: i for i, n in enumerate(names)}
+    newly = False
+    for quad, linear in _DELTA2_PAIRS.items():
+        if quad not in position or linear not in values:
+            continue
+        spread = np.sqrt(max(crb[position[quad]], 0.0)) * problem.delta2_max
+        if spread > abs(values[linear]):
+            problem.held[quad] = (
+                f"delta^2 term not identified: its bound over the records' largest delta^2 "
+                f"({np.degrees(np.sqrt(problem.delta2_max)):.2g} deg) exceeds {linear}"
+            )
+            p[problem.names.index(quad)] = 0.0
+            newly = True
+    return newly
+
+
+def _levenberg_marquardt(problem, p, options, plans=None):
+    """The one loop of the estimator: test convergence, step, accept or damp.
+
+    With automatic steps the RK4 step plan follows the parameters: it is renewed after
+    every accepted step (terms that grow during the fit, such as a friction term started
+    at zero, can make the motion locally faster). Unknowns the data cannot pin are held
+    (``_hold_unpinned``) and the search goes on without them. ``plans``: step plans
+    already made for the motion at p (the automatic start's), or None to make them.
+    """
+    fixed_step = options.hmax is not None
+    given = plans is not None and not fixed_step
+    if fixed_step:
+        plans = [options.hmax] * len(problem.records)
+    elif plans is None:
+        plans = problem.plan(p)
+    ev = problem.evaluate(p, plans, sens=True)
+    if not ev["ok"] and given:
+        # plans made for a nearby motion (a warm start's) can be too coarse for this one
+        plans = problem.plan(p)
+        ev = problem.evaluate(p, plans, sens=True)
+    if not ev["ok"]:
+        return _Outcome(p, "diverged", "the starting point does not integrate", 0, ev,
+                        np.ones(2), None, [], [], plans, problem.free())  # fmt: skip
+    lam = 1e-4
+    cost = problem.objective(ev["srsq"])
+    for iteration in range(1, options.max_iterations + 1):
+        R = problem.noise_scale(ev["srsq"])
+        M, g, Jw, vw = problem.normal_equations(ev, R)
+        free = problem.free()
+        while free.any() and _hold_unpinned(problem, p, M, free):
+            free = problem.free()
+            ev = problem.evaluate(p, plans, sens=True)
+            if not ev["ok"]:
+                return _Outcome(p, "diverged", "the model stopped integrating", iteration,
+                                ev, R, None, Jw, vw, plans, free)  # fmt: skip
+            R = problem.noise_scale(ev["srsq"])
+            M, g, Jw, vw = problem.normal_equations(ev, R)
+            cost = problem.objective(ev["srsq"])
+        Mf, gf = M[np.ix_(free, free)], g[free]
+        d = np.sqrt(np.diag(Mf))
+        if not np.all(d > 0):
+            names = [n for n, f in zip(problem.names, free, strict=True) if f]
+            blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
+            what = ", ".join(n for n in blind if n in problem.model.names) or "an initial condition"
+            return _Outcome(p, "singular", f"the data carry no information on {what}",
+                            iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
+        Ms, gs = Mf / np.outer(d, d), gf / d
+        # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
+        gn = _solve(Ms, gs, 1e-12)
+        predicted = float(gs @ gn) if gn is not None else np.inf
+        if predicted < options.tolerance:
+            message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
+            return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
+        while True:
+            step = _solve(Ms, gs, lam) if lam > 0 else gn
+            if step is not None:
+                trial = p.copy()
+                trial[free] += step / d
+                ev_trial = problem.evaluate(trial, plans, sens=True)
+                if ev_trial["ok"] and problem.objective(ev_trial["srsq"]) < cost:
+                    p, ev = trial, ev_trial
+                    lam = lam / 10 if lam > 1e-9 else 0.0
+                    break
+            lam = max(lam * 10, 1e-6)
+            if lam > 1e10:
+                return _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free)
+        if not fixed_step:
+            # Plans only ever refine within a fit: a plan that could also coarsen can
+            # flip between two states as the parameters move, and the search never settles.
+            theta = p[: problem.n_global]
+            renewed = [
+                np.maximum(problem.model.plan_from(r.t, X, problem.record_theta(theta, i)), plan)
+                for i, (r, X, plan) in enumerate(zip(problem.records, ev["X"], plans, strict=True))
+            ]
+            if any(not np.array_equal(a, b) for a, b in zip(renewed, plans, strict=True)):
+                plans = renewed
+                ev = problem.evaluate(p, plans, sens=True)
+                if not ev["ok"]:
+                    return _Outcome(p, "diverged", "the model stopped integrating", iteration,
+                                    ev, R, None, Jw, vw, plans, free)  # fmt: skip
+        cost = problem.objective(ev["srsq"])
+        _log.info("iteration %d: objective %.9g, damping %.1e", iteration, cost, lam)
+        if options.progress is not None:
+            options.progress(iteration, cost)
+    R = problem.noise_scale(ev["srsq"])
+    M, g, Jw, vw = problem.normal_equations(ev, R)
+    message = f"not converged after {options.max_iterations} iterations"
+    return _Outcome(p, "max_iterations", message, options.max_iterations, ev, R, M, Jw, vw,
+                    plans, problem.free())  # fmt: skip

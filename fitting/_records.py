@@ -10,7 +10,7 @@ import numpy as np
 
 from fitting._errors import InputError
 from fitting._units import to_rad
-from stabfit_common import csv_chunks
+from stabfit_common import check_increasing, csv_chunks
 from stabfit_common import read_csv_table as _read_csv_table
 
 MIN_SAMPLES = 10
@@ -347,13 +347,7 @@ def _validated(arrays, source, rows):
     if not np.all(np.isfinite(t)):
         i = int(np.flatnonzero(~np.isfinite(t))[0])
         raise InputError(f"{source}: {where(i)}: time t_s is empty; every row needs a time")
-    steps = np.diff(t)
-    if np.any(steps <= 0):
-        i = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise InputError(
-            f"{source}: {where(i)}: time {float(t[i])!r} s does not increase "
-            f"(previous {float(t[i - 1])!r} s)"
-        )
+    check_increasing(t, lambda i: f"{source}: {where(i)}", InputError)
     axes = tuple(a for a in AXES if f"{a}_rad" in arrays)
     for key in (f"{a}_rad" for a in axes):
         values = arrays[key]

@@ -8,7 +8,7 @@ and editor, the one list of image, video and film suffixes, and options objects 
 themselves.
 """
 
-from stabfit_common._csv import csv_chunks, read_csv_table
+from stabfit_common._csv import check_increasing, csv_chunks, read_csv_table
 from stabfit_common._errors import InputError
 from stabfit_common._files import (
     OutputBusy,
@@ -67,6 +67,7 @@ __all__ = [
     "a_callable",
     "boolean",
     "checked_options",
+    "check_increasing",
     "atomic_directory",
     "check_input_file",
     "check_input_path",

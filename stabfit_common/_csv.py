@@ -3,7 +3,8 @@
 A file is read as a stream of chunks (memory is that of one chunk, whatever the file's
 length), ``#`` lines are comments, blank lines are skipped, and every data line keeps its
 number in the file, so that an error can name the line a user sees in an editor. Special
-files (FIFOs, devices) are refused unopened.
+files (FIFOs, devices) are refused unopened. The time column of every such table must
+increase, checked (and reported) the one way of :func:`check_increasing`.
 """
 
 import csv
@@ -121,3 +122,32 @@ def read_csv_table(path, what, expected, error=InputError, chunk_bytes=CHUNK_BYT
 
 
 __all__ = ["CHUNK_BYTES", "csv_chunks", "read_csv_table"]
+
+
+def check_increasing(t, where, error=InputError, advice=""):
+    """The steps of a time column, or an error at the first time that does not increase.
+
+    Parameters
+    ----------
+    t : ndarray of shape (N,) [s]
+    where : callable
+        ``where(i)`` names sample i for the message (``"run.csv: line 12"``).
+    error : type, optional
+        The exception raised (the calling package's ``InputError``).
+    advice : str, optional
+        Appended to the message.
+
+    Returns
+    -------
+    ndarray of shape (N - 1,) [s]
+        ``t[1:] - t[:-1]``, every one positive.
+    """
+    steps = t[1:] - t[:-1]
+    back = (steps <= 0).nonzero()[0]
+    if len(back):
+        i = int(back[0]) + 1
+        raise error(
+            f"{where(i)}: time {float(t[i])!r} s does not increase "
+            f"(previous {float(t[i - 1])!r} s){advice}"
+        )
+    return steps

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stabfit_common import check_increasing
 from synth._errors import InputError
 from synth._motion import motion_from_arrays
 
@@ -101,13 +102,9 @@ def load_motion(path):
                 raise InputError(f"{path}: line {numbers[r]}, column '{name}': not finite")
         values[key] = np.radians(out) if degrees else out
     t = values["t"]
-    steps = np.diff(t)
-    if np.any(steps <= 0):
-        i = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise InputError(
-            f"{path}: line {numbers[i]}: time {float(t[i])!r} s does not increase "
-            f"(previous {float(t[i - 1])!r} s); times must be strictly increasing"
-        )
+    steps = check_increasing(
+        t, lambda i: f"{path}: line {numbers[i]}", InputError, "; times must be strictly increasing"
+    )
     if np.ptp(steps) > 1e-6 * np.mean(steps):
         logger.warning("%s: sample times are not evenly spaced; frames are rendered at them", path)
     return motion_from_arrays(

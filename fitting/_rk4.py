@@ -116,7 +116,7 @@ def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
                 dy[4 + rate * m + p] += friction_sign[axis] * modes[axis]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens,
          has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
     """One classical RK4 step of the first ``size`` entries of y, in place."""
@@ -308,32 +308,16 @@ def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, 
         left = h
         stalls = 0
         while left > 0.0:
-            # the RK4 step, written out here (the hot loop: no call per substep);
-            # with friction it goes to a trial copy that the events may reject
+            # the RK4 step (inlined: no call per substep); with friction it goes to a
+            # trial copy that the events may reject
             target = y
             if has_friction:
                 trial[:] = y
                 target = trial
-            for stage in range(4):
-                if stage == 0:
-                    tmp[:] = target
-                else:
-                    c = 1.0 if stage == 3 else 0.5
-                    for j in range(size):
-                        tmp[j] = target[j] + c * left * kst[stage - 1, j]
-                tt = t + (0.0 if stage == 0 else (left if stage == 3 else 0.5 * left))
-                _derivative(
-                    tt, tmp, theta, term_int, term_sign, term_width,
-                    drift, forcing, n_theta,
-                    sens, A, B, kst[stage],
-                )  # fmt: skip
-                if has_friction:
-                    _add_friction(theta, n_theta, sens, friction, friction_sign, modes,
-                                  kst[stage])  # fmt: skip
-            for j in range(size):
-                target[j] += (
-                    left / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
-                )
+            _rk4(
+                t, left, target, size, theta, term_int, term_sign, term_width, drift, forcing,
+                n_theta, sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp,
+            )  # fmt: skip
             if not has_friction:
                 break
             # a slipping axis can only have had an event if its rate reached zero

@@ -53,6 +53,16 @@ def add_frame_rate(parser):
     )
 
 
+def add_film_arguments(parser, name, metavar, help, rig_help, out_metavar, out_help):
+    """Add the positional input ``name`` and the required ``--rig R`` and ``--out``.
+
+    The film or campaign of ``track``, ``run`` and ``batch`` with its rig and output.
+    """
+    parser.add_argument(name, metavar=metavar, help=help)
+    parser.add_argument("--rig", required=True, metavar="R", help=rig_help)
+    parser.add_argument("--out", required=True, metavar=out_metavar, help=out_help)
+
+
 def check_frame_rate(value, where, error=InputError):
     """Refuse a frame rate that is not finite or outside :data:`FRAME_RATE_RANGE`."""
     low, high = FRAME_RATE_RANGE

@@ -2,7 +2,7 @@
 
 import sys
 
-from stabfit._checks import add_frame_rate
+from stabfit._checks import add_film_arguments, add_frame_rate
 from stabfit._kernels import announce
 
 
@@ -17,9 +17,8 @@ def register(sub):
         "gets one row per run. A broken run is a failed row and never stops the others; a "
         "rerun skips runs whose inputs are unchanged and whose outputs are complete.",
     )
-    p.add_argument("campaign", metavar="CAMPAIGN", help="folder of runs")
-    p.add_argument("--rig", required=True, metavar="R", help="rig.toml shared by the runs")
-    p.add_argument("--out", required=True, metavar="OUTDIR", help="output folder")
+    add_film_arguments(p, "campaign", "CAMPAIGN", "folder of runs",
+                       "rig.toml shared by the runs", "OUTDIR", "output folder")  # fmt: skip
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",

@@ -4,7 +4,7 @@ import json
 import sys
 from pathlib import Path
 
-from stabfit._cmd_fit import add_rig_option, load_rigs, rig_files
+from stabfit._cmd_fit import add_records_arguments, load_rigs, rig_files
 from stabfit._kernels import announce
 from stabfit_common import (
     OutputExists,
@@ -27,9 +27,7 @@ def register(sub):
         "judge gets a statement instead of a verdict (exit 0); a baseline fit that fails "
         "writes nothing (exit 3).",
     )
-    p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
-    add_rig_option(p)
-    p.add_argument("--out", required=True, metavar="DIAGNOSIS", help="output diagnosis.json")
+    add_records_arguments(p, "DIAGNOSIS", "output diagnosis.json")
     p.add_argument(
         "--report", metavar="DIR", help="write the HTML report and its figures into this new folder"
     )

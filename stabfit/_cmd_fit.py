@@ -22,9 +22,7 @@ def register(sub):
         "more angles.csv records sharing one set of aerodynamic coefficients; writes fit.json "
         "and prints a summary. Records flown at different tunnel conditions take a rig each.",
     )
-    p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
-    add_rig_option(p)
-    p.add_argument("--out", required=True, metavar="FIT", help="output fit.json")
+    add_records_arguments(p, "FIT", "output fit.json")
     p.add_argument(
         "--effects",
         default="",
@@ -47,6 +45,13 @@ def register(sub):
     )
     p.add_argument("--force", action="store_true", help="replace an existing output")
     p.set_defaults(handler=run)
+
+
+def add_records_arguments(p, out_metavar, out_help):
+    """Add ``ANGLES...``, the repeatable ``--rig`` and the required ``--out`` (fit, diagnose)."""
+    p.add_argument("angles", nargs="+", metavar="ANGLES", help="angles.csv file(s)")
+    add_rig_option(p)
+    p.add_argument("--out", required=True, metavar=out_metavar, help=out_help)
 
 
 def add_rig_option(p):

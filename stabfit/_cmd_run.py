@@ -4,7 +4,7 @@ import logging
 import sys
 from pathlib import Path
 
-from stabfit._checks import add_frame_rate
+from stabfit._checks import add_film_arguments, add_frame_rate
 from stabfit._kernels import announce
 from stabfit_common import OutputExists, check_input_path, check_not_input, check_writable
 
@@ -20,9 +20,8 @@ def register(sub):
         "report.html with its figures, run.log and manifest.json. Rerunning on unchanged "
         "inputs does nothing.",
     )
-    p.add_argument("source", metavar="SOURCE", help="the film (folder, video, .cine, .mraw)")
-    p.add_argument("--rig", required=True, metavar="R", help="rig.toml (physics and geometry)")
-    p.add_argument("--out", required=True, metavar="OUTDIR", help="output folder")
+    add_film_arguments(p, "source", "SOURCE", "the film (folder, video, .cine, .mraw)",
+                       "rig.toml (physics and geometry)", "OUTDIR", "output folder")  # fmt: skip
     p.add_argument("--workers", type=int, default=1, metavar="N", help="tracking processes")
     add_frame_rate(p)
     p.add_argument("--force", action="store_true", help="replace an existing OUTDIR")

@@ -2,7 +2,7 @@
 
 import sys
 
-from stabfit._checks import add_frame_rate
+from stabfit._checks import add_film_arguments, add_frame_rate
 from stabfit._kernels import announce
 from stabfit_common import (
     atomic_directory,
@@ -23,9 +23,8 @@ def register(sub):
         "and write angles.csv with per-frame sigmas and a quality flag. SOURCE is a folder of "
         "frames, a synth output folder, a video, a .cine or a .mraw/.cih/.cihx file.",
     )
-    p.add_argument("source", metavar="SOURCE", help="the film")
-    p.add_argument("--rig", required=True, metavar="R", help="rig.toml with the geometry tables")
-    p.add_argument("--out", required=True, metavar="ANGLES", help="output angles.csv")
+    add_film_arguments(p, "source", "SOURCE", "the film", "rig.toml with the geometry tables",
+                       "ANGLES", "output angles.csv")  # fmt: skip
     p.add_argument("--overlay", metavar="DIR", help="write annotated frames into this new folder")
     p.add_argument(
         "--overlay-frames",

@@ -23,6 +23,20 @@ _UNITS = {
 }
 
 PRESET_NAMES = ("none", "default", "heavy")
+# The named presets' magnitudes, one row a defect: (default, heavy). "none" is all zeros.
+_PRESETS = {
+    "exposure": (1.0e-3, 2.0e-3),
+    "defocus": (0.4, 1.0),
+    "grain": (0.015, 0.04),
+    "vignetting": (0.15, 0.35),
+    "flicker": (0.01, 0.03),
+    "jitter_shift": (0.15, 0.5),
+    "jitter_rotation": (2.0e-4, 1.0e-3),
+    "dust": (1.0, 5.0),
+    "scratches": (0.01, 0.05),
+    "dropped": (0.002, 0.01),
+    "duplicated": (0.002, 0.01),
+}
 
 
 @dataclass(frozen=True)
@@ -119,32 +133,7 @@ def defects_preset(name):
     """
     if name == "none":
         return Defects()
-    if name == "default":
-        return Defects(
-            exposure=1.0e-3,
-            defocus=0.4,
-            grain=0.015,
-            vignetting=0.15,
-            flicker=0.01,
-            jitter_shift=0.15,
-            jitter_rotation=2.0e-4,
-            dust=1.0,
-            scratches=0.01,
-            dropped=0.002,
-            duplicated=0.002,
-        )
-    if name == "heavy":
-        return Defects(
-            exposure=2.0e-3,
-            defocus=1.0,
-            grain=0.04,
-            vignetting=0.35,
-            flicker=0.03,
-            jitter_shift=0.5,
-            jitter_rotation=1.0e-3,
-            dust=5.0,
-            scratches=0.05,
-            dropped=0.01,
-            duplicated=0.01,
-        )
+    if name in PRESET_NAMES:
+        level = PRESET_NAMES.index(name) - 1
+        return Defects(**{magnitude: levels[level] for magnitude, levels in _PRESETS.items()})
     raise InputError(f"unknown defects preset {name!r}; use one of {list(PRESET_NAMES)}")

@@ -165,14 +165,9 @@ def hidden_record(effects, seed, noise=NOISE_003, duration=3.0, frame_rate=250.0
     )
 
 
-def assert_sensitivities_match(model, t, theta, x0, h):
-    """Check ``model.predict``'s sensitivities against central differences; returns them.
-
-    Central differences at 1e-6 relative: truncation ~1e-12 and rounding ~1e-10/1e-6, far
-    below 1e-5 of the sensitivity's size; a wrong term would be off by O(1).
-    """
-    y, J, ok = model.predict(t, theta, x0, h, sens=True)
-    assert ok
+def central_differences(model, t, theta, x0, h):
+    """Per unknown j of [theta, x0]: ``(j, plus, minus, fd)``, fd the central difference of
+    ``model.predict`` between the unknowns ``plus`` and ``minus`` (steps of 1e-6 relative)."""
     p = np.r_[theta, x0]
     n = len(theta)
     for j in range(len(p)):
@@ -182,7 +177,19 @@ def assert_sensitivities_match(model, t, theta, x0, h):
         minus[j] -= step
         yp = model.predict(t, plus[:n], plus[n:], h)[0]
         ym = model.predict(t, minus[:n], minus[n:], h)[0]
-        fd = (yp - ym) / (2 * step)
+        yield j, plus, minus, (yp - ym) / (2 * step)
+
+
+def assert_sensitivities_match(model, t, theta, x0, h):
+    """Check ``model.predict``'s sensitivities against central differences; returns them.
+
+    Central differences at 1e-6 relative: truncation ~1e-12 and rounding ~1e-10/1e-6, far
+    below 1e-5 of the sensitivity's size; a wrong term would be off by O(1).
+    """
+    y, J, ok = model.predict(t, theta, x0, h, sens=True)
+    assert ok
+    n = len(theta)
+    for j, _, _, fd in central_differences(model, t, theta, x0, h):
         scale = np.max(np.abs(J[:, :, j]))
         assert np.max(np.abs(fd - J[:, :, j])) <= 1e-5 * scale + 1e-12, (
             model.names[j] if j < n else j

@@ -28,14 +28,20 @@ def inputs(tmp_path_factory):
     return folder, angles, short, flat, rig
 
 
+def _with_report(angles, rig, tmp_path):
+    """``stabfit diagnose`` arguments writing tmp_path/diagnosis.json and tmp_path/report."""
+    out, report = tmp_path / "diagnosis.json", tmp_path / "report"
+    argv = ["diagnose", str(angles), "--rig", str(rig), "--out", str(out), "--report", str(report)]
+    return argv, out, report
+
+
 def _listing(*folders):
     return {f: sorted(p.name for p in f.iterdir()) for f in folders}
 
 
 def test_diagnose_writes_json_and_report(inputs, tmp_path, capsys):
     folder, angles, _, _, rig = inputs
-    out, report = tmp_path / "diagnosis.json", tmp_path / "report"
-    argv = ["diagnose", str(angles), "--rig", str(rig), "--out", str(out), "--report", str(report)]
+    argv, out, report = _with_report(angles, rig, tmp_path)
     assert main(argv) == 0
     d = json.loads(out.read_text())
     assert d["schema"] == "stabfit.diagnosis/1" and d["judged"]
@@ -60,8 +66,7 @@ def test_json_only_without_report(inputs, tmp_path):
 
 def test_short_record_gets_a_statement(inputs, tmp_path, capsys):
     _, _, short, _, rig = inputs
-    out, report = tmp_path / "diagnosis.json", tmp_path / "report"
-    argv = ["diagnose", str(short), "--rig", str(rig), "--out", str(out), "--report", str(report)]
+    argv, out, report = _with_report(short, rig, tmp_path)
     assert main(argv) == 0
     d = json.loads(out.read_text())
     assert not d["judged"] and d["verdict"]["effects"] == []
@@ -73,8 +78,7 @@ def test_short_record_gets_a_statement(inputs, tmp_path, capsys):
 
 def test_failed_baseline_exits_3_and_writes_nothing(inputs, tmp_path, capsys):
     _, _, _, flat, rig = inputs
-    out, report = tmp_path / "diagnosis.json", tmp_path / "report"
-    argv = ["diagnose", str(flat), "--rig", str(rig), "--out", str(out), "--report", str(report)]
+    argv, out, report = _with_report(flat, rig, tmp_path)
     assert main(argv) == 3
     err = capsys.readouterr().err
     assert err == (
@@ -208,11 +212,10 @@ def test_time_not_increasing_message_reads_plainly(inputs, tmp_path, capsys):
 
 def test_force_replaces_outputs(inputs, tmp_path):
     _, angles, _, _, rig = inputs
-    out, report = tmp_path / "diagnosis.json", tmp_path / "report"
+    argv, out, report = _with_report(angles, rig, tmp_path)
     out.write_text("{}")
     report.mkdir()
     (report / "stale.txt").write_text("old")
-    argv = ["diagnose", str(angles), "--rig", str(rig), "--out", str(out), "--report", str(report)]
     assert main(argv) == 2  # refused without --force
     assert main([*argv, "--force"]) == 0
     assert json.loads(out.read_text())["verdict"]["effects"] == ["coulomb_friction_pitch"]
@@ -230,8 +233,7 @@ def test_a_failing_report_leaves_nothing(inputs, tmp_path, monkeypatch):
         raise RuntimeError("disk full")
 
     monkeypatch.setattr(fitting, "write_report", broken)
-    out, report = tmp_path / "diagnosis.json", tmp_path / "report"
-    argv = ["diagnose", str(angles), "--rig", str(rig), "--out", str(out), "--report", str(report)]
+    argv, out, report = _with_report(angles, rig, tmp_path)
     with pytest.raises(RuntimeError, match="disk full"):
         main(argv)
     assert list(tmp_path.iterdir()) == []

@@ -5,7 +5,10 @@ import pytest
 
 import fitting
 import synth
-from conftest import TABLE1  # the Note's Table 1, literal (not from the code under test)
+from conftest import (
+    TABLE1,  # the Note's Table 1, literal (not from the code under test)
+    central_differences,
+)
 
 RIG = fitting.default_rig()
 RELEASE = np.radians([25.0, 0.0, -25.0, 0.0])  # a ~35 deg release from rest [rad, rad/s]
@@ -96,21 +99,13 @@ def test_sensitivities_match_finite_differences_across_events(name, F, coupling,
     X = model.simulate(t, theta, x0, plan)[0]
     phases = stick_phases(X[:, rate])
     assert phases[0] >= 2  # stick, break away, slip, stick again: every kind of event
-    p = np.r_[theta, x0]
     n = len(theta)
-    for j in range(len(p)):
-        # central differences at 1e-6 relative move an event by ~1e-6 of its sensitivity,
-        # far less than a sample interval, so both sides cross the same events (checked)
-        step = 1e-6 * max(1.0, abs(p[j]))
-        plus, minus = p.copy(), p.copy()
-        plus[j] += step
-        minus[j] -= step
+    # central differences at 1e-6 relative move an event by ~1e-6 of its sensitivity, far
+    # less than a sample interval, so both sides cross the same events (checked)
+    for j, plus, minus, fd in central_differences(model, t, theta, x0, plan):
         for q in (plus, minus):
             Xq = model.simulate(t, q[:n], q[n:], plan)[0]
             assert stick_phases(Xq[:, rate]) == phases
-        yp = model.predict(t, plus[:n], plus[n:], plan)[0]
-        ym = model.predict(t, minus[:n], minus[n:], plan)[0]
-        fd = (yp - ym) / (2 * step)
         scale = np.max(np.abs(J[:, :, j]))
         # FD truncation ~1e-12 and rounding ~1e-10 of the sensitivity's size; the saltation
         # uses the exact vector field f-/f+ where the discrete RK4 map has its own, equal to

@@ -91,6 +91,17 @@ def _status(run_folder):
     return json.loads((Path(run_folder) / "manifest.json").read_text())["row"]["status"]
 
 
+def _interrupted(proc, begun, span, outcomes):
+    """Finish a command signalled mid-run: its code and stderr, and the span to aim at next."""
+    code, _, err = _finish(proc)
+    outcomes.append(code)
+    if code == 0:  # the machine got faster (a shared one): aim the next signals inside
+        span = min(span, time.monotonic() - begun)
+    assert "Traceback" not in err, err
+    assert code in (0, 130), (code, err)
+    return code, err, span
+
+
 def test_sigint_at_random_points_of_run(films, tmp_path):
     camp, rig = films
     film = camp / "film_0"
@@ -110,12 +121,7 @@ def test_sigint_at_random_points_of_run(films, tmp_path):
         begun = time.monotonic()
         time.sleep(rng.uniform(0.3, span))
         proc.send_signal(signal.SIGINT)
-        code, _, err = _finish(proc)
-        outcomes.append(code)
-        if code == 0:  # the machine got faster (a shared one): aim the next signals inside
-            span = min(span, time.monotonic() - begun)
-        assert "Traceback" not in err, err
-        assert code in (0, 130), (code, err)
+        code, err, span = _interrupted(proc, begun, span, outcomes)
         if code == 130:
             assert err.strip().splitlines()[-1].startswith("stabfit run: interrupted"), err
         if code == 0 or force:
@@ -146,12 +152,7 @@ def test_sigint_at_random_points_of_a_two_worker_batch(films, tmp_path):
         workers = _children(proc.pid)
         proc.send_signal(signal.SIGINT)
         workers += _children(proc.pid)
-        code, _, err = _finish(proc)
-        outcomes.append(code)
-        if code == 0:  # the machine got faster (a shared one): aim the next signals inside
-            span = min(span, time.monotonic() - begun)
-        assert "Traceback" not in err, err
-        assert code in (0, 130), (code, err)
+        code, err, span = _interrupted(proc, begun, span, outcomes)
         assert _wait_gone(workers, 5.0) == [], "worker processes left behind"
         if out.exists():
             rows = (out / "summary.csv").read_text().splitlines()[1:]

@@ -2,10 +2,9 @@
 
 from fitting.effects._declare import (
     ALPHA,
-    ALPHA_DOT,
     BETA,
-    BETA_DOT,
     LIN,
+    STATE_NAMES,
     Detection,
     Effect,
     Parameter,
@@ -17,39 +16,41 @@ from fitting.effects._declare import (
 
 RANK = 40
 
-_P = "cross_coupling_pitch_from_yaw"
-_Y = "cross_coupling_yaw_from_pitch"
+# One effect per driven axis: (axis, name, the driving angle, the symbols of its angle and
+# rate terms and of their readings, the sign of the angle's reading, the detection figures
+# of benchmarks/diagnose_detection.py). Yaw moments enter beta'' negated (as Cnb does in K8).
+_SIDES = (
+    (0, "cross_coupling_pitch_from_yaw", BETA, "k_beta", "k_r", "Cm_beta", "Cm_r", 1,
+     (0.5, 0.8, 1.0, 1.0), 1.0),
+    (1, "cross_coupling_yaw_from_pitch", ALPHA, "k_alpha", "k_q", "Cn_alpha", "Cn_q", -1,
+     (0.5, 0.6, 1.0, 1.0), 0.5),
+)  # fmt: skip
+_AXES = ("pitch", "yaw")
 
-EFFECTS = (
+EFFECTS = tuple(
     Effect(
-        _P,
+        name,
         (
-            Parameter(f"{_P}.k_beta", "1/s^2", "alpha'' per beta", "pitch_stiffness"),
-            Parameter(f"{_P}.k_r", "1/s", "alpha'' per beta_dot", "pitch_damping"),
+            Parameter(f"{name}.{k_angle}", "1/s^2",
+                      f"{STATE_NAMES[2 * axis]}'' per {STATE_NAMES[angle]}",
+                      f"{_AXES[axis]}_stiffness"),
+            Parameter(f"{name}.{k_rate}", "1/s",
+                      f"{STATE_NAMES[2 * axis]}'' per {STATE_NAMES[angle + 1]}",
+                      f"{_AXES[axis]}_damping"),
         ),
-        (Term(f"{_P}.k_beta", 0, LIN, BETA), Term(f"{_P}.k_r", 0, LIN, BETA_DOT)),
-        description="aerodynamic cross-coupling into pitch",
-        default={f"{_P}.k_beta": 5.0, f"{_P}.k_r": 0.2},
+        (Term(f"{name}.{k_angle}", axis, LIN, angle),
+         Term(f"{name}.{k_rate}", axis, LIN, angle + 1)),
+        description=f"aerodynamic cross-coupling into {_AXES[axis]}",
+        default={f"{name}.{k_angle}": 5.0, f"{name}.{k_rate}": 0.2},
         readings={
-            f"{_P}.k_beta": Reading("Cm_beta", lambda rig: 1 / stiffness(rig, 0), "1/rad"),
-            f"{_P}.k_r": Reading("Cm_r", lambda rig: -1 / damping(rig, 0), "1/rad"),
+            f"{name}.{k_angle}": Reading(
+                angle_reading, lambda rig, axis=axis, sign=sign: sign / stiffness(rig, axis),
+                "1/rad"),
+            f"{name}.{k_rate}": Reading(
+                rate_reading, lambda rig, axis=axis: -1 / damping(rig, axis), "1/rad"),
         },
-        detection=Detection(grid_top=4.0, measured=(0.5, 0.8, 1.0, 1.0), first=1.0),
-    ),
-    Effect(
-        _Y,
-        (
-            Parameter(f"{_Y}.k_alpha", "1/s^2", "beta'' per alpha", "yaw_stiffness"),
-            Parameter(f"{_Y}.k_q", "1/s", "beta'' per alpha_dot", "yaw_damping"),
-        ),
-        (Term(f"{_Y}.k_alpha", 1, LIN, ALPHA), Term(f"{_Y}.k_q", 1, LIN, ALPHA_DOT)),
-        description="aerodynamic cross-coupling into yaw",
-        default={f"{_Y}.k_alpha": 5.0, f"{_Y}.k_q": 0.2},
-        # yaw moments enter beta'' negated (as Cnb does in K8)
-        readings={
-            f"{_Y}.k_alpha": Reading("Cn_alpha", lambda rig: -1 / stiffness(rig, 1), "1/rad"),
-            f"{_Y}.k_q": Reading("Cn_q", lambda rig: -1 / damping(rig, 1), "1/rad"),
-        },
-        detection=Detection(grid_top=4.0, measured=(0.5, 0.6, 1.0, 1.0), first=0.5),
-    ),
-)
+        detection=Detection(grid_top=4.0, measured=measured, first=first),
+    )
+    for (axis, name, angle, k_angle, k_rate, angle_reading, rate_reading, sign, measured,
+         first) in _SIDES
+)  # fmt: skip

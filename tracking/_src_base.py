@@ -253,8 +253,28 @@ class FrameSource:
     def _decode(self, index):
         raise NotImplementedError
 
+    #: The open file a raw camera reader streams its frames from, closed by :meth:`close`.
+    _file = None
+
     def _release(self):
-        pass
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def _read_frame(self, offset, index, unit, damage):
+        """The ``_frame_bytes`` bytes of frame ``index`` at ``offset`` of the open file.
+
+        FrameError when the file ends first: "the file ends N bytes into this <unit> of M
+        bytes (<damage>)".
+        """
+        self._file.seek(offset)
+        data = self._file.read(self._frame_bytes)
+        if len(data) < self._frame_bytes:
+            raise FrameError(
+                f"{self._where(index)}: the file ends {len(data)} bytes into this {unit} of"
+                f" {self._frame_bytes} bytes ({damage})"
+            )
+        return data
 
     def _where(self, index):
         """Name the frame for messages: the file and the frame."""

@@ -34,6 +34,7 @@ import numpy as np
 
 from tracking._errors import InputError
 from tracking._src_base import FrameError, FrameSource, to_grey
+from tracking._src_packed import pack_bits, unpack_bits
 from tracking._src_photron import unpack_12bit
 
 _FILE_HEADER = struct.Struct("<2sHHHiIiIIII")
@@ -184,13 +185,7 @@ class CineSource(FrameSource):
         if len(annotation) < 4:
             raise FrameError(f"{self._where(index)}: file ends at the image (truncated cine)")
         annotation_size = struct.unpack("<I", annotation)[0]
-        self._file.seek(offset + annotation_size)
-        data = self._file.read(self._frame_bytes)
-        if len(data) < self._frame_bytes:
-            raise FrameError(
-                f"{self._where(index)}: the file ends {len(data)} bytes into this image of"
-                f" {self._frame_bytes} bytes (truncated cine)"
-            )
+        data = self._read_frame(offset + annotation_size, index, "image", "truncated cine")
         h, w = self.height, self.width
         if self._packed_bits == 10:
             return unpack_p10(data, h, w)
@@ -206,51 +201,12 @@ class CineSource(FrameSource):
             image = image[::-1]
         return to_grey(np.ascontiguousarray(image if image.shape[2] > 1 else image[:, :, 0]))
 
-    def _release(self):
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
 
 def unpack_p10(data, height, width):
-    """Unpack Phantom P10 pixels (5 bytes -> 4 pixels, big-endian bit order).
-
-    Parameters
-    ----------
-    data : bytes
-        ``height * width * 5 // 4`` bytes.
-    height, width : int
-        Frame size [px].
-
-    Returns
-    -------
-    ndarray of shape (height, width), uint16, values 0..1023
-    """
-    b = np.frombuffer(data, np.uint8).reshape(-1, 5).astype(np.uint16)
-    out = np.empty((b.shape[0], 4), np.uint16)
-    out[:, 0] = (b[:, 0] << 2) | (b[:, 1] >> 6)
-    out[:, 1] = ((b[:, 1] & 0x3F) << 4) | (b[:, 2] >> 4)
-    out[:, 2] = ((b[:, 2] & 0x0F) << 6) | (b[:, 3] >> 2)
-    out[:, 3] = ((b[:, 3] & 0x03) << 8) | b[:, 4]
-    return out.reshape(height, width)
+    """Unpack Phantom P10 pixels (5 bytes -> 4 pixels, big-endian bit order)."""
+    return unpack_bits(data, height, width, 10)
 
 
 def pack_p10(image):
-    """Pack ``uint16`` pixels (0..1023) into P10 layout; inverse of `unpack_p10`.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W), H * W divisible by 4
-
-    Returns
-    -------
-    bytes
-    """
-    p = np.asarray(image, np.uint16).reshape(-1, 4)
-    out = np.empty((p.shape[0], 5), np.uint8)
-    out[:, 0] = p[:, 0] >> 2
-    out[:, 1] = ((p[:, 0] & 0x03) << 6) | (p[:, 1] >> 4)
-    out[:, 2] = ((p[:, 1] & 0x0F) << 4) | (p[:, 2] >> 6)
-    out[:, 3] = ((p[:, 2] & 0x3F) << 2) | (p[:, 3] >> 8)
-    out[:, 4] = p[:, 3] & 0xFF
-    return out.tobytes()
+    """Pack ``uint16`` pixels (0..1023) into the layout of :func:`unpack_p10`."""
+    return pack_bits(image, 10)

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from tracking._errors import InputError
-from tracking._src_base import FrameError, FrameSource, logger, to_grey
+from tracking._src_base import FrameSource, logger, to_grey
+from tracking._src_packed import pack_bits, unpack_bits
 
 
 def find_photron_pair(path):
@@ -219,13 +220,7 @@ class PhotronSource(FrameSource):
         self._file = open(mraw, "rb")  # noqa: SIM115 - held open for streaming; closed in close()
 
     def _decode(self, index):
-        self._file.seek(index * self._frame_bytes)
-        data = self._file.read(self._frame_bytes)
-        if len(data) < self._frame_bytes:
-            raise FrameError(
-                f"{self._where(index)}: the file ends {len(data)} bytes into this frame of"
-                f" {self._frame_bytes} bytes (truncated recording)"
-            )
+        data = self._read_frame(index * self._frame_bytes, index, "frame", "truncated recording")
         h, w = self.height, self.width
         if self._color_bit == 8:
             return np.frombuffer(data, np.uint8).reshape(h, w).copy()
@@ -236,47 +231,12 @@ class PhotronSource(FrameSource):
             return to_grey(np.frombuffer(data, np.uint8).reshape(h, w, 3))
         return unpack_12bit(data, h, w)
 
-    def _release(self):
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
 
 def unpack_12bit(data, height, width):
-    """Unpack Photron 12-bit packed pixels (3 bytes -> 2 pixels, big-endian bit order).
-
-    Parameters
-    ----------
-    data : bytes
-        ``height * width * 3 // 2`` bytes.
-    height, width : int
-        Frame size [px].
-
-    Returns
-    -------
-    ndarray of shape (height, width), uint16, values 0..4095
-    """
-    b = np.frombuffer(data, np.uint8).reshape(-1, 3).astype(np.uint16)
-    out = np.empty((b.shape[0], 2), np.uint16)
-    out[:, 0] = (b[:, 0] << 4) | (b[:, 1] >> 4)
-    out[:, 1] = ((b[:, 1] & 0x0F) << 8) | b[:, 2]
-    return out.reshape(height, width)
+    """Unpack Photron 12-bit packed pixels (3 bytes -> 2 pixels, big-endian bit order)."""
+    return unpack_bits(data, height, width, 12)
 
 
 def pack_12bit(image):
-    """Pack ``uint16`` pixels (0..4095) into Photron 12-bit layout; inverse of `unpack_12bit`.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W), H * W even
-
-    Returns
-    -------
-    bytes
-    """
-    p = np.asarray(image, np.uint16).reshape(-1, 2)
-    out = np.empty((p.shape[0], 3), np.uint8)
-    out[:, 0] = p[:, 0] >> 4
-    out[:, 1] = ((p[:, 0] & 0x0F) << 4) | (p[:, 1] >> 8)
-    out[:, 2] = p[:, 1] & 0xFF
-    return out.tobytes()
+    """Pack ``uint16`` pixels (0..4095) into the layout of :func:`unpack_12bit`."""
+    return pack_bits(image, 12)

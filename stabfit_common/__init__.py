@@ -51,7 +51,13 @@ from stabfit_common._suffixes import (
     PHOTRON_SUFFIXES,
     VIDEO_SUFFIXES,
 )
-from stabfit_common._toml import replace_toml_tables, toml_document, toml_table, toml_value
+from stabfit_common._toml import (
+    check_table_keys,
+    replace_toml_tables,
+    toml_document,
+    toml_table,
+    toml_value,
+)
 
 __all__ = [
     "FILM_SUFFIXES",
@@ -68,6 +74,7 @@ __all__ = [
     "boolean",
     "checked_options",
     "check_increasing",
+    "check_table_keys",
     "atomic_directory",
     "check_input_file",
     "check_input_path",

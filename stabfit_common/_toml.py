@@ -4,7 +4,8 @@ Every TOML file stabfit writes (rig.toml, camera.toml) goes through here, on tom
 escapes strings (quotes, backslashes, newlines, control characters), writes floats that read
 back to the same bits, and edits an existing file while keeping the user's comments and every
 table it is not told to replace. A non-finite number has no place in these files and is
-refused, naming the key, instead of being written as ``nan``/``inf``.
+refused, naming the key, instead of being written as ``nan``/``inf``. Read back, a table's
+keys are checked the one way of :func:`check_table_keys`.
 """
 
 import math
@@ -177,3 +178,25 @@ def replace_toml_tables(text, drop, new_text, drop_comments=(), note=()):
 
 
 __all__ = ["replace_toml_tables", "toml_document", "toml_table", "toml_value"]
+
+
+def check_table_keys(table, allowed, required, where, error=ValueError):
+    """Refuse a key ``table`` does not allow, then a required key it lacks (rig.md's tables).
+
+    Parameters
+    ----------
+    table : dict
+        A table read from TOML.
+    allowed, required : sequence of str
+        The keys it may hold, and those it must.
+    where : str
+        Names the table for the message (``"rig.toml: [camera]"``).
+    error : type, optional
+        The exception raised (the calling package's ``InputError``).
+    """
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise error(f"{where}: unknown key {unknown[0]!r}; allowed keys are {list(allowed)}")
+    for key in required:
+        if key not in table:
+            raise error(f"{where}: missing key {key!r}; see docs/rig.md")

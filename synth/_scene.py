@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from stabfit_common import check_table_keys
 from synth._errors import InputError
 from tracking import SEED_DIAMETER
 
@@ -141,12 +142,7 @@ def shape_from_table(table, diameter, label="rig"):
     if not isinstance(table, dict):
         raise InputError(f"{label}: [shape] must be a table; see docs/rig.md")
     keys = list(_SHAPE_COMMENTS)
-    unknown = sorted(set(table) - set(keys))
-    if unknown:
-        raise InputError(f"{label}: [shape]: unknown key {unknown[0]!r}; allowed keys are {keys}")
-    for key in keys:
-        if key not in table:
-            raise InputError(f"{label}: [shape]: missing key {key!r}; see docs/rig.md")
+    check_table_keys(table, keys, keys, f"{label}: [shape]", InputError)
     try:
         return ModelShape(diameter=diameter, **table)
     except InputError as exc:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from stabfit_common import toml_document, toml_table
+from stabfit_common import check_table_keys, toml_document, toml_table
 from tracking._camera import Camera
 from tracking._errors import InputError
 
@@ -159,34 +159,37 @@ def body_to_tunnel(alpha, beta, order="yaw-pitch"):
         ct, st = math.cos(alpha), math.sin(alpha)
         cp, sp = math.cos(-beta), math.sin(-beta)
         return np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
-    theta = np.asarray(alpha, dtype=float)
-    psi = -np.asarray(beta, dtype=float)
-    theta, psi = np.broadcast_arrays(theta, psi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    zero = np.zeros_like(ct)
+    ct, st, cp, sp, zero = _gimbal_trig(alpha, beta)
     # Rz(psi) @ Ry(theta) written out.
     rows = [
         [cp * ct, -sp, cp * st],
         [sp * ct, cp, sp * st],
         [-st, zero, ct],
     ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    return _matrices(rows)
 
 
-def _body_to_tunnel_derivatives(alpha, beta):
-    """Derivatives of ``R_TB`` with respect to alpha and beta, each (..., 3, 3)."""
+def _gimbal_trig(alpha, beta):
+    """Cosines and sines of theta = alpha and psi = -beta (broadcast arrays), and zeros."""
     theta = np.asarray(alpha, dtype=float)
     psi = -np.asarray(beta, dtype=float)
     theta, psi = np.broadcast_arrays(theta, psi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
-    zero = np.zeros_like(ct)
+    return ct, st, cp, sp, np.zeros_like(ct)
+
+
+def _matrices(rows):
+    """(..., 3, 3) matrices from 3 x 3 nested lists of (...) arrays."""
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _body_to_tunnel_derivatives(alpha, beta):
+    """Derivatives of ``R_TB`` with respect to alpha and beta, each (..., 3, 3)."""
+    ct, st, cp, sp, zero = _gimbal_trig(alpha, beta)
     d_theta = [[-cp * st, zero, cp * ct], [-sp * st, zero, sp * ct], [-ct, zero, -st]]
     d_psi = [[-sp * ct, -cp, -sp * st], [cp * ct, -sp, cp * st], [zero, zero, zero]]
-    d_alpha = np.stack([np.stack(r, axis=-1) for r in d_theta], axis=-2)
-    d_beta = -np.stack([np.stack(r, axis=-1) for r in d_psi], axis=-2)
-    return d_alpha, d_beta
+    return _matrices(d_theta), -_matrices(d_psi)
 
 
 @dataclass(frozen=True, eq=False)
@@ -595,12 +598,7 @@ def _table(data, key, label):
 
 
 def _check_keys(table, allowed, required, where):
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r}; allowed keys are {list(allowed)}")
-    for key in required:
-        if key not in table:
-            raise InputError(f"{where}: missing key {key!r}; see docs/rig.md")
+    check_table_keys(table, allowed, required, where, InputError)
 
 
 def _parse_marks(entries, where):

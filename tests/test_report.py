@@ -12,22 +12,18 @@ from matplotlib.figure import Figure
 import fitting
 from conftest import TABLE1 as TABLE1_SIMULATION
 from conftest import hidden_record
-from fitting._report import (
-    CURVES,
-    SECTIONS,
-    coefficient_curve,
+from fitting import (
     effect_sizes,
     format_estimate,
-    max_delta,
     plot_coefficient_curve,
     plot_lissajous,
     plot_residual_spectrum,
     plot_residuals,
     plot_time_history,
-    residual_figure,
-    residual_spectrum,
     write_report,
 )
+from fitting._plots import CURVES, coefficient_curve, max_delta, residual_figure, residual_spectrum
+from fitting._report import SECTIONS
 from synth import simulate
 
 RIG = fitting.default_rig()

@@ -187,3 +187,46 @@ def damping(rig, axis):
     """Q S d^2 / (2 u I) of the axis: a damping derivative's acceleration per rate [1/s]."""
     q, s, d = rig.dynamic_pressure, rig.reference_area, rig.reference_length
     return q * s * d**2 / (2 * rig.speed * inertia(rig, axis))
+
+
+def bearing_effects(prefix, symbol, kind, unit, meaning, reading, default, detections):
+    """The pitch and yaw effects of one dissipative torque of the rig's own bearing.
+
+    On each axis ``axis'' += -p g(rate)``, ``g`` the regressor ``kind`` of the axis's own
+    rate and ``p >= 0`` scaled by the axis's inertia (so neither sign of it is physical);
+    the reading is the torque ``p I``.
+
+    Parameters
+    ----------
+    prefix : str
+        The effects are ``<prefix>_pitch`` and ``<prefix>_yaw``, their parameter ``symbol``.
+    kind : int
+        The regressor kind (:data:`TANH`, :data:`ABSLIN`).
+    unit, meaning : str
+        The parameter's unit and meaning (the effect's description too).
+    reading : (str, str)
+        The reading's label and unit.
+    default : float
+        synth's demonstration magnitude.
+    detections : (Detection, Detection)
+        The measured detection figures of the pitch and yaw effects.
+    """
+    effects = []
+    for axis, suffix in enumerate(AXIS_NAMES):
+        name = f"{prefix}_{suffix}.{symbol}"
+        effects.append(
+            Effect(
+                name=f"{prefix}_{suffix}",
+                parameters=(
+                    Parameter(name, unit, meaning, f"{suffix}_inertia", non_negative=True),
+                ),
+                terms=(Term(name, axis, kind, 2 * axis + 1, -1.0),),
+                description=f"{meaning} ({suffix})",
+                default={name: default},
+                readings={name: Reading(reading[0], lambda rig, axis=axis: inertia(rig, axis),
+                                        reading[1])},
+                signed=False,
+                detection=detections[axis],
+            )
+        )  # fmt: skip
+    return tuple(effects)

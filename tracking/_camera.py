@@ -10,7 +10,7 @@ Pixel coordinates are ``(x, y) = (column, row)`` with the origin at the centre o
 pixel, as everywhere in stabfit (see docs/rig.md).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -33,6 +33,19 @@ def _frozen_array(value, shape, name):
         raise InputError(f"camera {name}: every entry must be finite, got {array.tolist()}")
     array.flags.writeable = False
     return array
+
+
+def fields_equal(a, b, cls):
+    """``a == b`` for frozen dataclasses holding arrays: every field, arrays element-wise.
+
+    NotImplemented when ``b`` is not a ``cls`` (Python then tries ``b == a``).
+    """
+    if not isinstance(b, cls):
+        return NotImplemented
+    return all(
+        np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+        for x, y in ((getattr(a, f.name), getattr(b, f.name)) for f in fields(cls))
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,18 +120,7 @@ class Camera:
         object.__setattr__(self, "_rotation", rotation)
 
     def __eq__(self, other):
-        if not isinstance(other, Camera):
-            return NotImplemented
-        return (
-            self.width == other.width
-            and self.height == other.height
-            and self.mirrored == other.mirrored
-            and self.frame_rate == other.frame_rate
-            and all(
-                np.array_equal(getattr(self, k), getattr(other, k))
-                for k in ("matrix", "distortion", "rvec", "tvec")
-            )
-        )
+        return fields_equal(self, other, Camera)
 
     __hash__ = None
 

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from stabfit_common import check_table_keys, toml_document, toml_table
-from tracking._camera import Camera
+from tracking._camera import Camera, fields_equal
 from tracking._errors import InputError
 
 GIMBAL_ORDERS = ("yaw-pitch",)
@@ -95,16 +95,7 @@ class Mark:
         object.__setattr__(self, "normal", normal)
 
     def __eq__(self, other):
-        if not isinstance(other, Mark):
-            return NotImplemented
-        return (
-            self.name == other.name
-            and np.array_equal(self.position, other.position)
-            and self.radius == other.radius
-            and self.polarity == other.polarity
-            and self.shape == other.shape
-            and np.array_equal(self.normal, other.normal)
-        )
+        return fields_equal(self, other, Mark)
 
     __hash__ = None
 
@@ -258,17 +249,7 @@ class RigGeometry:
         object.__setattr__(self, "_rims_B", rim_offsets(self._normals_B, radii))
 
     def __eq__(self, other):
-        if not isinstance(other, RigGeometry):
-            return NotImplemented
-        return (
-            self.camera == other.camera
-            and self.model_marks == other.model_marks
-            and self.fiducials == other.fiducials
-            and self.gimbal_order == other.gimbal_order
-            and np.array_equal(self.pivot, other.pivot)
-            and self.zero_alpha == other.zero_alpha
-            and self.zero_beta == other.zero_beta
-        )
+        return fields_equal(self, other, RigGeometry)
 
     __hash__ = None
 

@@ -6,14 +6,14 @@ from pathlib import Path
 
 from stabfit._combine import COMBINED, combine_runs, run_rig
 from stabfit._discover import CLASH, discover
-from stabfit._executors import _connect, _run_dask, _run_local
+from stabfit._executors import connect_scheduler, run_dask, run_local
 from stabfit._interrupt import commit
 from stabfit._run_folder import (
     COLUMNS,
     MANIFEST,
     STATUSES,
-    _failed,
     confined,
+    failed_row,
     ignored_row,
     unchanged_row,
 )
@@ -136,7 +136,7 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         raise InputError(f"{campaign}: holds no runs (no folders, no film files); check the path")
     with contextlib.ExitStack() as stack:
         # connect first: an unreachable scheduler is one line and no OUTDIR
-        client = stack.enter_context(_connect(scheduler)) if scheduler else None
+        client = stack.enter_context(connect_scheduler(scheduler)) if scheduler else None
         stack.enter_context(output_lock(outdir))
         clean_stale(outdir)
         outdir = _prepare_outdir(outdir).absolute()
@@ -163,7 +163,7 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
         for name, path, reason in entries:
             relative = path.name
             if reason is not None and reason.startswith(CLASH):
-                done(name, _failed(name, relative, reason, ""))
+                done(name, failed_row(name, relative, reason, ""))
                 continue
             if reason is not None:
                 done(name, {**ignored_row(name, relative, reason), "skipped": False, "output": ""})
@@ -171,7 +171,7 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
             try:
                 out = confined(outdir, name)
             except OutputExists as exc:
-                done(name, _failed(name, relative, str(exc), outdir / name))
+                done(name, failed_row(name, relative, str(exc), outdir / name))
                 continue
             own_rig = rigs_of[name] = run_rig(path, rig)
             task = (str(path), str(own_rig), str(out), force, name, frame_rate)
@@ -184,9 +184,9 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
                 tasks.append(task)
 
         if client is not None:
-            _run_dask(tasks, client, on_result)
+            run_dask(tasks, client, on_result)
         else:
-            _run_local(tasks, workers, on_result)
+            run_local(tasks, workers, on_result)
     except KeyboardInterrupt:
         # what finished is kept and summarised; the rest is redone by the next batch
         with commit():

@@ -10,13 +10,13 @@ import numpy as np
 
 from stabfit._inputs import diagnosis_dict
 from stabfit._run_folder import (
-    _build,
-    _empty_row,
-    _file_digest,
-    _fit_columns,
-    _write,
+    build_run_folder,
+    empty_row,
+    file_digest,
+    fit_columns,
     rig_hash,
     stabfit_version,
+    write_output,
 )
 
 logger = logging.getLogger("stabfit.pipeline")
@@ -72,10 +72,10 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         # the identity covers every run's rig, in the runs' order
         digests = b"".join(bytes.fromhex(rig_hash(r)) for r in rigs)
         rig, rig_sha = distinct[0], hashlib.sha256(digests).hexdigest()
-    row = _empty_row(outdir.name, f"{len(files)} runs: " + " ".join(f.parent.name for f in files))
+    row = empty_row(outdir.name, f"{len(files)} runs: " + " ".join(f.parent.name for f in files))
     h = hashlib.sha256()
     for f in files:
-        h.update(f"{f.parent.name}\0".encode() + bytes.fromhex(_file_digest(f)))
+        h.update(f"{f.parent.name}\0".encode() + bytes.fromhex(file_digest(f)))
     identity = {
         "input_sha256": h.hexdigest(),
         "rig_sha256": rig_sha,
@@ -95,7 +95,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         diagnosis = fitting.diagnose(records, [loaded[r] for r in rigs])
         label = str(rig) if len(distinct) == 1 else [str(r) for r in rigs]
         about = fitting.provenance(records, sources=[str(f) for f in files], rig=label)
-        _write(
+        write_output(
             folder,
             "diagnosis.json",
             json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n",
@@ -106,7 +106,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
                 f"the combined baseline fit did not converge: {diagnosis.baseline.message}"
             )
         final = diagnosis.extended if diagnosis.judged and diagnosis.effects else diagnosis.baseline
-        _write(
+        write_output(
             folder,
             "fit.json",
             json.dumps(final.to_dict(provenance=about), indent=2, allow_nan=False) + "\n",
@@ -116,7 +116,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
         samples = sum(len(r) for r in records)
         tracked = sum(int(np.isfinite(r.alpha).sum()) for r in records)
         row.update(frames=str(samples), tracked=str(tracked), flagged=str(samples - tracked))
-        _fit_columns(row, final)
+        fit_columns(row, final)
         before = {p.name for p in Path(folder).iterdir()}
         write_report(diagnosis, folder, provenance=about)
         written.extend(sorted({p.name for p in Path(folder).iterdir()} - before))
@@ -126,4 +126,4 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
             progress("combined", diagnosis.summary)
 
     about = rig if len(distinct) == 1 else "; ".join(str(r) for r in rigs)
-    return _build(outdir, identity, row, force, work, rig=about)
+    return build_run_folder(outdir, identity, row, force, work, rig=about)

@@ -10,7 +10,7 @@ import signal
 import time
 
 from stabfit._interrupt import Interrupted, commit, in_task, requested, worker_init
-from stabfit._run_folder import _failed, _one_line
+from stabfit._run_folder import failed_row, one_line
 from stabfit._run_one import run_one
 from stabfit_common import OutputExists, clean_stale, output_lock
 
@@ -21,7 +21,7 @@ def _task(args):
         return run_one(source, rig, out, force=force, name=name, frame_rate=frame_rate)
 
 
-def _run_local(tasks, workers, on_result):
+def run_local(tasks, workers, on_result):
     if workers <= 1 or len(tasks) <= 1:
         for task in tasks:
             on_result(task, _task(task))
@@ -45,7 +45,9 @@ def _run_local(tasks, workers, on_result):
             except KeyboardInterrupt:  # a worker told to stop: so are we
                 raise Interrupted(requested() or signal.SIGTERM) from None
             except Exception as exc:  # a worker process that died takes only its runs
-                row = _failed(task[4], task[0], f"worker process failed: {_one_line(exc)}", task[2])
+                row = failed_row(
+                    task[4], task[0], f"worker process failed: {one_line(exc)}", task[2]
+                )
             on_result(task, row)
     except BaseException:
         _stop_pool(pool, [task[2] for task in tasks])
@@ -95,7 +97,7 @@ def _stop_pool(pool, outs=()):
 SCHEDULER_TIMEOUT = "15s"
 
 
-def _connect(scheduler):
+def connect_scheduler(scheduler):
     """A Dask client of the scheduler at ``scheduler``; one clear line when unreachable."""
     from tracking import InputError
 
@@ -108,11 +110,11 @@ def _connect(scheduler):
         return Client(scheduler, timeout=SCHEDULER_TIMEOUT)
     except (OSError, ValueError, TypeError) as exc:
         raise InputError(
-            f"--scheduler {scheduler}: cannot connect ({_one_line(exc)}); check the address"
+            f"--scheduler {scheduler}: cannot connect ({one_line(exc)}); check the address"
         ) from None
 
 
-def _run_dask(tasks, client, on_result):
+def run_dask(tasks, client, on_result):
     from distributed import as_completed
 
     futures = client.map(_task, tasks, pure=False)
@@ -123,7 +125,7 @@ def _run_dask(tasks, client, on_result):
             try:
                 row = future.result()
             except Exception as exc:  # a lost worker takes only its runs
-                row = _failed(task[4], task[0], f"Dask task failed: {_one_line(exc)}", task[2])
+                row = failed_row(task[4], task[0], f"Dask task failed: {one_line(exc)}", task[2])
             on_result(task, row)
     except BaseException:
         with commit(), contextlib.suppress(Exception):

@@ -89,7 +89,7 @@ def stabfit_version():
         return "unknown"
 
 
-def _file_digest(path):
+def file_digest(path):
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -141,13 +141,13 @@ def input_hash(source):
     h = hashlib.sha256()
     for path in input_files(source):
         h.update(f"{path.name}\0{path.stat().st_size}\0".encode())
-        h.update(bytes.fromhex(_file_digest(path)))
+        h.update(bytes.fromhex(file_digest(path)))
     return h.hexdigest()
 
 
 def rig_hash(rig):
     """SHA-256 of the rig file (hex string)."""
-    return _file_digest(rig)
+    return file_digest(rig)
 
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
@@ -239,7 +239,7 @@ def _run_log(path):
         handler.close()
 
 
-def _identity(source, rig, frame_rate):
+def run_identity(source, rig, frame_rate):
     """What a run's results depend on."""
     return {
         "input_sha256": input_hash(source),
@@ -271,7 +271,7 @@ def is_complete(folder, manifest):
     return True
 
 
-def _empty_row(name, source):
+def empty_row(name, source):
     row = dict.fromkeys(COLUMNS, "")
     row.update(run=name, source=str(source))
     return row
@@ -279,7 +279,7 @@ def _empty_row(name, source):
 
 def ignored_row(name, source, reason):
     """The summary row of a campaign entry that is not a run."""
-    row = _empty_row(name, source)
+    row = empty_row(name, source)
     row.update(status="ignored", message=reason)
     return row
 
@@ -289,7 +289,7 @@ def _num(value):
     return repr(value) if math.isfinite(value) else ""
 
 
-def _one_line(exc):
+def one_line(exc):
     text = " ".join(str(exc).split())
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         text = f"{exc.filename}: {exc.strerror}"
@@ -305,7 +305,7 @@ def _expected_errors():
     return (InputError, fitting.FailedFit, OutputExists, OSError)
 
 
-def _fit_columns(row, result):
+def fit_columns(row, result):
     coefficients = result.coefficients
     for name in COEFFICIENTS:
         value, std = coefficients[name]
@@ -321,7 +321,7 @@ def _fit_columns(row, result):
     row["residual_rms_beta_rad"] = _num(result.residual_rms[1])
 
 
-def _write(folder, name, text, written):
+def write_output(folder, name, text, written):
     path = Path(folder) / name
     path.write_text(text, encoding="utf-8", newline="")
     os.chmod(path, file_mode())  # the run folder is published as is: modes follow the umask
@@ -349,13 +349,13 @@ def unchanged_row(source, rig, outdir, *, name=None, frame_rate=None):
     if manifest is None:
         return None
     try:
-        identity = _identity(source, rig, frame_rate)
+        identity = run_identity(source, rig, frame_rate)
     except OSError:
         return None
     return _stored_row(outdir, identity, manifest, name or outdir.name)
 
 
-def _build(outdir, identity, row, force, work, **about):
+def build_run_folder(outdir, identity, row, force, work, **about):
     """Skip, refuse or (re)build the output folder of one run; returns its row."""
     extra = {"skipped": False, "output": str(outdir)}
     if not outdir.absolute().parent.is_dir():
@@ -395,7 +395,7 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
                 if is_interrupt(exc):  # e.g. Ctrl-C inside a numba kernel: SystemError
                     raise Interrupted(requested() or signal.SIGINT) from exc
                 expected = isinstance(exc, _expected_errors())
-                row.update(status="failed", message=_one_line(exc))
+                row.update(status="failed", message=one_line(exc))
                 logger.info("failed: %s", row["message"])
                 if not expected:
                     logger.info("unexpected error:\n%s", traceback.format_exc())
@@ -410,7 +410,7 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
             "outputs": {n: (tmp / n).stat().st_size for n in [LOG, *written]},
             "row": row,
         }
-        _write(tmp, MANIFEST, json.dumps(manifest, indent=2) + "\n", [])
+        write_output(tmp, MANIFEST, json.dumps(manifest, indent=2) + "\n", [])
         with commit():
             if requested() is not None:  # a signal swallowed on the way (in a __del__)
                 raise Interrupted(requested())
@@ -440,7 +440,7 @@ def _why_not_stored(outdir, identity, manifest):
     return f"holds results of other inputs ({', '.join(changed)} changed)"
 
 
-def _failed(name, source, message, out):
-    row = _empty_row(name, source)
+def failed_row(name, source, message, out):
+    row = empty_row(name, source)
     row.update(status="failed", message=message, skipped=False, output=str(out))
     return row

@@ -16,13 +16,13 @@ import numpy as np
 
 from stabfit._inputs import diagnosis_dict
 from stabfit._run_folder import (
-    _build,
-    _empty_row,
-    _fit_columns,
-    _identity,
-    _one_line,
-    _write,
+    build_run_folder,
+    empty_row,
+    fit_columns,
+    one_line,
+    run_identity,
     stabfit_version,
+    write_output,
 )
 from stabfit_common import escape_line
 
@@ -100,7 +100,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
         "quality: ok | partial (fewer marks) | unregistered (jitter not removed) | "
         "lost | unreadable | duplicate (empty angles for the last three)",
     ]
-    _write(folder, "angles.csv", fitting.record_csv(record, comments), written)
+    write_output(folder, "angles.csv", fitting.record_csv(record, comments), written)
     stage("track", f"{result.summary()} in {time.perf_counter() - started:.1f} s")
     if counts:
         logger.info("flagged frames: %s; first: %s", flags, _first_flagged(result))
@@ -113,7 +113,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
     diagnosis = fitting.diagnose(record, physics)
     about = fitting.provenance([record], sources=[str(source)], rig=str(rig))
     about["flagged_frames"] = {record.name: missing}
-    _write(
+    write_output(
         folder,
         "diagnosis.json",
         json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n",
@@ -124,10 +124,10 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
         raise fitting.FailedFit(f"the baseline fit did not converge: {baseline.message}")
     final = diagnosis.extended if diagnosis.judged and diagnosis.effects else baseline
     text = json.dumps(final.to_dict(provenance=about), indent=2, allow_nan=False) + "\n"
-    _write(folder, "fit.json", text, written)
+    write_output(folder, "fit.json", text, written)
     stage("diagnose", f"{diagnosis.summary} ({time.perf_counter() - started:.1f} s)")
     row.update(effects=" ".join(diagnosis.effects), verdict=diagnosis.summary)
-    _fit_columns(row, final)
+    fit_columns(row, final)
 
     row["status"] = "flagged" if missing else "ok"
     notes = []
@@ -138,7 +138,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
     try:
         write_report(diagnosis, folder, provenance=about)
     except Exception as exc:  # the results stand without their presentation
-        notes.append(f"report not written: {_one_line(exc)}")
+        notes.append(f"report not written: {one_line(exc)}")
         logger.info("report failed:\n%s", traceback.format_exc())
     else:
         stage("report", f"report.html in {time.perf_counter() - started:.1f} s")
@@ -183,13 +183,13 @@ def run_one(source, rig, outdir, *, force=False, name=None, frame_rate=None, wor
     """
     outdir = Path(outdir)
     name = name or outdir.name
-    row = _empty_row(name, source)
+    row = empty_row(name, source)
     try:
-        identity = _identity(source, rig, frame_rate)
+        identity = run_identity(source, rig, frame_rate)
     except OSError as exc:
         # an unreadable film is a result too (failed, with the reason), recorded under an
         # identity that a rerun reproduces as long as the film stays unreadable
-        row.update(status="failed", message=_one_line(exc))
+        row.update(status="failed", message=one_line(exc))
         identity = {"unreadable": row["message"], "stabfit": stabfit_version()}
 
     def work(folder, written):
@@ -202,4 +202,4 @@ def run_one(source, rig, outdir, *, force=False, name=None, frame_rate=None, wor
         _process(source, rig, folder, row, frame_rate, workers, progress, written,
                  track_progress)  # fmt: skip
 
-    return _build(outdir, identity, row, force, work, source=source, rig=rig)
+    return build_run_folder(outdir, identity, row, force, work, source=source, rig=rig)

@@ -18,7 +18,7 @@ import pytest
 import fitting
 from conftest import TABLE1, reference_motion
 from stabfit._discover import CLASH, discover, run_name
-from stabfit._run_folder import _build
+from stabfit._run_folder import build_run_folder
 from stabfit.cli import main
 from stabfit_common import OutputExists, output_lock
 
@@ -231,16 +231,16 @@ def test_file_modes_follow_the_umask(work, tmp_path, mask):
 
 def _trivial_run(folder, identity):
     """A run through the run-folder builder whose work is writing one small fit.json."""
-    from stabfit._run_folder import _empty_row
+    from stabfit._run_folder import empty_row
 
-    row = _empty_row(folder.name, "film")
+    row = empty_row(folder.name, "film")
 
     def work(tmp, written):
         (Path(tmp) / "fit.json").write_text("{}\n")
         written.append("fit.json")
         row["status"] = "ok"
 
-    return _build(folder, identity, row, False, work)
+    return build_run_folder(folder, identity, row, False, work)
 
 
 def test_deleted_output_is_named_not_blamed_on_changed_inputs(tmp_path):
@@ -322,10 +322,10 @@ def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
     import signal
 
     from stabfit import _interrupt
-    from stabfit._run_folder import _empty_row
+    from stabfit._run_folder import empty_row
 
     folder = tmp_path / "run"
-    row = _empty_row("run", "film")
+    row = empty_row("run", "film")
 
     def work(tmp, written):
         (Path(tmp) / "angles.csv").write_text("t_s,alpha_rad\n")
@@ -341,7 +341,7 @@ def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
 
     with _interrupt.installed():
         with pytest.raises(_interrupt.Interrupted):
-            _build(folder, {"id": 1}, row, False, work)
+            build_run_folder(folder, {"id": 1}, row, False, work)
     assert not folder.exists() and sorted(p.name for p in tmp_path.iterdir()) == []
     assert row["status"] != "failed"
 

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+# the diagnosis's selection level and the power of its detection threshold
+from fitting._diagnose import DETECTION_POWER_Z, LEVEL
 from fitting._errors import InputError
 from fitting._model import build_model
 from fitting._problem import _Problem
@@ -36,9 +38,6 @@ from fitting._rig import (
 from fitting._rig import conditions as n_conditions
 from fitting._terms import EFFECTS, TRENDS
 
-#: The diagnosis's selection level and the power of its detection threshold.
-LEVEL = 0.01
-DETECTION_POWER_Z = 1.2816
 #: The delta^2 damping terms, the default target (the Note got 16-17 % error on them).
 DELTA2_DAMPING = ("Cmq2", "Cnr2")
 #: Values of the parameters that are not sizes when an effect's threshold is predicted (the

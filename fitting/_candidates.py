@@ -48,7 +48,7 @@ def _new_kappa(trial, added):
     return max(1.0, ratio) if np.isfinite(ratio) else 1.0
 
 
-def _score(current, candidate, added, dof, search):
+def score_candidate(current, candidate, added, dof, search):
     """Likelihood-ratio statistic, its colour-corrected value, p-value and kappa."""
     s0, n = _channel_srsq(current)
     s1, _ = _channel_srsq(candidate)
@@ -59,7 +59,7 @@ def _score(current, candidate, added, dof, search):
     return lr, lr / kappa, p, kappa
 
 
-def _candidate_signals(result):
+def candidate_signals(result):
     """Each candidate's regressors along the baseline's motion, per record and channel."""
     states = [
         result.model.simulate(t, result.record_values(r), x0, plan)[0]
@@ -84,7 +84,7 @@ def _candidate_signals(result):
     return signals
 
 
-def _forcing_seed(current, axis):
+def forcing_seed(current, axis):
     """A start for periodic forcing on ``axis`` from the current fit's residual.
 
     The frequency is the peak of the zero-padded periodogram of the axis's residual, away
@@ -148,7 +148,7 @@ def _forcing_seed(current, axis):
     return best if best is not None else ({}, 0.0)
 
 
-def _candidate_fit(records, rig, effects, current, seed=None):
+def candidate_fit(records, rig, effects, current, seed=None):
     """Fit with one more effect, warm-started from the current fit.
 
     The new parameters start at ``seed`` when given (periodic forcing), otherwise at their

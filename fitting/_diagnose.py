@@ -37,12 +37,12 @@ import time
 import numpy as np
 from scipy import stats
 
-from fitting._candidates import _candidate_fit, _candidate_signals, _forcing_seed, _score
+from fitting._candidates import candidate_fit, candidate_signals, forcing_seed, score_candidate
 from fitting._diagnosis import Diagnosis
 from fitting._errors import InputError
-from fitting._estimate import _as_records, fit, score_test
-from fitting._holdout import HOLDOUT_BLOCK, _holdout_errors, _holdout_test, _rms
-from fitting._readiness import _axes_status, _measurement_budget, _outliers
+from fitting._estimate import as_records, fit, score_test
+from fitting._holdout import HOLDOUT_BLOCK, holdout_rms, holdout_squared_errors, holdout_test
+from fitting._readiness import axes_status, measurement_budget, set_outliers_aside
 from fitting._readings import readings
 from fitting._records import AXES
 from fitting._residual_tests import (
@@ -190,7 +190,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
         raise InputError(f"holdout = {holdout!r} must be 0 (off) or lie in [0.05, 0.5)")
     if int(max_effects) != max_effects or max_effects < 0:
         raise InputError(f"max_effects = {max_effects!r} must be a whole number >= 0")
-    records = _as_records(records)
+    records = as_records(records)
     rig = as_rigs(rig, len(records))  # one per record
 
     def elapsed():
@@ -198,7 +198,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
 
     baseline, n_outliers = fit(records, rig), 0
     if baseline:
-        cleaned, n_outliers = _outliers(baseline, records)
+        cleaned, n_outliers = set_outliers_aside(baseline, records)
         if n_outliers:
             records = cleaned
             refit = fit(records, rig, initial=baseline)
@@ -208,14 +208,14 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                          (), baseline, None, gain=_no_gain(baseline, holdout),
                          remaining=dict(_NOT_TESTED), outliers=n_outliers,
                          seconds=elapsed())  # fmt: skip
-    axes = _axes_status(baseline, records)
+    axes = axes_status(baseline, records)
     tests = _baseline_tests(baseline, records)
     if not any(a["judged"] for a in axes.values()):
         reasons = "; ".join(f"{n}: {a['reason']}" for n, a in axes.items())
         summary = f"No verdict: no axis can be judged ({reasons})."
         return Diagnosis(False, summary, (), baseline, baseline, tests,
                          gain=_no_gain(baseline, holdout),
-                         remaining=characterise(baseline, _measurement_budget(records)),
+                         remaining=characterise(baseline, measurement_budget(records)),
                          axes=axes, outliers=n_outliers, seconds=elapsed())  # fmt: skip
 
     pool_all = [
@@ -226,14 +226,16 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
     # hold-out blocks a fraction of a period of the slower judged mode long
     period = HOLDOUT_BLOCK / min(a["frequency_hz"] for a in axes.values() if a["judged"])
     duration = max(r.t[-1] - r.t[0] for r in records)
-    budget = _measurement_budget(records)
+    budget = measurement_budget(records)
     current, selected, table = baseline, [], []
     holdout_cache = {}
 
     def holdout_errors(effects, start):
         key = tuple(effects)
         if key not in holdout_cache:
-            holdout_cache[key] = _holdout_errors(records, rig, effects, holdout, start, period)
+            holdout_cache[key] = holdout_squared_errors(
+                records, rig, effects, holdout, start, period
+            )
         return holdout_cache[key]
 
     for round_ in range(1, max_effects + 1):
@@ -247,7 +249,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             if effect.kind == "forcing":
                 # a sinusoid of unknown frequency: searched over ~N/2 independent frequencies,
                 # 2 degrees of freedom at the best one
-                seeds[name], statistic = _forcing_seed(current, effect.axis)
+                seeds[name], statistic = forcing_seed(current, effect.axis)
                 search[name], dof[name] = max(n_samples / 2, 1.0), 2
             else:
                 statistic, _ = score_test(records, selected + [name], current)
@@ -272,11 +274,13 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 entry.update({"fitted": False, "converged": None, "screened_out": True})
                 table.append(entry)
                 continue
-            trial = _candidate_fit(records, rig, selected + [name], current, seeds.get(name))
+            trial = candidate_fit(records, rig, selected + [name], current, seeds.get(name))
             entry.update({"fitted": True, "converged": bool(trial), "screened_out": False})
             if trial:
                 added = {p.name for p in EFFECTS[name].parameters}
-                lr, lr_corrected, p, kappa = _score(current, trial, added, dof[name], search[name])
+                lr, lr_corrected, p, kappa = score_candidate(
+                    current, trial, added, dof[name], search[name]
+                )
                 entry.update(
                     {
                         "srsq": trial.srsq,
@@ -331,7 +335,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 if base_sq is None or ext_sq is None:
                     entry["holdout_z"] = None
                     continue
-                z = _holdout_test(base_sq, ext_sq, baseline.noise_std)
+                z = holdout_test(base_sq, ext_sq, baseline.noise_std)
                 entry["holdout_z"] = z
                 if not z > HOLDOUT_Z:
                     continue
@@ -378,7 +382,7 @@ def _baseline_tests(baseline, records):
     return {
         "whiteness": whiteness(baseline),
         "spectrum": spectrum(baseline, modal_frequencies(baseline)),
-        "cross_correlation": cross_correlation(baseline, _candidate_signals(baseline)),
+        "cross_correlation": cross_correlation(baseline, candidate_signals(baseline)),
         "decay_envelope": {r.name: decay_envelope(r) for r in records},
     }
 
@@ -423,9 +427,9 @@ def _gain(records, rig, baseline, extended, effects, holdout, holdout_errors):
         base_sq = holdout_errors((), baseline)
         ext_sq = holdout_errors(tuple(effects), extended) if effects else base_sq
         if base_sq is not None:
-            gain["holdout_rms_baseline_rad"] = _rms(base_sq)
+            gain["holdout_rms_baseline_rad"] = holdout_rms(base_sq)
         if ext_sq is not None:
-            gain["holdout_rms_extended_rad"] = _rms(ext_sq)
+            gain["holdout_rms_extended_rad"] = holdout_rms(ext_sq)
         if effects and base_sq is not None and ext_sq is not None:
-            gain["holdout_z"] = _holdout_test(base_sq, ext_sq, baseline.noise_std)
+            gain["holdout_z"] = holdout_test(base_sq, ext_sq, baseline.noise_std)
     return gain

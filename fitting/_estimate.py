@@ -28,11 +28,11 @@ import numpy as np
 from fitting._errors import InputError
 from fitting._initial import equation_error, initial_state, smooth
 from fitting._model import build_model, canonical_effects
-from fitting._problem import _Problem
+from fitting._problem import Problem
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import as_rigs, conditions, parameter_scales
-from fitting._solver import _levenberg_marquardt, _settle_stops, _solve
+from fitting._solver import levenberg_marquardt, settle_stops, solve_damped
 from fitting._terms import TRENDS
 from fitting._terms import effect as lookup_effect
 from stabfit_common import (
@@ -119,7 +119,7 @@ def _check_axes(records, model):
             )
 
 
-def _as_records(records):
+def as_records(records):
     if isinstance(records, Record | str | Path):
         records = [records]
     out = []
@@ -198,7 +198,7 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
         values = new | dict(zip(initial.names, initial.values, strict=True))
         # its step plans still hold: they were renewed along its own search up to its
         # optimum, where the new terms start (at zero, or small), and the search renews them
-        # after every accepted step (see _levenberg_marquardt)
+        # after every accepted step (see levenberg_marquardt)
         problem.start_plans = [np.asarray(plan, dtype=np.int64) for plan in initial.plans]
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
     p = _automatic_start(problem, smoothed, hmax)
@@ -250,7 +250,7 @@ def _setup(records, effects, options, initial, rigs=None):
         )
     scales = parameter_scales(model.parameters, rigs) if rigs is not None else None
     base, fixed = _weights(records, options.noise)
-    problem = _Problem(records, model, base, fixed, scales=scales)
+    problem = Problem(records, model, base, fixed, scales=scales)
     if _warm(initial, records):
         problem.held.update({n: why for n, why in initial.held.items() if n in problem.names})
     n_unknowns -= len(problem.held)
@@ -333,7 +333,7 @@ def score_test(records, effects, current, options=None, **kwargs):
         One Gauss-Newton step of the new parameters from zero (a first estimate).
     """
     options = _options(options, kwargs)
-    records = _as_records(records)
+    records = as_records(records)
     with _serial_blas(records):
         return _score_test(records, effects, current, options)
 
@@ -351,7 +351,7 @@ def _score_test(records, effects, current, options):
     d = np.sqrt(np.diag(M))
     if not np.all(d > 0):
         return float("nan"), {}
-    step = _solve(M / np.outer(d, d), g / d, 1e-12)
+    step = solve_damped(M / np.outer(d, d), g / d, 1e-12)
     if step is None:
         return float("nan"), {}
     names = [n for n, f in zip(problem.names, free, strict=True) if f]
@@ -370,7 +370,7 @@ def initial_guess(records, effects=()):
     ``p0`` holds the global parameters in ``names`` order, then [alpha, alpha_dot, beta,
     beta_dot] at the first sample of each record. For comparisons with other estimators.
     """
-    problem, p, _ = _setup(_as_records(records), effects, Options(noise="estimate"), None)
+    problem, p, _ = _setup(as_records(records), effects, Options(noise="estimate"), None)
     return problem.model.names, p
 
 
@@ -404,12 +404,12 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
     """
     options = _options(options, kwargs)
     effects = canonical_effects(effects)  # names checked before any work on the records
-    records = _as_records(records)
+    records = as_records(records)
     rigs = as_rigs(rig, len(records))
     started = time.perf_counter()
     with _serial_blas(records):
         problem, p, smoothed = _setup(records, effects, options, initial, rigs)
-        outcome = _levenberg_marquardt(problem, p, options, problem.start_plans)
-        outcome = _settle_stops(problem, outcome, options, smoothed)
+        outcome = levenberg_marquardt(problem, p, options, problem.start_plans)
+        outcome = settle_stops(problem, outcome, options, smoothed)
         seconds = time.perf_counter() - started
         return FitResult.build(problem, rigs, outcome, seconds, options.coloured)

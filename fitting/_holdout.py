@@ -39,7 +39,7 @@ def _holdout_folds(records, fraction, period):
     return [[b == c for b in blocks] for c in range(1, k)]
 
 
-def _holdout_errors(records, rig, effects, fraction, start, period):
+def holdout_squared_errors(records, rig, effects, fraction, start, period):
     """Squared prediction errors of the held-out blocks of every record, every fold.
 
     Returns a list over folds and records of (N_held, 2) arrays of squared errors [rad^2]
@@ -57,7 +57,7 @@ def _holdout_errors(records, rig, effects, fraction, start, period):
     return out
 
 
-def _holdout_test(base_sq, ext_sq, noise):
+def holdout_test(base_sq, ext_sq, noise):
     """Diebold-Mariano comparison of two models' hold-out squared errors.
 
     The loss of a sample is its squared errors over each channel's noise variance
@@ -83,7 +83,7 @@ def _holdout_test(base_sq, ext_sq, noise):
     return float(d.mean() / np.sqrt(var / n))
 
 
-def _rms(squares):
+def holdout_rms(squares):
     """RMS [rad] of hold-out errors given as squares [rad^2]."""
     total = sum(float(np.nansum(sq)) for sq in squares)
     count = sum(int(np.isfinite(sq).sum()) for sq in squares)

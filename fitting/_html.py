@@ -13,11 +13,11 @@ import numpy as np
 from fitting._plots import DPI
 
 
-def _esc(value):
+def esc(value):
     return html.escape(str(value))
 
 
-def _fmt(value, spec=".4g"):
+def fmt(value, spec=".4g"):
     if value is None:
         return "–"
     value = float(value)
@@ -26,20 +26,20 @@ def _fmt(value, spec=".4g"):
     return format(value, spec)
 
 
-def _p_is(value):
+def p_sentence(value):
     """'p = 0.21' or 'p &lt; 1e-300', for a sentence."""
-    text = _p(value)
+    text = p_text(value)
     return f"p {text}" if text.startswith("&lt;") else f"p = {text}"
 
 
-def _p(value):
+def p_text(value):
     if value is None:
         return "–"
     # chi-square tail probabilities underflow to 0 below ~1e-300
-    return "&lt; 1e-300" if value == 0 else _fmt(value, ".2g")
+    return "&lt; 1e-300" if value == 0 else fmt(value, ".2g")
 
 
-_CSS = """
+CSS = """
 body { font-family: system-ui, sans-serif; max-width: 1320px; margin: 1.5em auto; color: #222;
        line-height: 1.4; padding: 0 1em; }
 h1 { margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
@@ -66,7 +66,7 @@ details summary { cursor: pointer; color: #333; }
 """
 
 
-def _table(header, rows, left=1, row_classes=None):
+def table(header, rows, left=1, row_classes=None):
     """An HTML table; the first ``left`` columns are left-aligned; cells are HTML already."""
     out = ["<table>", "<tr>"]
     out += [
@@ -88,19 +88,19 @@ def _table(header, rows, left=1, row_classes=None):
     return "\n".join(out)
 
 
-def _img(data, alt, caption):
+def figure(data, alt, caption):
     encoded = base64.b64encode(data).decode("ascii")
     return (
-        f'<figure><img src="data:image/png;base64,{encoded}" alt="{_esc(alt)}">'
+        f'<figure><img src="data:image/png;base64,{encoded}" alt="{esc(alt)}">'
         f"<figcaption>{caption}</figcaption></figure>"
     )
 
 
-def _png(fig):
+def png(fig):
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI)
     return buffer.getvalue()
 
 
-def _section(sid, title, *content):
+def section(sid, title, *content):
     return f'<section id="{sid}">\n<h2>{title}</h2>\n' + "\n".join(content) + "\n</section>"

@@ -20,7 +20,7 @@ This module holds the record-level drivers (:func:`integrate`, :func:`integrate_
 import numba
 import numpy as np
 
-from fitting._rk4 import _derivative, _interval, _start
+from fitting._rk4 import derivative, interval, start
 
 
 def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens,
@@ -223,11 +223,11 @@ friction_sign
     cos_phi, sin_phi, phi_col = rotation[0], rotation[1], int(rotation[2])
     modes = np.zeros(2, dtype=np.int64)
     bounds = np.zeros(2)
-    has_friction = _start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
+    has_friction = start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
                           sens, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
     for i in range(n):
         if i > 0:
-            ok = _interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
+            ok = interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
                            term_int, term_sign, term_width, drift, forcing, sens, has_friction,
                            friction, friction_sign, modes, bounds, A, B, kst, tmp, trial, kst4,
                            tmp4, out4, work)  # fmt: skip
@@ -307,7 +307,7 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
     for i in range(n):
         for k in range(4):
             y[k] = X[i, k]
-        _derivative(times[i], y, theta, term_int, term_sign, term_width, drift, forcing,
+        derivative(times[i], y, theta, term_int, term_sign, term_width, drift, forcing,
                     n_theta, True, A, B, dy)  # fmt: skip
         rate = 0.0
         for axis in range(2):

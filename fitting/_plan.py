@@ -25,7 +25,7 @@ from scipy import stats
 from fitting._diagnose import DETECTION_POWER_Z, LEVEL
 from fitting._errors import InputError
 from fitting._model import build_model
-from fitting._problem import _Problem
+from fitting._problem import Problem
 from fitting._records import record_from_arrays
 from fitting._rig import (
     COEFFICIENT_K,
@@ -233,7 +233,7 @@ def _records_and_state(schedule, rigs, model, theta_ref, frame_rate):
         )
         x0 += [rel.alpha or 0.0, 0.0, rel.beta or 0.0, 0.0]
     chosen = [rigs[r.condition] for r in schedule.releases]
-    problem = _Problem(records, model, [np.ones((len(r), 2)) for r in records], True,
+    problem = Problem(records, model, [np.ones((len(r), 2)) for r in records], True,
                        scales=parameter_scales(model.parameters, chosen))  # fmt: skip
     return problem, np.r_[theta_ref, x0], chosen
 

@@ -1,6 +1,6 @@
 """The data and the bookkeeping of one output-error fit (no control flow of its own).
 
-:class:`_Problem` holds the records, the model and the weights of one fit and answers the
+:class:`Problem` holds the records, the model and the weights of one fit and answers the
 estimator's questions: the free unknowns and the held ones, the integration of every record
 with sensitivities, the residuals and the per-channel noise, the normal equations, the
 objective, the RK4 step plans and the coloured-residual correction. The loop that uses them
@@ -19,7 +19,7 @@ from fitting._uncertainty import sandwich_covariance
 KEEP_ROWS_SAMPLES = 10_000
 
 
-class _Problem:
+class Problem:
     """The data and the bookkeeping of one fit; owns no control flow."""
 
     def __init__(self, records, model, base_weights, fixed_weights, ends=None, scales=None):

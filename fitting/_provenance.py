@@ -54,7 +54,7 @@ def provenance(records=(), *, sources=None, rig=None):
     return out
 
 
-def _default_provenance(record_names):
+def default_provenance(record_names):
     return {
         "stabfit_version": stabfit_version(),
         "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),

@@ -32,7 +32,7 @@ BIAS_FRACTION = 0.5
 _STIFFNESS = {0: "K3", 1: "K8"}
 
 
-def _axes_status(baseline, records):
+def axes_status(baseline, records):
     """Per axis: measured, judged, and why not (the verdict covers the judged ones)."""
     measured = np.any([r.measured_axes for r in records], axis=0)
     values = dict(zip(baseline.names, baseline.values, strict=True))
@@ -79,7 +79,7 @@ def _axes_status(baseline, records):
     return out
 
 
-def _outliers(baseline, records):
+def set_outliers_aside(baseline, records):
     """Records with isolated wild samples set aside (NaN), and how many.
 
     A sample is wild when its residual stands more than OUTLIER_Z robust standard deviations
@@ -108,7 +108,7 @@ def _outliers(baseline, records):
     return out, count
 
 
-def _measurement_budget(records):
+def measurement_budget(records):
     """Systematic measurement error the records' sigma columns allow [rad], or None."""
     sigmas = [
         r.sigma[np.isfinite(r.measured) & r.measured_axes[None, :]]

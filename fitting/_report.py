@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from fitting._effect_sizes import effect_sizes
-from fitting._html import _CSS, _esc, _fmt, _img, _p, _p_is, _png, _section, _table
+from fitting._html import CSS, esc, figure, fmt, p_sentence, p_text, png, section, table
 from fitting._plots import (
     CHANNELS,
     CURVES,
@@ -37,15 +37,15 @@ from fitting._plots import (
     shows,
     strong_pairs,
 )
-from fitting._provenance import _default_provenance
+from fitting._provenance import default_provenance
 from fitting._rig import COEFFICIENT_NAMES
 from fitting._tables import (
     STRONG_CORRELATION,
-    _parameter_units,
-    _relative,
-    _unit,
     coefficient_unit,
     format_estimate,
+    parameter_units,
+    sigma_percent,
+    unit_text,
 )
 from fitting._units import from_rad
 
@@ -99,35 +99,35 @@ def _provenance_html(diagnosis, about):
     base = diagnosis.baseline
     items = []
     if about.get("sources"):
-        items.append(("source", "<br>".join(_esc(s) for s in about["sources"])))
+        items.append(("source", "<br>".join(esc(s) for s in about["sources"])))
     if about.get("rig"):
-        items.append(("rig", _esc(about["rig"])))
+        items.append(("rig", esc(about["rig"])))
     if base is not None:
         rig = base.rig
         q_unit = "lbf/ft²" if rig.system == "imperial" else "Pa"
-        items.append(("records", ", ".join(_esc(n) for n in base.record_names)
+        items.append(("records", ", ".join(esc(n) for n in base.record_names)
                       + f" ({base.n_samples} samples)"))  # fmt: skip
-        items.append(("rig physics", f"Q = {_fmt(rig.dynamic_pressure)} {q_unit}, "
-                      f"u = {_fmt(rig.speed)} {rig.units['length']}/s, "
-                      f"d = {_fmt(rig.reference_length)} {rig.units['length']}, "
-                      f"Iy = {_fmt(rig.Iy)}, Iz = {_fmt(rig.Iz)} "
+        items.append(("rig physics", f"Q = {fmt(rig.dynamic_pressure)} {q_unit}, "
+                      f"u = {fmt(rig.speed)} {rig.units['length']}/s, "
+                      f"d = {fmt(rig.reference_length)} {rig.units['length']}, "
+                      f"Iy = {fmt(rig.Iy)}, Iz = {fmt(rig.Iz)} "
                       f"{rig.units['mass']}·{rig.units['length']}²; δ of the *2 coefficients "
                       f"in {rig.polynomial_angle}"))  # fmt: skip
     flagged = about.get("flagged_frames")
     if flagged:
-        items.append(("flagged frames", ", ".join(f"{_esc(k)}: {int(v)}"
+        items.append(("flagged frames", ", ".join(f"{esc(k)}: {int(v)}"
                                                   for k, v in flagged.items())
                       + " (frames without angles, left out of the fit)"))  # fmt: skip
-    items.append(("created", _esc(about.get("created_utc", "–")) + " (UTC)"))
-    items.append(("stabfit", _esc(about.get("stabfit_version", "–"))))
-    items.append(("diagnosis time", f"{_fmt(diagnosis.seconds, '.2f')} s"))
+    items.append(("created", esc(about.get("created_utc", "–")) + " (UTC)"))
+    items.append(("stabfit", esc(about.get("stabfit_version", "–"))))
+    items.append(("diagnosis time", f"{fmt(diagnosis.seconds, '.2f')} s"))
     rows = "\n".join(f"<dt>{k}</dt><dd>{v}</dd>" for k, v in items)
     return f'<dl class="provenance">\n{rows}\n</dl>'
 
 
 def _estimate_cells(value, std):
     v, s = format_estimate(value, std)
-    return [v, s, _relative(value, std)]
+    return [v, s, sigma_percent(value, std)]
 
 
 def _final_model_html(final, d):
@@ -136,21 +136,21 @@ def _final_model_html(final, d):
     unit = rig.polynomial_angle
     est = ["value", "Cramér-Rao 1σ", "1σ [% of value]"]
     parts = [
-        f'<p class="note">Model: <b>{_esc(model_label(final))}</b>. 1σ is the Cramér-Rao '
+        f'<p class="note">Model: <b>{esc(model_label(final))}</b>. 1σ is the Cramér-Rao '
         f"bound corrected for coloured residuals (Morelli-Klein; the correction multiplied the "
-        f"variances by κ = {_fmt(final.colour_factor, '.3g')} on average, summing "
+        f"variances by κ = {fmt(final.colour_factor, '.3g')} on average, summing "
         f"{final.bandwidth} lags). Values are rounded to the digits their σ supports.</p>",
         '<div class="columns"><div>',
         "<h3>Aerodynamic coefficients</h3>",
     ]
     rows = [[c, *_estimate_cells(final.coefficients_values[c], final.coefficients_std[c]),
              coefficient_unit(c, unit)] for c in COEFFICIENT_NAMES]  # fmt: skip
-    parts.append(_table(["coefficient", *est, "unit"], rows))
-    units = _parameter_units()
-    rows = [[_esc(n), *_estimate_cells(v, s), _esc(units.get(n, "–"))]
+    parts.append(table(["coefficient", *est, "unit"], rows))
+    units = parameter_units()
+    rows = [[esc(n), *_estimate_cells(v, s), esc(units.get(n, "–"))]
             for n, v, s in zip(final.names, final.values, final.std, strict=True)]  # fmt: skip
     parts.append("</div><div><h3>System parameters</h3>")
-    parts.append(_table(["parameter", *est, "unit"], rows))
+    parts.append(table(["parameter", *est, "unit"], rows))
     parts.append("</div></div>")
     parts.append("<h3>Initial conditions</h3>")
     rows = []
@@ -160,27 +160,27 @@ def _final_model_html(final, d):
         for v, s in zip(ic, ic_std, strict=True):
             value, sigma = format_estimate(float(np.degrees(v)), float(np.degrees(s)))
             cells.append(f"{value} ± {sigma}")
-        rows.append([_esc(name), *cells])
-    parts.append(_table(["record", "α₀ [deg]", "α̇₀ [deg/s]", "β₀ [deg]", "β̇₀ [deg/s]"], rows))
+        rows.append([esc(name), *cells])
+    parts.append(table(["record", "α₀ [deg]", "α̇₀ [deg/s]", "β₀ [deg]", "β̇₀ [deg/s]"], rows))
     parts.append("<h3>Fit statistics</h3>")
     deg = np.degrees
     rows = [
-        ["noise σ assumed by the weights [deg]", _fmt(deg(final.noise_std[0]), ".3g"),
-         _fmt(deg(final.noise_std[1]), ".3g")],
-        ["residual RMS [deg]", _fmt(deg(final.residual_rms[0]), ".3g"),
-         _fmt(deg(final.residual_rms[1]), ".3g")],
+        ["noise σ assumed by the weights [deg]", fmt(deg(final.noise_std[0]), ".3g"),
+         fmt(deg(final.noise_std[1]), ".3g")],
+        ["residual RMS [deg]", fmt(deg(final.residual_rms[0]), ".3g"),
+         fmt(deg(final.residual_rms[1]), ".3g")],
     ]  # fmt: skip
-    parts.append(_table(["per channel [unit]", "α", "β"], rows))
+    parts.append(table(["per channel [unit]", "α", "β"], rows))
     rows = [
         ["Gauss-Newton iterations [count]", str(final.iterations)],
         ["samples / measured values / unknowns [count]",
          f"{final.n_samples} / {final.n_observations} / {final.n_unknowns}"],
-        ["SRSQ [rad²]", _fmt(final.srsq)],
-        ["BIC [–]", _fmt(final.bic, ".1f")],
-        ["colour factor κ [–]", _fmt(final.colour_factor, ".3g")],
-        ["estimation time [s]", _fmt(final.seconds, ".3g")],
+        ["SRSQ [rad²]", fmt(final.srsq)],
+        ["BIC [–]", fmt(final.bic, ".1f")],
+        ["colour factor κ [–]", fmt(final.colour_factor, ".3g")],
+        ["estimation time [s]", fmt(final.seconds, ".3g")],
     ]  # fmt: skip
-    parts.append(_table(["quantity [unit]", "value"], rows))
+    parts.append(table(["quantity [unit]", "value"], rows))
     return "\n".join(parts)
 
 
@@ -189,18 +189,18 @@ def _correlation_html(final):
     if not pairs:
         return (f'<p class="note">No pair of estimates correlates by more than '
                 f"|ρ| = {STRONG_CORRELATION}.</p>")  # fmt: skip
-    rows = [[_esc(a), _esc(b), (f"{r:+.3f}", "strong")] for a, b, r in pairs]
+    rows = [[esc(a), esc(b), (f"{r:+.3f}", "strong")] for a, b, r in pairs]
     return (
         f'<p class="note">{len(pairs)} pair(s) of estimates correlate by more than '
         f"|ρ| = {STRONG_CORRELATION}: the data cannot tell them apart well, and their σ are "
         "large for that reason (more releases at other amplitudes separate them).</p>"
-        + _table(["unknown", "unknown", "ρ [–]"], rows, left=2)
+        + table(["unknown", "unknown", "ρ [–]"], rows, left=2)
     )
 
 
 def _effects_html(final, readings):
     """Readings of the named parameters and each effect's size against the aerodynamics."""
-    units = _parameter_units()
+    units = parameter_units()
     rows = []
     for n, v, s in zip(final.names, final.values, final.std, strict=True):
         if "." not in n:
@@ -209,15 +209,15 @@ def _effects_html(final, readings):
         r = readings.get(n)
         if r:
             rv, rs = format_estimate(r["value"], r["std"])
-            reading = [_esc(_unit(r["label"])), f"{rv} ± {rs}", _esc(_unit(r["unit"]))]
+            reading = [esc(unit_text(r["label"])), f"{rv} ± {rs}", esc(unit_text(r["unit"]))]
         else:
             reading = ["–", "–", ""]
         times = (r or {}).get("times_threshold")
         above = f"{times:.3g}×" if times is not None and np.isfinite(times) else "–"
-        rows.append([_esc(n), f"{value} ± {sigma}", _esc(units.get(n, "–")), *reading, above])
+        rows.append([esc(n), f"{value} ± {sigma}", esc(units.get(n, "–")), *reading, above])
     parts = [
         "<h3>Fitted parameters and what they mean</h3>",
-        _table(
+        table(
             [
                 "parameter (fit.json)",
                 "value ± 1σ",
@@ -233,19 +233,17 @@ def _effects_html(final, readings):
     ]
     sizes = effect_sizes(final)
     if sizes:
-        torque = _esc(final.rig.units["torque"])
+        torque = esc(final.rig.units["torque"])
         rows = []
         for z in sizes:
             if "peak_angle_deg" in z:
-                size = (
-                    f"{_fmt(z['peak_angle_deg'], '.3g')} deg of {z.get('angle_is', 'cross-talk')}"
-                )
-                rows.append([_esc(z["effect"]), z["axis"], size, _esc(z["competes_with"]), "–",
-                             _fmt(z["share_pct"], ".3g")])  # fmt: skip
+                size = f"{fmt(z['peak_angle_deg'], '.3g')} deg of {z.get('angle_is', 'cross-talk')}"
+                rows.append([esc(z["effect"]), z["axis"], size, esc(z["competes_with"]), "–",
+                             fmt(z["share_pct"], ".3g")])  # fmt: skip
                 continue
-            rows.append([_esc(z["effect"]), z["axis"], _fmt(z["peak_torque"], ".3g"),
-                         _esc(z["competes_with"]), _fmt(z["competing_peak_torque"], ".3g"),
-                         _fmt(z["share_pct"], ".3g")])  # fmt: skip
+            rows.append([esc(z["effect"]), z["axis"], fmt(z["peak_torque"], ".3g"),
+                         esc(z["competes_with"]), fmt(z["competing_peak_torque"], ".3g"),
+                         fmt(z["share_pct"], ".3g")])  # fmt: skip
         parts.append("<h3>Size of each effect</h3>")
         parts.append(
             '<p class="note">Peak over the fitted motion of the moment the effect adds (its '
@@ -254,28 +252,28 @@ def _effects_html(final, readings):
         )
         header = ["effect", "axis", f"peak effect moment [{torque}]", "competes with",
                   f"peak of that moment [{torque}]", "share [%]"]  # fmt: skip
-        parts.append(_table(header, rows, left=2))
+        parts.append(table(header, rows, left=2))
     return "\n".join(parts)
 
 
 def _gain_table(gain, named):
     """Baseline against the extended model; the baseline alone when no effect was named."""
     deg = lambda v: None if v is None else float(from_rad(v, "deg"))  # noqa: E731
-    holdout = f"hold-out RMS, last {_fmt(100 * gain.get('holdout_fraction', 0), '.0f')} % [deg]"
+    holdout = f"hold-out RMS, last {fmt(100 * gain.get('holdout_fraction', 0), '.0f')} % [deg]"
     if not named:
-        rows = [["SRSQ [rad²]", _fmt(gain.get("srsq_baseline"))],
-                ["BIC [–]", _fmt(gain.get("bic_baseline"), ".1f")],
-                [holdout, _fmt(deg(gain.get("holdout_rms_baseline_rad")))]]  # fmt: skip
-        return _table(["quantity [unit]", "baseline"], rows)
+        rows = [["SRSQ [rad²]", fmt(gain.get("srsq_baseline"))],
+                ["BIC [–]", fmt(gain.get("bic_baseline"), ".1f")],
+                [holdout, fmt(deg(gain.get("holdout_rms_baseline_rad")))]]  # fmt: skip
+        return table(["quantity [unit]", "baseline"], rows)
     rows = [
-        ["SRSQ [rad²]", _fmt(gain.get("srsq_baseline")), _fmt(gain.get("srsq_extended")),
-         f"{_fmt(gain.get('srsq_reduction_pct'), '.1f')} % less"],
-        ["BIC [–]", _fmt(gain.get("bic_baseline"), ".1f"), _fmt(gain.get("bic_extended"), ".1f"),
-         f"ΔBIC {_fmt(gain.get('delta_bic'), '.1f')}"],
-        [holdout, _fmt(deg(gain.get("holdout_rms_baseline_rad"))),
-         _fmt(deg(gain.get("holdout_rms_extended_rad"))), ""],
+        ["SRSQ [rad²]", fmt(gain.get("srsq_baseline")), fmt(gain.get("srsq_extended")),
+         f"{fmt(gain.get('srsq_reduction_pct'), '.1f')} % less"],
+        ["BIC [–]", fmt(gain.get("bic_baseline"), ".1f"), fmt(gain.get("bic_extended"), ".1f"),
+         f"ΔBIC {fmt(gain.get('delta_bic'), '.1f')}"],
+        [holdout, fmt(deg(gain.get("holdout_rms_baseline_rad"))),
+         fmt(deg(gain.get("holdout_rms_extended_rad"))), ""],
     ]  # fmt: skip
-    return _table(["quantity [unit]", "baseline", "extended", "change"], rows)
+    return table(["quantity [unit]", "baseline", "extended", "change"], rows)
 
 
 def _candidate_table(candidates):
@@ -285,25 +283,25 @@ def _candidate_table(candidates):
     rows, classes, screened = [], [], []
     for c in candidates:
         if c.get("screened_out"):
-            screened.append([str(c["round"]), _esc(c["effect"]), _fmt(c.get("score"), ".1f")])
+            screened.append([str(c["round"]), esc(c["effect"]), fmt(c.get("score"), ".1f")])
             continue
         if not c.get("converged"):
-            status, cls = f"fit failed: {_esc(c.get('message', ''))}", ""
+            status, cls = f"fit failed: {esc(c.get('message', ''))}", ""
             cells = ["–"] * 4
         else:
             status = "selected" if c["selected"] else "not selected"
             cls = "selected" if c["selected"] else ""
-            cells = [_fmt(c["lr"], ".1f"), _fmt(c["lr_colour_corrected"], ".1f"),
-                     _p(c["p_corrected"]), _fmt(c["delta_bic"], ".1f")]  # fmt: skip
-        rows.append([str(c["round"]), _esc(c["effect"]), _fmt(c.get("score"), ".1f"), *cells,
+            cells = [fmt(c["lr"], ".1f"), fmt(c["lr_colour_corrected"], ".1f"),
+                     p_text(c["p_corrected"]), fmt(c["delta_bic"], ".1f")]  # fmt: skip
+        rows.append([str(c["round"]), esc(c["effect"]), fmt(c.get("score"), ".1f"), *cells,
                      status])  # fmt: skip
         classes.append(cls)
-    out = [_table(header, rows, left=2, row_classes=classes)]
+    out = [table(header, rows, left=2, row_classes=classes)]
     if screened:
         out.append(
             f"<details><summary>{len(screened)} candidate(s) screened out by their score "
             "statistic (too far below the threshold to be worth a fit)</summary>"
-            + _table(["round", "effect", "score [–]"], screened, left=2)
+            + table(["round", "effect", "score [–]"], screened, left=2)
             + "</details>"
         )
     return "\n".join(out)
@@ -327,11 +325,11 @@ def _shift_table(baseline, extended, shifts):
         bv, bsig = format_estimate(b, bs)
         ev, esig = format_estimate(e, es)
         rows.append([c, coefficient_unit(c, unit), f"{bv} ± {bsig}", f"{ev} ± {esig}",
-                     (_fmt(e - b, ".3g"), moved), (_fmt(s, "+.1f"), moved),
-                     (_fmt(pct, "+.3g"), moved)])  # fmt: skip
+                     (fmt(e - b, ".3g"), moved), (fmt(s, "+.1f"), moved),
+                     (fmt(pct, "+.3g"), moved)])  # fmt: skip
     header = ["coefficient", "unit", "baseline ± 1σ", "final ± 1σ", "shift (final − baseline)",
               "shift [σ of final]", "shift [% of baseline]"]  # fmt: skip
-    return _table(header, rows, left=2)
+    return table(header, rows, left=2)
 
 
 def _baseline_coefficient_table(baseline):
@@ -339,11 +337,11 @@ def _baseline_coefficient_table(baseline):
     rows = [[c, coefficient_unit(c, unit),
              *_estimate_cells(baseline.coefficients_values[c], baseline.coefficients_std[c])]
             for c in COEFFICIENT_NAMES]  # fmt: skip
-    return _table(["coefficient", "unit", "value", "Cramér-Rao 1σ", "1σ [% of value]"], rows, 2)
+    return table(["coefficient", "unit", "value", "Cramér-Rao 1σ", "1σ [% of value]"], rows, 2)
 
 
 def _remaining_note(remaining):
-    p = _fmt(remaining.get("whiteness_p"), ".2g")
+    p = fmt(remaining.get("whiteness_p"), ".2g")
     if remaining.get("white", True):
         return (
             f'<p class="note">The residuals of the final model are white (portmanteau '
@@ -351,7 +349,7 @@ def _remaining_note(remaining):
             "see.</p>"
         )
     peak = remaining.get("peak_hz")
-    where = f", strongest at {_fmt(peak, '.2f')} Hz" if peak else ""
+    where = f", strongest at {fmt(peak, '.2f')} Hz" if peak else ""
     return (
         f'<p class="note">The residuals of the final model are <b>not white</b> (portmanteau '
         f"p = {p}){where}: structure remains that no effect of the vocabulary explains.</p>"
@@ -365,36 +363,36 @@ def _residual_tests_html(tests):
         verdict = "white" if white["white"] else "coloured"
         parts.append(
             f"<p>Whiteness (Ljung-Box, {white['tests'][0]['lags']} lags): the baseline "
-            f"residuals are <b>{verdict}</b> (combined {_p_is(white['p_value'])}).</p>"
+            f"residuals are <b>{verdict}</b> (combined {p_sentence(white['p_value'])}).</p>"
         )
-        rows = [[_esc(r["record"]), r["channel"], _fmt(r["ljung_box_q"], ".1f"),
-                 _p(r["p_value"]), str(r["outside_band"])] for r in white["tests"]]  # fmt: skip
-        parts.append(_table(["record", "channel", "Q [–]", "p [–]",
+        rows = [[esc(r["record"]), r["channel"], fmt(r["ljung_box_q"], ".1f"),
+                 p_text(r["p_value"]), str(r["outside_band"])] for r in white["tests"]]  # fmt: skip
+        parts.append(table(["record", "channel", "Q [–]", "p [–]",
                              "lags outside 95 % band [count]"], rows, 2))  # fmt: skip
     peaks = tests.get("spectrum", {}).get("peaks", [])
     if peaks:
         parts.append("<p>Dominant residual frequency per channel (marked ▼ in the spectra):</p>")
-        rows = [[_esc(r["record"]), r["channel"], _fmt(r["peak_hz"], ".3g"),
-                 _fmt(r["peak_over_median"], ".1f"), _esc(r["relation"] or "–")]
+        rows = [[esc(r["record"]), r["channel"], fmt(r["peak_hz"], ".3g"),
+                 fmt(r["peak_over_median"], ".1f"), esc(r["relation"] or "–")]
                 for r in peaks]  # fmt: skip
-        parts.append(_table(["record", "channel", "peak [Hz]", "peak / median [–]", "at"],
+        parts.append(table(["record", "channel", "peak [Hz]", "peak / median [–]", "at"],
                             rows, 2))  # fmt: skip
     decay = tests.get("decay_envelope", {})
     rows = []
     for name, channels in decay.items():
         for channel, d in (channels or {}).items():
             if d:
-                rows.append([_esc(name), channel, d["shape"], _fmt(d["decay_rate_per_s"], ".3g")])
+                rows.append([esc(name), channel, d["shape"], fmt(d["decay_rate_per_s"], ".3g")])
     if rows:
         parts.append("<p>Decay envelope (linear suggests dry friction, exponential viscous "
                      "damping):</p>")  # fmt: skip
-        parts.append(_table(["record", "channel", "shape", "exp. decay rate [1/s]"], rows, 2))
+        parts.append(table(["record", "channel", "shape", "exp. decay rate [1/s]"], rows, 2))
     xc = tests.get("cross_correlation", {})
     if xc:
         ranked = sorted(xc.items(), key=lambda kv: -abs(kv[1]))
-        rows = [[_esc(n), _fmt(v, "+.3f")] for n, v in ranked]
+        rows = [[esc(n), fmt(v, "+.3f")] for n, v in ranked]
         parts.append("<p>Correlation of the baseline residuals with each candidate's signal:</p>")
-        parts.append(_table(["effect", "correlation [–]"], rows))
+        parts.append(table(["effect", "correlation [–]"], rows))
     return "\n".join(parts)
 
 
@@ -451,23 +449,23 @@ def write_report(diagnosis, directory, provenance=None):
     d = diagnosis
     base, ext = d.baseline, d.extended
     final = ext if (d.judged and shows(ext, base)) else base
-    about = provenance or _default_provenance(base.record_names if base is not None else ())
+    about = provenance or default_provenance(base.record_names if base is not None else ())
     figures = []  # (file name, png bytes, alt, caption)
 
     def add(fig, filename, alt, caption):
-        figures.append((filename, _png(fig), alt, caption))
+        figures.append((filename, png(fig), alt, caption))
 
     n_records = len(base.times) if base is not None else 0
     drawable = base is not None and _has_curves(base)
     for r in range(n_records if drawable else 0):
-        name = _esc(base.record_names[r])
+        name = esc(base.record_names[r])
         extended = ext if d.judged else None
         add(history_figure(base, extended, r), f"history_{r + 1}.png",
             f"time histories of {base.record_names[r]}",
             f"Record {name}: measured angles (light dots)"
             + (", baseline fit (dashed)" if base else "; the baseline fit failed, so no "
                "prediction is drawn")
-            + (f" and {_esc(model_label(ext))} fit (solid)" if d.judged and shows(ext, base)
+            + (f" and {esc(model_label(ext))} fit (solid)" if d.judged and shows(ext, base)
                else "")
             + ("; right: the last two cycles of the slower mode" if has_zoom(base, r) else "")
             + ".")  # fmt: skip
@@ -495,34 +493,34 @@ def write_report(diagnosis, directory, provenance=None):
             f"{STRONG_CORRELATION} carry their value.")  # fmt: skip
     for filename, data, _, _ in figures:
         (directory / filename).write_bytes(data)
-    imgs = {filename: _img(data, alt, caption) for filename, data, alt, caption in figures}
+    imgs = {filename: figure(data, alt, caption) for filename, data, alt, caption in figures}
 
     def figs(prefix):
         return "\n".join(v for k, v in imgs.items() if k.startswith(prefix))
 
     body = [
-        _section("provenance", "Provenance", _provenance_html(d, about)),
-        _section("verdict", "Verdict",
-                 f'<p class="verdict{"" if d.judged else " none"}">{_esc(d.summary)}</p>'),
+        section("provenance", "Provenance", _provenance_html(d, about)),
+        section("verdict", "Verdict",
+                 f'<p class="verdict{"" if d.judged else " none"}">{esc(d.summary)}</p>'),
     ]  # fmt: skip
     if not d.judged:
         if imgs:
-            body.append(_section("time-histories", "Time histories", figs("history_")))
+            body.append(section("time-histories", "Time histories", figs("history_")))
         else:
             body.append('<p class="note">The baseline fit left nothing to plot.</p>')
     else:
         named = bool(d.effects)
         if named:
-            body.append(_section("effects", "Named effects", _effects_html(final, d.readings)))
+            body.append(section("effects", "Named effects", _effects_html(final, d.readings)))
         else:
-            body.append(_section("effects", "Named effects",
+            body.append(section("effects", "Named effects",
                                  '<p class="note">No effect named: the baseline is the final '
                                  "model.</p>"))  # fmt: skip
-        body.append(_section("final-model", "Final model", _final_model_html(final, d)))
-        body.append(_section("correlation", "Correlation of the estimates",
+        body.append(section("final-model", "Final model", _final_model_html(final, d)))
+        body.append(section("correlation", "Correlation of the estimates",
                              _correlation_html(final), figs("correlation")))  # fmt: skip
-        body.append(_section("time-histories", "Time histories", figs("history_")))
-        body.append(_section("residuals", "Residuals and their spectra", figs("residuals_")))
+        body.append(section("time-histories", "Time histories", figs("history_")))
+        body.append(section("residuals", "Residuals and their spectra", figs("residuals_")))
         if named:
             coefficients = (
                 '<p class="note">Baseline against the final model. A shift is marked when it is '
@@ -531,10 +529,10 @@ def write_report(diagnosis, directory, provenance=None):
             )
         else:
             coefficients = _baseline_coefficient_table(base)
-        body.append(_section("coefficients", "Stability coefficients", coefficients,
+        body.append(section("coefficients", "Stability coefficients", coefficients,
                              figs("coefficients")))  # fmt: skip
-        body.append(_section("gain", "Gain", _gain_table(d.gain, named)))
-        body.append(_section(
+        body.append(section("gain", "Gain", _gain_table(d.gain, named)))
+        body.append(section(
             "candidates", "Candidates",
             '<p class="note">Forward stepwise selection. <i>score</i>: score statistic that '
             "screens candidates; <i>LR</i>: likelihood-ratio statistic; <i>LR / κ</i>: "
@@ -542,14 +540,14 @@ def write_report(diagnosis, directory, provenance=None):
             "Bonferroni-corrected over the round; <i>ΔBIC</i>: candidate minus current "
             "model.</p>",
             _candidate_table(d.candidates)))  # fmt: skip
-        body.append(_section("lissajous", "Lissajous pattern", figs("lissajous_")))
-        body.append(_section("remaining", "Remaining structure", _remaining_note(d.remaining)))
-        body.append(_section("residual-tests", "Residual tests of the baseline fit",
+        body.append(section("lissajous", "Lissajous pattern", figs("lissajous_")))
+        body.append(section("remaining", "Remaining structure", _remaining_note(d.remaining)))
+        body.append(section("residual-tests", "Residual tests of the baseline fit",
                              _residual_tests_html(d.residual_tests)))  # fmt: skip
     page = (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         "<title>stabfit diagnosis</title>\n"
-        f"<style>{_CSS}</style>\n</head>\n<body>\n<h1>stabfit diagnosis</h1>\n"
+        f"<style>{CSS}</style>\n</head>\n<body>\n<h1>stabfit diagnosis</h1>\n"
         + "\n".join(body)
         + "\n</body>\n</html>\n"
     )

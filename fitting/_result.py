@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fitting._model import as_plan
-from fitting._provenance import _default_provenance
+from fitting._provenance import default_provenance
 from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
-from fitting._tables import _symmetric_unit, fit_table
+from fitting._tables import fit_table, symmetric_unit
 from fitting._terms import STATE_NAMES, TREND_K
 from fitting._uncertainty import correlation
 
@@ -451,9 +451,9 @@ class FitResult:
                 "integrator": self.integrator(),
                 "correlation": {
                     "names": list(self.unknown_names),
-                    "matrix": _symmetric_unit(self.correlation).tolist(),
+                    "matrix": symmetric_unit(self.correlation).tolist(),
                 },
-                "provenance": provenance or _default_provenance(self.record_names),
+                "provenance": provenance or default_provenance(self.record_names),
             }
         )
         if self.record_scales is not None:

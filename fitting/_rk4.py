@@ -1,7 +1,7 @@
 """The RK4 substeps of one sample interval and the friction events inside them, in numba.
 
-:func:`_derivative` is the right-hand side of the equations of motion with their
-sensitivity equations; :func:`_interval` advances the packed state over one sample interval
+:func:`derivative` is the right-hand side of the equations of motion with their
+sensitivity equations; :func:`interval` advances the packed state over one sample interval
 in its planned substeps (the RK4 written out in the hot loop), locating each stick or slip
 of Coulomb friction inside a substep and applying the saltation jump of the sensitivities
 there (:func:`_switch`). The record-level drivers that call them are ``fitting._integrate``.
@@ -16,7 +16,7 @@ _regressor = numba.njit(cache=True, inline="always")(regressor)
 
 
 @numba.njit(cache=True)
-def _derivative(
+def derivative(
     t, y, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B, dy
 ):
     """dy/dt for the packed vector y = [x (4), S (4 x m) row-major]; m = n_theta + 4.
@@ -128,7 +128,7 @@ def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
             for j in range(size):
                 tmp[j] = y[j] + c * h * kst[stage - 1, j]
         tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
-        _derivative(
+        derivative(
             tt, tmp, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B,
             kst[stage],
         )  # fmt: skip
@@ -141,7 +141,7 @@ def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
 @numba.njit(cache=True)
 def _other(t, x, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work):
     """The smooth (non-friction) acceleration of ``axis`` at state x [rad/s^2]."""
-    _derivative(t, x, theta, term_int, term_sign, term_width, drift, forcing, 0, False, A, B, work)
+    derivative(t, x, theta, term_int, term_sign, term_width, drift, forcing, 0, False, A, B, work)
     return work[2 * axis + 1]
 
 
@@ -258,7 +258,7 @@ def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, forcin
 
 
 @numba.njit(cache=True)
-def _start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
+def start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
            friction_sign, y, modes, bounds, A, B, work):  # fmt: skip
     """Initial packed state y, friction modes and bounds; returns whether any axis has friction."""
     n_theta = theta.shape[0]
@@ -291,7 +291,7 @@ def _start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, s
 
 
 @numba.njit(cache=True)
-def _interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, drift, forcing,
+def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, drift, forcing,
               sens, has_friction, friction, friction_sign, modes, bounds, A, B, kst, tmp, trial,
               kst4, tmp4, out4, work):  # fmt: skip
     """Advance the packed state y over one sample interval of ``steps`` RK4 substeps, in place.

@@ -1,10 +1,10 @@
 """The one loop of the estimator: Gauss-Newton with Levenberg-Marquardt safeguarding.
 
-:func:`_levenberg_marquardt` owns the control flow of a fit (test convergence, step,
+:func:`levenberg_marquardt` owns the control flow of a fit (test convergence, step,
 accept or damp, renew the step plans, hold what the data cannot pin) and ends in an
-:class:`_Outcome` with its status; :func:`_settle_stops` refits a friction fit whose motion
+:class:`_Outcome` with its status; :func:`settle_stops` refits a friction fit whose motion
 comes to rest from a window before the stop. The problem it works on is
-``fitting._problem._Problem``.
+``fitting._problem.Problem``.
 """
 
 import logging
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from fitting._problem import _Problem
+from fitting._problem import Problem
 
 _log = logging.getLogger("fitting")
 
@@ -35,13 +35,13 @@ class _Outcome:
     evaluation: dict
     R: np.ndarray
     M: np.ndarray | None
-    columns: list  # per record, the indices of its unknowns (see _Problem.columns)
+    columns: list  # per record, the indices of its unknowns (see Problem.columns)
     whitened_v: list
     plans: list
     free: np.ndarray | None = None
 
 
-def _settle_stops(problem, outcome, options, smoothed):
+def settle_stops(problem, outcome, options, smoothed):
     """Refit a friction fit whose motion comes to rest, from a window without the stop.
 
     Exact dry friction makes the likelihood multimodal: one basin per half-cycle at which
@@ -68,16 +68,16 @@ def _settle_stops(problem, outcome, options, smoothed):
         ends.append(end)
     if not stops:
         return outcome
-    window = _Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends,
+    window = Problem(problem.records, model, problem.base_weights, problem.fixed_weights, ends,
                       problem.scales)  # fmt: skip
     window.held = dict(problem.held)
     if int(window.n_obs.sum()) < 2 * window.n:
         return outcome
     # each search starts where the last ended, on the plans renewed up to there
-    early = _levenberg_marquardt(window, outcome.p, options, outcome.plans)
+    early = levenberg_marquardt(window, outcome.p, options, outcome.plans)
     if early.status != "converged":
         return outcome
-    again = _levenberg_marquardt(problem, early.p, options, early.plans)
+    again = levenberg_marquardt(problem, early.p, options, early.plans)
     return again if _better(problem, again, outcome) else outcome
 
 
@@ -90,7 +90,7 @@ def _better(problem, a, b):
     return cost_a < cost_b
 
 
-def _solve(Ms, gs, lam):
+def solve_damped(Ms, gs, lam):
     """Scaled LM step (Ms + lam I) step = gs, or None when the matrix is not positive."""
     try:
         factor = scipy.linalg.cho_factor(Ms + lam * np.eye(len(Ms)))
@@ -151,7 +151,7 @@ def _hold_unpinned(problem, p, M, free):
     return newly
 
 
-def _levenberg_marquardt(problem, p, options, plans=None):
+def levenberg_marquardt(problem, p, options, plans=None):
     """The one loop of the estimator: test convergence, step, accept or damp.
 
     With automatic steps the RK4 step plan follows the parameters: it is renewed after
@@ -199,13 +199,13 @@ def _levenberg_marquardt(problem, p, options, plans=None):
                             iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
         Ms, gs = Mf / np.outer(d, d), gf / d
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
-        gn = _solve(Ms, gs, 1e-12)
+        gn = solve_damped(Ms, gs, 1e-12)
         predicted = float(gs @ gn) if gn is not None else np.inf
         if predicted < options.tolerance:
             message = f"converged: a Gauss-Newton step would lower chi-square by {gs @ gn:.1e}"
             return _Outcome(p, "converged", message, iteration, ev, R, M, Jw, vw, plans, free)
         while True:
-            step = _solve(Ms, gs, lam) if lam > 0 else gn
+            step = solve_damped(Ms, gs, lam) if lam > 0 else gn
             if step is not None:
                 trial = p.copy()
                 trial[free] += step / d

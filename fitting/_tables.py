@@ -14,16 +14,16 @@ STRONG_CORRELATION = 0.9
 _UNIT_TEXT = {"^2": "²", "^3": "³", " rad": "·rad", "s rad": "s·rad"}
 
 
-def _unit(text):
+def unit_text(text):
     for a, b in _UNIT_TEXT.items():
         text = text.replace(a, b)
     return text
 
 
-def _parameter_units():
-    units = {p.name: _unit(p.unit) for p in BASELINE.parameters}
+def parameter_units():
+    units = {p.name: unit_text(p.unit) for p in BASELINE.parameters}
     for e in (*EFFECTS.values(), *TRENDS.values()):
-        units.update({p.name: _unit(p.unit) for p in e.parameters})
+        units.update({p.name: unit_text(p.unit) for p in e.parameters})
     return units
 
 
@@ -57,7 +57,7 @@ def format_estimate(value, std):
     return format(value, f".{decimals}f"), format(std, f".{decimals}f")
 
 
-def _relative(value, std):
+def sigma_percent(value, std):
     """Sigma as a percentage of abs(value)."""
     if value is None or std is None or not (np.isfinite(value) and np.isfinite(std)):
         return "–"
@@ -114,13 +114,13 @@ def fit_table(fit, parameters="effects"):
         rounded to the digits their sigma supports; then the noise level per channel.
     """
     angle = fit.get("rig", {}).get("polynomial_angle", "rad")
-    units = _parameter_units()
+    units = parameter_units()
     rows = [(c, e["value"], e["std"], coefficient_unit(c, angle))
             for c, e in fit.get("coefficients", {}).items()]  # fmt: skip
     rows += [(n, e["value"], e["std"], units.get(n, ""))
              for n, e in fit.get("parameters", {}).items()
              if parameters == "all" or "." in n]  # fmt: skip
-    cells = [(n, *format_estimate(v, s), _relative(v, s), u) for n, v, s, u in rows]
+    cells = [(n, *format_estimate(v, s), sigma_percent(v, s), u) for n, v, s, u in rows]
     entries = {**fit.get("coefficients", {}), **fit.get("parameters", {})}
     cells = [
         (c[0], c[1], "held", c[3], c[4]) if "held" in entries.get(c[0], {}) else c for c in cells
@@ -150,7 +150,7 @@ def fit_table(fit, parameters="effects"):
     return "\n".join(lines)
 
 
-def _symmetric_unit(rho):
+def symmetric_unit(rho):
     """A correlation matrix exactly symmetric with a unit diagonal (rounding removed)."""
     rho = 0.5 * (rho + rho.T)
     np.fill_diagonal(rho, np.where(np.isfinite(np.diag(rho)), 1.0, np.nan))

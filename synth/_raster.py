@@ -12,14 +12,14 @@ import math
 import numba
 import numpy as np
 
-_SHIFT = 4  # fractional bits for cv2 polygon coordinates
-_SCALE = 1 << _SHIFT
-_AA_INSET = 0.7  # [px], see _inset
+SHIFT = 4  # fractional bits for cv2 polygon coordinates
+SCALE = 1 << SHIFT
+AA_INSET = 0.7  # [px], see inset_polygon
 _GRAIN_FLOOR = 0.05
 
 
 @numba.njit(cache=True)
-def _draw_spot(img, ox, oy, cx, cy, radius, sigma, level):
+def draw_spot(img, ox, oy, cx, cy, radius, sigma, level):
     """Blend a blurred disc of ``level`` into ``img`` (whose pixel [0, 0] is at (ox, oy))."""
     h, w = img.shape
     reach = radius + 5.0 * sigma + 1.0
@@ -65,7 +65,7 @@ def _plane_rho(xr, yr, rays, ainv, c, n, nc):
 
 
 @numba.njit(cache=True)
-def _disc_covers(x0, y0, sub, rays, ainv, c, n, radii, weight, acc):
+def disc_covers(x0, y0, sub, rays, ainv, c, n, radii, weight, acc):
     """Add ``weight`` x the covered fraction of each sub-pixel for discs of ``radii``.
 
     ``acc[q]`` (sub-pixel grid, sub-pixel (jj, ii) at recorded x = x0 - 0.5 + (ii + 0.5) /
@@ -155,7 +155,7 @@ def _square_cover_upper(t, a, b):
 
 
 @numba.njit(cache=True)
-def _bin_rows(cover, kernel, sub, lead):
+def bin_rows(cover, kernel, sub, lead):
     """Convolve each row with ``kernel`` and keep every ``sub``-th sample: (ny, nx / sub).
 
     ``out[r, X] = sum_u kernel[u] cover[r, X sub + lead - u]``, zero beyond the grid.
@@ -175,7 +175,7 @@ def _bin_rows(cover, kernel, sub, lead):
 
 
 @numba.njit(cache=True)
-def _blend(img, ox, oy, cover, level):
+def blend(img, ox, oy, cover, level):
     """img[window] += cover (level - img), cover's pixel [0, 0] at (ox, oy) of img."""
     h, w = img.shape
     ch, cw = cover.shape
@@ -193,7 +193,7 @@ def _blend(img, ox, oy, cover, level):
 
 
 @numba.njit(cache=True)
-def _draw_scratch(img, x_top, slope, half_width, strength, level, y0, y1):
+def draw_scratch(img, x_top, slope, half_width, strength, level, y0, y1):
     """Blend a thin near-vertical line (Gaussian cross-section) from row y0 to y1."""
     h, w = img.shape
     for j in range(max(y0, 0), min(y1, h)):
@@ -205,7 +205,7 @@ def _draw_scratch(img, x_top, slope, half_width, strength, level, y0, y1):
 
 
 @numba.njit(cache=True)
-def _finish(img, r2, vignetting, gain, noise, table, grain, scale, out):
+def finish_frame(img, r2, vignetting, gain, noise, table, grain, scale, out):
     """Gain, grain, clipping and quantisation in one pass: out = round(clip(...) * scale).
 
     ``r2`` is the squared distance from the image centre relative to the corner's.
@@ -261,7 +261,7 @@ def _inset_kernel(p, delta):
     return out
 
 
-def _inset(polygon, delta):
+def inset_polygon(polygon, delta):
     """Move every edge of a convex polygon inward by ``delta`` [px].
 
     OpenCV's anti-aliased fill spreads each edge ~0.7 px outward; insetting by as much puts

@@ -39,18 +39,18 @@ from scipy.special import ndtri
 from synth._defects import Defects
 from synth._errors import InputError
 from synth._raster import (
-    _AA_INSET,
-    _SCALE,
-    _SHIFT,
-    _bin_rows,
-    _blend,
-    _disc_covers,
-    _draw_scratch,
-    _draw_spot,
-    _finish,
-    _inset,
+    AA_INSET,
+    SCALE,
+    SHIFT,
+    bin_rows,
+    blend,
+    disc_covers,
+    draw_scratch,
+    draw_spot,
+    finish_frame,
+    inset_polygon,
 )
-from synth._scene import Appearance, _ModelPoints
+from synth._scene import Appearance, ModelPoints
 
 _SCRATCH_LIFE = 25.0  # mean number of frames a scratch lasts
 _MAX_SUB = 32
@@ -139,7 +139,7 @@ class Renderer:
         self.bit_depth = bit_depth
         cam = geometry.camera
         self.width, self.height = cam.width, cam.height
-        self._points = _ModelPoints(shape)
+        self._points = ModelPoints(shape)
         self._background = _background(self.width, self.height, self.appearance)
         self._r2 = _vignette(self.width, self.height)
         self._table = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
@@ -243,8 +243,8 @@ class Renderer:
                 self._psf_kernel = np.convolve(gauss.ravel(), np.full(sub, 1.0 / sub))
             kernel = self._psf_kernel
             lead = sub - 1 + (len(kernel) - sub) // 2
-            rows = _bin_rows(cover, kernel, sub, lead)
-            return np.ascontiguousarray(_bin_rows(rows.T.copy(), kernel, sub, lead).T)
+            rows = bin_rows(cover, kernel, sub, lead)
+            return np.ascontiguousarray(bin_rows(rows.T.copy(), kernel, sub, lead).T)
         return self._apply_psf(cover).reshape(ny, sub, nx, sub).mean(axis=(1, 3))
 
     def _apply_psf(self, cover):
@@ -306,7 +306,7 @@ class Renderer:
             disc_radii = np.array([radii[k], radii[k] * ratio] if ratio > 0 else [radii[k]])
             covers = np.zeros((len(disc_radii), ny * sub, nx * sub))
             for q in range(n_sub):
-                _disc_covers(
+                disc_covers(
                     x0, y0, sub, rays, ainv, c_cam[q, k], n_cam[q, k], disc_radii, 1.0 / n_sub,
                     covers,
                 )  # fmt: skip
@@ -317,9 +317,9 @@ class Renderer:
             )
             if surround is not None:
                 cover = self._psf_pixels(surround)
-                _blend(frame, x0, y0, cover.astype(np.float32), other)
+                blend(frame, x0, y0, cover.astype(np.float32), other)
             cover = self._psf_pixels(dot)
-            _blend(frame, x0, y0, cover.astype(np.float32), level)
+            blend(frame, x0, y0, cover.astype(np.float32), level)
 
     def _draw_model_discs(self, frame, alphas, betas, affine):
         if not self._mark_disc.any():
@@ -372,8 +372,8 @@ class Renderer:
         def fill(points, level, hull=True):
             if hull:
                 points = cv2.convexHull(points.reshape(-1, 1, 2)).reshape(-1, 2)
-            fixed = np.round(_inset(points, _AA_INSET) * _SCALE).astype(np.int32)
-            cv2.fillConvexPoly(canvas, fixed, level, lineType=cv2.LINE_AA, shift=_SHIFT)
+            fixed = np.round(inset_polygon(points, AA_INSET) * SCALE).astype(np.int32)
+            cv2.fillConvexPoly(canvas, fixed, level, lineType=cv2.LINE_AA, shift=SHIFT)
 
         for s in far:
             fill(local[s], fin_level)
@@ -395,8 +395,8 @@ class Renderer:
                 (ap.mark_light, ap.mark_dark) if is_light else (ap.mark_dark, ap.mark_light)
             )
             if ap.surround_ratio > 0:
-                _draw_spot(img, ox, oy, cx, cy, r * ap.surround_ratio, self._sigma, surround)
-            _draw_spot(img, ox, oy, cx, cy, r, self._sigma, dot)
+                draw_spot(img, ox, oy, cx, cy, r * ap.surround_ratio, self._sigma, surround)
+            draw_spot(img, ox, oy, cx, cy, r, self._sigma, dot)
 
     def _model_box(self, alphas, betas, affine):
         lo = np.array([np.inf, np.inf])
@@ -523,7 +523,7 @@ class Renderer:
                 radius = rng.uniform(0.4, 2.5)
                 strength = rng.uniform(0.3, 0.9)
                 level = float(frame[int(y), int(x)]) * (1 - strength)
-                _draw_spot(frame, 0, 0, x, y, radius, 0.6, level)
+                draw_spot(frame, 0, 0, x, y, radius, 0.6, level)
         if d.scratches:
             for _ in range(rng.poisson(d.scratches)):
                 self._scratches.append(
@@ -540,7 +540,7 @@ class Renderer:
             for s in self._scratches:
                 x, slope, width, strength, light, life = s
                 level = 1.0 if light else 0.0
-                _draw_scratch(frame, x, slope, width, strength, level, 0, self.height)
+                draw_scratch(frame, x, slope, width, strength, level, 0, self.height)
                 s[0] += rng.normal(0.0, 0.3)  # the scratch wanders a little frame to frame
                 s[5] -= 1
                 if s[5] > 0:
@@ -552,7 +552,7 @@ class Renderer:
         else:
             noise = np.zeros(1, dtype=np.uint16)
         out = np.empty(frame.shape, dtype=self._dtype)
-        _finish(
+        finish_frame(
             frame, self._r2, d.vignetting, gain, noise, self._table, d.grain, self._full_scale, out
         )
         return out, float(gain)
@@ -560,7 +560,7 @@ class Renderer:
     def quantise(self, frame):
         """Quantise an ideal frame without any defect (clip to [0, 1], round)."""
         out = np.empty(frame.shape, dtype=self._dtype)
-        _finish(
+        finish_frame(
             frame,
             self._r2,
             0.0,

@@ -224,7 +224,7 @@ def _box(x0, x1, y0, y1, z0, z1):
     return np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)])
 
 
-class _ModelPoints:
+class ModelPoints:
     """Outline points of the model in B, concatenated, with the slices of each part."""
 
     def __init__(self, shape: ModelShape):

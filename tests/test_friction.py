@@ -221,7 +221,7 @@ def test_fit_finds_the_true_stop_from_a_late_one(seed, F):
     name = "coulomb_friction_pitch"
     record = hidden_record({name: F}, seed)  # Table 1, random 20-35 deg release, 0.03 deg
     problem, p, _ = _estimate._setup([record], [name], _estimate.Options(), None)
-    single = _estimate._levenberg_marquardt(problem, p, _estimate.Options())
+    single = _estimate.levenberg_marquardt(problem, p, _estimate.Options())
     index = problem.model.names.index(f"{name}.F")
     # one pass from the automatic start stops late: F several percent low (basins are
     # 6-8 % of F apart), far outside its ~0.5 % sigma

@@ -6,7 +6,7 @@ import pytest
 
 from synth._defects import Defects, defects_preset
 from synth._errors import InputError
-from synth._render import Renderer, _draw_spot, jitter_matrix
+from synth._render import Renderer, draw_spot, jitter_matrix
 from synth._scene import Appearance, ModelShape, default_shape
 from tracking._geometry import default_geometry
 
@@ -28,17 +28,17 @@ def test_pixel_centre_convention():
     # Pixel (i, j) is centred at x = i, y = j: a spot at (10, 20) is symmetric about pixel
     # (10, 20), one at (10.5, 20) is symmetric about the edge between columns 10 and 11.
     img = np.zeros((40, 40), np.float32)
-    _draw_spot(img, 0, 0, 10.0, 20.0, 3.0, 0.6, 1.0)
+    draw_spot(img, 0, 0, 10.0, 20.0, 3.0, 0.6, 1.0)
     np.testing.assert_allclose(img[20, 7], img[20, 13], atol=1e-6)
     np.testing.assert_allclose(img[17, 10], img[23, 10], atol=1e-6)
     assert img[20, 10] == img.max()
     img = np.zeros((40, 40), np.float32)
-    _draw_spot(img, 0, 0, 10.5, 20.0, 3.0, 0.6, 1.0)
+    draw_spot(img, 0, 0, 10.5, 20.0, 3.0, 0.6, 1.0)
     np.testing.assert_allclose(img[20, 10], img[20, 11], atol=1e-6)
     np.testing.assert_allclose(img[20, 8], img[20, 13], atol=1e-6)
     # An offset patch (pixel [0, 0] at (5, 15)) draws the same spot at the same place.
     patch = np.zeros((20, 20), np.float32)
-    _draw_spot(patch, 5, 15, 10.5, 20.0, 3.0, 0.6, 1.0)
+    draw_spot(patch, 5, 15, 10.5, 20.0, 3.0, 0.6, 1.0)
     np.testing.assert_array_equal(patch, img[15:35, 5:25])
 
 
@@ -48,7 +48,7 @@ def test_spot_centroid_is_exact_for_any_subpixel_position():
         cx, cy = rng.uniform(15, 25, 2)
         radius = rng.uniform(1.5, 6.0)
         img = np.zeros((40, 40), np.float32)
-        _draw_spot(img, 0, 0, cx, cy, radius, 0.577, 1.0)
+        draw_spot(img, 0, 0, cx, cy, radius, 0.577, 1.0)
         ys, xs = np.mgrid[0:40, 0:40]
         c = np.array([(img * xs).sum(), (img * ys).sum()]) / img.sum()
         # Symmetric, smooth profile sampled at pixel centres: the aliasing error of the
@@ -191,13 +191,15 @@ def test_bad_renderer_settings():
 
 
 def test_silhouette_edges_sit_on_the_geometry():
-    from synth._render import _AA_INSET, _SCALE, _SHIFT, _inset
+    from synth._render import AA_INSET, SCALE, SHIFT, inset_polygon
 
     square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
-    np.testing.assert_allclose(_inset(square, 0.7), square * 0.86 + 0.7, atol=1e-12)
-    np.testing.assert_allclose(_inset(square[::-1], 0.7), (square * 0.86 + 0.7)[::-1], atol=1e-12)
+    np.testing.assert_allclose(inset_polygon(square, 0.7), square * 0.86 + 0.7, atol=1e-12)
+    np.testing.assert_allclose(
+        inset_polygon(square[::-1], 0.7), (square * 0.86 + 0.7)[::-1], atol=1e-12
+    )
     sliver = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 0.5], [0.0, 0.5]])
-    np.testing.assert_array_equal(_inset(sliver, 0.7), sliver)  # too thin: unchanged
+    np.testing.assert_array_equal(inset_polygon(sliver, 0.7), sliver)  # too thin: unchanged
     rng = np.random.default_rng(25)
     offsets = []
     for _ in range(40):
@@ -208,8 +210,8 @@ def test_silhouette_edges_sit_on_the_geometry():
         area = 0.5 * abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
         perimeter = np.sum(np.hypot(*(np.roll(pts, -1, axis=0) - pts).T))
         img = np.zeros((60, 60), np.uint8)
-        fixed = np.round(_inset(pts, _AA_INSET) * _SCALE).astype(np.int32)
-        cv2.fillConvexPoly(img, fixed, 255, lineType=cv2.LINE_AA, shift=_SHIFT)
+        fixed = np.round(inset_polygon(pts, AA_INSET) * SCALE).astype(np.int32)
+        cv2.fillConvexPoly(img, fixed, 255, lineType=cv2.LINE_AA, shift=SHIFT)
         offsets.append((img.sum() / 255.0 - area) / perimeter)
     # Mean edge offset (coverage error per unit length): OpenCV alone is +0.7 px; inset,
     # within 0.1 px (measured -0.04 +- 0.02).

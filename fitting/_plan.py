@@ -21,9 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+# the diagnosis's selection level and the power of its detection threshold
+from fitting._diagnose import DETECTION_POWER_Z, LEVEL
 from fitting._errors import InputError
-from fitting._estimate import _Problem
 from fitting._model import build_model
+from fitting._problem import Problem
 from fitting._records import record_from_arrays
 from fitting._rig import (
     COEFFICIENT_K,
@@ -36,9 +38,6 @@ from fitting._rig import (
 from fitting._rig import conditions as n_conditions
 from fitting._terms import EFFECTS, TRENDS
 
-#: The diagnosis's selection level and the power of its detection threshold.
-LEVEL = 0.01
-DETECTION_POWER_Z = 1.2816
 #: The delta^2 damping terms, the default target (the Note got 16-17 % error on them).
 DELTA2_DAMPING = ("Cmq2", "Cnr2")
 #: Values of the parameters that are not sizes when an effect's threshold is predicted (the
@@ -234,7 +233,7 @@ def _records_and_state(schedule, rigs, model, theta_ref, frame_rate):
         )
         x0 += [rel.alpha or 0.0, 0.0, rel.beta or 0.0, 0.0]
     chosen = [rigs[r.condition] for r in schedule.releases]
-    problem = _Problem(records, model, [np.ones((len(r), 2)) for r in records], True,
+    problem = Problem(records, model, [np.ones((len(r), 2)) for r in records], True,
                        scales=parameter_scales(model.parameters, chosen))  # fmt: skip
     return problem, np.r_[theta_ref, x0], chosen
 

@@ -8,7 +8,7 @@ and editor, the one list of image, video and film suffixes, and options objects 
 themselves.
 """
 
-from stabfit_common._csv import csv_chunks, read_csv_table
+from stabfit_common._csv import check_increasing, csv_chunks, read_csv_table
 from stabfit_common._errors import InputError
 from stabfit_common._files import (
     OutputBusy,
@@ -51,7 +51,13 @@ from stabfit_common._suffixes import (
     PHOTRON_SUFFIXES,
     VIDEO_SUFFIXES,
 )
-from stabfit_common._toml import replace_toml_tables, toml_document, toml_table, toml_value
+from stabfit_common._toml import (
+    check_table_keys,
+    replace_toml_tables,
+    toml_document,
+    toml_table,
+    toml_value,
+)
 
 __all__ = [
     "FILM_SUFFIXES",
@@ -67,6 +73,8 @@ __all__ = [
     "a_callable",
     "boolean",
     "checked_options",
+    "check_increasing",
+    "check_table_keys",
     "atomic_directory",
     "check_input_file",
     "check_input_path",

@@ -168,3 +168,62 @@ def test_find_candidates_finds_every_mark_and_nothing_else():
     assert len(cand) == len(truth)
     d = np.linalg.norm(cand[:, None] - truth[None], axis=2).min(axis=0)
     assert np.all(d < 1.0)  # integer-pixel candidates
+
+
+def _bare_mark_on_a_shaded_wall(cx, cy, radius, gradient, size=40, sub=8):
+    """A light disc painted straight on a wall whose level changes across the frame.
+
+    Drawn independently of the spot model: the disc is rasterised by ``skimage.draw.disk``
+    on an 8x finer grid over a linear wall, blurred by ``skimage.filters.gaussian`` (0.7 px)
+    and averaged back to pixels (``skimage.transform.downscale_local_mean``). Returns the
+    image and the centre of the disc as drawn (``skimage.measure.regionprops`` of the
+    rasterised disc: the fine grid's staircase moves it by a few thousandths of a pixel).
+    """
+    from skimage.draw import disk
+    from skimage.filters import gaussian
+    from skimage.measure import regionprops
+    from skimage.transform import downscale_local_mean
+
+    n = size * sub
+    fine_x = (np.arange(n) + 0.5) / sub - 0.5
+    wall = 0.42 + gradient[0] * fine_x[None, :] + gradient[1] * fine_x[:, None]
+    mask = np.zeros(wall.shape, np.uint8)
+    rr, cc = disk(((cy + 0.5) * sub - 0.5, (cx + 0.5) * sub - 0.5), radius * sub, shape=wall.shape)
+    mask[rr, cc] = 1
+    wall[mask == 1] = 0.92
+    fy, fx = regionprops(mask)[0].centroid
+    drawn = np.array([(fx + 0.5) / sub - 0.5, (fy + 0.5) / sub - 0.5])
+    return downscale_local_mean(gaussian(wall, 0.7 * sub), (sub, sub)), drawn
+
+
+def test_a_static_mark_on_a_shaded_wall_is_unbiased_with_its_gradient_held():
+    # A wall gradient of 0.08 grey levels a pixel (8-bit) across a bare mark: one frame's
+    # grain (0.015 of full scale, ~2.5 levels) hides it, so a plain fit leaves it out and
+    # its centre is pulled the same way in every frame. Measured over many frames and held
+    # fixed, the gradient leaves the centre unbiased.
+    rng = np.random.default_rng(5)
+    gradient = np.array([0.08, -0.06]) / FULL  # [full scale / px]
+    cx, cy, radius = 20.3, 19.6, 4.0
+    ideal, drawn = _bare_mark_on_a_shaded_wall(cx, cy, radius, gradient)
+    shapes = [np.eye(2) * radius**2]
+    plain, held, measured = [], [], []
+    for _ in range(500):
+        im8 = to_u8(grain(ideal, rng, 0.015))
+        args = (im8, [[cx, cy]], [radius], [1.0], FULL)
+        plain.append(fit_spots(*args, shapes=shapes).centres[0] - drawn)
+        held.append(fit_spots(*args, shapes=shapes, gradients=[gradient * FULL]).centres[0] - drawn)
+        measured.append(fit_spots(*args, shapes=shapes, fit_gradients=True).gradients[0])
+    plain, held, measured = np.array(plain), np.array(held), np.array(measured)
+
+    def z(errors):  # the mean error in standard errors of the mean
+        return np.abs(errors.mean(axis=0)) / (errors.std(axis=0) / np.sqrt(len(errors)))
+
+    # 500 draws: the mean is known to ~0.0004 px; the plain fit's pull (~0.003 px) is many
+    # standard errors, the held fit's within the 4 of chance (and within 0.001 px).
+    assert np.max(z(plain)) > 4, plain.mean(axis=0)
+    assert np.all(z(held) < 4), held.mean(axis=0)
+    assert np.all(np.abs(held.mean(axis=0)) < 1e-3)
+    # the gradient measured frame by frame averages to the wall's
+    assert np.all(z(measured - gradient * FULL) < 4), measured.mean(axis=0)
+    # and holding it costs no precision: the same scatter as the plain fit's (within 10 %)
+    assert np.all(held.std(axis=0) < 1.1 * plain.std(axis=0))

@@ -13,7 +13,14 @@ from synth._output import render
 from tracking._geometry import load_geometry
 from tracking._pose import angle_crb, spot_information
 from tracking._sources import open_source
-from tracking._track import TRACKED_FLAGS, WARM_UP, TrackOptions, _run_range, track
+from tracking._track import (
+    TRACKED_FLAGS,
+    WARM_UP,
+    TrackOptions,
+    _run_range,
+    fiducial_gradients,
+    track,
+)
 
 
 def make_footage(path, defects, seconds, seed):
@@ -189,12 +196,14 @@ def test_heavy_defects_complete_with_flags(tmp_path):
 def test_split_ranges_give_identical_results(default_footage, default_result):
     # What --workers does, without the processes: contiguous ranges tracked independently
     # (each starting with a whole-frame search and a warm-up) and concatenated.
+    # Every range is given the film's fiducial gradients, measured once (as track() does).
     result, geometry = default_result
     with open_source(default_footage) as src:
         n = src.n_frames
+        grads = fiducial_gradients(src, geometry, TrackOptions(), 0, n)
         edges = [*range(0, n, 15), n]
         parts = [
-            _run_range(src, geometry, TrackOptions(), a, b, warm_up=WARM_UP)
+            _run_range(src, geometry, TrackOptions(), a, b, warm_up=WARM_UP, fid_gradients=grads)
             for a, b in zip(edges[:-1], edges[1:], strict=True)
         ]
     for name in ("alpha", "beta", "sigma_alpha", "sigma_beta", "quality"):

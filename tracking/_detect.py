@@ -55,7 +55,8 @@ STATUS_NAMES = {
     CLUTTER: "rim partly hidden or crossed by an edge (clutter)",
 }
 
-_N_PAR = 8  # centre, amplitude, background, radius, blur, background harmonic (2)
+_N_PAR = 10  # centre, amplitude, background, radius, blur, harmonic (2), gradient (2)
+_N_FIT = 8  # the parameters a frame fits; the gradients are measured over many frames
 _MAX_PIX = 1024
 _FLAT_U = 2.0  # |rim distance| / (sqrt 2 s) beyond which the profile is flat (erfc < 0.5 %)
 _MIN_FLAT = 24  # fewest flat pixels for the noise scale (else all residuals)
@@ -243,8 +244,10 @@ def _rim_distance(dx, dy, radius, q):
 def _model(dx, dy, p, q, inv):
     """Spot model at offset (dx, dy): returns (level, e, u, rim distance, rho, |Qd|, Qd).
 
-    ``level = b + a e + (h1 cos t + h2 sin t) (1 - e)``: the dot of amplitude ``a`` over a
-    background whose level may vary once around the mark (``h1, h2``; 0 for a plain fit).
+    ``level = b + a e + (h1 cos t + h2 sin t + g . d) (1 - e)``: the dot of amplitude
+    ``a`` over a background whose level may vary once around the mark (``h1, h2``; 0 for
+    a plain fit) and have a gradient across the window (``g = p[8:10]`` [grey levels /
+    px], 0 unless given).
     """
     dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
     u = dist * inv
@@ -254,6 +257,7 @@ def _model(dx, dy, p, q, inv):
         rp = math.sqrt(dx * dx + dy * dy)
         if rp > 1e-9:
             level += (p[6] * dx + p[7] * dy) / rp * (1.0 - e)
+    level += (p[8] * dx + p[9] * dy) * (1.0 - e)
     return level, e, ex, u, rho, nq, qx, qy
 
 
@@ -265,7 +269,9 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
         g[:] = 0.0
         h[:, :] = 0.0
     inv = 1.0 / (_SQRT2 * p[5])
-    harmonic = npar > 6
+    harmonic = npar > 6 or p[8] != 0.0 or p[9] != 0.0
+    # a measurement of the gradient (``npar`` = _N_PAR) fits it instead of the harmonic
+    measure = npar > _N_FIT
     cost = 0.0
     for k in range(n):
         dx = xs[k] - p[0]
@@ -297,7 +303,7 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
             rp = math.sqrt(dx * dx + dy * dy)
             cs = dx / rp if rp > 1e-9 else 0.0
             sn = dy / rp if rp > 1e-9 else 0.0
-            hb = p[6] * cs + p[7] * sn
+            hb = p[6] * cs + p[7] * sn + p[8] * dx + p[9] * dy
         r = vs[k] - level
         cost += wk * r * r
         if not want:
@@ -326,8 +332,16 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
                 out_w = 1.0 - e
                 jac[0] += out_w * (-p[6] * dy * dy + p[7] * dx * dy) / r3
                 jac[1] += out_w * (p[6] * dx * dy - p[7] * dx * dx) / r3
+            # the gradient is about the centre, which moves
+            jac[0] -= p[8] * (1.0 - e)
+            jac[1] -= p[9] * (1.0 - e)
             jac[6] = cs * (1.0 - e)
             jac[7] = sn * (1.0 - e)
+            jac[8] = dx * (1.0 - e)
+            jac[9] = dy * (1.0 - e)
+        if measure:
+            jac[6] = 0.0  # the harmonic stays 0 while the gradients are measured
+            jac[7] = 0.0
         for a in range(npar):
             wa = wk * jac[a]
             g[a] += wa * r
@@ -340,6 +354,9 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
         # parameters left out of this fit: an identity block (their step is 0)
         for a in range(npar, _N_PAR):
             h[a, a] = 1.0
+        if measure:
+            h[6, 6] = 1.0
+            h[7, 7] = 1.0
     return cost
 
 
@@ -401,6 +418,8 @@ def _fit_spots(
     r0s,
     signs,
     qs,
+    grads,
+    fit_grad,
     check_rim,
     full,
     floor,
@@ -413,7 +432,11 @@ def _fit_spots(
     out,
     cov,
 ):
-    """Fit every spot; out[k] = cx, cy, a, b, R, s, scale, status; cov[k] = 2x2."""
+    """Fit every spot; out[k] = cx, cy, a, b, R, s, noise, status, misfit, gradient (2).
+
+    ``grads[k]``: the background gradient held in spot k's fit (0 for none); with
+    ``fit_grad`` it is fitted in every spot. cov[k] = 2x2.
+    """
     n_spots = pred.shape[0]
     xs = np.empty(_MAX_PIX)
     ys = np.empty(_MAX_PIX)
@@ -426,7 +449,7 @@ def _fit_spots(
     inv6 = np.empty(_N_PAR)
     unit = np.empty(_N_PAR)
     for s_i in range(n_spots):
-        for q in range(9):
+        for q in range(out.shape[1]):
             out[s_i, q] = np.nan
         cov[s_i, :, :] = np.nan
         r0 = r0s[s_i]
@@ -483,12 +506,14 @@ def _fit_spots(
             p[5] = 0.8
             p[6] = 0.0
             p[7] = 0.0
+            p[8] = grads[s_i, 0]
+            p[9] = grads[s_i, 1]
             scale = 0.0
             scale_cov = 0.0
             n_rim = 0
             n_rim_lost = 0
             n_pass = 4
-            npar = 6
+            npar = _N_PAR if fit_grad else 6
             for stage in range(2):
                 for pas in range(n_pass):
                     # weights: inverse variance shape from the current model; robust passes then
@@ -558,7 +583,7 @@ def _fit_spots(
                     if pas == 0 and worst <= outlier * scale:
                         break
                     scale = max(1.4826 * _median(res, n) * math.sqrt(n / max(n - npar, 1)), 1e-12)
-                if not good or stage == 1 or not check_rim:
+                if not good or stage == 1 or not check_rim or fit_grad:
                     break
                 # A background that differs on one side of the mark (a fin, the model's
                 # edge, the wall) leaves a once-around pattern in the residuals beyond the
@@ -648,6 +673,8 @@ def _fit_spots(
         rim_rms = math.sqrt(rim_cost / max(n_rim, 1))
         misfit = rim_rms / math.sqrt(scale_cov * scale_cov + allowance * allowance * mid)
         out[s_i, 8] = misfit
+        out[s_i, 9] = p[8]
+        out[s_i, 10] = p[9]
         if status != OK:
             pass
         elif check_rim and (n_rim_lost > _MAX_RIM_LOST * max(n_rim, 1) or misfit > _MAX_RIM_MISFIT):
@@ -678,6 +705,9 @@ class Spots:
         allowance combined (about 1 for a clean spot; large when clutter crosses the rim).
     status : ndarray of shape (K,) of int
         0 ok; see :data:`STATUS_NAMES`.
+    gradients : ndarray of shape (K, 2) [grey levels / px]
+        The background's gradient (x, y) outside the rim in each fit: held fixed, fitted
+        (``fit_gradients``), or 0.
     """
 
     centres: np.ndarray
@@ -689,6 +719,7 @@ class Spots:
     noise: np.ndarray
     status: np.ndarray
     rim_misfit: np.ndarray = None
+    gradients: np.ndarray = None
 
     @property
     def ok(self):
@@ -716,7 +747,17 @@ def ellipse_metrics(shapes):
     return np.column_stack([s[:, 1, 1] / root, -s[:, 0, 1] / root, s[:, 0, 0] / root])
 
 
-def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shapes=None):
+def fit_spots(
+    image,
+    predicted,
+    radii,
+    polarity,
+    full_scale,
+    options=None,
+    shapes=None,
+    gradients=None,
+    fit_gradients=False,
+):
     """Fit the spot model to marks near their predicted positions.
 
     Parameters
@@ -738,6 +779,12 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         and blur still fitted), and a spot whose rim the model does not describe (an edge
         across it, part of it hidden) is rejected as clutter. Default: circles, no clutter
         test (a search for marks whose shapes are not yet known).
+    gradients : array_like of shape (K, 2) [grey levels / px], optional
+        The background's gradient (x, y) across each window outside the rim, held fixed in
+        the fit (the wall's shading around a static fiducial, measured over many frames).
+        Default 0; NaN rows count as 0.
+    fit_gradients : bool
+        Fit the gradient in every spot (to measure it; no harmonic refit then).
 
     Returns
     -------
@@ -750,7 +797,10 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         qs = np.tile([1.0, 0.0, 1.0], (k, 1))
     else:
         qs = np.ascontiguousarray(ellipse_metrics(shapes))
-    out = np.empty((k, 9))
+    grads = np.zeros((k, 2))
+    if gradients is not None:
+        grads = np.nan_to_num(np.asarray(gradients, dtype=np.float64).reshape(k, 2))
+    out = np.empty((k, 11))
     cov = np.empty((k, 2, 2))
     pred_safe = np.where(np.isfinite(pred), pred, -1e6)
     _fit_spots(
@@ -759,6 +809,8 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         np.ascontiguousarray(radii, dtype=np.float64),
         np.ascontiguousarray(polarity, dtype=np.float64),
         qs,
+        np.ascontiguousarray(grads),
+        bool(fit_gradients),
         shapes is not None,
         float(full_scale),
         float(opt.noise_floor),
@@ -785,6 +837,7 @@ def fit_spots(image, predicted, radii, polarity, full_scale, options=None, shape
         noise=out[:, 6],
         rim_misfit=out[:, 8],
         status=status,
+        gradients=out[:, 9:11].copy(),
     )
 
 

@@ -171,7 +171,7 @@ class TrackResult:
 class _Tracker:
     """The per-frame state machine of one pass over a range of frames."""
 
-    def __init__(self, geometry, options, full_scale):
+    def __init__(self, geometry, options, full_scale, fid_gradients=None):
         self.g = geometry
         self.opt = options
         self.full = float(full_scale)
@@ -198,6 +198,9 @@ class _Tracker:
         else:
             self.nominal_fids = np.zeros((0, 2))
             self.fid_shapes = np.zeros((0, 2, 2))
+        self.fid_gradients = np.zeros((self.f, 2))
+        if fid_gradients is not None:
+            self.fid_gradients = np.asarray(fid_gradients, dtype=float).reshape(self.f, 2)
         self.project = MarkProjector(geometry)
         self._grid = None
         self.history = []  # (index, t, alpha, beta) of the last consecutive poses
@@ -248,8 +251,16 @@ class _Tracker:
         # a foreshortened mark's window shrinks with its ellipse (mean radius), so that
         # along the minor axis it keeps clear of whatever surrounds the mark
         radii = self.radii if shapes is None else np.linalg.det(shapes) ** 0.25
+        gradients = np.vstack([np.zeros((self.m, 2)), self.fid_gradients])
         spots = fit_spots(
-            image, pred, radii, self.polarity, self.full, self.opt.detect, shapes=shapes
+            image,
+            pred,
+            radii,
+            self.polarity,
+            self.full,
+            self.opt.detect,
+            shapes=shapes,
+            gradients=gradients,
         )
         m = self.m
         ok = spots.status == OK
@@ -459,16 +470,82 @@ def _check(source, geometry):
 WARM_UP = 8
 
 
-def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0):
+#: Frames, spread over the tracked range, in which the fiducials' background is measured
+GRADIENT_FRAMES = 64
+#: chi-square (2 dof, p = 0.001) above which a fiducial's mean gradient is held fixed
+_GRADIENT_CHI2 = 13.8
+
+
+def fiducial_gradients(source, geometry, options, lo, hi):
+    """The background's gradient around each fiducial, measured over the frames lo..hi-1.
+
+    A fiducial is static on the wall, and so is the wall's shading around it. A gradient
+    across its window that one frame's noise hides (so that the spot fit leaves it out)
+    still pulls the centre the same way in every frame (0.002-0.004 px for 0.05-0.1 grey
+    levels per pixel), and the registration turns that into a bias of every angle. The
+    gradient is measured once, in up to :data:`GRADIENT_FRAMES` frames spread over the
+    range (each fit with its gradient free; their mean), and held fixed in every frame's
+    fit. A fiducial whose mean gradient is not significant over those frames (chi-square,
+    p = 0.001) keeps none, so a flat surround adds no error, and neither does one whose
+    fits agree in every frame (noise-free footage: averaging gains nothing there). Every
+    worker of a split run is given the same gradients.
+
+    Returns
+    -------
+    ndarray of shape (F, 2) [grey levels / px]
+    """
+    full = float(2 ** min(source.bit_depth, 16) - 1)
+    tracker = _Tracker(geometry, options, full)
+    f = tracker.f
+    out = np.zeros((f, 2))
+    if f == 0 or hi <= lo:
+        return out
+    picks = np.unique(np.linspace(lo, hi - 1, min(GRADIENT_FRAMES, hi - lo)).round().astype(int))
+    found = []
+    for k in picks:
+        frame = source.read(int(k))
+        if not frame.ok:
+            continue
+        spots = fit_spots(
+            frame.image,
+            tracker.nominal_fids,
+            np.linalg.det(tracker.fid_shapes) ** 0.25,
+            tracker.polarity[tracker.m :],
+            full,
+            options.detect,
+            shapes=tracker.fid_shapes,
+            fit_gradients=True,
+        )
+        found.append(np.where(spots.ok[:, None], spots.gradients, np.nan))
+    if len(found) < 4:
+        return out
+    g = np.array(found)  # (frames, F, 2)
+    for i in range(f):
+        col = g[np.isfinite(g[:, i, 0]), i]
+        if len(col) < 4:
+            continue
+        mean = col.mean(axis=0)
+        se = col.std(axis=0, ddof=1) / np.sqrt(len(col))
+        if np.any(se <= 1e-9 * (np.abs(mean) + 1e-12)):
+            continue  # the same in every frame (noise-free): a frame's own fit sees it all
+        if np.sum((mean / se) ** 2) > _GRADIENT_CHI2:
+            out[i] = mean
+    return out
+
+
+def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0, fid_gradients=None):
     """Track frames lo..hi-1 of an open source; returns the per-frame columns.
 
     ``warm_up`` frames before ``lo`` are tracked first and not reported: a spot whose centre
     lies within the noise of a half pixel has two self-consistent windows, and which one a
     fit settles in depends on where the search came from; after a few tracked frames the
-    searches come from where a single pass's would.
+    searches come from where a single pass's would. ``fid_gradients``: the film's
+    :func:`fiducial_gradients` (measured over lo..hi-1 when not given).
     """
     full = float(2 ** min(source.bit_depth, 16) - 1)
-    tracker = _Tracker(geometry, options, full)
+    if fid_gradients is None:
+        fid_gradients = fiducial_gradients(source, geometry, options, lo, hi)
+    tracker = _Tracker(geometry, options, full, fid_gradients)
     first = max(lo - warm_up, 0)
     if first > 0:
         tracker.prev_image = source.read(first - 1).image
@@ -520,9 +597,11 @@ def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0):
 
 
 def _worker(args):
-    path, frame_rate, geometry, options, lo, hi = args
+    path, frame_rate, geometry, options, lo, hi, fid_gradients = args
     with open_source(path, frame_rate=frame_rate) as source:
-        return _run_range(source, geometry, options, lo, hi, warm_up=WARM_UP)
+        return _run_range(
+            source, geometry, options, lo, hi, warm_up=WARM_UP, fid_gradients=fid_gradients
+        )
 
 
 def track(
@@ -584,8 +663,9 @@ def track(
             raise InputError(f"frames {start}..{stop}: empty range; the source has {n_all}")
         summary = src.summary()
         reopenable = not isinstance(src, ArraySource)
+        grads = fiducial_gradients(src, geometry, options, start, stop)
         if workers == 1 or not reopenable or stop - start < 2 * workers:
-            cols = _run_range(src, geometry, options, start, stop, progress)
+            cols = _run_range(src, geometry, options, start, stop, progress, fid_gradients=grads)
         else:
             path, rate = src.path, src.frame_rate
             # one or two chunks per worker: each chunk starts with a whole-frame search and
@@ -593,14 +673,14 @@ def track(
             n_chunks = workers * (2 if stop - start > 2000 * workers else 1)
             edges = np.linspace(start, stop, n_chunks + 1).round().astype(int)
             tasks = [
-                (path, rate, geometry, options, int(a), int(b))
+                (path, rate, geometry, options, int(a), int(b), grads)
                 for a, b in zip(edges[:-1], edges[1:], strict=True)
                 if b > a
             ]
             ctx = multiprocessing.get_context("spawn")
             parts = []
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for (_, _, _, _, a, b), part in zip(tasks, pool.map(_worker, tasks), strict=True):
+                for (*_, a, b, _), part in zip(tasks, pool.map(_worker, tasks), strict=True):
                     parts.append(part)
                     if progress is not None:
                         progress(b - a)

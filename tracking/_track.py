@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stabfit_common import boolean, checked_options, instance_of, positive, whole
-from tracking._detect import OK, DetectOptions, find_candidates, fit_spots
+from tracking._detect import _FLAT_U, OK, DetectOptions, find_candidates, fit_spots, mask_radius
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
 from tracking._identify import PatternGrid, identify_fiducials, identify_marks
@@ -487,8 +487,11 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     range (each fit with its gradient free; their mean), and held fixed in every frame's
     fit. A fiducial whose mean gradient is not significant over those frames (chi-square,
     p = 0.001) keeps none, so a flat surround adds no error, and neither does one whose
-    fits agree in every frame (noise-free footage: averaging gains nothing there). Every
-    worker of a split run is given the same gradients.
+    fits agree in every frame (noise-free footage: averaging gains nothing there), and
+    neither does one whose blurred rim reaches the window's edge (soft optics: with no
+    background beyond the rim in the window, a gradient cannot be told from the tail of a
+    profile that is not the model's). Every worker of a split run is given the same
+    gradients.
 
     Returns
     -------
@@ -516,14 +519,18 @@ def fiducial_gradients(source, geometry, options, lo, hi):
             shapes=tracker.fid_shapes,
             fit_gradients=True,
         )
-        found.append(np.where(spots.ok[:, None], spots.gradients, np.nan))
+        # the blurred rim's reach: beyond it the window holds background only
+        reach = spots.radius + _FLAT_U * np.sqrt(2.0) * spots.blur
+        found.append(np.where(spots.ok[:, None], np.column_stack([spots.gradients, reach]), np.nan))
     if len(found) < 4:
         return out
-    g = np.array(found)  # (frames, F, 2)
+    g = np.array(found)  # (frames, F, 3)
+    window = mask_radius(np.linalg.det(tracker.fid_shapes) ** 0.25)
     for i in range(f):
         col = g[np.isfinite(g[:, i, 0]), i]
-        if len(col) < 4:
-            continue
+        if len(col) < 4 or np.median(col[:, 2]) >= window[i]:
+            continue  # the blur fills the window: a gradient is not told from the profile's tail
+        col = col[:, :2]
         mean = col.mean(axis=0)
         se = col.std(axis=0, ddof=1) / np.sqrt(len(col))
         if np.any(se <= 1e-9 * (np.abs(mean) + 1e-12)):

@@ -1,3 +1,4 @@
+import os
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +8,12 @@ from scipy.integrate import solve_ivp
 import fitting
 from synth import simulate
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: Real camera files and calibration photos made by others (README.md, "Real test data"):
+#: the folder STABFIT_TEST_DATA names, else shared/data beside the checkout.
+TEST_DATA = Path(
+    os.environ.get("STABFIT_TEST_DATA")
+    or Path(__file__).resolve().parents[1].parent / "shared" / "data"
+)
 
 # The physics tables of the seed rig (docs/contracts.md), as a user's rig.toml would give them.
 PHYSICS_RIG_TOML = """[units]

@@ -2,12 +2,12 @@
 
 import dataclasses
 import tomllib
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from conftest import TEST_DATA
 from stabfit.cli import main
 from synth import calibration_poses, render_board
 from tracking._board_detect import board_pose, detect_board, detect_markers, load_image
@@ -15,9 +15,9 @@ from tracking._calibrate import calibrate_camera, calibrate_points
 from tracking._calibration_board import BoardSpec
 from tracking._errors import InputError
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = TEST_DATA
 # how to get it: README.md, "Real test data"
-ABSENT = "real test data absent: put it at ../shared/data beside the checkout (README.md)"
+ABSENT = "real test data absent: set STABFIT_TEST_DATA to its folder (README.md, Real test data)"
 CHESS = DATA / "opencv-chessboard"
 CHARUCO = DATA / "opencv-charuco"
 needs_chess = pytest.mark.skipif(not CHESS.is_dir(), reason=ABSENT)

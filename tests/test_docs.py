@@ -62,7 +62,7 @@ def test_docs_and_messages_never_point_outside_the_repository():
     # the design notes the project started from are not shipped; the docs carry what users need
     for path in (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))):
         text = path.read_text(encoding="utf-8")
-        assert "DESIGN.md" not in text, path.name
+        assert "DESIGN.md" not in text and "../shared" not in text, path.name
     for path in (ROOT / "stabfit").glob("*.py"):
         text = path.read_text(encoding="utf-8")
         assert "DESIGN.md" not in text and "../shared" not in text, path.name

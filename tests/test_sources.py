@@ -3,19 +3,19 @@
 import re
 import struct
 import tracemalloc
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import tifffile
 
+from conftest import TEST_DATA
 from tracking._errors import InputError
 from tracking._sources import open_source
 from tracking._src_phantom import pack_p10, unpack_p10
 from tracking._src_photron import pack_12bit, unpack_12bit
 
-DATA = Path(__file__).parents[1].parent / "shared" / "data"
+DATA = TEST_DATA
 BALL = DATA / "photron" / "ball_12bit.cihx"
 BEAM = DATA / "photron" / "data_showcase.cih"
 CINE = DATA / "phantom" / "data_small_cine.cine"
@@ -24,7 +24,7 @@ CINE = DATA / "phantom" / "data_small_cine.cine"
 def needs(path):
     return pytest.mark.skipif(
         not path.is_file(),
-        reason=f"real test file {path} absent: put the test data at ../shared/data (README.md)",
+        reason=f"real test file {path} absent: set STABFIT_TEST_DATA to its folder (README.md)",
     )
 
 

@@ -35,7 +35,7 @@ from synth._output import render  # noqa: E402
 from tracking import TrackOptions  # noqa: E402
 from tracking._detect import fit_spots  # noqa: E402
 from tracking._geometry import load_geometry  # noqa: E402
-from tracking._track import _Tracker  # noqa: E402
+from tracking._tracker import Tracker  # noqa: E402
 
 
 def main():
@@ -58,7 +58,7 @@ def main():
         )
         geometry = load_geometry(folder / "rig.toml")
         frame = cv2.imread(str(sorted(folder.glob("**/*.png"))[0]), cv2.IMREAD_UNCHANGED)
-    tracker = _Tracker(geometry, TrackOptions(), 255.0)
+    tracker = Tracker(geometry, TrackOptions(), 255.0)
     m = tracker.m
     radii = np.linalg.det(tracker.fid_shapes) ** 0.25
     polarity = tracker.polarity[m:]

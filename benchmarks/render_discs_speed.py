@@ -28,7 +28,7 @@ from synth import scenario
 from synth._output import iter_frames
 from synth._render import Renderer
 from synth._rigfile import seed_rig
-from tracking._geometry import with_disc_marks
+from tracking._seed_rig import with_disc_marks
 assert synth._output.__file__.startswith(sys.argv[1]), synth._output.__file__
 rig = seed_rig()
 geometry = with_disc_marks(rig.geometry)

@@ -47,8 +47,9 @@ from synth import TABLE1_SIMULATION, scenario, simulate
 from synth._output import render
 from synth._rigfile import seed_rig
 from synth._scene import Appearance
-from tracking._geometry import load_geometry, with_disc_marks
+from tracking._geometry import load_geometry
 from tracking._pose import angle_crb, spot_information
+from tracking._seed_rig import with_disc_marks
 from tracking._track import track
 
 #: name -> (appearance, defect changes from the default preset, flat discs?)

@@ -111,7 +111,7 @@ def against(tree, n_frames, rounds, discs):
     from synth import scenario
     from synth._output import render
     from synth._rigfile import seed_rig
-    from tracking._geometry import with_disc_marks
+    from tracking._seed_rig import with_disc_marks
 
     here = Path(__file__).resolve().parents[1]
     tmp = Path(tempfile.mkdtemp(prefix="track_speed_ab_"))

@@ -19,7 +19,12 @@ from pathlib import Path
 #: 2-core machine [s] (CPU time of numba's compile events with an empty cache, the machine
 #: at load 3-4, see docs/pipeline.md).
 MODULES = {
-    "tracking": (("tracking", "_detect"), ("tracking", "_register"), ("tracking", "_pose")),
+    "tracking": (
+        ("tracking", "_spot_fit"),
+        ("tracking", "_register"),
+        ("tracking", "_pose"),
+        ("tracking", "_disc_images"),
+    ),
     "fitting": (("fitting", "_rk4"), ("fitting", "_integrate")),
     "synth": (("synth", "_raster"),),
 }

@@ -1,7 +1,7 @@
 """The rig synth renders with: physics (fitting), geometry (tracking) and the model's shape.
 
 The seed rig is generated from code (``seed_rig_toml()``), not shipped as a data file: its
-physics is the seed rig of docs/contracts.md, its geometry ``tracking._geometry.default_geometry()``
+physics is the seed rig of docs/contracts.md, its geometry ``tracking.default_geometry()``
 and its shape ``synth._scene.default_shape()``.
 """
 

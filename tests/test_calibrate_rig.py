@@ -21,18 +21,12 @@ from synth._defects import defects_preset
 from synth._output import resolve_rig
 from tracking._calibrate_rig import calibrate_rig
 from tracking._errors import InputError
-from tracking._geometry import (
-    Mark,
-    _rotation_from_rvec,
-    _rvec_from_rotation,
-    default_geometry,
-    load_geometry,
-    with_disc_marks,
-)
+from tracking._geometry import Mark, _rotation_from_rvec, _rvec_from_rotation, load_geometry
 from tracking._known_angles import KnownAngles, load_known_angles
 from tracking._rig_adjustment import _Model
 from tracking._rig_fiducials import identify_fiducials_robust
 from tracking._rig_result import rig_toml_with_geometry
+from tracking._seed_rig import default_geometry, with_disc_marks
 from tracking._track import track
 
 TRAIN_DEG = [

@@ -4,13 +4,8 @@ import numpy as np
 import pytest
 
 from tracking._errors import InputError
-from tracking._geometry import (
-    RigGeometry,
-    body_to_tunnel,
-    default_geometry,
-    geometry_to_toml,
-    load_geometry,
-)
+from tracking._geometry import RigGeometry, body_to_tunnel, geometry_to_toml, load_geometry
+from tracking._seed_rig import default_geometry
 
 
 def test_body_to_tunnel_is_a_rotation_with_the_design_signs():

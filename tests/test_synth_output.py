@@ -15,7 +15,8 @@ from synth._defects import Defects, defects_preset
 from synth._errors import InputError
 from synth._output import render
 from synth._rigfile import load_synth_rig, seed_rig, seed_rig_toml
-from tracking._geometry import default_geometry, load_geometry
+from tracking._geometry import load_geometry
+from tracking._seed_rig import default_geometry
 
 
 def read_truth(path):

@@ -8,7 +8,7 @@ from synth._defects import Defects, defects_preset
 from synth._errors import InputError
 from synth._render import Renderer, draw_spot, jitter_matrix
 from synth._scene import Appearance, ModelShape, default_shape
-from tracking._geometry import default_geometry
+from tracking._seed_rig import default_geometry
 
 APPEARANCE = Appearance()
 

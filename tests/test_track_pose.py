@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from tracking._geometry import default_geometry
 from tracking._identify import PatternGrid, identify_fiducials, identify_marks
 from tracking._pose import MarkProjector, angle_crb, solve_pose, spot_information
 from tracking._register import fit_registration, identity
+from tracking._seed_rig import default_geometry
 
 
 @pytest.fixture(scope="module")

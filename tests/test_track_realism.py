@@ -20,14 +20,9 @@ from synth._render import Renderer
 from synth._rigfile import seed_rig
 from synth._scene import Appearance
 from tracking._detect import fit_spots
-from tracking._geometry import (
-    DEFAULT_NORMAL,
-    default_geometry,
-    geometry_to_toml,
-    load_geometry,
-    with_disc_marks,
-)
+from tracking._geometry import DEFAULT_NORMAL, geometry_to_toml, load_geometry
 from tracking._register import fit_registration
+from tracking._seed_rig import default_geometry, with_disc_marks
 from tracking._track import track
 
 DISC_GEOMETRY = with_disc_marks(default_geometry())

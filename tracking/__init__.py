@@ -8,22 +8,16 @@ from tracking._calibration_board import BoardSpec, parse_board_size
 from tracking._camera import Camera
 from tracking._detect import DetectOptions
 from tracking._errors import InputError
-from tracking._geometry import (
-    SEED_DIAMETER,
-    RigGeometry,
-    default_geometry,
-    geometry_to_toml,
-    load_geometry,
-    with_disc_marks,
-)
+from tracking._geometry import RigGeometry, geometry_to_toml, load_geometry
 from tracking._known_angles import KnownAngles, load_known_angles
 from tracking._overlay import draw_overlay, write_overlays
 from tracking._rig_result import RigCalibration, report_json, rig_toml_with_geometry
+from tracking._seed_rig import SEED_DIAMETER, default_geometry, with_disc_marks
 from tracking._sources import Frame, FrameSource, open_source
+from tracking._src_array import ArraySource
 from tracking._src_folder import list_frames, natural_key
 from tracking._track import (
     QUALITY_FLAGS,
-    ArraySource,
     TrackOptions,
     TrackResult,
     default_overlay_rows,

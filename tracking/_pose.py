@@ -90,16 +90,8 @@ def _gn_kernel(
     """
     n = idx.shape[0]
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
-    k1, k2, p1, p2, k3, k4, k5, k6 = (
-        dist[0],
-        dist[1],
-        dist[2],
-        dist[3],
-        dist[4],
-        dist[5],
-        dist[6],
-        dist[7],
-    )
+    k1, k2, p1, p2 = dist[0], dist[1], dist[2], dist[3]
+    k3, k4, k5, k6 = dist[4], dist[5], dist[6], dist[7]
     jac = np.empty((2 * n, 2))
     jw = np.empty((2 * n, 2))
     rw = np.empty(2 * n)

@@ -1,0 +1,314 @@
+"""One pass over a film's frames: predict, detect, register and solve, frame by frame.
+
+:class:`Tracker` is the per-frame state machine :func:`tracking.track` drives over a range
+of frames; :func:`fiducial_gradients` measures, once for the whole film, the background
+gradient around each fiducial that every frame's spot fit then holds fixed.
+"""
+
+import numpy as np
+
+from tracking._detect import OK, find_candidates, fit_spots, mask_radius
+from tracking._identify import PatternGrid, identify_fiducials, identify_marks
+from tracking._pose import MarkProjector, solve_pose
+from tracking._register import fit_registration, identity
+from tracking._spot_fit import FLAT_U
+
+
+class Tracker:
+    """The per-frame state machine of one pass over a range of frames."""
+
+    def __init__(self, geometry, options, full_scale, fid_gradients=None):
+        self.g = geometry
+        self.opt = options
+        self.full = float(full_scale)
+        cam = geometry.camera
+        self.width, self.height = cam.width, cam.height
+        self.m = len(geometry.model_marks)
+        self.f = len(geometry.fiducials)
+        zero_T = geometry.mark_positions_T(0.0, 0.0)
+        radii = cam.pixel_radius(zero_T, [mk.radius for mk in geometry.model_marks])
+        if self.f:
+            fid_r = cam.pixel_radius(geometry.fiducials_T, [mk.radius for mk in geometry.fiducials])
+        else:
+            fid_r = np.zeros(0)
+        self.radii = np.concatenate([radii, fid_r])
+        pol = [1.0 if mk.polarity == "light" else -1.0 for mk in geometry.model_marks]
+        pol += [1.0 if mk.polarity == "light" else -1.0 for mk in geometry.fiducials]
+        self.polarity = np.array(pol)
+        # flat-disc marks: the pose predicts each mark's image ellipse; the spot fit takes
+        # its shape and the pose its centre (not the projection of the disc's centre)
+        self.discs = any(mk.shape == "disc" for mk in geometry.model_marks + geometry.fiducials)
+        if self.f:
+            fid_centres, self.fid_shapes, _ = geometry.fiducial_images()
+            self.nominal_fids = fid_centres if self.discs else geometry.project_fiducials()
+        else:
+            self.nominal_fids = np.zeros((0, 2))
+            self.fid_shapes = np.zeros((0, 2, 2))
+        self.fid_gradients = np.zeros((self.f, 2))
+        if fid_gradients is not None:
+            self.fid_gradients = np.asarray(fid_gradients, dtype=float).reshape(self.f, 2)
+        self.project = MarkProjector(geometry)
+        self._grid = None
+        self.history = []  # (index, t, alpha, beta) of the last consecutive poses
+        self.registration = identity(self.width, self.height)
+        self.prev_image = None
+
+    # -- prediction --------------------------------------------------------------------
+
+    def _predict(self, index, t):
+        if not self.history or index - self.history[-1][0] > self.opt.max_coast + 1:
+            return None
+        pts = self.history[-3:]
+        ts = np.array([p[1] for p in pts])
+        ab = np.array([[p[2], p[3]] for p in pts])
+        if len(pts) == 1:
+            return ab[0]
+        # Lagrange extrapolation through the last (up to three) poses
+        out = np.zeros(2)
+        for i in range(len(pts)):
+            w = 1.0
+            for j in range(len(pts)):
+                if j != i:
+                    w *= (t - ts[j]) / (ts[i] - ts[j])
+            out += w * ab[i]
+        return out
+
+    # -- measurement -------------------------------------------------------------------
+
+    def _measure(self, image, alpha0, beta0, registration):
+        """Spots at the poses' projections, registration, pose; returns a dict."""
+        g = self.g
+        shapes = None
+        if self.discs:
+            # the ellipses change with the pose by far less than the prediction's error
+            # matters: taken at the prediction, they are the solution's to ~1e-5 px
+            centres, mark_shapes, projected = g.mark_images(alpha0, beta0)
+            offsets = centres - projected
+            shapes = np.concatenate([mark_shapes, self.fid_shapes])
+        else:
+            centres = g.project_marks(alpha0, beta0)
+            offsets = None
+        marks_pred = registration.inverse_apply(centres)
+        if self.f:
+            fid_pred = registration.inverse_apply(self.nominal_fids)
+            pred = np.vstack([marks_pred, fid_pred])
+        else:
+            pred = marks_pred
+        # a foreshortened mark's window shrinks with its ellipse (mean radius), so that
+        # along the minor axis it keeps clear of whatever surrounds the mark
+        radii = self.radii if shapes is None else np.linalg.det(shapes) ** 0.25
+        gradients = np.vstack([np.zeros((self.m, 2)), self.fid_gradients])
+        spots = fit_spots(
+            image,
+            pred,
+            radii,
+            self.polarity,
+            self.full,
+            self.opt.detect,
+            shapes=shapes,
+            gradients=gradients,
+        )
+        m = self.m
+        ok = spots.status == OK
+        if self.f:
+            fid = np.where(ok[m:, None], spots.centres[m:], np.nan)
+            reg = fit_registration(fid, self.nominal_fids, spots.cov[m:], self.width, self.height)
+        else:
+            fid = np.zeros((0, 2))
+            reg = identity(self.width, self.height)
+        mk_ok = ok[:m]
+        marks = np.full((m, 2), np.nan)
+        if mk_ok.all():
+            marks, cov = reg.apply(spots.centres[:m], spots.cov[:m])
+        else:
+            cov = np.eye(2 * m)
+            if mk_ok.any():
+                mapped, mcov = reg.apply(spots.centres[:m][mk_ok], spots.cov[:m][mk_ok])
+                marks[mk_ok] = mapped
+                idx = np.flatnonzero(np.repeat(mk_ok, 2))
+                cov[idx[:, None], idx[None, :]] = mcov
+        if offsets is not None:
+            # the pose projects the discs' centres: move each ellipse centre onto it
+            marks = marks - offsets
+        pose = solve_pose(
+            self.project,
+            marks,
+            cov,
+            alpha0,
+            beta0,
+            min_marks=self.opt.min_marks,
+            reject=self.opt.reject,
+        )
+        return {
+            "pose": pose,
+            "registration": reg,
+            "marks": np.where(mk_ok[:, None], spots.centres[:m], np.nan),
+            "fiducials": fid,
+            "status": spots.status,
+        }
+
+    def _acquire(self, image):
+        """Search the whole frame, identify the spots, and measure; dict or None."""
+        if self._grid is None:
+            self._grid = PatternGrid(self.g)
+        m = self.m
+        found = []
+        for sign in sorted(set(self.polarity.tolist())):
+            pick = self.polarity == sign
+            r = float(np.median(self.radii[pick]))
+            cand = find_candidates(image, r, sign, self.full)
+            if len(cand):
+                spots = fit_spots(
+                    image, cand, np.full(len(cand), r), np.full(len(cand), sign), self.full
+                )
+                good = spots.ok
+                found.append((sign, spots.centres[good], spots.cov[good]))
+        if not found:
+            return None
+        cands = np.vstack([c for _, c, _ in found])
+        covs = np.concatenate([v for _, _, v in found])
+        if len(cands) == 0:
+            return None
+        # de-duplicate spots found twice (two candidates converging on one spot)
+        keep = np.ones(len(cands), bool)
+        for i in range(len(cands)):
+            if keep[i]:
+                close = np.linalg.norm(cands[i + 1 :] - cands[i], axis=1) < 1.0
+                keep[i + 1 :][close] = False
+        cands, covs = cands[keep], covs[keep]
+        reg = identity(self.width, self.height)
+        taken = np.zeros(len(cands), bool)
+        if self.f:
+            fids, taken = identify_fiducials(cands, self.nominal_fids, self.opt.fiducial_gate)
+            fid_cov = np.tile(np.eye(2) * 1e-4, (self.f, 1, 1))
+            for k in range(self.f):
+                if np.all(np.isfinite(fids[k])):
+                    fid_cov[k] = covs[np.flatnonzero(np.all(cands == fids[k], axis=1))[0]]
+            reg = fit_registration(fids, self.nominal_fids, fid_cov, self.width, self.height)
+        rest = reg.apply(cands[~taken])
+        alpha, beta, assigned, _ = identify_marks(self._grid, rest, self.opt.mark_gate)
+        if np.sum(np.all(np.isfinite(assigned), axis=1)) < self.opt.min_marks:
+            return None
+        first = solve_pose(
+            self.project,
+            assigned,
+            np.eye(2 * m) * 0.01,
+            alpha,
+            beta,
+            min_marks=self.opt.min_marks,
+            reject=1e9,
+        )
+        if not first.success:
+            return None
+        return self._measure(image, first.alpha, first.beta, reg)
+
+    # -- one frame ---------------------------------------------------------------------
+
+    def step(self, frame):
+        """Track one frame; returns (quality, message, measurement dict or None)."""
+        if not frame.ok:
+            return "unreadable", frame.error or "unreadable frame", None
+        image = frame.image
+        prev = self.prev_image
+        # a sparse sample first: a full comparison only for frames that might repeat
+        if (
+            self.opt.flag_repeats
+            and prev is not None
+            and prev.shape == image.shape
+            and np.array_equal(image[::23, ::17], prev[::23, ::17])
+            and np.array_equal(image, prev)
+        ):
+            self.prev_image = image
+            return "duplicate", f"frame {frame.number} repeats the previous image", None
+        self.prev_image = image
+        pred = self._predict(frame.index, frame.time_s)
+        meas = None
+        if pred is not None:
+            meas = self._measure(image, pred[0], pred[1], self.registration)
+            if not meas["pose"].success:
+                meas = None
+        if meas is None:
+            meas = self._acquire(image)
+        if meas is None or not meas["pose"].success:
+            message = "marks not found" if meas is None else meas["pose"].message
+            return "lost", message, meas
+        pose = meas["pose"]
+        self.registration = meas["registration"]
+        if self.history and frame.index - self.history[-1][0] > self.opt.max_coast + 1:
+            self.history = []
+        self.history = [*self.history[-2:], (frame.index, frame.time_s, pose.alpha, pose.beta)]
+        if self.f and meas["registration"].n_used < 2:
+            return "unregistered", "fewer than two fiducials found", meas
+        if pose.used.sum() < self.m:
+            return "partial", f"{int(pose.used.sum())} of {self.m} marks", meas
+        return "ok", "", meas
+
+
+#: Frames, spread over the tracked range, in which the fiducials' background is measured
+GRADIENT_FRAMES = 64
+#: chi-square (2 dof, p = 0.001) above which a fiducial's mean gradient is held fixed
+_GRADIENT_CHI2 = 13.8
+
+
+def fiducial_gradients(source, geometry, options, lo, hi):
+    """The background's gradient around each fiducial, measured over the frames lo..hi-1.
+
+    A fiducial is static on the wall, and so is the wall's shading around it. A gradient
+    across its window that one frame's noise hides (so that the spot fit leaves it out)
+    still pulls the centre the same way in every frame (0.002-0.004 px for 0.05-0.1 grey
+    levels per pixel), and the registration turns that into a bias of every angle. The
+    gradient is measured once, in up to :data:`GRADIENT_FRAMES` frames spread over the
+    range (each fit with its gradient free; their mean), and held fixed in every frame's
+    fit. A fiducial whose mean gradient is not significant over those frames (chi-square,
+    p = 0.001) keeps none, so a flat surround adds no error, and neither does one whose
+    fits agree in every frame (noise-free footage: averaging gains nothing there), and
+    neither does one whose blurred rim reaches the window's edge (soft optics: with no
+    background beyond the rim in the window, a gradient cannot be told from the tail of a
+    profile that is not the model's). Every worker of a split run is given the same
+    gradients.
+
+    Returns
+    -------
+    ndarray of shape (F, 2) [grey levels / px]
+    """
+    full = float(2 ** min(source.bit_depth, 16) - 1)
+    tracker = Tracker(geometry, options, full)
+    f = tracker.f
+    out = np.zeros((f, 2))
+    if f == 0 or hi <= lo:
+        return out
+    picks = np.unique(np.linspace(lo, hi - 1, min(GRADIENT_FRAMES, hi - lo)).round().astype(int))
+    found = []
+    for k in picks:
+        frame = source.read(int(k))
+        if not frame.ok:
+            continue
+        spots = fit_spots(
+            frame.image,
+            tracker.nominal_fids,
+            np.linalg.det(tracker.fid_shapes) ** 0.25,
+            tracker.polarity[tracker.m :],
+            full,
+            options.detect,
+            shapes=tracker.fid_shapes,
+            fit_gradients=True,
+        )
+        # the blurred rim's reach: beyond it the window holds background only
+        reach = spots.radius + FLAT_U * np.sqrt(2.0) * spots.blur
+        found.append(np.where(spots.ok[:, None], np.column_stack([spots.gradients, reach]), np.nan))
+    if len(found) < 4:
+        return out
+    g = np.array(found)  # (frames, F, 3)
+    window = mask_radius(np.linalg.det(tracker.fid_shapes) ** 0.25)
+    for i in range(f):
+        col = g[np.isfinite(g[:, i, 0]), i]
+        if len(col) < 4 or np.median(col[:, 2]) >= window[i]:
+            continue  # the blur fills the window: a gradient is not told from the profile's tail
+        col = col[:, :2]
+        mean = col.mean(axis=0)
+        se = col.std(axis=0, ddof=1) / np.sqrt(len(col))
+        if np.any(se <= 1e-9 * (np.abs(mean) + 1e-12)):
+            continue  # the same in every frame (noise-free): a frame's own fit sees it all
+        if np.sum((mean / se) ** 2) > _GRADIENT_CHI2:
+            out[i] = mean
+    return out

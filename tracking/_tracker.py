@@ -244,7 +244,7 @@ class Tracker:
         return "ok", "", meas
 
 
-#: Frames, spread over the tracked range, in which the fiducials' background is measured
+#: Frames, the first of the tracked range, in which the fiducials' background is measured
 GRADIENT_FRAMES = 64
 #: chi-square (2 dof, p = 0.001) above which a fiducial's mean gradient is held fixed
 _GRADIENT_CHI2 = 13.8
@@ -257,15 +257,16 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     across its window that one frame's noise hides (so that the spot fit leaves it out)
     still pulls the centre the same way in every frame (0.002-0.004 px for 0.05-0.1 grey
     levels per pixel), and the registration turns that into a bias of every angle. The
-    gradient is measured once, in up to :data:`GRADIENT_FRAMES` frames spread over the
-    range (each fit with its gradient free; their mean), and held fixed in every frame's
-    fit. A fiducial whose mean gradient is not significant over those frames (chi-square,
-    p = 0.001) keeps none, so a flat surround adds no error, and neither does one whose
-    fits agree in every frame (noise-free footage: averaging gains nothing there), and
-    neither does one whose blurred rim reaches the window's edge (soft optics: with no
-    background beyond the rim in the window, a gradient cannot be told from the tail of a
-    profile that is not the model's). Every worker of a split run is given the same
-    gradients.
+    gradient is measured once, in the first :data:`GRADIENT_FRAMES` frames of the range
+    (read in order: a compressed video is not made to seek; the wall does not move, and
+    the grain is new in every frame), each fit with its gradient free, and their mean is
+    held fixed in every frame's fit. A fiducial whose mean gradient is not significant
+    over those frames (chi-square, p = 0.001) keeps none, so a flat surround adds no
+    error; nor does one whose fits agree in every frame (noise-free footage: averaging
+    gains nothing there), nor one whose blurred rim reaches the window's edge (soft
+    optics: with no background beyond the rim in the window, a gradient cannot be told
+    from the tail of a profile that is not the model's). Every worker of a split run is
+    given the same gradients.
 
     Returns
     -------
@@ -277,7 +278,7 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     out = np.zeros((f, 2))
     if f == 0 or hi <= lo:
         return out
-    picks = np.unique(np.linspace(lo, hi - 1, min(GRADIENT_FRAMES, hi - lo)).round().astype(int))
+    picks = range(lo, min(lo + GRADIENT_FRAMES, hi))
     found = []
     for k in picks:
         frame = source.read(int(k))

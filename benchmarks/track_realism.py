@@ -16,11 +16,11 @@ releases at rest from 39 deg of total incidence in 8 directions (15 frames each,
 30-40 deg) give that band independent frames, and each band's sigma / RMS comes with its
 5-95 % sampling interval. The truth is the exposure's mean angle (what a motion-blurred
 picture shows). For each condition it prints the share of frames tracked, the RMS error,
-the bias (mean error, and the angle-proportional part: the slope of the error on the
-angle times 40 deg), the median reported sigma over the RMS error, and for the flat-disc
-conditions the same per 10 deg band of total incidence together with the RMS error over
-the Cramer-Rao bound of the marks (blurred ellipses approximated by blurred circles of the
-same area; jitter a nuisance).
+the bias (mean error, with its standard error from the films' means, and the
+angle-proportional part: the slope of the error on the angle times 40 deg), the median
+reported sigma over the RMS error, and for the flat-disc conditions the same per 10 deg
+band of total incidence together with the RMS error over the Cramer-Rao bound of the marks
+(blurred ellipses approximated by blurred circles of the same area; jitter a nuisance).
 
 ``null-films`` renders N seeds of the `null` motion (no effect) as flat-disc footage with
 the default defects, tracks each and writes OUTDIR/seed_<k>/angles.csv (with truth.csv and
@@ -257,12 +257,17 @@ def run_condition(name, seconds, seeds, tmp, band_seeds=()):
             crb_parts.append((folder, geometry))
     ea, eb, sa, sb, a_true, b_true = (np.concatenate(cols[k]) for k in keys)
     row = {"name": name, **totals, "tracked": totals["tracked"] / totals["frames"]}
-    for axis, e, s, x in (("alpha", ea, sa, a_true), ("beta", eb, sb, b_true)):
+    for axis, e, s, x, key in (("alpha", ea, sa, a_true, "ea"), ("beta", eb, sb, b_true, "eb")):
         rms, bias, ratio = stats(e, s)
         slope = float(np.polyfit(x, e, 1)[0])
+        # the bias's standard error from the films' own means: each film's fiducials carry
+        # a static error of their own, which frames of one film do not average out
+        means = [float(np.mean(c)) for c in cols[key] if len(c)]
+        se = float(np.std(means, ddof=1) / math.sqrt(len(means))) if len(means) > 2 else math.nan
         row[axis] = {
             "rms_deg": math.degrees(rms),
             "bias_deg": math.degrees(bias),
+            "bias_se_deg": math.degrees(se),
             "max_deg": math.degrees(float(np.max(np.abs(e)))),
             "prop_bias_deg": math.degrees(slope * math.radians(40.0)),
             "sigma_ratio": ratio,
@@ -306,6 +311,7 @@ def print_row(row):
     print(
         f"{row['name']:16s} {100 * row['tracked']:6.1f} %  partial {row['partial']:3d}  "
         f"RMS {a['rms_deg']:.5f} {b['rms_deg']:.5f}  bias {a['bias_deg']:+.5f} {b['bias_deg']:+.5f}"
+        f" (se {a['bias_se_deg']:.5f} {b['bias_se_deg']:.5f})"
         f"  prop {a['prop_bias_deg']:+.5f} {b['prop_bias_deg']:+.5f}  "
         f"max {a['max_deg']:.4f} {b['max_deg']:.4f}  "
         f"sigma/RMS {a['sigma_ratio']:.2f} {b['sigma_ratio']:.2f}   "

@@ -13,8 +13,10 @@ the directions they mimic, so they do not pass for structure. The statistic is c
 a chi-square of as many degrees of freedom as the candidate adds, Bonferroni-corrected over
 the candidates of the round (and over the frequencies searched, for periodic forcing). The
 best candidate enters when its corrected p-value is below ``level``, its size reaches the
-detection threshold of these records (the size the test would name in 90 % of such records,
-from the candidate's colour-corrected bound) *and* it predicts held-out data (interleaved
+detection threshold of these records (the true size the significance test alone would pass
+in 90 % of such records, from the candidate's colour-corrected bound; since the estimate
+must reach it, the whole rule names an effect of that true size in about half of them, and
+one of ``(z + 2 x 1.28) sigma`` in 90 %) *and* it predicts held-out data (interleaved
 blocks a quarter period long) better than the current model by more than the sampling scatter
 of that comparison (a Diebold-Mariano statistic above 1). For records carrying a tracker's
 sigma columns, what the effect explains (the RMS of the residual it removes) must also
@@ -74,8 +76,9 @@ MAX_FITTED = 4
 SCREEN_FRACTION_FORCING = 0.8
 # The hold-out comparison must beat its own sampling scatter: Diebold-Mariano z above this.
 HOLDOUT_Z = 1.0
-# Power used to state an effect's detection threshold: the size at which the test names it
-# in 90 % of records like this one.
+# Power used to state an effect's detection threshold: the true size at which the
+# significance test alone passes in 90 % of records like this one (the estimate must then
+# reach that size, so the whole rule names it in about half of them).
 DETECTION_POWER_Z = 1.2816
 
 
@@ -116,7 +119,11 @@ def _searchable(name, status, n_records):
 
 
 def _detection_threshold(extended, name, n_pool, level):
-    """The size of effect ``name``'s primary parameter these records would detect (90 %)."""
+    """The detection threshold of effect ``name``'s primary parameter: ``(z + 1.28) sigma``.
+
+    The true size at which the significance test alone passes in 90 % of such records; the
+    estimate must reach it to be named.
+    """
     primary = EFFECTS[name].parameters[0].name
     i = extended.names.index(primary)
     std = extended.std[i]
@@ -316,7 +323,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
                 entry["cycles"] = float(f * duration)
                 if f * duration < 1.0:
                     continue
-            # named only when its size reaches what these records detect 90 % of the time:
+            # named only when its estimated size reaches the records' detection threshold:
             # a marginal pass on coloured tracker error is not an effect
             # and only when what it explains stands above the tracker's own bias budget
             explained = np.sqrt(max(current.srsq - trial.srsq, 0.0) / current.n_observations)

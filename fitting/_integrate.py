@@ -307,8 +307,9 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
     for i in range(n):
         for k in range(4):
             y[k] = X[i, k]
+        # a typed (not literal) True: the RK4 loop's compiled version serves here too
         derivative(times[i], y, theta, term_int, term_sign, term_width, drift, forcing,
-                    n_theta, True, A, B, dy)  # fmt: skip
+                    n_theta, np.bool_(True), A, B, dy)  # fmt: skip
         rate = 0.0
         for axis in range(2):
             angle, speed = 2 * axis, 2 * axis + 1

@@ -394,7 +394,9 @@ def fit_spots_kernel(
             if kx - half < 0 or ky - half < 0 or kx + half >= w_img or ky + half >= h_img:
                 good = False
                 break
-            n = 0
+            # typed int64 from the start: a literal 0 would have numba compile every callee
+            # taking n twice (once for Literal[int](0) while it infers the loop), ~3 s more
+            n = np.int64(0)
             peak = 0.0
             for j in range(-half, half + 1):
                 for i in range(-half, half + 1):

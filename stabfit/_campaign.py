@@ -139,9 +139,18 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         client = stack.enter_context(connect_scheduler(scheduler)) if scheduler else None
         stack.enter_context(output_lock(outdir))
         clean_stale(outdir)
-        outdir = _prepare_outdir(outdir).absolute()
-        return _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
-                         on_row, started)  # fmt: skip
+        created = not Path(outdir).exists()
+        try:
+            outdir = _prepare_outdir(outdir).absolute()
+            return _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
+                             on_row, started)  # fmt: skip
+        except KeyboardInterrupt:
+            # interrupted between making OUTDIR and the campaign's own summary: it still
+            # gets one, of the nothing that finished, so an OUTDIR always has its summary
+            if created and Path(outdir).is_dir() and not (Path(outdir) / SUMMARY).exists():
+                with commit():
+                    _write_summary(Path(outdir).absolute(), [])
+            raise
 
 
 def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine, on_row, started):

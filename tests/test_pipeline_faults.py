@@ -189,3 +189,26 @@ def test_one_clear_line(inputs, tmp_path, capsys, command, expected):
     assert not new.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written anywhere
     assert sorted(p.name for p in inputs["busy"].iterdir()) == busy_before
+
+
+def test_an_interrupt_right_after_the_outdir_is_made_leaves_its_summary(tmp_path, monkeypatch):
+    # SIGINT between OUTDIR's mkdir and the campaign's own handler: the folder must not be
+    # left without summary.csv (seen once in the interrupt tests: out_2 with no summary)
+    import stabfit._campaign as campaign_module
+
+    camp = tmp_path / "campaign"
+    (camp / "run_a").mkdir(parents=True)
+    (camp / "run_a" / "frame_0001.png").write_bytes(b"")
+    rig = tmp_path / "rig.toml"
+    rig.write_text("")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign_module, "_campaign", interrupted)
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        campaign_module.run_campaign(camp, rig, out)
+    lines = (out / "summary.csv").read_text(encoding="utf-8").splitlines()
+    assert len(lines) == 1 and lines[0].startswith("run,")
+    assert sorted(p.name for p in out.iterdir()) == ["summary.csv"]

@@ -72,7 +72,8 @@ def _check_outdir_placement(outdir, campaign, rig):
         raise OutputExists(f"{outdir}: lies inside a run of the campaign; choose another --out")
 
 
-def _prepare_outdir(outdir):
+def _check_outdir(outdir):
+    """OUTDIR is new (its parent exists) or an earlier batch's output; returns it absolute."""
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise OutputExists(f"{outdir}: exists and is not a folder; choose another --out")
@@ -83,11 +84,9 @@ def _prepare_outdir(outdir):
             raise OutputExists(
                 f"{outdir}: exists and is not a stabfit batch output; choose a new --out folder"
             )
-        return outdir
-    if not outdir.absolute().parent.is_dir():
+    elif not outdir.absolute().parent.is_dir():
         raise OutputExists(f"{outdir}: folder {outdir.absolute().parent} does not exist")
-    outdir.mkdir()
-    return outdir
+    return outdir.absolute()
 
 
 def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_rate=None,
@@ -139,18 +138,9 @@ def run_campaign(campaign, rig, outdir, *, scheduler=None, workers=None, frame_r
         client = stack.enter_context(connect_scheduler(scheduler)) if scheduler else None
         stack.enter_context(output_lock(outdir))
         clean_stale(outdir)
-        created = not Path(outdir).exists()
-        try:
-            outdir = _prepare_outdir(outdir).absolute()
-            return _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
-                             on_row, started)  # fmt: skip
-        except KeyboardInterrupt:
-            # interrupted between making OUTDIR and the campaign's own summary: it still
-            # gets one, of the nothing that finished, so an OUTDIR always has its summary
-            if created and Path(outdir).is_dir() and not (Path(outdir) / SUMMARY).exists():
-                with commit():
-                    _write_summary(Path(outdir).absolute(), [])
-            raise
+        outdir = _check_outdir(outdir)
+        return _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
+                         on_row, started)  # fmt: skip
 
 
 def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine, on_row, started):
@@ -167,7 +157,9 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
         done(task[4], row)
 
     try:
-        # from here an interruption leaves a summary of what finished
+        # from here an interruption leaves a summary of what finished (made with OUTDIR, so
+        # that an OUTDIR is never left without one)
+        outdir.mkdir(exist_ok=True)
         tasks = []
         for name, path, reason in entries:
             relative = path.name
@@ -198,8 +190,9 @@ def _campaign(entries, rig, outdir, client, workers, frame_rate, force, combine,
             run_local(tasks, workers, on_result)
     except KeyboardInterrupt:
         # what finished is kept and summarised; the rest is redone by the next batch
-        with commit():
-            _write_summary(outdir, [rows[name] for name, _, _ in entries if name in rows])
+        if outdir.is_dir():
+            with commit():
+                _write_summary(outdir, [rows[name] for name, _, _ in entries if name in rows])
         raise
     ordered = [rows[name] for name, _, _ in entries]
     if combine:

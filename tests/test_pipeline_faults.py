@@ -192,8 +192,8 @@ def test_one_clear_line(inputs, tmp_path, capsys, command, expected):
 
 
 def test_an_interrupt_right_after_the_outdir_is_made_leaves_its_summary(tmp_path, monkeypatch):
-    # SIGINT between OUTDIR's mkdir and the campaign's own handler: the folder must not be
-    # left without summary.csv (seen once in the interrupt tests: out_2 with no summary)
+    # SIGINT right after OUTDIR's mkdir: the folder must not be left without summary.csv
+    # (seen once in the interrupt tests, when the mkdir came before the campaign's handler)
     import stabfit._campaign as campaign_module
 
     camp = tmp_path / "campaign"
@@ -205,7 +205,8 @@ def test_an_interrupt_right_after_the_outdir_is_made_leaves_its_summary(tmp_path
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(campaign_module, "_campaign", interrupted)
+    # the first call after the mkdir: the run's folder name checked against OUTDIR
+    monkeypatch.setattr(campaign_module, "confined", interrupted)
     out = tmp_path / "out"
     with pytest.raises(KeyboardInterrupt):
         campaign_module.run_campaign(camp, rig, out)

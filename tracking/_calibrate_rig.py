@@ -112,7 +112,7 @@ def _read_frames(source, known, geometry):
                 images.append(None)
                 unreadable.append((int(frame.number), frame.error or "unreadable frame"))
             numbers.append(int(frame.number))
-        full = float(2 ** min(src.bit_depth, 16) - 1)
+        full = src.full_scale
     finally:
         if owned:
             src.close()

@@ -130,6 +130,8 @@ class FrameSource:
         Significant bits per pixel (8, 10, 12, 16, ...).
     dtype : numpy.dtype
         ``uint8`` for ``bit_depth <= 8``, else ``uint16``.
+    full_scale : float
+        The largest grey level of that bit depth (255, 1023, 4095, 65535).
     frame_rate : float
         Stored frames per second [1/s] (a Photron save step of 100 at 15 000 fps gives 150).
     frame_numbers : ndarray of shape (n_frames,), int64
@@ -162,6 +164,7 @@ class FrameSource:
         self.height = int(height)
         self.bit_depth = int(bit_depth)
         self.dtype = np.dtype(np.uint8 if self.bit_depth <= 8 else np.uint16)
+        self.full_scale = float(2 ** min(self.bit_depth, 16) - 1)
         self.frame_numbers = np.asarray(frame_numbers, dtype=np.int64)
         self.frame_numbers.setflags(write=False)
         self.times = np.asarray(times, dtype=float)

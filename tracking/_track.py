@@ -209,7 +209,7 @@ def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0, fid_
     searches come from where a single pass's would. ``fid_gradients``: the film's
     :func:`fiducial_gradients` (measured over lo..hi-1 when not given).
     """
-    full = float(2 ** min(source.bit_depth, 16) - 1)
+    full = source.full_scale
     if fid_gradients is None:
         fid_gradients = fiducial_gradients(source, geometry, options, lo, hi)
     tracker = Tracker(geometry, options, full, fid_gradients)

@@ -272,7 +272,7 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     -------
     ndarray of shape (F, 2) [grey levels / px]
     """
-    full = float(2 ** min(source.bit_depth, 16) - 1)
+    full = source.full_scale
     tracker = Tracker(geometry, options, full)
     f = tracker.f
     out = np.zeros((f, 2))

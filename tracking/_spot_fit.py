@@ -20,7 +20,9 @@ _MAX_PIX = 1024
 FLAT_U = 2.0  # |rim distance| / (sqrt 2 s) beyond which the profile is flat (erfc < 0.5 %)
 _MIN_FLAT = 24  # fewest flat pixels for the noise scale (else all residuals)
 _MAX_RIM_LOST = 0.15  # share of rim pixels the robust passes may discard before CLUTTER
-_HARMONIC_CHI2 = 13.8  # chi-square (2 dof, p = 0.001) of a once-around background: refit
+#: chi-square of 2 degrees of freedom at p = 0.001: a once-around background pattern beyond
+#: this refits the spot with it; a fiducial's gradient beyond it over many frames is held
+CHI2_2DOF = 13.8
 _PROFILE_ALLOWANCE = 0.01  # rim misfit allowed for optics other than the model's [amplitude]
 _MAX_RIM_MISFIT = 2.5  # rim RMS residual over noise-plus-allowance beyond which: CLUTTER
 _SQRT2 = math.sqrt(2.0)
@@ -181,7 +183,8 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
         g[:] = 0.0
         h[:, :] = 0.0
     inv = 1.0 / (_SQRT2 * p[5])
-    harmonic = npar > 6 or p[8] != 0.0 or p[9] != 0.0
+    # the background terms (harmonic and gradient) in the model: the slow path
+    background = npar > 6 or p[8] != 0.0 or p[9] != 0.0
     # a measurement of the gradient (``npar`` = _N_PAR) fits it instead of the harmonic
     measure = npar > _N_FIT
     cost = 0.0
@@ -189,7 +192,7 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
         dx = xs[k] - p[0]
         dy = ys[k] - p[1]
         wk = wt[k]
-        if not harmonic:
+        if not background:
             dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
             u = dist * inv
             if u > 4.5 or u < -4.5:
@@ -237,7 +240,7 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
         jac[2] = e
         jac[3] = 1.0
         jac[5] = -dmdu * u / p[5]
-        if harmonic:
+        if background:
             if rp > 1e-9:
                 # the background's angle around the centre moves with the centre
                 r3 = rp * rp * rp
@@ -521,7 +524,7 @@ def fit_spots_kernel(
                 z2 = 0.0
                 if cc > 0.0 and nn > 0.0:
                     z2 = (sc * sc / cc + ss * ss / nn) / (scale_cov * scale_cov)
-                if z2 <= _HARMONIC_CHI2:
+                if z2 <= CHI2_2DOF:
                     break
                 npar = 8
             if not good:

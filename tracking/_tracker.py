@@ -11,7 +11,7 @@ from tracking._detect import OK, find_candidates, fit_spots, mask_radius
 from tracking._identify import PatternGrid, identify_fiducials, identify_marks
 from tracking._pose import MarkProjector, solve_pose
 from tracking._register import fit_registration, identity
-from tracking._spot_fit import FLAT_U
+from tracking._spot_fit import CHI2_2DOF, FLAT_U
 
 
 class Tracker:
@@ -246,8 +246,6 @@ class Tracker:
 
 #: Frames, the first of the tracked range, in which the fiducials' background is measured
 GRADIENT_FRAMES = 64
-#: chi-square (2 dof, p = 0.001) above which a fiducial's mean gradient is held fixed
-_GRADIENT_CHI2 = 13.8
 
 
 def fiducial_gradients(source, geometry, options, lo, hi):
@@ -279,6 +277,7 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     if f == 0 or hi <= lo:
         return out
     picks = range(lo, min(lo + GRADIENT_FRAMES, hi))
+    radii = np.linalg.det(tracker.fid_shapes) ** 0.25
     found = []
     for k in picks:
         frame = source.read(int(k))
@@ -287,7 +286,7 @@ def fiducial_gradients(source, geometry, options, lo, hi):
         spots = fit_spots(
             frame.image,
             tracker.nominal_fids,
-            np.linalg.det(tracker.fid_shapes) ** 0.25,
+            radii,
             tracker.polarity[tracker.m :],
             full,
             options.detect,
@@ -300,7 +299,7 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     if len(found) < 4:
         return out
     g = np.array(found)  # (frames, F, 3)
-    window = mask_radius(np.linalg.det(tracker.fid_shapes) ** 0.25)
+    window = mask_radius(radii)
     for i in range(f):
         col = g[np.isfinite(g[:, i, 0]), i]
         if len(col) < 4 or np.median(col[:, 2]) >= window[i]:
@@ -310,6 +309,6 @@ def fiducial_gradients(source, geometry, options, lo, hi):
         se = col.std(axis=0, ddof=1) / np.sqrt(len(col))
         if np.any(se <= 1e-9 * (np.abs(mean) + 1e-12)):
             continue  # the same in every frame (noise-free): a frame's own fit sees it all
-        if np.sum((mean / se) ** 2) > _GRADIENT_CHI2:
+        if np.sum((mean / se) ** 2) > CHI2_2DOF:
             out[i] = mean
     return out

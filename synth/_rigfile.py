@@ -9,9 +9,10 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from stabfit_common import toml_document, toml_table
 from synth._errors import InputError
 from synth._scene import ModelShape, default_shape, shape_from_table
-from tracking import default_geometry, geometry_to_toml, load_geometry, toml_value
+from tracking import default_geometry, geometry_to_toml, load_geometry
 
 SEED_PHYSICS = {
     "units": {"system": "imperial", "polynomial_angle": "rad"},
@@ -19,16 +20,23 @@ SEED_PHYSICS = {
     "model": {"reference_length": 1.0 / 12.0, "Iy": 5.1e-4, "Iz": 4.5e-4},
 }
 
+#: The comment after each physics key, by table, in the order the tables are written.
 _PHYSICS_COMMENTS = {
-    ("units", "system"): '"imperial" (ft, slug, s, lbf) or "si" (m, kg, s, N)',
-    ("units", "polynomial_angle"): 'unit of delta in the *2 coefficients: "rad" or "deg"',
-    ("flow", "speed"): "u [ft/s | m/s]",
-    ("flow", "density"): "rho [slug/ft^3 | kg/m^3]; Q = rho u^2 / 2 unless dynamic_pressure",
-    ("flow", "dynamic_pressure"): "Q [lbf/ft^2 | Pa]",
-    ("model", "reference_length"): "d, body diameter [ft | m]",
-    ("model", "reference_area"): "S [ft^2 | m^2]; defaults to pi d^2 / 4",
-    ("model", "Iy"): "pitch moment of inertia [slug ft^2 | kg m^2]",
-    ("model", "Iz"): "yaw moment of inertia [slug ft^2 | kg m^2]",
+    "units": {
+        "system": '"imperial" (ft, slug, s, lbf) or "si" (m, kg, s, N)',
+        "polynomial_angle": 'unit of delta in the *2 coefficients: "rad" or "deg"',
+    },
+    "flow": {
+        "speed": "u [ft/s | m/s]",
+        "density": "rho [slug/ft^3 | kg/m^3]; Q = rho u^2 / 2 unless dynamic_pressure",
+        "dynamic_pressure": "Q [lbf/ft^2 | Pa]",
+    },
+    "model": {
+        "reference_length": "d, body diameter [ft | m]",
+        "reference_area": "S [ft^2 | m^2]; defaults to pi d^2 / 4",
+        "Iy": "pitch moment of inertia [slug ft^2 | kg m^2]",
+        "Iz": "yaw moment of inertia [slug ft^2 | kg m^2]",
+    },
 }
 
 
@@ -57,17 +65,31 @@ class SynthRig:
     source: str
 
     def to_toml(self, header=()):
-        """The complete, commented rig.toml text of this rig."""
-        lines = [f"# {h}" for h in header]
-        lines.append("# rig.toml: physics (docs/contracts.md), geometry and shape (docs/rig.md).")
-        for table in ("units", "flow", "model"):
-            lines += ["", f"[{table}]"]
-            for key, value in self.physics_tables.get(table, {}).items():
-                comment = _PHYSICS_COMMENTS.get((table, key))
-                text = f"{key} = {toml_value(value)}"
-                lines.append(f"{text}  # {comment}" if comment else text)
-        lines += ["", geometry_to_toml(self.geometry).rstrip("\n"), "", self.shape.to_toml()]
-        return "\n".join(lines)
+        """The complete, commented rig.toml text of this rig.
+
+        Parameters
+        ----------
+        header : sequence of str
+            Comment lines at the top (without the ``#``).
+
+        Returns
+        -------
+        str
+            The physics tables, the geometry (:func:`tracking.geometry_to_toml`) and the
+            ``[shape]`` table, each written by stabfit_common's TOML writer.
+        """
+        physics = toml_document(
+            [
+                (table, toml_table(self.physics_tables.get(table, {}), notes))
+                for table, notes in _PHYSICS_COMMENTS.items()
+            ],
+            header=[
+                *header,
+                "rig.toml: physics (docs/contracts.md), geometry and shape (docs/rig.md).",
+            ],
+        )
+        parts = (physics, geometry_to_toml(self.geometry), self.shape.to_toml())
+        return "\n".join(part.rstrip("\n") + "\n" for part in parts)
 
 
 def _physics(data, label):

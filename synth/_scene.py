@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from stabfit_common import check_table_keys
+from stabfit_common import check_table_keys, toml_document, toml_table
 from synth._errors import InputError
 from tracking import SEED_DIAMETER
 
@@ -88,10 +88,10 @@ class ModelShape:
 
     def to_toml(self):
         """The ``[shape]`` table as commented TOML text."""
-        lines = ["[shape]                      # the rendered model (synth only), B frame"]
-        for key, value in self.to_dict().items():
-            lines.append(f"{key} = {float(value)!r}  # {_SHAPE_COMMENTS[key]}")
-        return "\n".join(lines) + "\n"
+        table = toml_table(
+            self.to_dict(), _SHAPE_COMMENTS, "the rendered model (synth only), B frame"
+        )
+        return toml_document([("shape", table)])
 
 
 def default_shape(diameter=SEED_DIAMETER):

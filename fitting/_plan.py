@@ -40,10 +40,6 @@ from fitting._terms import EFFECTS, TRENDS
 
 #: The delta^2 damping terms, the default target (the Note got 16-17 % error on them).
 DELTA2_DAMPING = ("Cmq2", "Cnr2")
-#: Values of the parameters that are not sizes when an effect's threshold is predicted (the
-#: detection benchmark's: a 9 Hz forcing, phase 0.5 rad at the release).
-FIXED = {"periodic_forcing_pitch": {"f": 9.0, "phi": 0.5},
-         "periodic_forcing_yaw": {"f": 9.0, "phi": 0.5}}  # fmt: skip
 KINDS = ("combined", "single-axis")
 #: The issues' reference measurement noise, 0.03 deg [rad], and a gimbal's usual largest safe
 #: release, 35 deg [rad] (the detection benchmark releases from 20-35 deg).
@@ -321,7 +317,8 @@ def predict(schedule, rigs, prior, noise, frame_rate, thresholds=False):
         z = np.sqrt(stats.chi2.isf(LEVEL / max(len(pool), 1), 1)) + 2 * DETECTION_POWER_Z
         for name in pool:
             effect = _effect(name)
-            extra = {f"{name}.{k}": v for k, v in FIXED.get(name, {}).items()}
+            # the parameters that are not sizes at the detection benchmark's values
+            extra = effect.detection.fixed if effect.detection else {}
             cov_e, model = _covariance(schedule, rigs, (name,), values | extra, noise, frame_rate)
             i = model.names.index(effect.parameters[0].name)
             found[name] = float(z * np.sqrt(cov_e[i, i]))

@@ -111,13 +111,16 @@ class Detection:
     rate, the grid value at or above it, its rate); the latter is the documented minimum
     detectable magnitude, :attr:`threshold`. ``first`` is the unit of the named-alone
     benchmark's "k x" (the first version's threshold); ``ceiling`` a physical bound on the
-    magnitudes that benchmark flies, or None.
+    magnitudes that benchmark flies, or None; ``fixed`` the values ({parameter: value}) the
+    benchmark holds the parameters that are not sizes at (a forcing's frequency and phase),
+    which a predicted threshold (``fitting.plan``) takes too.
     """
 
     grid_top: float
     measured: tuple
     first: float
     ceiling: float | None = None
+    fixed: dict = field(default_factory=dict)
 
     @property
     def threshold(self):
@@ -159,7 +162,7 @@ class Effect:
             if self.name != "baseline" and not p.name.startswith(self.name + "."):
                 raise ValueError(f"effect {self.name}: parameter {p.name} lacks its prefix")
         used = {t.parameter for t in (*self.terms, *self.readout)} | set(self.default)
-        used |= set(self.readings)
+        used |= set(self.readings) | set(self.detection.fixed if self.detection else ())
         if not used <= names:
             raise ValueError(f"effect {self.name}: unknown parameters {sorted(used - names)}")
         if self.readout and self.kind != "output":

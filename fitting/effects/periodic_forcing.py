@@ -36,7 +36,14 @@ EFFECTS = tuple(
             f"periodic_forcing_{suffix}.f": Reading("forcing frequency", lambda rig: 1.0, "Hz"),
         },
         signed=False,
-        detection=Detection(grid_top=2.0, measured=_MEASURED[axis], first=1.0),
+        # measured with a 9 Hz forcing (between the modes' second and fifth harmonics, as
+        # buffet or shedding would be), phase 0.5 rad at the release
+        detection=Detection(
+            grid_top=2.0,
+            measured=_MEASURED[axis],
+            first=1.0,
+            fixed={f"periodic_forcing_{suffix}.f": 9.0, f"periodic_forcing_{suffix}.phi": 0.5},
+        ),
     )
     for axis, suffix in enumerate(("pitch", "yaw"))
 )

@@ -117,40 +117,38 @@ def _bad_cases(src, angles, rig, tmp):
     existing_report.mkdir()
     out = str(tmp / "diagnosis.json")
     a, r = str(angles), str(rig)
-    return [
-        ([str(empty), "--rig", r, "--out", out],
-         f"{empty}: no header row; expected columns t_s, alpha_rad, beta_rad"),
-        ([str(binary), "--rig", r, "--out", out], f"{binary}: not a text CSV file"),
-        ([str(ragged), "--rig", r, "--out", out],
-         f"{ragged}: line 3 has 2 cells, the header has 3"),
-        ([str(no_beta), "--rig", r, "--out", out],
-         f"{no_beta}: missing column 'alpha_rad' or 'beta_rad' (or '_deg'): give one axis at "
+    # each bad angles file, with the good rig, and each bad rig, with the good angles: the
+    # message names the file
+    bad_angles = [
+        (empty, "no header row; expected columns t_s, alpha_rad, beta_rad"),
+        (binary, "not a text CSV file"),
+        (ragged, "line 3 has 2 cells, the header has 3"),
+        (no_beta, "missing column 'alpha_rad' or 'beta_rad' (or '_deg'): give one axis at "
          "least; header is ['t_s', 'frame']"),
-        ([str(misnamed), "--rig", r, "--out", out],
-         f"{misnamed}: missing column 't_s' (time in seconds); header is "
+        (misnamed, "missing column 't_s' (time in seconds); header is "
          "['time', 'alpha_rad', 'beta_rad']"),
-        ([str(text), "--rig", r, "--out", out],
-         f"{text}: line 3, column 'beta_rad': 'zz' is not a number"),
-        ([str(few), "--rig", r, "--out", out], f"{few}: 5 samples; at least 10 are needed"),
-        ([str(no_beta_values), "--rig", r, "--out", out],
-         f"{no_beta_values}: channel beta_rad has no values (all samples missing)"),
+        (text, "line 3, column 'beta_rad': 'zz' is not a number"),
+        (few, "5 samples; at least 10 are needed"),
+        (no_beta_values, "channel beta_rad has no values (all samples missing)"),
+        (src / "nope.csv", "angles file not found"),
+    ]  # fmt: skip
+    bad_rigs = [
+        (src / "nope.toml", "rig file not found"),
+        (rig_missing, "missing key 'Iy' in [model]"),
+        (rig_zero, "[model] Iz = 0.0 must be positive"),
+        (rig_unknown, "unknown key 'Ix' in [model]; expected one of reference_length, "
+         "reference_area, Iy, Iz"),
+        (rig_garbled, "not valid TOML (Expected ']' at the end of a table declaration "
+         "(at line 1, column 6))"),
+    ]  # fmt: skip
+    return [
+        *(([str(path), "--rig", r, "--out", out], f"{path}: {message}")
+          for path, message in bad_angles),
         ([str(tiny), "--rig", r, "--out", out],
          "24 measured values for 14 unknowns; a record this short cannot be fitted (give at "
          "least twice as many samples as unknowns)"),
-        ([str(src / "nope.csv"), "--rig", r, "--out", out], f"{src / 'nope.csv'}: angles file "
-         "not found"),
-        ([a, "--rig", str(src / "nope.toml"), "--out", out],
-         f"{src / 'nope.toml'}: rig file not found"),
-        ([a, "--rig", str(rig_missing), "--out", out],
-         f"{rig_missing}: missing key 'Iy' in [model]"),
-        ([a, "--rig", str(rig_zero), "--out", out],
-         f"{rig_zero}: [model] Iz = 0.0 must be positive"),
-        ([a, "--rig", str(rig_unknown), "--out", out],
-         f"{rig_unknown}: unknown key 'Ix' in [model]; expected one of reference_length, "
-         "reference_area, Iy, Iz"),
-        ([a, "--rig", str(rig_garbled), "--out", out],
-         f"{rig_garbled}: not valid TOML (Expected ']' at the end of a table declaration "
-         "(at line 1, column 6))"),
+        *(([a, "--rig", str(path), "--out", out], f"{path}: {message}")
+          for path, message in bad_rigs),
         ([a, "--rig", r, "--out", str(exists)],
          f"{exists}: already exists; pass --force to replace it"),
         ([a, "--rig", r, "--out", out, "--report", str(existing_report)],

@@ -49,12 +49,21 @@ def thresholded_centroid(image, cx, cy, half=8):
     return np.array([xs.mean() + x0, ys.mean() + y0])
 
 
-def test_fit_beats_the_pixel_locking_floor_of_a_thresholded_centroid():
-    rng = np.random.default_rng(1)
-    fit_err, cen_err = [], []
-    for _ in range(60):
+def random_marks(seed, count):
+    """Clean light marks (radius 3.5 px, edge blur 0.7 px) on a 40x40 px wall, one at a time.
+
+    Each centre is random in [20, 21) px on both axes. Yields ``(rng, cx, cy, image)``, the
+    generator passed on for what a test draws next.
+    """
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
         cx, cy = rng.uniform(20, 21, 2)
-        img = draw_mark(np.full((40, 40), 0.42), cx, cy, 3.5, 0.7, 0.92, 0.06)
+        yield rng, cx, cy, draw_mark(np.full((40, 40), 0.42), cx, cy, 3.5, 0.7, 0.92, 0.06)
+
+
+def test_fit_beats_the_pixel_locking_floor_of_a_thresholded_centroid():
+    fit_err, cen_err = [], []
+    for _, cx, cy, img in random_marks(1, 60):
         im8 = to_u8(img)  # noise-free but quantised
         spots = fit_spots(im8, [[cx + 0.6, cy - 0.6]], [3.5], [1.0], FULL)
         assert spots.status[0] == OK
@@ -106,11 +115,8 @@ def test_result_does_not_depend_on_the_exact_prediction():
 
 
 def test_dust_on_a_mark_is_downweighted():
-    rng = np.random.default_rng(11)
     shifts_robust, shifts_plain = [], []
-    for _ in range(30):
-        cx, cy = rng.uniform(20, 21, 2)
-        img = draw_mark(np.full((40, 40), 0.42), cx, cy, 3.5, 0.7, 0.92, 0.06)
+    for rng, cx, cy, img in random_marks(11, 30):
         # a dark speck of radius 1.2 px on the mark's edge
         ang = rng.uniform(0, 2 * np.pi)
         sx, sy = cx + 3.5 * np.cos(ang), cy + 3.5 * np.sin(ang)

@@ -35,7 +35,6 @@ class ArraySource(FrameSource):
             height=frames.shape[1],
             bit_depth=bit_depth or (8 if frames.dtype == np.uint8 else 16),
             frame_numbers=np.arange(n),
-            times=np.arange(n) / float(frame_rate),
             frame_rate=frame_rate,
             time_source="frame_rate argument",
             header={},

@@ -154,11 +154,17 @@ class FrameSource:
         height,
         bit_depth,
         frame_numbers,
-        times,
         frame_rate,
         time_source,
         header,
+        numbering_rate=None,
     ):
+        """Set the source's geometry and timing (every subclass's ``__init__`` calls it).
+
+        The frame times follow the module's convention, ``frame_numbers / numbering_rate``:
+        ``numbering_rate`` is the rate [frames/s] the camera numbers its frames at, which is
+        ``frame_rate`` unless the camera stored only every n-th frame (a Photron save step).
+        """
         self.path = Path(path)
         self.width = int(width)
         self.height = int(height)
@@ -167,7 +173,7 @@ class FrameSource:
         self.full_scale = float(2 ** min(self.bit_depth, 16) - 1)
         self.frame_numbers = np.asarray(frame_numbers, dtype=np.int64)
         self.frame_numbers.setflags(write=False)
-        self.times = np.asarray(times, dtype=float)
+        self.times = self.frame_numbers / float(numbering_rate or frame_rate)
         self.times.setflags(write=False)
         self.frame_rate = float(frame_rate)
         self.time_source = str(time_source)

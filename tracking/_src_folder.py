@@ -240,7 +240,6 @@ class FolderSource(FrameSource):
             height=height,
             bit_depth=bit_depth,
             frame_numbers=numbers,
-            times=numbers / frame_rate,
             frame_rate=frame_rate,
             time_source=time_source,
             header={

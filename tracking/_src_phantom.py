@@ -154,7 +154,6 @@ class CineSource(FrameSource):
             height=height,
             bit_depth=bit_depth,
             frame_numbers=numbers,
-            times=numbers / frame_rate,
             frame_rate=frame_rate,
             time_source="cine header",
             header={

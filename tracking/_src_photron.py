@@ -211,8 +211,8 @@ class PhotronSource(FrameSource):
             height=height,
             bit_depth=bit_depth,
             frame_numbers=numbers,
-            times=numbers / record_rate,
             frame_rate=record_rate / step,
+            numbering_rate=record_rate,
             time_source=f"{header_path.suffix.lstrip('.')} header",
             header={"header_file": str(header_path), **{k: v for k, (_, v) in values.items()}},
         )

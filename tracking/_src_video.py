@@ -72,7 +72,6 @@ class VideoSource(FrameSource):
             height=height,
             bit_depth=8,
             frame_numbers=numbers,
-            times=numbers / rate,
             frame_rate=rate,
             time_source=time_source,
             header={"frame_count": count, "container_fps": container_fps, "fourcc": self._fourcc()},

@@ -170,19 +170,14 @@ def _synth(args):
     if overrides:
         defects = defects.replace(**overrides)
     effects = _effects(args.effect)
+    # what both footage writers take: the rig, its film defects and their seed, --force
+    footage = {"rig": rig, "defects": defects, "seed": args.seed, "force": args.force}
     if args.calibration:
         from synth import write_calibration_footage
 
         if effects:
             raise InputError("--effect applies to a simulated --scenario, not to --calibration")
-        out = write_calibration_footage(
-            args.out,
-            rig=rig,
-            n_views=args.views,
-            seed=args.seed,
-            defects=defects,
-            force=args.force,
-        )
+        out = write_calibration_footage(args.out, n_views=args.views, **footage)
         print(f"stabfit synth: wrote calibration footage ({args.views} views per board) to {out}")
         return 0
     if args.motion:
@@ -213,15 +208,12 @@ def _synth(args):
         summary = render(
             motion,
             args.out,
-            rig=rig,
-            defects=defects,
-            seed=args.seed,
             appearance=appearance,
             image_format=args.format,
             bit_depth=args.bits,
-            force=args.force,
             progress=progress,
             extra_meta={"command_line": {k: v for k, v in vars(args).items() if k != "handler"}},
+            **footage,
         )
     finally:
         if bar is not None:

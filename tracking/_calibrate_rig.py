@@ -347,53 +347,83 @@ def calibrate_rig(
             sd = math.sqrt(max(float(k_cov[j, j]), 0.0)) if k_cov is not None else math.nan
             parameters[name] = {"prior": float(model.k0[j]), "value": float(k[j]), "std": sd}
 
-    rm, rf = model.pixel_residuals(x)
-    rm_prior, _ = model.pixel_residuals(x_prior)
-    d2 = np.where(model.mark_ok, np.sum(rm**2, axis=2), np.nan)
-    d2_prior = np.where(model.mark_ok, np.sum(rm_prior**2, axis=2), np.nan)
-    frame_rms = np.sqrt(np.nanmean(d2, axis=1))
-    frame_rms_prior = np.sqrt(np.nanmean(d2_prior, axis=1))
-    mark_rms = {
-        mk.name: float(np.sqrt(np.mean(d2[model.mark_ok[:, j], j])))
-        if model.mark_ok[:, j].any()
-        else float("nan")
-        for j, mk in enumerate(geometry.model_marks)
-    }
-    fid_rms = float(np.sqrt(np.mean(np.sum(rf[model.fid_ok] ** 2, axis=1))))
-    res_all = np.concatenate([rm[model.mark_ok].ravel(), rf[model.fid_ok].ravel()])
-    n_out = int(np.sum(np.abs(res_all) > 5 * model.sigma_px))
-
-    reg = model.unpack(x)[6]
-    registered = model._register(reg, marks)
-    err, err_prior = np.full((len(alpha), 2), np.nan), np.full((len(alpha), 2), np.nan)
-    reg_prior = np.zeros_like(reg)
-    registered_prior = model._register(reg_prior, marks)
-    for n in range(len(alpha)):
-        a, b = _solve_angles(calibrated, registered[n], alpha[n], beta[n])
-        err[n] = (a - alpha[n], b - beta[n])
-        a, b = _solve_angles(posed, registered_prior[n], alpha[n], beta[n])
-        err_prior[n] = (a - alpha[n], b - beta[n])
     return RigCalibration(
         geometry=calibrated,
         prior=posed.replace(camera=cam0),
         frames=numbers,
         alpha=alpha,
         beta=beta,
-        frame_rms_px=frame_rms,
-        frame_rms_prior_px=frame_rms_prior,
-        mark_rms_px=mark_rms,
-        fiducial_rms_px=fid_rms,
         pnp_rms_px=pnp_rms,
-        angle_error_prior=err_prior,
-        angle_error=err,
         parameters=parameters,
         sigma_px=model.sigma_px,
-        n_outliers=n_out,
         success=bool(sol.success),
         message=str(sol.message),
         cost=float(sol.cost),
         rejected=tuple(rejected),
+        **_residual_report(model, x, x_prior, marks, calibrated, posed, geometry.model_marks),
     )
+
+
+def _angle_errors(geometry, registered, alpha, beta):
+    """Angles solved through ``geometry`` from each frame's registered marks, less the known.
+
+    Returns
+    -------
+    ndarray of shape (N, 2) [rad]
+        (alpha, beta) errors of each frame; NaN where too few marks were found.
+    """
+    err = np.full((len(alpha), 2), np.nan)
+    for n in range(len(alpha)):
+        a, b = _solve_angles(geometry, registered[n], alpha[n], beta[n])
+        err[n] = (a - alpha[n], b - beta[n])
+    return err
+
+
+def _residual_report(model, x, x_prior, marks, calibrated, posed, model_marks):
+    """The residual figures of the adjustment at its solution and at the prior.
+
+    Parameters
+    ----------
+    model : _Model
+    x, x_prior : ndarray
+        The solution and the prior, packed.
+    marks : ndarray of shape (N, M, 2) [px]
+        The model marks found in each frame.
+    calibrated, posed : RigGeometry
+        The calibrated geometry and the prior posed on the fiducials.
+    model_marks : sequence
+        The rig's model marks (their names label ``mark_rms_px``).
+
+    Returns
+    -------
+    dict
+        :class:`RigCalibration`'s ``frame_rms_px``, ``frame_rms_prior_px``, ``mark_rms_px``,
+        ``fiducial_rms_px``, ``n_outliers``, ``angle_error`` and ``angle_error_prior`` (the
+        prior's with its registrations at zero).
+    """
+    rm, rf = model.pixel_residuals(x)
+    rm_prior, _ = model.pixel_residuals(x_prior)
+    d2, d2_prior = (np.where(model.mark_ok, np.sum(r**2, axis=2), np.nan) for r in (rm, rm_prior))
+    mark_rms = {
+        mk.name: float(np.sqrt(np.mean(d2[model.mark_ok[:, j], j])))
+        if model.mark_ok[:, j].any()
+        else float("nan")
+        for j, mk in enumerate(model_marks)
+    }
+    res_all = np.concatenate([rm[model.mark_ok].ravel(), rf[model.fid_ok].ravel()])
+    reg = model.unpack(x)[6]
+    alpha, beta = model.alpha, model.beta
+    return {
+        "frame_rms_px": np.sqrt(np.nanmean(d2, axis=1)),
+        "frame_rms_prior_px": np.sqrt(np.nanmean(d2_prior, axis=1)),
+        "mark_rms_px": mark_rms,
+        "fiducial_rms_px": float(np.sqrt(np.mean(np.sum(rf[model.fid_ok] ** 2, axis=1)))),
+        "n_outliers": int(np.sum(np.abs(res_all) > 5 * model.sigma_px)),
+        "angle_error": _angle_errors(calibrated, model._register(reg, marks), alpha, beta),
+        "angle_error_prior": _angle_errors(
+            posed, model._register(np.zeros_like(reg), marks), alpha, beta
+        ),
+    }
 
 
 __all__ = ["calibrate_rig"]

@@ -74,7 +74,7 @@ class Rig:
         return UNIT_SYSTEMS[self.system]
 
     def physics_factors(self):
-        """The rig factor of each parameter scaling (see ``fitting._terms.SCALINGS``).
+        """The rig factor of each parameter scaling (see ``fitting.effects.SCALINGS``).
 
         Returns
         -------

@@ -85,6 +85,17 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
 
 
 @numba.njit(cache=True)
+def _symmetric_sum(middle):
+    """middle + middle^T (as a loop: no broadcasting's shape-error path to compile)."""
+    n = middle.shape[0]
+    out = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            out[a, b] = middle[a, b] + middle[b, a]
+    return out
+
+
+@numba.njit(cache=True)
 def _add_lags(i, row, w, lag_weights, ring, h, middle):
     """Add sample i's Jacobian rows (2, nj) to the lagged sum of ``integrate_normal``.
 
@@ -136,9 +147,11 @@ def lagged_products(rows, w, lag_weights):
     middle = np.zeros((nj, nj))
     row = np.empty((2, nj))
     for i in range(rows.shape[0]):
-        row[:, :] = rows[i]
+        for c in range(2):
+            for j in range(nj):
+                row[c, j] = rows[i, c, j]
         _add_lags(i, row, w[i], lag_weights, ring, h, middle)
-    return middle + middle.T
+    return _symmetric_sum(middle)
 
 
 @numba.njit(cache=True)
@@ -283,8 +296,7 @@ friction_sign
             for b in range(a):
                 M[c, a, b] = M[c, b, a]
     # the lag-0 half and the lags' transposes: middle + middle^T
-    out = middle + middle.T
-    return X, srsq, M, g, out, True
+    return X, srsq, M, g, _symmetric_sum(middle), True
 
 
 @numba.njit(cache=True)

@@ -16,6 +16,14 @@ _regressor = numba.njit(cache=True, inline="always")(regressor)
 
 
 @numba.njit(cache=True)
+def copy(dst, src, size):
+    """dst[:size] = src[:size] as a loop: numba's slice assignment compiles its shape-error
+    message (string formatting, seconds of first-run compile) into every caller."""
+    for j in range(size):
+        dst[j] = src[j]
+
+
+@numba.njit(cache=True)
 def derivative(
     t, y, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B, dy
 ):
@@ -122,7 +130,7 @@ def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
     """One classical RK4 step of the first ``size`` entries of y, in place."""
     for stage in range(4):
         if stage == 0:
-            tmp[:size] = y[:size]
+            copy(tmp, y, size)
         else:
             c = 1.0 if stage == 3 else 0.5
             for j in range(size):
@@ -141,7 +149,9 @@ def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
 @numba.njit(cache=True)
 def _other(t, x, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work):
     """The smooth (non-friction) acceleration of ``axis`` at state x [rad/s^2]."""
-    derivative(t, x, theta, term_int, term_sign, term_width, drift, forcing, 0, False, A, B, work)
+    # typed (not literal) 0 and False: the RK4 loop's compiled version serves here too
+    derivative(t, x, theta, term_int, term_sign, term_width, drift, forcing, np.int64(0),
+               np.bool_(False), A, B, work)  # fmt: skip
     return work[2 * axis + 1]
 
 
@@ -177,9 +187,10 @@ def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift
         tau = hi - g_hi * (hi - lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
         if not lo < tau < hi:
             tau = 0.5 * (lo + hi)
-        out4[:] = y[:4]
+        copy(out4, y, 4)
         _rk4(
-            t, tau, out4, 4, theta, term_int, term_sign, term_width, drift, forcing, 0, False, True,
+            t, tau, out4, np.int64(4), theta, term_int, term_sign, term_width, drift, forcing,
+            np.int64(0), np.bool_(False), True,
             friction, friction_sign, modes, A, B, kst4, tmp4,
         )  # fmt: skip
         g = _guard(t + tau, out4, axis, modes[axis], bound, theta, term_int, term_sign,
@@ -264,7 +275,7 @@ def start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, se
     n_theta = theta.shape[0]
     m = n_theta + 4 if sens else 0
     y[:] = 0.0
-    y[:4] = x0
+    copy(y, x0, 4)
     if sens:
         for k in range(4):
             y[4 + k * m + n_theta + k] = 1.0
@@ -312,7 +323,7 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
             # trial copy that the events may reject
             target = y
             if has_friction:
-                trial[:] = y
+                copy(trial, y, size)
                 target = trial
             _rk4(
                 t, left, target, size, theta, term_int, term_sign, term_width, drift, forcing,
@@ -333,16 +344,16 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
                                           friction_sign, modes, bounds, A, B, kst4, tmp4,
                                           out4, work)  # fmt: skip
             if first < 0:
-                y[:] = trial
+                copy(y, trial, size)
                 break
             if tau < left:
-                trial[:] = y
+                copy(trial, y, size)
                 _rk4(
                     t, tau, trial, size, theta, term_int, term_sign, term_width,
                     drift, forcing,
                     n_theta, sens, True, friction, friction_sign, modes, A, B, kst, tmp,
                 )  # fmt: skip
-            y[:] = trial
+            copy(y, trial, size)
             _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width,
                     drift, forcing,
                     sens, friction, friction_sign, modes, A, B, work)  # fmt: skip

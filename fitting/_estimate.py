@@ -27,7 +27,12 @@ import numpy as np
 
 from fitting._errors import InputError
 from fitting._initial import equation_error, initial_state, smooth
-from fitting._model import build_model, canonical_effects
+from fitting._model import (
+    RK4_STEP_ACCURACY,
+    START_STEP_ACCURACY,
+    build_model,
+    canonical_effects,
+)
 from fitting._problem import Problem
 from fitting._records import Record, load_record
 from fitting._result import FitResult
@@ -157,11 +162,19 @@ def _start(model, smoothed, problem, hmax):
     for linear_only in (False, True):
         theta = equation_error(model, smoothed, linear_only, problem.record_scales())
         p = np.r_[theta, x0]
-        steps = [
-            hmax or model.step_for(s.t, s.X, problem.record_theta(theta, r))
-            for r, s in enumerate(smoothed)
-        ]
-        ev = problem.evaluate(p, steps, sens=False)
+        ev = {"ok": False}
+        # coarse first: this integration only ranks the candidates and plans the search,
+        # and its error (~(4 x)^4 that of the fit's step) is orders below any record's noise
+        for accuracy in () if hmax else (START_STEP_ACCURACY, RK4_STEP_ACCURACY):
+            steps = [
+                model.step_for(s.t, s.X, problem.record_theta(theta, r), accuracy)
+                for r, s in enumerate(smoothed)
+            ]
+            ev = problem.evaluate(p, steps, sens=False)
+            if ev["ok"]:
+                break
+        if hmax:
+            ev = problem.evaluate(p, [hmax] * len(smoothed), sens=False)
         if ev["ok"]:
             cost = problem.objective(ev["srsq"])
             if best is None or cost < best[0]:

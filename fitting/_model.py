@@ -12,6 +12,7 @@ from fitting._terms import BASELINE, EFFECTS, TANH, TRENDS, effect, regressor
 # enough that the smooth model stays within the noise of an exact sign(rate) friction.
 DEFAULT_COULOMB_WIDTH = 1e-3  # rad/s, used when no record sets it
 RK4_STEP_ACCURACY = 0.02  # largest |eigenvalue| * step; RK4 phase error ~ (that)^4 / 120
+START_STEP_ACCURACY = 0.08  # the start's ranking integration: 4x the step, ~256x the error
 REAL_ROOT_WEIGHT = 0.1  # a real root needs |lambda| h <= 0.2, not 0.02 (see local_rate)
 MAX_SUBSTEPS = 2000  # per sample interval: a bound on the work a runaway model can ask for
 
@@ -343,10 +344,10 @@ class Model:
                 rate = np.maximum(rate, 2 * np.pi * abs(theta[f]))
         return np.where(np.isfinite(rate), rate, np.inf)
 
-    def step_for(self, t, X, theta):
-        """The longest RK4 substep [s] that keeps the local rate * step within the target."""
+    def step_for(self, t, X, theta, accuracy=RK4_STEP_ACCURACY):
+        """The longest RK4 substep [s] that keeps the local rate * step within ``accuracy``."""
         rate = float(np.max(self.local_rate(t, X, theta)))
-        return RK4_STEP_ACCURACY / rate if np.isfinite(rate) and rate > 0 else np.inf
+        return accuracy / rate if np.isfinite(rate) and rate > 0 else np.inf
 
 
 def as_plan(t, steps):

@@ -86,7 +86,10 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
 
 @numba.njit(cache=True)
 def _symmetric_sum(middle):
-    """middle + middle^T (as a loop: no broadcasting's shape-error path to compile)."""
+    """The sum of a square matrix and its transpose.
+
+    A loop: broadcasting's shape-error path would cost seconds of first-run compile.
+    """
     n = middle.shape[0]
     out = np.empty((n, n))
     for a in range(n):
@@ -215,7 +218,7 @@ friction_sign
     size = 4 + 4 * m
     nj = n_params + 4
     y = np.zeros(size)
-    kst = np.empty((4, size))
+    kst = np.empty((6, size))
     tmp = np.empty(size)
     trial = np.empty(size)
     kst4 = np.empty((4, 4))
@@ -301,38 +304,40 @@ friction_sign
 
 @numba.njit(cache=True)
 def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing,
-                real_root_weight):  # fmt: skip
-    """The rate [1/s] that sets the RK4 step at each state (see ``Model.local_rate``).
+                real_root_weights):  # fmt: skip
+    """The rates [1/s] that set the step at each state (see ``Model.local_rate``).
 
     Per axis, the eigenvalues of its second-order block [[0, 1], [k, c]] of df/dx (a real
-    root counted at ``real_root_weight``), plus the cross-axis terms as a perturbation
-    bound; the largest over the axes. Exact friction is piecewise constant in the state
-    and does not enter.
+    root counted at ``real_root_weights[s]`` for scheme s), plus the cross-axis terms as a
+    perturbation bound; the largest over the axes. Exact friction is piecewise constant in
+    the state and does not enter. Returns shape (N, len(real_root_weights)).
     """
     n = times.shape[0]
     n_theta = theta.shape[0]
+    n_schemes = real_root_weights.shape[0]
     A = np.zeros((2, 4))
     B = np.zeros((2, n_theta))
     dy = np.empty(4 + 4 * (n_theta + 4))
     y = np.zeros(4 + 4 * (n_theta + 4))
-    out = np.empty(n)
+    out = np.empty((n, n_schemes))
     for i in range(n):
         for k in range(4):
             y[k] = X[i, k]
         # a typed (not literal) True: the RK4 loop's compiled version serves here too
         derivative(times[i], y, theta, term_int, term_sign, term_width, drift, forcing,
                     n_theta, np.bool_(True), A, B, dy)  # fmt: skip
-        rate = 0.0
-        for axis in range(2):
-            angle, speed = 2 * axis, 2 * axis + 1
-            other_angle, other_speed = 2 - 2 * axis, 3 - 2 * axis
-            k, c = A[axis, angle], A[axis, speed]
-            discriminant = c * c / 4 + k
-            if discriminant > 0:
-                block = real_root_weight * (abs(c / 2) + np.sqrt(discriminant))
-            else:
-                block = np.sqrt(abs(k))  # |lambda| of the pair c/2 +- i sqrt(-discriminant)
-            block += abs(A[axis, other_speed]) + np.sqrt(abs(A[axis, other_angle]))
-            rate = max(rate, block) if np.isfinite(block) else np.inf
-        out[i] = rate
+        for s in range(n_schemes):
+            rate = 0.0
+            for axis in range(2):
+                angle, speed = 2 * axis, 2 * axis + 1
+                other_angle, other_speed = 2 - 2 * axis, 3 - 2 * axis
+                k, c = A[axis, angle], A[axis, speed]
+                discriminant = c * c / 4 + k
+                if discriminant > 0:
+                    block = real_root_weights[s] * (abs(c / 2) + np.sqrt(discriminant))
+                else:
+                    block = np.sqrt(abs(k))  # |lambda| of the pair c/2 +- i sqrt(-discriminant)
+                block += abs(A[axis, other_speed]) + np.sqrt(abs(A[axis, other_angle]))
+                rate = max(rate, block) if np.isfinite(block) else np.inf
+            out[i, s] = rate
     return out

@@ -14,6 +14,14 @@ DEFAULT_COULOMB_WIDTH = 1e-3  # rad/s, used when no record sets it
 RK4_STEP_ACCURACY = 0.02  # largest |eigenvalue| * step; RK4 phase error ~ (that)^4 / 120
 START_STEP_ACCURACY = 0.08  # the start's ranking integration: 4x the step, ~256x the error
 REAL_ROOT_WEIGHT = 0.1  # a real root needs |lambda| h <= 0.2, not 0.02 (see local_rate)
+# The fifth-order Dormand-Prince step (one entry -n of a plan: n such substeps) where it is
+# cheaper than RK4 for the same error. Leading local errors per step: RK4 |z|^5/120, DP5
+# |z|^6/3600 (its stability polynomial's z^6 coefficient is 1/600, against exp's 1/720),
+# so DP5 matches RK4's error per step at |z| = (3600 0.02^5/120)^(1/6) = 0.068 on an
+# oscillatory root and (3600 0.2^5/120)^(1/6) = 0.46 on a real one.
+DP5_STEP_ACCURACY = 0.068
+DP5_REAL_ROOT_WEIGHT = 0.068 / 0.46
+DP5_COST = 1.5  # one DP5 substep's time in RK4 substeps (6 stages against 4, measured 1.46)
 MAX_SUBSTEPS = 2000  # per sample interval: a bound on the work a runaway model can ask for
 
 
@@ -105,9 +113,10 @@ class Model:
         """The arguments both stepping kernels begin with: times, plan, state, terms."""
         t = np.ascontiguousarray(t, dtype=float)
         # time in the equations runs from the record's first sample (the drift's origin)
+        plan = self.own_plan(as_plan(t, steps))
         return (
             t - t[0],
-            as_plan(t, steps),
+            plan,
             np.ascontiguousarray(x0, dtype=float),
             *self._term_arguments(theta),
         )
@@ -201,19 +210,37 @@ class Model:
             plan = new
         return plan
 
-    def plan_from(self, t, X, theta):
-        """The step plan (see :meth:`plan`) for a motion X (N, 4) already integrated."""
-        rate = self.local_rate(t, X, theta)
+    def own_plan(self, plan):
+        """A plan as this model integrates it.
+
+        In RK4 substeps with exact friction, whose events are located on RK4 steps (a warm
+        start can bring it a smooth model's plan, with DP5 substeps).
+        """
+        return rk4_plan(plan) if np.any(self.friction >= 0) else plan
+
+    def plan_from(self, t, X, theta, fifth_order=True):
+        """The step plan (see :meth:`plan`) for a motion X (N, 4) already integrated.
+
+        Without ``fifth_order``, RK4 substeps only.
+        """
+        rate = self.local_rate(t, X, theta, both=True)
         interval = np.maximum(rate[1:], rate[:-1])
+        rk4, dp5 = interval[:, 0], interval[:, 1]
         smooth_signs = () if self.exact_friction else np.flatnonzero(self.term_int[:, 1] == TANH)
+        crossed = np.zeros(len(rk4), dtype=bool)
         for i in smooth_signs:
             _, _, v, p, _ = self.term_int[i]
             crossing = np.signbit(X[1:, v]) != np.signbit(X[:-1, v])
             peak = abs(theta[p] * self.term_sign[i]) / self.term_width[i]
-            interval = np.where(crossing, np.maximum(interval, peak), interval)
+            rk4 = np.where(crossing, np.maximum(rk4, peak), rk4)
+            crossed |= crossing
         span = np.diff(np.asarray(t, dtype=float))
-        new = np.r_[1, np.maximum(1, np.ceil(span * interval / RK4_STEP_ACCURACY))]
-        return np.minimum(new, MAX_SUBSTEPS).astype(np.int64)
+        n4 = np.minimum(np.maximum(1, np.ceil(span * rk4 / RK4_STEP_ACCURACY)), MAX_SUBSTEPS)
+        n5 = np.minimum(np.maximum(1, np.ceil(span * dp5 / DP5_STEP_ACCURACY)), MAX_SUBSTEPS)
+        # DP5 where it is cheaper, but never for exact friction (its events are located on
+        # RK4 steps) nor across a smooth sign's reversal (a peak the rate above leaves out)
+        fifth = (DP5_COST * n5 < n4) & ~crossed & ~np.any(self.friction >= 0) & fifth_order
+        return np.r_[1, np.where(fifth, -n5, n4)].astype(np.int64)
 
     def predict(self, t, theta, x0, steps, sens=False):
         """Recorded angles and, with ``sens``, their Jacobian.
@@ -321,14 +348,16 @@ class Model:
             F[:, row, 2] += c * dg_dd2 * 2 * x[:, 2]
         return F
 
-    def local_rate(self, t, X, theta):
+    def local_rate(self, t, X, theta, both=False):
         """The rate [1/s] that sets the RK4 step at each state, shape (N,).
 
         From the eigenvalues of each axis's second-order block [[0, 1], [k, c]] plus the
         cross-axis terms as a perturbation bound. An oscillatory pair counts with its
         modulus; a real (non-oscillatory) root counts a tenth: only its decay must be
         followed, which RK4 does to ~(0.2)^4/120 per step at |lambda| h = 0.2. That keeps
-        a stuck bearing (the stiff smooth sign at rest) from costing a hundredfold.
+        a stuck bearing (the stiff smooth sign at rest) from costing a hundredfold. With
+        ``both``, shape (N, 2): the RK4 rate, then the DP5 rate (a real root counted at
+        DP5_REAL_ROOT_WEIGHT, for the same error per step as RK4's).
         """
         # compiled: the same eigenvalue bound as from :meth:`jacobian`, without its (N, 4, 4)
         t = np.ascontiguousarray(t, dtype=float)
@@ -336,8 +365,9 @@ class Model:
             t - t.ravel()[0],
             np.ascontiguousarray(X, dtype=float),
             *self._term_arguments(theta),
-            REAL_ROOT_WEIGHT,
+            np.array([REAL_ROOT_WEIGHT, DP5_REAL_ROOT_WEIGHT] if both else [REAL_ROOT_WEIGHT]),
         )
+        rate = rate if both else rate[:, 0]
         for a, f, _ in self.forcing:
             if a >= 0:
                 # the forcing's own period must be followed as well as the motion's
@@ -348,6 +378,27 @@ class Model:
         """The longest RK4 substep [s] that keeps the local rate * step within ``accuracy``."""
         rate = float(np.max(self.local_rate(t, X, theta)))
         return accuracy / rate if np.isfinite(rate) and rate > 0 else np.inf
+
+
+def rk4_plan(plan):
+    """A plan in RK4 substeps only: n DP5 substeps become the RK4 ones of the same error."""
+    plan = np.asarray(plan, dtype=np.int64)
+    if not np.any(plan < 0):
+        return plan
+    equivalent = np.ceil(-plan * (DP5_STEP_ACCURACY / RK4_STEP_ACCURACY)).astype(np.int64)
+    return np.minimum(np.where(plan < 0, equivalent, plan), MAX_SUBSTEPS)
+
+
+def refine_plan(new, old):
+    """Per interval, the finer of two plans (the old one where they resolve alike).
+
+    An RK4 substep counts once, a DP5 substep DP5_STEP_ACCURACY / RK4_STEP_ACCURACY times
+    (the RK4 substeps of the same error).
+    """
+    new, old = np.asarray(new, dtype=np.int64), np.asarray(old, dtype=np.int64)
+    ratio = DP5_STEP_ACCURACY / RK4_STEP_ACCURACY
+    finer = np.where(new < 0, -new * ratio, new) > np.where(old < 0, -old * ratio, old)
+    return np.where(finer, new, old)
 
 
 def as_plan(t, steps):

@@ -353,12 +353,22 @@ class FitResult:
         return out
 
     def integrator(self):
-        """How the equations were integrated: RK4 and its substeps [s]."""
-        steps = [np.diff(t) / plan[1:] for t, plan in zip(self.times, self.plans, strict=True)]
+        """How the equations were integrated: the schemes, their substeps and lengths [s].
+
+        A plan entry n > 0 is n RK4 substeps of its sample interval, n < 0 is -n fifth-order
+        Dormand-Prince substeps (see ``Model.plan_from``).
+        """
+        intervals = [plan[1:] for plan in self.plans]
+        steps = [np.diff(t) / np.abs(n) for t, n in zip(self.times, intervals, strict=True)]
         all_steps = np.concatenate(steps) if steps else np.array([np.nan])
+        every = np.concatenate(intervals) if intervals else np.zeros(0, dtype=np.int64)
+        rk4, dp5 = int(every[every > 0].sum()), int(-every[every < 0].sum())
+        method = "+".join(name for name, n in (("RK4", rk4), ("DP5", dp5)) if n) or "RK4"
         return {
-            "method": "RK4",
-            "substeps": int(sum(int(p[1:].sum()) for p in self.plans)),
+            "method": method,
+            "substeps": rk4 + dp5,
+            "rk4_substeps": rk4,
+            "dp5_substeps": dp5,
             "min_step_s": float(np.min(all_steps)),
             "max_step_s": float(np.max(all_steps)),
         }

@@ -17,8 +17,11 @@ _regressor = numba.njit(cache=True, inline="always")(regressor)
 
 @numba.njit(cache=True)
 def copy(dst, src, size):
-    """dst[:size] = src[:size] as a loop: numba's slice assignment compiles its shape-error
-    message (string formatting, seconds of first-run compile) into every caller."""
+    """Copy the first ``size`` entries of src into dst.
+
+    A loop, not ``dst[:size] = src[:size]``: numba's slice assignment compiles its
+    shape-error message (string formatting, seconds of first-run compile) into every caller.
+    """
     for j in range(size):
         dst[j] = src[j]
 
@@ -81,6 +84,9 @@ def derivative(
     dy[2] = y[3]
     dy[3] = acc1
     if sens:
+        # S' = A S + [B, 0], row by row (branch-free loops, which the compiler vectorises)
+        a00, a01, a02, a03 = A[0, 0], A[0, 1], A[0, 2], A[0, 3]
+        a10, a11, a12, a13 = A[1, 0], A[1, 1], A[1, 2], A[1, 3]
         for j in range(m):
             s0 = y[4 + j]
             s1 = y[4 + m + j]
@@ -88,13 +94,11 @@ def derivative(
             s3 = y[4 + 3 * m + j]
             dy[4 + j] = s1
             dy[4 + 2 * m + j] = s3
-            r0 = A[0, 0] * s0 + A[0, 1] * s1 + A[0, 2] * s2 + A[0, 3] * s3
-            r1 = A[1, 0] * s0 + A[1, 1] * s1 + A[1, 2] * s2 + A[1, 3] * s3
-            if j < n_theta:
-                r0 += B[0, j]
-                r1 += B[1, j]
-            dy[4 + m + j] = r0
-            dy[4 + 3 * m + j] = r1
+            dy[4 + m + j] = a00 * s0 + a01 * s1 + a02 * s2 + a03 * s3
+            dy[4 + 3 * m + j] = a10 * s0 + a11 * s1 + a12 * s2 + a13 * s3
+        for j in range(n_theta):
+            dy[4 + m + j] += B[0, j]
+            dy[4 + 3 * m + j] += B[1, j]
 
 
 @numba.njit(cache=True, inline="always")
@@ -144,6 +148,41 @@ def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
             _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
     for j in range(size):
         y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+
+
+# Dormand-Prince 5(4): the nodes, stage weights and fifth-order weights of its first six
+# stages (the seventh serves only its error estimate, which a fixed plan does not need)
+_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+_DP_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])  # fmt: skip
+_DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+
+
+@numba.njit(cache=True, inline="always")
+def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens,
+         A, B, kst, tmp):  # fmt: skip
+    """One fifth-order Dormand-Prince step of the first ``size`` entries of y, in place."""
+    for stage in range(6):
+        for j in range(size):
+            acc = y[j]
+            for r in range(stage):
+                acc += h * _DP_A[stage, r] * kst[r, j]
+            tmp[j] = acc
+        derivative(
+            t + _DP_C[stage] * h, tmp, theta, term_int, term_sign, term_width, drift, forcing,
+            n_theta, sens, A, B, kst[stage],
+        )  # fmt: skip
+    for j in range(size):
+        acc = 0.0
+        for r in range(6):
+            acc += _DP_B[r] * kst[r, j]
+        y[j] += h * acc
 
 
 @numba.njit(cache=True)
@@ -312,7 +351,16 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
     """
     n_theta = theta.shape[0]
     m = n_theta + 4 if sens else 0
-    steps = max(1, steps)
+    if steps < 0 and not has_friction:
+        h = span / -steps
+        for step in range(-steps):
+            _dp5(t0 + step * h, h, y, size, theta, term_int, term_sign, term_width, drift,
+                 forcing, n_theta, sens, A, B, kst, tmp)  # fmt: skip
+        for j in range(size):
+            if not np.isfinite(y[j]) or abs(y[j]) > 1e150:
+                return False
+        return True
+    steps = max(1, abs(steps))
     h = span / steps
     for step in range(steps):
         t = t0 + step * h

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from fitting._model import refine_plan
 from fitting._problem import Problem
 
 _log = logging.getLogger("fitting")
@@ -166,6 +167,8 @@ def levenberg_marquardt(problem, p, options, plans=None):
         plans = [options.hmax] * len(problem.records)
     elif plans is None:
         plans = problem.plan(p)
+    else:
+        plans = [problem.model.own_plan(plan) for plan in plans]
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"] and given:
         # plans made for a nearby motion (a warm start's) can be too coarse for this one
@@ -222,7 +225,7 @@ def levenberg_marquardt(problem, p, options, plans=None):
             # flip between two states as the parameters move, and the search never settles.
             theta = p[: problem.n_global]
             renewed = [
-                np.maximum(problem.model.plan_from(r.t, X, problem.record_theta(theta, i)), plan)
+                refine_plan(problem.model.plan_from(r.t, X, problem.record_theta(theta, i)), plan)
                 for i, (r, X, plan) in enumerate(zip(problem.records, ev["X"], plans, strict=True))
             ]
             if any(not np.array_equal(a, b) for a, b in zip(renewed, plans, strict=True)):

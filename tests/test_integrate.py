@@ -29,6 +29,62 @@ def test_rk4_matches_dop853(table1_truth):
     assert 12 < e1 / e2 < 20
 
 
+def test_dp5_steps_match_dop853_at_fifth_order(table1_truth):
+    t, X = table1_truth
+    model, theta = table1_model()
+    theta[4] = theta[9] = 0.0
+    # at 250 frames/s RK4 needs three substeps an interval (|lambda| dt ~ 0.04-0.06 against
+    # 0.02), one DP5 substep (<= 0.068) costs 1.5 of them: the plan takes DP5 throughout
+    plan = model.plan_from(t, X, theta)
+    rk4 = model.plan_from(t, X, theta, fifth_order=False)
+    assert np.all(plan[1:] == -1) and np.all(rk4[1:] == 3)
+    error = {}
+    for name, steps in (("dp5", plan), ("rk4", rk4), ("dp5/2", np.where(plan < 0, -2, 1))):
+        Y, _, ok = model.simulate(t, theta, X[0], steps)
+        assert ok
+        error[name] = np.max(np.abs(Y - X))
+    # as accurate as the RK4 plan it replaces (DOP853 at rtol 1e-13 the reference; measured
+    # 1.3e-10 against 9.2e-10 rad)
+    assert error["dp5"] <= error["rk4"]
+    # and fifth order: halving the step divides the error by ~32
+    assert 24 < error["dp5"] / error["dp5/2"] < 40
+
+
+def test_plans_take_rk4_where_dp5_would_not_pay_or_events_need_it(table1_truth):
+    t, X = table1_truth
+    model, theta = table1_model()
+    # sampled four times faster: one RK4 substep an interval is enough, and cheaper
+    fine = np.arange(3000) / 1000.0
+    Xf = reference_motion(TABLE1, fine, X[0])
+    assert np.all(model.plan_from(fine, Xf, theta)[1:] > 0)
+    # exact friction locates its events on RK4 steps: never DP5, and a DP5 plan it is
+    # given (a warm start from a smooth fit) becomes the RK4 substeps of the same error
+    friction = fitting.build_model(["coulomb_friction_pitch"])
+    theta_f = np.r_[theta, 0.5]
+    assert np.all(friction.plan_from(t, X, theta_f)[1:] > 0)
+    assert np.array_equal(friction.own_plan(np.array([1, -1, -2, 3])), [1, 4, 7, 3])
+    # the smooth sign of dry friction: its velocity reversals keep RK4
+    smooth = fitting.build_model(["coulomb_friction_pitch"], exact_friction=False)
+    plan = smooth.plan_from(t, X, theta_f)
+    reversal = np.r_[False, np.signbit(X[1:, 1]) != np.signbit(X[:-1, 1])]
+    assert np.all(plan[reversal] > 0) and np.any(plan[~reversal] < 0)
+
+
+def test_plans_refine_across_the_two_schemes():
+    # one DP5 substep resolves like 3.4 RK4 ones: finer than 3, coarser than 4
+    old = np.array([1, -1, -1, 3, 3, -2])
+    new = np.array([1, 3, 4, -1, 4, -1])
+    assert np.array_equal(fitting._model.refine_plan(new, old), [1, -1, 4, -1, 4, -2])
+
+
+@pytest.mark.parametrize("effects", [(), ("cross_coupling_yaw_from_pitch", "periodic_forcing_yaw")])
+def test_dp5_sensitivities_match_finite_differences(effects):
+    model, theta = table1_model(effects, ALL_DYNAMIC)
+    t = np.arange(300) / 250.0
+    x0 = np.radians([20.0, 10.0, -15.0, 5.0])
+    assert_sensitivities_match(model, t, theta, x0, np.full(len(t), -2))
+
+
 ALL_DYNAMIC = {
     "coulomb_friction_pitch.F": 0.8,
     "quadratic_damping_yaw.c": 0.05,

@@ -3,7 +3,6 @@ import pytest
 
 import fitting
 from conftest import TABLE1, hidden_record, noisy_record, reference_motion
-from fitting._model import rk4_plan
 
 NOISE = np.radians(0.03)
 
@@ -155,5 +154,5 @@ def test_warm_start_reaches_the_automatic_start_optimum():
     # difference is the search's stopping tolerance, far inside 0.05 sigma
     assert np.all(np.abs(warm.values - cold.values) <= 0.05 * cold.std)
     # the warm fit's plans refine the baseline's, never coarsen them (in RK4 substeps, which
-    # exact friction takes: the baseline's DP5 substeps counted as the RK4 ones of their error)
-    assert all(np.all(w >= rk4_plan(b)) for w, b in zip(warm.plans, baseline.plans, strict=True))
+    # exact friction takes; the baseline's own take DP5 substeps where those are cheaper)
+    assert all(np.all(w >= b) for w, b in zip(warm.plans, baseline.rk4_plans, strict=True))

@@ -212,9 +212,7 @@ def _starting_point(problem, smoothed, initial, hmax, new_parameters="zero"):
         # its step plans still hold: they were renewed along its own search up to its
         # optimum, where the new terms start (at zero, or small), and the search renews them
         # after every accepted step (see levenberg_marquardt)
-        problem.start_plans = [
-            np.asarray(plan, dtype=np.int64) for plan in initial.plans_for(model)
-        ]
+        problem.start_plans = [np.asarray(plan, dtype=np.int64) for plan in initial.plans]
         return np.r_[model.vector(values), initial.initial_conditions.ravel()]
     p = _automatic_start(problem, smoothed, hmax)
     if isinstance(initial, FitResult):
@@ -356,7 +354,7 @@ def score_test(records, effects, current, options=None, **kwargs):
 def _score_test(records, effects, current, options):
     problem, p, _ = _setup(records, effects, options, current, current.rigs or None)
     # the new terms are zero at the start: the motion, hence its step plan, is current's
-    plans = [options.hmax] * len(records) if options.hmax else current.plans_for(problem.model)
+    plans = [options.hmax] * len(records) if options.hmax else current.plans
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"]:
         return float("nan"), {}

@@ -221,7 +221,7 @@ friction_sign
     kst = np.empty((6, size))
     tmp = np.empty(size)
     trial = np.empty(size)
-    kst4 = np.empty((4, 4))
+    kst4 = np.empty((6, 4))
     tmp4 = np.empty(4)
     out4 = np.empty(4)
     work = np.empty(4)

@@ -113,7 +113,7 @@ class Model:
         """The arguments both stepping kernels begin with: times, plan, state, terms."""
         t = np.ascontiguousarray(t, dtype=float)
         # time in the equations runs from the record's first sample (the drift's origin)
-        plan = self.own_plan(as_plan(t, steps))
+        plan = as_plan(t, steps)
         return (
             t - t[0],
             plan,
@@ -210,14 +210,6 @@ class Model:
             plan = new
         return plan
 
-    def own_plan(self, plan):
-        """A plan as this model integrates it.
-
-        In RK4 substeps with exact friction, whose events are located on RK4 steps (a warm
-        start can bring it a smooth model's plan, with DP5 substeps).
-        """
-        return rk4_plan(plan) if np.any(self.friction >= 0) else plan
-
     def plan_from(self, t, X, theta, fifth_order=True):
         """The step plan (see :meth:`plan`) for a motion X (N, 4) already integrated.
 
@@ -237,9 +229,9 @@ class Model:
         span = np.diff(np.asarray(t, dtype=float))
         n4 = np.minimum(np.maximum(1, np.ceil(span * rk4 / RK4_STEP_ACCURACY)), MAX_SUBSTEPS)
         n5 = np.minimum(np.maximum(1, np.ceil(span * dp5 / DP5_STEP_ACCURACY)), MAX_SUBSTEPS)
-        # DP5 where it is cheaper, but never for exact friction (its events are located on
-        # RK4 steps) nor across a smooth sign's reversal (a peak the rate above leaves out)
-        fifth = (DP5_COST * n5 < n4) & ~crossed & ~np.any(self.friction >= 0) & fifth_order
+        # DP5 where it is cheaper, but not across a smooth sign's reversal (a peak the rate
+        # above leaves out)
+        fifth = (DP5_COST * n5 < n4) & ~crossed & fifth_order
         return np.r_[1, np.where(fifth, -n5, n4)].astype(np.int64)
 
     def predict(self, t, theta, x0, steps, sens=False):
@@ -378,15 +370,6 @@ class Model:
         """The longest RK4 substep [s] that keeps the local rate * step within ``accuracy``."""
         rate = float(np.max(self.local_rate(t, X, theta)))
         return accuracy / rate if np.isfinite(rate) and rate > 0 else np.inf
-
-
-def rk4_plan(plan):
-    """A plan in RK4 substeps only: n DP5 substeps become the RK4 ones of the same error."""
-    plan = np.asarray(plan, dtype=np.int64)
-    if not np.any(plan < 0):
-        return plan
-    equivalent = np.ceil(-plan * (DP5_STEP_ACCURACY / RK4_STEP_ACCURACY)).astype(np.int64)
-    return np.minimum(np.where(plan < 0, equivalent, plan), MAX_SUBSTEPS)
 
 
 def refine_plan(new, old):

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fitting._model import as_plan, rk4_plan
+from fitting._model import as_plan
 from fitting._provenance import default_provenance
 from fitting._rig import COEFFICIENT_K, COEFFICIENT_NAMES, K_NAMES, K_to_coefficients
 from fitting._tables import fit_table, symmetric_unit
@@ -97,10 +97,7 @@ class FitResult:
     colour_factor : float
         Mean ratio of the corrected to the uncorrected variances.
     plans : list of ndarray of shape (N,) of int
-        Per record, the substeps of each sample interval: n > 0 RK4 substeps, n < 0 -n DP5
-        ones (see ``Model.plan_from``).
-    rk4_plans : list of ndarray of shape (N,) of int
-        The same in RK4 substeps only, for a fit adding exact friction to this one.
+        Per record, the RK4 substeps of each sample interval.
     rig : Rig
         The reference rig: the first record's. ``values``, K1..K10 and the coefficients'
         K <-> C conversion refer to it.
@@ -156,7 +153,6 @@ class FitResult:
     held: dict = field(default_factory=dict)
     rigs: tuple = field(repr=False, default=())
     record_scales: np.ndarray | None = field(repr=False, default=None)
-    rk4_plans: list | None = field(repr=False, default=None)
 
     def __bool__(self):
         return self.success
@@ -248,7 +244,6 @@ class FitResult:
         n_obs = int(problem.n_obs.sum())
         srsq = float(sq.sum())
         p = n_free
-        plans = [as_plan(r.t, plan) for r, plan in zip(problem.records, outcome.plans, strict=True)]
         log_term = n_obs * np.log(max(srsq, 1e-300) / n_obs)
         return cls(
             success=success,
@@ -289,17 +284,14 @@ class FitResult:
             bic=float(log_term + p * np.log(n_obs)),
             bandwidth=int(bandwidth),
             colour_factor=float(colour),
-            plans=plans,
-            rk4_plans=_rk4_plans(problem, outcome, plans),
+            plans=[
+                as_plan(r.t, plan) for r, plan in zip(problem.records, outcome.plans, strict=True)
+            ],
             rig=rig,
             model=model,
             rigs=tuple(rigs),
             record_scales=problem.scales.copy() if problem.varies else None,
         )
-
-    def plans_for(self, model):
-        """The step plans a fit of ``model`` starting from this one should take."""
-        return self.rk4_plans if np.any(model.friction >= 0) and self.rk4_plans else self.plans
 
     def predict(self, record=0, t=None):
         """Predicted measured (alpha, beta) [rad], shape (N, 2), of one record of the fit.
@@ -501,25 +493,3 @@ class FitResult:
             )
             lines.append(f"initial state of {name} [deg, deg/s]: {parts}")
         return "\n".join(lines)
-
-
-def _rk4_plans(problem, outcome, plans):
-    """The plans in RK4 substeps only.
-
-    Their RK4 intervals as the search refined them, the DP5 ones as RK4 needs them along the
-    final motion (or, without it, the RK4 substeps of the same error).
-    """
-    motions = outcome.evaluation.get("X") or []
-    theta = outcome.p[: problem.n_global]
-    out = []
-    for r, (record, plan) in enumerate(zip(problem.records, plans, strict=True)):
-        if not np.any(plan < 0):
-            out.append(plan)
-        elif r < len(motions) and np.all(np.isfinite(motions[r])):
-            own = problem.model.plan_from(
-                record.t, motions[r], problem.record_theta(theta, r), fifth_order=False
-            )
-            out.append(np.where(plan < 0, own, plan))
-        else:
-            out.append(rk4_plan(plan))
-    return out

@@ -1,10 +1,11 @@
-"""The RK4 substeps of one sample interval and the friction events inside them, in numba.
+"""The substeps of one sample interval and the friction events inside them, in numba.
 
 :func:`derivative` is the right-hand side of the equations of motion with their
 sensitivity equations; :func:`interval` advances the packed state over one sample interval
-in its planned substeps (the RK4 written out in the hot loop), locating each stick or slip
-of Coulomb friction inside a substep and applying the saltation jump of the sensitivities
-there (:func:`_switch`). The record-level drivers that call them are ``fitting._integrate``.
+in its planned substeps (RK4, or fifth-order Dormand-Prince where the plan says so, both
+written out in the hot loop), locating each stick or slip of Coulomb friction inside a
+substep and applying the saltation jump of the sensitivities there (:func:`_switch`). The
+record-level drivers that call them are ``fitting._integrate``.
 """
 
 import numba
@@ -166,7 +167,7 @@ _DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 
 @numba.njit(cache=True, inline="always")
 def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens,
-         A, B, kst, tmp):  # fmt: skip
+         has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
     """One fifth-order Dormand-Prince step of the first ``size`` entries of y, in place."""
     for stage in range(6):
         for j in range(size):
@@ -178,11 +179,25 @@ def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
             t + _DP_C[stage] * h, tmp, theta, term_int, term_sign, term_width, drift, forcing,
             n_theta, sens, A, B, kst[stage],
         )  # fmt: skip
+        if has_friction:
+            _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
     for j in range(size):
         acc = 0.0
         for r in range(6):
             acc += _DP_B[r] * kst[r, j]
         y[j] += h * acc
+
+
+@numba.njit(cache=True)
+def _step(fifth, t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta,
+          sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+    """One substep of the plan's scheme: DP5 when ``fifth``, else RK4 (``kst`` (6, size))."""
+    if fifth:
+        _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta,
+             sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp)  # fmt: skip
+    else:
+        _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta,
+             sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp)  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -209,11 +224,12 @@ def _guard(
 
 
 @numba.njit(cache=True)
-def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift, forcing, friction,
-            friction_sign, modes, A, B, kst4, tmp4, out4, work):  # fmt: skip
-    """Substep length in (0, h] at which the axis's event function of the RK4 step vanishes.
+def _locate(fifth, t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift, forcing,
+            friction, friction_sign, modes, A, B, kst4, tmp4, out4, work):  # fmt: skip
+    """Substep length in (0, h] at which the axis's event function of the substep vanishes.
 
-    Illinois (safeguarded regula falsi) on the state-only RK4 step of the trial length, so
+    Illinois (safeguarded regula falsi) on the state-only substep (RK4, or DP5 when
+    ``fifth``) of the trial length, so
     the event is a root of the very map the integrator follows; returns the end of the final
     bracket, where the event has happened.
     """
@@ -227,10 +243,10 @@ def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift
         if not lo < tau < hi:
             tau = 0.5 * (lo + hi)
         copy(out4, y, 4)
-        _rk4(
-            t, tau, out4, np.int64(4), theta, term_int, term_sign, term_width, drift, forcing,
-            np.int64(0), np.bool_(False), True,
-            friction, friction_sign, modes, A, B, kst4, tmp4,
+        _step(
+            fifth, t, tau, out4, np.int64(4), theta, term_int, term_sign, term_width, drift,
+            forcing, np.int64(0), np.bool_(False), np.bool_(True), friction, friction_sign,
+            modes, A, B, kst4, tmp4,
         )  # fmt: skip
         g = _guard(t + tau, out4, axis, modes[axis], bound, theta, term_int, term_sign,
                    term_width, drift, forcing, A, B, work)  # fmt: skip
@@ -248,8 +264,9 @@ def _locate(t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift
 
 
 @numba.njit(cache=True)
-def _first_event(t, h, y, trial, theta, term_int, term_sign, term_width, drift, forcing, friction,
-                 friction_sign, modes, bounds, A, B, kst4, tmp4, out4, work):  # fmt: skip
+def _first_event(fifth, t, h, y, trial, theta, term_int, term_sign, term_width, drift, forcing,
+                 friction, friction_sign, modes, bounds, A, B, kst4, tmp4, out4,
+                 work):  # fmt: skip
     """The earliest event within the substep of length h from y to ``trial``.
 
     Returns the axis (-1 for none) and the substep length to the event.
@@ -263,7 +280,7 @@ def _first_event(t, h, y, trial, theta, term_int, term_sign, term_width, drift, 
         g1 = _guard(t + h, trial, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
                     term_width, drift, forcing, A, B, work)  # fmt: skip
         if g1 < 0.0 or (g1 == 0.0 and g0 > 0.0):
-            tau = _locate(t, h, y, axis, max(g0, 0.0), g1, theta, term_int, term_sign,
+            tau = _locate(fifth, t, h, y, axis, max(g0, 0.0), g1, theta, term_int, term_sign,
                           term_width,
                           drift, forcing, friction, friction_sign, modes, A, B, kst4, tmp4,
                           out4, work)  # fmt: skip
@@ -344,22 +361,15 @@ def start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, se
 def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, drift, forcing,
               sens, has_friction, friction, friction_sign, modes, bounds, A, B, kst, tmp, trial,
               kst4, tmp4, out4, work):  # fmt: skip
-    """Advance the packed state y over one sample interval of ``steps`` RK4 substeps, in place.
+    """Advance the packed state y over one sample interval, in place.
 
-    Friction events are located inside the substeps. Returns False if the events stopped
-    making progress or the state stopped being finite.
+    ``steps`` > 0 RK4 substeps, < 0 -steps DP5 ones. Friction events are located inside the
+    substeps. Returns False if the events stopped making progress or the state stopped
+    being finite.
     """
     n_theta = theta.shape[0]
     m = n_theta + 4 if sens else 0
-    if steps < 0 and not has_friction:
-        h = span / -steps
-        for step in range(-steps):
-            _dp5(t0 + step * h, h, y, size, theta, term_int, term_sign, term_width, drift,
-                 forcing, n_theta, sens, A, B, kst, tmp)  # fmt: skip
-        for j in range(size):
-            if not np.isfinite(y[j]) or abs(y[j]) > 1e150:
-                return False
-        return True
+    fifth = steps < 0
     steps = max(1, abs(steps))
     h = span / steps
     for step in range(steps):
@@ -367,15 +377,15 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
         left = h
         stalls = 0
         while left > 0.0:
-            # the RK4 step (inlined: no call per substep); with friction it goes to a
-            # trial copy that the events may reject
+            # the substep; with friction it goes to a trial copy that the events may reject
             target = y
             if has_friction:
                 copy(trial, y, size)
                 target = trial
-            _rk4(
-                t, left, target, size, theta, term_int, term_sign, term_width, drift, forcing,
-                n_theta, sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp,
+            _step(
+                fifth, t, left, target, size, theta, term_int, term_sign, term_width, drift,
+                forcing, n_theta, sens, has_friction, friction, friction_sign, modes, A, B, kst,
+                tmp,
             )  # fmt: skip
             if not has_friction:
                 break
@@ -387,7 +397,7 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
                     suspect |= modes[axis] == 0 or modes[axis] * trial[2 * axis + 1] <= 0.0
             first, tau = -1, left
             if suspect:
-                first, tau = _first_event(t, left, y, trial, theta, term_int, term_sign,
+                first, tau = _first_event(fifth, t, left, y, trial, theta, term_int, term_sign,
                                           term_width, drift, forcing, friction,
                                           friction_sign, modes, bounds, A, B, kst4, tmp4,
                                           out4, work)  # fmt: skip
@@ -396,10 +406,10 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
                 break
             if tau < left:
                 copy(trial, y, size)
-                _rk4(
-                    t, tau, trial, size, theta, term_int, term_sign, term_width,
-                    drift, forcing,
-                    n_theta, sens, True, friction, friction_sign, modes, A, B, kst, tmp,
+                _step(
+                    fifth, t, tau, trial, size, theta, term_int, term_sign, term_width, drift,
+                    forcing, n_theta, sens, np.bool_(True), friction, friction_sign, modes, A, B,
+                    kst, tmp,
                 )  # fmt: skip
             copy(y, trial, size)
             _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width,

@@ -167,8 +167,6 @@ def levenberg_marquardt(problem, p, options, plans=None):
         plans = [options.hmax] * len(problem.records)
     elif plans is None:
         plans = problem.plan(p)
-    else:
-        plans = [problem.model.own_plan(plan) for plan in plans]
     ev = problem.evaluate(p, plans, sens=True)
     if not ev["ok"] and given:
         # plans made for a nearby motion (a warm start's) can be too coarse for this one

@@ -3,6 +3,7 @@ import pytest
 
 import fitting
 from conftest import TABLE1, hidden_record, noisy_record, reference_motion
+from fitting._model import refine_plan
 
 NOISE = np.radians(0.03)
 
@@ -153,6 +154,9 @@ def test_warm_start_reaches_the_automatic_start_optimum():
     # both optima sit on plans of |lambda| h <= 0.02 (RK4 error ~1e-9 relative), their
     # difference is the search's stopping tolerance, far inside 0.05 sigma
     assert np.all(np.abs(warm.values - cold.values) <= 0.05 * cold.std)
-    # the warm fit's plans refine the baseline's, never coarsen them (in RK4 substeps, which
-    # exact friction takes; the baseline's own take DP5 substeps where those are cheaper)
-    assert all(np.all(w >= b) for w, b in zip(warm.plans, baseline.rk4_plans, strict=True))
+    # the warm fit's plans refine the baseline's, never coarsen them: nowhere is the
+    # baseline's plan the finer (RK4 and DP5 substeps compared at the same error)
+    assert all(
+        np.array_equal(refine_plan(b, w), w)
+        for w, b in zip(warm.plans, baseline.plans, strict=True)
+    )

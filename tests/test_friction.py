@@ -9,7 +9,6 @@ from conftest import (
     TABLE1,  # the Note's Table 1, literal (not from the code under test)
     central_differences,
 )
-from fitting._model import rk4_plan
 
 RIG = fitting.default_rig()
 RELEASE = np.radians([25.0, 0.0, -25.0, 0.0])  # a ~35 deg release from rest [rad, rad/s]
@@ -183,9 +182,7 @@ def test_zero_friction_is_the_smooth_model():
     model, theta = friction_model(name, 0.0)
     base = fitting.build_model()
     t = np.arange(500) / 250.0
-    # RK4 substeps for both (exact friction takes RK4; the smooth model's own plan would
-    # take fifth-order steps)
-    plan = rk4_plan(base.plan(t, theta[:10], RELEASE))
+    plan = base.plan(t, theta[:10], RELEASE)
     X, S, ok = model.simulate(t, theta, RELEASE, plan, sens=True)
     Xb, Sb, okb = base.simulate(t, theta[:10], RELEASE, plan, sens=True)
     assert ok and okb

@@ -29,6 +29,22 @@ def test_rk4_matches_dop853(table1_truth):
     assert 12 < e1 / e2 < 20
 
 
+ALL_DYNAMIC = {
+    "coulomb_friction_pitch.F": 0.8,
+    "quadratic_damping_yaw.c": 0.05,
+    "cross_coupling_pitch_from_yaw.k_beta": 3.0,
+    "cross_coupling_pitch_from_yaw.k_r": 0.1,
+    "cross_coupling_yaw_from_pitch.k_alpha": -2.0,
+    "cross_coupling_yaw_from_pitch.k_q": 0.05,
+    "asymmetric_stiffness_pitch.a": 5.0,
+    "dynamic_pressure_drift.r": -0.02,
+    "axis_misalignment.phi": 0.01,
+    "periodic_forcing_yaw.A": 1.5,
+    "periodic_forcing_yaw.f": 9.0,
+    "periodic_forcing_yaw.phi": 0.4,
+}
+
+
 def test_dp5_steps_match_dop853_at_fifth_order(table1_truth):
     t, X = table1_truth
     model, theta = table1_model()
@@ -50,20 +66,15 @@ def test_dp5_steps_match_dop853_at_fifth_order(table1_truth):
     assert 24 < error["dp5"] / error["dp5/2"] < 40
 
 
-def test_plans_take_rk4_where_dp5_would_not_pay_or_events_need_it(table1_truth):
+def test_plans_take_rk4_where_dp5_would_not_pay_or_a_smooth_sign_reverses(table1_truth):
     t, X = table1_truth
     model, theta = table1_model()
     # sampled four times faster: one RK4 substep an interval is enough, and cheaper
     fine = np.arange(3000) / 1000.0
     Xf = reference_motion(TABLE1, fine, X[0])
     assert np.all(model.plan_from(fine, Xf, theta)[1:] > 0)
-    # exact friction locates its events on RK4 steps: never DP5, and a DP5 plan it is
-    # given (a warm start from a smooth fit) becomes the RK4 substeps of the same error
-    friction = fitting.build_model(["coulomb_friction_pitch"])
-    theta_f = np.r_[theta, 0.5]
-    assert np.all(friction.plan_from(t, X, theta_f)[1:] > 0)
-    assert np.array_equal(friction.own_plan(np.array([1, -1, -2, 3])), [1, 4, 7, 3])
     # the smooth sign of dry friction: its velocity reversals keep RK4
+    theta_f = np.r_[theta, 0.5]
     smooth = fitting.build_model(["coulomb_friction_pitch"], exact_friction=False)
     plan = smooth.plan_from(t, X, theta_f)
     reversal = np.r_[False, np.signbit(X[1:, 1]) != np.signbit(X[:-1, 1])]
@@ -77,28 +88,14 @@ def test_plans_refine_across_the_two_schemes():
     assert np.array_equal(fitting._model.refine_plan(new, old), [1, -1, 4, -1, 4, -2])
 
 
-@pytest.mark.parametrize("effects", [(), ("cross_coupling_yaw_from_pitch", "periodic_forcing_yaw")])
+@pytest.mark.parametrize("effects", [(), tuple(e.split(".")[0] for e in ALL_DYNAMIC)])
 def test_dp5_sensitivities_match_finite_differences(effects):
+    # with every dynamic effect, exact friction's stick-slip events included (their
+    # saltation of S is the same for either scheme)
     model, theta = table1_model(effects, ALL_DYNAMIC)
     t = np.arange(300) / 250.0
     x0 = np.radians([20.0, 10.0, -15.0, 5.0])
     assert_sensitivities_match(model, t, theta, x0, np.full(len(t), -2))
-
-
-ALL_DYNAMIC = {
-    "coulomb_friction_pitch.F": 0.8,
-    "quadratic_damping_yaw.c": 0.05,
-    "cross_coupling_pitch_from_yaw.k_beta": 3.0,
-    "cross_coupling_pitch_from_yaw.k_r": 0.1,
-    "cross_coupling_yaw_from_pitch.k_alpha": -2.0,
-    "cross_coupling_yaw_from_pitch.k_q": 0.05,
-    "asymmetric_stiffness_pitch.a": 5.0,
-    "dynamic_pressure_drift.r": -0.02,
-    "axis_misalignment.phi": 0.01,
-    "periodic_forcing_yaw.A": 1.5,
-    "periodic_forcing_yaw.f": 9.0,
-    "periodic_forcing_yaw.phi": 0.4,
-}
 
 
 @pytest.mark.parametrize("effects", [(), tuple(e.split(".")[0] for e in ALL_DYNAMIC)])

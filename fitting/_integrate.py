@@ -13,7 +13,7 @@ events located inside the substeps, where the sensitivities jump by the saltatio
 (Hiskens & Pai 2000), so the Jacobian stays exact across stick-slip.
 
 This module holds the record-level drivers (:func:`integrate`, :func:`integrate_normal`,
-:func:`lagged_products`, :func:`local_rates`); the substeps and the events inside them are
+:func:`lagged_products_direct`, :func:`local_rates`); the substeps and the events inside them are
 ``fitting._rk4``.
 """
 
@@ -131,8 +131,11 @@ def _add_lags(i, row, w, lag_weights, ring, h, middle):
 
 
 @numba.njit(cache=True)
-def lagged_products(rows, w, lag_weights):
+def lagged_products_direct(rows, w, lag_weights):
     """The ``middle`` of :func:`integrate_normal` from Jacobian rows kept earlier.
+
+    Direct sums, in proportion to the lags (``fitting._uncertainty.lagged_products`` takes
+    many lags by FFT).
 
     Parameters
     ----------

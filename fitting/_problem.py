@@ -9,9 +9,8 @@ is ``fitting._solver``; the set-up and the public entry points are ``fitting._es
 
 import numpy as np
 
-from fitting._integrate import lagged_products
 from fitting._terms import STATE_NAMES
-from fitting._uncertainty import sandwich_covariance
+from fitting._uncertainty import lagged_products, sandwich_covariance
 
 # Records up to this many samples keep their Jacobian rows (N x 2 x (n_params + 4) doubles,
 # 2 MB for a 3 s record at 3000 frames/s) for the coloured-residual correction; longer ones

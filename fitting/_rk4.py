@@ -170,22 +170,22 @@ def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
          has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
     """One fifth-order Dormand-Prince step of the first ``size`` entries of y, in place."""
     for stage in range(6):
-        for j in range(size):
-            acc = y[j]
-            for r in range(stage):
-                acc += h * _DP_A[stage, r] * kst[r, j]
-            tmp[j] = acc
+        copy(tmp, y, size)
+        for r in range(stage):
+            c = h * _DP_A[stage, r]
+            for j in range(size):
+                tmp[j] += c * kst[r, j]
         derivative(
             t + _DP_C[stage] * h, tmp, theta, term_int, term_sign, term_width, drift, forcing,
             n_theta, sens, A, B, kst[stage],
         )  # fmt: skip
         if has_friction:
             _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
-    for j in range(size):
-        acc = 0.0
-        for r in range(6):
-            acc += _DP_B[r] * kst[r, j]
-        y[j] += h * acc
+    for r in range(6):
+        if _DP_B[r] != 0.0:
+            c = h * _DP_B[r]
+            for j in range(size):
+                y[j] += c * kst[r, j]
 
 
 @numba.njit(cache=True)

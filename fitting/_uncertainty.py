@@ -16,7 +16,14 @@ residuals of lag-one correlation 0.8 the Bartlett sum left the sigmas ~15 % low.
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 import scipy.linalg
+
+from fitting._integrate import lagged_products_direct
+
+#: Below this many lags the middle's lagged sums are taken directly (compiled, ~15 us a lag
+#: for a 750-sample record), above it by FFT (~0.6 ms whatever the lags).
+DIRECT_LAGS = 48
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,22 @@ def coloured_covariance(jacobians, residuals, masks, information, correct=True):
     return sandwich_covariance(middle, residuals, masks, information, correct)
 
 
+def _lagged_sums(x, lags):
+    """out[k, a, b] = sum_i x[i, a] x[i + k, b] for k <= lags, x of shape (N, 2).
+
+    By FFT: the direct sums cost N per lag, and a coloured record's bandwidth runs to
+    hundreds of lags.
+    """
+    n = len(x)
+    size = scipy.fft.next_fast_len(n + lags + 1, real=True)
+    spectra = scipy.fft.rfft(x, size, axis=0)
+    out = np.empty((lags + 1, 2, 2))
+    for a in range(2):
+        for b in range(2):
+            out[:, a, b] = scipy.fft.irfft(np.conj(spectra[:, a]) * spectra[:, b], size)[: lags + 1]
+    return out
+
+
 def lag_weights(residuals, masks, bandwidth):
     """Parzen weight times the pooled residual correlation, shape (bandwidth + 1, 2, 2).
 
@@ -98,12 +121,52 @@ def lag_weights(residuals, masks, bandwidth):
     rho = np.zeros((bandwidth + 1, 2, 2))
     pairs = np.zeros((bandwidth + 1, 2, 2))
     for e, m in zip(residuals, masks, strict=True):
-        w = m.astype(float)
-        for k in range(bandwidth + 1):
-            rho[k] += e[: len(e) - k].T @ e[k:]
-            pairs[k] += w[: len(w) - k].T @ w[k:]
+        lags = min(bandwidth, len(e) - 1)
+        rho[: lags + 1] += _lagged_sums(np.asarray(e, dtype=float), lags)
+        # counts: whole numbers, whatever the FFT's rounding
+        pairs[: lags + 1] += np.rint(_lagged_sums(m.astype(float), lags))
     rho = np.divide(rho, pairs, out=np.zeros_like(rho), where=pairs > 0)
     return rho * np.array([parzen(k, bandwidth) for k in range(bandwidth + 1)])[:, None, None]
+
+
+def lagged_products(rows, w, lag_weights):
+    """The middle of the coloured-residual sandwich from Jacobian rows kept by the fit.
+
+    sum over samples i, lags k and channels a, b of lag_weights[k, a, b] J_a(i - k)^T J_b(i)
+    plus its transpose (the lag-0 term counted once), in rows whitened by sqrt(w): for a
+    few lags directly, for many (a coloured residual's hundreds) per channel a causal
+    convolution of the rows with the lag weights by FFT and one matrix product.
+
+    Parameters
+    ----------
+    rows : ndarray of shape (N, 2, nj)
+    w : ndarray of shape (N, 2)
+    lag_weights : ndarray of shape (L + 1, 2, 2)
+
+    Returns
+    -------
+    ndarray of shape (nj, nj)
+    """
+    n = len(rows)
+    lags = min(len(lag_weights), n) - 1
+    if lags < DIRECT_LAGS:
+        return lagged_products_direct(rows, w, lag_weights)
+    whitened = rows * np.sqrt(w)[:, :, None]
+    taps = np.array(lag_weights[: lags + 1], dtype=float)
+    taps[0] *= 0.5
+    size = scipy.fft.next_fast_len(n + lags, real=True)
+    rows_f = scipy.fft.rfft(whitened, size, axis=0)  # (F, 2, nj)
+    taps_f = scipy.fft.rfft(taps, size, axis=0)  # (F, 2, 2)
+    filtered = [
+        scipy.fft.irfft(
+            taps_f[:, 0, b, None] * rows_f[:, 0] + taps_f[:, 1, b, None] * rows_f[:, 1],
+            size,
+            axis=0,
+        )[:n]
+        for b in range(2)
+    ]
+    middle = filtered[0].T @ whitened[:, 0] + filtered[1].T @ whitened[:, 1]
+    return middle + middle.T
 
 
 def sandwich_covariance(middle, residuals, masks, information, correct=True):

@@ -52,3 +52,38 @@ def test_coloured_noise_correction(table1_truth):
     # 0.80-0.98: the residuals of a fit carry a little less low-frequency power than the
     # noise, so the estimated correlation is biased low. Band: 0.7-1.3.
     assert np.all((ratio > 0.7) & (ratio < 1.3)), dict(zip(TABLE1, ratio, strict=True))
+
+
+@pytest.mark.parametrize("lags", [0, 5, 47, 48, 217])
+def test_lagged_sums_match_their_definition(lags):
+    # the sandwich's middle and the lag weights, by FFT for many lags and directly for few,
+    # against their sums written out: products of whitened rows at every lag
+    from fitting._uncertainty import lag_weights, lagged_products, parzen
+
+    rng = np.random.default_rng(lags)
+    n = 750
+    rows = rng.normal(size=(n, 2, 15))
+    w = rng.uniform(0.5, 2.0, size=(n, 2))
+    w[100:130, 1] = 0.0  # unmeasured samples weigh nothing
+    weights = rng.normal(size=(lags + 1, 2, 2))
+    weights[0] = 0.5 * (weights[0] + weights[0].T)  # lag 0: a correlation matrix's symmetry
+    J = rows * np.sqrt(w)[:, :, None]
+    middle = np.zeros((15, 15))
+    for k in range(lags + 1):
+        for a in range(2):
+            for b in range(2):
+                term = weights[k, a, b] * (J[: n - k, a].T @ J[k:, b])
+                middle += term if k == 0 else term + term.T
+    got = lagged_products(rows, w, weights)
+    # FFT rounding: ~1e-15 of the largest entry
+    assert np.max(np.abs(got - middle)) <= 1e-12 * np.max(np.abs(middle))
+    residuals = [rng.normal(size=(n, 2)), rng.normal(size=(300, 2))]
+    masks = [np.ones((n, 2), dtype=bool), rng.random((300, 2)) > 0.1]
+    residuals[1][~masks[1]] = 0.0
+    rho, pairs = np.zeros((lags + 1, 2, 2)), np.zeros((lags + 1, 2, 2))
+    for e, m in zip(residuals, masks, strict=True):
+        for k in range(lags + 1):
+            rho[k] += e[: len(e) - k].T @ e[k:]
+            pairs[k] += m[: len(m) - k].T.astype(float) @ m[k:].astype(float)
+    expected = rho / pairs * np.array([parzen(k, lags) for k in range(lags + 1)])[:, None, None]
+    assert np.max(np.abs(lag_weights(residuals, masks, lags) - expected)) <= 1e-14

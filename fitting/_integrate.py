@@ -132,20 +132,10 @@ def _add_lags(i, row, w, lag_weights, ring, h, middle):
 
 @numba.njit(cache=True)
 def lagged_products_direct(rows, w, lag_weights):
-    """The ``middle`` of :func:`integrate_normal` from Jacobian rows kept earlier.
+    """The ``middle`` of :func:`integrate_normal` from Jacobian rows (N, 2, nj) kept earlier.
 
-    Direct sums, in proportion to the lags (``fitting._uncertainty.lagged_products`` takes
-    many lags by FFT).
-
-    Parameters
-    ----------
-    rows : ndarray of shape (N, 2, nj)
-    w : ndarray of shape (N, 2)
-    lag_weights : ndarray of shape (L + 1, 2, 2)
-
-    Returns
-    -------
-    ndarray of shape (nj, nj)
+    ``fitting._uncertainty.lagged_products`` (its arguments and result) by direct sums, in
+    time proportional to the lags; that one takes many lags by FFT.
     """
     nj = rows.shape[2]
     ring = np.zeros((lag_weights.shape[0], 2, nj))

@@ -298,8 +298,10 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
             if fails > 4:
                 break
             continue
-        best[:] = p
+        # element loops rather than slice assignments (best[:] = p): numba compiles an
+        # array-to-array slice assignment with its shape-mismatch message, ~1.5 s each
         for a in range(_N_PAR):
+            best[a] = p[a]
             p[a] += step[a]
         p[5] = max(p[5], 0.15)
         p[4] = max(p[4], 0.3)
@@ -308,15 +310,18 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
         c_new = _accumulate(xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar)
         if c_new <= cost:
             cost = c_new
-            jtj[:, :] = h_new
-            g[:] = g_new
+            for a in range(_N_PAR):
+                g[a] = g_new[a]
+                for c in range(_N_PAR):
+                    jtj[a, c] = h_new[a, c]
             lam = max(lam * 0.1, 1e-7)
             fails = 0
             if abs(step[0]) < 1e-4 and abs(step[1]) < 1e-4:
                 converged = True
                 break
         else:
-            p[:] = best
+            for a in range(_N_PAR):
+                p[a] = best[a]
             lam *= 10.0
             fails += 1
             if fails > 4:

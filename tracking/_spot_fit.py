@@ -31,10 +31,46 @@ _SQRTPI = math.sqrt(math.pi)
 
 @numba.njit(cache=True)
 def _median(values, n):
-    tmp = np.sort(values[:n])
+    """Median of ``values[:n]``, as ``np.sort`` gives it (NaN last), without sorting.
+
+    The order statistics by Wirth's selection (``np.sort`` costs ~1.3 s more to compile).
+    """
+    tmp = np.empty(n)
+    m = 0
+    for i in range(n):
+        if not math.isnan(values[i]):
+            tmp[m] = values[i]
+            m += 1
+    k = n // 2
+    if k >= m:
+        return np.nan  # the middle of the sorted values falls among the NaNs
+    lo = 0
+    hi = m - 1
+    while lo < hi:
+        x = tmp[k]
+        i = lo
+        j = hi
+        while i <= j:
+            while tmp[i] < x:
+                i += 1
+            while x < tmp[j]:
+                j -= 1
+            if i <= j:
+                tmp[i], tmp[j] = tmp[j], tmp[i]
+                i += 1
+                j -= 1
+        if j < k:
+            lo = i
+        if k < i:
+            hi = j
     if n % 2:
-        return tmp[n // 2]
-    return 0.5 * (tmp[n // 2 - 1] + tmp[n // 2])
+        return tmp[k]
+    # tmp[:k] now holds the k smallest values: the largest of them is the other middle one
+    below = tmp[0]
+    for i in range(1, k):
+        if tmp[i] > below:
+            below = tmp[i]
+    return 0.5 * (below + tmp[k])
 
 
 @numba.njit(cache=True)

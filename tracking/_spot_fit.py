@@ -190,7 +190,10 @@ def _rim_distance(dx, dy, radius, q):
     return (rho - radius) * rho / nq, rho, nq, qx, qy
 
 
-@numba.njit(cache=True, inline="always")
+# not inline="always" (numba's IR inlining): its four calls (fit_spots_kernel, _accumulate)
+# then cost ~0.6 s more to compile, at the same speed; _edge and _rim_distance stay inlined
+# (with none of the three inlined the tracker ran ~7 % slower)
+@numba.njit(cache=True)
 def _model(dx, dy, p, q, inv):
     """Spot model at offset (dx, dy): returns (level, e, u, rim distance, rho, |Qd|, Qd).
 

@@ -301,16 +301,22 @@ def _blas():
     return ThreadpoolController()
 
 
+#: Records of this many samples in all run their linear algebra on one BLAS thread too.
+SERIAL_BLAS_SAMPLES = 6000
+
+
 def _serial_blas(records):
-    """BLAS and LAPACK on one thread for the duration of a fit of several records.
+    """BLAS and LAPACK on one thread for the duration of a fit of several records or a long one.
 
     A combined fit's matrices have tens of unknowns; OpenBLAS's threads, woken and spinning
     for each such call, doubled the CPU time of a 16-release fit on 2 cores and made its
     cost grow faster than the records (benchmarks/fit_scale.py). With one or two records
     (at most 22 unknowns) the calls stay on one thread anyway, and switching the pool costs
-    more than the fit's linear algebra (measured: +30 % of a Table-1 fit).
+    more than the fit's linear algebra (measured: +30 % of a Table-1 fit). A long record's
+    tall least-squares problems (the equation-error start's) wake them too: at 12 000
+    samples and more the fit took twice the CPU of its wall time.
     """
-    if len(records) <= 2:
+    if len(records) <= 2 and sum(len(r) for r in records) < SERIAL_BLAS_SAMPLES:
         return contextlib.nullcontext()
     return _blas().limit(limits=1, user_api="blas")
 

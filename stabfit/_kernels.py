@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 
 #: Kernel modules each command calls, and roughly how long their first compile takes on a
-#: 2-core machine [s] (CPU time of numba's compile events with an empty cache, the machine
-#: at load 3-4, see docs/pipeline.md).
+#: 2-core machine [s] (CPU time of numba's compile events with an empty cache,
+#: benchmarks/compile_time.py, see docs/pipeline.md).
 MODULES = {
     "tracking": (
         ("tracking", "_spot_fit"),
@@ -28,7 +28,7 @@ MODULES = {
     "fitting": (("fitting", "_rk4"), ("fitting", "_integrate")),
     "synth": (("synth", "_raster"),),
 }
-SECONDS = {"tracking": 27, "fitting": 16, "synth": 2}
+SECONDS = {"tracking": 16, "fitting": 13, "synth": 3}
 #: Commands that compile these groups in parallel, each in its own process (the demo).
 PARALLEL = {"demo": ("tracking", "fitting")}
 COMMANDS = {

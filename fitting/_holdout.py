@@ -48,7 +48,9 @@ def holdout_squared_errors(records, rig, effects, fraction, start, period):
     out = []
     for held in _holdout_folds(records, fraction, period):
         train = [_mask(r, h) for r, h in zip(records, held, strict=True)]
-        result = fit(train, rig, effects, initial=start)
+        # only its predictions serve: no coloured-residual correction of its bounds (the
+        # same optimum, without the lagged sums)
+        result = fit(train, rig, effects, initial=start, coloured=False)
         if not result:
             return None
         for i, record in enumerate(records):

@@ -215,6 +215,107 @@ def _model(dx, dy, p, q, inv):
 
 
 @numba.njit(cache=True)
+def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv):
+    """:func:`_accumulate` with ``want`` for the plain six-parameter model (no background terms).
+
+    The same sums in the same order, each in a scalar of its own rather than an element of
+    ``h`` and ``g`` (which the compiler keeps in memory): the same numbers, ~2x sooner.
+    """
+    g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+    h00 = h10 = h11 = h20 = h21 = h22 = h30 = h31 = h32 = h33 = 0.0
+    h40 = h41 = h42 = h43 = h44 = h50 = h51 = h52 = h53 = h54 = h55 = 0.0
+    cost = 0.0
+    for k in range(n):
+        dx = xs[k] - p[0]
+        dy = ys[k] - p[1]
+        wk = wt[k]
+        dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
+        u = dist * inv
+        if u > 4.5 or u < -4.5:
+            # flat part of the profile: erfc within 1e-10 of 0 or 2, no edge gradient
+            e = 0.0 if u > 0.0 else 1.0
+            r = vs[k] - (p[3] + p[2] * e)
+            cost += wk * r * r
+            g2 += wk * e * r
+            g3 += wk * r
+            h22 += wk * e * e
+            h32 += wk * e
+            h33 += wk
+            continue
+        e, ex = _edge(u)
+        level = p[3] + p[2] * e
+        r = vs[k] - level
+        cost += wk * r * r
+        dmdu = -(p[2] - 0.0) * ex / _SQRTPI
+        if rho > 1e-9 and nq > 1e-12:
+            c1 = (2.0 * rho - p[4]) / (rho * nq)
+            c2 = (rho - p[4]) * rho / (nq * nq * nq)
+            gx = c1 * qx - c2 * (q[0] * qx + q[1] * qy)
+            gy = c1 * qy - c2 * (q[1] * qx + q[2] * qy)
+            j0 = -dmdu * gx * inv
+            j1 = -dmdu * gy * inv
+            j4 = -dmdu * rho / nq * inv
+        else:
+            j0 = 0.0
+            j1 = 0.0
+            j4 = -dmdu * inv
+        j2 = e
+        j3 = 1.0
+        j5 = -dmdu * u / p[5]
+        w0 = wk * j0
+        g0 += w0 * r
+        h00 += w0 * j0
+        w1 = wk * j1
+        g1 += w1 * r
+        h10 += w1 * j0
+        h11 += w1 * j1
+        w2 = wk * j2
+        g2 += w2 * r
+        h20 += w2 * j0
+        h21 += w2 * j1
+        h22 += w2 * j2
+        w3 = wk * j3
+        g3 += w3 * r
+        h30 += w3 * j0
+        h31 += w3 * j1
+        h32 += w3 * j2
+        h33 += w3 * j3
+        w4 = wk * j4
+        g4 += w4 * r
+        h40 += w4 * j0
+        h41 += w4 * j1
+        h42 += w4 * j2
+        h43 += w4 * j3
+        h44 += w4 * j4
+        w5 = wk * j5
+        g5 += w5 * r
+        h50 += w5 * j0
+        h51 += w5 * j1
+        h52 += w5 * j2
+        h53 += w5 * j3
+        h54 += w5 * j4
+        h55 += w5 * j5
+    for a in range(_N_PAR):
+        g[a] = 0.0
+        for c in range(_N_PAR):
+            h[a, c] = 0.0
+    g[0], g[1], g[2], g[3], g[4], g[5] = g0, g1, g2, g3, g4, g5
+    h[0, 0] = h00
+    h[1, 0], h[1, 1] = h10, h11
+    h[2, 0], h[2, 1], h[2, 2] = h20, h21, h22
+    h[3, 0], h[3, 1], h[3, 2], h[3, 3] = h30, h31, h32, h33
+    h[4, 0], h[4, 1], h[4, 2], h[4, 3], h[4, 4] = h40, h41, h42, h43, h44
+    h[5, 0], h[5, 1], h[5, 2], h[5, 3], h[5, 4], h[5, 5] = h50, h51, h52, h53, h54, h55
+    for a in range(6):
+        for c in range(a):
+            h[c, a] = h[a, c]
+    # parameters left out of this fit: an identity block (their step is 0)
+    for a in range(6, _N_PAR):
+        h[a, a] = 1.0
+    return cost
+
+
+@numba.njit(cache=True)
 def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
     """Weighted cost at p; with ``want`` also J^T W J and J^T W r (first ``npar`` params)."""
     jac = np.zeros(_N_PAR)
@@ -226,6 +327,8 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
     background = npar > 6 or p[8] != 0.0 or p[9] != 0.0
     # a measurement of the gradient (``npar`` = _N_PAR) fits it instead of the harmonic
     measure = npar > _N_FIT
+    if want and not background and npar == 6:
+        return _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv)
     cost = 0.0
     for k in range(n):
         dx = xs[k] - p[0]

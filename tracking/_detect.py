@@ -215,19 +215,43 @@ def fit_spots(
     grads = np.zeros((k, 2))
     if gradients is not None:
         grads = np.nan_to_num(np.asarray(gradients, dtype=np.float64).reshape(k, 2))
+    return fit_prepared(
+        image,
+        pred,
+        np.ascontiguousarray(radii, dtype=np.float64),
+        np.ascontiguousarray(polarity, dtype=np.float64),
+        qs,
+        np.ascontiguousarray(grads),
+        fit_gradients,
+        shapes is not None,
+        full_scale,
+        opt,
+    )
+
+
+def fit_prepared(image, pred, radii, polarity, qs, grads, fit_gradients, check_rim, full, opt):
+    """:func:`fit_spots` on arguments already in the kernel's form.
+
+    ``pred`` (K, 2), ``radii``, ``polarity`` (K,), ``qs`` (K, 3: :func:`ellipse_metrics`, or
+    (1, 0, 1) for circles) and ``grads`` (K, 2, no NaN) are C-contiguous float64 arrays;
+    ``check_rim`` is whether shapes were given; ``opt`` a :class:`DetectOptions`. The
+    tracker calls this once a frame with the arrays that do not change kept from frame to
+    frame.
+    """
+    k = len(pred)
     out = np.empty((k, 11))
     cov = np.empty((k, 2, 2))
     pred_safe = np.where(np.isfinite(pred), pred, -1e6)
     fit_spots_kernel(
         image,
         pred_safe,
-        np.ascontiguousarray(radii, dtype=np.float64),
-        np.ascontiguousarray(polarity, dtype=np.float64),
+        radii,
+        polarity,
         qs,
-        np.ascontiguousarray(grads),
+        grads,
         bool(fit_gradients),
-        shapes is not None,
-        float(full_scale),
+        bool(check_rim),
+        float(full),
         float(opt.noise_floor),
         float(opt.min_snr),
         float(opt.max_shift),

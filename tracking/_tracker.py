@@ -7,7 +7,14 @@ gradient around each fiducial that every frame's spot fit then holds fixed.
 
 import numpy as np
 
-from tracking._detect import OK, find_candidates, fit_spots, mask_radius
+from tracking._detect import (
+    OK,
+    ellipse_metrics,
+    find_candidates,
+    fit_prepared,
+    fit_spots,
+    mask_radius,
+)
 from tracking._identify import PatternGrid, identify_fiducials, identify_marks
 from tracking._pose import MarkProjector, solve_pose
 from tracking._register import fit_registration, identity
@@ -48,6 +55,18 @@ class Tracker:
         if fid_gradients is not None:
             self.fid_gradients = np.asarray(fid_gradients, dtype=float).reshape(self.f, 2)
         self.project = MarkProjector(geometry)
+        # what the spot fit of every frame is given and no frame changes, in the kernel's form
+        k = self.m + self.f
+        self._centre = np.array([(self.width - 1) / 2, (self.height - 1) / 2])
+        self._polarity = np.ascontiguousarray(self.polarity, dtype=np.float64)
+        grads = np.vstack([np.zeros((self.m, 2)), self.fid_gradients])
+        self._gradients = np.ascontiguousarray(np.nan_to_num(grads.reshape(k, 2)))
+        if self.discs:
+            self._fid_q = ellipse_metrics(self.fid_shapes)
+            self._fid_radii = np.linalg.det(self.fid_shapes) ** 0.25
+        else:
+            self._radii = np.ascontiguousarray(self.radii, dtype=np.float64)
+            self._qs = np.tile([1.0, 0.0, 1.0], (k, 1))
         self._grid = None
         self.history = []  # (index, t, alpha, beta) of the last consecutive poses
         self.registration = identity(self.width, self.height)
@@ -59,56 +78,58 @@ class Tracker:
         if not self.history or index - self.history[-1][0] > self.opt.max_coast + 1:
             return None
         pts = self.history[-3:]
-        ts = np.array([p[1] for p in pts])
-        ab = np.array([[p[2], p[3]] for p in pts])
         if len(pts) == 1:
-            return ab[0]
-        # Lagrange extrapolation through the last (up to three) poses
-        out = np.zeros(2)
+            return np.array([pts[0][2], pts[0][3]])
+        # Lagrange extrapolation through the last (up to three) poses (in scalars: the same
+        # products and sums as on arrays of two)
+        out_a = 0.0
+        out_b = 0.0
         for i in range(len(pts)):
             w = 1.0
             for j in range(len(pts)):
                 if j != i:
-                    w *= (t - ts[j]) / (ts[i] - ts[j])
-            out += w * ab[i]
-        return out
+                    w *= (t - pts[j][1]) / (pts[i][1] - pts[j][1])
+            out_a += w * pts[i][2]
+            out_b += w * pts[i][3]
+        return np.array([out_a, out_b])
 
     # -- measurement -------------------------------------------------------------------
 
     def _measure(self, image, alpha0, beta0, registration):
         """Spots at the poses' projections, registration, pose; returns a dict."""
         g = self.g
-        shapes = None
+        m = self.m
         if self.discs:
             # the ellipses change with the pose by far less than the prediction's error
             # matters: taken at the prediction, they are the solution's to ~1e-5 px
             centres, mark_shapes, projected = g.mark_images(alpha0, beta0)
             offsets = centres - projected
-            shapes = np.concatenate([mark_shapes, self.fid_shapes])
+            # a foreshortened mark's window shrinks with its ellipse (mean radius), so that
+            # along the minor axis it keeps clear of whatever surrounds the mark
+            radii = np.concatenate([np.linalg.det(mark_shapes) ** 0.25, self._fid_radii])
+            qs = np.concatenate([ellipse_metrics(mark_shapes), self._fid_q])
         else:
             centres = g.project_marks(alpha0, beta0)
             offsets = None
-        marks_pred = registration.inverse_apply(centres)
+            radii = self._radii
+            qs = self._qs
+        # the marks and the fiducials through the last registration's inverse at once
         if self.f:
-            fid_pred = registration.inverse_apply(self.nominal_fids)
-            pred = np.vstack([marks_pred, fid_pred])
+            pred = registration.inverse_apply(np.concatenate([centres, self.nominal_fids]))
         else:
-            pred = marks_pred
-        # a foreshortened mark's window shrinks with its ellipse (mean radius), so that
-        # along the minor axis it keeps clear of whatever surrounds the mark
-        radii = self.radii if shapes is None else np.linalg.det(shapes) ** 0.25
-        gradients = np.vstack([np.zeros((self.m, 2)), self.fid_gradients])
-        spots = fit_spots(
+            pred = registration.inverse_apply(centres)
+        spots = fit_prepared(
             image,
             pred,
             radii,
-            self.polarity,
+            self._polarity,
+            qs,
+            self._gradients,
+            False,
+            self.discs,
             self.full,
             self.opt.detect,
-            shapes=shapes,
-            gradients=gradients,
         )
-        m = self.m
         ok = spots.status == OK
         if self.f:
             fid = np.where(ok[m:, None], spots.centres[m:], np.nan)
@@ -117,10 +138,10 @@ class Tracker:
             fid = np.zeros((0, 2))
             reg = identity(self.width, self.height)
         mk_ok = ok[:m]
-        marks = np.full((m, 2), np.nan)
         if mk_ok.all():
             marks, cov = reg.apply(spots.centres[:m], spots.cov[:m])
         else:
+            marks = np.full((m, 2), np.nan)
             cov = np.eye(2 * m)
             if mk_ok.any():
                 mapped, mcov = reg.apply(spots.centres[:m][mk_ok], spots.cov[:m][mk_ok])

@@ -310,6 +310,17 @@ def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol)
     return alpha, beta, info, r, converged
 
 
+def _diagonal_blocks(c, n):
+    """The n 2x2 blocks on the diagonal of a (2n, 2n) matrix, shape (n, 2, 2)."""
+    blocks = np.empty((n, 2, 2))
+    d = np.diagonal(c)
+    blocks[:, 0, 0] = d[0::2]
+    blocks[:, 1, 1] = d[1::2]
+    blocks[:, 0, 1] = np.diagonal(c, 1)[0::2]
+    blocks[:, 1, 0] = np.diagonal(c, -1)[0::2]
+    return blocks
+
+
 def _quad2(v, blocks):
     """``v_k^T B_k^-1 v_k`` for 2-vectors v (K, 2) and 2x2 blocks B (K, 2, 2)."""
     a, b, c, d = blocks[:, 0, 0], blocks[:, 0, 1], blocks[:, 1, 0], blocks[:, 1, 1]
@@ -358,20 +369,19 @@ def solve_pose(
     marks = np.asarray(marks, dtype=float)
     m = len(marks)
     used = np.all(np.isfinite(marks), axis=1)
-    nan_pose = Pose(
-        float("nan"),
-        float("nan"),
-        np.full((2, 2), np.nan),
-        float("nan"),
-        0,
-        used & False,
-        np.full((m, 2), np.nan),
-        False,
-        "",
-    )
 
     def fail(message):
-        return Pose(**{**nan_pose.__dict__, "message": message})
+        return Pose(
+            float("nan"),
+            float("nan"),
+            np.full((2, 2), np.nan),
+            float("nan"),
+            0,
+            np.zeros(m, bool),
+            np.full((m, 2), np.nan),
+            False,
+            message,
+        )
 
     while True:
         n = int(used.sum())
@@ -391,7 +401,7 @@ def solve_pose(
             return fail("Gauss-Newton did not converge")
         # standardised residual of each mark (its own 2x2 block)
         per = r.reshape(-1, 2)
-        blocks = c.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
+        blocks = _diagonal_blocks(c, n)
         z = np.sqrt(_quad2(per, blocks) / 2.0)
         worst = int(np.argmax(z))
         if z[worst] > reject and n > min_marks:

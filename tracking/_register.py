@@ -12,6 +12,7 @@ uncertainty of the transform is carried into the corrected marks (it is common t
 them, so their covariance is a full matrix).
 """
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -88,8 +89,8 @@ class Registration:
         rot = np.array([[a, -b], [b, a]])
         full = np.zeros((2 * k, 2 * k))
         blocks = rot @ cov @ rot.T
-        for i in range(k):
-            full[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
+        diag = np.arange(k)
+        full.reshape(k, 2, k, 2)[diag, :, diag, :] = blocks  # the 2x2 blocks on the diagonal
         if self.n_used:
             g = _design(rel)  # (2K, 4)
             full += g @ self.cov @ g.T
@@ -156,6 +157,53 @@ def _similarity_wls(d, target, inv):
     return params, cov, rss
 
 
+@numba.njit(cache=True)
+def _register_kernel(detected, nominal, cov, cx, cy):
+    """:func:`fit_registration`'s arithmetic: (params, covariance, rss, fiducials used).
+
+    The same operations in the same order as on arrays (the centred points, the 2x2 inverse
+    covariances in closed form, then :func:`_similarity_wls`), in one compiled call.
+    """
+    f = detected.shape[0]
+    use = np.zeros(f, np.bool_)
+    n = 0
+    for i in range(f):
+        if math.isfinite(detected[i, 0]) and math.isfinite(detected[i, 1]):
+            use[i] = True
+            n += 1
+    params = np.array([1.0, 0.0, 0.0, 0.0])
+    pcov = np.zeros((4, 4))
+    if n == 0:
+        return params, pcov, 0.0, 0
+    d = np.empty((n, 2))
+    target = np.empty((n, 2))
+    inv = np.empty((n, 2, 2))
+    k = 0
+    for i in range(f):
+        if not use[i]:
+            continue
+        d[k, 0] = detected[i, 0] - cx
+        d[k, 1] = detected[i, 1] - cy
+        target[k, 0] = nominal[i, 0] - cx
+        target[k, 1] = nominal[i, 1] - cy
+        c00, c01, c10, c11 = cov[i, 0, 0], cov[i, 0, 1], cov[i, 1, 0], cov[i, 1, 1]
+        det = c00 * c11 - c01 * c10
+        inv[k, 0, 0] = c11 / det
+        inv[k, 1, 1] = c00 / det
+        inv[k, 0, 1] = -c01 / det
+        inv[k, 1, 0] = -c10 / det
+        if n == 1:
+            # shift only: the one fiducial moves onto its projection; its covariance is
+            # the shift's
+            params[2] = target[0, 0] - d[0, 0]
+            params[3] = target[0, 1] - d[0, 1]
+            pcov[2, 2], pcov[2, 3], pcov[3, 2], pcov[3, 3] = c00, c01, c10, c11
+            return params, pcov, 0.0, 1
+        k += 1
+    params, pcov, rss = _similarity_wls(d, target, inv)
+    return params, pcov, rss, n
+
+
 def fit_registration(detected, nominal, cov, width, height):
     """Fit the similarity that maps detected fiducials onto their nominal projections.
 
@@ -176,30 +224,13 @@ def fit_registration(detected, nominal, cov, width, height):
         Identity when no fiducial is usable, a shift for one, a full similarity for two or
         more.
     """
-    reg = identity(width, height)
-    use = np.all(np.isfinite(detected), axis=1)
-    n = int(use.sum())
-    if n == 0:
-        return reg
-    d = np.asarray(detected, dtype=float)[use] - reg.centre
-    target = (np.asarray(nominal, dtype=float)[use] - reg.centre).reshape(-1)
-    c = np.asarray(cov, dtype=float)[use]
-    # weights: the inverse covariance of each detection (2x2 blocks, inverted in closed form)
-    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] * c[:, 1, 0]
-    inv = np.empty_like(c)
-    inv[:, 0, 0] = c[:, 1, 1] / det
-    inv[:, 1, 1] = c[:, 0, 0] / det
-    inv[:, 0, 1] = -c[:, 0, 1] / det
-    inv[:, 1, 0] = -c[:, 1, 0] / det
-    if n == 1:
-        # shift only: the one fiducial moves onto its projection; its covariance is the shift's
-        shift = target.reshape(2) - d[0]
-        pcov = np.zeros((4, 4))
-        pcov[2:, 2:] = c[0]
-        params = np.array([1.0, 0.0, shift[0], shift[1]])
-        return Registration(params, pcov, reg.centre, 1, float("nan"))
-    params, pcov, rss = _similarity_wls(
-        np.ascontiguousarray(d), np.ascontiguousarray(target.reshape(n, 2)), inv
+    centre = np.array([(width - 1) / 2, (height - 1) / 2])
+    params, pcov, rss, n = _register_kernel(
+        np.ascontiguousarray(detected, dtype=float),
+        np.ascontiguousarray(nominal, dtype=float),
+        np.ascontiguousarray(cov, dtype=float),
+        float(centre[0]),
+        float(centre[1]),
     )
     rms = float(np.sqrt(rss / max(2 * n - 4, 1))) if n > 2 else float("nan")
-    return Registration(params, pcov, reg.centre, n, rms)
+    return Registration(params, pcov, centre, int(n), rms)

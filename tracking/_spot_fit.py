@@ -424,17 +424,23 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
     ``jtj`` receives J^T W J at the solution (for the covariance).
     """
     g = np.empty(_N_PAR)
-    step = np.empty(_N_PAR)
+    # the parameters left out (npar..) have an identity block in J^T W J and no gradient:
+    # their step is exactly 0, and the first npar steps are the npar x npar system's
+    step = np.zeros(_N_PAR)
+    damped = np.empty((_N_PAR, _N_PAR))
+    h_new = np.empty((_N_PAR, _N_PAR))
+    g_new = np.empty(_N_PAR)
     best = p.copy()
     lam = 1e-4
     cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True, npar)
     converged = False
     fails = 0
     for _ in range(max_iter):
-        damped = jtj.copy()
         for a in range(_N_PAR):
+            for c in range(_N_PAR):
+                damped[a, c] = jtj[a, c]
             damped[a, a] *= 1.0 + lam
-        if not _solve(damped, g, step, _N_PAR):
+        if not _solve(damped, g, step, npar):
             lam *= 10.0
             fails += 1
             if fails > 4:
@@ -447,8 +453,6 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
             p[a] += step[a]
         p[5] = max(p[5], 0.15)
         p[4] = max(p[4], 0.3)
-        h_new = np.empty((_N_PAR, _N_PAR))
-        g_new = np.empty(_N_PAR)
         c_new = _accumulate(xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar)
         if c_new <= cost:
             cost = c_new
@@ -707,7 +711,8 @@ def fit_spots_kernel(
         for a in range(2):
             for c in range(_N_PAR):
                 unit[c] = 1.0 if c == a else 0.0
-            if not _solve(jtj, unit, inv6, _N_PAR):
+            # (npar x npar: the parameters left out have an identity block, see _lm_pass)
+            if not _solve(jtj, unit, inv6, npar):
                 ok_cov = False
                 break
             cov[s_i, a, 0] = inv6[0] * scale_cov * scale_cov

@@ -215,11 +215,14 @@ def _model(dx, dy, p, q, inv):
 
 
 @numba.njit(cache=True)
-def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv):
+def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu):
     """:func:`_accumulate` with ``want`` for the plain six-parameter model (no background terms).
 
     The same sums in the same order, each in a scalar of its own rather than an element of
-    ``h`` and ``g`` (which the compiler keeps in memory): the same numbers, ~2x sooner.
+    ``h`` and ``g`` (which the compiler keeps in memory). Also keeps, for each pixel, what
+    :func:`_model` gives at ``p`` (level, e and u, by the same arithmetic) in ``lev``,
+    ``edge`` and ``uu``, so that the sweeps after the fit at the same ``p`` read them
+    instead of evaluating the model again.
     """
     g0 = g1 = g2 = g3 = g4 = g5 = 0.0
     h00 = h10 = h11 = h20 = h21 = h22 = h30 = h31 = h32 = h33 = 0.0
@@ -236,6 +239,10 @@ def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv):
             e = 0.0 if u > 0.0 else 1.0
             r = vs[k] - (p[3] + p[2] * e)
             cost += wk * r * r
+            em, _ = _edge(u)  # the model's own value, for the sweeps after the fit
+            lev[k] = p[3] + p[2] * em + (p[8] * dx + p[9] * dy) * (1.0 - em)
+            edge[k] = em
+            uu[k] = u
             g2 += wk * e * r
             g3 += wk * r
             h22 += wk * e * e
@@ -244,6 +251,9 @@ def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv):
             continue
         e, ex = _edge(u)
         level = p[3] + p[2] * e
+        lev[k] = level + (p[8] * dx + p[9] * dy) * (1.0 - e)  # as _model (p[8:10] are 0)
+        edge[k] = e
+        uu[k] = u
         r = vs[k] - level
         cost += wk * r * r
         dmdu = -(p[2] - 0.0) * ex / _SQRTPI
@@ -316,8 +326,12 @@ def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv):
 
 
 @numba.njit(cache=True)
-def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
-    """Weighted cost at p; with ``want`` also J^T W J and J^T W r (first ``npar`` params)."""
+def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar, lev, edge, uu):
+    """Weighted cost at p; with ``want`` also J^T W J and J^T W r (first ``npar`` params).
+
+    For the plain model (``npar`` 6, no gradient) ``lev``, ``edge``, ``uu`` receive the
+    model's level, e and u at each pixel (:func:`_accumulate_plain`); else untouched.
+    """
     jac = np.zeros(_N_PAR)
     if want:
         g[:] = 0.0
@@ -328,7 +342,7 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
     # a measurement of the gradient (``npar`` = _N_PAR) fits it instead of the harmonic
     measure = npar > _N_FIT
     if want and not background and npar == 6:
-        return _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv)
+        return _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu)
     cost = 0.0
     for k in range(n):
         dx = xs[k] - p[0]
@@ -418,11 +432,16 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar):
 
 
 @numba.njit(cache=True)
-def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
-    """Levenberg-Marquardt on fixed weights; p updated in place; returns (cost, converged).
+def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu):
+    """Levenberg-Marquardt on fixed weights; p updated in place.
 
-    ``jtj`` receives J^T W J at the solution (for the covariance).
+    ``jtj`` receives J^T W J at the solution (for the covariance). Returns (cost,
+    converged, slot): for the plain model, ``lev[slot]``, ``edge[slot]``, ``uu[slot]`` (2,
+    n) hold the model's level, e and u at the solution (see :func:`_accumulate_plain`);
+    slot is -1 otherwise.
     """
+    plain = npar == 6 and p[8] == 0.0 and p[9] == 0.0
+    cur = 0
     g = np.empty(_N_PAR)
     # the parameters left out (npar..) have an identity block in J^T W J and no gradient:
     # their step is exactly 0, and the first npar steps are the npar x npar system's
@@ -432,7 +451,7 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
     g_new = np.empty(_N_PAR)
     best = p.copy()
     lam = 1e-4
-    cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True, npar)
+    cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True, npar, lev[0], edge[0], uu[0])
     converged = False
     fails = 0
     for _ in range(max_iter):
@@ -453,9 +472,13 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
             p[a] += step[a]
         p[5] = max(p[5], 0.15)
         p[4] = max(p[4], 0.3)
-        c_new = _accumulate(xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar)
+        nxt = 1 - cur
+        c_new = _accumulate(
+            xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar, lev[nxt], edge[nxt], uu[nxt]
+        )
         if c_new <= cost:
             cost = c_new
+            cur = nxt
             for a in range(_N_PAR):
                 g[a] = g_new[a]
                 for c in range(_N_PAR):
@@ -474,7 +497,7 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar):
                 # no step lowers the cost: p is at the minimum to rounding
                 converged = True
                 break
-    return cost, converged
+    return cost, converged, cur if plain else -1
 
 
 @numba.njit(cache=True)
@@ -514,6 +537,10 @@ def fit_spots_kernel(
     jtj = np.empty((_N_PAR, _N_PAR))
     inv6 = np.empty(_N_PAR)
     unit = np.empty(_N_PAR)
+    # the model at the last fit's solution, pixel by pixel (see _lm_pass); slot -1: not kept
+    lev = np.empty((2, _MAX_PIX))
+    edge = np.empty((2, _MAX_PIX))
+    uu = np.empty((2, _MAX_PIX))
     for s_i in range(n_spots):
         for q in range(out.shape[1]):
             out[s_i, q] = np.nan
@@ -582,6 +609,7 @@ def fit_spots_kernel(
             n_rim_lost = 0
             n_pass = 4
             npar = _N_PAR if fit_grad else 6
+            slot = -1
             for stage in range(2):
                 for pas in range(n_pass):
                     # weights: inverse variance shape from the current model; robust passes then
@@ -592,7 +620,10 @@ def fit_spots_kernel(
                     for k in range(n):
                         dx = xs[k] - p[0]
                         dy = ys[k] - p[1]
-                        m = _model(dx, dy, p, qm, inv)[0]
+                        if slot >= 0:
+                            m = lev[slot, k]
+                        else:
+                            m = _model(dx, dy, p, qm, inv)[0]
                         wt[k] = 1.0 / (max(m, 0.0) / full + floor)
                         rw = 1.0
                         if pas >= 1:
@@ -606,7 +637,9 @@ def fit_spots_kernel(
                         wt[k] *= rw
                         rws[k] = rw
                         n_eff += rw
-                    cost, conv = _lm_pass(xs, ys, vs, wt, n, p, qm, max_iter, jtj, npar)
+                    cost, conv, slot = _lm_pass(
+                        xs, ys, vs, wt, n, p, qm, max_iter, jtj, npar, lev, edge, uu
+                    )
                     if not (np.isfinite(cost) and p[5] > 0):
                         good = False
                         break
@@ -630,7 +663,11 @@ def fit_spots_kernel(
                     for k in range(n):
                         dx = xs[k] - p[0]
                         dy = ys[k] - p[1]
-                        m, _, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
+                        if slot >= 0:
+                            m = lev[slot, k]
+                            u = uu[slot, k]
+                        else:
+                            m, _, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
                         r = vs[k] - m
                         res[k] = abs(r) * math.sqrt(1.0 / (max(m, 0.0) / full + floor))
                         worst = max(worst, res[k])
@@ -664,7 +701,12 @@ def fit_spots_kernel(
                 for k in range(n):
                     dx = xs[k] - p[0]
                     dy = ys[k] - p[1]
-                    m, e, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
+                    if slot >= 0:
+                        m = lev[slot, k]
+                        e = edge[slot, k]
+                        u = uu[slot, k]
+                    else:
+                        m, e, _, u, _, _, _, _ = _model(dx, dy, p, qm, inv)
                     rp = math.sqrt(dx * dx + dy * dy)
                     if u > 1.0 and rp > 1e-9:
                         wk = wt[k] * (1.0 - e) ** 2

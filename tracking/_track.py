@@ -200,15 +200,20 @@ def _check(source, geometry):
 WARM_UP = 8
 
 
-def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0, fid_gradients=None):
+def _run_range(
+    source, geometry, options, lo, hi, progress=None, warm_up=0, fid_gradients=None, frames=None
+):
     """Track frames lo..hi-1 of an open source; returns the per-frame columns.
 
     ``warm_up`` frames before ``lo`` are tracked first and not reported: a spot whose centre
     lies within the noise of a half pixel has two self-consistent windows, and which one a
     fit settles in depends on where the search came from; after a few tracked frames the
     searches come from where a single pass's would. ``fid_gradients``: the film's
-    :func:`fiducial_gradients` (measured over lo..hi-1 when not given).
+    :func:`fiducial_gradients` (measured over lo..hi-1 when not given). ``frames``: frames
+    already read (index -> Frame, as :func:`fiducial_gradients` keeps them), taken (and
+    dropped) instead of reading them again.
     """
+    frames = {} if frames is None else frames
     full = source.full_scale
     if fid_gradients is None:
         fid_gradients = fiducial_gradients(source, geometry, options, lo, hi)
@@ -238,7 +243,9 @@ def _run_range(source, geometry, options, lo, hi, progress=None, warm_up=0, fid_
         "messages": [""] * n,
     }
     for k in range(n):
-        frame = source.read(lo + k)
+        frame = frames.pop(lo + k, None)
+        if frame is None:
+            frame = source.read(lo + k)
         quality, message, meas = tracker.step(frame)
         out["frame"][k] = frame.number
         out["t_s"][k] = frame.time_s
@@ -330,9 +337,15 @@ def track(
             raise InputError(f"frames {start}..{stop}: empty range; the source has {n_all}")
         summary = src.summary()
         reopenable = not isinstance(src, ArraySource)
-        grads = fiducial_gradients(src, geometry, options, start, stop)
-        if workers == 1 or not reopenable or stop - start < 2 * workers:
-            cols = _run_range(src, geometry, options, start, stop, progress, fid_gradients=grads)
+        single = workers == 1 or not reopenable or stop - start < 2 * workers
+        # one process: the gradient pass's frames are kept for the tracking pass
+        kept = {} if single else None
+        grads = fiducial_gradients(src, geometry, options, start, stop, keep=kept)
+        if single:
+            cols = _run_range(
+                src, geometry, options, start, stop, progress, fid_gradients=grads, frames=kept
+            )
+            kept.clear()
         else:
             path, rate = src.path, src.frame_rate
             # one or two chunks per worker: each chunk starts with a whole-frame search and

@@ -267,9 +267,12 @@ class Tracker:
 
 #: Frames, the first of the tracked range, in which the fiducials' background is measured
 GRADIENT_FRAMES = 64
+#: At most this many bytes of those frames' images are kept for the tracking pass that
+#: follows (so that it does not decode them a second time); beyond it they are read again
+KEEP_BYTES = 32 * 2**20
 
 
-def fiducial_gradients(source, geometry, options, lo, hi):
+def fiducial_gradients(source, geometry, options, lo, hi, keep=None):
     """The background's gradient around each fiducial, measured over the frames lo..hi-1.
 
     A fiducial is static on the wall, and so is the wall's shading around it. A gradient
@@ -287,6 +290,9 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     from the tail of a profile that is not the model's). Every worker of a split run is
     given the same gradients.
 
+    ``keep``: a dict that receives the frames read (index -> Frame), as many as fit in
+    :data:`KEEP_BYTES`, for the tracking pass to take instead of reading them again.
+
     Returns
     -------
     ndarray of shape (F, 2) [grey levels / px]
@@ -300,8 +306,13 @@ def fiducial_gradients(source, geometry, options, lo, hi):
     picks = range(lo, min(lo + GRADIENT_FRAMES, hi))
     radii = np.linalg.det(tracker.fid_shapes) ** 0.25
     found = []
+    kept_bytes = 0
     for k in picks:
         frame = source.read(int(k))
+        if keep is not None and frame.image is not None:
+            if kept_bytes + frame.image.nbytes <= KEEP_BYTES:
+                keep[int(k)] = frame
+                kept_bytes += frame.image.nbytes
         if not frame.ok:
             continue
         spots = fit_spots(

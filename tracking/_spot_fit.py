@@ -215,14 +215,16 @@ def _model(dx, dy, p, q, inv):
 
 
 @numba.njit(cache=True)
-def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu):
+def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu, weigh, full, floor):
     """:func:`_accumulate` with ``want`` for the plain six-parameter model (no background terms).
 
     The same sums in the same order, each in a scalar of its own rather than an element of
     ``h`` and ``g`` (which the compiler keeps in memory). Also keeps, for each pixel, what
     :func:`_model` gives at ``p`` (level, e and u, by the same arithmetic) in ``lev``,
     ``edge`` and ``uu``, so that the sweeps after the fit at the same ``p`` read them
-    instead of evaluating the model again.
+    instead of evaluating the model again. With ``weigh``, each pixel's weight ``wt[k]``
+    is first set from the model at ``p`` (the first pass's inverse-variance weights, as
+    :func:`fit_spots_kernel` computes them), in the same sweep.
     """
     g0 = g1 = g2 = g3 = g4 = g5 = 0.0
     h00 = h10 = h11 = h20 = h21 = h22 = h30 = h31 = h32 = h33 = 0.0
@@ -231,29 +233,28 @@ def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu):
     for k in range(n):
         dx = xs[k] - p[0]
         dy = ys[k] - p[1]
-        wk = wt[k]
         dist, rho, nq, qx, qy = _rim_distance(dx, dy, p[4], q)
         u = dist * inv
+        e, ex = _edge(u)
+        level = p[3] + p[2] * e
+        lm = level + (p[8] * dx + p[9] * dy) * (1.0 - e)  # as _model (p[8:10] are 0)
+        lev[k] = lm
+        edge[k] = e
+        uu[k] = u
+        if weigh:
+            wt[k] = 1.0 / (max(lm, 0.0) / full + floor)
+        wk = wt[k]
         if u > 4.5 or u < -4.5:
             # flat part of the profile: erfc within 1e-10 of 0 or 2, no edge gradient
             e = 0.0 if u > 0.0 else 1.0
             r = vs[k] - (p[3] + p[2] * e)
             cost += wk * r * r
-            em, _ = _edge(u)  # the model's own value, for the sweeps after the fit
-            lev[k] = p[3] + p[2] * em + (p[8] * dx + p[9] * dy) * (1.0 - em)
-            edge[k] = em
-            uu[k] = u
             g2 += wk * e * r
             g3 += wk * r
             h22 += wk * e * e
             h32 += wk * e
             h33 += wk
             continue
-        e, ex = _edge(u)
-        level = p[3] + p[2] * e
-        lev[k] = level + (p[8] * dx + p[9] * dy) * (1.0 - e)  # as _model (p[8:10] are 0)
-        edge[k] = e
-        uu[k] = u
         r = vs[k] - level
         cost += wk * r * r
         dmdu = -(p[2] - 0.0) * ex / _SQRTPI
@@ -326,11 +327,12 @@ def _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu):
 
 
 @numba.njit(cache=True)
-def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar, lev, edge, uu):
+def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar, lev, edge, uu, weigh, full, floor):
     """Weighted cost at p; with ``want`` also J^T W J and J^T W r (first ``npar`` params).
 
     For the plain model (``npar`` 6, no gradient) ``lev``, ``edge``, ``uu`` receive the
     model's level, e and u at each pixel (:func:`_accumulate_plain`); else untouched.
+    ``weigh`` (plain model only): set the weights from the model at p first.
     """
     jac = np.zeros(_N_PAR)
     if want:
@@ -342,7 +344,9 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar, lev, edge, uu):
     # a measurement of the gradient (``npar`` = _N_PAR) fits it instead of the harmonic
     measure = npar > _N_FIT
     if want and not background and npar == 6:
-        return _accumulate_plain(xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu)
+        return _accumulate_plain(
+            xs, ys, vs, wt, n, p, q, h, g, inv, lev, edge, uu, weigh, full, floor
+        )
     cost = 0.0
     for k in range(n):
         dx = xs[k] - p[0]
@@ -432,13 +436,14 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar, lev, edge, uu):
 
 
 @numba.njit(cache=True)
-def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu):
+def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu, weigh, full, floor):
     """Levenberg-Marquardt on fixed weights; p updated in place.
 
     ``jtj`` receives J^T W J at the solution (for the covariance). Returns (cost,
     converged, slot): for the plain model, ``lev[slot]``, ``edge[slot]``, ``uu[slot]`` (2,
     n) hold the model's level, e and u at the solution (see :func:`_accumulate_plain`);
-    slot is -1 otherwise.
+    slot is -1 otherwise. ``weigh`` (plain model only): the weights are set from the model
+    at the starting p in the first sweep (see :func:`_accumulate_plain`).
     """
     plain = npar == 6 and p[8] == 0.0 and p[9] == 0.0
     cur = 0
@@ -451,7 +456,9 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu):
     g_new = np.empty(_N_PAR)
     best = p.copy()
     lam = 1e-4
-    cost = _accumulate(xs, ys, vs, wt, n, p, q, jtj, g, True, npar, lev[0], edge[0], uu[0])
+    cost = _accumulate(
+        xs, ys, vs, wt, n, p, q, jtj, g, True, npar, lev[0], edge[0], uu[0], weigh, full, floor
+    )
     converged = False
     fails = 0
     for _ in range(max_iter):
@@ -474,8 +481,9 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu):
         p[4] = max(p[4], 0.3)
         nxt = 1 - cur
         c_new = _accumulate(
-            xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar, lev[nxt], edge[nxt], uu[nxt]
-        )
+            xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar, lev[nxt], edge[nxt], uu[nxt],
+            False, full, floor,
+        )  # fmt: skip
         if c_new <= cost:
             cost = c_new
             cur = nxt
@@ -617,7 +625,14 @@ def fit_spots_kernel(
                     # median-absolute-deviation scale of the previous residuals
                     inv = 1.0 / (_SQRT2 * p[5])
                     n_eff = 0.0
+                    # the first pass of the plain model: its weights are set in the LM's
+                    # first sweep (the same numbers, one sweep fewer); robust weights 1
+                    weigh = slot < 0 and pas == 0 and npar == 6 and p[8] == 0.0 and p[9] == 0.0
                     for k in range(n):
+                        if weigh:
+                            rws[k] = 1.0
+                            n_eff += 1.0
+                            continue
                         dx = xs[k] - p[0]
                         dy = ys[k] - p[1]
                         if slot >= 0:
@@ -638,8 +653,9 @@ def fit_spots_kernel(
                         rws[k] = rw
                         n_eff += rw
                     cost, conv, slot = _lm_pass(
-                        xs, ys, vs, wt, n, p, qm, max_iter, jtj, npar, lev, edge, uu
-                    )
+                        xs, ys, vs, wt, n, p, qm, max_iter, jtj, npar, lev, edge, uu, weigh,
+                        full, floor,
+                    )  # fmt: skip
                     if not (np.isfinite(cost) and p[5] > 0):
                         good = False
                         break

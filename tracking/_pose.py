@@ -310,22 +310,24 @@ def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol)
     return alpha, beta, info, r, converged
 
 
-def _diagonal_blocks(c, n):
-    """The n 2x2 blocks on the diagonal of a (2n, 2n) matrix, shape (n, 2, 2)."""
-    blocks = np.empty((n, 2, 2))
-    d = np.diagonal(c)
-    blocks[:, 0, 0] = d[0::2]
-    blocks[:, 1, 1] = d[1::2]
-    blocks[:, 0, 1] = np.diagonal(c, 1)[0::2]
-    blocks[:, 1, 0] = np.diagonal(c, -1)[0::2]
-    return blocks
+@numba.njit(cache=True, error_model="numpy")
+def _residual_scores(r, c, n):
+    """Standardised residual of each mark: ``sqrt(v_k^T B_k^-1 v_k / 2)``.
 
-
-def _quad2(v, blocks):
-    """``v_k^T B_k^-1 v_k`` for 2-vectors v (K, 2) and 2x2 blocks B (K, 2, 2)."""
-    a, b, c, d = blocks[:, 0, 0], blocks[:, 0, 1], blocks[:, 1, 0], blocks[:, 1, 1]
-    x, y = v[:, 0], v[:, 1]
-    return (d * x * x - (b + c) * x * y + a * y * y) / (a * d - b * c)
+    ``v_k = r[2k:2k+2]`` are the residual pairs and ``B_k`` the 2x2 diagonal blocks of ``c``
+    (2n, 2n); the quadratic form in closed form, ``(d x^2 - (b + c) x y + a y^2) / (a d -
+    b c)``.
+    """
+    z = np.empty(n)
+    for k in range(n):
+        a = c[2 * k, 2 * k]
+        b = c[2 * k, 2 * k + 1]
+        cc = c[2 * k + 1, 2 * k]
+        d = c[2 * k + 1, 2 * k + 1]
+        x = r[2 * k]
+        y = r[2 * k + 1]
+        z[k] = math.sqrt((d * x * x - (b + cc) * x * y + a * y * y) / (a * d - b * cc) / 2.0)
+    return z
 
 
 def solve_pose(
@@ -401,8 +403,7 @@ def solve_pose(
             return fail("Gauss-Newton did not converge")
         # standardised residual of each mark (its own 2x2 block)
         per = r.reshape(-1, 2)
-        blocks = _diagonal_blocks(c, n)
-        z = np.sqrt(_quad2(per, blocks) / 2.0)
+        z = _residual_scores(r, c, n)
         worst = int(np.argmax(z))
         if z[worst] > reject and n > min_marks:
             used = used.copy()

@@ -79,32 +79,61 @@ class Registration:
             uncertainty included.
         """
         a, b, tx, ty = self.params
-        rel = np.asarray(points, dtype=float) - self.centre
-        mapped = np.empty_like(rel)
-        mapped[:, 0] = a * rel[:, 0] - b * rel[:, 1] + self.centre[0] + tx
-        mapped[:, 1] = b * rel[:, 0] + a * rel[:, 1] + self.centre[1] + ty
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+        mapped, g = _map_kernel(pts, a, b, tx, ty, self.centre[0], self.centre[1])
         if cov is None:
             return mapped
-        k = len(rel)
+        k = len(pts)
         rot = np.array([[a, -b], [b, a]])
         full = np.zeros((2 * k, 2 * k))
         blocks = rot @ cov @ rot.T
         diag = np.arange(k)
         full.reshape(k, 2, k, 2)[diag, :, diag, :] = blocks  # the 2x2 blocks on the diagonal
         if self.n_used:
-            g = _design(rel)  # (2K, 4)
-            full += g @ self.cov @ g.T
+            full += g @ self.cov @ g.T  # g: the (2K, 4) design matrix (_design)
         return mapped, full
 
     def inverse_apply(self, points):
         """Map jitter-free pixels to where they are recorded, shape (K, 2) [px]."""
         a, b, tx, ty = self.params
-        rel = np.asarray(points, dtype=float) - self.centre - (tx, ty)
-        det = a * a + b * b
-        out = np.empty_like(rel)
-        out[:, 0] = (a * rel[:, 0] + b * rel[:, 1]) / det + self.centre[0]
-        out[:, 1] = (-b * rel[:, 0] + a * rel[:, 1]) / det + self.centre[1]
-        return out
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+        return _inverse_kernel(pts, a, b, tx, ty, self.centre[0], self.centre[1])
+
+
+# The two maps point by point, compiled: the same operations in the same order as on the
+# arrays' columns (a handful of small-array operations cost more than the arithmetic).
+@numba.njit(cache=True)
+def _map_kernel(points, a, b, tx, ty, cx, cy):
+    """Mapped points (K, 2) and the design matrix (2K, 4) of :func:`_design`."""
+    k = points.shape[0]
+    mapped = np.empty((k, 2))
+    g = np.zeros((2 * k, 4))
+    for i in range(k):
+        r0 = points[i, 0] - cx
+        r1 = points[i, 1] - cy
+        mapped[i, 0] = a * r0 - b * r1 + cx + tx
+        mapped[i, 1] = b * r0 + a * r1 + cy + ty
+        g[2 * i, 0] = r0
+        g[2 * i, 1] = -r1
+        g[2 * i, 2] = 1.0
+        g[2 * i + 1, 0] = r1
+        g[2 * i + 1, 1] = r0
+        g[2 * i + 1, 3] = 1.0
+    return mapped, g
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _inverse_kernel(points, a, b, tx, ty, cx, cy):
+    """:meth:`Registration.inverse_apply` of points (K, 2)."""
+    k = points.shape[0]
+    out = np.empty((k, 2))
+    det = a * a + b * b
+    for i in range(k):
+        r0 = points[i, 0] - cx - tx
+        r1 = points[i, 1] - cy - ty
+        out[i, 0] = (a * r0 + b * r1) / det + cx
+        out[i, 1] = (-b * r0 + a * r1) / det + cy
+    return out
 
 
 def identity(width, height):

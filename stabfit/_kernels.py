@@ -21,6 +21,7 @@ from pathlib import Path
 MODULES = {
     "tracking": (
         ("tracking", "_spot_fit"),
+        ("tracking", "_spot_model"),
         ("tracking", "_register"),
         ("tracking", "_pose"),
         ("tracking", "_disc_images"),

@@ -6,7 +6,7 @@ from scipy.special import erfc
 from tracking._detect import DetectOptions, ellipse_metrics, fit_prepared, fit_spots
 from tracking._pose import _residual_scores
 from tracking._register import Registration, _design
-from tracking._spot_fit import _accumulate, _model
+from tracking._spot_model import _accumulate, _model
 from tracking._track import ArraySource, TrackOptions
 from tracking._tracker import fiducial_gradients
 

@@ -29,7 +29,7 @@ MODULES = {
     "fitting": (("fitting", "_rk4"), ("fitting", "_integrate")),
     "synth": (("synth", "_raster"),),
 }
-SECONDS = {"tracking": 16, "fitting": 13, "synth": 3}
+SECONDS = {"tracking": 22, "fitting": 13, "synth": 3}
 #: Commands that compile these groups in parallel, each in its own process (the demo).
 PARALLEL = {"demo": ("tracking", "fitting")}
 COMMANDS = {

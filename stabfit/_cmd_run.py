@@ -84,17 +84,22 @@ def run(args):
     def progress(stage, text):
         print(f"{stage}: {text}", file=sys.stderr, flush=True)
 
-    with bar("track", None) as frames:
-        row = run_one(
-            args.source,
-            args.rig,
-            args.out,
-            force=args.force,
-            frame_rate=args.frame_rate,
-            workers=args.workers,
-            progress=progress,
-            track_progress=frames,
-        )
+    try:
+        with bar("track", None) as frames:
+            row = run_one(
+                args.source,
+                args.rig,
+                args.out,
+                force=args.force,
+                frame_rate=args.frame_rate,
+                workers=args.workers,
+                progress=progress,
+                track_progress=frames,
+            )
+    except _interrupt.Interrupted as exc:
+        row = getattr(exc, "published", None)
+        if row is None:
+            raise
     # the run is published (or failed, its log kept): a late Ctrl-C changes nothing now
     _interrupt.finishing()
     status = row["status"]

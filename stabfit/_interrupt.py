@@ -153,7 +153,14 @@ def exit_code(exc):
 
 @contextlib.contextmanager
 def commit():
-    """Hold SIGINT and SIGTERM back for the block (they are delivered right after it)."""
+    """Hold SIGINT and SIGTERM back for the block; one that arrived meanwhile is remembered.
+
+    Taken while still held (``sigtimedwait``), not delivered when the block ends: a result
+    the block published is then complete, and the caller decides, at a point of its own
+    (``requested()``), what the request changes. Delivered on unblocking it would raise
+    wherever the next bytecode happens to be, and a run already published would be
+    reported interrupted.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield  # other threads never run Python signal handlers
         return
@@ -161,6 +168,12 @@ def commit():
     try:
         yield
     finally:
+        while SIGNALS[0] in signal.sigpending() or SIGNALS[1] in signal.sigpending():
+            taken = signal.sigtimedwait(SIGNALS, 0)
+            if taken is None:
+                break
+            if not _STATE["finishing"]:
+                _STATE["signum"] = taken.si_signo
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 

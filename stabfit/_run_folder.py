@@ -418,6 +418,12 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if requested() is not None:
+        # asked to stop while the run was being published: it is complete; say so with the
+        # interruption, so that a single run ends as done and a campaign stops after it
+        stop = Interrupted(requested())
+        stop.published = {**row, **extra}
+        raise stop
     return {**row, **extra}
 
 

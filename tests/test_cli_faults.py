@@ -346,6 +346,34 @@ def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
     assert row["status"] != "failed"
 
 
+def test_a_signal_while_the_run_is_published_ends_it_as_published(tmp_path, monkeypatch):
+    """SIGINT during the publishing rename: the run is complete, and the interruption says so.
+
+    (Delivered when the rename's hold ended, it used to surface as a plain interruption: an
+    interrupted `run --force` exited 130 with the new run already in place.)
+    """
+    import signal
+
+    import stabfit._run_folder as run_folder
+    from stabfit import _interrupt
+
+    real = run_folder.replace_folder
+
+    def publish_and_signal(tmp, outdir):
+        real(tmp, outdir)
+        os.kill(os.getpid(), signal.SIGINT)  # held back until the rename's block ends
+
+    monkeypatch.setattr(run_folder, "replace_folder", publish_and_signal)
+    folder = tmp_path / "run"
+    with _interrupt.installed():
+        with pytest.raises(_interrupt.Interrupted) as caught:
+            _trivial_run(folder, {"id": 1})
+        assert _interrupt.requested() == signal.SIGINT
+    assert caught.value.published["status"] == "ok"
+    assert (folder / "fit.json").read_text() == "{}\n" and (folder / "manifest.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
 def test_a_worker_sigterm_inside_a_callback_prints_nothing_and_still_stops():
     """SIGTERM landing where Python cannot raise (a ``__del__``; llvmlite's ctypes callback
     while numba writes its cache) is not printed as "Exception ignored ... Traceback" by a

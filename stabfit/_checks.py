@@ -63,6 +63,11 @@ def add_film_arguments(parser, name, metavar, help, rig_help, out_metavar, out_h
     parser.add_argument("--out", required=True, metavar=out_metavar, help=out_help)
 
 
+def pipeline_options(args):
+    """The options ``run`` and ``batch`` both pass on to the pipeline, from their arguments."""
+    return {"workers": args.workers, "frame_rate": args.frame_rate, "force": args.force}
+
+
 def check_frame_rate(value, where, error=InputError):
     """Refuse a frame rate that is not finite or outside :data:`FRAME_RATE_RANGE`."""
     low, high = FRAME_RATE_RANGE

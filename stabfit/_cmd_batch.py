@@ -2,7 +2,7 @@
 
 import sys
 
-from stabfit._checks import add_film_arguments, add_frame_rate
+from stabfit._checks import add_film_arguments, add_frame_rate, pipeline_options
 from stabfit._kernels import announce
 
 
@@ -104,16 +104,9 @@ def run(args):
                 advance(1)
 
         outcome = run_campaign(
-            args.campaign,
-            args.rig,
-            args.out,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            frame_rate=args.frame_rate,
-            force=args.force,
-            combine=args.combine,
-            on_row=report,
-        )
+            args.campaign, args.rig, args.out, scheduler=args.scheduler, combine=args.combine,
+            on_row=report, **pipeline_options(args),
+        )  # fmt: skip
     print_coefficients(outcome.rows)
     counts = outcome.counts()
     text = ", ".join(f"{v} {k}" for k, v in counts.items() if v)

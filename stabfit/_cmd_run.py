@@ -4,7 +4,7 @@ import logging
 import sys
 from pathlib import Path
 
-from stabfit._checks import add_film_arguments, add_frame_rate
+from stabfit._checks import add_film_arguments, add_frame_rate, pipeline_options
 from stabfit._kernels import announce
 from stabfit_common import OutputExists, check_input_path, check_not_input, check_writable
 
@@ -87,15 +87,9 @@ def run(args):
     try:
         with bar("track", None) as frames:
             row = run_one(
-                args.source,
-                args.rig,
-                args.out,
-                force=args.force,
-                frame_rate=args.frame_rate,
-                workers=args.workers,
-                progress=progress,
-                track_progress=frames,
-            )
+                args.source, args.rig, args.out, progress=progress, track_progress=frames,
+                **pipeline_options(args),
+            )  # fmt: skip
     except _interrupt.Interrupted as exc:
         row = getattr(exc, "published", None)
         if row is None:

@@ -18,7 +18,7 @@ import threading
 import time
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_STATE = {"signum": None, "finishing": False, "tasks": 0}
+_STATE = {"signum": None, "finishing": False, "tasks": 0, "holding": False}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -36,6 +36,8 @@ def _handler(signum, frame):
     if _STATE["finishing"]:
         return  # the work is done and its exit code decided: a late signal changes nothing
     _STATE["signum"] = signum
+    if _STATE["holding"]:
+        return  # inside commit(): remembered, for the caller to act on after the block
     raise Interrupted(signum)
 
 
@@ -164,7 +166,10 @@ def commit():
     if threading.current_thread() is not threading.main_thread():
         yield  # other threads never run Python signal handlers
         return
+    # blocked for this thread, and held by the handler too: a process-directed signal can
+    # reach another thread (a native library's pool), and Python then runs its handler here
     old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    holding, _STATE["holding"] = _STATE["holding"], True
     try:
         yield
     finally:
@@ -175,6 +180,12 @@ def commit():
             if not _STATE["finishing"]:
                 _STATE["signum"] = taken.si_signo
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _checkpoint()  # a handler tripped from another thread runs here, still held
+        _STATE["holding"] = holding
+
+
+def _checkpoint():
+    """A Python call: the interpreter runs pending signal handlers on entering it."""
 
 
 def worker_init(parent):

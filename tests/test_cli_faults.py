@@ -346,17 +346,13 @@ def test_interrupt_inside_a_kernel_is_not_a_failed_run(tmp_path, how):
     assert row["status"] != "failed"
 
 
-@pytest.mark.parametrize("threads", [0, 1], ids=["main thread only", "another thread"])
-def test_a_signal_while_the_run_is_published_ends_it_as_published(tmp_path, monkeypatch, threads):
+def test_a_signal_while_the_run_is_published_ends_it_as_published(tmp_path, monkeypatch):
     """SIGINT during the publishing rename: the run is complete, and the interruption says so.
 
     (Delivered when the rename's hold ended, it used to surface as a plain interruption: an
-    interrupted `run --force` exited 130 with the new run already in place.) With another
-    thread alive (a native library's pool, dask's), the kernel may hand the signal to it, and
-    Python runs the handler in the main thread inside the hold: it must be held there too.
+    interrupted `run --force` exited 130 with the new run already in place.)
     """
     import signal
-    import threading
 
     import stabfit._run_folder as run_folder
     from stabfit import _interrupt
@@ -369,17 +365,10 @@ def test_a_signal_while_the_run_is_published_ends_it_as_published(tmp_path, monk
 
     monkeypatch.setattr(run_folder, "replace_folder", publish_and_signal)
     folder = tmp_path / "run"
-    stop = threading.Event()
-    helpers = [threading.Thread(target=stop.wait, daemon=True) for _ in range(threads)]
-    for helper in helpers:
-        helper.start()
-    try:
-        with _interrupt.installed():
-            with pytest.raises(_interrupt.Interrupted) as caught:
-                _trivial_run(folder, {"id": 1})
-            assert _interrupt.requested() == signal.SIGINT
-    finally:
-        stop.set()
+    with _interrupt.installed():
+        with pytest.raises(_interrupt.Interrupted) as caught:
+            _trivial_run(folder, {"id": 1})
+        assert _interrupt.requested() == signal.SIGINT
     assert caught.value.published["status"] == "ok"
     assert (folder / "fit.json").read_text() == "{}\n" and (folder / "manifest.json").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

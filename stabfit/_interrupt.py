@@ -18,7 +18,7 @@ import threading
 import time
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_STATE = {"signum": None, "finishing": False, "tasks": 0, "holding": False}
+_STATE = {"signum": None, "finishing": False, "tasks": 0, "holding": False, "published": False}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -36,8 +36,10 @@ def _handler(signum, frame):
     if _STATE["finishing"]:
         return  # the work is done and its exit code decided: a late signal changes nothing
     _STATE["signum"] = signum
-    if _STATE["holding"]:
-        return  # inside commit(): remembered, for the caller to act on after the block
+    if _STATE["holding"] or _STATE["published"]:
+        # inside commit(), or after it published a run and before the next one starts:
+        # remembered, for the caller to act on at a point of its own
+        return
     raise Interrupted(signum)
 
 
@@ -64,7 +66,7 @@ def installed(restore=True):
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _STATE.update(signum=None, finishing=False)
+    _STATE.update(signum=None, finishing=False, published=False)
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
     old_hook = _quiet_unraisable()
     try:
@@ -75,7 +77,7 @@ def installed(restore=True):
             for s, handler in old.items():
                 signal.signal(s, handler)
             sys.unraisablehook = old_hook
-            _STATE.update(signum=None, finishing=False)
+            _STATE.update(signum=None, finishing=False, published=False)
 
 
 def _quiet_unraisable():
@@ -182,6 +184,15 @@ def commit():
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
         _checkpoint()  # a handler tripped from another thread runs here, still held
         _STATE["holding"] = holding
+
+
+def published(done):
+    """Mark a run published (``done``), or a new one started.
+
+    While a run stands published a signal is remembered, not raised: the run is complete,
+    and the caller decides what the request changes.
+    """
+    _STATE["published"] = bool(done)
 
 
 def _checkpoint():

@@ -30,7 +30,7 @@ import time
 import traceback
 from pathlib import Path
 
-from stabfit._interrupt import Interrupted, commit, is_interrupt, requested
+from stabfit._interrupt import Interrupted, commit, is_interrupt, published, requested
 from stabfit_common import (
     PHOTRON_SUFFIXES,
     OutputExists,
@@ -357,6 +357,9 @@ def unchanged_row(source, rig, outdir, *, name=None, frame_rate=None):
 
 def build_run_folder(outdir, identity, row, force, work, **about):
     """Skip, refuse or (re)build the output folder of one run; returns its row."""
+    published(False)  # a new run: signals interrupt again
+    if requested() is not None:  # asked to stop after the last run was published
+        raise Interrupted(requested())
     extra = {"skipped": False, "output": str(outdir)}
     if not outdir.absolute().parent.is_dir():
         raise OutputExists(f"{outdir}: folder {outdir.absolute().parent} does not exist")
@@ -415,6 +418,7 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
             if requested() is not None:  # a signal swallowed on the way (in a __del__)
                 raise Interrupted(requested())
             replace_folder(tmp, outdir)
+            published(True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -162,19 +162,18 @@ def _start(model, smoothed, problem, hmax):
     for linear_only in (False, True):
         theta = equation_error(model, smoothed, linear_only, problem.record_scales())
         p = np.r_[theta, x0]
-        ev = {"ok": False}
         # coarse first: this integration only ranks the candidates and plans the search,
-        # and its error (~(4 x)^4 that of the fit's step) is orders below any record's noise
-        for accuracy in () if hmax else (START_STEP_ACCURACY, RK4_STEP_ACCURACY):
-            steps = [
-                model.step_for(s.t, s.X, problem.record_theta(theta, r), accuracy)
-                for r, s in enumerate(smoothed)
-            ]
+        # and its error (~(4 x)^4 that of the fit's step) is orders below any record's noise;
+        # the fit's own step only if that one fails (made only then)
+        tries = ([hmax] * len(smoothed),) if hmax else (
+            [model.step_for(s.t, s.X, problem.record_theta(theta, r), accuracy)
+             for r, s in enumerate(smoothed)]
+            for accuracy in (START_STEP_ACCURACY, RK4_STEP_ACCURACY)
+        )  # fmt: skip
+        for steps in tries:
             ev = problem.evaluate(p, steps, sens=False)
             if ev["ok"]:
                 break
-        if hmax:
-            ev = problem.evaluate(p, [hmax] * len(smoothed), sens=False)
         if ev["ok"]:
             cost = problem.objective(ev["srsq"])
             if best is None or cost < best[0]:

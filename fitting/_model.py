@@ -113,10 +113,9 @@ class Model:
         """The arguments both stepping kernels begin with: times, plan, state, terms."""
         t = np.ascontiguousarray(t, dtype=float)
         # time in the equations runs from the record's first sample (the drift's origin)
-        plan = as_plan(t, steps)
         return (
             t - t[0],
-            plan,
+            as_plan(t, steps),
             np.ascontiguousarray(x0, dtype=float),
             *self._term_arguments(theta),
         )

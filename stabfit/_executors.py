@@ -9,7 +9,7 @@ import os
 import signal
 import time
 
-from stabfit._interrupt import Interrupted, commit, in_task, requested, worker_init
+from stabfit._interrupt import commit, in_task, requested, stop, worker_init
 from stabfit._run_folder import failed_row, one_line
 from stabfit._run_one import run_one
 from stabfit_common import OutputExists, clean_stale, output_lock
@@ -43,7 +43,7 @@ def run_local(tasks, workers, on_result):
             try:
                 row = future.result()
             except KeyboardInterrupt:  # a worker told to stop: so are we
-                raise Interrupted(requested() or signal.SIGTERM) from None
+                raise stop(requested() or signal.SIGTERM) from None
             except Exception as exc:  # a worker process that died takes only its runs
                 row = failed_row(
                     task[4], task[0], f"worker process failed: {one_line(exc)}", task[2]

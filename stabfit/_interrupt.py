@@ -6,7 +6,9 @@ surfaces as some other exception (``SystemError: CPUDispatcher(...) returned a r
 exception set``); :func:`is_interrupt` recognises it from the remembered signal or from the
 ``KeyboardInterrupt`` in its chain, so the pipeline re-raises it instead of recording the run
 as failed. :func:`commit` defers the signals for the few renames that publish a result, so an
-output is never half replaced.
+output is never half replaced. A process stops once: after the first interruption, later signals
+(a second Ctrl-C; the second SIGTERM a process pool sends its workers when one of them exits)
+are remembered, not raised, so the unwinding that removes what the run made is not cut short.
 """
 
 import contextlib
@@ -18,7 +20,14 @@ import threading
 import time
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_STATE = {"signum": None, "finishing": False, "tasks": 0, "holding": False, "published": False}
+_STATE = {
+    "signum": None,
+    "finishing": False,
+    "tasks": 0,
+    "holding": False,
+    "published": False,
+    "stopping": False,
+}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -36,11 +45,22 @@ def _handler(signum, frame):
     if _STATE["finishing"]:
         return  # the work is done and its exit code decided: a late signal changes nothing
     _STATE["signum"] = signum
-    if _STATE["holding"] or _STATE["published"]:
-        # inside commit(), or after it published a run and before the next one starts:
-        # remembered, for the caller to act on at a point of its own
+    if _STATE["holding"] or _STATE["published"] or _STATE["stopping"]:
+        # inside commit(), after it published a run and before the next one starts, or
+        # while an interruption unwinds: remembered, for the caller to act on at a point
+        # of its own
         return
-    raise Interrupted(signum)
+    raise stop(signum)
+
+
+def stop(signum=None):
+    """The :class:`Interrupted` to raise now (``signum``: the remembered signal by default).
+
+    From here on the process is stopping: a later signal is remembered, not raised, so it
+    cannot cut short the cleanup the interruption sets off.
+    """
+    _STATE["stopping"] = True
+    return Interrupted(signum or requested() or signal.SIGINT)
 
 
 def finishing():
@@ -66,7 +86,7 @@ def installed(restore=True):
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _STATE.update(signum=None, finishing=False, published=False)
+    _STATE.update(signum=None, finishing=False, published=False, stopping=False)
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
     old_hook = _quiet_unraisable()
     try:
@@ -77,7 +97,7 @@ def installed(restore=True):
             for s, handler in old.items():
                 signal.signal(s, handler)
             sys.unraisablehook = old_hook
-            _STATE.update(signum=None, finishing=False, published=False)
+            _STATE.update(signum=None, finishing=False, published=False, stopping=False)
 
 
 def _quiet_unraisable():
@@ -100,6 +120,7 @@ def _unraisable(unraisable):
     """
     signum = _STATE["signum"]
     if isinstance(unraisable.exc_value, KeyboardInterrupt) and signum is not None:
+        _STATE["stopping"] = False  # swallowed: the signal delivered again must raise
         if not _STATE["finishing"]:
             timer = threading.Timer(_REDELIVER_S, _redeliver, args=(signum,))
             timer.daemon = True
@@ -112,7 +133,7 @@ _REDELIVER_S = 0.1  # long enough to leave the callback, short against the 5 s s
 
 
 def _redeliver(signum):
-    if not _STATE["finishing"]:
+    if not (_STATE["finishing"] or _STATE["stopping"]):  # the code may have stopped meanwhile
         os.kill(os.getpid(), signum)
 
 

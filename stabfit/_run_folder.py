@@ -24,13 +24,12 @@ import math
 import os
 import re
 import shutil
-import signal
 import threading
 import time
 import traceback
 from pathlib import Path
 
-from stabfit._interrupt import Interrupted, commit, is_interrupt, published, requested
+from stabfit._interrupt import commit, is_interrupt, published, requested, stop
 from stabfit_common import (
     PHOTRON_SUFFIXES,
     OutputExists,
@@ -359,16 +358,19 @@ def build_run_folder(outdir, identity, row, force, work, **about):
     """Skip, refuse or (re)build the output folder of one run; returns its row."""
     published(False)  # a new run: signals interrupt again
     if requested() is not None:  # asked to stop after the last run was published
-        raise Interrupted(requested())
+        raise stop()
     extra = {"skipped": False, "output": str(outdir)}
     if not outdir.absolute().parent.is_dir():
         raise OutputExists(f"{outdir}: folder {outdir.absolute().parent} does not exist")
     with contextlib.ExitStack() as stack:
         try:
-            stack.enter_context(output_lock(outdir))
+            with commit():  # taken whole: a signal never leaves a lock file behind
+                stack.enter_context(output_lock(outdir))
         except OutputExists as exc:  # another writer has it: its results are not ours to touch
             row.update(status="exists", message=str(exc))
             return {**row, **extra}
+        if requested() is not None:  # arrived while the lock was taken: released on the way
+            raise stop()
         clean_stale(outdir)
         return _build_locked(outdir, identity, row, force, work, extra, about)
 
@@ -388,15 +390,18 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
             return {**row, **extra}
 
     started = time.perf_counter()
-    tmp = make_temp_folder(outdir.absolute())
+    with commit():  # made whole, and removed below whatever lands next
+        tmp = make_temp_folder(outdir.absolute())
     written = []
     try:
+        if requested() is not None:
+            raise stop()
         with _run_log(tmp / LOG):
             try:
                 work(tmp, written)
             except Exception as exc:  # one broken run must never stop the others
                 if is_interrupt(exc):  # e.g. Ctrl-C inside a numba kernel: SystemError
-                    raise Interrupted(requested() or signal.SIGINT) from exc
+                    raise stop() from exc
                 expected = isinstance(exc, _expected_errors())
                 row.update(status="failed", message=one_line(exc))
                 logger.info("failed: %s", row["message"])
@@ -416,7 +421,7 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
         write_output(tmp, MANIFEST, json.dumps(manifest, indent=2) + "\n", [])
         with commit():
             if requested() is not None:  # a signal swallowed on the way (in a __del__)
-                raise Interrupted(requested())
+                raise stop()
             replace_folder(tmp, outdir)
             published(True)
     except BaseException:
@@ -425,9 +430,9 @@ def _build_locked(outdir, identity, row, force, work, extra, about):
     if requested() is not None:
         # asked to stop while the run was being published: it is complete; say so with the
         # interruption, so that a single run ends as done and a campaign stops after it
-        stop = Interrupted(requested())
-        stop.published = {**row, **extra}
-        raise stop
+        done = stop()
+        done.published = {**row, **extra}
+        raise done
     return {**row, **extra}
 
 

@@ -374,6 +374,46 @@ def test_a_signal_while_the_run_is_published_ends_it_as_published(tmp_path, monk
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
+def test_a_second_signal_while_an_interrupted_run_cleans_up_is_only_remembered(
+    tmp_path, monkeypatch
+):
+    """A second SIGTERM while the first one unwinds the run (the process pool terminates its
+    workers again when one of them exits) must not cut the cleanup short.
+
+    (Seen once in the two-worker batch interrupt test: the run's temporary folder and lock
+    file were left in OUTDIR.)
+    """
+    import shutil
+    import signal
+
+    import stabfit._run_folder as run_folder
+    from stabfit import _interrupt
+    from stabfit._run_folder import empty_row
+
+    real = shutil.rmtree
+    seconds = []
+
+    def signalled_rmtree(path, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)  # the second signal, before the folder goes
+        seconds.append(_interrupt.requested())
+        real(path, *args, **kwargs)
+
+    def work(tmp, written):
+        (Path(tmp) / "fit.json").write_text("{}\n")
+        written.append("fit.json")
+        os.kill(os.getpid(), signal.SIGTERM)  # the first: raises in the run
+        time.sleep(5.0)
+
+    monkeypatch.setattr(run_folder.shutil, "rmtree", signalled_rmtree)
+    folder = tmp_path / "run"
+    with _interrupt.installed():
+        with pytest.raises(_interrupt.Interrupted) as caught:
+            build_run_folder(folder, {"id": 1}, empty_row("run", "film"), False, work)
+    assert caught.value.signum == signal.SIGTERM
+    assert seconds == [signal.SIGTERM]  # delivered, remembered, not raised
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no temporary folder, no lock
+
+
 def test_a_worker_sigterm_inside_a_callback_prints_nothing_and_still_stops():
     """SIGTERM landing where Python cannot raise (a ``__del__``; llvmlite's ctypes callback
     while numba writes its cache) is not printed as "Exception ignored ... Traceback" by a

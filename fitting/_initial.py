@@ -55,15 +55,19 @@ class Smoothed:
 
 
 def dominant_frequency(t, y):
-    """Frequency [Hz] of the largest periodogram peak of samples y(t) (NaN-free, uniform)."""
-    y = y - np.mean(y)
+    """Frequency [Hz] of the largest periodogram peak of samples y(t) (NaN-free, uniform).
+
+    ``y`` of shape (n,) or (n, channels): then the largest of the channels' own peaks.
+    """
+    y = np.asarray(y, dtype=float).reshape(len(t), -1)
+    y = y - np.mean(y, axis=0)
     n = len(y)
     dt = (t[-1] - t[0]) / (n - 1)
     n_fft = 1 << int(np.ceil(np.log2(8 * n)))
-    power = np.abs(np.fft.rfft(y * np.hanning(n), n_fft)) ** 2
+    power = np.abs(np.fft.rfft(y * np.hanning(n)[:, None], n_fft, axis=0)) ** 2
     freqs = np.fft.rfftfreq(n_fft, dt)
     power[0] = 0.0
-    return float(freqs[int(np.argmax(power))])
+    return float(np.max(freqs[np.argmax(power, axis=0)]))
 
 
 def _distance_to_nearest(points, sorted_samples):
@@ -124,7 +128,7 @@ def smooth(record):
     # is set by the record's duration, not by its rate)
     q0 = -(-n // FREQUENCY_SAMPLES)
     coarse_t = _block_means(grid, q0)
-    f = max(dominant_frequency(coarse_t, _block_means(c, q0)) for c in channels)
+    f = dominant_frequency(coarse_t, _block_means(np.column_stack(channels), q0))
     q = max(1, int(1.0 / f / dt / ANALYSIS_PER_PERIOD)) if f > 0 else max(1, q0)
     if q > 1 and n // q < 4 * (POLYORDER + 3):
         q = 1
@@ -139,18 +143,19 @@ def smooth(record):
     window = int(np.clip(window, POLYORDER + 3, max(POLYORDER + 3, (n // 3) | 1)))
     X = np.empty((n, 4))
     acc = np.empty((n, 2))
-    first = np.empty(4)
-    # the first window's polynomial, evaluated at the record's first time
-    local = grid[:window] - t[0]
     value, rate, acceleration = _savgol_kernels(window, dt)
     for axis, y in enumerate(channels):
-        # interior by convolution (the ends are cut from the regression below); the first
-        # sample's value and rate, which seed the initial conditions, by a one-sided fit
+        # interior by convolution (the ends are cut from the regression below)
         X[:, 2 * axis] = convolve1d(y, value, mode="mirror")
         X[:, 2 * axis + 1] = convolve1d(y, rate, mode="mirror")
         acc[:, axis] = convolve1d(y, acceleration, mode="mirror")
-        coef = np.polynomial.polynomial.polyfit(local, y[:window], POLYORDER)
-        first[2 * axis : 2 * axis + 2] = coef[:2]
+    # the first sample's value and rate, which seed the initial conditions, by a one-sided
+    # fit: the first window's polynomial (both channels at once), at the record's first time
+    local = grid[:window] - t[0]
+    span = float(np.max(np.abs(local))) or 1.0
+    vandermonde = np.vander(local / span, POLYORDER + 1, increasing=True)
+    coef, *_ = np.linalg.lstsq(vandermonde, np.column_stack(channels)[:window], rcond=None)
+    first = np.r_[coef[0, 0], coef[1, 0] / span, coef[0, 1], coef[1, 1] / span]
     interior = np.zeros(n, dtype=bool)
     half = window // 2
     interior[half : n - half] = True

@@ -11,7 +11,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from fitting._model import refine_plan
 from fitting._problem import Problem
@@ -92,12 +92,19 @@ def _better(problem, a, b):
 
 
 def solve_damped(Ms, gs, lam):
-    """Scaled LM step (Ms + lam I) step = gs, or None when the matrix is not positive."""
-    try:
-        factor = scipy.linalg.cho_factor(Ms + lam * np.eye(len(Ms)))
-    except np.linalg.LinAlgError:
+    """Scaled LM step (Ms + lam I) step = gs, or None when the matrix is not positive.
+
+    LAPACK's Cholesky factor and solve called directly (what ``scipy.linalg.cho_factor`` and
+    ``cho_solve`` call, without their per-call checks: a fit makes a few per iteration).
+    """
+    damped = Ms + lam * np.eye(len(Ms))
+    if not np.all(np.isfinite(damped)):
         return None
-    return scipy.linalg.cho_solve(factor, gs)
+    factor, info = dpotrf(damped, lower=False, clean=False)
+    if info != 0:
+        return None
+    step, info = dpotrs(factor, gs, lower=False)
+    return step if info == 0 else None
 
 
 def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free):

@@ -123,8 +123,10 @@ def lag_weights(residuals, masks, bandwidth):
     for e, m in zip(residuals, masks, strict=True):
         lags = min(bandwidth, len(e) - 1)
         rho[: lags + 1] += _lagged_sums(np.asarray(e, dtype=float), lags)
-        # counts: whole numbers, whatever the FFT's rounding
-        pairs[: lags + 1] += np.rint(_lagged_sums(m.astype(float), lags))
+        if m.all():  # every sample measured: n - k pairs at lag k
+            pairs[: lags + 1] += (len(m) - np.arange(lags + 1))[:, None, None]
+        else:  # counts: whole numbers, whatever the FFT's rounding
+            pairs[: lags + 1] += np.rint(_lagged_sums(m.astype(float), lags))
     rho = np.divide(rho, pairs, out=np.zeros_like(rho), where=pairs > 0)
     return rho * np.array([parzen(k, bandwidth) for k in range(bandwidth + 1)])[:, None, None]
 

@@ -8,6 +8,8 @@ full camera model (mirror, distortion) and fits a conic through them (numba).
 import numba
 import numpy as np
 
+from tracking._small_linalg import solve_into
+
 _RIM_POINTS = 12  # rim points per disc for the image ellipse (a conic through them)
 
 
@@ -38,25 +40,28 @@ def _conic_kernel(centres, rims, rc, tc, intr, dist, mirror_w, out_c, out_s, out
     k_n, p_n = rims.shape[0], rims.shape[1]
     pix = np.empty(2)
     nrm = np.empty((5, 5))
-    rhs = np.empty(5)
+    rhs = np.empty((5, 1))
+    coef = np.empty((5, 1))
     row = np.empty(5)
     for k in range(k_n):
         _project_point(centres[k], rc, tc, intr, dist, mirror_w, pix)
         cx, cy = pix[0], pix[1]
         out_p[k, 0], out_p[k, 1] = cx, cy
-        nrm[:, :] = 0.0
-        rhs[:] = 0.0
+        for i in range(5):
+            rhs[i, 0] = 0.0
+            for j in range(5):
+                nrm[i, j] = 0.0
         for q in range(p_n):
             _project_point(rims[k, q], rc, tc, intr, dist, mirror_w, pix)
             x = pix[0] - cx
             y = pix[1] - cy
             row[0], row[1], row[2], row[3], row[4] = x * x, x * y, y * y, x, y
             for i in range(5):
-                rhs[i] += row[i]
+                rhs[i, 0] += row[i]
                 for j in range(5):
                     nrm[i, j] += row[i] * row[j]
-        coef = np.linalg.solve(nrm, rhs)
-        a, b, c, d, e = coef[0], coef[1], coef[2], coef[3], coef[4]
+        solve_into(nrm, rhs, coef)  # not np.linalg.solve: see tracking._small_linalg
+        a, b, c, d, e = coef[0, 0], coef[1, 0], coef[2, 0], coef[3, 0], coef[4, 0]
         det = a * c - 0.25 * b * b
         # Q^-1 for Q = [[a, b/2], [b/2, c]]
         i00, i01, i11 = c / det, -0.5 * b / det, a / det

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from tracking._small_linalg import inverse
+
 #: Parameters of the identity transform (a, b, tx, ty).
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -170,14 +172,24 @@ def _similarity_wls(d, target, inv):
     info = np.zeros((4, 4))
     rhs = np.zeros(4)
     g = np.zeros((2, 4))
+    wg = np.empty((2, 4))
+    # written out, not with @, += and np.linalg.inv on arrays: those compile numba's BLAS
+    # and LAPACK wrappers with their shape checks and messages (seconds of first-run compile)
     for k in range(n):
         g[0, 0], g[0, 1], g[0, 2], g[0, 3] = d[k, 0], -d[k, 1], 1.0, 0.0
         g[1, 0], g[1, 1], g[1, 2], g[1, 3] = d[k, 1], d[k, 0], 0.0, 1.0
-        wg = inv[k] @ g  # (2, 4)
-        info += g.T @ wg
-        rhs += wg.T @ target[k]
-    cov = np.linalg.inv(info)
-    params = cov @ rhs
+        for r in range(2):
+            for j in range(4):
+                wg[r, j] = inv[k, r, 0] * g[0, j] + inv[k, r, 1] * g[1, j]
+        for i in range(4):
+            for j in range(4):
+                info[i, j] += g[0, i] * wg[0, j] + g[1, i] * wg[1, j]
+            rhs[i] += wg[0, i] * target[k, 0] + wg[1, i] * target[k, 1]
+    cov = inverse(info)
+    params = np.zeros(4)
+    for i in range(4):
+        for j in range(4):
+            params[i] += cov[i, j] * rhs[j]
     rss = 0.0
     for k in range(n):
         rx = target[k, 0] - (params[0] * d[k, 0] - params[1] * d[k, 1] + params[2])

@@ -206,9 +206,10 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu, weigh,
         p[5] = max(p[5], 0.15)
         p[4] = max(p[4], 0.3)
         nxt = 1 - cur
+        # typed False, as ``weigh`` is: a literal would compile a second _accumulate
         c_new = _accumulate(
             xs, ys, vs, wt, n, p, q, h_new, g_new, True, npar, lev[nxt], edge[nxt], uu[nxt],
-            False, full, floor,
+            np.bool_(False), full, floor,
         )  # fmt: skip
         if c_new <= cost:
             cost = c_new

@@ -25,11 +25,12 @@ MODULES = {
         ("tracking", "_register"),
         ("tracking", "_pose"),
         ("tracking", "_disc_images"),
+        ("tracking", "_small_linalg"),
     ),
     "fitting": (("fitting", "_rk4"), ("fitting", "_integrate")),
     "synth": (("synth", "_raster"),),
 }
-SECONDS = {"tracking": 22, "fitting": 13, "synth": 3}
+SECONDS = {"tracking": 19, "fitting": 16, "synth": 4}
 #: Commands that compile these groups in parallel, each in its own process (the demo).
 PARALLEL = {"demo": ("tracking", "fitting")}
 COMMANDS = {

@@ -235,7 +235,9 @@ def _lm_pass(xs, ys, vs, wt, n, p, q, max_iter, jtj, npar, lev, edge, uu, weigh,
     return cost, converged, cur if plain else -1
 
 
-@numba.njit(cache=True)
+# nogil: while a frame's spots are fit, the thread reading the next frames
+# (tracking._read_ahead) can take the GIL it needs between its decoding calls
+@numba.njit(cache=True, nogil=True)
 def fit_spots_kernel(
     img,
     pred,

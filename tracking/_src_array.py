@@ -19,6 +19,8 @@ class ArraySource(FrameSource):
     """
 
     kind = "memory"
+    #: nothing to decode: a thread reading ahead would cost more than it overlaps
+    reads_ahead = False
 
     def __init__(self, frames, frame_rate, bit_depth=None):
         frames = np.asarray(frames)

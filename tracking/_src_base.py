@@ -61,6 +61,11 @@ class Frame:
         return self.image is not None
 
 
+def log_flagged(frame):
+    """Log the warning :meth:`FrameSource.read` gives a flagged frame."""
+    logger.warning("flagged frame %d: %s", frame.index, frame.error)
+
+
 def check_frame_rate(frame_rate, what="frame_rate"):
     """Return ``frame_rate`` as a float, or raise if it is not a positive finite number.
 
@@ -145,6 +150,9 @@ class FrameSource:
     """
 
     kind = "source"
+    #: Whether :func:`tracking._read_ahead.read_ahead` reads the frames in a background
+    #: thread: decoding them takes long enough to overlap with the tracking
+    reads_ahead = True
 
     def _setup(
         self,
@@ -203,6 +211,13 @@ class FrameSource:
         Frame
             With ``image=None`` and ``error`` set when the frame cannot be read.
         """
+        frame = self._read_unlogged(index)
+        if frame.error is not None:
+            log_flagged(frame)
+        return frame
+
+    def _read_unlogged(self, index):
+        """:meth:`read` without its warning for a flagged frame (:func:`log_flagged`)."""
         if self._closed:
             raise ValueError(f"{self.path}: frame source is closed")
         index = int(index)
@@ -221,8 +236,6 @@ class FrameSource:
                 # camera never filled (seen in the real Phantom sample's last image).
                 error = f"{self._where(index)}: every pixel is {lo}; the camera recorded no picture"
                 image = None
-        if error is not None:
-            logger.warning("flagged frame %d: %s", index, error)
         return Frame(
             index=index,
             number=int(self.frame_numbers[index]),

@@ -33,7 +33,9 @@ iterations start from other points, writes the same file as a single process.
 import logging
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import closing
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 
@@ -41,6 +43,7 @@ from stabfit_common import boolean, checked_options, instance_of, positive, whol
 from tracking._detect import DetectOptions
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
+from tracking._read_ahead import read_ahead
 from tracking._sources import open_source
 from tracking._src_array import ArraySource
 from tracking._src_base import FrameSource
@@ -219,10 +222,19 @@ def _run_range(
         fid_gradients = fiducial_gradients(source, geometry, options, lo, hi)
     tracker = Tracker(geometry, options, full, fid_gradients)
     first = max(lo - warm_up, 0)
+    # every frame to decode, in the order they are tracked, read ahead while one is tracked
+    kept = frozenset(frames)
+    wanted = chain(range(max(first - 1, 0), lo), (i for i in range(lo, hi) if i not in kept))
+    with closing(read_ahead(source, wanted)) as reads:
+        return _track_range(tracker, reads, lo, hi, first, progress, frames)
+
+
+def _track_range(tracker, reads, lo, hi, first, progress, frames):
+    """:func:`_run_range`'s pass over the frames: from ``frames``, else the next of ``reads``."""
     if first > 0:
-        tracker.prev_image = source.read(first - 1).image
-    for k in range(first, lo):
-        tracker.step(source.read(k))
+        tracker.prev_image = next(reads).image
+    for _ in range(first, lo):
+        tracker.step(next(reads))
     m, f = tracker.m, tracker.f
     n = hi - lo
     out = {
@@ -245,7 +257,7 @@ def _run_range(
     for k in range(n):
         frame = frames.pop(lo + k, None)
         if frame is None:
-            frame = source.read(lo + k)
+            frame = next(reads)
         quality, message, meas = tracker.step(frame)
         out["frame"][k] = frame.number
         out["t_s"][k] = frame.time_s

@@ -5,6 +5,8 @@ of frames; :func:`fiducial_gradients` measures, once for the whole film, the bac
 gradient around each fiducial that every frame's spot fit then holds fixed.
 """
 
+from contextlib import closing
+
 import numpy as np
 
 from tracking._detect import (
@@ -17,6 +19,7 @@ from tracking._detect import (
 )
 from tracking._identify import PatternGrid, identify_fiducials, identify_marks
 from tracking._pose import MarkProjector, solve_pose
+from tracking._read_ahead import read_ahead
 from tracking._register import fit_registration, identity
 from tracking._spot_fit import CHI2_2DOF, FLAT_U
 
@@ -307,27 +310,29 @@ def fiducial_gradients(source, geometry, options, lo, hi, keep=None):
     radii = np.linalg.det(tracker.fid_shapes) ** 0.25
     found = []
     kept_bytes = 0
-    for k in picks:
-        frame = source.read(int(k))
-        if keep is not None and frame.image is not None:
-            if kept_bytes + frame.image.nbytes <= KEEP_BYTES:
-                keep[int(k)] = frame
-                kept_bytes += frame.image.nbytes
-        if not frame.ok:
-            continue
-        spots = fit_spots(
-            frame.image,
-            tracker.nominal_fids,
-            radii,
-            tracker.polarity[tracker.m :],
-            full,
-            options.detect,
-            shapes=tracker.fid_shapes,
-            fit_gradients=True,
-        )
-        # the blurred rim's reach: beyond it the window holds background only
-        reach = spots.radius + FLAT_U * np.sqrt(2.0) * spots.blur
-        found.append(np.where(spots.ok[:, None], np.column_stack([spots.gradients, reach]), np.nan))
+    with closing(read_ahead(source, picks)) as reads:
+        for frame in reads:
+            if keep is not None and frame.image is not None:
+                if kept_bytes + frame.image.nbytes <= KEEP_BYTES:
+                    keep[frame.index] = frame
+                    kept_bytes += frame.image.nbytes
+            if not frame.ok:
+                continue
+            spots = fit_spots(
+                frame.image,
+                tracker.nominal_fids,
+                radii,
+                tracker.polarity[tracker.m :],
+                full,
+                options.detect,
+                shapes=tracker.fid_shapes,
+                fit_gradients=True,
+            )
+            # the blurred rim's reach: beyond it the window holds background only
+            reach = spots.radius + FLAT_U * np.sqrt(2.0) * spots.blur
+            found.append(
+                np.where(spots.ok[:, None], np.column_stack([spots.gradients, reach]), np.nan)
+            )
     if len(found) < 4:
         return out
     g = np.array(found)  # (frames, F, 3)

@@ -21,6 +21,18 @@ def _task(args):
         return run_one(source, rig, out, force=force, name=name, frame_rate=frame_rate)
 
 
+def _worker_start(parent, processes):
+    """Initializer of a local worker process.
+
+    Its signals (``worker_init``), and the cores it shares with its ``processes`` siblings
+    (``tracking.share_cores``).
+    """
+    from tracking import share_cores
+
+    worker_init(parent)
+    share_cores(processes)
+
+
 def run_local(tasks, workers, on_result):
     if workers <= 1 or len(tasks) <= 1:
         for task in tasks:
@@ -30,11 +42,12 @@ def run_local(tasks, workers, on_result):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
+    processes = min(workers, len(tasks))
     pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(tasks)),
+        max_workers=processes,
         mp_context=ctx,
-        initializer=worker_init,
-        initargs=(os.getpid(),),
+        initializer=_worker_start,
+        initargs=(os.getpid(), processes),
     )
     try:
         futures = {pool.submit(_task, task): task for task in tasks}

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tracking import _read_ahead
 from tracking._read_ahead import DEPTH, read_ahead
 from tracking._sources import open_source
 from tracking._src_array import ArraySource
@@ -24,7 +25,8 @@ THREAD = "frame read-ahead"
 @pytest.fixture(autouse=True)
 def _two_cores(monkeypatch):
     """Read ahead whatever the machine's cores (on one it would read in the caller)."""
-    monkeypatch.setattr("tracking._read_ahead.SPARE_CORE", True)
+    monkeypatch.setattr("tracking._read_ahead.CORES", 2)
+    monkeypatch.setitem(_read_ahead._SHARING, "processes", 1)
 
 
 def _alive():
@@ -232,3 +234,16 @@ def _same(x, y):
     """Equal arrays, NaN where NaN, of the same dtype."""
     nan = np.issubdtype(x.dtype, np.floating)
     return x.dtype == y.dtype and np.array_equal(x, y, equal_nan=nan)
+
+
+def test_processes_that_share_every_core_read_in_the_tracking_thread(tmp_path, monkeypatch):
+    folder = tmp_path / "frames"
+    _png_folder(folder, _noise_frames(6))
+    readers = _spied(monkeypatch, True)
+    for processes, thread in ((2, threading.current_thread().name), (1, THREAD)):
+        _read_ahead.share_cores(processes)  # two workers on the two cores; then one
+        readers.clear()
+        with open_source(folder, frame_rate=100.0) as src:
+            with closing(read_ahead(src, range(6))) as reads:
+                assert [f.index for f in reads] == list(range(6))
+        assert set(readers) == {thread}, processes

@@ -11,6 +11,7 @@ from tracking._errors import InputError
 from tracking._geometry import RigGeometry, geometry_to_toml, load_geometry
 from tracking._known_angles import KnownAngles, load_known_angles
 from tracking._overlay import draw_overlay, write_overlays
+from tracking._read_ahead import share_cores
 from tracking._rig_result import RigCalibration, report_json, rig_toml_with_geometry
 from tracking._seed_rig import SEED_DIAMETER, default_geometry, with_disc_marks
 from tracking._sources import Frame, FrameSource, open_source
@@ -61,6 +62,7 @@ __all__ = [
     "parse_board_size",
     "report_json",
     "rig_toml_with_geometry",
+    "share_cores",
     "toml_value",
     "track",
     "with_disc_marks",

@@ -14,10 +14,25 @@ from tracking._src_base import log_flagged
 #: Frames read ahead of the one in use at most: enough to even out the decode times of
 #: successive frames, few enough that the memory stays that of a handful of frames
 DEPTH = 4
-#: Whether the process may run on more than one core (on one, the thread only costs)
-SPARE_CORE = (
-    len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-) > 1
+#: Cores this process may run on
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+#: Processes sharing those cores (this one included; see :func:`share_cores`)
+_SHARING = {"processes": 1}
+
+
+def share_cores(processes):
+    """Say that ``processes`` processes (this one among them) work on this machine's cores.
+
+    A pool's worker process calls it: when the processes leave no core spare, the frames are
+    read in the tracking thread (measured: a 2-worker batch on 2 cores took 16 % longer with
+    each worker reading ahead).
+    """
+    _SHARING["processes"] = max(int(processes), 1)
+
+
+def _spare_core():
+    """Whether a core is left for the reading thread (on none, the thread only costs)."""
+    return CORES > _SHARING["processes"]
 
 
 def read_ahead(source, indices, depth=DEPTH):
@@ -35,7 +50,8 @@ def read_ahead(source, indices, depth=DEPTH):
     source can be closed right after; this is what ends the thread when the caller stops
     early, on an error or a ``KeyboardInterrupt``. A source whose frames are already in
     memory (``source.reads_ahead`` false), or a process confined to one core, is read in
-    the caller's thread.
+    the caller's thread, as are all frames of a process that shares the cores with as many
+    others as there are cores (:func:`share_cores`).
 
     Parameters
     ----------
@@ -50,7 +66,7 @@ def read_ahead(source, indices, depth=DEPTH):
     ------
     Frame
     """
-    if not (source.reads_ahead and SPARE_CORE):
+    if not (source.reads_ahead and _spare_core()):
         for i in indices:
             yield source.read(i)
         return

@@ -43,7 +43,7 @@ from stabfit_common import boolean, checked_options, instance_of, positive, whol
 from tracking._detect import DetectOptions
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
-from tracking._read_ahead import read_ahead
+from tracking._read_ahead import read_ahead, share_cores
 from tracking._sources import open_source
 from tracking._src_array import ArraySource
 from tracking._src_base import FrameSource
@@ -371,7 +371,9 @@ def track(
             ]
             ctx = multiprocessing.get_context("spawn")
             parts = []
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx, initializer=share_cores, initargs=(workers,)
+            ) as pool:
                 for (*_, a, b, _), part in zip(tasks, pool.map(_worker, tasks), strict=True):
                     parts.append(part)
                     if progress is not None:

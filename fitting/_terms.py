@@ -23,7 +23,6 @@ from fitting.effects import (
     D2LIN,
     EFFECTS,
     LIN,
-    SCALINGS,
     STATE_NAMES,
     TANH,
     Effect,
@@ -35,7 +34,7 @@ from fitting.effects import (
 )
 
 __all__ = ["ABSLIN", "ALPHA", "ALPHA_DOT", "BETA", "BETA_DOT", "CONST", "D2LIN", "EFFECTS",
-           "LIN", "SCALINGS", "STATE_NAMES", "TANH", "BASELINE", "TRENDS", "TREND_K", "Effect",
+           "LIN", "STATE_NAMES", "TANH", "BASELINE", "TRENDS", "TREND_K", "Effect",
            "Parameter", "Term", "effect", "regressor"]  # fmt: skip
 
 

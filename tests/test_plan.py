@@ -6,13 +6,11 @@ import numpy as np
 import pytest
 
 import fitting
+from conftest import TABLE1  # the Note's Table 1, written out in the tests
 from fitting import Release, Schedule
 from stabfit.cli import main
 from synth import simulate
 
-# The Note's Table 1, simulation column, written out (not imported from the code under test).
-TABLE1 = {"Cma0": -60.0, "Cma2": 0.1, "Cmq0": -1500.0, "Cmq2": -2.5,
-          "Cnb0": 40.0, "Cnb2": 0.05, "Cnr0": -1500.0, "Cnr2": 7.0}  # fmt: skip
 NOISE = np.radians(0.03)
 RIG_TOML = (
     '[units]\nsystem = "imperial"\n[flow]\nspeed = 50.0\ndensity = 0.002377\n'

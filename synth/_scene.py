@@ -14,7 +14,16 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from stabfit_common import check_table_keys, toml_document, toml_table
+from stabfit_common import (
+    Rule,
+    check_table_keys,
+    checked_options,
+    non_negative,
+    one_of,
+    toml_document,
+    toml_table,
+    whole,
+)
 from synth._errors import InputError
 from tracking import SEED_DIAMETER
 
@@ -150,8 +159,32 @@ def shape_from_table(table, diameter, label="rig"):
 
 
 PSF_NAMES = ("gaussian", "defocus")
+#: Sub-pixels per pixel and axis of the flat-disc ray tracing
+SUPERSAMPLE_RANGE = (2, 16)
+_LEVEL = non_negative()
 
 
+@checked_options(
+    InputError,
+    background=_LEVEL,
+    background_gradient=_LEVEL,
+    body=_LEVEL,
+    base=_LEVEL,
+    fin=_LEVEL,
+    mark_light=_LEVEL,
+    mark_dark=_LEVEL,
+    surround_ratio=Rule(
+        lambda v: non_negative().test(v) and (v == 0 or v >= 1.5),
+        "0 (no surround) or a number >= 1.5",
+    ),
+    psf=one_of(*PSF_NAMES),
+    psf_sigma=non_negative(),
+    psf_radius=non_negative(),
+    supersample=Rule(
+        lambda v: whole(SUPERSAMPLE_RANGE[0]).test(v) and v <= SUPERSAMPLE_RANGE[1],
+        f"a whole number {SUPERSAMPLE_RANGE[0]}..{SUPERSAMPLE_RANGE[1]}",
+    ),
+)
 @dataclass(frozen=True)
 class Appearance:
     """Grey levels of the scene, in [0, 1] of the full scale, and the optical blur.
@@ -194,25 +227,6 @@ class Appearance:
     psf_sigma: float = 0.5
     psf_radius: float = 1.0
     supersample: int = 8
-
-    def __post_init__(self):
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "psf":
-                if value not in PSF_NAMES:
-                    raise InputError(f"appearance psf: expected one of {PSF_NAMES}, got {value!r}")
-                continue
-            if not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
-                raise InputError(f"appearance {f.name}: expected a number >= 0, got {value!r}")
-        if 0 < self.surround_ratio < 1.5:
-            raise InputError(
-                f"appearance surround_ratio: must be 0 (no surround) or >= 1.5, got "
-                f"{self.surround_ratio}"
-            )
-        if not isinstance(self.supersample, int) or not 2 <= self.supersample <= 16:
-            raise InputError(
-                f"appearance supersample: expected an integer 2..16, got {self.supersample!r}"
-            )
 
 
 def _ring(x, radius, n=_RING):

@@ -230,3 +230,28 @@ def test_pixel_binned_psf_equals_blurring_every_sub_pixel_then_averaging(psf_sig
     cover[30:130, 20:120] = rng.random((100, 100))
     ref = ren._apply_psf(cover).reshape(20, sub, 18, sub).mean(axis=(1, 3))
     np.testing.assert_allclose(ren._psf_pixels(cover), ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("settings", "expected"),
+    [
+        ({"psf_blur": 0.5}, "unknown setting 'psf_blur'; the settings are background, "),
+        ({"body": True}, "body=True; expected a finite number >= 0"),
+        ({"fin": -0.1}, "fin=-0.1; expected a finite number >= 0"),
+        (
+            {"surround_ratio": 1.2},
+            "surround_ratio=1.2; expected 0 (no surround) or a number >= 1.5",
+        ),
+        ({"psf": "airy"}, "psf='airy'; expected one of 'gaussian', 'defocus'"),
+        ({"supersample": 17}, "supersample=17; expected a whole number 2..16"),
+        ({"supersample": 4.0}, "supersample=4.0; expected a whole number 2..16"),
+    ],
+)
+def test_appearance_refuses_a_bad_setting_in_one_line(settings, expected):
+    from synth import InputError
+
+    with pytest.raises(InputError) as caught:
+        Appearance(**settings)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(f"Appearance: {expected}"), message
+    assert Appearance(surround_ratio=0.0, supersample=16).supersample == 16  # edges accepted

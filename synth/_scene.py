@@ -161,18 +161,13 @@ def shape_from_table(table, diameter, label="rig"):
 PSF_NAMES = ("gaussian", "defocus")
 #: Sub-pixels per pixel and axis of the flat-disc ray tracing
 SUPERSAMPLE_RANGE = (2, 16)
-_LEVEL = non_negative()
+#: The grey levels of the scene, each a finite number >= 0 of the full scale
+_LEVELS = ("background", "background_gradient", "body", "base", "fin", "mark_light", "mark_dark")
 
 
 @checked_options(
     InputError,
-    background=_LEVEL,
-    background_gradient=_LEVEL,
-    body=_LEVEL,
-    base=_LEVEL,
-    fin=_LEVEL,
-    mark_light=_LEVEL,
-    mark_dark=_LEVEL,
+    **dict.fromkeys(_LEVELS, non_negative()),
     surround_ratio=Rule(
         lambda v: non_negative().test(v) and (v == 0 or v >= 1.5),
         "0 (no surround) or a number >= 1.5",

@@ -138,12 +138,17 @@ def _inverse_kernel(points, a, b, tx, ty, cx, cy):
     return out
 
 
+def frame_centre(width, height):
+    """The centre [px] of a ``width`` x ``height`` frame, about which registrations turn."""
+    return np.array([(width - 1) / 2, (height - 1) / 2])
+
+
 def identity(width, height):
     """The identity registration of a ``width`` x ``height`` frame."""
     return Registration(
         params=IDENTITY.copy(),
         cov=np.zeros((4, 4)),
-        centre=np.array([(width - 1) / 2, (height - 1) / 2]),
+        centre=frame_centre(width, height),
         n_used=0,
         rms=float("nan"),
     )
@@ -212,7 +217,7 @@ def _register_kernel(detected, nominal, cov, cx, cy):
         if math.isfinite(detected[i, 0]) and math.isfinite(detected[i, 1]):
             use[i] = True
             n += 1
-    params = np.array([1.0, 0.0, 0.0, 0.0])
+    params = IDENTITY.copy()
     pcov = np.zeros((4, 4))
     if n == 0:
         return params, pcov, 0.0, 0
@@ -265,7 +270,7 @@ def fit_registration(detected, nominal, cov, width, height):
         Identity when no fiducial is usable, a shift for one, a full similarity for two or
         more.
     """
-    centre = np.array([(width - 1) / 2, (height - 1) / 2])
+    centre = frame_centre(width, height)
     params, pcov, rss, n = _register_kernel(
         np.ascontiguousarray(detected, dtype=float),
         np.ascontiguousarray(nominal, dtype=float),

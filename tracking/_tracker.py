@@ -60,7 +60,6 @@ class Tracker:
         self.project = MarkProjector(geometry)
         # what the spot fit of every frame is given and no frame changes, in the kernel's form
         k = self.m + self.f
-        self._centre = np.array([(self.width - 1) / 2, (self.height - 1) / 2])
         self._polarity = np.ascontiguousarray(self.polarity, dtype=np.float64)
         grads = np.vstack([np.zeros((self.m, 2)), self.fid_gradients])
         self._gradients = np.ascontiguousarray(np.nan_to_num(grads.reshape(k, 2)))

@@ -247,3 +247,15 @@ def test_processes_that_share_every_core_read_in_the_tracking_thread(tmp_path, m
             with closing(read_ahead(src, range(6))) as reads:
                 assert [f.index for f in reads] == list(range(6))
         assert set(readers) == {thread}, processes
+
+
+def test_one_process_decodes_every_frame_once(synth_film, monkeypatch, caplog):
+    """The gradient pass's frames, flagged ones included, serve the tracking pass too."""
+    folder, geometry = synth_film
+    readers = _spied(monkeypatch, True)
+    with caplog.at_level(logging.WARNING, logger="tracking"):
+        result = track(folder, geometry)
+    assert len(result) == 90 and len(readers) == 90  # 90 frames, 90 decodes
+    for index in (20, 75):  # damaged: in the gradient pass's frames, and after them
+        warned = [r for r in caplog.records if f"flagged frame {index}:" in r.getMessage()]
+        assert len(warned) == 1, (index, [r.getMessage() for r in warned])

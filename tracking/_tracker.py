@@ -311,10 +311,13 @@ def fiducial_gradients(source, geometry, options, lo, hi, keep=None):
     kept_bytes = 0
     with closing(read_ahead(source, picks)) as reads:
         for frame in reads:
-            if keep is not None and frame.image is not None:
-                if kept_bytes + frame.image.nbytes <= KEEP_BYTES:
+            if keep is not None:
+                # a flagged frame (no image) is kept too: read again, it would be decoded
+                # and warned about a second time
+                size = 0 if frame.image is None else frame.image.nbytes
+                if kept_bytes + size <= KEEP_BYTES:
                     keep[frame.index] = frame
-                    kept_bytes += frame.image.nbytes
+                    kept_bytes += size
             if not frame.ok:
                 continue
             spots = fit_spots(

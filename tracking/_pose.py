@@ -488,11 +488,11 @@ def angle_crb(geometry, alpha, beta, mark_info, fiducial_info=None):
     ndarray of shape (2, 2) [rad^2]
         The bound on the covariance of (alpha, beta).
     """
-    from tracking._register import _design
+    from tracking._register import _design, frame_centre
 
     pix, jac = geometry.project_marks(alpha, beta, jacobian=True)
     mark_info = np.broadcast_to(np.asarray(mark_info, float), (len(pix),))
-    centre = np.array([(geometry.camera.width - 1) / 2, (geometry.camera.height - 1) / 2])
+    centre = frame_centre(geometry.camera.width, geometry.camera.height)
     if fiducial_info is None or len(geometry.fiducials) == 0:
         j = jac.reshape(-1, 2)
         w = np.repeat(mark_info, 2)

@@ -16,6 +16,7 @@ from scipy.optimize import least_squares
 from tracking._geometry import (
     body_to_tunnel,
 )
+from tracking._register import frame_centre
 from tracking._rig_intrinsics import _intrinsics_vector, _matrix_and_distortion, _with_intrinsics
 
 #: Fewest model marks found in a frame for it to enter the adjustment.
@@ -41,7 +42,7 @@ class _Model:
         self.fid_T = geometry.fiducials_T
         self.prior = mark_prior  # (M, 3)
         self.mark_sigma = mark_sigma  # (M,)
-        self.centre = np.array([(self.cam.width - 1) / 2, (self.cam.height - 1) / 2])
+        self.centre = frame_centre(self.cam.width, self.cam.height)  # the registrations'
         self.mark_ok = np.all(np.isfinite(marks), axis=2)
         self.fid_ok = np.all(np.isfinite(fids), axis=2)
         self.lever = 0.5 * math.hypot(self.cam.width, self.cam.height)

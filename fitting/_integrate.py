@@ -20,7 +20,7 @@ This module holds the record-level drivers (:func:`integrate`, :func:`integrate_
 import numba
 import numpy as np
 
-from fitting._rk4 import derivative, interval, start
+from fitting._rk4 import derivative, interval, pack, start
 
 
 def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens,
@@ -98,7 +98,7 @@ def _symmetric_sum(middle):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _add_lags(i, row, w, lag_weights, ring, h, middle):
     """Add sample i's Jacobian rows (2, nj) to the lagged sum of ``integrate_normal``.
 
@@ -211,15 +211,8 @@ friction_sign
     size = 4 + 4 * m
     nj = n_params + 4
     y = np.zeros(size)
-    kst = np.empty((6, size))
-    tmp = np.empty(size)
-    trial = np.empty(size)
-    kst4 = np.empty((6, 4))
-    tmp4 = np.empty(4)
-    out4 = np.empty(4)
-    work = np.empty(4)
-    A = np.zeros((2, 4))
-    B = np.zeros((2, n_theta))
+    terms, dry, space = pack(theta, term_int, term_sign, term_width, drift, forcing, friction,
+                             friction_sign, size)  # fmt: skip
     X = np.full((n, 4), np.nan)
     srsq = np.zeros(2)
     M = np.zeros((2, nj, nj))
@@ -230,16 +223,11 @@ friction_sign
     h = np.zeros((2, nj))
     row = np.zeros((2, nj))
     cos_phi, sin_phi, phi_col = rotation[0], rotation[1], int(rotation[2])
-    modes = np.zeros(2, dtype=np.int64)
-    bounds = np.zeros(2)
-    has_friction = start(times[0], x0, theta, term_int, term_sign, term_width, drift, forcing,
-                          sens, friction, friction_sign, y, modes, bounds, A, B, work)  # fmt: skip
+    has_friction = start(times[0], x0, terms, sens, dry, y, space)
     for i in range(n):
         if i > 0:
-            ok = interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, theta,
-                           term_int, term_sign, term_width, drift, forcing, sens, has_friction,
-                           friction, friction_sign, modes, bounds, A, B, kst, tmp, trial, kst4,
-                           tmp4, out4, work)  # fmt: skip
+            ok = interval(times[i - 1], times[i] - times[i - 1], substeps[i], y, size, terms,
+                          sens, has_friction, dry, space)  # fmt: skip
             if not ok:
                 return X, srsq, M, g, middle, False
         for k in range(4):
@@ -308,17 +296,17 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
     n = times.shape[0]
     n_theta = theta.shape[0]
     n_schemes = real_root_weights.shape[0]
-    A = np.zeros((2, 4))
-    B = np.zeros((2, n_theta))
-    dy = np.empty(4 + 4 * (n_theta + 4))
-    y = np.zeros(4 + 4 * (n_theta + 4))
+    size = 4 + 4 * (n_theta + 4)
+    terms, _, space = pack(theta, term_int, term_sign, term_width, drift, forcing,
+                           np.full(2, -1), np.zeros(2), size)  # fmt: skip
+    A, B, dy = space[0], space[1], space[3]
+    y = np.zeros(size)
     out = np.empty((n, n_schemes))
     for i in range(n):
         for k in range(4):
             y[k] = X[i, k]
         # a typed (not literal) True: the RK4 loop's compiled version serves here too
-        derivative(times[i], y, theta, term_int, term_sign, term_width, drift, forcing,
-                    n_theta, np.bool_(True), A, B, dy)  # fmt: skip
+        derivative(times[i], y, terms, n_theta, np.bool_(True), A, B, dy)
         for s in range(n_schemes):
             rate = 0.0
             for axis in range(2):

@@ -6,17 +6,27 @@ in its planned substeps (RK4, or fifth-order Dormand-Prince where the plan says 
 written out in the hot loop), locating each stick or slip of Coulomb friction inside a
 substep and applying the saltation jump of the sensitivities there (:func:`_switch`). The
 record-level drivers that call them are ``fitting._integrate``.
+
+The kernels pass three groups of arrays along as tuples (:func:`pack`):
+
+- ``terms = (theta, dense, term_int, term_sign, term_width, drift, forcing)``, the model;
+- ``dry = (friction, friction_sign, modes, bounds)``, exact Coulomb friction and its modes;
+- ``space = (A, B, kst, tmp, trial, kst4, tmp4, out4, work)``, work arrays.
+
+They only read and write arrays their caller made, so they are compiled without numba's
+reference counting (``_nrt=False``): with it, every call increfs and decrefs each array
+argument atomically, which took over half the time of a plain integration.
 """
 
 import numba
 import numpy as np
 
-from fitting._terms import regressor
+from fitting._terms import CONST, D2LIN, LIN, regressor
 
 _regressor = numba.njit(cache=True, inline="always")(regressor)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def copy(dst, src, size):
     """Copy the first ``size`` entries of src into dst.
 
@@ -27,16 +37,52 @@ def copy(dst, src, size):
         dst[j] = src[j]
 
 
+@numba.njit(cache=True, _nrt=False)
+def dense_terms(theta, term_int, term_sign, drift, dense):
+    """Sum the polynomial terms' coefficients into ``dense`` (2, 2, 9), once per integration.
+
+    The CONST, LIN and D2LIN terms of an axis add ``c + L . x + delta^2 D . x`` to its
+    acceleration, with ``dense[axis, scaled] = [c, L (4), D (4)]``: the terms that do not
+    scale with the dynamic pressure in row 0, those that do (times q(t)) in row 1. The
+    right-hand side then evaluates them as two fixed-size dot products per axis instead of
+    one table lookup per term; the other kinds stay in the term loop of :func:`derivative`.
+    """
+    for axis in range(2):
+        for scaled in range(2):
+            for k in range(9):
+                dense[axis, scaled, k] = 0.0
+    for i in range(term_int.shape[0]):
+        kind = term_int[i, 1]
+        if kind > D2LIN:
+            continue
+        scaled = 1 if term_int[i, 4] != 0 and drift >= 0 else 0
+        column = 0 if kind == CONST else (1 if kind == LIN else 5) + term_int[i, 2]
+        dense[term_int[i, 0], scaled, column] += term_sign[i] * theta[term_int[i, 3]]
+
+
 @numba.njit(cache=True)
-def derivative(
-    t, y, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B, dy
-):
+def pack(theta, term_int, term_sign, term_width, drift, forcing, friction, friction_sign, size):
+    """The kernels' three tuples (see the module docstring) for packed states of ``size``."""
+    n_theta = theta.shape[0]
+    dense = np.empty((2, 2, 9))
+    dense_terms(theta, term_int, term_sign, drift, dense)
+    terms = (theta, dense, term_int, term_sign, term_width, drift, forcing)
+    dry = (friction, friction_sign, np.zeros(2, dtype=np.int64), np.zeros(2))
+    space = (np.zeros((2, 4)), np.zeros((2, n_theta)), np.empty((6, size)), np.empty(size),
+             np.empty(size), np.empty((6, 4)), np.empty(4), np.empty(4), np.empty(4))  # fmt: skip
+    return terms, dry, space
+
+
+@numba.njit(cache=True, _nrt=False)
+def derivative(t, y, terms, n_theta, sens, A, B, dy):
     """dy/dt for the packed vector y = [x (4), S (4 x m) row-major]; m = n_theta + 4.
 
-    ``A`` (2, 4) and ``B`` (2, n_theta) are work arrays. ``forcing[axis]`` holds the
-    indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
+    ``A`` (2, 4) and ``B`` (2, n_theta) are work arrays. In ``terms``, ``dense`` holds the
+    polynomial terms' coefficients (:func:`dense_terms` of its theta) and ``forcing[axis]``
+    the indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
     or -1.
     """
+    theta, dense, term_int, term_sign, term_width, drift, forcing = terms
     m = n_theta + 4
     a0, a2 = y[0], y[2]
     d2 = a0 * a0 + a2 * a2
@@ -44,16 +90,47 @@ def derivative(
     acc0 = 0.0
     acc1 = 0.0
     # A[axis, k] = d(acceleration of axis)/d x_k; B[axis, j] = d(acceleration)/d theta_j.
-    A[:] = 0.0
-    B[:] = 0.0
+    if sens:
+        B[:] = 0.0
+    for axis in range(2):
+        value = 0.0  # the polynomial terms' acceleration
+        lean = 0.0  # the coefficient of their delta^2 factor, D . x
+        for scaled in range(2):
+            lin = (dense[axis, scaled, 1] * y[0] + dense[axis, scaled, 2] * y[1]
+                   + dense[axis, scaled, 3] * y[2] + dense[axis, scaled, 4] * y[3])  # fmt: skip
+            quad = (dense[axis, scaled, 5] * y[0] + dense[axis, scaled, 6] * y[1]
+                    + dense[axis, scaled, 7] * y[2] + dense[axis, scaled, 8] * y[3])  # fmt: skip
+            part = dense[axis, scaled, 0] + lin + d2 * quad
+            factor = q if scaled == 1 else 1.0
+            value += factor * part
+            lean += factor * quad
+            if sens and scaled == 1 and drift >= 0:
+                B[axis, drift] += t * part
+        if axis == 0:
+            acc0 = value
+        else:
+            acc1 = value
+        if sens:
+            for k in range(4):
+                A[axis, k] = (dense[axis, 0, 1 + k] + d2 * dense[axis, 0, 5 + k]) + q * (
+                    dense[axis, 1, 1 + k] + d2 * dense[axis, 1, 5 + k]
+                )
+            A[axis, 0] += 2.0 * a0 * lean
+            A[axis, 2] += 2.0 * a2 * lean
     for i in range(term_int.shape[0]):
-        axis = term_int[i, 0]
         kind = term_int[i, 1]
+        if kind <= D2LIN and not sens:
+            continue
+        axis = term_int[i, 0]
         v = term_int[i, 2]
         p = term_int[i, 3]
         scaled = term_int[i, 4] != 0 and drift >= 0
         g, dg_dxv, dg_dd2 = _regressor(kind, y[v], d2, term_width[i])
         s = term_sign[i] * (q if scaled else 1.0)
+        if sens:
+            B[axis, p] += s * g
+        if kind <= D2LIN:
+            continue  # its acceleration, its A and its drift column are in the dense sums
         c = s * theta[p]
         if axis == 0:
             acc0 += c * g
@@ -63,7 +140,6 @@ def derivative(
             A[axis, v] += c * dg_dxv
             A[axis, 0] += c * dg_dd2 * 2.0 * a0
             A[axis, 2] += c * dg_dd2 * 2.0 * a2
-            B[axis, p] += s * g
             if scaled:
                 B[axis, drift] += term_sign[i] * theta[p] * t * g
     for axis in range(2):
@@ -103,12 +179,13 @@ def derivative(
 
 
 @numba.njit(cache=True, inline="always")
-def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
+def _add_friction(theta, n_theta, sens, dry, dy):
     """Exact Coulomb friction in the current modes, added to dy/dt of the smooth terms.
 
     Per axis, ``friction[axis]`` is the index of its friction parameter in ``theta`` (or -1)
     and ``modes[axis]`` is +1/-1 (slip with that sign of the rate) or 0 (stuck).
     """
+    friction, friction_sign, modes, _ = dry
     m = n_theta + 4
     for axis in range(2):
         p = friction[axis]
@@ -130,8 +207,7 @@ def _add_friction(theta, n_theta, sens, friction, friction_sign, modes, dy):
 
 
 @numba.njit(cache=True, inline="always")
-def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens,
-         has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+def _rk4(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
     """One classical RK4 step of the first ``size`` entries of y, in place."""
     for stage in range(4):
         if stage == 0:
@@ -141,12 +217,9 @@ def _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
             for j in range(size):
                 tmp[j] = y[j] + c * h * kst[stage - 1, j]
         tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
-        derivative(
-            tt, tmp, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens, A, B,
-            kst[stage],
-        )  # fmt: skip
+        derivative(tt, tmp, terms, n_theta, sens, A, B, kst[stage])
         if has_friction:
-            _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
+            _add_friction(terms[0], n_theta, sens, dry, kst[stage])
     for j in range(size):
         y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
 
@@ -166,8 +239,7 @@ _DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 
 
 @numba.njit(cache=True, inline="always")
-def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta, sens,
-         has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+def _dp5(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
     """One fifth-order Dormand-Prince step of the first ``size`` entries of y, in place."""
     for stage in range(6):
         copy(tmp, y, size)
@@ -175,12 +247,9 @@ def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
             c = h * _DP_A[stage, r]
             for j in range(size):
                 tmp[j] += c * kst[r, j]
-        derivative(
-            t + _DP_C[stage] * h, tmp, theta, term_int, term_sign, term_width, drift, forcing,
-            n_theta, sens, A, B, kst[stage],
-        )  # fmt: skip
+        derivative(t + _DP_C[stage] * h, tmp, terms, n_theta, sens, A, B, kst[stage])
         if has_friction:
-            _add_friction(theta, n_theta, sens, friction, friction_sign, modes, kst[stage])
+            _add_friction(terms[0], n_theta, sens, dry, kst[stage])
     for r in range(6):
         if _DP_B[r] != 0.0:
             c = h * _DP_B[r]
@@ -188,52 +257,46 @@ def _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, 
                 y[j] += c * kst[r, j]
 
 
-@numba.njit(cache=True)
-def _step(fifth, t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta,
-          sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp):  # fmt: skip
+@numba.njit(cache=True, _nrt=False)
+def _step(fifth, t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
     """One substep of the plan's scheme: DP5 when ``fifth``, else RK4 (``kst`` (6, size))."""
     if fifth:
-        _dp5(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta,
-             sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp)  # fmt: skip
+        _dp5(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp)
     else:
-        _rk4(t, h, y, size, theta, term_int, term_sign, term_width, drift, forcing, n_theta,
-             sens, has_friction, friction, friction_sign, modes, A, B, kst, tmp)  # fmt: skip
+        _rk4(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp)
 
 
-@numba.njit(cache=True)
-def _other(t, x, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work):
+@numba.njit(cache=True, _nrt=False)
+def _other(t, x, axis, terms, A, B, work):
     """The smooth (non-friction) acceleration of ``axis`` at state x [rad/s^2]."""
     # typed (not literal) 0 and False: the RK4 loop's compiled version serves here too
-    derivative(t, x, theta, term_int, term_sign, term_width, drift, forcing, np.int64(0),
-               np.bool_(False), A, B, work)  # fmt: skip
+    derivative(t, x, terms, np.int64(0), np.bool_(False), A, B, work)
     return work[2 * axis + 1]
 
 
-@numba.njit(cache=True)
-def _guard(
-    t, x, axis, mode, bound, theta, term_int, term_sign, term_width, drift, forcing, A, B, work
-):
+@numba.njit(cache=True, _nrt=False)
+def _guard(t, x, axis, mode, bound, terms, A, B, work):
     """Event function of an axis: positive while its mode holds, crossing zero at the event.
 
     Slip: the rate times its sign. Stick: the friction bound minus |other torques|.
     """
     if mode != 0:
         return mode * x[2 * axis + 1]
-    a = _other(t, x, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work)
+    a = _other(t, x, axis, terms, A, B, work)
     return bound - abs(a)
 
 
-@numba.njit(cache=True)
-def _locate(fifth, t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width, drift, forcing,
-            friction, friction_sign, modes, A, B, kst4, tmp4, out4, work):  # fmt: skip
+@numba.njit(cache=True, _nrt=False)
+def _locate(fifth, t, h, y, axis, g0, g1, terms, dry, space):
     """Substep length in (0, h] at which the axis's event function of the substep vanishes.
 
     Illinois (safeguarded regula falsi) on the state-only substep (RK4, or DP5 when
-    ``fifth``) of the trial length, so
-    the event is a root of the very map the integrator follows; returns the end of the final
-    bracket, where the event has happened.
+    ``fifth``) of the trial length, so the event is a root of the very map the integrator
+    follows; returns the end of the final bracket, where the event has happened.
     """
-    bound = -friction_sign[axis] * theta[friction[axis]]
+    friction, friction_sign, modes, _ = dry
+    A, B, _, _, _, kst4, tmp4, out4, work = space
+    bound = -friction_sign[axis] * terms[0][friction[axis]]
     lo, hi, g_lo, g_hi = 0.0, h, g0, g1
     side = 0
     for _ in range(100):
@@ -243,13 +306,9 @@ def _locate(fifth, t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width
         if not lo < tau < hi:
             tau = 0.5 * (lo + hi)
         copy(out4, y, 4)
-        _step(
-            fifth, t, tau, out4, np.int64(4), theta, term_int, term_sign, term_width, drift,
-            forcing, np.int64(0), np.bool_(False), np.bool_(True), friction, friction_sign,
-            modes, A, B, kst4, tmp4,
-        )  # fmt: skip
-        g = _guard(t + tau, out4, axis, modes[axis], bound, theta, term_int, term_sign,
-                   term_width, drift, forcing, A, B, work)  # fmt: skip
+        _step(fifth, t, tau, out4, np.int64(4), terms, np.int64(0), np.bool_(False),
+              np.bool_(True), dry, A, B, kst4, tmp4)  # fmt: skip
+        g = _guard(t + tau, out4, axis, modes[axis], bound, terms, A, B, work)
         if g > 0.0:
             lo, g_lo = tau, g
             if side == 1:
@@ -263,35 +322,29 @@ def _locate(fifth, t, h, y, axis, g0, g1, theta, term_int, term_sign, term_width
     return hi
 
 
-@numba.njit(cache=True)
-def _first_event(fifth, t, h, y, trial, theta, term_int, term_sign, term_width, drift, forcing,
-                 friction, friction_sign, modes, bounds, A, B, kst4, tmp4, out4,
-                 work):  # fmt: skip
+@numba.njit(cache=True, _nrt=False)
+def _first_event(fifth, t, h, y, trial, terms, dry, space):
     """The earliest event within the substep of length h from y to ``trial``.
 
     Returns the axis (-1 for none) and the substep length to the event.
     """
+    friction, _, modes, bounds = dry
+    A, B, work = space[0], space[1], space[8]
     first, tau_first = -1, h
     for axis in range(2):
         if friction[axis] < 0:
             continue
-        g0 = _guard(t, y, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
-                    term_width, drift, forcing, A, B, work)  # fmt: skip
-        g1 = _guard(t + h, trial, axis, modes[axis], bounds[axis], theta, term_int, term_sign,
-                    term_width, drift, forcing, A, B, work)  # fmt: skip
+        g0 = _guard(t, y, axis, modes[axis], bounds[axis], terms, A, B, work)
+        g1 = _guard(t + h, trial, axis, modes[axis], bounds[axis], terms, A, B, work)
         if g1 < 0.0 or (g1 == 0.0 and g0 > 0.0):
-            tau = _locate(fifth, t, h, y, axis, max(g0, 0.0), g1, theta, term_int, term_sign,
-                          term_width,
-                          drift, forcing, friction, friction_sign, modes, A, B, kst4, tmp4,
-                          out4, work)  # fmt: skip
+            tau = _locate(fifth, t, h, y, axis, max(g0, 0.0), g1, terms, dry, space)
             if first < 0 or tau < tau_first:
                 first, tau_first = axis, tau
     return first, tau_first
 
 
-@numba.njit(cache=True)
-def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
-            friction_sign, modes, A, B, work):  # fmt: skip
+@numba.njit(cache=True, _nrt=False)
+def _switch(t, y, axis, m, terms, sens, dry, space):
     """Apply the event of ``axis`` at state y (time t): new mode, and the saltation of S.
 
     Slip -> stick or reversal (the rate reached zero): with f-/f+ the rate's derivative
@@ -301,12 +354,14 @@ def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, forcin
     Stick -> slip (|other torques| reached F): the friction balances the other torques
     exactly there, so f+ = f- and S is continuous.
     """
+    friction, friction_sign, modes, _ = dry
+    theta = terms[0]
     rate = 2 * axis + 1
     p = friction[axis]
     bound = -friction_sign[axis] * theta[p]
     mode = modes[axis]
     y[rate] = 0.0
-    a = _other(t, y, axis, theta, term_int, term_sign, term_width, drift, forcing, A, B, work)
+    a = _other(t, y, axis, terms, space[0], space[1], space[8])
     if mode == 0:
         modes[axis] = 1 if a > 0.0 else -1
         return
@@ -324,10 +379,11 @@ def _switch(t, y, axis, m, theta, term_int, term_sign, term_width, drift, forcin
             y[4 + rate * m + j] *= ratio
 
 
-@numba.njit(cache=True)
-def start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, sens, friction,
-           friction_sign, y, modes, bounds, A, B, work):  # fmt: skip
+@numba.njit(cache=True, _nrt=False)
+def start(times0, x0, terms, sens, dry, y, space):
     """Initial packed state y, friction modes and bounds; returns whether any axis has friction."""
+    friction, friction_sign, modes, bounds = dry
+    theta = terms[0]
     n_theta = theta.shape[0]
     m = n_theta + 4 if sens else 0
     y[:] = 0.0
@@ -347,8 +403,7 @@ def start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, se
         if rate != 0.0:
             modes[axis] = 1 if rate > 0.0 else -1
         else:
-            a = _other(times0, y, axis, theta, term_int, term_sign, term_width,
-                       drift, forcing, A, B, work)  # fmt: skip
+            a = _other(times0, y, axis, terms, space[0], space[1], space[8])
             modes[axis] = 0 if abs(a) <= bounds[axis] else (1 if a > 0.0 else -1)
             if modes[axis] == 0 and sens:
                 # held at rest: a small initial rate dies within the first instant
@@ -357,17 +412,16 @@ def start(times0, x0, theta, term_int, term_sign, term_width, drift, forcing, se
     return has_friction
 
 
-@numba.njit(cache=True)
-def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, drift, forcing,
-              sens, has_friction, friction, friction_sign, modes, bounds, A, B, kst, tmp, trial,
-              kst4, tmp4, out4, work):  # fmt: skip
+@numba.njit(cache=True, _nrt=False)
+def interval(t0, span, steps, y, size, terms, sens, has_friction, dry, space):
     """Advance the packed state y over one sample interval, in place.
 
     ``steps`` > 0 RK4 substeps, < 0 -steps DP5 ones. Friction events are located inside the
     substeps. Returns False if the events stopped making progress or the state stopped
     being finite.
     """
-    n_theta = theta.shape[0]
+    A, B, kst, tmp, trial = space[0], space[1], space[2], space[3], space[4]
+    n_theta = terms[0].shape[0]
     m = n_theta + 4 if sens else 0
     fifth = steps < 0
     steps = max(1, abs(steps))
@@ -382,39 +436,29 @@ def interval(t0, span, steps, y, size, theta, term_int, term_sign, term_width, d
             if has_friction:
                 copy(trial, y, size)
                 target = trial
-            _step(
-                fifth, t, left, target, size, theta, term_int, term_sign, term_width, drift,
-                forcing, n_theta, sens, has_friction, friction, friction_sign, modes, A, B, kst,
-                tmp,
-            )  # fmt: skip
+            _step(fifth, t, left, target, size, terms, n_theta, sens, has_friction, dry, A, B,
+                  kst, tmp)  # fmt: skip
             if not has_friction:
                 break
             # a slipping axis can only have had an event if its rate reached zero
             # (checked here, without a call); a stuck one needs its torques
+            friction, modes = dry[0], dry[2]
             suspect = False
             for axis in range(2):
                 if friction[axis] >= 0:
                     suspect |= modes[axis] == 0 or modes[axis] * trial[2 * axis + 1] <= 0.0
             first, tau = -1, left
             if suspect:
-                first, tau = _first_event(fifth, t, left, y, trial, theta, term_int, term_sign,
-                                          term_width, drift, forcing, friction,
-                                          friction_sign, modes, bounds, A, B, kst4, tmp4,
-                                          out4, work)  # fmt: skip
+                first, tau = _first_event(fifth, t, left, y, trial, terms, dry, space)
             if first < 0:
                 copy(y, trial, size)
                 break
             if tau < left:
                 copy(trial, y, size)
-                _step(
-                    fifth, t, tau, trial, size, theta, term_int, term_sign, term_width, drift,
-                    forcing, n_theta, sens, np.bool_(True), friction, friction_sign, modes, A, B,
-                    kst, tmp,
-                )  # fmt: skip
+                _step(fifth, t, tau, trial, size, terms, n_theta, sens, np.bool_(True), dry, A,
+                      B, kst, tmp)  # fmt: skip
             copy(y, trial, size)
-            _switch(t + tau, y, first, m, theta, term_int, term_sign, term_width,
-                    drift, forcing,
-                    sens, friction, friction_sign, modes, A, B, work)  # fmt: skip
+            _switch(t + tau, y, first, m, terms, sens, dry, space)
             stalls = stalls + 1 if tau <= 1e-12 * h else 0
             if stalls > 8:
                 return False

@@ -9,7 +9,8 @@ record-level drivers that call them are ``fitting._integrate``.
 
 The kernels pass three groups of arrays along as tuples (:func:`pack`):
 
-- ``terms = (theta, dense, term_int, term_sign, term_width, drift, forcing)``, the model;
+- ``terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing)``, the
+  model (``others``: the indices of the terms outside ``dense``);
 - ``dry = (friction, friction_sign, modes, bounds)``, exact Coulomb friction and its modes;
 - ``space = (A, B, kst, tmp, trial, kst4, tmp4, out4, work)``, work arrays.
 
@@ -66,7 +67,16 @@ def pack(theta, term_int, term_sign, term_width, drift, forcing, friction, frict
     n_theta = theta.shape[0]
     dense = np.empty((2, 2, 9))
     dense_terms(theta, term_int, term_sign, drift, dense)
-    terms = (theta, dense, term_int, term_sign, term_width, drift, forcing)
+    n_others = 0
+    for i in range(term_int.shape[0]):
+        n_others += term_int[i, 1] > D2LIN
+    others = np.empty(n_others, dtype=np.int64)  # the terms outside the dense sums
+    n_others = 0
+    for i in range(term_int.shape[0]):
+        if term_int[i, 1] > D2LIN:
+            others[n_others] = i
+            n_others += 1
+    terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing)
     dry = (friction, friction_sign, np.zeros(2, dtype=np.int64), np.zeros(2))
     space = (np.zeros((2, 4)), np.zeros((2, n_theta)), np.empty((6, size)), np.empty(size),
              np.empty(size), np.empty((6, 4)), np.empty(4), np.empty(4), np.empty(4))  # fmt: skip
@@ -82,7 +92,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
     the indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
     or -1.
     """
-    theta, dense, term_int, term_sign, term_width, drift, forcing = terms
+    theta, dense, others, term_int, term_sign, term_width, drift, forcing = terms
     m = n_theta + 4
     a0, a2 = y[0], y[2]
     d2 = a0 * a0 + a2 * a2
@@ -117,20 +127,24 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
                 )
             A[axis, 0] += 2.0 * a0 * lean
             A[axis, 2] += 2.0 * a2 * lean
-    for i in range(term_int.shape[0]):
-        kind = term_int[i, 1]
-        if kind <= D2LIN and not sens:
-            continue
+    if sens:
+        # the polynomial terms' columns of B (their A and drift column are in the sums above)
+        for i in range(term_int.shape[0]):
+            kind = term_int[i, 1]
+            if kind > D2LIN:
+                continue
+            g = 1.0 if kind == CONST else (y[term_int[i, 2]] * (d2 if kind == D2LIN else 1.0))
+            scaled = term_int[i, 4] != 0 and drift >= 0
+            B[term_int[i, 0], term_int[i, 3]] += term_sign[i] * (q if scaled else 1.0) * g
+    for k in range(others.shape[0]):
+        i = others[k]
         axis = term_int[i, 0]
+        kind = term_int[i, 1]
         v = term_int[i, 2]
         p = term_int[i, 3]
         scaled = term_int[i, 4] != 0 and drift >= 0
         g, dg_dxv, dg_dd2 = _regressor(kind, y[v], d2, term_width[i])
         s = term_sign[i] * (q if scaled else 1.0)
-        if sens:
-            B[axis, p] += s * g
-        if kind <= D2LIN:
-            continue  # its acceleration, its A and its drift column are in the dense sums
         c = s * theta[p]
         if axis == 0:
             acc0 += c * g
@@ -140,6 +154,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
             A[axis, v] += c * dg_dxv
             A[axis, 0] += c * dg_dd2 * 2.0 * a0
             A[axis, 2] += c * dg_dd2 * 2.0 * a2
+            B[axis, p] += s * g
             if scaled:
                 B[axis, drift] += term_sign[i] * theta[p] * t * g
     for axis in range(2):

@@ -20,7 +20,7 @@ This module holds the record-level drivers (:func:`integrate`, :func:`integrate_
 import numba
 import numpy as np
 
-from fitting._rk4 import derivative, interval, pack, start
+from fitting._rk4 import derivative, interval, model_terms, start
 
 
 def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens,
@@ -84,7 +84,7 @@ def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift
     return X, S, ok
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cpython_wrapper=True)
 def _symmetric_sum(middle):
     """The sum of a square matrix and its transpose.
 
@@ -98,7 +98,7 @@ def _symmetric_sum(middle):
     return out
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _add_lags(i, row, w, lag_weights, ring, h, middle):
     """Add sample i's Jacobian rows (2, nj) to the lagged sum of ``integrate_normal``.
 
@@ -211,8 +211,11 @@ friction_sign
     size = 4 + 4 * m
     nj = n_params + 4
     y = np.zeros(size)
-    terms, dry, space = pack(theta, term_int, term_sign, term_width, drift, forcing, friction,
-                             friction_sign, size)  # fmt: skip
+    terms = model_terms(theta, term_int, term_sign, term_width, drift, forcing)
+    dry = (friction, friction_sign, np.zeros(2, dtype=np.int64), np.zeros(2))  # with modes, bounds
+    # A, B, kst, tmp, trial, kst4, tmp4, out4, work
+    space = (np.zeros((2, 4)), np.zeros((2, n_theta)), np.empty((6, size)), np.empty(size),
+             np.empty(size), np.empty((6, 4)), np.empty(4), np.empty(4), np.empty(4))  # fmt: skip
     X = np.full((n, 4), np.nan)
     srsq = np.zeros(2)
     M = np.zeros((2, nj, nj))
@@ -296,11 +299,11 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
     n = times.shape[0]
     n_theta = theta.shape[0]
     n_schemes = real_root_weights.shape[0]
-    size = 4 + 4 * (n_theta + 4)
-    terms, _, space = pack(theta, term_int, term_sign, term_width, drift, forcing,
-                           np.full(2, -1), np.zeros(2), size)  # fmt: skip
-    A, B, dy = space[0], space[1], space[3]
-    y = np.zeros(size)
+    terms = model_terms(theta, term_int, term_sign, term_width, drift, forcing)
+    A = np.zeros((2, 4))
+    B = np.zeros((2, n_theta))
+    dy = np.empty(4 + 4 * (n_theta + 4))
+    y = np.zeros(4 + 4 * (n_theta + 4))
     out = np.empty((n, n_schemes))
     for i in range(n):
         for k in range(4):

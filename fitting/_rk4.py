@@ -7,16 +7,18 @@ written out in the hot loop), locating each stick or slip of Coulomb friction in
 substep and applying the saltation jump of the sensitivities there (:func:`_switch`). The
 record-level drivers that call them are ``fitting._integrate``.
 
-The kernels pass three groups of arrays along as tuples (:func:`pack`):
+The kernels pass three groups of arrays along as tuples:
 
 - ``terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing)``, the
-  model (``others``: the indices of the terms outside ``dense``);
+  model (:func:`model_terms`; ``others``: the indices of the terms outside ``dense``);
 - ``dry = (friction, friction_sign, modes, bounds)``, exact Coulomb friction and its modes;
 - ``space = (A, B, kst, tmp, trial, kst4, tmp4, out4, work)``, work arrays.
 
 They only read and write arrays their caller made, so they are compiled without numba's
 reference counting (``_nrt=False``): with it, every call increfs and decrefs each array
-argument atomically, which took over half the time of a plain integration.
+argument atomically, which took over half the time of a plain integration. Only the drivers
+of ``fitting._integrate`` are called from Python; the kernels here have no Python entry
+(``no_cpython_wrapper``: its boxing of every argument and result costs first-run compile).
 """
 
 import numba
@@ -27,7 +29,7 @@ from fitting._terms import CONST, D2LIN, LIN, regressor
 _regressor = numba.njit(cache=True, inline="always")(regressor)
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def copy(dst, src, size):
     """Copy the first ``size`` entries of src into dst.
 
@@ -38,7 +40,7 @@ def copy(dst, src, size):
         dst[j] = src[j]
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def dense_terms(theta, term_int, term_sign, drift, dense):
     """Sum the polynomial terms' coefficients into ``dense`` (2, 2, 9), once per integration.
 
@@ -61,10 +63,9 @@ def dense_terms(theta, term_int, term_sign, drift, dense):
         dense[term_int[i, 0], scaled, column] += term_sign[i] * theta[term_int[i, 3]]
 
 
-@numba.njit(cache=True)
-def pack(theta, term_int, term_sign, term_width, drift, forcing, friction, friction_sign, size):
-    """The kernels' three tuples (see the module docstring) for packed states of ``size``."""
-    n_theta = theta.shape[0]
+@numba.njit(cache=True, no_cpython_wrapper=True)
+def model_terms(theta, term_int, term_sign, term_width, drift, forcing):
+    """The ``terms`` tuple of the kernels (see the module docstring) for parameters theta."""
     dense = np.empty((2, 2, 9))
     dense_terms(theta, term_int, term_sign, drift, dense)
     n_others = 0
@@ -76,14 +77,10 @@ def pack(theta, term_int, term_sign, term_width, drift, forcing, friction, frict
         if term_int[i, 1] > D2LIN:
             others[n_others] = i
             n_others += 1
-    terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing)
-    dry = (friction, friction_sign, np.zeros(2, dtype=np.int64), np.zeros(2))
-    space = (np.zeros((2, 4)), np.zeros((2, n_theta)), np.empty((6, size)), np.empty(size),
-             np.empty(size), np.empty((6, 4)), np.empty(4), np.empty(4), np.empty(4))  # fmt: skip
-    return terms, dry, space
+    return (theta, dense, others, term_int, term_sign, term_width, drift, forcing)
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def derivative(t, y, terms, n_theta, sens, A, B, dy):
     """dy/dt for the packed vector y = [x (4), S (4 x m) row-major]; m = n_theta + 4.
 
@@ -272,7 +269,7 @@ def _dp5(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp)
                 y[j] += c * kst[r, j]
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _step(fifth, t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
     """One substep of the plan's scheme: DP5 when ``fifth``, else RK4 (``kst`` (6, size))."""
     if fifth:
@@ -281,7 +278,7 @@ def _step(fifth, t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, k
         _rk4(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp)
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _other(t, x, axis, terms, A, B, work):
     """The smooth (non-friction) acceleration of ``axis`` at state x [rad/s^2]."""
     # typed (not literal) 0 and False: the RK4 loop's compiled version serves here too
@@ -289,7 +286,7 @@ def _other(t, x, axis, terms, A, B, work):
     return work[2 * axis + 1]
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _guard(t, x, axis, mode, bound, terms, A, B, work):
     """Event function of an axis: positive while its mode holds, crossing zero at the event.
 
@@ -301,7 +298,7 @@ def _guard(t, x, axis, mode, bound, terms, A, B, work):
     return bound - abs(a)
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _locate(fifth, t, h, y, axis, g0, g1, terms, dry, space):
     """Substep length in (0, h] at which the axis's event function of the substep vanishes.
 
@@ -337,7 +334,7 @@ def _locate(fifth, t, h, y, axis, g0, g1, terms, dry, space):
     return hi
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _first_event(fifth, t, h, y, trial, terms, dry, space):
     """The earliest event within the substep of length h from y to ``trial``.
 
@@ -358,7 +355,7 @@ def _first_event(fifth, t, h, y, trial, terms, dry, space):
     return first, tau_first
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _switch(t, y, axis, m, terms, sens, dry, space):
     """Apply the event of ``axis`` at state y (time t): new mode, and the saltation of S.
 
@@ -394,7 +391,7 @@ def _switch(t, y, axis, m, terms, sens, dry, space):
             y[4 + rate * m + j] *= ratio
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def start(times0, x0, terms, sens, dry, y, space):
     """Initial packed state y, friction modes and bounds; returns whether any axis has friction."""
     friction, friction_sign, modes, bounds = dry
@@ -427,7 +424,7 @@ def start(times0, x0, terms, sens, dry, y, space):
     return has_friction
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def interval(t0, span, steps, y, size, terms, sens, has_friction, dry, space):
     """Advance the packed state y over one sample interval, in place.
 

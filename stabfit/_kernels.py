@@ -42,7 +42,7 @@ COMMANDS = {
     "diagnose": ("fitting",),
     "synth": ("synth",),
 }
-_KERNEL = re.compile(r"^@numba\.njit\(cache=True\)\s*$", re.M)
+_KERNEL = re.compile(r"^@numba\.njit\(cache=True[,)]", re.M)
 
 
 def _root(package):

@@ -218,24 +218,6 @@ def _add_friction(theta, n_theta, sens, dry, dy):
                 dy[4 + rate * m + p] += friction_sign[axis] * modes[axis]
 
 
-@numba.njit(cache=True, inline="always")
-def _rk4(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
-    """One classical RK4 step of the first ``size`` entries of y, in place."""
-    for stage in range(4):
-        if stage == 0:
-            copy(tmp, y, size)
-        else:
-            c = 1.0 if stage == 3 else 0.5
-            for j in range(size):
-                tmp[j] = y[j] + c * h * kst[stage - 1, j]
-        tt = t + (0.0 if stage == 0 else (h if stage == 3 else 0.5 * h))
-        derivative(tt, tmp, terms, n_theta, sens, A, B, kst[stage])
-        if has_friction:
-            _add_friction(terms[0], n_theta, sens, dry, kst[stage])
-    for j in range(size):
-        y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
-
-
 # Dormand-Prince 5(4): the nodes, stage weights and fifth-order weights of its first six
 # stages (the seventh serves only its error estimate, which a fixed plan does not need)
 _DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
@@ -250,32 +232,48 @@ _DP_A = np.array([
 _DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 
 
-@numba.njit(cache=True, inline="always")
-def _dp5(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
-    """One fifth-order Dormand-Prince step of the first ``size`` entries of y, in place."""
-    for stage in range(6):
-        copy(tmp, y, size)
-        for r in range(stage):
-            c = h * _DP_A[stage, r]
-            for j in range(size):
-                tmp[j] += c * kst[r, j]
-        derivative(t + _DP_C[stage] * h, tmp, terms, n_theta, sens, A, B, kst[stage])
-        if has_friction:
-            _add_friction(terms[0], n_theta, sens, dry, kst[stage])
-    for r in range(6):
-        if _DP_B[r] != 0.0:
-            c = h * _DP_B[r]
-            for j in range(size):
-                y[j] += c * kst[r, j]
+_RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
+
+# the right-hand side inlined into the substep, its one hot call site (the event logic and
+# the local rates call the compiled ``derivative``); inlined at every call it would double
+# the integrator's first-run compile
+_derivative_inline = numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True,
+                                inline="always")(derivative.py_func)  # fmt: skip
 
 
 @numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _step(fifth, t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp):
-    """One substep of the plan's scheme: DP5 when ``fifth``, else RK4 (``kst`` (6, size))."""
+    """One substep of the first ``size`` entries of y, in place (``kst`` (6, size)).
+
+    Fifth-order Dormand-Prince when ``fifth``, else classical RK4, both written out.
+    """
+    n_stages = 6 if fifth else 4
+    for stage in range(n_stages):
+        if fifth:
+            copy(tmp, y, size)
+            for r in range(stage):
+                c = h * _DP_A[stage, r]
+                for j in range(size):
+                    tmp[j] += c * kst[r, j]
+        elif stage == 0:
+            copy(tmp, y, size)
+        else:
+            c = 1.0 if stage == 3 else 0.5
+            for j in range(size):
+                tmp[j] = y[j] + c * h * kst[stage - 1, j]
+        node = _DP_C[stage] if fifth else _RK4_C[stage]
+        _derivative_inline(t + node * h, tmp, terms, n_theta, sens, A, B, kst[stage])
+        if has_friction:
+            _add_friction(terms[0], n_theta, sens, dry, kst[stage])
     if fifth:
-        _dp5(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp)
+        for r in range(6):
+            if _DP_B[r] != 0.0:
+                c = h * _DP_B[r]
+                for j in range(size):
+                    y[j] += c * kst[r, j]
     else:
-        _rk4(t, h, y, size, terms, n_theta, sens, has_friction, dry, A, B, kst, tmp)
+        for j in range(size):
+            y[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
 
 
 @numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)

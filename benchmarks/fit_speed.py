@@ -1,6 +1,7 @@
 """Fit speed: our output-error fit against scipy least_squares over solve_ivp.
 
     .venv/bin/python benchmarks/fit_speed.py [--repeats 30]
+    .venv/bin/python benchmarks/fit_speed.py --against DIR [--rounds 4] [--repeats 30]
 
 The Table-1 record of issue 2: 3 s at 250 frames/s from alpha = beta = 28 deg, both axes,
 0.03 deg noise, 14 unknowns (K1..K10 and four initial conditions), from the automatic start.
@@ -13,10 +14,20 @@ Each repeat fits a fresh copy of the record (nothing cached from the last fit bu
 Savitzky-Golay kernels of its window). Times are wall and CPU (``time.process_time``) of
 this process: on a shared machine the wall time counts the other jobs too, so the target is
 checked on both and the ratio to scipy on the same clock.
+
+``--against DIR`` times another version of ``fitting`` on the same record instead of scipy:
+DIR holds its ``fitting`` and ``stabfit_common`` packages (e.g. ``git archive REV fitting
+stabfit_common | tar -x -C DIR``). Each round fits the record ``--repeats`` times in a
+fresh process of each version (DIR or this checkout first on ``PYTHONPATH``), alternating so
+that the machine's load falls on both alike; the table gives each version's median CPU time
+over all rounds, their ratio, and both fits' SRSQ and accuracy.
 """
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,7 +36,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
 import fitting  # noqa: E402
 from conftest import TABLE1, noisy_record, reference_motion  # noqa: E402
 from fitting._estimate import initial_guess  # noqa: E402
@@ -66,23 +78,71 @@ def coefficient_errors(K, rig, std):
     return max(abs(values[c] - TABLE1[c]) / std[c] for c in TABLE1)
 
 
-def main():
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--repeats", type=int, default=30)
-    args = parser.parse_args()
-    rig = fitting.default_rig()
+def table1_record():
     t = np.arange(750) / 250.0
     X = reference_motion(TABLE1, t, np.radians([28.0, 0.0, 28.0, 0.0]))
-    record = noisy_record(t, X, np.radians(0.03), seed=2026)
+    return noisy_record(t, X, np.radians(0.03), seed=2026)
+
+
+def time_fits(record, rig, repeats):
+    """Wall and CPU seconds of ``repeats`` fits of fresh copies of the record, and the last."""
     fitting.fit(record, rig)  # compile (numba caches to disk) and warm up
     times, cpu = [], []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         fresh = fitting.record_from_arrays(record.t, record.alpha, record.beta)
         started, started_cpu = time.perf_counter(), time.process_time()
         ours = fitting.fit(fresh, rig)
         times.append(time.perf_counter() - started)
         cpu.append(time.process_time() - started_cpu)
     assert ours.success, ours.message
+    return times, cpu, ours
+
+
+def _child(path, repeats):
+    """One version's fit times, measured in a fresh process with ``path`` first."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(path), str(ROOT)]))
+    done = subprocess.run(
+        [sys.executable, __file__, "--repeats", str(repeats), "--json"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(done.stdout)
+
+
+def side_by_side(other, rounds, repeats):
+    runs = {"this": [], "other": []}
+    for _ in range(rounds):
+        runs["this"].append(_child(ROOT, repeats))
+        runs["other"].append(_child(other, repeats))
+    print(f"Table-1 record, {rounds} alternated rounds of {repeats} fits in fresh processes")
+    print(f"{'':28}{'CPU [ms]':>10}{'SRSQ [rad^2]':>16}{'max |C - truth|/sigma':>23}")
+    cpu = {}
+    for name, label in (("this", "this checkout"), ("other", str(other))):
+        cpu[name] = statistics.median(c for r in runs[name] for c in r["cpu"]) * 1e3
+        last = runs[name][-1]
+        print(f"{label[-28:]:28}{cpu[name]:>10.2f}{last['srsq']:>16.9e}{last['error']:>23.3f}")
+    print(f"other / this: {cpu['other'] / cpu['this']:.3f}")
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--against", help="folder with another version's fitting package")
+    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.against:
+        side_by_side(Path(args.against).resolve(), args.rounds, args.repeats)
+        return 0
+    rig = fitting.default_rig()
+    record = table1_record()
+    times, cpu, ours = time_fits(record, rig, args.repeats)
+    if args.json:
+        error = coefficient_errors(ours.values[:10], rig, ours.coefficients_std)
+        print(json.dumps({"cpu": cpu, "srsq": float(ours.srsq), "error": error}))
+        return 0
     ours_ms = statistics.median(times) * 1e3
     ours_cpu_ms = statistics.median(cpu) * 1e3
     std = ours.coefficients_std

@@ -1,4 +1,7 @@
-"""The tracker's compiled and prepared fast paths give the plain paths' numbers, bit for bit."""
+"""The tracker's compiled and prepared fast paths give the plain paths' numbers.
+
+Bit for bit, except where the plain path's BLAS products fuse and reorder sums (to rounding).
+"""
 
 import numpy as np
 from scipy.special import erfc
@@ -81,12 +84,18 @@ def test_registration_maps_as_the_column_formulas():
     assert np.array_equal(reg.apply(pts), want)
     g = _design(rel)
     rot = np.array([[a, -b], [b, a]])
-    full = np.zeros((18, 18))
     blocks = rot @ np.tile(np.eye(2) * 1e-4, (9, 1, 1)) @ rot.T
+    bare = np.zeros((18, 18))
     for i in range(9):
-        full[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
-    full += g @ reg.cov @ g.T
-    assert np.array_equal(cov, full)
+        bare[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
+    full = bare + g @ reg.cov @ g.T
+    # summed in index order in the kernel, fused and reordered by BLAS: equal to rounding
+    np.testing.assert_allclose(cov, full, rtol=1e-12, atol=1e-15 * np.abs(full).max())
+    # a registration that fitted nothing (the identity) adds no uncertainty of its own
+    _, cov0 = Registration(params, reg.cov, centre, 0, np.nan).apply(
+        pts, np.tile(np.eye(2) * 1e-4, (9, 1, 1))
+    )
+    np.testing.assert_allclose(cov0, bare, rtol=1e-14, atol=1e-15 * np.abs(bare).max())
     rel = pts - centre - (tx, ty)
     det = a * a + b * b
     back = np.empty_like(rel)

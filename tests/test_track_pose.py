@@ -209,3 +209,27 @@ def test_compiled_gauss_newton_equals_the_camera_model(geometry, change):
     assert abs(a.alpha - b.alpha) < 1e-14 and abs(a.beta - b.beta) < 1e-14
     np.testing.assert_allclose(a.cov, b.cov, rtol=1e-9)
     np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-9)
+    assert a.chi2 == pytest.approx(b.chi2, rel=1e-9)
+    # the compiled projection the tracker centres its windows on
+    np.testing.assert_allclose(fast.pixels(0.3, -0.4), g.project_marks(0.3, -0.4), atol=1e-9)
+    assert np.array_equal(general.pixels(0.3, -0.4), g.project_marks(0.3, -0.4))
+
+
+def test_compiled_pose_fails_and_rejects_as_the_general_path(geometry):
+    fast, general = MarkProjector(geometry), MarkProjector(geometry)
+    general.compiled = False
+    marks = geometry.project_marks(0.2, 0.1)
+    bad = block_cov(0.05, len(marks))
+    bad[2, 2] = -1.0
+    for project in (fast, general):
+        pose = solve_pose(project, marks, bad, 0.2, 0.1)
+        assert not pose.success and pose.message == "mark covariance not positive definite"
+    # a mark 3 px off (60 sigma) is dropped, the same one on both paths
+    off = marks.copy()
+    off[2] += 3.0
+    a = solve_pose(fast, off, block_cov(0.05, len(marks)), 0.2, 0.1)
+    b = solve_pose(general, off, block_cov(0.05, len(marks)), 0.2, 0.1)
+    assert a.success and not a.used[2] and a.used.sum() == len(marks) - 1
+    assert np.array_equal(a.used, b.used)
+    assert abs(a.alpha - b.alpha) < 1e-14 and abs(a.beta - b.beta) < 1e-14
+    np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-9)

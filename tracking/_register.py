@@ -82,60 +82,114 @@ class Registration:
         """
         a, b, tx, ty = self.params
         pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
-        mapped, g = _map_kernel(pts, a, b, tx, ty, self.centre[0], self.centre[1])
-        if cov is None:
-            return mapped
         k = len(pts)
-        rot = np.array([[a, -b], [b, a]])
-        full = np.zeros((2 * k, 2 * k))
-        blocks = rot @ cov @ rot.T
-        diag = np.arange(k)
-        full.reshape(k, 2, k, 2)[diag, :, diag, :] = blocks  # the 2x2 blocks on the diagonal
-        if self.n_used:
-            full += g @ self.cov @ g.T  # g: the (2K, 4) design matrix (_design)
+        mapped = np.empty((k, 2))
+        cx, cy = self.centre
+        if cov is None:
+            _map_kernel(pts, a, b, tx, ty, cx, cy, mapped)
+            return mapped
+        full = np.empty((2 * k, 2 * k))
+        _map_cov_kernel(
+            pts,
+            np.ascontiguousarray(cov, dtype=float).reshape(k, 2, 2),
+            a,
+            b,
+            tx,
+            ty,
+            cx,
+            cy,
+            self.cov,
+            self.n_used > 0,
+            mapped,
+            full,
+        )
         return mapped, full
 
     def inverse_apply(self, points):
         """Map jitter-free pixels to where they are recorded, shape (K, 2) [px]."""
         a, b, tx, ty = self.params
         pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
-        return _inverse_kernel(pts, a, b, tx, ty, self.centre[0], self.centre[1])
+        out = np.empty_like(pts)
+        _inverse_kernel(pts, a, b, tx, ty, self.centre[0], self.centre[1], out)
+        return out
 
 
-# The two maps point by point, compiled: the same operations in the same order as on the
+# The maps point by point, compiled: the same operations in the same order as on the
 # arrays' columns (a handful of small-array operations cost more than the arithmetic).
+# The results go into arrays the caller made: an array returned by a kernel is boxed
+# through numba's unpickling of its type, a dictionary look-up per array and call.
 @numba.njit(cache=True)
-def _map_kernel(points, a, b, tx, ty, cx, cy):
-    """Mapped points (K, 2) and the design matrix (2K, 4) of :func:`_design`."""
-    k = points.shape[0]
-    mapped = np.empty((k, 2))
-    g = np.zeros((2 * k, 4))
-    for i in range(k):
+def _map_kernel(points, a, b, tx, ty, cx, cy, mapped):
+    """:meth:`Registration.apply` of points (K, 2), into ``mapped`` (K, 2)."""
+    for i in range(points.shape[0]):
         r0 = points[i, 0] - cx
         r1 = points[i, 1] - cy
         mapped[i, 0] = a * r0 - b * r1 + cx + tx
         mapped[i, 1] = b * r0 + a * r1 + cy + ty
-        g[2 * i, 0] = r0
-        g[2 * i, 1] = -r1
-        g[2 * i, 2] = 1.0
-        g[2 * i + 1, 0] = r1
-        g[2 * i + 1, 1] = r0
-        g[2 * i + 1, 3] = 1.0
-    return mapped, g
+
+
+@numba.njit(cache=True)
+def _map_cov_kernel(points, cov, a, b, tx, ty, cx, cy, pcov, fitted, mapped, full):
+    """:meth:`Registration.apply` with the points' covariance, into ``mapped`` and ``full``.
+
+    ``full`` (2K, 2K) [px^2]: each point's covariance ``cov[k]`` (2x2) turned by the
+    similarity, ``R C R^T``, on the diagonal; with ``fitted`` the transform's own
+    uncertainty ``G pcov G^T`` added (``G`` the design matrix of :func:`_design`). The
+    products are summed in index order, as numpy's ``@`` does in exact arithmetic (BLAS
+    may fuse and reorder, so the two agree to rounding).
+    """
+    _map_kernel(points, a, b, tx, ty, cx, cy, mapped)
+    k = points.shape[0]
+    n = 2 * k
+    for i in range(n):
+        for j in range(n):
+            full[i, j] = 0.0
+    rot = np.empty((2, 2))
+    rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1] = a, -b, b, a
+    for p in range(k):
+        for i in range(2):
+            # (R C)[i, :], then (R C R^T)[i, j]
+            t0 = rot[i, 0] * cov[p, 0, 0] + rot[i, 1] * cov[p, 1, 0]
+            t1 = rot[i, 0] * cov[p, 0, 1] + rot[i, 1] * cov[p, 1, 1]
+            for j in range(2):
+                full[2 * p + i, 2 * p + j] = t0 * rot[j, 0] + t1 * rot[j, 1]
+    if not fitted:
+        return
+    g = np.zeros((n, 4))
+    for p in range(k):
+        r0 = points[p, 0] - cx
+        r1 = points[p, 1] - cy
+        g[2 * p, 0] = r0
+        g[2 * p, 1] = -r1
+        g[2 * p, 2] = 1.0
+        g[2 * p + 1, 0] = r1
+        g[2 * p + 1, 1] = r0
+        g[2 * p + 1, 3] = 1.0
+    gp = np.zeros((n, 4))
+    for i in range(n):
+        for c in range(4):
+            acc = 0.0
+            for e in range(4):
+                acc += g[i, e] * pcov[e, c]
+            gp[i, c] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for c in range(4):
+                acc += gp[i, c] * g[j, c]
+            full[i, j] += acc
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _inverse_kernel(points, a, b, tx, ty, cx, cy):
-    """:meth:`Registration.inverse_apply` of points (K, 2)."""
+def _inverse_kernel(points, a, b, tx, ty, cx, cy, out):
+    """:meth:`Registration.inverse_apply` of points (K, 2), into ``out`` (K, 2)."""
     k = points.shape[0]
-    out = np.empty((k, 2))
     det = a * a + b * b
     for i in range(k):
         r0 = points[i, 0] - cx - tx
         r1 = points[i, 1] - cy - ty
         out[i, 0] = (a * r0 + b * r1) / det + cx
         out[i, 1] = (-b * r0 + a * r1) / det + cy
-    return out
 
 
 def frame_centre(width, height):
@@ -204,11 +258,13 @@ def _similarity_wls(d, target, inv):
 
 
 @numba.njit(cache=True)
-def _register_kernel(detected, nominal, cov, cx, cy):
-    """:func:`fit_registration`'s arithmetic: (params, covariance, rss, fiducials used).
+def _register_kernel(detected, nominal, cov, cx, cy, params, pcov):
+    """:func:`fit_registration`'s arithmetic: returns (rss, fiducials used).
 
     The same operations in the same order as on arrays (the centred points, the 2x2 inverse
-    covariances in closed form, then :func:`_similarity_wls`), in one compiled call.
+    covariances in closed form, then :func:`_similarity_wls`), in one compiled call. The
+    caller's ``params`` (4,) and ``pcov`` (4, 4), the identity's (:data:`IDENTITY`, zeros)
+    on entry, receive the fit's.
     """
     f = detected.shape[0]
     use = np.zeros(f, np.bool_)
@@ -217,10 +273,8 @@ def _register_kernel(detected, nominal, cov, cx, cy):
         if math.isfinite(detected[i, 0]) and math.isfinite(detected[i, 1]):
             use[i] = True
             n += 1
-    params = IDENTITY.copy()
-    pcov = np.zeros((4, 4))
     if n == 0:
-        return params, pcov, 0.0, 0
+        return 0.0, 0
     d = np.empty((n, 2))
     target = np.empty((n, 2))
     inv = np.empty((n, 2, 2))
@@ -244,10 +298,14 @@ def _register_kernel(detected, nominal, cov, cx, cy):
             params[2] = target[0, 0] - d[0, 0]
             params[3] = target[0, 1] - d[0, 1]
             pcov[2, 2], pcov[2, 3], pcov[3, 2], pcov[3, 3] = c00, c01, c10, c11
-            return params, pcov, 0.0, 1
+            return 0.0, 1
         k += 1
-    params, pcov, rss = _similarity_wls(d, target, inv)
-    return params, pcov, rss, n
+    fitted, fitted_cov, rss = _similarity_wls(d, target, inv)
+    for i in range(4):
+        params[i] = fitted[i]
+        for j in range(4):
+            pcov[i, j] = fitted_cov[i, j]
+    return rss, n
 
 
 def fit_registration(detected, nominal, cov, width, height):
@@ -271,12 +329,16 @@ def fit_registration(detected, nominal, cov, width, height):
         more.
     """
     centre = frame_centre(width, height)
-    params, pcov, rss, n = _register_kernel(
+    params = IDENTITY.copy()
+    pcov = np.zeros((4, 4))
+    rss, n = _register_kernel(
         np.ascontiguousarray(detected, dtype=float),
         np.ascontiguousarray(nominal, dtype=float),
         np.ascontiguousarray(cov, dtype=float),
         float(centre[0]),
         float(centre[1]),
+        params,
+        pcov,
     )
     rms = float(np.sqrt(rss / max(2 * n - 4, 1))) if n > 2 else float("nan")
     return Registration(params, pcov, centre, int(n), rms)

@@ -538,4 +538,3 @@ def fit_spots_kernel(
             # or something hides part of it; its centre would be biased, so it is dropped
             status = CLUTTER
         out[s_i, 7] = status
-    return out

@@ -111,7 +111,9 @@ class Tracker:
             radii = np.concatenate([np.linalg.det(mark_shapes) ** 0.25, self._fid_radii])
             qs = np.concatenate([ellipse_metrics(mark_shapes), self._fid_q])
         else:
-            centres = g.project_marks(alpha0, beta0)
+            # compiled for the usual camera: equal to the geometry's to rounding, and only
+            # the pixels the windows are centred on (rounded) depend on it
+            centres = self.project.pixels(alpha0, beta0)
             offsets = None
             radii = self._radii
             qs = self._qs

@@ -479,6 +479,22 @@ def test_read_index_rules_and_close(tmp_path):
         src.read(0)
 
 
+def test_constant_frames_flagged_and_a_single_differing_pixel_not():
+    from tracking._src_array import ArraySource
+
+    frames = np.full((3, 120, 160), 37, np.uint8)
+    frames[1, 0, 0] = 38  # on the sparse sample's grid
+    frames[2, 61, 95] = 36  # off it: only the whole frame shows it
+    src = ArraySource(frames, 10.0)
+    first = src.read(0)
+    assert (
+        first.image is None and "every pixel is 37; the camera recorded no picture" in first.error
+    )
+    for i in (1, 2):
+        frame = src.read(i)
+        assert frame.ok and np.array_equal(frame.image, frames[i])
+
+
 # ---- bad input catalogue ---------------------------------------------------------------------
 
 

@@ -117,7 +117,9 @@ def test_residual_scores_as_the_block_formula():
     q = (d * v[:, 0] * v[:, 0] - (b + cc) * v[:, 0] * v[:, 1] + a * v[:, 1] * v[:, 1]) / (
         a * d - b * cc
     )
-    assert np.array_equal(_residual_scores(r, c, n), np.sqrt(q / 2.0))
+    z = np.empty(n)
+    _residual_scores(r, c, n, z)
+    assert np.array_equal(z, np.sqrt(q / 2.0))
 
 
 def test_fiducial_gradients_keep_the_frames_they_read():

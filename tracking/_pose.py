@@ -62,105 +62,11 @@ class Pose:
 
 
 @numba.njit(cache=True)
-def _gimbal(alpha, beta, za, zb, rot):
-    """``R_TB = Rz(psi) Ry(theta)``, ``d R / d alpha`` and ``d R / d beta`` into rot (3, 3, 3).
-
-    ``theta = alpha + za``, ``psi = -(beta + zb)`` (so ``d R / d beta = -d R / d psi``).
-    """
-    theta = alpha + za
-    psi = -(beta + zb)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    rot[0, 0, 0], rot[0, 0, 1], rot[0, 0, 2] = cp * ct, -sp, cp * st
-    rot[0, 1, 0], rot[0, 1, 1], rot[0, 1, 2] = sp * ct, cp, sp * st
-    rot[0, 2, 0], rot[0, 2, 1], rot[0, 2, 2] = -st, 0.0, ct
-    rot[1, 0, 0], rot[1, 0, 1], rot[1, 0, 2] = -cp * st, 0.0, cp * ct
-    rot[1, 1, 0], rot[1, 1, 1], rot[1, 1, 2] = -sp * st, 0.0, sp * ct
-    rot[1, 2, 0], rot[1, 2, 1], rot[1, 2, 2] = -ct, 0.0, -st
-    rot[2, 0, 0], rot[2, 0, 1], rot[2, 0, 2] = sp * ct, cp, sp * st
-    rot[2, 1, 0], rot[2, 1, 1], rot[2, 1, 2] = -cp * ct, sp, -cp * st
-    rot[2, 2, 0], rot[2, 2, 1], rot[2, 2, 2] = 0.0, 0.0, 0.0
-
-
-@numba.njit(cache=True)
-def _project_mark(pb, rot, rc, tc, intr, dist, mirror_w, pivot, xc):
-    """One body point ``pb`` through the gimbal (``rot``, :func:`_gimbal`) and the camera.
-
-    OpenCV's pinhole + (k1 k2 p1 p2 k3 k4 k5 k6) model; ``intr`` = (fx, fy, cx, cy),
-    ``mirror_w`` = width - 1 for a mirrored camera, else -1; ``xc`` (3, 3) is scratch.
-    Returns the pixel and its derivatives: (u, v, du/dalpha, du/dbeta, dv/dalpha, dv/dbeta)
-    [px, px/rad].
-    """
-    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
-    k1, k2, p1, p2 = dist[0], dist[1], dist[2], dist[3]
-    k3, k4, k5, k6 = dist[4], dist[5], dist[6], dist[7]
-    # rows of xc: camera-frame point, its d/d alpha, d/d beta
-    for k in range(3):
-        v0 = rot[k, 0, 0] * pb[0] + rot[k, 0, 1] * pb[1] + rot[k, 0, 2] * pb[2]
-        v1 = rot[k, 1, 0] * pb[0] + rot[k, 1, 1] * pb[1] + rot[k, 1, 2] * pb[2]
-        v2 = rot[k, 2, 0] * pb[0] + rot[k, 2, 1] * pb[1] + rot[k, 2, 2] * pb[2]
-        if k == 0:
-            v0 += pivot[0]
-            v1 += pivot[1]
-            v2 += pivot[2]
-        for i in range(3):
-            xc[k, i] = rc[i, 0] * v0 + rc[i, 1] * v1 + rc[i, 2] * v2
-            if k == 0:
-                xc[k, i] += tc[i]
-    z = xc[0, 2]
-    x = xc[0, 0] / z
-    y = xc[0, 1] / z
-    r2 = x * x + y * y
-    num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    radial = num / den
-    d_num = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    d_den = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
-    d_rad = (d_num * den - num * d_den) / (den * den)  # d radial / d r^2
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    dxd_dx = radial + 2.0 * x * x * d_rad + 2.0 * p1 * y + 6.0 * p2 * x
-    dxd_dy = 2.0 * x * y * d_rad + 2.0 * p1 * x + 2.0 * p2 * y
-    dyd_dx = 2.0 * x * y * d_rad + 2.0 * p1 * x + 2.0 * p2 * y
-    dyd_dy = radial + 2.0 * y * y * d_rad + 6.0 * p1 * y + 2.0 * p2 * x
-    u = fx * xd + cx
-    v = fy * yd + cy
-    sign = 1.0
-    if mirror_w >= 0.0:
-        u = mirror_w - u
-        sign = -1.0
-    # the normalised point's derivatives by alpha (row 1 of xc) and by beta (row 2)
-    dz = xc[1, 2]
-    dx = (xc[1, 0] - x * dz) / z
-    dy = (xc[1, 1] - y * dz) / z
-    du_da = sign * fx * (dxd_dx * dx + dxd_dy * dy)
-    dv_da = fy * (dyd_dx * dx + dyd_dy * dy)
-    dz = xc[2, 2]
-    dx = (xc[2, 0] - x * dz) / z
-    dy = (xc[2, 1] - y * dz) / z
-    du_db = sign * fx * (dxd_dx * dx + dxd_dy * dy)
-    dv_db = fy * (dyd_dx * dx + dyd_dy * dy)
-    return u, v, du_da, du_db, dv_da, dv_db
-
-
-@numba.njit(cache=True)
-def _pixels_kernel(marks_b, rc, tc, intr, dist, mirror_w, pivot, za, zb, alpha, beta, out):
-    """The marks' pixels (M, 2) [px] at (alpha, beta) into ``out`` (see :func:`_gn_kernel`)."""
-    rot = np.empty((3, 3, 3))
-    xc = np.empty((3, 3))
-    _gimbal(alpha, beta, za, zb, rot)
-    for q in range(marks_b.shape[0]):
-        u, v, _, _, _, _ = _project_mark(marks_b[q], rot, rc, tc, intr, dist, mirror_w, pivot, xc)
-        out[q, 0] = u
-        out[q, 1] = v
-
-
-@numba.njit(cache=True)
 def _gn_kernel(
     marks_b,
     idx,
     target,
-    wroot,
+    chol,
     rc,
     tc,
     intr,
@@ -176,63 +82,118 @@ def _gn_kernel(
     info,
     r,
 ):
-    """Gauss-Newton on (alpha, beta) through :func:`_project_mark`'s camera model.
+    """Gauss-Newton on (alpha, beta) with OpenCV's pinhole + (k1 k2 p1 p2 k3 k4 k5 k6) model.
 
-    Fills ``info`` (2x2, whitened J^T J) and ``r`` (residuals) of the last evaluation;
-    returns (alpha, beta, converged).
+    ``intr`` = (fx, fy, cx, cy); ``mirror_w`` = width - 1 for a mirrored camera, else -1.
+    ``chol``: the lower Cholesky factor ``L`` of the residuals' covariance ``C = L L^T``;
+    ``L^-1`` whitens (forward substitution). Fills ``info`` (2x2, whitened J^T J) and ``r``
+    (residuals) of the last evaluation; returns (alpha, beta, converged, chi2), chi2 the
+    whitened residuals' sum of squares ``r^T C^-1 r`` of that evaluation.
     """
     n = idx.shape[0]
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    k1, k2, p1, p2 = dist[0], dist[1], dist[2], dist[3]
+    k3, k4, k5, k6 = dist[4], dist[5], dist[6], dist[7]
     jac = np.empty((2 * n, 2))
     jw = np.empty((2 * n, 2))
     rw = np.empty(2 * n)
     rot = np.empty((3, 3, 3))
-    xc = np.empty((3, 3))
     for _ in range(max_iter):
-        _gimbal(alpha, beta, za, zb, rot)
+        theta = alpha + za
+        psi = -(beta + zb)
+        ct, st = math.cos(theta), math.sin(theta)
+        cp, sp = math.cos(psi), math.sin(psi)
+        # R_TB = Rz(psi) Ry(theta), d R / d alpha, d R / d beta (= -d R / d psi)
+        rot[0, 0, 0], rot[0, 0, 1], rot[0, 0, 2] = cp * ct, -sp, cp * st
+        rot[0, 1, 0], rot[0, 1, 1], rot[0, 1, 2] = sp * ct, cp, sp * st
+        rot[0, 2, 0], rot[0, 2, 1], rot[0, 2, 2] = -st, 0.0, ct
+        rot[1, 0, 0], rot[1, 0, 1], rot[1, 0, 2] = -cp * st, 0.0, cp * ct
+        rot[1, 1, 0], rot[1, 1, 1], rot[1, 1, 2] = -sp * st, 0.0, sp * ct
+        rot[1, 2, 0], rot[1, 2, 1], rot[1, 2, 2] = -ct, 0.0, -st
+        rot[2, 0, 0], rot[2, 0, 1], rot[2, 0, 2] = sp * ct, cp, sp * st
+        rot[2, 1, 0], rot[2, 1, 1], rot[2, 1, 2] = -cp * ct, sp, -cp * st
+        rot[2, 2, 0], rot[2, 2, 1], rot[2, 2, 2] = 0.0, 0.0, 0.0
         for q in range(n):
-            u, v, du_da, du_db, dv_da, dv_db = _project_mark(
-                marks_b[idx[q]], rot, rc, tc, intr, dist, mirror_w, pivot, xc
-            )
+            pb = marks_b[idx[q]]
+            xc = np.empty((3, 3))  # rows: camera-frame point, its d/d alpha, d/d beta
+            for k in range(3):
+                v0 = rot[k, 0, 0] * pb[0] + rot[k, 0, 1] * pb[1] + rot[k, 0, 2] * pb[2]
+                v1 = rot[k, 1, 0] * pb[0] + rot[k, 1, 1] * pb[1] + rot[k, 1, 2] * pb[2]
+                v2 = rot[k, 2, 0] * pb[0] + rot[k, 2, 1] * pb[1] + rot[k, 2, 2] * pb[2]
+                if k == 0:
+                    v0 += pivot[0]
+                    v1 += pivot[1]
+                    v2 += pivot[2]
+                for i in range(3):
+                    xc[k, i] = rc[i, 0] * v0 + rc[i, 1] * v1 + rc[i, 2] * v2
+                    if k == 0:
+                        xc[k, i] += tc[i]
+            z = xc[0, 2]
+            x = xc[0, 0] / z
+            y = xc[0, 1] / z
+            r2 = x * x + y * y
+            num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+            radial = num / den
+            d_num = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            d_den = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+            d_rad = (d_num * den - num * d_den) / (den * den)  # d radial / d r^2
+            xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+            yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            dxd_dx = radial + 2.0 * x * x * d_rad + 2.0 * p1 * y + 6.0 * p2 * x
+            dxd_dy = 2.0 * x * y * d_rad + 2.0 * p1 * x + 2.0 * p2 * y
+            dyd_dx = 2.0 * x * y * d_rad + 2.0 * p1 * x + 2.0 * p2 * y
+            dyd_dy = radial + 2.0 * y * y * d_rad + 6.0 * p1 * y + 2.0 * p2 * x
+            u = fx * xd + cx
+            v = fy * yd + cy
+            sign = 1.0
+            if mirror_w >= 0.0:
+                u = mirror_w - u
+                sign = -1.0
             r[2 * q] = target[2 * q] - u
             r[2 * q + 1] = target[2 * q + 1] - v
-            jac[2 * q, 0] = du_da
-            jac[2 * q, 1] = du_db
-            jac[2 * q + 1, 0] = dv_da
-            jac[2 * q + 1, 1] = dv_db
+            for k in range(2):
+                dz = xc[k + 1, 2]
+                dx = (xc[k + 1, 0] - x * dz) / z
+                dy = (xc[k + 1, 1] - y * dz) / z
+                jac[2 * q, k] = sign * fx * (dxd_dx * dx + dxd_dy * dy)
+                jac[2 * q + 1, k] = fy * (dyd_dx * dx + dyd_dy * dy)
         m2 = 2 * n
-        for i in range(m2):
-            a0 = 0.0
-            a1 = 0.0
-            b0 = 0.0
-            for j in range(i + 1):  # wroot is lower triangular
-                a0 += wroot[i, j] * jac[j, 0]
-                a1 += wroot[i, j] * jac[j, 1]
-                b0 += wroot[i, j] * r[j]
-            jw[i, 0] = a0
-            jw[i, 1] = a1
-            rw[i] = b0
+        for i in range(m2):  # jw = L^-1 jac, rw = L^-1 r
+            a0 = jac[i, 0]
+            a1 = jac[i, 1]
+            b0 = r[i]
+            for j in range(i):
+                a0 -= chol[i, j] * jw[j, 0]
+                a1 -= chol[i, j] * jw[j, 1]
+                b0 -= chol[i, j] * rw[j]
+            jw[i, 0] = a0 / chol[i, i]
+            jw[i, 1] = a1 / chol[i, i]
+            rw[i] = b0 / chol[i, i]
         i00 = 0.0
         i01 = 0.0
         i11 = 0.0
         g0 = 0.0
         g1 = 0.0
+        chi2 = 0.0
         for i in range(m2):
             i00 += jw[i, 0] * jw[i, 0]
             i01 += jw[i, 0] * jw[i, 1]
             i11 += jw[i, 1] * jw[i, 1]
             g0 += jw[i, 0] * rw[i]
             g1 += jw[i, 1] * rw[i]
+            chi2 += rw[i] * rw[i]
         info[0, 0], info[0, 1], info[1, 0], info[1, 1] = i00, i01, i01, i11
         det = i00 * i11 - i01 * i01
         if not det > 0.0:
-            return alpha, beta, False
+            return alpha, beta, False, chi2
         d_alpha = (i11 * g0 - i01 * g1) / det
         d_beta = (i00 * g1 - i01 * g0) / det
         alpha += d_alpha
         beta += d_beta
         if abs(d_alpha) < tol and abs(d_beta) < tol:
-            return alpha, beta, True
-    return alpha, beta, False
+            return alpha, beta, True, chi2
+    return alpha, beta, False, chi2
 
 
 class MarkProjector:
@@ -260,6 +221,7 @@ class MarkProjector:
         # (cv2.projectPoints ignores the skew k[0, 1] too); thin-prism and tilt terms go the
         # general way
         self.compiled = self._fast and len(cam.distortion) <= 8
+        self._every = None  # pixels(): every mark, a zero target, unit weights (first call)
         if self.compiled:
             self._rc = np.ascontiguousarray(cam.rotation, dtype=float)
             self._tc = np.ascontiguousarray(cam.tvec, dtype=float)
@@ -269,17 +231,27 @@ class MarkProjector:
             self._mirror_w = float(cam.width - 1) if cam.mirrored else -1.0
 
     def pixels(self, alpha, beta):
-        """Pixels (M, 2) [px] of the marks (``RigGeometry.project_marks``)."""
+        """Pixels (M, 2) [px] of the marks (``RigGeometry.project_marks``; the tracker's windows).
+
+        Compiled: one evaluation of the Gauss-Newton kernel against a zero target with unit
+        weights, whose residuals are the pixels negated (exactly), instead of a kernel of
+        its own (~1.5 s of cold compile); equal to the geometry's to rounding.
+        """
         if not self.compiled:
             return self.geometry.project_marks(alpha, beta)
         g = self.geometry
-        out = np.empty((len(self._marks), 2))
-        _pixels_kernel(
-            self._marks, self._rc, self._tc, self._intr, self._dist, self._mirror_w,
-            self._pivot, float(g.zero_alpha), float(g.zero_beta), float(alpha), float(beta),
-            out,
+        m = len(self._marks)
+        if self._every is None:
+            self._every = np.arange(m)
+            self._zeros = np.zeros(2 * m)
+            self._unit = np.eye(2 * m)
+        r = np.empty(2 * m)
+        _gn_kernel(
+            self._marks, self._every, self._zeros, self._unit, self._rc, self._tc,
+            self._intr, self._dist, self._mirror_w, self._pivot, float(g.zero_alpha),
+            float(g.zero_beta), float(alpha), float(beta), 1, 0.0, np.empty((2, 2)), r,
         )  # fmt: skip
-        return out
+        return -r.reshape(m, 2)
 
     def __call__(self, alpha, beta):
         """Pixels (M, 2) [px] and derivatives (M, 2, 2) [px/rad] of the marks."""
@@ -306,11 +278,41 @@ class MarkProjector:
         return pix, d_points @ d_x
 
 
-def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol):
-    """Iterate on the used marks (the general camera path).
+def _gauss_newton(project, marks, chol, used, alpha, beta, max_iter, tol):
+    """Iterate on the used marks; returns (alpha, beta, info, r, chi2, converged).
 
-    Returns (alpha, beta, info, r, converged).
+    ``chol``: the lower Cholesky factor of the used marks' covariance.
     """
+    if project.compiled:
+        g = project.geometry
+        idx = np.flatnonzero(used)
+        target = np.ascontiguousarray(marks[idx].reshape(-1))
+        info = np.empty((2, 2))
+        r = np.empty(2 * len(idx))
+        alpha, beta, converged, chi2 = _gn_kernel(
+            project._marks,
+            idx,
+            target,
+            chol,
+            project._rc,
+            project._tc,
+            project._intr,
+            project._dist,
+            project._mirror_w,
+            project._pivot,
+            float(g.zero_alpha),
+            float(g.zero_beta),
+            float(alpha),
+            float(beta),
+            int(max_iter),
+            float(tol),
+            info,
+            r,
+        )
+        if not converged:
+            return alpha, beta, None, r, chi2, False
+        return alpha, beta, info, r, chi2, True
+    weight_root = np.linalg.inv(chol)  # whitening: W^(1/2) with C^-1 = W^T W
     every = bool(used.all())
     idx = np.flatnonzero(used)
     target = (marks if every else marks[idx]).reshape(-1)
@@ -328,7 +330,7 @@ def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol)
         g = jw.T @ rw
         det = info[0, 0] * info[1, 1] - info[0, 1] * info[1, 0]
         if not det > 0:
-            return alpha, beta, None, r, False
+            return alpha, beta, None, r, np.nan, False
         d_alpha = (info[1, 1] * g[0] - info[0, 1] * g[1]) / det
         d_beta = (info[0, 0] * g[1] - info[1, 0] * g[0]) / det
         alpha += d_alpha
@@ -337,18 +339,18 @@ def _gauss_newton(project, marks, weight_root, used, alpha, beta, max_iter, tol)
             converged = True
             break
     # info and r are those of the last evaluation, one step (< tol) before the solution
-    return alpha, beta, info, r, converged
+    rw = weight_root @ r
+    return alpha, beta, info, r, float(rw @ rw), converged
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _residual_scores(r, c, n):
-    """Standardised residual of each mark: ``sqrt(v_k^T B_k^-1 v_k / 2)``.
+def _residual_scores(r, c, n, z):
+    """Standardised residual of each mark, ``sqrt(v_k^T B_k^-1 v_k / 2)``, into ``z`` (n,).
 
     ``v_k = r[2k:2k+2]`` are the residual pairs and ``B_k`` the 2x2 diagonal blocks of ``c``
     (2n, 2n); the quadratic form in closed form, ``(d x^2 - (b + c) x y + a y^2) / (a d -
     b c)``.
     """
-    z = np.empty(n)
     for k in range(n):
         a = c[2 * k, 2 * k]
         b = c[2 * k, 2 * k + 1]
@@ -357,147 +359,6 @@ def _residual_scores(r, c, n):
         x = r[2 * k]
         y = r[2 * k + 1]
         z[k] = math.sqrt((d * x * x - (b + cc) * x * y + a * y * y) / (a * d - b * cc) / 2.0)
-    return z
-
-
-# error_model="numpy": no division here can be by zero (the Cholesky pivots are checked,
-# det > 0 at convergence), and the Python model compiles a ZeroDivisionError path for each
-@numba.njit(cache=True, error_model="numpy")
-def _pose_kernel(
-    marks_b,
-    marks,
-    cov,
-    used,
-    rc,
-    tc,
-    intr,
-    dist,
-    mirror_w,
-    pivot,
-    za,
-    zb,
-    alpha,
-    beta,
-    max_iter,
-    tol,
-    angle_cov,
-    r,
-    z,
-):
-    """One pass of :func:`solve_pose` on the compiled camera model, in one call.
-
-    The used marks' covariance (their rows and columns of ``cov``, (2M, 2M) [px^2]) is
-    factored by Cholesky, ``L L^T = C``; ``L^-1`` whitens the residuals for
-    :func:`_gn_kernel` (arguments as there). Fills ``angle_cov`` (2x2 [rad^2], the
-    inverse of the whitened ``J^T J``), ``r`` (the first 2n of (2M,): the residuals [px])
-    and ``z`` (the first n of (M,): :func:`_residual_scores`) for the n used marks.
-    Returns (alpha, beta, chi2, code): code 0 converged, 1 the covariance is not positive
-    definite, 2 Gauss-Newton did not converge.
-    """
-    m = used.shape[0]
-    n = 0
-    for k in range(m):
-        if used[k]:
-            n += 1
-    idx = np.empty(n, np.int64)
-    n = 0
-    for k in range(m):
-        if used[k]:
-            idx[n] = k
-            n += 1
-    n2 = 2 * n
-    target = np.empty(n2)
-    c = np.empty((n2, n2))
-    for a in range(n):
-        target[2 * a] = marks[idx[a], 0]
-        target[2 * a + 1] = marks[idx[a], 1]
-        for i in range(2):
-            for b in range(n):
-                for j in range(2):
-                    c[2 * a + i, 2 * b + j] = cov[2 * idx[a] + i, 2 * idx[b] + j]
-    # Cholesky (lower), then its inverse by forward substitution: the whitening W = L^-1
-    low = np.zeros((n2, n2))
-    for i in range(n2):
-        for j in range(i + 1):
-            acc = c[i, j]
-            for k in range(j):
-                acc -= low[i, k] * low[j, k]
-            if i == j:
-                if not acc > 0.0:
-                    return alpha, beta, np.nan, 1
-                low[i, i] = math.sqrt(acc)
-            else:
-                low[i, j] = acc / low[j, j]
-    wroot = np.zeros((n2, n2))
-    for j in range(n2):
-        wroot[j, j] = 1.0 / low[j, j]
-        for i in range(j + 1, n2):
-            acc = 0.0
-            for k in range(j, i):
-                acc -= low[i, k] * wroot[k, j]
-            wroot[i, j] = acc / low[i, i]
-    info = np.empty((2, 2))
-    alpha, beta, converged = _gn_kernel(
-        marks_b, idx, target, wroot, rc, tc, intr, dist, mirror_w, pivot, za, zb, alpha,
-        beta, max_iter, tol, info, r,
-    )  # fmt: skip
-    if not (converged and math.isfinite(alpha) and math.isfinite(beta)):
-        return alpha, beta, np.nan, 2
-    scores = _residual_scores(r, c, n)
-    for k in range(n):
-        z[k] = scores[k]
-    chi2 = 0.0
-    for i in range(n2):
-        acc = 0.0
-        for j in range(i + 1):
-            acc += wroot[i, j] * r[j]
-        chi2 += acc * acc
-    det = info[0, 0] * info[1, 1] - info[0, 1] * info[1, 0]
-    angle_cov[0, 0] = info[1, 1] / det
-    angle_cov[0, 1] = -info[0, 1] / det
-    angle_cov[1, 0] = -info[1, 0] / det
-    angle_cov[1, 1] = info[0, 0] / det
-    return alpha, beta, chi2, 0
-
-
-def _compiled_pass(project, marks, cov, used, alpha, beta, max_iter, tol):
-    """:func:`_pose_kernel` for :func:`solve_pose`: (alpha, beta, r, z, chi2, cov) or a message."""
-    g = project.geometry
-    m = len(used)
-    angle_cov = np.empty((2, 2))
-    r = np.empty(2 * m)
-    z = np.empty(m)
-    alpha, beta, chi2, code = _pose_kernel(
-        project._marks, marks, cov, used, project._rc, project._tc, project._intr,
-        project._dist, project._mirror_w, project._pivot, float(g.zero_alpha),
-        float(g.zero_beta), float(alpha), float(beta), int(max_iter), float(tol), angle_cov,
-        r, z,
-    )  # fmt: skip
-    if code == 1:
-        return "mark covariance not positive definite"
-    if code == 2:
-        return "Gauss-Newton did not converge"
-    n = int(used.sum())
-    return alpha, beta, r[: 2 * n], z[:n], chi2, angle_cov
-
-
-def _general_pass(project, marks, cov, used, alpha, beta, max_iter, tol):
-    """:func:`_compiled_pass` through the geometry's camera model (numpy)."""
-    n = int(used.sum())
-    sel = np.repeat(used, 2)
-    c = cov if sel.all() else cov[sel][:, sel]
-    try:
-        chol = np.linalg.cholesky(c)
-    except np.linalg.LinAlgError:
-        return "mark covariance not positive definite"
-    weight_root = np.linalg.inv(chol)  # whitening: W^(1/2) with C^-1 = W^T W
-    alpha, beta, info, r, conv = _gauss_newton(
-        project, marks, weight_root, used, alpha, beta, max_iter, tol
-    )
-    if info is None or not conv or not (np.isfinite(alpha) and np.isfinite(beta)):
-        return "Gauss-Newton did not converge"
-    rw = weight_root @ r
-    return alpha, beta, r, _residual_scores(r, c, n), float(rw @ rw), np.linalg.inv(info)
 
 
 def solve_pose(
@@ -538,11 +399,9 @@ def solve_pose(
     Pose
     """
     project = geometry if isinstance(geometry, MarkProjector) else MarkProjector(geometry)
-    marks = np.ascontiguousarray(marks, dtype=float)
-    cov = np.ascontiguousarray(cov, dtype=float)
+    marks = np.asarray(marks, dtype=float)
     m = len(marks)
     used = np.all(np.isfinite(marks), axis=1)
-    solve = _compiled_pass if project.compiled else _general_pass
 
     def fail(message):
         return Pose(
@@ -561,11 +420,21 @@ def solve_pose(
         n = int(used.sum())
         if n < min_marks:
             return fail(f"{n} usable marks; a pose needs {min_marks}")
-        out = solve(project, marks, cov, used, alpha0, beta0, max_iter, tol)
-        if isinstance(out, str):
-            return fail(out)
-        alpha, beta, r, z, chi2, angle_cov = out
+        sel = np.repeat(used, 2)
+        c = cov if sel.all() else cov[sel][:, sel]
+        try:
+            chol = np.linalg.cholesky(c)
+        except np.linalg.LinAlgError:
+            return fail("mark covariance not positive definite")
+        alpha, beta, info, r, chi2, conv = _gauss_newton(
+            project, marks, chol, used, alpha0, beta0, max_iter, tol
+        )
+        if info is None or not conv or not (np.isfinite(alpha) and np.isfinite(beta)):
+            return fail("Gauss-Newton did not converge")
         # standardised residual of each mark (its own 2x2 block)
+        per = r.reshape(-1, 2)
+        z = np.empty(n)
+        _residual_scores(r, c, n, z)
         worst = int(np.argmax(z))
         if z[worst] > reject and n > min_marks:
             used = used.copy()
@@ -573,11 +442,14 @@ def solve_pose(
             alpha0, beta0 = alpha, beta
             continue
         residuals = np.full((m, 2), np.nan)
-        residuals[used] = r.reshape(-1, 2)
+        residuals[used] = per
+        # the 2x2 inverse in closed form (det > 0: Gauss-Newton converged on it)
+        i00, i01, i10, i11 = info.ravel().tolist()
+        det = i00 * i11 - i01 * i10
         return Pose(
             alpha=float(alpha),
             beta=float(beta),
-            cov=angle_cov,
+            cov=np.array([[i11 / det, -i01 / det], [-i10 / det, i00 / det]]),
             chi2=float(chi2),
             dof=2 * n - 2,
             used=used,

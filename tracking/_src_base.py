@@ -115,6 +115,19 @@ def to_grey(image):
     raise FrameError(f"image has {channels} channels; expected grey, BGR or BGRA")
 
 
+def _constant(image):
+    """Whether every pixel of ``image`` has one value.
+
+    A sparse sample first (a grid of a few hundred pixels): a picture with any noise at all
+    differs within it, and only a frame whose sample is constant is read through (a whole
+    frame's minimum and maximum cost about as much as the rest of its reading).
+    """
+    sample = image[::29, ::31]
+    if sample.min() != sample.max():
+        return False
+    return bool(image.min() == image.max())
+
+
 class FrameSource:
     """A film as a sequence of grey frames, read one at a time.
 
@@ -229,13 +242,12 @@ class FrameSource:
             image = self._checked(self._decode(index), index)
         except (FrameError, OSError, ValueError) as exc:
             error = str(exc)
-        if error is None:
-            lo, hi = int(image.min()), int(image.max())
-            if lo == hi:
-                # No sensor delivers a picture without noise: a constant frame is a frame the
-                # camera never filled (seen in the real Phantom sample's last image).
-                error = f"{self._where(index)}: every pixel is {lo}; the camera recorded no picture"
-                image = None
+        if error is None and _constant(image):
+            # No sensor delivers a picture without noise: a constant frame is a frame the
+            # camera never filled (seen in the real Phantom sample's last image).
+            lo = int(image.flat[0])
+            error = f"{self._where(index)}: every pixel is {lo}; the camera recorded no picture"
+            image = None
         return Frame(
             index=index,
             number=int(self.frame_numbers[index]),
@@ -286,14 +298,16 @@ class FrameSource:
     def _read_frame(self, offset, index, unit, damage):
         """The ``_frame_bytes`` bytes of frame ``index`` at ``offset`` of the open file.
 
-        FrameError when the file ends first: "the file ends N bytes into this <unit> of M
-        bytes (<damage>)".
+        A ``uint8`` array the file is read into: a frame of plain pixels is a view of it, no
+        copy (nor the zero fill of a ``bytearray``). FrameError when the file ends first:
+        "the file ends N bytes into this <unit> of M bytes (<damage>)".
         """
         self._file.seek(offset)
-        data = self._file.read(self._frame_bytes)
-        if len(data) < self._frame_bytes:
+        data = np.empty(self._frame_bytes, np.uint8)
+        got = self._file.readinto(data)
+        if got < self._frame_bytes:
             raise FrameError(
-                f"{self._where(index)}: the file ends {len(data)} bytes into this {unit} of"
+                f"{self._where(index)}: the file ends {got} bytes into this {unit} of"
                 f" {self._frame_bytes} bytes ({damage})"
             )
         return data

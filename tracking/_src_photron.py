@@ -223,7 +223,7 @@ class PhotronSource(FrameSource):
         data = self._read_frame(index * self._frame_bytes, index, "frame", "truncated recording")
         h, w = self.height, self.width
         if self._color_bit == 8:
-            return np.frombuffer(data, np.uint8).reshape(h, w).copy()
+            return data.reshape(h, w)
         if self._color_bit == 16:
             image = np.frombuffer(data, "<u2").reshape(h, w).astype(np.uint16)
             return image >> self._shift if self._shift else image

@@ -53,6 +53,23 @@ def test_project_matches_written_out_model(mirrored):
     )
 
 
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"mirrored": True},
+        {"distortion": [-0.1, 0.05, 0.001, -0.0007]},
+        {"distortion": [-0.08, 0.05, 4e-4, -3e-4, 0.01, 0.02, -0.01, 0.005], "mirrored": True},
+        {"distortion": [-0.08, 0.05, 4e-4, -3e-4, 0.01, 0.02, -0.01, 0.005, 1e-3, 0, 0, 0]},
+    ],
+)
+def test_project_many_is_project(changes):
+    rng = np.random.default_rng(2)
+    camera = make_camera(**changes)
+    points = rng.uniform([-0.4, -0.3, -0.2], [0.4, 0.3, 0.4], size=(200, 3))
+    np.testing.assert_allclose(camera.project_many(points), camera.project(points), atol=1e-9)
+
+
 def test_pixel_centre_and_mirror_convention():
     # With no distortion and an identity pose, a point on the optical axis lands on the
     # principal point, in pixel coordinates whose origin is the centre of the top-left pixel;

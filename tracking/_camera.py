@@ -186,6 +186,43 @@ class Camera:
             image[:, 0] = (self.width - 1) - image[:, 0]
         return image[0] if single else image
 
+    def project_many(self, points_T):
+        """:meth:`project` of many points at once, in numpy: the same pixels to rounding.
+
+        ``cv2.projectPoints`` also computes every point's derivatives by the pose and the
+        intrinsics (called from Python it always does), 15x the projection's cost for the
+        acquisition's pattern grid of ~30000 points. Distortion up to OpenCV's rational
+        ``k4 k5 k6`` (8 coefficients; the skew ``matrix[0, 1]`` ignored, as OpenCV does);
+        thin-prism and tilt terms go through :meth:`project`.
+
+        Parameters
+        ----------
+        points_T : array_like of shape (N, 3)
+            Points in the tunnel frame T [length], in front of the camera.
+
+        Returns
+        -------
+        ndarray of shape (N, 2)
+            Recorded pixel coordinates [px].
+        """
+        if len(self.distortion) > 8:
+            return self.project(np.asarray(points_T, dtype=float).reshape(-1, 3))
+        xc = self.to_camera(np.asarray(points_T, dtype=float).reshape(-1, 3))
+        x = xc[:, 0] / xc[:, 2]
+        y = xc[:, 1] / xc[:, 2]
+        coefficients = np.zeros(8)
+        coefficients[: len(self.distortion)] = self.distortion
+        k1, k2, p1, p2, k3, k4, k5, k6 = coefficients
+        r2 = x * x + y * y
+        radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        u = self.matrix[0, 0] * xd + self.matrix[0, 2]
+        v = self.matrix[1, 1] * yd + self.matrix[1, 2]
+        if self.mirrored:
+            u = (self.width - 1) - u
+        return np.column_stack([u, v])
+
     def project_with_jacobian(self, points_T):
         """Project points and return the derivatives of the pixels.
 

@@ -40,7 +40,7 @@ class PatternGrid:
         pts = geometry.mark_positions_T(self.alpha, self.beta)  # (G, M, 3)
         g, m, _ = pts.shape
         depth = geometry.camera.to_camera(pts)[..., 2]
-        pix = geometry.camera.project(pts.reshape(-1, 3)).reshape(g, m, 2)
+        pix = geometry.camera.project_many(pts.reshape(-1, 3)).reshape(g, m, 2)
         # poses that put a mark behind the camera are not poses of this rig
         pix[(depth <= 0).any(axis=1)] = np.nan
         self.pixels = pix

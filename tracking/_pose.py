@@ -285,7 +285,7 @@ def _gauss_newton(project, marks, chol, used, alpha, beta, max_iter, tol):
     """
     if project.compiled:
         g = project.geometry
-        idx = np.flatnonzero(used)
+        idx = used.nonzero()[0]
         target = np.ascontiguousarray(marks[idx].reshape(-1))
         info = np.empty((2, 2))
         r = np.empty(2 * len(idx))
@@ -401,7 +401,7 @@ def solve_pose(
     project = geometry if isinstance(geometry, MarkProjector) else MarkProjector(geometry)
     marks = np.asarray(marks, dtype=float)
     m = len(marks)
-    used = np.all(np.isfinite(marks), axis=1)
+    used = np.isfinite(marks).all(axis=1)
 
     def fail(message):
         return Pose(
@@ -420,8 +420,11 @@ def solve_pose(
         n = int(used.sum())
         if n < min_marks:
             return fail(f"{n} usable marks; a pose needs {min_marks}")
-        sel = np.repeat(used, 2)
-        c = cov if sel.all() else cov[sel][:, sel]
+        if n == m:
+            c = cov
+        else:
+            sel = np.repeat(used, 2)
+            c = cov[sel][:, sel]
         try:
             chol = np.linalg.cholesky(c)
         except np.linalg.LinAlgError:
@@ -429,20 +432,23 @@ def solve_pose(
         alpha, beta, info, r, chi2, conv = _gauss_newton(
             project, marks, chol, used, alpha0, beta0, max_iter, tol
         )
-        if info is None or not conv or not (np.isfinite(alpha) and np.isfinite(beta)):
+        if info is None or not conv or not (math.isfinite(alpha) and math.isfinite(beta)):
             return fail("Gauss-Newton did not converge")
         # standardised residual of each mark (its own 2x2 block)
         per = r.reshape(-1, 2)
         z = np.empty(n)
         _residual_scores(r, c, n, z)
-        worst = int(np.argmax(z))
+        worst = int(z.argmax())
         if z[worst] > reject and n > min_marks:
             used = used.copy()
             used[np.flatnonzero(used)[worst]] = False
             alpha0, beta0 = alpha, beta
             continue
-        residuals = np.full((m, 2), np.nan)
-        residuals[used] = per
+        if n == m:
+            residuals = per  # r is this pass's own array
+        else:
+            residuals = np.full((m, 2), np.nan)
+            residuals[used] = per
         # the 2x2 inverse in closed form (det > 0: Gauss-Newton converged on it)
         i00, i01, i10, i11 = info.ravel().tolist()
         det = i00 * i11 - i01 * i10

@@ -135,8 +135,9 @@ class Tracker:
             self.opt.detect,
         )
         ok = spots.status == OK
+        # (the fit's centres are NaN where it failed)
         if self.f:
-            fid = np.where(ok[m:, None], spots.centres[m:], np.nan)
+            fid = spots.centres[m:]
             reg = fit_registration(fid, self.nominal_fids, spots.cov[m:], self.width, self.height)
         else:
             fid = np.zeros((0, 2))
@@ -167,7 +168,7 @@ class Tracker:
         return {
             "pose": pose,
             "registration": reg,
-            "marks": np.where(mk_ok[:, None], spots.centres[:m], np.nan),
+            "marks": spots.centres[:m],
             "fiducials": fid,
             "status": spots.status,
         }
@@ -240,7 +241,7 @@ class Tracker:
             self.opt.flag_repeats
             and prev is not None
             and prev.shape == image.shape
-            and np.array_equal(image[::23, ::17], prev[::23, ::17])
+            and (image[::23, ::17] == prev[::23, ::17]).all()
             and np.array_equal(image, prev)
         ):
             self.prev_image = image

@@ -113,6 +113,20 @@ def test_one_reader_at_most_depth_ahead():
     assert [f.index for f in read_ahead(mem, range(5))] == list(range(5)) and not _alive()
 
 
+def test_8bit_mraw_is_not_read_ahead_and_12bit_is(tmp_path):
+    from test_sources import write_mraw
+
+    frames = _noise_frames(6).astype(np.uint16)
+    write_mraw(tmp_path / "r8", frames, color_bit=8, effective=8)
+    write_mraw(tmp_path / "r12", frames * 16, color_bit=12)
+    with open_source(tmp_path / "r8.mraw") as r8, open_source(tmp_path / "r12.mraw") as r12:
+        assert not r8.reads_ahead and r12.reads_ahead
+        for src, want in ((r8, frames), (r12, frames * 16)):
+            got = list(read_ahead(src, range(6)))
+            assert [f.index for f in got] == list(range(6))
+            assert all(np.array_equal(f.image, want[f.index]) for f in got)
+
+
 def test_reader_exception_surfaces_at_its_frame():
     src = _Probe(_noise_frames(20), fail_at=7)
     seen = []

@@ -219,6 +219,17 @@ class PhotronSource(FrameSource):
         self.record_rate = record_rate
         self._file = open(mraw, "rb")  # noqa: SIM115 - held open for streaming; closed in close()
 
+    @property
+    def reads_ahead(self):
+        """Whether a thread reads ahead: not for 8-bit frames, which are the file's bytes.
+
+        Their decoding is the file read alone (~40 us a frame), all a thread could overlap;
+        when another process keeps one of two cores busy, the reading and the tracking
+        thread share the other and a thread reading ahead cost 5-20 % (docs/benchmarks.md,
+        2026-12-18, session 8). The 12-, 16- and 24-bit frames' unpacking is worth it.
+        """
+        return self._color_bit != 8
+
     def _decode(self, index):
         data = self._read_frame(index * self._frame_bytes, index, "frame", "truncated recording")
         h, w = self.height, self.width

@@ -48,8 +48,9 @@ def read_ahead(source, indices, depth=DEPTH):
     Closing the generator (``contextlib.closing``: a ``for`` loop that an exception leaves
     does not close it) stops the thread and waits for the read in progress, so that the
     source can be closed right after; this is what ends the thread when the caller stops
-    early, on an error or a ``KeyboardInterrupt``. A source whose frames are already in
-    memory (``source.reads_ahead`` false), or a process confined to one core, is read in
+    early, on an error or a ``KeyboardInterrupt``. A source whose frames cost next to
+    nothing to decode (``source.reads_ahead`` false: frames in memory, an 8-bit .mraw),
+    or a process confined to one core, is read in
     the caller's thread, as are all frames of a process that shares the cores with as many
     others as there are cores (:func:`share_cores`).
 

@@ -98,7 +98,7 @@ class Registration:
             ty,
             cx,
             cy,
-            self.cov,
+            np.ascontiguousarray(self.cov, dtype=float),
             self.n_used > 0,
             mapped,
             full,

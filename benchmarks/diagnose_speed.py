@@ -17,15 +17,14 @@ median CPU time per record over both rounds and the ratio.
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+from _versions import measure_in  # noqa: E402
 
 TARGET_S = 0.3
 CASES = {
@@ -57,23 +56,11 @@ def measure(repeats):
     return out
 
 
-def _child(path, repeats):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(path), str(ROOT)]))
-    done = subprocess.run(
-        [sys.executable, __file__, "--repeats", str(repeats), "--json"],
-        env=env,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return json.loads(done.stdout)
-
-
 def side_by_side(other, repeats):
     runs = {"this": [], "other": []}
     for _ in range(2):
-        runs["this"].append(_child(ROOT, repeats))
-        runs["other"].append(_child(other, repeats))
+        runs["this"].append(measure_in(ROOT, __file__, "--repeats", repeats))
+        runs["other"].append(measure_in(other, __file__, "--repeats", repeats))
     head = f"{'record':40}{'CPU this [s]':>14}{'CPU other [s]':>15}{'other/this':>12}"
     print(f"{head}  named (this; other)")
     for label in CASES:

@@ -25,9 +25,7 @@ over all rounds, their ratio, and both fits' SRSQ and accuracy.
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -38,6 +36,8 @@ from scipy.optimize import least_squares
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+from _versions import measure_in  # noqa: E402
+
 import fitting  # noqa: E402
 from conftest import TABLE1, noisy_record, reference_motion  # noqa: E402
 from fitting._estimate import initial_guess  # noqa: E402
@@ -98,24 +98,11 @@ def time_fits(record, rig, repeats):
     return times, cpu, ours
 
 
-def _child(path, repeats):
-    """One version's fit times, measured in a fresh process with ``path`` first."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(path), str(ROOT)]))
-    done = subprocess.run(
-        [sys.executable, __file__, "--repeats", str(repeats), "--json"],
-        env=env,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return json.loads(done.stdout)
-
-
 def side_by_side(other, rounds, repeats):
     runs = {"this": [], "other": []}
     for _ in range(rounds):
-        runs["this"].append(_child(ROOT, repeats))
-        runs["other"].append(_child(other, repeats))
+        runs["this"].append(measure_in(ROOT, __file__, "--repeats", repeats))
+        runs["other"].append(measure_in(other, __file__, "--repeats", repeats))
     print(f"Table-1 record, {rounds} alternated rounds of {repeats} fits in fresh processes")
     print(f"{'':28}{'CPU [ms]':>10}{'SRSQ [rad^2]':>16}{'max |C - truth|/sigma':>23}")
     cpu = {}

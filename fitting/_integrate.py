@@ -302,14 +302,15 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
     terms = model_terms(theta, term_int, term_sign, term_width, drift, forcing)
     A = np.zeros((2, 4))
     B = np.zeros((2, n_theta))
-    dy = np.empty(4 + 4 * (n_theta + 4))
-    y = np.zeros(4 + 4 * (n_theta + 4))
+    dy = np.empty(4 + 4 * 4)
+    y = np.zeros(4 + 4 * 4)
     out = np.empty((n, n_schemes))
     for i in range(n):
         for k in range(4):
             y[k] = X[i, k]
-        # a typed (not literal) True: the RK4 loop's compiled version serves here too
-        derivative(times[i], y, terms, n_theta, np.bool_(True), A, B, dy)
+        # df/dx (A) comes with any sensitivities: those to the initial state alone (n_theta
+        # 0) cost least; typed (not literal) 0 and True, so the compiled version serves
+        derivative(times[i], y, terms, np.int64(0), np.bool_(True), A, B, dy)
         for s in range(n_schemes):
             rate = 0.0
             for axis in range(2):

@@ -110,13 +110,14 @@ def _quiet_unraisable():
 
 
 def _unraisable(unraisable):
-    """Keep quiet about an interruption raised where Python cannot raise.
+    """Keep quiet about an interruption raised where Python cannot raise, and its echoes.
 
     A signal handler that runs inside a finalizer (``__del__``) or a ctypes callback (llvmlite
     calls one while numba writes its cache) raises there; Python would print "Exception
     ignored" with a traceback and carry on. The signal is remembered (:func:`requested`),
     acted on before a result is published, and sent again a moment later so that it lands
-    where it can stop the work.
+    where it can stop the work. After an interruption, any other exception a finalizer
+    raises is dropped too (an object the interruption left half made).
     """
     signum = _STATE["signum"]
     if isinstance(unraisable.exc_value, KeyboardInterrupt) and signum is not None:
@@ -125,6 +126,12 @@ def _unraisable(unraisable):
             timer = threading.Timer(_REDELIVER_S, _redeliver, args=(signum,))
             timer.daemon = True
             timer.start()
+        return
+    if signum is not None:
+        # Once interrupted, a finalizer can fail on an object whose construction the
+        # interruption cut short (pyparsing's Forward.__del__ reads an attribute its
+        # __init__ had not set yet when matplotlib's import was stopped): an echo of the
+        # interruption already reported, not news for the user.
         return
     (_STATE.get("unraisablehook") or sys.__unraisablehook__)(unraisable)
 

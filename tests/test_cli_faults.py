@@ -446,6 +446,44 @@ def test_a_worker_sigterm_inside_a_callback_prints_nothing_and_still_stops():
     assert out.stdout == f"stopped SIGTERM {signal.SIGTERM:d}\n"
 
 
+def test_a_finalizer_failing_on_an_object_the_interruption_left_half_made_prints_nothing():
+    """After Ctrl-C, an object whose ``__init__`` the interruption cut short can fail in its
+    ``__del__`` (pyparsing's ``Forward`` while matplotlib was being imported): that echo is
+    not printed as "Exception ignored ... Traceback"; before any interruption such a failure
+    still is."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, os, signal, sys, time\n"
+        "from stabfit import _interrupt\n"
+        "class HalfMade:\n"
+        "    def __init__(self):\n"
+        "        os.kill(os.getpid(), signal.SIGINT)\n"
+        "        time.sleep(1.0)\n"  # the handler raises here, before self.expr is set
+        "        self.expr = 1\n"
+        "    def __del__(self):\n"
+        "        self.expr\n"
+        "class Broken:\n"
+        "    def __del__(self):\n"
+        "        raise ValueError('a real finalizer bug')\n"
+        "with _interrupt.installed():\n"
+        "    Broken()\n"  # not interrupted yet: Python reports it
+        "    sys.stderr.flush()\n"
+        "    print('--', file=sys.stderr, flush=True)\n"
+        "    try:\n"
+        "        HalfMade()\n"
+        "    except _interrupt.Interrupted:\n"
+        "        gc.collect()\n"
+        "        print('interrupted', flush=True)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    before, after = out.stderr.split("--\n")
+    assert "ValueError: a real finalizer bug" in before
+    assert after == ""
+    assert out.stdout == "interrupted\n"
+
+
 def test_help_imports_no_numerical_package_and_version_answers():
     import subprocess
     import sys

@@ -16,7 +16,7 @@ The kernels pass three groups of arrays along as tuples:
 
 They only read and write arrays their caller made, so they are compiled without numba's
 reference counting (``_nrt=False``): with it, every call increfs and decrefs each array
-argument atomically, which took over half the time of a plain integration. Only the drivers
+argument atomically, which cost a plain substep more time than its equations did. Only the drivers
 of ``fitting._integrate`` are called from Python; the kernels here have no Python entry
 (``no_cpython_wrapper``: its boxing of every argument and result costs first-run compile).
 """
@@ -230,9 +230,7 @@ _DP_A = np.array([
     [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
 ])  # fmt: skip
 _DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
-
-
-_RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
+_RK4_C = np.array([0.0, 0.5, 0.5, 1.0])  # classical RK4's nodes
 
 # the right-hand side inlined into the substep, its one hot call site (the event logic and
 # the local rates call the compiled ``derivative``); inlined at every call it would double

@@ -9,7 +9,7 @@ import os
 import signal
 import time
 
-from stabfit._interrupt import commit, in_task, requested, stop, worker_init
+from stabfit._interrupt import commit, deferred, in_task, requested, stop, worker_init
 from stabfit._run_folder import failed_row, one_line
 from stabfit._run_one import run_one
 from stabfit_common import OutputExists, clean_stale, output_lock
@@ -50,7 +50,8 @@ def run_local(tasks, workers, on_result):
         initargs=(os.getpid(), processes),
     )
     try:
-        futures = {pool.submit(_task, task): task for task in tasks}
+        with deferred():  # submitting starts the workers: none is left half started
+            futures = {pool.submit(_task, task): task for task in tasks}
         for future in as_completed(futures):
             task = futures[future]
             try:

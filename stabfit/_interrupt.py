@@ -214,6 +214,26 @@ def commit():
         _STATE["holding"] = holding
 
 
+@contextlib.contextmanager
+def deferred():
+    """Remember SIGINT and SIGTERM during the block instead of raising them; raise after it.
+
+    For the block that starts worker processes. A signal raised inside ``Process.start``,
+    between the child's launch and the parent's writing of its start-up data, leaves a child
+    that prints "EOFError: Ran out of input" with a traceback; :func:`commit`'s blocked signal
+    mask would be inherited by the children instead. So the handler only remembers the
+    signal here (it runs in the main thread, between bytecodes, never inside a C call), and
+    the block's end raises the interruption it asked for.
+    """
+    holding, _STATE["holding"] = _STATE["holding"], True
+    try:
+        yield
+    finally:
+        _STATE["holding"] = holding
+    if not holding and requested() is not None and not (_STATE["stopping"] or _STATE["finishing"]):
+        raise stop()
+
+
 def published(done):
     """Mark a run published (``done``), or a new one started.
 

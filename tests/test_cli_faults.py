@@ -484,6 +484,41 @@ def test_a_finalizer_failing_on_an_object_the_interruption_left_half_made_prints
     assert out.stdout == "interrupted\n"
 
 
+def test_a_signal_while_a_batch_starts_its_workers_stops_it_after_they_started(tmp_path):
+    """SIGINT inside ``Process.start``, between a worker's launch and the parent's writing of
+    its start-up data, would leave a child printing "EOFError: Ran out of input" with a
+    traceback (seen in CI); it is remembered until the workers are started, then stops the
+    batch, and nothing is printed."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal, sys\n"
+        "import multiprocessing.util as util\n"
+        "from stabfit import _executors, _interrupt\n"
+        "real = util.spawnv_passfds\n"
+        "def spawn(path, args, passfds):\n"
+        "    pid = real(path, args, passfds)\n"
+        "    if any(b'spawn_main' in os.fsencode(a) for a in args):\n"  # a worker, not a tracker
+        "        os.kill(os.getpid(), signal.SIGINT)\n"  # it runs; its data is not sent yet
+        "    return pid\n"
+        "util.spawnv_passfds = spawn\n"
+        "d = sys.argv[1]\n"
+        "tasks = [(f'{d}/film_{i}', f'{d}/rig.toml', f'{d}/out_{i}', False, f'film_{i}', None)\n"
+        "         for i in range(2)]\n"
+        "with _interrupt.installed():\n"
+        "    try:\n"
+        "        _executors.run_local(tasks, 2, lambda task, row: print('row', row))\n"
+        "    except _interrupt.Interrupted as exc:\n"
+        "        print('interrupted', exc, flush=True)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=120
+    )
+    assert out.stdout == "interrupted SIGINT\n"
+    assert "Traceback" not in out.stderr, out.stderr
+
+
 def test_help_imports_no_numerical_package_and_version_answers():
     import subprocess
     import sys

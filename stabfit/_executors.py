@@ -43,14 +43,17 @@ def run_local(tasks, workers, on_result):
 
     ctx = multiprocessing.get_context("spawn")
     processes = min(workers, len(tasks))
-    pool = ProcessPoolExecutor(
-        max_workers=processes,
-        mp_context=ctx,
-        initializer=_worker_start,
-        initargs=(os.getpid(), processes),
-    )
+    # the pool starts processes (its queues' resource tracker, then a worker per submitted
+    # run): none is left half started by a signal
+    with deferred():
+        pool = ProcessPoolExecutor(
+            max_workers=processes,
+            mp_context=ctx,
+            initializer=_worker_start,
+            initargs=(os.getpid(), processes),
+        )
     try:
-        with deferred():  # submitting starts the workers: none is left half started
+        with deferred():
             futures = {pool.submit(_task, task): task for task in tasks}
         for future in as_completed(futures):
             task = futures[future]

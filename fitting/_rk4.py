@@ -16,9 +16,10 @@ The kernels pass three groups of arrays along as tuples:
 
 They only read and write arrays their caller made, so they are compiled without numba's
 reference counting (``_nrt=False``): with it, every call increfs and decrefs each array
-argument atomically, which cost a plain substep more time than its equations did. Only the drivers
-of ``fitting._integrate`` are called from Python; the kernels here have no Python entry
-(``no_cpython_wrapper``: its boxing of every argument and result costs first-run compile).
+argument atomically, which cost a plain substep more time than its equations did. Only the
+drivers of ``fitting._integrate`` are called from Python; the kernels here have no Python
+entry (``no_cpython_wrapper``: its boxing of every argument and result costs first-run
+compile).
 """
 
 import numba
@@ -429,6 +430,7 @@ def interval(t0, span, steps, y, size, terms, sens, has_friction, dry, space):
     being finite.
     """
     A, B, kst, tmp, trial = space[0], space[1], space[2], space[3], space[4]
+    friction, modes = dry[0], dry[2]
     n_theta = terms[0].shape[0]
     m = n_theta + 4 if sens else 0
     fifth = steps < 0
@@ -450,7 +452,6 @@ def interval(t0, span, steps, y, size, terms, sens, has_friction, dry, space):
                 break
             # a slipping axis can only have had an event if its rate reached zero
             # (checked here, without a call); a stuck one needs its torques
-            friction, modes = dry[0], dry[2]
             suspect = False
             for axis in range(2):
                 if friction[axis] >= 0:

@@ -7,12 +7,11 @@ only its own runs (they become failed rows), and an interruption stops every wor
 import contextlib
 import os
 import signal
-import time
 
-from stabfit._interrupt import commit, deferred, in_task, requested, stop, worker_init
+from stabfit._interrupt import commit, in_task, requested, stop, worker_init
 from stabfit._run_folder import failed_row, one_line
 from stabfit._run_one import run_one
-from stabfit_common import OutputExists, clean_stale, output_lock
+from stabfit_common import OutputExists, clean_stale, output_lock, starting_workers, stop_pool
 
 
 def _task(args):
@@ -45,7 +44,7 @@ def run_local(tasks, workers, on_result):
     processes = min(workers, len(tasks))
     # the pool starts processes (its queues' resource tracker, then a worker per submitted
     # run): none is left half started by a signal
-    with deferred():
+    with starting_workers():
         pool = ProcessPoolExecutor(
             max_workers=processes,
             mp_context=ctx,
@@ -53,7 +52,7 @@ def run_local(tasks, workers, on_result):
             initargs=(os.getpid(), processes),
         )
     try:
-        with deferred():
+        with starting_workers():
             futures = {pool.submit(_task, task): task for task in tasks}
         for future in as_completed(futures):
             task = futures[future]
@@ -84,26 +83,7 @@ def _stop_pool(pool, outs=()):
     run folders ``outs`` are then removed here, where no live writer holds their lock.
     """
     with commit():  # a second Ctrl-C must not leave workers behind
-        processes = list((pool._processes or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in processes:
-            with contextlib.suppress(OSError, ValueError):
-                p.terminate()
-        deadline = time.monotonic() + STOP_GRACE
-        killed = False
-        for p in processes:
-            with contextlib.suppress(OSError, ValueError, AssertionError):
-                p.join(max(0.0, deadline - time.monotonic()))
-                if p.is_alive():
-                    p.kill()
-                    p.join(1.0)
-                    killed = True
-        # The executor's manager thread closes its wake-up pipe on the way out; left
-        # running, it races the interpreter's exit hook, which writes to that pipe and
-        # prints "Bad file descriptor" on stderr. Wait for it to finish first.
-        manager = getattr(pool, "_executor_manager_thread", None)
-        if manager is not None:
-            manager.join(STOP_GRACE)
+        killed = stop_pool(pool, STOP_GRACE)
         if killed:
             for out in outs:
                 with contextlib.suppress(OutputExists, OSError), output_lock(out):

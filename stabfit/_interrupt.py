@@ -19,6 +19,9 @@ import sys
 import threading
 import time
 
+from stabfit_common import after_start, ignore_interrupts
+from stabfit_common import holding as workers_starting
+
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _STATE = {
     "signum": None,
@@ -45,10 +48,10 @@ def _handler(signum, frame):
     if _STATE["finishing"]:
         return  # the work is done and its exit code decided: a late signal changes nothing
     _STATE["signum"] = signum
-    if _STATE["holding"] or _STATE["published"] or _STATE["stopping"]:
-        # inside commit(), after it published a run and before the next one starts, or
-        # while an interruption unwinds: remembered, for the caller to act on at a point
-        # of its own
+    if _STATE["holding"] or _STATE["published"] or _STATE["stopping"] or workers_starting():
+        # inside commit(), after it published a run and before the next one starts, while
+        # worker processes start (raised after, see _after_start), or while an
+        # interruption unwinds: remembered, for the caller to act on at a point of its own
         return
     raise stop(signum)
 
@@ -89,11 +92,13 @@ def installed(restore=True):
     _STATE.update(signum=None, finishing=False, published=False, stopping=False)
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
     old_hook = _quiet_unraisable()
+    old_after = after_start(_after_start)
     try:
         yield
     finally:
         finishing()
         if restore:
+            after_start(old_after)
             for s, handler in old.items():
                 signal.signal(s, handler)
             sys.unraisablehook = old_hook
@@ -153,7 +158,16 @@ def leave(code):
     ("Fatal Python error: PyThreadState_Get ... finalizing", exit -6) after the message was
     printed. Worker processes need nothing from it: they stop on the SIGTERM the campaign
     sent them, or on their parent's death.
+
+    multiprocessing's exit finalizers run first, as at a normal exit: they release the
+    named semaphores of the process pools this process made, or multiprocessing's resource
+    tracker (a process of its own, outliving this one by a moment) would warn of "leaked
+    semaphore objects".
     """
+    util = sys.modules.get("multiprocessing.util")
+    if util is not None:
+        with contextlib.suppress(Exception):
+            util._run_finalizers(0)  # what its atexit hook runs at a normal exit
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
@@ -214,23 +228,18 @@ def commit():
         _STATE["holding"] = holding
 
 
-@contextlib.contextmanager
-def deferred():
-    """Remember SIGINT and SIGTERM during the block instead of raising them; raise after it.
+def _after_start():
+    """End of a block that started worker processes: raise the signal it held back.
 
-    For the block that starts worker processes. A signal raised inside ``Process.start``,
-    between the child's launch and the parent's writing of its start-up data, leaves a child
-    that prints "EOFError: Ran out of input" with a traceback; :func:`commit`'s blocked signal
-    mask would be inherited by the children instead. So the handler only remembers the
-    signal here (it runs in the main thread, between bytecodes, never inside a C call), and
-    the block's end raises the interruption it asked for.
+    ``stabfit_common.starting_workers`` covers pool creation and submission (which starts
+    the workers): a signal raised inside ``Process.start``, between the child's launch and
+    the parent's writing of its start-up data, would leave a child that prints "EOFError:
+    Ran out of input" with a traceback. The handler only remembered it (it runs in the main
+    thread, between bytecodes, never inside a C call); the interruption is raised here.
     """
-    holding, _STATE["holding"] = _STATE["holding"], True
-    try:
-        yield
-    finally:
-        _STATE["holding"] = holding
-    if not holding and requested() is not None and not (_STATE["stopping"] or _STATE["finishing"]):
+    if _STATE["holding"] or _STATE["finishing"] or _STATE["stopping"]:
+        return
+    if requested() is not None:
         raise stop()
 
 
@@ -255,7 +264,7 @@ def worker_init(parent):
     crash) gets SIGTERM from the kernel (Linux ``PR_SET_PDEATHSIG``) or, elsewhere, notices
     within a second that it was re-parented, and exits.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_interrupts()  # blocked since its start (stabfit_common.starting_workers)
     signal.signal(signal.SIGTERM, _worker_handler)
     _quiet_unraisable()
     with contextlib.suppress(OSError, AttributeError):

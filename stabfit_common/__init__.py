@@ -4,8 +4,8 @@ It sits below ``tracking``, ``fitting`` and ``synth`` (and the ``stabfit`` comma
 above them) and imports none of them: the one base of every package's ``InputError``,
 atomic writes, one writer per output, outputs that never land on an input, the checks of
 input paths (FIFOs, devices, symlink loops), the one CSV table reader, the one TOML writer
-and editor, the one list of image, video and film suffixes, and options objects that check
-themselves.
+and editor, the one list of image, video and film suffixes, options objects that check
+themselves, and worker processes that start and stop cleanly under Ctrl-C.
 """
 
 from stabfit_common._csv import check_increasing, csv_chunks, read_csv_table
@@ -58,6 +58,13 @@ from stabfit_common._toml import (
     toml_table,
     toml_value,
 )
+from stabfit_common._workers import (
+    after_start,
+    holding,
+    ignore_interrupts,
+    starting_workers,
+    stop_pool,
+)
 
 __all__ = [
     "FILM_SUFFIXES",
@@ -71,6 +78,11 @@ __all__ = [
     "OutputExists",
     "Rule",
     "a_callable",
+    "after_start",
+    "holding",
+    "ignore_interrupts",
+    "starting_workers",
+    "stop_pool",
     "boolean",
     "checked_options",
     "check_increasing",

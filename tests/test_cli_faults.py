@@ -519,6 +519,86 @@ def test_a_signal_while_a_batch_starts_its_workers_stops_it_after_they_started(t
     assert "Traceback" not in out.stderr, out.stderr
 
 
+def test_workers_are_born_with_sigint_blocked_even_when_the_resource_tracker_starts_then(
+    tmp_path,
+):
+    """A Ctrl-C reaches every process of the group: a worker importing in its first second
+    would print a KeyboardInterrupt traceback. Workers started in ``starting_workers`` are
+    born with SIGINT blocked until their initializer ignores it, also in a fresh process
+    whose first pool launches multiprocessing's resource tracker (which unblocks SIGINT and
+    SIGTERM on its way out)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import multiprocessing, signal\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from stabfit_common import ignore_interrupts, starting_workers\n"
+        "def blocked():\n"
+        "    return signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])\n"
+        "def ignored():\n"
+        "    return signal.getsignal(signal.SIGINT) == signal.SIG_IGN and not blocked()\n"
+        "if __name__ == '__main__':\n"
+        "    ctx = multiprocessing.get_context('spawn')\n"
+        "    with starting_workers():\n"
+        "        pool = ProcessPoolExecutor(1, mp_context=ctx)\n"
+        "        born = pool.submit(blocked)\n"
+        "    print(born.result(), blocked())\n"
+        "    pool.shutdown()\n"
+        "    with starting_workers():\n"
+        "        pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=ignore_interrupts)\n"
+        "        after = pool.submit(ignored)\n"
+        "    print(after.result())\n"
+        "    pool.shutdown()\n"
+    )
+    script = tmp_path / "pool.py"
+    script.write_text(code)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.stdout.split() == ["True", "False", "True"], out.stderr
+
+
+def test_ctrl_c_while_a_two_worker_track_starts_its_workers_prints_one_line(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group) while ``stabfit track --workers 2`` starts
+    its workers, the first one launched and importing: the workers leave it to the parent,
+    which stops them and says so in one line; no traceback, no angles.csv."""
+    import signal
+    import subprocess
+    import sys
+
+    from test_pipeline import render_run
+
+    film = render_run(tmp_path / "film", 0.2, 5)
+    code = (
+        "import os, signal, sys, time\n"
+        "import multiprocessing.util as util\n"
+        "from stabfit.cli import main\n"
+        "real = util.spawnv_passfds\n"
+        "def spawn(path, args, passfds):\n"
+        "    pid = real(path, args, passfds)\n"
+        "    if any(b'spawn_main' in os.fsencode(a) for a in args):\n"  # a worker
+        "        time.sleep(0.3)\n"  # importing now; its start-up data not sent yet
+        "        os.killpg(0, signal.SIGINT)\n"
+        "    return pid\n"
+        "util.spawnv_passfds = spawn\n"
+        "sys.argv[0] = 'stabfit'\n"
+        "main()\n"
+    )
+    out_csv = tmp_path / "angles.csv"
+    args = ["track", film / "frames", "--rig", film / "rig.toml", "--workers", "2", "--quiet"]
+    out = subprocess.run(
+        [sys.executable, "-c", code, *map(str, args), "--out", str(out_csv)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        start_new_session=True,
+    )
+    assert out.returncode == 128 + signal.SIGINT, out.stderr
+    assert out.stderr.splitlines() == [
+        "stabfit track: interrupted (SIGINT); nothing was written"
+    ], out.stderr
+    assert not out_csv.exists()
+
+
 def test_help_imports_no_numerical_package_and_version_answers():
     import subprocess
     import sys

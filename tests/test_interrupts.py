@@ -7,6 +7,7 @@ of two writers of one --out exactly one wins.
 """
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -167,6 +168,49 @@ def test_sigint_at_random_points_of_a_two_worker_batch(films, tmp_path):
     code, _, err = _finish(_start(*args, out))
     assert code == 0, err
     assert _temporaries(out) == []
+
+
+def test_ctrl_c_at_random_points_of_a_two_worker_track(films, tmp_path):
+    """Ctrl-C reaches the whole process group: parent and workers (importing, or tracking).
+    The workers leave the decision to the parent, which stops them: one line, no traceback,
+    no angles.csv, no worker left."""
+    camp, rig = films
+    film = camp / "film_0" / "frames"
+    args = ("track", film, "--rig", rig, "--workers", "2", "--quiet", "--out")
+    started = time.monotonic()
+    code, _, err = _finish(_start(*args, tmp_path / "whole.csv"))
+    span = time.monotonic() - started
+    assert code == 0, err
+    rng = np.random.default_rng(2718)
+    outcomes = []
+    for k in range(TRIES // 2):
+        out = tmp_path / f"angles_{k}.csv"
+        proc = _start_group(*args, out)
+        begun = time.monotonic()
+        time.sleep(rng.uniform(0.3, span))
+        workers = _children(proc.pid)
+        os.killpg(proc.pid, signal.SIGINT)
+        workers += _children(proc.pid)
+        code, err, span = _interrupted(proc, begun, span, outcomes)
+        assert _wait_gone(workers, 5.0) == [], "worker processes left behind"
+        if code == 130:
+            assert err.strip().splitlines() == [
+                "stabfit track: interrupted (SIGINT); nothing was written"
+            ], err
+            assert not out.exists()
+        assert _temporaries(tmp_path) == [], (k, _temporaries(tmp_path))
+    assert outcomes.count(130) >= TRIES // 4, outcomes
+
+
+def _start_group(*args):
+    """``_start`` in a process group of its own, as a terminal's foreground job."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "stabfit", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
 
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])

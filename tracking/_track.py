@@ -39,7 +39,16 @@ from itertools import chain
 
 import numpy as np
 
-from stabfit_common import boolean, checked_options, instance_of, positive, whole
+from stabfit_common import (
+    boolean,
+    checked_options,
+    ignore_interrupts,
+    instance_of,
+    positive,
+    starting_workers,
+    stop_pool,
+    whole,
+)
 from tracking._detect import DetectOptions
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
@@ -282,6 +291,48 @@ def _track_range(tracker, reads, lo, hi, first, progress, frames):
     return out
 
 
+#: Seconds a tracking worker gets to exit after SIGTERM before it is killed.
+STOP_GRACE = 2.0
+
+
+def _worker_start(processes):
+    """Initializer of a tracking worker: SIGINT left to the parent, the cores shared."""
+    ignore_interrupts()
+    share_cores(processes)
+
+
+def _in_workers(tasks, workers, progress):
+    """Each task's columns (``_worker``), computed by ``workers`` spawned processes.
+
+    A Ctrl-C reaches the whole process group: the workers ignore it and this process, when
+    it stops, ends them (they write nothing) before it raises on.
+    """
+    pool = None
+    try:
+        with starting_workers():
+            pool = ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_start,
+                initargs=(workers,),
+            )
+            futures = [pool.submit(_worker, task) for task in tasks]
+        parts = []
+        for (*_, a, b, _), future in zip(tasks, futures, strict=True):
+            parts.append(future.result())
+            if progress is not None:
+                progress(b - a)
+    except BaseException:
+        if pool is not None:
+            stop_pool(pool, STOP_GRACE)
+            # the last reference: its queues' semaphores are released now, or the resource
+            # tracker warns of them ("leaked semaphore objects") after an interrupted exit
+            pool = None
+        raise
+    pool.shutdown()
+    return parts
+
+
 def _worker(args):
     path, frame_rate, geometry, options, lo, hi, fid_gradients = args
     with open_source(path, frame_rate=frame_rate) as source:
@@ -369,15 +420,7 @@ def track(
                 for a, b in zip(edges[:-1], edges[1:], strict=True)
                 if b > a
             ]
-            ctx = multiprocessing.get_context("spawn")
-            parts = []
-            with ProcessPoolExecutor(
-                max_workers=workers, mp_context=ctx, initializer=share_cores, initargs=(workers,)
-            ) as pool:
-                for (*_, a, b, _), part in zip(tasks, pool.map(_worker, tasks), strict=True):
-                    parts.append(part)
-                    if progress is not None:
-                        progress(b - a)
+            parts = _in_workers(tasks, workers, progress)
             cols = {
                 k: (
                     sum((p[k] for p in parts), [])

@@ -7,7 +7,7 @@ candidates searched (docs/diagnosis.md).
 """
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage, special
 
 from fitting._estimate import fit
 from fitting._residual_tests import modal_frequencies
@@ -55,7 +55,7 @@ def score_candidate(current, candidate, added, dof, search):
     ok = n > 0
     lr = float(np.sum(n[ok] * np.log(np.maximum(s0[ok], 1e-300) / np.maximum(s1[ok], 1e-300))))
     kappa = _new_kappa(candidate, added)
-    p = min(1.0, float(stats.chi2.sf(max(lr / kappa, 0.0), dof)) * search)
+    p = min(1.0, float(special.chdtrc(dof, max(lr / kappa, 0.0))) * search)
     return lr, lr / kappa, p, kappa
 
 

@@ -37,7 +37,7 @@ This module owns the search; its parts are one module each: what the records can
 import time
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from fitting._candidates import candidate_fit, candidate_signals, forcing_seed, score_candidate
 from fitting._diagnosis import Diagnosis
@@ -129,7 +129,7 @@ def _detection_threshold(extended, name, n_pool, level):
     std = extended.std[i]
     if not np.isfinite(std):
         return None
-    z = np.sqrt(stats.chi2.isf(level / max(n_pool, 1), 1))
+    z = np.sqrt(special.chdtri(1, level / max(n_pool, 1)))
     return float((z + DETECTION_POWER_Z) * std)
 
 
@@ -261,7 +261,7 @@ def diagnose(records, rig, *, candidates=None, level=LEVEL, max_effects=MAX_EFFE
             else:
                 statistic, _ = score_test(records, selected + [name], current)
                 search[name], dof[name] = 1.0, len(effect.parameters)
-            threshold = stats.chi2.isf(level / (len(pool) * search[name]), dof[name])
+            threshold = special.chdtri(dof[name], level / (len(pool) * search[name]))
             screen[name] = statistic / threshold if np.isfinite(statistic) else np.inf
         # score tests and periodogram peaks are not on one scale: forcing ranks apart; and
         # measurement-side effects (a change of the record, not of the motion) have their

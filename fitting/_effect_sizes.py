@@ -7,7 +7,7 @@ set against the aerodynamic damping or restoring moment of the axis it acts on (
 
 import numpy as np
 
-from fitting._plots import max_delta
+from fitting._tables import max_delta
 from fitting.effects import AXIS_NAMES, EFFECTS
 
 # What each effect competes with: the aerodynamic damping or stiffness moment of the axis it

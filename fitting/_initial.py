@@ -7,11 +7,10 @@ Parameters that do not enter linearly (the drift rate, the output rotation) star
 """
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import convolve1d
-from scipy.signal import savgol_coeffs
 
 from fitting._terms import TANH, regressor
 
@@ -80,12 +79,32 @@ def _distance_to_nearest(points, sorted_samples):
 
 @functools.lru_cache(maxsize=64)
 def _savgol_kernels(window, dt):
-    """Savitzky-Golay convolution kernels of value, rate and acceleration (as savgol_filter).
+    """Savitzky-Golay convolution kernels of value, rate and acceleration.
 
-    Cached: a campaign's records share a few windows, and the kernels' least-squares
-    solutions cost more than filtering a record.
+    ``scipy.signal.savgol_coeffs(window, POLYORDER, deriv=d, delta=dt)`` bit for bit (the
+    same least-squares problem, solved by the same LAPACK driver; tests/test_fit.py checks
+    it): importing scipy.signal (and scipy.ndimage for the filtering) took 0.8 s of a 1.8 s
+    ``stabfit fit``, more than the fit. Cached: a campaign's records share a few windows,
+    and the kernels' least-squares solutions cost more than filtering a record.
     """
-    return tuple(savgol_coeffs(window, POLYORDER, deriv=d, delta=dt) for d in range(3))
+    half = window // 2
+    x = np.arange(half, -half - 1, -1, dtype=float)  # convolution order
+    powers = x ** np.arange(POLYORDER + 1).reshape(-1, 1)
+    kernels = []
+    for d in range(3):
+        unit = np.zeros(POLYORDER + 1)
+        unit[d] = math.factorial(d) / dt**d
+        kernels.append(np.linalg.lstsq(powers, unit, rcond=None)[0])
+    return tuple(kernels)
+
+
+def _filtered(y, kernel):
+    """``y`` convolved with an odd-length ``kernel``, mirrored at the ends (d c b | a b c d).
+
+    scipy.ndimage.convolve1d's ``mode="mirror"`` to rounding (1e-14 of the data).
+    """
+    half = len(kernel) // 2
+    return np.convolve(np.pad(y, half, mode="reflect"), kernel, mode="valid")
 
 
 def _block_means(y, q):
@@ -146,9 +165,9 @@ def smooth(record):
     value, rate, acceleration = _savgol_kernels(window, dt)
     for axis, y in enumerate(channels):
         # interior by convolution (the ends are cut from the regression below)
-        X[:, 2 * axis] = convolve1d(y, value, mode="mirror")
-        X[:, 2 * axis + 1] = convolve1d(y, rate, mode="mirror")
-        acc[:, axis] = convolve1d(y, acceleration, mode="mirror")
+        X[:, 2 * axis] = _filtered(y, value)
+        X[:, 2 * axis + 1] = _filtered(y, rate)
+        acc[:, axis] = _filtered(y, acceleration)
     # the first sample's value and rate, which seed the initial conditions, by a one-sided
     # fit: the first window's polynomial (both channels at once), at the record's first time
     local = grid[:window] - t[0]

@@ -19,7 +19,7 @@ and planning").
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 # the diagnosis's selection level and the power of its detection threshold
 from fitting._diagnose import DETECTION_POWER_Z, LEVEL
@@ -314,7 +314,7 @@ def predict(schedule, rigs, prior, noise, frame_rate, thresholds=False):
         pool = _searched(schedule, rigs)
         # the test's z, then the records' own threshold 1.28 sigma above it, then 1.28 sigma
         # more for the estimate to reach that threshold in 90 % of records
-        z = np.sqrt(stats.chi2.isf(LEVEL / max(len(pool), 1), 1)) + 2 * DETECTION_POWER_Z
+        z = np.sqrt(special.chdtri(1, LEVEL / max(len(pool), 1))) + 2 * DETECTION_POWER_Z
         for name in pool:
             effect = _effect(name)
             # the parameters that are not sizes at the detection benchmark's values

@@ -17,7 +17,7 @@ from scipy import signal
 
 from fitting._residual_tests import modal_frequencies
 from fitting._rig import COEFFICIENT_NAMES
-from fitting._tables import correlated_pairs
+from fitting._tables import correlated_pairs, max_delta
 from fitting._units import from_rad
 
 CHANNELS = ("alpha", "beta")
@@ -113,16 +113,6 @@ def noise_floor(pxx):
     """
     level = float(np.median(pxx) / np.log(2.0))
     return level, level * _FLOOR_BAND[0], level * _FLOOR_BAND[1]
-
-
-def max_delta(result):
-    """Largest total angle delta = sqrt(alpha^2 + beta^2) measured in any record [rad]."""
-    peaks = []
-    for r in range(len(result.times)):
-        m = measured(result, r)
-        if np.any(np.isfinite(m)):
-            peaks.append(np.nanmax(np.hypot(m[:, 0], m[:, 1])))
-    return float(max(peaks)) if peaks else float("nan")
 
 
 def coefficient_curve(result, name, delta):

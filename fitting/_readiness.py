@@ -9,7 +9,7 @@ systematic measurement error that residual structure must exceed.
 from dataclasses import replace
 
 import numpy as np
-from scipy import signal
+from scipy import ndimage
 
 from fitting._records import AXES
 from fitting._residual_tests import modal_frequencies
@@ -97,7 +97,9 @@ def set_outliers_aside(baseline, records):
                 continue
             scale = record.sigma[:, c] if record.sigma is not None else np.ones(len(v))
             z = np.interp(record.t, record.t[ok], v[ok] / scale[ok])
-            local = z - signal.medfilt(z, OUTLIER_WINDOW)
+            # scipy.signal.medfilt's zero-padded running median (bit for bit; importing
+            # scipy.signal took ~0.6 s of a command-line diagnosis)
+            local = z - ndimage.median_filter(z, OUTLIER_WINDOW, mode="constant")
             mad = 1.4826 * np.median(np.abs(local[ok] - np.median(local[ok])))
             if not mad > 0:
                 continue

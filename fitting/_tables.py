@@ -67,6 +67,19 @@ def sigma_percent(value, std):
     return format(pct, ".0f") if pct >= 100 else format(pct, ".2g")
 
 
+def max_delta(result):
+    """Largest total angle delta = sqrt(alpha^2 + beta^2) measured in any record of a fit [rad].
+
+    The measured angles are the fit's predictions plus its residuals (NaN where missing).
+    """
+    peaks = []
+    for predicted, residuals in zip(result.predicted, result.residuals, strict=True):
+        m = predicted + residuals
+        if np.any(np.isfinite(m)):
+            peaks.append(np.nanmax(np.hypot(m[:, 0], m[:, 1])))
+    return float(max(peaks)) if peaks else float("nan")
+
+
 def correlated_pairs(names, matrix, threshold=None):
     """Pairs of unknowns whose estimates correlate by more than ``threshold`` in magnitude.
 

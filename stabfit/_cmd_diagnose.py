@@ -37,7 +37,6 @@ def register(sub):
 
 def run(args):
     """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
-    from fitting import write_report
     from stabfit._checks import check_records
 
     if args.report and Path(args.report).absolute() == Path(args.out).absolute():
@@ -47,10 +46,10 @@ def run(args):
         check_input_file(path, "angles file")
     inputs = [*dict.fromkeys(paths), *args.angles]
     with writing([args.out, args.report], args.force, inputs, ["file", "folder"]):
-        return _diagnose(args, paths, write_report, check_records)
+        return _diagnose(args, paths, check_records)
 
 
-def _diagnose(args, paths, write_report, check_records):
+def _diagnose(args, paths, check_records):
     import fitting
     from stabfit._inputs import diagnosis_dict, load_records
 
@@ -65,6 +64,9 @@ def _diagnose(args, paths, write_report, check_records):
     about = fitting.provenance(records, sources=args.angles, rig=rig_label)
     text = json.dumps(diagnosis_dict(diagnosis, about), indent=2, allow_nan=False) + "\n"
     if args.report:
+        # matplotlib only for a report (~1.3 s of imports)
+        from fitting import write_report
+
         # the report folder appears only if the JSON was written too
         with atomic_directory(args.report, args.force) as tmp:
             write_report(diagnosis, tmp, provenance=about)

@@ -160,3 +160,25 @@ def test_warm_start_reaches_the_automatic_start_optimum():
         np.array_equal(refine_plan(b, w), w)
         for w, b in zip(warm.plans, baseline.plans, strict=True)
     )
+
+
+@pytest.mark.parametrize("window", [7, 41, 125, 401])
+def test_savitzky_golay_kernels_are_scipys_and_filter_as_ndimage_mirror(window):
+    """The start's smoothing without importing scipy.signal and scipy.ndimage (0.8 s of a
+    command-line fit): scipy's kernels bit for bit, and its mirrored convolution to rounding
+    (the sums run in another order: 1e-13 of the data's scale)."""
+    from scipy.ndimage import convolve1d
+    from scipy.signal import savgol_coeffs
+
+    from fitting._initial import POLYORDER, _filtered, _savgol_kernels
+
+    dt = 1.0 / 250.0
+    kernels = _savgol_kernels(window, dt)
+    for d, kernel in enumerate(kernels):
+        np.testing.assert_array_equal(kernel, savgol_coeffs(window, POLYORDER, deriv=d, delta=dt))
+    rng = np.random.default_rng(window)
+    y = np.cumsum(rng.normal(size=3 * window))  # a record three windows long, the shortest
+    for kernel in kernels:
+        ours, theirs = _filtered(y, kernel), convolve1d(y, kernel, mode="mirror")
+        scale = np.sum(np.abs(kernel)) * np.max(np.abs(y))
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-13 * scale)

@@ -3,7 +3,7 @@
 import sys
 
 from stabfit._checks import add_film_arguments, add_frame_rate, pipeline_options
-from stabfit._kernels import announce
+from stabfit._kernels import announce, start_warming, stop_warming
 
 
 def register(sub):
@@ -71,7 +71,6 @@ def run(args):
     """Run the campaign, write summary.csv; exit 0, or 3 when any run failed."""
     from stabfit._cmd_run import check_rig, quiet_console
     from stabfit._pipeline import discover, run_campaign
-    from stabfit._progress import bar
 
     quiet_console()
     check_rig(args.rig)
@@ -82,10 +81,23 @@ def run(args):
     where += "" if args.scheduler else "local process(es)"
     print(f"batch: {runs} run(s) in {args.campaign} {where}; a line as each one finishes "
           "(tracking takes seconds per hundred frames)", flush=True)  # fmt: skip
+    # the runs in this process: fitting's kernels compile in a second process while the
+    # first run tracks (and compiles the tracker's); worker processes compile their own
+    here = not args.scheduler and (args.workers or 1) == 1
     if not args.scheduler:  # a scheduler's workers compile (and cache) their own kernels
-        announce("batch")
+        announce("batch", parallel=here)
     elif args.combine:
         announce("fit")  # the combined fit runs here
+    warmer = start_warming("fitting") if here and runs else None
+    try:
+        return _batch(args, entries, run_campaign)
+    finally:
+        stop_warming(warmer)
+
+
+def _batch(args, entries, run_campaign):
+    from stabfit._progress import bar
+
     done = [0]
 
     with bar("batch", len(entries) + bool(args.combine), unit="run") as advance:

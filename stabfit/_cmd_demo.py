@@ -138,7 +138,7 @@ def _demo_run(args, warmers, scratch):
     import shutil
 
     from stabfit._cmd_run import print_final_model, quiet_console
-    from stabfit._kernels import announce, finish_warming
+    from stabfit._kernels import announce
     from stabfit._pipeline import run_one
     from stabfit._progress import bar
     from stabfit_common import atomic_directory, write_text_atomic
@@ -179,14 +179,12 @@ def _demo_run(args, warmers, scratch):
     _say(f"synth: {summary.n_files} frames written in {time.perf_counter() - t0:.1f} s")
 
     def progress(stage, text):
-        # the second processes' compiles land in the cache before this one calls a kernel
+        # (the pipeline waits for the second processes' compiles before it calls a kernel)
         if stage == "open":
-            finish_warming(warmers.get("tracking"))
             _say(f"track: reading {text} ...")
         else:
             _say(f"{stage}: {text}")
         if stage == "track":
-            finish_warming(warmers.get("fitting"))
             _say("diagnose: fitting the baseline and testing the effect vocabulary ...")
 
     footage = out / "footage"

@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from stabfit._checks import add_film_arguments, add_frame_rate, pipeline_options
-from stabfit._kernels import announce
+from stabfit._kernels import announce, start_warming, stop_warming
 from stabfit_common import OutputExists, check_input_path, check_not_input, check_writable
 
 
@@ -80,6 +80,9 @@ def run(args):
     quiet_console()
     check_rig(args.rig)
     announce("run")
+    # a fresh install: fitting's kernels compile in a second process while this one tracks
+    # (and compiles the tracker's); the diagnosis waits for them (see stabfit._kernels)
+    warmer = start_warming("fitting")
 
     def progress(stage, text):
         print(f"{stage}: {text}", file=sys.stderr, flush=True)
@@ -94,6 +97,8 @@ def run(args):
         row = getattr(exc, "published", None)
         if row is None:
             raise
+    finally:
+        stop_warming(warmer)
     # the run is published (or failed, its log kept): a late Ctrl-C changes nothing now
     _interrupt.finishing()
     status = row["status"]

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from stabfit._inputs import diagnosis_dict
+from stabfit._kernels import wait_warming
 from stabfit._run_folder import (
     build_run_folder,
     empty_row,
@@ -92,6 +93,7 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
             raise fitting.InputError("a combined fit needs at least two runs with results")
         records = [dataclasses.replace(fitting.load_record(f), name=f.parent.name) for f in files]
         loaded = {r: fitting.load_rig(r) for r in distinct}
+        wait_warming("fitting")  # a batch's second process compiling them, if any
         diagnosis = fitting.diagnose(records, [loaded[r] for r in rigs])
         label = str(rig) if len(distinct) == 1 else [str(r) for r in rigs]
         about = fitting.provenance(records, sources=[str(f) for f in files], rig=label)

@@ -31,8 +31,14 @@ MODULES = {
     "synth": (("synth", "_raster"),),
 }
 SECONDS = {"tracking": 19, "fitting": 16, "synth": 4}
-#: Commands that compile these groups in parallel, each in its own process (the demo).
-PARALLEL = {"demo": ("tracking", "fitting")}
+#: Commands that compile these groups in parallel, each in its own process (the demo; a run
+#: and a batch in this process compile fitting's kernels in a second process while they
+#: track, and so compile the tracker's).
+PARALLEL = {
+    "demo": ("tracking", "fitting"),
+    "run": ("tracking", "fitting"),
+    "batch": ("tracking", "fitting"),
+}
 COMMANDS = {
     "track": ("tracking",),
     "run": ("tracking", "fitting"),
@@ -72,23 +78,28 @@ def _stale(package, module):
     return not index
 
 
-def pending(command):
+def pending(command, parallel=True):
     """Seconds of kernel compilation ``command`` is about to spend (0: all cached).
 
-    Unknown when ``NUMBA_CACHE_DIR`` moves the cache or numba is off (0 then).
+    The groups of ``PARALLEL[command]`` compile at once, in two processes, unless
+    ``parallel`` is False. Unknown when ``NUMBA_CACHE_DIR`` moves the cache or numba is off
+    (0 then).
     """
     if os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("NUMBA_DISABLE_JIT") == "1":
         return 0
     groups = [g for g in COMMANDS.get(command, ()) if any(_stale(p, m) for p, m in MODULES[g])]
-    side = [SECONDS[g] for g in groups if g in PARALLEL.get(command, ())]
-    return sum(SECONDS[g] for g in groups if g not in PARALLEL.get(command, ())) + max(
-        side, default=0
-    )
+    together = PARALLEL.get(command, ()) if parallel else ()
+    side = [SECONDS[g] for g in groups if g in together]
+    return sum(SECONDS[g] for g in groups if g not in together) + max(side, default=0)
 
 
-def announce(command):
-    """Tell the user on stderr when ``command`` is about to compile kernels (command line)."""
-    seconds = pending(command)
+def announce(command, parallel=True):
+    """Tell the user on stderr when ``command`` is about to compile kernels (command line).
+
+    ``parallel`` False: the groups compile one after the other (a batch on worker processes,
+    each compiling what it calls).
+    """
+    seconds = pending(command, parallel)
     if seconds:
         print(
             f"compiling numerical kernels once, ~{seconds} s (cached for later runs) ...",
@@ -97,14 +108,18 @@ def announce(command):
         )
 
 
+#: group -> the second process compiling its kernels (start_warming), until waited for.
+_WARMING = {}
+
+
 def start_warming(group, *arguments):
     """Compile ``group``'s kernels in a second process; None when they are cached already.
 
     numba's ``cache=True`` writes the second process's machine code where this one loads it
     at its first call. Its cache writes each file atomically (a temporary file renamed), but
     two processes compiling *different* signatures of one kernel at once can both claim the
-    same data file; so the caller must not call the group's kernels until
-    :func:`finish_warming` has returned.
+    same data file; so this process must not call the group's kernels until the second one
+    is done: the pipeline calls :func:`wait_warming` before its first call of each group.
 
     Parameters
     ----------
@@ -114,25 +129,32 @@ def start_warming(group, *arguments):
     """
     if not pending_group(group):
         return None
-    return subprocess.Popen(
+    process = subprocess.Popen(
         [sys.executable, "-m", "stabfit._kernels", group, *arguments],
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+    _WARMING[group] = process
+    return process
 
 
-def finish_warming(process):
-    """Wait for a process of :func:`start_warming` (None: nothing to wait for).
+def wait_warming(group):
+    """Before this process's first call of ``group``'s kernels: let their compile finish.
 
-    A failed warm-up costs nothing but time: the caller's first call compiles instead.
+    Nothing to wait for (no :func:`start_warming` of the group, or already waited): returns
+    at once.
     """
+    process = _WARMING.pop(group, None)
     if process is not None:
-        process.wait()
+        process.wait()  # a failed warm-up costs only time: the first call compiles instead
 
 
 def stop_warming(process):
     """End a warming process early (an interrupted or failed command)."""
+    for group, running in list(_WARMING.items()):
+        if running is process:
+            del _WARMING[group]
     if process is not None and process.poll() is None:
         process.kill()
         process.wait()

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from stabfit._inputs import diagnosis_dict
+from stabfit._kernels import wait_warming
 from stabfit._run_folder import (
     build_run_folder,
     empty_row,
@@ -87,6 +88,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
         if film.time_source == "frame_rate argument":  # say where the rate really came from
             film.time_source = "--frame-rate option" if frame_rate else "rig's [camera] frame_rate"
         stage("open", film.summary())
+        wait_warming("tracking")  # a second process compiling the tracker's kernels (demo)
         result = track(film, geometry, workers=workers, progress=track_progress)
     counts, flags = _flags(result)
     row.update(frames=str(len(result)), tracked=str(int(result.tracked.sum())))
@@ -110,6 +112,7 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
         )
 
     started = time.perf_counter()
+    wait_warming("fitting")  # fitting's kernels compiled meanwhile in a second process
     diagnosis = fitting.diagnose(record, physics)
     about = fitting.provenance([record], sources=[str(source)], rig=str(rig))
     about["flagged_frames"] = {record.name: missing}

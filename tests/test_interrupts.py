@@ -34,12 +34,15 @@ def films(tmp_path_factory):
     return camp, camp / "film_0" / "rig.toml"
 
 
-def _start(*args):
+def _start(*args, group=False):
+    """The command line as a child; ``group``: in a process group of its own, as a
+    terminal's foreground job (so that a Ctrl-C can be sent to it and its workers only)."""
     return subprocess.Popen(
         [sys.executable, "-m", "stabfit", *map(str, args)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=group,
     )
 
 
@@ -185,7 +188,7 @@ def test_ctrl_c_at_random_points_of_a_two_worker_track(films, tmp_path):
     outcomes = []
     for k in range(TRIES // 2):
         out = tmp_path / f"angles_{k}.csv"
-        proc = _start_group(*args, out)
+        proc = _start(*args, out, group=True)
         begun = time.monotonic()
         time.sleep(rng.uniform(0.3, span))
         workers = _children(proc.pid)
@@ -200,17 +203,6 @@ def test_ctrl_c_at_random_points_of_a_two_worker_track(films, tmp_path):
             assert not out.exists()
         assert _temporaries(tmp_path) == [], (k, _temporaries(tmp_path))
     assert outcomes.count(130) >= TRIES // 4, outcomes
-
-
-def _start_group(*args):
-    """``_start`` in a process group of its own, as a terminal's foreground job."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "stabfit", *map(str, args)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
 
 
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])

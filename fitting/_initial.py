@@ -98,13 +98,18 @@ def _savgol_kernels(window, dt):
     return tuple(kernels)
 
 
-def _filtered(y, kernel):
-    """``y`` convolved with an odd-length ``kernel``, mirrored at the ends (d c b | a b c d).
+def _filtered(y, kernels):
+    """``y`` convolved with each of the odd-length ``kernels``, mirrored at the ends.
 
-    scipy.ndimage.convolve1d's ``mode="mirror"`` to rounding (1e-14 of the data).
+    The mirror is d c b | a b c d (the kernels share one length): scipy.ndimage.convolve1d's
+    ``mode="mirror"`` to rounding (1e-14 of the data).
     """
-    half = len(kernel) // 2
-    return np.convolve(np.pad(y, half, mode="reflect"), kernel, mode="valid")
+    half = len(kernels[0]) // 2
+    if half < len(y) - 1:  # one reflection at each end (np.pad's, ~10x faster)
+        padded = np.concatenate((y[half:0:-1], y, y[-2 : -half - 2 : -1]))
+    else:
+        padded = np.pad(y, half, mode="reflect")
+    return [np.convolve(padded, kernel, mode="valid") for kernel in kernels]
 
 
 def _block_means(y, q):
@@ -162,12 +167,10 @@ def smooth(record):
     window = int(np.clip(window, POLYORDER + 3, max(POLYORDER + 3, (n // 3) | 1)))
     X = np.empty((n, 4))
     acc = np.empty((n, 2))
-    value, rate, acceleration = _savgol_kernels(window, dt)
+    kernels = _savgol_kernels(window, dt)
     for axis, y in enumerate(channels):
         # interior by convolution (the ends are cut from the regression below)
-        X[:, 2 * axis] = _filtered(y, value)
-        X[:, 2 * axis + 1] = _filtered(y, rate)
-        acc[:, axis] = _filtered(y, acceleration)
+        X[:, 2 * axis], X[:, 2 * axis + 1], acc[:, axis] = _filtered(y, kernels)
     # the first sample's value and rate, which seed the initial conditions, by a one-sided
     # fit: the first window's polynomial (both channels at once), at the record's first time
     local = grid[:window] - t[0]

@@ -177,8 +177,11 @@ def test_savitzky_golay_kernels_are_scipys_and_filter_as_ndimage_mirror(window):
     for d, kernel in enumerate(kernels):
         np.testing.assert_array_equal(kernel, savgol_coeffs(window, POLYORDER, deriv=d, delta=dt))
     rng = np.random.default_rng(window)
-    y = np.cumsum(rng.normal(size=3 * window))  # a record three windows long, the shortest
-    for kernel in kernels:
-        ours, theirs = _filtered(y, kernel), convolve1d(y, kernel, mode="mirror")
-        scale = np.sum(np.abs(kernel)) * np.max(np.abs(y))
-        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-13 * scale)
+    # a record three windows long (the shortest smooth() makes), and one shorter than the
+    # window's half (the ends then reflect more than once)
+    for n in (3 * window, window // 2):
+        y = np.cumsum(rng.normal(size=n))
+        for kernel, ours in zip(kernels, _filtered(y, kernels), strict=True):
+            theirs = convolve1d(y, kernel, mode="mirror")
+            scale = np.sum(np.abs(kernel)) * np.max(np.abs(y))
+            np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-13 * scale)

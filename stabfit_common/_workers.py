@@ -23,6 +23,7 @@ import time
 from multiprocessing import resource_tracker
 
 _STATE = {"depth": 0, "after": None}
+_MASKS = hasattr(signal, "pthread_sigmask")
 
 
 def holding():
@@ -43,7 +44,8 @@ def after_start(hook):
 @contextlib.contextmanager
 def starting_workers():
     """The block that starts worker processes: no signal cuts it short or reaches them early."""
-    main = threading.current_thread() is threading.main_thread()
+    # (signal masks are POSIX: elsewhere only the handler's holding applies)
+    main = threading.current_thread() is threading.main_thread() and _MASKS
     if main:
         # launching multiprocessing's resource tracker unblocks SIGINT and SIGTERM on its
         # way out (it blocks them only for the tracker's own start): launched first
@@ -77,7 +79,8 @@ def ignore_interrupts():
     is discarded here, as are later ones (the parent decides what stops, with SIGTERM).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT,))
+    if _MASKS:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT,))
 
 
 def stop_pool(pool, grace):

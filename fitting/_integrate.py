@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 from fitting._rk4 import derivative, interval, model_terms, start
+from stabfit_common import key_caches
 
 
 def integrate(times, substeps, x0, theta, term_int, term_sign, term_width, drift, forcing, sens,
@@ -326,3 +327,13 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
                 rate = max(rate, block) if np.isfinite(block) else np.inf
             out[i, s] = rate
     return out
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(
+    globals(),
+    "fitting._rk4",
+    "fitting._terms",
+    "fitting.effects",
+    "fitting.effects._declare",
+)

@@ -26,6 +26,7 @@ import numba
 import numpy as np
 
 from fitting._terms import CONST, D2LIN, LIN, regressor
+from stabfit_common import key_caches
 
 _regressor = numba.njit(cache=True, inline="always")(regressor)
 
@@ -477,3 +478,7 @@ def interval(t0, span, steps, y, size, terms, sens, has_friction, dry, space):
         if not np.isfinite(y[j]) or abs(y[j]) > 1e150:
             return False
     return True
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals(), "fitting._terms", "fitting.effects", "fitting.effects._declare")

@@ -5,7 +5,8 @@ above them) and imports none of them: the one base of every package's ``InputErr
 atomic writes, one writer per output, outputs that never land on an input, the checks of
 input paths (FIFOs, devices, symlink loops), the one CSV table reader, the one TOML writer
 and editor, the one list of image, video and film suffixes, options objects that check
-themselves, and worker processes that start and stop cleanly under Ctrl-C.
+themselves, worker processes that start and stop cleanly under Ctrl-C, and numba kernel caches keyed
+to every module a kernel is made from.
 """
 
 from stabfit_common._csv import check_increasing, csv_chunks, read_csv_table
@@ -30,6 +31,7 @@ from stabfit_common._files import (
     write_text_atomic,
     writing,
 )
+from stabfit_common._kernel_cache import key_caches
 from stabfit_common._options import (
     Rule,
     a_callable,
@@ -98,6 +100,7 @@ __all__ = [
     "file_mode",
     "folder_mode",
     "instance_of",
+    "key_caches",
     "lock_path",
     "make_temp_folder",
     "non_negative",

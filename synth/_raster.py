@@ -12,6 +12,8 @@ import math
 import numba
 import numpy as np
 
+from stabfit_common import key_caches
+
 SHIFT = 4  # fractional bits for cv2 polygon coordinates
 SCALE = 1 << SHIFT
 AA_INSET = 0.7  # [px], see inset_polygon
@@ -280,3 +282,7 @@ def inset_polygon(polygon, delta):
     ndarray of shape (K, 2)
     """
     return _inset_kernel(np.ascontiguousarray(polygon, dtype=np.float64), float(delta))
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals())

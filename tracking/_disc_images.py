@@ -8,6 +8,7 @@ full camera model (mirror, distortion) and fits a conic through them (numba).
 import numba
 import numpy as np
 
+from stabfit_common import key_caches
 from tracking._small_linalg import solve_into
 
 _RIM_POINTS = 12  # rim points per disc for the image ellipse (a conic through them)
@@ -174,3 +175,6 @@ def disc_images(camera, centres_T, normals_T, radii, is_disc, rims_T=None):
 
 
 # ---------------------------------------------------------------- reading and writing
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals(), "tracking._small_linalg")

@@ -23,6 +23,8 @@ import numba
 import numpy as np
 from scipy.special import erfc
 
+from stabfit_common import key_caches
+
 
 @dataclass(frozen=True, eq=False)
 class Pose:
@@ -545,3 +547,7 @@ def angle_crb(geometry, alpha, beta, mark_info, fiducial_info=None):
     w = np.concatenate([np.repeat(mark_info, 2), np.repeat(fid_info, 2)])
     full = np.linalg.inv(j.T @ (w[:, None] * j))
     return full[:2, :2]
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals())

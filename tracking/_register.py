@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from stabfit_common import key_caches
 from tracking._small_linalg import inverse
 
 #: Parameters of the identity transform (a, b, tx, ty).
@@ -342,3 +343,7 @@ def fit_registration(detected, nominal, cov, width, height):
     )
     rms = float(np.sqrt(rss / max(2 * n - 4, 1))) if n > 2 else float("nan")
     return Registration(params, pcov, centre, int(n), rms)
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals(), "tracking._small_linalg")

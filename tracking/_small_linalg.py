@@ -11,6 +11,8 @@ results agree with it to rounding and an exactly singular matrix raises the same
 import numba
 import numpy as np
 
+from stabfit_common import key_caches
+
 
 @numba.njit(cache=True)
 def solve_into(a, b, out):
@@ -66,3 +68,7 @@ def inverse(a):
     out = np.empty((n, n))
     solve_into(a, eye, out)
     return out
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals())

@@ -12,6 +12,7 @@ import math
 import numba
 import numpy as np
 
+from stabfit_common import key_caches
 from tracking._spot_model import (
     _N_PAR,
     _SQRT2,
@@ -538,3 +539,7 @@ def fit_spots_kernel(
             # or something hides part of it; its centre would be biased, so it is dropped
             status = CLUTTER
         out[s_i, 7] = status
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals(), "tracking._spot_model")

@@ -11,6 +11,8 @@ import math
 import numba
 import numpy as np
 
+from stabfit_common import key_caches
+
 _N_PAR = 10  # centre, amplitude, background, radius, blur, harmonic (2), gradient (2)
 _N_FIT = 8  # the parameters a frame fits; the gradients are measured over many frames
 _SQRT2 = math.sqrt(2.0)
@@ -292,3 +294,7 @@ def _accumulate(xs, ys, vs, wt, n, p, q, h, g, want, npar, lev, edge, uu, weigh,
             h[6, 6] = 1.0
             h[7, 7] = 1.0
     return cost
+
+
+# the cached kernels above recompile when any module they are made from changes
+key_caches(globals())

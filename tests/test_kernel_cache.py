@@ -1,0 +1,124 @@
+"""numba's kernel cache follows every module a kernel is made from (stabfit_common.key_caches).
+
+numba keys a cached kernel to its own source file alone: a kernel calling a kernel of
+another module kept the other's old machine code after that module changed (a ``git pull``
+into an editable install). The first test is that round trip on a two-module package, the
+second checks that every kernel module of the project names all it imports.
+"""
+
+import ast
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("fitting", "tracking", "synth", "stabfit_common", "stabfit")
+#: a cached kernel: decorated, or a plain function compiled by assignment
+KERNEL = re.compile(r"^(@|\w+ = )numba\.njit\(cache=True", re.M)
+
+CALLEE = """
+import numba
+
+OFFSET = {offset}
+
+
+@numba.njit(cache=True)
+def shifted(x):
+    return x + OFFSET
+"""
+
+CALLER = """
+import numba
+
+from kpk.callee import shifted
+from stabfit_common import key_caches
+
+
+@numba.njit(cache=True)
+def doubled(x):
+    return 2.0 * shifted(x)
+
+
+key_caches(globals(), "kpk.callee")
+"""
+
+PROBE = "from kpk.caller import doubled; print(doubled(1.0), doubled.stats.cache_hits)"
+
+
+def _run(folder, cache):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), NUMBA_DISABLE_JIT="0")
+    env["PYTHONPATH"] = os.pathsep.join([str(folder), str(ROOT)])
+    done = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True,
+                          text=True, check=True, cwd=folder)  # fmt: skip
+    value, hits = done.stdout.split(None, 1)
+    return float(value), sum(int(n) for n in hits.replace("{", " ").replace("}", " ").split()
+                             if n.isdigit())  # fmt: skip
+
+
+def test_a_kernel_compiles_afresh_when_a_kernel_it_calls_in_another_module_changes(tmp_path):
+    package = tmp_path / "kpk"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "caller.py").write_text(CALLER)
+    (package / "callee.py").write_text(CALLEE.format(offset=1.0))
+    cache = tmp_path / "cache"
+    assert _run(tmp_path, cache) == (4.0, 0)  # compiled: 2 (1 + 1)
+    # nothing changed: the keyed cache serves the next process (the key is stable)
+    assert _run(tmp_path, cache) == (4.0, 1)
+    (package / "callee.py").write_text(CALLEE.format(offset=100.0))
+    # numba's own key (caller.py's text, unchanged) would serve 4.0 from the cache here
+    assert _run(tmp_path, cache) == (202.0, 0)
+    assert _run(tmp_path, cache) == (202.0, 1)
+
+
+def _module_file(name):
+    path = ROOT.joinpath(*name.split("."))
+    return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+
+
+def _project_imports(path):
+    """The project modules a module imports at its top level (the key_caches helper aside)."""
+    names = set()
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.ImportFrom) and node.module:
+            if node.module == "stabfit_common" and [a.name for a in node.names] == ["key_caches"]:
+                continue
+            if node.module.split(".")[0] in PACKAGES:
+                names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(a.name for a in node.names if a.name.split(".")[0] in PACKAGES)
+    return names
+
+
+def _keyed_to(path):
+    """The module names of a module's top-level ``key_caches(globals(), ...)`` call, or None."""
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        call = node.value if isinstance(node, ast.Expr) else None
+        if isinstance(call, ast.Call) and getattr(call.func, "id", None) == "key_caches":
+            return {a.value for a in call.args[1:]}
+    return None
+
+
+def test_every_kernel_module_keys_its_cache_to_every_module_it_is_made_from():
+    kernel_modules = [
+        path
+        for package in PACKAGES
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if KERNEL.search(path.read_text(encoding="utf-8"))
+    ]
+    assert len(kernel_modules) >= 9
+    for path in kernel_modules:
+        closure, todo = set(), list(_project_imports(path))
+        while todo:
+            name = todo.pop()
+            if name not in closure:
+                closure.add(name)
+                todo.extend(_project_imports(_module_file(name)))
+        keyed = _keyed_to(path)
+        where = path.relative_to(ROOT)
+        assert keyed is not None, f"{where} has cached kernels but no key_caches call"
+        assert keyed == closure, (
+            f"{where}: key_caches names {sorted(keyed)}, imports {sorted(closure)}"
+        )

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fitting._errors import InputError
-from fitting._initial import equation_error, initial_state, smooth
+from fitting._initial import equation_error, equation_errors, initial_state, smooth
 from fitting._model import (
     RK4_STEP_ACCURACY,
     START_STEP_ACCURACY,
@@ -159,8 +159,8 @@ def _start(model, smoothed, problem, hmax):
     """
     x0 = np.concatenate([initial_state(s) for s in smoothed])
     best = None
-    for linear_only in (False, True):
-        theta = equation_error(model, smoothed, linear_only, problem.record_scales())
+    # the full and the linear-only regressions
+    for theta in equation_errors(model, smoothed, (False, True), problem.record_scales()):
         p = np.r_[theta, x0]
         # coarse first: this integration only ranks the candidates and plans the search,
         # and its error (~(4 x)^4 that of the fit's step) is orders below any record's noise;

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 
 from fitting._terms import TANH, regressor
 
@@ -63,10 +64,20 @@ def dominant_frequency(t, y):
     n = len(y)
     dt = (t[-1] - t[0]) / (n - 1)
     n_fft = 1 << int(np.ceil(np.log2(8 * n)))
-    power = np.abs(np.fft.rfft(y * np.hanning(n)[:, None], n_fft, axis=0)) ** 2
-    freqs = np.fft.rfftfreq(n_fft, dt)
-    power[0] = 0.0
-    return float(np.max(freqs[np.argmax(power, axis=0)]))
+    # one transform per channel along contiguous memory (scipy's pocketfft, which the
+    # coloured-residual sums use too, ~1.4x numpy's on this strided batch)
+    spectra = scipy.fft.rfft(np.ascontiguousarray((y * _hann(n)[:, None]).T), n_fft, axis=1)
+    power = spectra.real**2 + spectra.imag**2
+    power[:, 0] = 0.0
+    return float(np.max(np.argmax(power, axis=1)) * (1.0 / (n_fft * dt)))  # rfftfreq's
+
+
+@functools.lru_cache(maxsize=16)
+def _hann(n):
+    """``np.hanning(n)``, made once per length (a campaign's records share a few)."""
+    window = np.hanning(n)
+    window.flags.writeable = False
+    return window
 
 
 def _distance_to_nearest(points, sorted_samples):
@@ -187,6 +198,9 @@ def smooth(record):
     return Smoothed(grid, X, acc, interior, f, window, first)
 
 
+LINEAR_NAMES = frozenset({"K1", "K3", "K5", "K6", "K8", "K10"})
+
+
 def equation_error(model, smoothed, linear_only=False, scales=None):
     """Least-squares K (and linear effect parameters) from smoothed accelerations.
 
@@ -205,38 +219,49 @@ def equation_error(model, smoothed, linear_only=False, scales=None):
     -------
     ndarray of shape (n_params,)
     """
-    theta = np.zeros(len(model.parameters))
-    linear_names = {"K1", "K3", "K5", "K6", "K8", "K10"}
+    return equation_errors(model, smoothed, (linear_only,), scales)[0]
+
+
+def equation_errors(model, smoothed, linear_only=(False, True), scales=None):
+    """:func:`equation_error` for each ``linear_only`` choice, the regressors made once."""
+    thetas = [np.zeros(len(model.parameters)) for _ in linear_only]
     for axis in (0, 1):
         rows = [i for i in range(len(model.term_int)) if model.term_int[i, 0] == axis]
-        if linear_only:
-            rows = [i for i in rows if model.names[model.term_int[i, 3]] in linear_names]
-        columns, target = [], []
-        for r, s in enumerate(smoothed):
-            x = s.X[s.interior]
-            d2 = x[:, 0] ** 2 + x[:, 2] ** 2
-            block = np.empty((len(x), len(rows)))
-            for c, i in enumerate(rows):
-                _, kind, v, _, _ = model.term_int[i]
-                width = model.term_width[i]
-                if kind == TANH:
-                    # a sign of the smoothed rate is noise where the motion stands still
-                    # (dry friction holding it): widen it past the rate's noise there
-                    width = max(width, EE_SIGN_WIDTH * np.max(np.abs(s.X[:, v])))
-                g, _, _ = regressor(kind, x[:, v], d2, width)
-                block[:, c] = model.term_sign[i] * g
-                if scales is not None:
-                    block[:, c] *= scales[r, model.term_int[i, 3]]
-            columns.append(block)
-            target.append(s.acc[s.interior, axis])
-        A = np.vstack(columns)
-        b = np.concatenate(target)
-        scale = np.linalg.norm(A, axis=0)
-        scale[scale == 0] = 1.0
-        coef, *_ = np.linalg.lstsq(A / scale, b, rcond=None)
+        A, b = _regressors(model, smoothed, rows, axis, scales)
+        norms = np.linalg.norm(A, axis=0)
+        for theta, linear in zip(thetas, linear_only, strict=True):
+            # the linear candidate: the same columns (and their norms) of the same matrix
+            names = [model.names[model.term_int[i, 3]] for i in rows]
+            chosen = [c for c, name in enumerate(names) if not linear or name in LINEAR_NAMES]
+            scale = norms[chosen]
+            scale[scale == 0] = 1.0
+            coef, *_ = np.linalg.lstsq(A[:, chosen] / scale, b, rcond=None)
+            for k, c in enumerate(chosen):
+                theta[model.term_int[rows[c], 3]] += coef[k] / scale[k]
+    return thetas
+
+
+def _regressors(model, smoothed, rows, axis, scales):
+    """The regression of one axis: its terms' regressors (columns) and its accelerations."""
+    columns, target = [], []
+    for r, s in enumerate(smoothed):
+        x = s.X[s.interior]
+        d2 = x[:, 0] ** 2 + x[:, 2] ** 2
+        block = np.empty((len(x), len(rows)))
         for c, i in enumerate(rows):
-            theta[model.term_int[i, 3]] += coef[c] / scale[c]
-    return theta
+            _, kind, v, _, _ = model.term_int[i]
+            width = model.term_width[i]
+            if kind == TANH:
+                # a sign of the smoothed rate is noise where the motion stands still
+                # (dry friction holding it): widen it past the rate's noise there
+                width = max(width, EE_SIGN_WIDTH * np.max(np.abs(s.X[:, v])))
+            g, _, _ = regressor(kind, x[:, v], d2, width)
+            block[:, c] = model.term_sign[i] * g
+            if scales is not None:
+                block[:, c] *= scales[r, model.term_int[i, 3]]
+        columns.append(block)
+        target.append(s.acc[s.interior, axis])
+    return np.vstack(columns), np.concatenate(target)
 
 
 def initial_state(smoothed):

@@ -169,7 +169,9 @@ class Model:
         if rows is None:
             rows = np.zeros((0, 2, len(self.parameters) + 4))
         # readout terms do not depend on the state: the kernel compares z minus them
-        z = np.asarray(z, dtype=float) - self.readout_offsets(t, theta)
+        z = np.asarray(z, dtype=float)
+        if len(self.readout):
+            z = z - self.readout_offsets(t, theta)
         return integrate_normal(
             *self._kernel_arguments(t, theta, x0, steps),
             self.friction,

@@ -29,9 +29,13 @@ class Problem:
         self.scales = np.ones((len(records), self.n_global)) if scales is None else scales
         self.varies = bool(np.any(self.scales != 1.0))
         self.n = self.n_global + 4 * len(records)
-        self.z = [np.nan_to_num(r.measured) for r in records]
+        measured = [r.measured for r in records]
+        self.z = [np.nan_to_num(m) for m in measured]
         # a locked axis of a one-axis release is not a measurement
-        self.mask = [np.isfinite(r.measured) & r.measured_axes[None, :] for r in records]
+        self.mask = [
+            np.isfinite(m) & r.measured_axes[None, :]
+            for m, r in zip(measured, records, strict=True)
+        ]
         if ends is not None:
             # a window: each record's samples after its end time leave the objective
             self.mask = [m & (r.t <= end)[:, None] for m, r, end in zip(self.mask, records, ends,
@@ -59,15 +63,19 @@ class Problem:
                 self.held[name] = f"no record measures {('alpha', 'beta')[axis]}"
         # largest delta^2 of the data: the yardstick of the delta^2 terms' identifiability
         self.delta2_max = max(
-            float(np.nanmax(np.where(m, r.measured, 0.0) ** 2 @ np.ones(2)))
-            for r, m in zip(records, self.mask, strict=True)
+            float(np.nanmax(np.where(m, values, 0.0) ** 2 @ np.ones(2)))
+            for values, m in zip(measured, self.mask, strict=True)
         )
+        self._columns = [
+            np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
+            for r in range(len(records))
+        ]
         # step plans of the automatic start's own integration (None: plan from scratch)
         self.start_plans = None
 
     def columns(self, r):
         """Indices of record r's unknowns: the global parameters, then its initial state."""
-        return np.r_[np.arange(self.n_global), self.n_global + 4 * r + np.arange(4)]
+        return self._columns[r]
 
     def free(self):
         """Boolean mask of the unknowns being estimated."""

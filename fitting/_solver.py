@@ -117,21 +117,32 @@ def _stalled(problem, p, iteration, ev, R, M, Jw, vw, plans, free):
     return _Outcome(p, "stalled", message, iteration, ev, R, M, Jw, vw, plans, free)
 
 
-def _hold_unpinned(problem, p, M, free):
-    """Hold the unknowns the data cannot pin; True when any was newly held.
+def _scaled(M, g, free):
+    """The free unknowns' normal equations scaled to a unit diagonal: (Ms, gs, d).
 
-    Two tests (a parameter with no information at all makes the fit singular instead): a
-    direction of the scaled information matrix below CONDITION_FLOOR (the global parameter
-    leading it is held at its current value); a delta^2 term whose Cramer-Rao bound times
-    the largest delta^2 of the data exceeds the linear term it corrects (the records cannot
-    tell the correction from zero at any amplitude they reach: held at zero, its prior).
+    ``d`` is the square root of the diagonal; where it is zero (no information at all)
+    Ms and gs are not finite and the caller reports the fit singular.
     """
-    names = [n for n, f in zip(problem.names, free, strict=True) if f]
     Mf = M[np.ix_(free, free)]
     d = np.sqrt(np.clip(np.diag(Mf), 0.0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return Mf / np.outer(d, d), g[free] / d, d
+
+
+def _hold_unpinned(problem, p, Ms, d, free):
+    """Hold the unknowns the data cannot pin; True when any was newly held.
+
+    ``Ms`` and ``d``: the free block of the information matrix scaled by ``d``, the root
+    of its diagonal (see :func:`_scaled`). Two tests (a parameter with no information at
+    all makes the fit singular instead): a direction of the scaled information matrix below
+    CONDITION_FLOOR (the global parameter leading it is held at its current value); a
+    delta^2 term whose Cramer-Rao bound times the largest delta^2 of the data exceeds the
+    linear term it corrects (the records cannot tell the correction from zero at any
+    amplitude they reach: held at zero, its prior).
+    """
     if not np.all(d > 0):
         return False  # no information at all: the loop reports the fit singular
-    Ms = Mf / np.outer(d, d)
+    names = [n for n, f in zip(problem.names, free, strict=True) if f]
     w, V = np.linalg.eigh(Ms)
     if w[0] < CONDITION_FLOOR * w[-1]:
         weights = np.abs(V[:, 0]) * np.array([n in problem.model.names for n in names])
@@ -188,7 +199,8 @@ def levenberg_marquardt(problem, p, options, plans=None):
         R = problem.noise_scale(ev["srsq"])
         M, g, Jw, vw = problem.normal_equations(ev, R)
         free = problem.free()
-        while free.any() and _hold_unpinned(problem, p, M, free):
+        Ms, gs, d = _scaled(M, g, free)
+        while free.any() and _hold_unpinned(problem, p, Ms, d, free):
             free = problem.free()
             ev = problem.evaluate(p, plans, sens=True)
             if not ev["ok"]:
@@ -197,15 +209,13 @@ def levenberg_marquardt(problem, p, options, plans=None):
             R = problem.noise_scale(ev["srsq"])
             M, g, Jw, vw = problem.normal_equations(ev, R)
             cost = problem.objective(ev["srsq"])
-        Mf, gf = M[np.ix_(free, free)], g[free]
-        d = np.sqrt(np.diag(Mf))
+            Ms, gs, d = _scaled(M, g, free)
         if not np.all(d > 0):
             names = [n for n, f in zip(problem.names, free, strict=True) if f]
             blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
             what = ", ".join(n for n in blind if n in problem.model.names) or "an initial condition"
             return _Outcome(p, "singular", f"the data carry no information on {what}",
                             iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
-        Ms, gs = Mf / np.outer(d, d), gf / d
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
         gn = solve_damped(Ms, gs, 1e-12)
         predicted = float(gs @ gn) if gn is not None else np.inf

@@ -106,6 +106,9 @@ class Options:
     progress: Callable | None = None
 
 
+_DEFAULT_OPTIONS = Options()
+
+
 def _check_axes(records, model):
     """Refuse effects that act on, or read, an axis that no record measures."""
     measured = np.any([r.measured_axes for r in records], axis=0)
@@ -327,7 +330,9 @@ def _options(options, kwargs):
             f"unknown fit option(s) {', '.join(unknown)}; "
             f"choose from {', '.join(Options.__dataclass_fields__)}"
         )
-    return replace(options or Options(), **kwargs)
+    options = options or _DEFAULT_OPTIONS
+    # Options is frozen and checks itself at construction: no copy without overrides
+    return replace(options, **kwargs) if kwargs else options
 
 
 def score_test(records, effects, current, options=None, **kwargs):

@@ -154,11 +154,14 @@ def smooth(record):
     n = max(int(round((t[-1] - t[0]) / dt)) + 1, len(t))
     grid = t[0] + dt * np.arange(n)
     channels, gaps = [], np.zeros(n, dtype=bool)
+    # every grid point beside its own sample: a complete channel has no gap to look for
+    beside = n == len(t) and float(np.max(np.abs(grid - t))) <= 1.5 * dt
     for y in (record.alpha, record.beta):
         ok = np.isfinite(y)
         channels.append(np.interp(grid, t[ok], y[ok]))
         # a grid point is unreliable when it is far from any measured sample
-        gaps |= _distance_to_nearest(grid, t[ok]) > 1.5 * dt
+        if not (beside and ok.all()):
+            gaps |= _distance_to_nearest(grid, t[ok]) > 1.5 * dt
     # the dominant frequency from block means of at most FREQUENCY_SAMPLES (its resolution
     # is set by the record's duration, not by its rate)
     q0 = -(-n // FREQUENCY_SAMPLES)

@@ -7,6 +7,8 @@ objective, the RK4 step plans and the coloured-residual correction. The loop tha
 is ``fitting._solver``; the set-up and the public entry points are ``fitting._estimate``.
 """
 
+import math
+
 import numpy as np
 
 from fitting._terms import STATE_NAMES
@@ -156,9 +158,13 @@ class Problem:
         return np.maximum(srsq, tiny) / np.maximum(self.n_obs, 1)
 
     def objective(self, srsq):
+        # two channels: scalar arithmetic (numpy's per-call cost is most of this otherwise)
         if self.fixed_weights:
-            return float(np.sum(srsq))
-        return float(np.sum(self.n_obs * np.log(np.maximum(srsq, 1e-300))))
+            return float(srsq[0]) + float(srsq[1])
+        n0, n1 = int(self.n_obs[0]), int(self.n_obs[1])
+        return n0 * math.log(max(float(srsq[0]), 1e-300)) + n1 * math.log(
+            max(float(srsq[1]), 1e-300)
+        )
 
     def normal_equations(self, ev, R):
         """Information matrix, gradient and the whitened residuals at noise scale R.

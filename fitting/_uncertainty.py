@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
-import scipy.linalg
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from fitting._integrate import lagged_products_direct
 
@@ -105,11 +105,9 @@ def _lagged_sums(x, lags):
     n = len(x)
     size = scipy.fft.next_fast_len(n + lags + 1, real=True)
     spectra = scipy.fft.rfft(x, size, axis=0)
-    out = np.empty((lags + 1, 2, 2))
-    for a in range(2):
-        for b in range(2):
-            out[:, a, b] = scipy.fft.irfft(np.conj(spectra[:, a]) * spectra[:, b], size)[: lags + 1]
-    return out
+    # the four cross spectra (a, b), each transformed back on its own contiguous row
+    cross = (np.conj(spectra.T)[:, None, :] * spectra.T[None, :, :]).reshape(4, -1)
+    return scipy.fft.irfft(cross, size, axis=1)[:, : lags + 1].T.reshape(lags + 1, 2, 2)
 
 
 def lag_weights(residuals, masks, bandwidth):
@@ -187,10 +185,15 @@ def sandwich_covariance(middle, residuals, masks, information, correct=True):
     -------
     Covariance
     """
-    try:
-        factor = scipy.linalg.cho_factor(information)
-        inverse = scipy.linalg.cho_solve(factor, np.eye(len(information)))
-    except (np.linalg.LinAlgError, ValueError):
+    # LAPACK's Cholesky factor and solve called directly: scipy.linalg.cho_factor and
+    # cho_solve call the same two, after checks that cost more than they do at this size
+    if not np.all(np.isfinite(information)):
+        return Covariance(None, 0, np.nan)
+    factor, info = dpotrf(information, lower=False, clean=False)
+    if info != 0:
+        return Covariance(None, 0, np.nan)
+    inverse, info = dpotrs(factor, np.eye(len(information)), lower=False)
+    if info != 0:
         return Covariance(None, 0, np.nan)
     if not correct:
         return Covariance(inverse, 0, 1.0, inverse)

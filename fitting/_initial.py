@@ -228,42 +228,43 @@ def equation_error(model, smoothed, linear_only=False, scales=None):
 def equation_errors(model, smoothed, linear_only=(False, True), scales=None):
     """:func:`equation_error` for each ``linear_only`` choice, the regressors made once."""
     thetas = [np.zeros(len(model.parameters)) for _ in linear_only]
+    terms = model.term_int.tolist()
+    A, b = _regressors(model, smoothed, terms, scales)
     for axis in (0, 1):
-        rows = [i for i in range(len(model.term_int)) if model.term_int[i, 0] == axis]
-        A, b = _regressors(model, smoothed, rows, axis, scales)
-        norms = np.linalg.norm(A, axis=0)
+        rows = [i for i, term in enumerate(terms) if term[0] == axis]
+        names = [model.names[terms[i][3]] for i in rows]
+        A_axis = A[:, rows]
+        norms = np.linalg.norm(A_axis, axis=0)
         for theta, linear in zip(thetas, linear_only, strict=True):
             # the linear candidate: the same columns (and their norms) of the same matrix
-            names = [model.names[model.term_int[i, 3]] for i in rows]
             chosen = [c for c, name in enumerate(names) if not linear or name in LINEAR_NAMES]
             scale = norms[chosen]
             scale[scale == 0] = 1.0
-            coef, *_ = np.linalg.lstsq(A[:, chosen] / scale, b, rcond=None)
+            coef, *_ = np.linalg.lstsq(A_axis[:, chosen] / scale, b[:, axis], rcond=None)
             for k, c in enumerate(chosen):
-                theta[model.term_int[rows[c], 3]] += coef[k] / scale[k]
+                theta[terms[rows[c]][3]] += coef[k] / scale[k]
     return thetas
 
 
-def _regressors(model, smoothed, rows, axis, scales):
-    """The regression of one axis: its terms' regressors (columns) and its accelerations."""
+def _regressors(model, smoothed, terms, scales):
+    """The regressions' matrix, one column per term, and their targets (alpha'', beta'')."""
     columns, target = [], []
     for r, s in enumerate(smoothed):
         x = s.X[s.interior]
         d2 = x[:, 0] ** 2 + x[:, 2] ** 2
-        block = np.empty((len(x), len(rows)))
-        for c, i in enumerate(rows):
-            _, kind, v, _, _ = model.term_int[i]
-            width = model.term_width[i]
+        block = np.empty((len(x), len(terms)))
+        for c, (_, kind, v, p, _) in enumerate(terms):
+            width = model.term_width[c]
             if kind == TANH:
                 # a sign of the smoothed rate is noise where the motion stands still
                 # (dry friction holding it): widen it past the rate's noise there
                 width = max(width, EE_SIGN_WIDTH * np.max(np.abs(s.X[:, v])))
             g, _, _ = regressor(kind, x[:, v], d2, width)
-            block[:, c] = model.term_sign[i] * g
+            block[:, c] = model.term_sign[c] * g
             if scales is not None:
-                block[:, c] *= scales[r, model.term_int[i, 3]]
+                block[:, c] *= scales[r, p]
         columns.append(block)
-        target.append(s.acc[s.interior, axis])
+        target.append(s.acc[s.interior])
     return np.vstack(columns), np.concatenate(target)
 
 

@@ -1,5 +1,6 @@
 """A model: the baseline terms plus chosen effects, compiled into term tables."""
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,7 @@ class Model:
     friction_sign: np.ndarray
     readout: np.ndarray
 
-    @property
+    @functools.cached_property
     def names(self):
         """Parameter names in vector order."""
         return tuple(p.name for p in self.parameters)

@@ -1,6 +1,6 @@
 """Fit cost against the size of the work: frame rate, number of releases, record length.
 
-    .venv/bin/python benchmarks/fit_scale.py [rates|releases|long|all] [--repeats 3]
+    .venv/bin/python benchmarks/fit_scale.py [rates|releases|long|all] [--rounds 5]
                                              [--long-samples 20000 200000 2000000]
 
 ``rates``: the Table-1 release (3 s from alpha = beta = 28 deg, 0.03 deg white noise) at
@@ -14,7 +14,10 @@ in a fresh process: fit time and the fit's peak memory (tracemalloc: every numpy
 fit allocates, above the record itself), to show time and memory proportional to length.
 
 Times are CPU seconds of the process (``time.process_time``; the machine is shared and wall
-time then measures the other jobs too) and wall seconds beside them; medians of the repeats.
+time then measures the other jobs too) and wall seconds beside them: medians over
+``--rounds`` interleaved rounds, each of which fits every case of the series (a short one
+several times for ~50 ms; the machine's speed drifts by up to 2x over seconds, and
+interleaved, a drift falls on every case alike).
 The truth is DOP853 at rtol 1e-13 (tests/conftest.py), independent of the fit's RK4.
 """
 
@@ -36,6 +39,7 @@ RATES = (250, 1000, 4000, 16_000, 50_000)
 RELEASES = (1, 2, 4, 8, 16)
 TARGET_SPREAD = 1.5  # largest / smallest time per sample within a series
 TARGET_SIGMA = 3.0
+ROUND_SECONDS = 0.05  # a case's share of a round: short fits repeated up to this long
 
 LONG = """
 import json, sys, time, tracemalloc
@@ -67,18 +71,44 @@ print(json.dumps({"cpu": cpu, "wall": wall, "peak": peak, "ok": bool(result),
 """
 
 
-def timed_fit(records, rig, repeats):
-    """Median CPU and wall seconds of fitting ``records`` afresh, and the last result."""
-    cpu, wall = [], []
-    for _ in range(repeats):
-        # fresh record objects: nothing cached from an earlier fit (the smoothing is cached
-        # per record object)
-        fresh = [fitting.record_from_arrays(r.t, r.alpha, r.beta, name=r.name) for r in records]
-        c, w = time.process_time(), time.perf_counter()
-        result = fitting.fit(fresh, rig)
-        cpu.append(time.process_time() - c)
-        wall.append(time.perf_counter() - w)
-    return statistics.median(cpu), statistics.median(wall), result
+def timed_fit(records, rig):
+    """CPU and wall seconds of fitting ``records`` afresh, and the result."""
+    # fresh record objects: nothing cached from an earlier fit (the smoothing is cached per
+    # record object)
+    fresh = [fitting.record_from_arrays(r.t, r.alpha, r.beta, name=r.name) for r in records]
+    c, w = time.process_time(), time.perf_counter()
+    result = fitting.fit(fresh, rig)
+    return time.process_time() - c, time.perf_counter() - w, result
+
+
+def series(cases, rig, rounds):
+    """Rows (key, samples, result, CPU, wall) of each case, medians over interleaved rounds.
+
+    Each round fits every case in order (a short one a few times, ~ROUND_SECONDS, its
+    median the round's value): the machine's speed drifts over seconds (other jobs, its
+    clock), and a drift then falls on every case alike instead of on the cases fitted
+    during it.
+    """
+    times = {key: ([], []) for key, _ in cases}
+    results, fits = {}, {}
+    for key, records in cases:  # a first pass: how many fits make ~50 ms of a case
+        cpu, _, _ = timed_fit(records, rig)
+        fits[key] = max(1, int(ROUND_SECONDS / max(cpu, 1e-6)))
+    for _ in range(rounds):
+        for key, records in cases:
+            # a short case fitted a few times in a row: a round's value is their median
+            cpu, wall = [], []
+            for _ in range(fits[key]):
+                c, w, results[key] = timed_fit(records, rig)
+                cpu.append(c)
+                wall.append(w)
+            times[key][0].append(statistics.median(cpu))
+            times[key][1].append(statistics.median(wall))
+    return [
+        (key, sum(len(r) for r in records), results[key], statistics.median(times[key][0]),
+         statistics.median(times[key][1]))
+        for key, records in cases
+    ]  # fmt: skip
 
 
 def worst_sigma(result):
@@ -103,29 +133,23 @@ def table(rows, label):
     return spread <= TARGET_SPREAD and converged
 
 
-def rates(rig, repeats):
-    rows = []
+def rates(rig, rounds):
+    cases = []
     for rate in RATES:
         t = np.arange(int(3 * rate)) / rate
         X = reference_motion(TABLE1, t, np.radians([28.0, 0.0, 28.0, 0.0]))
-        record = noisy_record(t, X, np.radians(0.03), seed=2026)
-        cpu, wall, result = timed_fit([record], rig, repeats if rate <= 4000 else 1)
-        rows.append((f"{rate}/s", len(t), result, cpu, wall))
-    return table(rows, "rate")
+        cases.append((f"{rate}/s", [noisy_record(t, X, np.radians(0.03), seed=2026)]))
+    return table(series(cases, rig, rounds), "rate")
 
 
-def releases(rig, repeats):
+def releases(rig, rounds):
     rng = np.random.default_rng(11)
     t = np.arange(750) / 250.0
     pool = []
     for i in range(max(RELEASES)):
         X = reference_motion(TABLE1, t, random_release(rng))
         pool.append(noisy_record(t, X, np.radians(0.03), seed=100 + i, name=f"r{i}"))
-    rows = []
-    for k in RELEASES:
-        cpu, wall, result = timed_fit(pool[:k], rig, repeats if k <= 4 else 1)
-        rows.append((f"{k} rec", 750 * k, result, cpu, wall))
-    return table(rows, "releases")
+    return table(series([(f"{k} rec", pool[:k]) for k in RELEASES], rig, rounds), "releases")
 
 
 def long(samples):
@@ -155,7 +179,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", nargs="?", default="all", choices=("rates", "releases", "long",
                                                                    "all"))  # fmt: skip
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="interleaved rounds of every case (medians)")  # fmt: skip
     parser.add_argument("--long-samples", type=int, nargs="+",
                         default=[20_000, 200_000, 2_000_000])  # fmt: skip
     args = parser.parse_args(argv)
@@ -165,9 +190,9 @@ def main(argv=None):
     fitting.fit(warm, rig)  # compile (numba caches to disk) and warm up
     ok = True
     if args.part in ("rates", "all"):
-        ok &= rates(rig, args.repeats)
+        ok &= rates(rig, args.rounds)
     if args.part in ("releases", "all"):
-        ok &= releases(rig, args.repeats)
+        ok &= releases(rig, args.rounds)
     if args.part in ("long", "all"):
         ok &= long(args.long_samples)
     print("PASS" if ok else "FAIL")

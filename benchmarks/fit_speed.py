@@ -13,7 +13,9 @@ eight coefficients (sigma from our fit's Cramer-Rao bound).
 Each repeat fits a fresh copy of the record (nothing cached from the last fit but the
 Savitzky-Golay kernels of its window). Times are wall and CPU (``time.process_time``) of
 this process: on a shared machine the wall time counts the other jobs too, so the target is
-checked on both and the ratio to scipy on the same clock.
+checked on both and the ratio to scipy on the same clock. Ours are timed in two blocks of
+``--repeats`` fits, before and after scipy's (the medians over both): the machine's speed
+drifts by up to 2x over seconds, and scipy's fit takes seconds.
 
 ``--against DIR`` times another version of ``fitting`` on the same record instead of scipy:
 DIR holds its ``fitting`` and ``stabfit_common`` packages (e.g. ``git archive REV fitting
@@ -139,13 +141,18 @@ def main():
     started_cpu = time.process_time()
     theirs, theirs_s = scipy_fit(record, p0)
     theirs_cpu = time.process_time() - started_cpu
+    # ours again after scipy's seconds: the machine's speed drifts by up to 2x over seconds,
+    # and the medians of both blocks then see what scipy's fit saw
+    after, after_cpu, _ = time_fits(record, rig, args.repeats)
+    ours_ms = statistics.median(times + after) * 1e3
+    ours_cpu_ms = statistics.median(cpu + after_cpu) * 1e3
     theirs_err = coefficient_errors(theirs.x[:10], rig, std)
     ratio = theirs_s * 1e3 / ours_ms
     ratio_cpu = theirs_cpu * 1e3 / ours_cpu_ms
 
     print("Table-1 record: 750 samples x 2 axes, 14 unknowns, automatic start")
     print(f"{'':34}{'stabfit':>14}{'scipy':>14}")
-    print(f"{'wall [ms] (ours: median of ' + str(args.repeats) + ')':34}{ours_ms:>14.2f}"
+    print(f"{'wall [ms] (ours: median of 2 x ' + str(args.repeats) + ')':34}{ours_ms:>14.2f}"
           f"{theirs_s * 1e3:>14.0f}")  # fmt: skip
     print(f"{'CPU [ms]':34}{ours_cpu_ms:>14.2f}{theirs_cpu * 1e3:>14.0f}")
     print(f"{'iterations / function evaluations':34}{ours.iterations:>14d}{theirs.nfev:>14d}")

@@ -3,17 +3,24 @@
 The kernels (``@numba.njit(cache=True)``) compile at their first call and numba keeps the
 machine code in each package's ``__pycache__`` (``<module>.<kernel>-<line>.pyXY.nbi`` index
 and ``.nbc`` data), so only the first run after an install or an edit pays for it. Before a
-command runs, :func:`pending` looks for those index files without importing numba or the
-packages: a kernel module without any index file (a fresh install) will compile. Kernels that
-only some films call (a scratch on the film) and numba's own staleness rules (an edited
-source) can still compile unannounced; those cost a second or two, not the whole compile.
+command runs, :func:`pending` reads those index files without importing numba or the
+packages: a kernel module will compile when none of its index files carries the key its
+sources give now (``stabfit_common.key_caches``: the hash of the module and of every module
+it imports, and numba's version), so a fresh install and an update that changed any of them
+are announced alike. Kernels that only some films call (a scratch on the film) can still
+compile unannounced; those cost a second or two, not the whole compile.
 """
 
+import functools
+import io
 import os
+import pickle
 import re
 import subprocess
 import sys
 from pathlib import Path
+
+from stabfit_common import kernel_stamp, keyed_modules
 
 #: Kernel modules each command calls, and roughly how long their first compile takes on a
 #: 2-core machine [s] (CPU time of numba's compile events with an empty cache,
@@ -49,22 +56,27 @@ COMMANDS = {
     "synth": ("synth",),
 }
 _KERNEL = re.compile(r"^@numba\.njit\(cache=True[,)]", re.M)
+#: the module-level call that keys a kernel module's cache, and the module names it gives
+_KEYED = re.compile(r"^key_caches\(\s*globals\(\)(?P<names>[^)]*)\)", re.M)
 
 
+@functools.cache
 def _root(package):
     here = Path(__file__).resolve().parent.parent / package
     return here if here.is_dir() else None
 
 
 def _stale(package, module):
+    """Whether ``package.module`` has cached kernels that its next call will compile."""
     root = _root(package)
     if root is None:
         return False
     source = root / f"{module}.py"
     try:
-        if not _KERNEL.search(source.read_text(encoding="utf-8")):
-            return False
+        text = source.read_text(encoding="utf-8")
     except OSError:
+        return False
+    if not _KERNEL.search(text):
         return False
     tag = f".py{sys.version_info.major}{sys.version_info.minor}.nbi"
     try:
@@ -75,7 +87,79 @@ def _stale(package, module):
         ]
     except OSError:
         index = []
-    return not index
+    if not index:
+        return True
+    key = _current_key(package, module, text)
+    if key is None:
+        return False  # not keyed by stabfit: numba's own rules, unannounced
+    for path in index:
+        found = _index_key(path)
+        if found is None or found == key:
+            return False  # compiled from these sources (or an index this cannot read)
+    return True
+
+
+def _module_file(name):
+    """The source file of project module ``name`` beside this checkout, or None."""
+    root = _root(name.split(".")[0])
+    if root is None:
+        return None
+    path = root.joinpath(*name.split(".")[1:])
+    path = path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+    return path if path.is_file() else None
+
+
+def _current_key(package, module, text):
+    """(numba version, stamp) the kernels of ``package.module`` get from the sources now."""
+    keyed = _KEYED.search(text)
+    version = _numba_version()
+    if keyed is None or version is None:
+        return None
+    names = re.findall(r'"([\w.]+)"', keyed.group("names"))
+    files = [_module_file(name) for name in keyed_modules(f"{package}.{module}", names)]
+    if None in files:
+        return None
+    return version, kernel_stamp(files)
+
+
+@functools.cache
+def _numba_version():
+    from importlib import metadata
+
+    try:
+        return metadata.version("numba")
+    except metadata.PackageNotFoundError:
+        return None
+
+
+class _Anything:
+    """Whatever an index's pickle builds besides its key (numba's types): nothing."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __setstate__(self, state):
+        pass
+
+
+class _KeyReader(pickle.Unpickler):
+    def find_class(self, module, name):
+        return _Anything
+
+
+def _index_key(path):
+    """(numba version, stamp) a numba index file was written with, or None if unreadable.
+
+    numba writes its version, then (stamp, overloads): the overloads' numba types are read
+    as placeholders, so numba is not imported and no code of the file runs.
+    """
+    try:
+        with open(path, "rb") as f:
+            version = pickle.load(f)
+            stamp, _ = _KeyReader(io.BytesIO(f.read())).load()
+    except Exception:  # noqa: BLE001 - any unreadable index: leave it to numba
+        return None
+    return version, stamp
 
 
 def pending(command, parallel=True):

@@ -31,7 +31,7 @@ from stabfit_common._files import (
     write_text_atomic,
     writing,
 )
-from stabfit_common._kernel_cache import key_caches
+from stabfit_common._kernel_cache import kernel_stamp, key_caches, keyed_modules
 from stabfit_common._options import (
     Rule,
     a_callable,
@@ -100,7 +100,9 @@ __all__ = [
     "file_mode",
     "folder_mode",
     "instance_of",
+    "kernel_stamp",
     "key_caches",
+    "keyed_modules",
     "lock_path",
     "make_temp_folder",
     "non_negative",

@@ -10,18 +10,24 @@ module to one hash of the module and of all the modules its kernels are made fro
 edit of any of them compiles them afresh.
 """
 
-import hashlib
 import sys
 import warnings
 from pathlib import Path
 
 
 def kernel_stamp(paths):
-    """The cache key of kernels compiled from the source files ``paths`` (bytes)."""
+    """The cache key of kernels compiled from the source files ``paths``, in order (bytes)."""
+    import hashlib  # here: the command line imports this module to answer --help
+
     digest = hashlib.sha256()
     for path in paths:
         digest.update(Path(path).read_bytes())
     return digest.digest()
+
+
+def keyed_modules(name, modules):
+    """The modules whose sources key the kernels of module ``name``, in hashing order."""
+    return sorted({name, *modules})
 
 
 def key_caches(namespace, *modules):
@@ -38,8 +44,11 @@ def key_caches(namespace, *modules):
     int
         How many kernels were keyed.
     """
-    paths = [namespace["__file__"]] + [sys.modules[name].__file__ for name in modules]
-    stamp = kernel_stamp(sorted(set(paths)))
+    own = namespace["__name__"]
+    stamp = kernel_stamp(
+        namespace["__file__"] if name == own else sys.modules[name].__file__
+        for name in keyed_modules(own, modules)
+    )
     # the kernels it imported are keyed where they are defined (keyed here too, they would
     # change key with the modules a process happens to import, and compile every time)
     imported = {id(v) for name in modules for v in vars(sys.modules[name]).values()}

@@ -122,3 +122,25 @@ def test_every_kernel_module_keys_its_cache_to_every_module_it_is_made_from():
         assert keyed == closure, (
             f"{where}: key_caches names {sorted(keyed)}, imports {sorted(closure)}"
         )
+
+
+def test_the_compile_announcement_sees_a_cache_its_sources_no_longer_give(tmp_path, monkeypatch):
+    """After an update of a module the kernels are made from, the compile is announced."""
+    from stabfit import _kernels
+
+    package = tmp_path / "kpk"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "caller.py").write_text(CALLER)
+    (package / "callee.py").write_text(CALLEE.format(offset=1.0))
+    monkeypatch.setattr(_kernels, "_root", lambda name: tmp_path / name)
+    assert _kernels._stale("kpk", "caller")  # a fresh install: no index file at all
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}  # in the tree
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
+    assert list((package / "__pycache__").glob("caller.doubled-*.nbi"))
+    assert not _kernels._stale("kpk", "caller")  # compiled from these sources
+    (package / "callee.py").write_text(CALLEE.format(offset=100.0))
+    assert _kernels._stale("kpk", "caller")  # the index is there, but of the old callee
+    subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
+    assert not _kernels._stale("kpk", "caller")

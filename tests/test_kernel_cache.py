@@ -144,3 +144,22 @@ def test_the_compile_announcement_sees_a_cache_its_sources_no_longer_give(tmp_pa
     assert _kernels._stale("kpk", "caller")  # the index is there, but of the old callee
     subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
     assert not _kernels._stale("kpk", "caller")
+
+
+def test_the_announcer_knows_every_kernel_module_and_reads_its_key():
+    """stabfit._kernels lists every kernel module and rebuilds the key each one's call gives."""
+    from stabfit import _kernels
+
+    listed = {f"{p}/{m}.py" for group in _kernels.MODULES.values() for p, m in group}
+    found = {
+        str(path.relative_to(ROOT))
+        for package in PACKAGES
+        for path in (ROOT / package).rglob("*.py")
+        if KERNEL.search(path.read_text(encoding="utf-8"))
+    }
+    assert found == listed
+    for group in _kernels.MODULES.values():
+        for package, module in group:
+            text = (ROOT / package / f"{module}.py").read_text(encoding="utf-8")
+            key = _kernels._current_key(package, module, text)
+            assert key is not None, f"{package}/{module}.py: its key_caches call is not read"

@@ -13,9 +13,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
-from scipy import signal
 
-from fitting._residual_tests import modal_frequencies
+from fitting._residual_tests import modal_frequencies, periodogram
 from fitting._rig import COEFFICIENT_NAMES
 from fitting._tables import correlated_pairs, max_delta
 from fitting._units import from_rad
@@ -97,7 +96,7 @@ def residual_spectrum(t, v):
     if filled is None:
         return np.array([]), np.array([])
     dt = float(np.median(np.diff(t)))
-    f, pxx = signal.periodogram(filled - filled.mean(), fs=1.0 / dt, window="hann")
+    f, pxx = periodogram(filled - filled.mean(), 1.0 / dt)
     return f[1:], pxx[1:]
 
 

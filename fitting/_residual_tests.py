@@ -1,10 +1,52 @@
 """Tests of what a fit left behind: whiteness, spectrum, cross-correlation, decay shape."""
 
 import numpy as np
-from scipy import signal, stats
+import scipy.fft
+from scipy import special
 
 WHITENESS_LAGS = 20
 WHITENESS_LEVEL = 0.001  # p-value below which residuals are called coloured
+
+
+# The periodogram and the analytic signal are written out here rather than taken from
+# scipy.signal (they are scipy.signal.periodogram(v, fs, window="hann") and
+# scipy.signal.hilbert to rounding; tests/test_diagnose.py checks both against them), and the
+# chi-square tail comes from scipy.special: importing scipy.signal and scipy.stats took
+# ~1.2 s of a command-line diagnosis, several times the diagnosis itself.
+
+
+def periodogram(v, fs):
+    """One-sided power spectral density of a series through a periodic Hann window.
+
+    Parameters
+    ----------
+    v : ndarray of shape (N,)
+        Uniformly sampled, finite; its mean is removed first.
+    fs : float
+        Sampling rate [Hz].
+
+    Returns
+    -------
+    f : ndarray of shape (N // 2 + 1,) [Hz]
+    pxx : ndarray of shape (N // 2 + 1,) [unit^2/Hz]
+    """
+    n = len(v)
+    window = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)
+    spectrum = scipy.fft.rfft((v - v.mean()) * window)
+    pxx = (spectrum.real**2 + spectrum.imag**2) / (fs * np.sum(window**2))
+    # every bin but zero (and Nyquist, for an even length) stands for its negative twin too
+    pxx[1 : (n + 1) // 2] *= 2.0
+    return scipy.fft.rfftfreq(n, 1.0 / fs), pxx
+
+
+def analytic_signal(y):
+    """The analytic signal y + i H[y] of a real series (its envelope is the modulus)."""
+    n = len(y)
+    spectrum = scipy.fft.fft(y)
+    # positive frequencies doubled, negative ones dropped (zero and Nyquist kept as they are)
+    spectrum[1 : (n + 1) // 2] *= 2.0
+    spectrum[n // 2 + 1 :] = 0.0
+    return scipy.fft.ifft(spectrum)
 
 
 def _channels(result):
@@ -54,7 +96,7 @@ def ljung_box(v, lags=WHITENESS_LAGS):
     n = len(v)
     rho = autocorrelation(v, lags)[1:]
     q = n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1)))
-    return float(q), float(stats.chi2.sf(q, lags))
+    return float(q), float(special.chdtrc(lags, q))  # P(chi2(lags) > q)
 
 
 def whiteness(result):
@@ -100,7 +142,7 @@ def spectrum(result, modal_hz):
     peaks = []
     for r, c, t, v in _channels(result):
         dt = float(np.median(np.diff(t)))
-        f, pxx = signal.periodogram(v - v.mean(), fs=1.0 / dt, window="hann")
+        f, pxx = periodogram(v - v.mean(), 1.0 / dt)
         f, pxx = f[1:], pxx[1:]
         i = int(np.argmax(pxx))
         # how far above the median level: a peak of white noise is ~ln(N) times the median
@@ -156,7 +198,7 @@ def decay_envelope(record):
             continue
         t = record.t
         y = np.interp(t, t[ok], y[ok])
-        env = np.abs(signal.hilbert(y - np.median(y)))
+        env = np.abs(analytic_signal(y - np.median(y)))
         n = len(t)
         keep = slice(n // 10, n - n // 10)
         tt, ee = t[keep], env[keep]
@@ -210,7 +252,7 @@ def characterise(result, budget=None):
         # a noise spike does not)
         _, p_white = ljung_box(v)
         dt = float(np.median(np.diff(t)))
-        f, pxx = signal.periodogram(v - v.mean(), fs=1.0 / dt, window="hann")
+        f, pxx = periodogram(v - v.mean(), 1.0 / dt)
         pxx = np.convolve(pxx, np.ones(3) / 3, mode="same")
         keep = f >= 4.0 / (t[-1] - t[0])
         if not keep.any():

@@ -319,3 +319,36 @@ def test_forcing_in_both_axes_is_named_with_its_frequency():
         assert abs(f - 9.0) < 4 * std + 1e-3
     assert d.gain["srsq_reduction_pct"] > 0 and d.gain["holdout_z"] > 1
     assert d.remaining["white"], d.remaining
+
+
+@pytest.mark.parametrize("n", [750, 751, 64, 33])
+def test_the_periodogram_and_the_envelope_are_scipy_signals(n):
+    """The residual tests' periodogram and analytic signal against scipy.signal's own.
+
+    Rounding only: the Hann window and the scaling are summed in another order (1e-12 of
+    the largest value is ~1e4 times double precision).
+    """
+    from scipy import signal
+
+    from fitting._residual_tests import analytic_signal, periodogram
+
+    rng = np.random.default_rng(n)
+    t = np.arange(n) / 250.0
+    v = np.sin(2 * np.pi * 3.1 * t) * np.exp(-t) + rng.normal(0.0, 0.3, n)
+    f, pxx = periodogram(v, 250.0)
+    f_ref, pxx_ref = signal.periodogram(v, fs=250.0, window="hann")
+    assert np.array_equal(f, f_ref)
+    assert np.max(np.abs(pxx - pxx_ref)) <= 1e-12 * np.max(pxx_ref)
+    assert int(np.argmax(pxx)) == int(np.argmax(pxx_ref))
+    z, z_ref = analytic_signal(v), signal.hilbert(v)
+    assert np.max(np.abs(z - z_ref)) <= 1e-12 * np.max(np.abs(z_ref))
+
+
+def test_the_whiteness_p_value_is_the_chi_square_tail():
+    from scipy import stats
+
+    from fitting._residual_tests import ljung_box
+
+    v = np.random.default_rng(3).normal(size=500)
+    q, p = ljung_box(v, 20)
+    assert p == pytest.approx(stats.chi2.sf(q, 20), rel=1e-12)

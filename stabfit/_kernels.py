@@ -11,6 +11,7 @@ are announced alike. Kernels that only some films call (a scratch on the film) c
 compile unannounced; those cost a second or two, not the whole compile.
 """
 
+import ast
 import functools
 import io
 import os
@@ -18,6 +19,7 @@ import pickle
 import re
 import subprocess
 import sys
+import tokenize
 from pathlib import Path
 
 from stabfit_common import kernel_stamp, keyed_modules
@@ -56,8 +58,9 @@ COMMANDS = {
     "synth": ("synth",),
 }
 _KERNEL = re.compile(r"^@numba\.njit\(cache=True[,)]", re.M)
-#: the module-level call that keys a kernel module's cache, and the module names it gives
-_KEYED = re.compile(r"^key_caches\(\s*globals\(\)(?P<names>[^)]*)\)", re.M)
+#: the module-level call that keys a kernel module's cache (its arguments: _keyed_names)
+_KEYED = re.compile(r"^key_caches\(", re.M)
+_IGNORED = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT}
 
 
 @functools.cache
@@ -92,11 +95,12 @@ def _stale(package, module):
     key = _current_key(package, module, text)
     if key is None:
         return False  # not keyed by stabfit: numba's own rules, unannounced
-    for path in index:
-        found = _index_key(path)
-        if found is None or found == key:
-            return False  # compiled from these sources (or an index this cannot read)
-    return True
+    found = [_index_key(path) for path in index]
+    if key in found:
+        return False  # compiled from these sources
+    # an index this cannot read (another numba's format) is left to numba, unannounced; one
+    # among readable ones is a leftover that numba never rewrites, and does not count
+    return any(f is not None for f in found)
 
 
 def _module_file(name):
@@ -115,11 +119,44 @@ def _current_key(package, module, text):
     version = _numba_version()
     if keyed is None or version is None:
         return None
-    names = re.findall(r'"([\w.]+)"', keyed.group("names"))
-    files = [_module_file(name) for name in keyed_modules(f"{package}.{module}", names)]
+    names = _keyed_names(text[keyed.start() :])
+    if names is None:
+        return None
+    modules = keyed_modules(f"{package}.{module}", names)
+    files = [_module_file(name) for name in modules]
     if None in files:
         return None
-    return version, kernel_stamp(files)
+    return version, kernel_stamp(zip(modules, files, strict=True))
+
+
+def _keyed_names(call):
+    """The module names of the ``key_caches(globals(), "pkg.mod", ...)`` call ``call`` opens.
+
+    None when its arguments are not globals() and plain strings. Read with the tokenizer,
+    so that comments, quotes of either kind and line breaks inside the call do not matter.
+    """
+    names, depth, rest = [], 0, []
+    try:
+        for token in tokenize.generate_tokens(io.StringIO(call).readline):
+            if token.type == tokenize.OP and token.string in "([{":
+                depth += 1
+            elif token.type == tokenize.OP and token.string in ")]}":
+                depth -= 1
+                if depth == 0:
+                    break
+            elif depth == 1 and token.type == tokenize.STRING:
+                names.append(ast.literal_eval(token.string))
+            elif depth >= 1 and token.type not in _IGNORED:
+                rest.append(token.string)
+    except (tokenize.TokenError, SyntaxError, ValueError):
+        return None
+    # what is left between the parentheses: globals() and the commas (one may trail)
+    given = "".join(rest)
+    return (
+        names
+        if given in ("globals" + "," * len(names), "globals" + "," * (len(names) + 1))
+        else None
+    )
 
 
 @functools.cache
@@ -150,12 +187,13 @@ class _KeyReader(pickle.Unpickler):
 def _index_key(path):
     """(numba version, stamp) a numba index file was written with, or None if unreadable.
 
-    numba writes its version, then (stamp, overloads): the overloads' numba types are read
-    as placeholders, so numba is not imported and no code of the file runs.
+    numba writes its version, then (stamp, overloads): both are read with every class or
+    function the file names replaced by a placeholder, so numba is not imported and no code
+    of the file runs.
     """
     try:
         with open(path, "rb") as f:
-            version = pickle.load(f)
+            version = _KeyReader(f).load()
             stamp, _ = _KeyReader(io.BytesIO(f.read())).load()
     except Exception:  # noqa: BLE001 - any unreadable index: leave it to numba
         return None

@@ -15,13 +15,19 @@ import warnings
 from pathlib import Path
 
 
-def kernel_stamp(paths):
-    """The cache key of kernels compiled from the source files ``paths``, in order (bytes)."""
+def kernel_stamp(sources):
+    """The cache key of kernels compiled from ``sources``: (module name, file) pairs, in order.
+
+    Each file enters with its module's name and its length, so that no two different sets
+    of sources (text moved from one file to the next, say) give the same key.
+    """
     import hashlib  # here: the command line imports this module to answer --help
 
     digest = hashlib.sha256()
-    for path in paths:
-        digest.update(Path(path).read_bytes())
+    for name, path in sources:
+        text = Path(path).read_bytes()
+        digest.update(f"{name}\0{len(text)}\0".encode())
+        digest.update(text)
     return digest.digest()
 
 
@@ -46,7 +52,7 @@ def key_caches(namespace, *modules):
     """
     own = namespace["__name__"]
     stamp = kernel_stamp(
-        namespace["__file__"] if name == own else sys.modules[name].__file__
+        (name, namespace["__file__"] if name == own else sys.modules[name].__file__)
         for name in keyed_modules(own, modules)
     )
     # the kernels it imported are keyed where they are defined (keyed here too, they would

@@ -7,11 +7,14 @@ second checks that every kernel module of the project names all it imports.
 """
 
 import ast
+import importlib
 import os
 import re
 import subprocess
 import sys
 from pathlib import Path
+
+import numba
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("fitting", "tracking", "synth", "stabfit_common", "stabfit")
@@ -142,6 +145,11 @@ def test_the_compile_announcement_sees_a_cache_its_sources_no_longer_give(tmp_pa
     assert not _kernels._stale("kpk", "caller")  # compiled from these sources
     (package / "callee.py").write_text(CALLEE.format(offset=100.0))
     assert _kernels._stale("kpk", "caller")  # the index is there, but of the old callee
+    # an unreadable leftover beside it (numba never rewrites an index of an old line) does
+    # not hide the update
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    (package / "__pycache__" / f"caller.doubled-1.{tag}.nbi").write_bytes(b"not a pickle")
+    assert _kernels._stale("kpk", "caller")
     subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
     assert not _kernels._stale("kpk", "caller")
 
@@ -162,4 +170,13 @@ def test_the_announcer_knows_every_kernel_module_and_reads_its_key():
         for package, module in group:
             text = (ROOT / package / f"{module}.py").read_text(encoding="utf-8")
             key = _kernels._current_key(package, module, text)
+            # the key numba will find in the index of each kernel the module defines
+            loaded = importlib.import_module(f"{package}.{module}")
+            stamps = {
+                value._cache._cache_file._source_stamp
+                for value in vars(loaded).values()
+                if isinstance(value, numba.core.dispatcher.Dispatcher)
+                and value.py_func.__module__ == loaded.__name__
+            }
             assert key is not None, f"{package}/{module}.py: its key_caches call is not read"
+            assert stamps == {key[1]} and key[0] == numba.__version__, f"{package}/{module}.py"

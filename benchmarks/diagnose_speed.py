@@ -43,16 +43,17 @@ def measure(repeats):
 
     rig = fitting.default_rig()
     fitting.diagnose(hidden_record({"coulomb_friction_pitch": 0.2}, 0), rig)  # warm-up
-    out = {}
-    for label, effects in CASES.items():
-        record = hidden_record(effects, 42)
-        times, cpu = [], []
-        for _ in range(repeats):
+    records = {label: hidden_record(effects, 42) for label, effects in CASES.items()}
+    out = {label: {"wall": [], "cpu": [], "named": []} for label in CASES}
+    # the repeats in rounds over the cases: the machine's speed drifts over seconds, and a
+    # drift then falls on every case alike
+    for _ in range(repeats):
+        for label, record in records.items():
             started, started_cpu = time.perf_counter(), time.process_time()
             d = fitting.diagnose(record, rig)
-            times.append(time.perf_counter() - started)
-            cpu.append(time.process_time() - started_cpu)
-        out[label] = {"wall": times, "cpu": cpu, "named": list(d.effects)}
+            out[label]["wall"].append(time.perf_counter() - started)
+            out[label]["cpu"].append(time.process_time() - started_cpu)
+            out[label]["named"] = list(d.effects)
     return out
 
 

@@ -59,9 +59,12 @@ def measure(repeats):
 
 def side_by_side(other, repeats):
     runs = {"this": [], "other": []}
-    for _ in range(2):
-        runs["this"].append(measure_in(ROOT, __file__, "--repeats", repeats))
-        runs["other"].append(measure_in(other, __file__, "--repeats", repeats))
+    for k in range(2):
+        # each version first in every other round: the first process of a pair ran slower
+        # (measured: 0.80-0.96x for the same code, in this order only)
+        for name in ("this", "other") if k % 2 == 0 else ("other", "this"):
+            tree = ROOT if name == "this" else other
+            runs[name].append(measure_in(tree, __file__, "--repeats", repeats))
     head = f"{'record':40}{'CPU this [s]':>14}{'CPU other [s]':>15}{'other/this':>12}"
     print(f"{head}  named (this; other)")
     for label in CASES:

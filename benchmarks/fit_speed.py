@@ -102,9 +102,12 @@ def time_fits(record, rig, repeats):
 
 def side_by_side(other, rounds, repeats):
     runs = {"this": [], "other": []}
-    for _ in range(rounds):
-        runs["this"].append(measure_in(ROOT, __file__, "--repeats", repeats))
-        runs["other"].append(measure_in(other, __file__, "--repeats", repeats))
+    for k in range(rounds):
+        # each version first in every other round: the first process of a pair ran slower
+        # (measured: 0.80-0.96x for the same code, in this order only)
+        for name in ("this", "other") if k % 2 == 0 else ("other", "this"):
+            tree = ROOT if name == "this" else other
+            runs[name].append(measure_in(tree, __file__, "--repeats", repeats))
     print(f"Table-1 record, {rounds} alternated rounds of {repeats} fits in fresh processes")
     print(f"{'':28}{'CPU [ms]':>10}{'SRSQ [rad^2]':>16}{'max |C - truth|/sigma':>23}")
     cpu = {}

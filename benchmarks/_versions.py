@@ -3,7 +3,7 @@
 A benchmark that compares itself with another checkout runs its own measurement again in a
 fresh process with that checkout's packages first on ``PYTHONPATH`` (the benchmark's
 ``--json`` mode prints the measurement), alternating with this checkout's, so that the
-machine's load falls on both alike.
+machine's load falls on both alike (:func:`alternated`).
 """
 
 import json
@@ -26,3 +26,16 @@ def measure_in(path, script, *args):
         check=True,
     )
     return json.loads(done.stdout)
+
+
+def alternated(other, script, rounds, *args):
+    """``rounds`` measurements of each version: {"this": [...], "other": [...]}.
+
+    Each version runs first in every other round: the first process of a pair ran slower
+    (measured: 0.80-0.96x for the same code, in that order only).
+    """
+    runs = {"this": [], "other": []}
+    for k in range(rounds):
+        for name in ("this", "other") if k % 2 == 0 else ("other", "this"):
+            runs[name].append(measure_in(ROOT if name == "this" else other, script, *args))
+    return runs

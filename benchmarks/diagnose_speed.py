@@ -24,7 +24,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-from _versions import measure_in  # noqa: E402
+from _versions import alternated  # noqa: E402
 
 TARGET_S = 0.3
 CASES = {
@@ -58,13 +58,7 @@ def measure(repeats):
 
 
 def side_by_side(other, repeats):
-    runs = {"this": [], "other": []}
-    for k in range(2):
-        # each version first in every other round: the first process of a pair ran slower
-        # (measured: 0.80-0.96x for the same code, in this order only)
-        for name in ("this", "other") if k % 2 == 0 else ("other", "this"):
-            tree = ROOT if name == "this" else other
-            runs[name].append(measure_in(tree, __file__, "--repeats", repeats))
+    runs = alternated(other, __file__, 2, "--repeats", repeats)
     head = f"{'record':40}{'CPU this [s]':>14}{'CPU other [s]':>15}{'other/this':>12}"
     print(f"{head}  named (this; other)")
     for label in CASES:

@@ -38,7 +38,7 @@ from scipy.optimize import least_squares
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-from _versions import measure_in  # noqa: E402
+from _versions import alternated  # noqa: E402
 
 import fitting  # noqa: E402
 from conftest import TABLE1, noisy_record, reference_motion  # noqa: E402
@@ -101,13 +101,7 @@ def time_fits(record, rig, repeats):
 
 
 def side_by_side(other, rounds, repeats):
-    runs = {"this": [], "other": []}
-    for k in range(rounds):
-        # each version first in every other round: the first process of a pair ran slower
-        # (measured: 0.80-0.96x for the same code, in this order only)
-        for name in ("this", "other") if k % 2 == 0 else ("other", "this"):
-            tree = ROOT if name == "this" else other
-            runs[name].append(measure_in(tree, __file__, "--repeats", repeats))
+    runs = alternated(other, __file__, rounds, "--repeats", repeats)
     print(f"Table-1 record, {rounds} alternated rounds of {repeats} fits in fresh processes")
     print(f"{'':28}{'CPU [ms]':>10}{'SRSQ [rad^2]':>16}{'max |C - truth|/sigma':>23}")
     cpu = {}

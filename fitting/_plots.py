@@ -96,7 +96,7 @@ def residual_spectrum(t, v):
     if filled is None:
         return np.array([]), np.array([])
     dt = float(np.median(np.diff(t)))
-    f, pxx = periodogram(filled - filled.mean(), 1.0 / dt)
+    f, pxx = periodogram(filled, 1.0 / dt)  # (its mean removed there)
     return f[1:], pxx[1:]
 
 

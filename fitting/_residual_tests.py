@@ -142,7 +142,7 @@ def spectrum(result, modal_hz):
     peaks = []
     for r, c, t, v in _channels(result):
         dt = float(np.median(np.diff(t)))
-        f, pxx = periodogram(v - v.mean(), 1.0 / dt)
+        f, pxx = periodogram(v, 1.0 / dt)  # (its mean removed there)
         f, pxx = f[1:], pxx[1:]
         i = int(np.argmax(pxx))
         # how far above the median level: a peak of white noise is ~ln(N) times the median
@@ -252,7 +252,7 @@ def characterise(result, budget=None):
         # a noise spike does not)
         _, p_white = ljung_box(v)
         dt = float(np.median(np.diff(t)))
-        f, pxx = periodogram(v - v.mean(), 1.0 / dt)
+        f, pxx = periodogram(v, 1.0 / dt)  # (its mean removed there)
         pxx = np.convolve(pxx, np.ones(3) / 3, mode="same")
         keep = f >= 4.0 / (t[-1] - t[0])
         if not keep.any():

@@ -76,11 +76,6 @@ def test_a_kernel_compiles_afresh_when_a_kernel_it_calls_in_another_module_chang
     assert _run(tmp_path, cache) == (202.0, 1)
 
 
-def _module_file(name):
-    path = ROOT.joinpath(*name.split("."))
-    return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
-
-
 def _project_imports(path):
     """The project modules a module imports at its top level (the key_caches helper aside)."""
     names = set()
@@ -105,6 +100,8 @@ def _keyed_to(path):
 
 
 def test_every_kernel_module_keys_its_cache_to_every_module_it_is_made_from():
+    from stabfit import _kernels
+
     kernel_modules = [
         path
         for package in PACKAGES
@@ -118,7 +115,7 @@ def test_every_kernel_module_keys_its_cache_to_every_module_it_is_made_from():
             name = todo.pop()
             if name not in closure:
                 closure.add(name)
-                todo.extend(_project_imports(_module_file(name)))
+                todo.extend(_project_imports(_kernels._module_file(name)))
         keyed = _keyed_to(path)
         where = path.relative_to(ROOT)
         assert keyed is not None, f"{where} has cached kernels but no key_caches call"

@@ -9,8 +9,10 @@ record-level drivers that call them are ``fitting._integrate``.
 
 The kernels pass three groups of arrays along as tuples:
 
-- ``terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing)``, the
-  model (:func:`model_terms`; ``others``: the indices of the terms outside ``dense``);
+- ``terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing,
+  columns, factors)``, the model (:func:`model_terms`; ``others``: the indices of the terms
+  outside ``dense``; ``columns`` and ``factors``: the polynomial terms' columns of the
+  sensitivity equations, see :func:`dense_columns`);
 - ``dry = (friction, friction_sign, modes, bounds)``, exact Coulomb friction and its modes;
 - ``space = (A, B, kst, tmp, trial, kst4, tmp4, out4, work)``, work arrays.
 
@@ -65,11 +67,44 @@ def dense_terms(theta, term_int, term_sign, drift, dense):
         dense[term_int[i, 0], scaled, column] += term_sign[i] * theta[term_int[i, 3]]
 
 
+@numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+def dense_columns(term_int, term_sign, drift, columns, factors):
+    """The polynomial terms' columns of d(acceleration)/d(theta), as a table without branches.
+
+    Term k of the table (one per CONST, LIN or D2LIN term) adds, to the row of its axis and
+    the column of its parameter, ``sign (1 + scaled (q - 1)) (const + x_v (lin + d2lin
+    delta^2))``: ``columns[k] = [axis, parameter, v]``, ``factors[k] = [sign, scaled,
+    const, lin, d2lin]``, each flag 0 or 1 (``scaled``: the term scales with the dynamic
+    pressure and the model has its drift). What the term loop of :func:`derivative` did
+    with a branch per kind, once per integration.
+    """
+    k = 0
+    for i in range(term_int.shape[0]):
+        kind = term_int[i, 1]
+        if kind > D2LIN:
+            continue
+        columns[k, 0] = term_int[i, 0]
+        columns[k, 1] = term_int[i, 3]
+        columns[k, 2] = term_int[i, 2] if kind != CONST else 0
+        factors[k, 0] = term_sign[i]
+        factors[k, 1] = 1.0 if term_int[i, 4] != 0 and drift >= 0 else 0.0
+        factors[k, 2] = 1.0 if kind == CONST else 0.0
+        factors[k, 3] = 1.0 if kind == LIN else 0.0
+        factors[k, 4] = 1.0 if kind == D2LIN else 0.0
+        k += 1
+
+
 @numba.njit(cache=True, no_cpython_wrapper=True)
 def model_terms(theta, term_int, term_sign, term_width, drift, forcing):
     """The ``terms`` tuple of the kernels (see the module docstring) for parameters theta."""
     dense = np.empty((2, 2, 9))
     dense_terms(theta, term_int, term_sign, drift, dense)
+    n_dense = 0
+    for i in range(term_int.shape[0]):
+        n_dense += term_int[i, 1] <= D2LIN
+    columns = np.empty((n_dense, 3), dtype=np.int64)
+    factors = np.empty((n_dense, 5))
+    dense_columns(term_int, term_sign, drift, columns, factors)
     n_others = 0
     for i in range(term_int.shape[0]):
         n_others += term_int[i, 1] > D2LIN
@@ -79,7 +114,8 @@ def model_terms(theta, term_int, term_sign, term_width, drift, forcing):
         if term_int[i, 1] > D2LIN:
             others[n_others] = i
             n_others += 1
-    return (theta, dense, others, term_int, term_sign, term_width, drift, forcing)
+    return (theta, dense, others, term_int, term_sign, term_width, drift, forcing, columns,
+            factors)  # fmt: skip
 
 
 @numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
@@ -91,11 +127,13 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
     the indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
     or -1.
     """
-    theta, dense, others, term_int, term_sign, term_width, drift, forcing = terms
+    theta, dense, others, term_int, term_sign, term_width, drift, forcing, columns, factors = terms
     m = n_theta + 4
     a0, a2 = y[0], y[2]
     d2 = a0 * a0 + a2 * a2
     q = 1.0 + theta[drift] * t if drift >= 0 else 1.0
+    # without the drift no term is in dense's scaled row (zero): it is left out
+    n_rows = 2 if drift >= 0 else 1
     acc0 = 0.0
     acc1 = 0.0
     # A[axis, k] = d(acceleration of axis)/d x_k; B[axis, j] = d(acceleration)/d theta_j.
@@ -104,7 +142,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
     for axis in range(2):
         value = 0.0  # the polynomial terms' acceleration
         lean = 0.0  # the coefficient of their delta^2 factor, D . x
-        for scaled in range(2):
+        for scaled in range(n_rows):
             lin = (dense[axis, scaled, 1] * y[0] + dense[axis, scaled, 2] * y[1]
                    + dense[axis, scaled, 3] * y[2] + dense[axis, scaled, 4] * y[3])  # fmt: skip
             quad = (dense[axis, scaled, 5] * y[0] + dense[axis, scaled, 6] * y[1]
@@ -121,20 +159,17 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
             acc1 = value
         if sens:
             for k in range(4):
-                A[axis, k] = (dense[axis, 0, 1 + k] + d2 * dense[axis, 0, 5 + k]) + q * (
-                    dense[axis, 1, 1 + k] + d2 * dense[axis, 1, 5 + k]
-                )
+                A[axis, k] = dense[axis, 0, 1 + k] + d2 * dense[axis, 0, 5 + k]
+                if n_rows == 2:
+                    A[axis, k] += q * (dense[axis, 1, 1 + k] + d2 * dense[axis, 1, 5 + k])
             A[axis, 0] += 2.0 * a0 * lean
             A[axis, 2] += 2.0 * a2 * lean
     if sens:
         # the polynomial terms' columns of B (their A and drift column are in the sums above)
-        for i in range(term_int.shape[0]):
-            kind = term_int[i, 1]
-            if kind > D2LIN:
-                continue
-            g = 1.0 if kind == CONST else (y[term_int[i, 2]] * (d2 if kind == D2LIN else 1.0))
-            scaled = term_int[i, 4] != 0 and drift >= 0
-            B[term_int[i, 0], term_int[i, 3]] += term_sign[i] * (q if scaled else 1.0) * g
+        for k in range(columns.shape[0]):
+            g = factors[k, 2] + y[columns[k, 2]] * (factors[k, 3] + factors[k, 4] * d2)
+            scale = 1.0 + factors[k, 1] * (q - 1.0)
+            B[columns[k, 0], columns[k, 1]] += factors[k, 0] * scale * g
     for k in range(others.shape[0]):
         i = others[k]
         axis = term_int[i, 0]

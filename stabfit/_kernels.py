@@ -1,24 +1,28 @@
 """Is a numba compile ahead? Say so instead of pausing in silence.
 
 The kernels (``@numba.njit(cache=True)``) compile at their first call and numba keeps the
-machine code in each package's ``__pycache__`` (``<module>.<kernel>-<line>.pyXY.nbi`` index
-and ``.nbc`` data), so only the first run after an install or an edit pays for it. Before a
-command runs, :func:`pending` reads those index files without importing numba or the
-packages: a kernel module will compile when none of its index files carries the key its
-sources give now (``stabfit_common.key_caches``: the hash of the module and of every module
-it imports, and numba's version), so a fresh install and an update that changed any of them
-are announced alike. Kernels that only some films call (a scratch on the film) can still
-compile unannounced; those cost a second or two, not the whole compile.
+machine code (``<module>.<kernel>-<line>.pyXY.nbi`` index and ``.nbc`` data files), so only
+the first run after an install or an edit pays for it. numba keeps them in the first of
+these that it can write (:func:`_cache_dir`): the directory ``NUMBA_CACHE_DIR`` names, the
+package's own ``__pycache__``, or the user's cache directory (an install the user cannot
+write to). Before a command runs, :func:`pending` reads those index files without importing
+numba or the packages: a kernel module will compile when none of its index files carries
+the key its sources give now (``stabfit_common.key_caches``: the hash of the module and of
+every module it imports, and numba's version), so a fresh install and an update that
+changed any of them are announced alike. Kernels that only some films call (a scratch on
+the film) can still compile unannounced; those cost a second or two, not the whole compile.
 """
 
 import ast
 import functools
+import hashlib
 import io
 import os
 import pickle
 import re
 import subprocess
 import sys
+import tempfile
 import tokenize
 from pathlib import Path
 
@@ -65,8 +69,51 @@ _IGNORED = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, to
 
 @functools.cache
 def _root(package):
-    here = Path(__file__).resolve().parent.parent / package
+    # the path as imported, not resolved: numba names a cache after the directory that way
+    here = Path(os.path.abspath(Path(__file__).parent.parent / package))
     return here if here.is_dir() else None
+
+
+def _cache_dir(root):
+    """The directory numba keeps the kernels of the package at ``root`` in, or None.
+
+    numba's locators in their order: ``NUMBA_CACHE_DIR``, else the package's ``__pycache__``
+    when it can be written, else the user's cache directory; the last two by numba's own
+    test (a temporary file made in it). Outside the package, the directory is named after
+    the package's: ``<name>_<sha1 of its absolute path>``. None: a platform whose user cache
+    directory this does not know.
+    """
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    if chosen:
+        return Path(chosen) / _subpath(root)
+    in_tree = root / "__pycache__"
+    if _writable(in_tree):
+        return in_tree
+    user = _user_cache()
+    return None if user is None else user / _subpath(root)
+
+
+def _subpath(root):
+    return f"{root.name}_{hashlib.sha1(str(root).encode()).hexdigest()}"
+
+
+def _writable(directory):
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=directory).close()
+    except OSError:
+        return False
+    return True
+
+
+def _user_cache():
+    """The user-wide cache directory of numba (its ``appdirs.user_cache_dir("numba")``)."""
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA")
+        return Path(base) / "numba" / "Cache" if base else None
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches" / "numba"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba"
 
 
 def _stale(package, module):
@@ -81,11 +128,14 @@ def _stale(package, module):
         return False
     if not _KERNEL.search(text):
         return False
+    cache = _cache_dir(root)
+    if cache is None:
+        return False  # unknown: numba's own rules, unannounced
     tag = f".py{sys.version_info.major}{sys.version_info.minor}.nbi"
     try:
         index = [
             p
-            for p in (root / "__pycache__").iterdir()
+            for p in cache.iterdir()
             if p.name.startswith(f"{module}.") and p.name.endswith(tag)
         ]
     except OSError:
@@ -204,10 +254,9 @@ def pending(command, parallel=True):
     """Seconds of kernel compilation ``command`` is about to spend (0: all cached).
 
     The groups of ``PARALLEL[command]`` compile at once, in two processes, unless
-    ``parallel`` is False. Unknown when ``NUMBA_CACHE_DIR`` moves the cache or numba is off
-    (0 then).
+    ``parallel`` is False. 0 when numba is off (``NUMBA_DISABLE_JIT``).
     """
-    if os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("NUMBA_DISABLE_JIT") == "1":
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
         return 0
     groups = [g for g in COMMANDS.get(command, ()) if any(_stale(p, m) for p, m in MODULES[g])]
     together = PARALLEL.get(command, ()) if parallel else ()
@@ -284,7 +333,7 @@ def stop_warming(process):
 
 def pending_group(group):
     """Whether ``group``'s kernel modules lack a cache (see :func:`pending`)."""
-    if os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("NUMBA_DISABLE_JIT") == "1":
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
         return False
     return any(_stale(p, m) for p, m in MODULES[group])
 

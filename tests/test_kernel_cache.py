@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import numba
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("fitting", "tracking", "synth", "stabfit_common", "stabfit")
@@ -149,6 +150,42 @@ def test_the_compile_announcement_sees_a_cache_its_sources_no_longer_give(tmp_pa
     assert _kernels._stale("kpk", "caller")
     subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
     assert not _kernels._stale("kpk", "caller")
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the user cache directory of Linux")
+@pytest.mark.parametrize("where", ["NUMBA_CACHE_DIR", "user cache"])
+def test_the_announcement_reads_the_cache_numba_keeps_outside_the_package(
+    where, tmp_path, monkeypatch
+):
+    """A cache numba keeps elsewhere than the package (it cannot write there, or the user
+    moved it) is read there: neither announced as a compile on every run nor missed."""
+    from stabfit import _kernels
+
+    package = tmp_path / "kpk"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "caller.py").write_text(CALLER)
+    (package / "callee.py").write_text(CALLEE.format(offset=1.0))
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(ROOT)])
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    if where == "NUMBA_CACHE_DIR":
+        env[where] = str(tmp_path / "moved")
+        monkeypatch.setenv(where, env[where])
+    else:
+        # a __pycache__ that cannot be a directory: the package is not writable to numba
+        # (what a read-only install is, for any user, root included)
+        (package / "__pycache__").write_text("")
+        env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
+        monkeypatch.setenv("XDG_CACHE_HOME", env["XDG_CACHE_HOME"])
+    monkeypatch.setattr(_kernels, "_root", lambda name: tmp_path / name)
+    assert _kernels._stale("kpk", "caller")  # nothing compiled yet
+    subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
+    outside = list((tmp_path / ("moved" if where == "NUMBA_CACHE_DIR" else "xdg")).rglob("*.nbi"))
+    assert any(p.name.startswith("caller.doubled-") for p in outside)  # numba wrote it there
+    assert not _kernels._stale("kpk", "caller")  # and the announcer reads it there
+    (package / "callee.py").write_text(CALLEE.format(offset=100.0))
+    assert _kernels._stale("kpk", "caller")  # an update is seen there too
 
 
 def test_the_announcer_knows_every_kernel_module_and_reads_its_key():

@@ -134,9 +134,7 @@ def _stale(package, module):
     tag = f".py{sys.version_info.major}{sys.version_info.minor}.nbi"
     try:
         index = [
-            p
-            for p in cache.iterdir()
-            if p.name.startswith(f"{module}.") and p.name.endswith(tag)
+            p for p in cache.iterdir() if p.name.startswith(f"{module}.") and p.name.endswith(tag)
         ]
     except OSError:
         index = []

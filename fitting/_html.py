@@ -9,6 +9,7 @@ import html
 import io
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from fitting._plots import DPI
 
@@ -97,8 +98,15 @@ def figure(data, alt, caption):
 
 
 def png(fig):
+    """The figure as PNG bytes at DPI.
+
+    Drawn once, by the Agg canvas itself: ``savefig`` draws a figure with a layout engine
+    twice (once without rendering, to lay it out, then again), ~10 % of a report; the
+    pixels are the same.
+    """
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
+    fig.set_dpi(DPI)
+    FigureCanvasAgg(fig).print_png(buffer)
     return buffer.getvalue()
 
 

@@ -22,7 +22,14 @@ from fitting import (
     plot_time_history,
     write_report,
 )
-from fitting._plots import CURVES, coefficient_curve, max_delta, residual_figure, residual_spectrum
+from fitting._plots import (
+    CURVES,
+    coefficient_curve,
+    correlation_figure,
+    max_delta,
+    residual_figure,
+    residual_spectrum,
+)
 from fitting._report import SECTIONS
 from synth import simulate
 
@@ -91,6 +98,25 @@ def test_png_files_decode(friction, tmp_path):
         image = imread(path)
         assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300, path.name
         assert image.std() > 0.05, path.name  # not blank
+
+
+def test_report_figures_are_the_pixels_savefig_draws(friction):
+    """The report draws each figure once on its canvas (savefig lays a figure with a layout
+    engine out in a draw of its own first): the picture is savefig's, pixel for pixel."""
+    import io
+
+    from matplotlib.image import imread
+
+    from fitting._html import png
+    from fitting._plots import DPI
+
+    _, d = friction
+    for make in (lambda: residual_figure(d.baseline, d.extended, 0),
+                 lambda: correlation_figure(d.extended)):  # fmt: skip
+        saved = io.BytesIO()
+        make().savefig(saved, format="png", dpi=DPI)
+        saved.seek(0)
+        np.testing.assert_array_equal(imread(io.BytesIO(png(make()))), imread(saved))
 
 
 def test_null_verdict_report_shows_the_baseline_alone(tmp_path):

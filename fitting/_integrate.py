@@ -313,19 +313,19 @@ def local_rates(times, X, theta, term_int, term_sign, term_width, drift, forcing
         # 0) cost least; typed (not literal) 0 and True, so the compiled version serves
         derivative(times[i], y, terms, np.int64(0), np.bool_(True), A, B, dy)
         for s in range(n_schemes):
-            rate = 0.0
-            for axis in range(2):
-                angle, speed = 2 * axis, 2 * axis + 1
-                other_angle, other_speed = 2 - 2 * axis, 3 - 2 * axis
-                k, c = A[axis, angle], A[axis, speed]
-                discriminant = c * c / 4 + k
-                if discriminant > 0:
-                    block = real_root_weights[s] * (abs(c / 2) + np.sqrt(discriminant))
-                else:
-                    block = np.sqrt(abs(k))  # |lambda| of the pair c/2 +- i sqrt(-discriminant)
-                block += abs(A[axis, other_speed]) + np.sqrt(abs(A[axis, other_angle]))
-                rate = max(rate, block) if np.isfinite(block) else np.inf
-            out[i, s] = rate
+            out[i, s] = 0.0
+        for axis in range(2):
+            angle, speed = 2 * axis, 2 * axis + 1
+            other_angle, other_speed = 2 - 2 * axis, 3 - 2 * axis
+            k, c = A[axis, angle], A[axis, speed]
+            discriminant = c * c / 4 + k
+            real = discriminant > 0
+            # the largest real root, or |lambda| of the pair c/2 +- i sqrt(-discriminant)
+            root = abs(c / 2) + np.sqrt(discriminant) if real else np.sqrt(abs(k))
+            cross = abs(A[axis, other_speed]) + np.sqrt(abs(A[axis, other_angle]))
+            for s in range(n_schemes):
+                block = (real_root_weights[s] * root if real else root) + cross
+                out[i, s] = max(out[i, s], block) if np.isfinite(block) else np.inf
     return out
 
 

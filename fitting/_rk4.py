@@ -136,8 +136,10 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
     n_rows = 2 if drift >= 0 else 1
     acc0 = 0.0
     acc1 = 0.0
-    # A[axis, k] = d(acceleration of axis)/d x_k; B[axis, j] = d(acceleration)/d theta_j.
-    if sens:
+    # A[axis, k] = d(acceleration of axis)/d x_k; B[axis, j] = d(acceleration)/d theta_j,
+    # made only when the sensitivities to theta are integrated (A alone: the local rates)
+    fill_b = sens and n_theta > 0
+    if fill_b:
         B[:] = 0.0
     for axis in range(2):
         value = 0.0  # the polynomial terms' acceleration
@@ -151,7 +153,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
             factor = q if scaled == 1 else 1.0
             value += factor * part
             lean += factor * quad
-            if sens and scaled == 1 and drift >= 0:
+            if fill_b and scaled == 1 and drift >= 0:
                 B[axis, drift] += t * part
         if axis == 0:
             acc0 = value
@@ -164,7 +166,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
                     A[axis, k] += q * (dense[axis, 1, 1 + k] + d2 * dense[axis, 1, 5 + k])
             A[axis, 0] += 2.0 * a0 * lean
             A[axis, 2] += 2.0 * a2 * lean
-    if sens:
+    if fill_b:
         # the polynomial terms' columns of B (their A and drift column are in the sums above)
         for k in range(columns.shape[0]):
             g = factors[k, 2] + y[columns[k, 2]] * (factors[k, 3] + factors[k, 4] * d2)
@@ -188,6 +190,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
             A[axis, v] += c * dg_dxv
             A[axis, 0] += c * dg_dd2 * 2.0 * a0
             A[axis, 2] += c * dg_dd2 * 2.0 * a2
+        if fill_b:
             B[axis, p] += s * g
             if scaled:
                 B[axis, drift] += term_sign[i] * theta[p] * t * g
@@ -201,7 +204,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
                 acc0 += amplitude * sine
             else:
                 acc1 += amplitude * sine
-            if sens:
+            if fill_b:
                 B[axis, forcing[axis, 0]] += sine
                 B[axis, forcing[axis, 1]] += amplitude * cosine * 2.0 * np.pi * t
                 B[axis, forcing[axis, 2]] += amplitude * cosine

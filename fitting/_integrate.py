@@ -272,10 +272,12 @@ friction_sign
                 continue
             v = z[i, c] - (p0 if c == 0 else p1)
             srsq[c] += wc * v * v
+            # the whole square, not the upper triangle: a loop of fixed length vectorises (the
+            # lower half is overwritten by the upper at the end, so M is what it was)
             for a in range(nj):
                 ra = wc * row[c, a]
                 g[c, a] += ra * v
-                for b in range(a, nj):
+                for b in range(nj):
                     M[c, a, b] += ra * row[c, b]
         if n_lags > 0:
             _add_lags(i, row, w[i], lag_weights, ring, h, middle)

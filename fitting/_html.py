@@ -102,11 +102,17 @@ def png(fig):
 
     Drawn once, by the Agg canvas itself: ``savefig`` draws a figure with a layout engine
     twice (once without rendering, to lay it out, then again), ~10 % of a report; the
-    pixels are the same.
+    pixels are the same, and no ``savefig.*`` setting of the user's matplotlibrc enters.
+    The figure keeps its own dpi and canvas.
     """
     buffer = io.BytesIO()
+    dpi, canvas = fig.dpi, fig.canvas
     fig.set_dpi(DPI)
-    FigureCanvasAgg(fig).print_png(buffer)
+    try:
+        FigureCanvasAgg(fig).print_png(buffer)
+    finally:
+        fig.set_dpi(dpi)
+        fig.set_canvas(canvas)
     return buffer.getvalue()
 
 

@@ -77,14 +77,14 @@ def _root(package):
 def _cache_dir(root):
     """The directory numba keeps the kernels of the package at ``root`` in, or None.
 
-    numba's locators in their order: ``NUMBA_CACHE_DIR``, else the package's ``__pycache__``
-    when it can be written, else the user's cache directory; the last two by numba's own
-    test (a temporary file made in it). Outside the package, the directory is named after
-    the package's: ``<name>_<sha1 of its absolute path>``. None: a platform whose user cache
-    directory this does not know.
+    numba's locators in their order, each taken when it can be written (numba's own test:
+    the directory made, a temporary file made in it): ``NUMBA_CACHE_DIR``, the package's
+    ``__pycache__``, the user's cache directory. Outside the package, the directory is named
+    after the package's: ``<name>_<sha1 of its absolute path>``. None: a platform whose user
+    cache directory this does not know.
     """
     chosen = os.environ.get("NUMBA_CACHE_DIR")
-    if chosen:
+    if chosen and _writable(Path(chosen) / _subpath(root)):
         return Path(chosen) / _subpath(root)
     in_tree = root / "__pycache__"
     if _writable(in_tree):
@@ -113,7 +113,8 @@ def _user_cache():
         return Path(base) / "numba" / "Cache" if base else None
     if sys.platform == "darwin":
         return Path.home() / "Library" / "Caches" / "numba"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba"
+    # numba's reading: an empty XDG_CACHE_HOME is the current directory, not the default
+    return Path(os.environ.get("XDG_CACHE_HOME", str(Path.home() / ".cache"))) / "numba"
 
 
 def _stale(package, module):

@@ -153,12 +153,12 @@ def test_the_compile_announcement_sees_a_cache_its_sources_no_longer_give(tmp_pa
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="the user cache directory of Linux")
-@pytest.mark.parametrize("where", ["NUMBA_CACHE_DIR", "user cache"])
-def test_the_announcement_reads_the_cache_numba_keeps_outside_the_package(
-    where, tmp_path, monkeypatch
-):
-    """A cache numba keeps elsewhere than the package (it cannot write there, or the user
-    moved it) is read there: neither announced as a compile on every run nor missed."""
+@pytest.mark.parametrize("where", ["NUMBA_CACHE_DIR", "NUMBA_CACHE_DIR unwritable", "user cache"])
+def test_the_announcement_reads_the_cache_where_numba_keeps_it(where, tmp_path, monkeypatch):
+    """The announcer reads the cache where numba keeps it: NUMBA_CACHE_DIR, the package's
+    own __pycache__ when that directory cannot be made, the user's cache directory when the
+    package cannot be written; a cache read elsewhere would be announced as a compile on
+    every run (or an update missed)."""
     from stabfit import _kernels
 
     package = tmp_path / "kpk"
@@ -172,6 +172,11 @@ def test_the_announcement_reads_the_cache_numba_keeps_outside_the_package(
     if where == "NUMBA_CACHE_DIR":
         env[where] = str(tmp_path / "moved")
         monkeypatch.setenv(where, env[where])
+    elif where == "NUMBA_CACHE_DIR unwritable":
+        # a directory that cannot be made: numba keeps the cache in the package instead
+        (tmp_path / "moved").write_text("")
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "moved")
+        monkeypatch.setenv("NUMBA_CACHE_DIR", env["NUMBA_CACHE_DIR"])
     else:
         # a __pycache__ that cannot be a directory: the package is not writable to numba
         # (what a read-only install is, for any user, root included)
@@ -181,8 +186,9 @@ def test_the_announcement_reads_the_cache_numba_keeps_outside_the_package(
     monkeypatch.setattr(_kernels, "_root", lambda name: tmp_path / name)
     assert _kernels._stale("kpk", "caller")  # nothing compiled yet
     subprocess.run([sys.executable, "-c", PROBE], env=env, check=True, capture_output=True)
-    outside = list((tmp_path / ("moved" if where == "NUMBA_CACHE_DIR" else "xdg")).rglob("*.nbi"))
-    assert any(p.name.startswith("caller.doubled-") for p in outside)  # numba wrote it there
+    kept = {"NUMBA_CACHE_DIR": "moved", "NUMBA_CACHE_DIR unwritable": "kpk", "user cache": "xdg"}
+    written = list((tmp_path / kept[where]).rglob("*.nbi"))
+    assert any(p.name.startswith("caller.doubled-") for p in written)  # numba wrote it there
     assert not _kernels._stale("kpk", "caller")  # and the announcer reads it there
     (package / "callee.py").write_text(CALLEE.format(offset=100.0))
     assert _kernels._stale("kpk", "caller")  # an update is seen there too

@@ -25,7 +25,10 @@ from fitting import (
 from fitting._plots import (
     CURVES,
     coefficient_curve,
+    coefficient_figure,
     correlation_figure,
+    history_figure,
+    lissajous_figure,
     max_delta,
     residual_figure,
     residual_spectrum,
@@ -111,8 +114,10 @@ def test_report_figures_are_the_pixels_savefig_draws(friction):
     from fitting._plots import DPI
 
     _, d = friction
-    for make in (lambda: residual_figure(d.baseline, d.extended, 0),
-                 lambda: correlation_figure(d.extended)):  # fmt: skip
+    b, e = d.baseline, d.extended
+    for make in (lambda: history_figure(b, e, 0), lambda: residual_figure(b, e, 0),
+                 lambda: lissajous_figure(b, e, 0), lambda: coefficient_figure(b, e),
+                 lambda: correlation_figure(e)):  # fmt: skip
         saved = io.BytesIO()
         make().savefig(saved, format="png", dpi=DPI)
         saved.seek(0)

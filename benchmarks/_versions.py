@@ -6,6 +6,7 @@ fresh process with that checkout's packages first on ``PYTHONPATH`` (the benchma
 machine's load falls on both alike (:func:`alternated`).
 """
 
+import argparse
 import json
 import os
 import subprocess
@@ -39,3 +40,20 @@ def alternated(other, script, rounds, *args):
         for name in ("this", "other") if k % 2 == 0 else ("other", "this"):
             runs[name].append(measure_in(ROOT if name == "this" else other, script, *args))
     return runs
+
+
+def repeats_and_against(measure, repeats=5):
+    """The command line of a benchmark measured in-process: ``--repeats``, ``--against DIR``.
+
+    With the hidden ``--json`` (a run by :func:`measure_in`) it prints ``measure(repeats)``
+    as JSON and returns None; otherwise the parsed arguments.
+    """
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=repeats)
+    parser.add_argument("--against", help="folder with another version's fitting package")
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.json:
+        print(json.dumps(measure(args.repeats)))
+        return None
+    return args

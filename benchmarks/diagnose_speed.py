@@ -15,8 +15,6 @@ checkout) first on ``PYTHONPATH``, alternating, twice; the table gives each vers
 median CPU time per record over both rounds and the ratio.
 """
 
-import argparse
-import json
 import statistics
 import sys
 import time
@@ -24,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-from _versions import alternated  # noqa: E402
+from _versions import alternated, repeats_and_against  # noqa: E402
 
 TARGET_S = 0.3
 CASES = {
@@ -72,13 +70,8 @@ def side_by_side(other, repeats):
 
 
 def main():
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--against", help="folder with another version's fitting package")
-    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.json:
-        print(json.dumps(measure(args.repeats)))
+    args = repeats_and_against(measure)
+    if args is None:
         return 0
     results = measure(args.repeats)
     worst = 0.0

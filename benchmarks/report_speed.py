@@ -15,8 +15,6 @@ tar -x -C DIR``). Each version runs in its own process with DIR (or this checkou
 ``PYTHONPATH``, alternating, twice; the table gives each version's median CPU time.
 """
 
-import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -25,7 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-from _versions import alternated  # noqa: E402
+from _versions import alternated, repeats_and_against  # noqa: E402
 
 
 def measure(repeats):
@@ -67,13 +65,8 @@ def measure(repeats):
 
 
 def main():
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--against", help="folder with another version's fitting package")
-    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.json:
-        print(json.dumps(measure(args.repeats)))
+    args = repeats_and_against(measure)
+    if args is None:
         return 0
     r = measure(args.repeats)
     print(f"report of a judged diagnosis ({r['files']} figures), medians of {args.repeats}")

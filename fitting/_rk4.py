@@ -105,10 +105,7 @@ def model_terms(theta, term_int, term_sign, term_width, drift, forcing):
     columns = np.empty((n_dense, 3), dtype=np.int64)
     factors = np.empty((n_dense, 5))
     dense_columns(term_int, term_sign, drift, columns, factors)
-    n_others = 0
-    for i in range(term_int.shape[0]):
-        n_others += term_int[i, 1] > D2LIN
-    others = np.empty(n_others, dtype=np.int64)  # the terms outside the dense sums
+    others = np.empty(term_int.shape[0] - n_dense, dtype=np.int64)  # outside the dense sums
     n_others = 0
     for i in range(term_int.shape[0]):
         if term_int[i, 1] > D2LIN:
@@ -153,7 +150,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
             factor = q if scaled == 1 else 1.0
             value += factor * part
             lean += factor * quad
-            if fill_b and scaled == 1 and drift >= 0:
+            if fill_b and scaled == 1:  # (the scaled row is there with the drift only)
                 B[axis, drift] += t * part
         if axis == 0:
             acc0 = value

@@ -84,8 +84,8 @@ def _cache_dir(root):
     cache directory this does not know.
     """
     chosen = os.environ.get("NUMBA_CACHE_DIR")
-    if chosen and _writable(Path(chosen) / _subpath(root)):
-        return Path(chosen) / _subpath(root)
+    if chosen and _writable(moved := Path(chosen) / _subpath(root)):
+        return moved
     in_tree = root / "__pycache__"
     if _writable(in_tree):
         return in_tree
@@ -255,9 +255,7 @@ def pending(command, parallel=True):
     The groups of ``PARALLEL[command]`` compile at once, in two processes, unless
     ``parallel`` is False. 0 when numba is off (``NUMBA_DISABLE_JIT``).
     """
-    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
-        return 0
-    groups = [g for g in COMMANDS.get(command, ()) if any(_stale(p, m) for p, m in MODULES[g])]
+    groups = [g for g in COMMANDS.get(command, ()) if pending_group(g)]
     together = PARALLEL.get(command, ()) if parallel else ()
     side = [SECONDS[g] for g in groups if g in together]
     return sum(SECONDS[g] for g in groups if g not in together) + max(side, default=0)

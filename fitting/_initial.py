@@ -178,7 +178,7 @@ def smooth(record):
         n = len(grid)
     period = 1.0 / f / dt if f > 0 else n / 4
     window = int(round(period * WINDOW_FRACTION)) | 1
-    window = int(np.clip(window, POLYORDER + 3, max(POLYORDER + 3, (n // 3) | 1)))
+    window = min(max(window, POLYORDER + 3), max(POLYORDER + 3, (n // 3) | 1))
     X = np.empty((n, 4))
     acc = np.empty((n, 2))
     kernels = _savgol_kernels(window, dt)
@@ -191,7 +191,7 @@ def smooth(record):
     span = float(np.max(np.abs(local))) or 1.0
     vandermonde = np.vander(local / span, POLYORDER + 1, increasing=True)
     coef, *_ = np.linalg.lstsq(vandermonde, np.column_stack(channels)[:window], rcond=None)
-    first = np.r_[coef[0, 0], coef[1, 0] / span, coef[0, 1], coef[1, 1] / span]
+    first = np.array([coef[0, 0], coef[1, 0] / span, coef[0, 1], coef[1, 1] / span])
     interior = np.zeros(n, dtype=bool)
     half = window // 2
     interior[half : n - half] = True

@@ -234,7 +234,10 @@ class Model:
         # DP5 where it is cheaper, but not across a smooth sign's reversal (a peak the rate
         # above leaves out)
         fifth = (DP5_COST * n5 < n4) & ~crossed & fifth_order
-        return np.r_[1, np.where(fifth, -n5, n4)].astype(np.int64)
+        plan = np.empty(len(t), dtype=np.int64)
+        plan[0] = 1
+        plan[1:] = np.where(fifth, -n5, n4)
+        return plan
 
     def predict(self, t, theta, x0, steps, sens=False):
         """Recorded angles and, with ``sens``, their Jacobian.

@@ -140,7 +140,7 @@ class Problem:
                 X, _, ok = self.model.simulate(record.t, own, x0[r], plans[r])
             y, _ = self.model.output(X, None, own, record.t)
             out["X"].append(X)
-            if not ok or not np.all(np.isfinite(y)):
+            if not ok or not np.isfinite(y).all():
                 out["ok"] = False
                 return out
             v = np.where(self.mask[r], self.z[r] - y, 0.0)

@@ -124,7 +124,9 @@ def _scaled(M, g, free):
     Ms and gs are not finite and the caller reports the fit singular.
     """
     Mf = M[np.ix_(free, free)]
-    d = np.sqrt(np.clip(np.diag(Mf), 0.0, None))
+    d = np.sqrt(np.maximum(np.diag(Mf), 0.0))
+    if d.all():
+        return Mf / np.outer(d, d), g[free] / d, d
     with np.errstate(divide="ignore", invalid="ignore"):
         return Mf / np.outer(d, d), g[free] / d, d
 

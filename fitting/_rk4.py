@@ -10,8 +10,8 @@ record-level drivers that call them are ``fitting._integrate``.
 The kernels pass three groups of arrays along as tuples:
 
 - ``terms = (theta, dense, others, term_int, term_sign, term_width, drift, forcing,
-  columns, factors)``, the model (:func:`model_terms`; ``others``: the indices of the terms
-  outside ``dense``; ``columns`` and ``factors``: the polynomial terms' columns of the
+  columns, signs)``, the model (:func:`model_terms`; ``others``: the indices of the terms
+  outside ``dense``; ``columns`` and ``signs``: the polynomial terms' entries of the
   sensitivity equations, see :func:`dense_columns`);
 - ``dry = (friction, friction_sign, modes, bounds)``, exact Coulomb friction and its modes;
 - ``space = (A, B, kst, tmp, trial, kst4, tmp4, out4, work)``, work arrays.
@@ -68,29 +68,27 @@ def dense_terms(theta, term_int, term_sign, drift, dense):
 
 
 @numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
-def dense_columns(term_int, term_sign, drift, columns, factors):
-    """The polynomial terms' columns of d(acceleration)/d(theta), as a table without branches.
+def dense_columns(term_int, term_sign, drift, n_theta, columns, signs):
+    """The polynomial terms' entries of the sensitivity equations' B, once per integration.
 
-    Term k of the table (one per CONST, LIN or D2LIN term) adds, to the row of its axis and
-    the column of its parameter, ``sign (1 + scaled (q - 1)) (const + x_v (lin + d2lin
-    delta^2))``: ``columns[k] = [axis, parameter, v]``, ``factors[k] = [sign, scaled,
-    const, lin, d2lin]``, each flag 0 or 1 (``scaled``: the term scales with the dynamic
-    pressure and the model has its drift). What the term loop of :func:`derivative` did
-    with a branch per kind, once per integration.
+    Term k (one per CONST, LIN or D2LIN term) adds ``signs[k] q^scaled g`` to dS/dt of its
+    axis's rate in the column of its parameter, g = 1, x_v or x_v delta^2 by its kind:
+    ``columns[k] = [that entry's index in the packed dy, kind, v, scaled]`` (``scaled``: 1
+    when the term scales with the dynamic pressure and the model has its drift). Written
+    straight into dy (no pass through B) from a table of whole numbers: the right-hand
+    side's B had been ~20 % of an integration with sensitivities.
     """
+    m = n_theta + 4
     k = 0
     for i in range(term_int.shape[0]):
         kind = term_int[i, 1]
         if kind > D2LIN:
             continue
-        columns[k, 0] = term_int[i, 0]
-        columns[k, 1] = term_int[i, 3]
-        columns[k, 2] = term_int[i, 2] if kind != CONST else 0
-        factors[k, 0] = term_sign[i]
-        factors[k, 1] = 1.0 if term_int[i, 4] != 0 and drift >= 0 else 0.0
-        factors[k, 2] = 1.0 if kind == CONST else 0.0
-        factors[k, 3] = 1.0 if kind == LIN else 0.0
-        factors[k, 4] = 1.0 if kind == D2LIN else 0.0
+        columns[k, 0] = 4 + (2 * term_int[i, 0] + 1) * m + term_int[i, 3]
+        columns[k, 1] = kind
+        columns[k, 2] = term_int[i, 2]
+        columns[k, 3] = 1 if term_int[i, 4] != 0 and drift >= 0 else 0
+        signs[k] = term_sign[i]
         k += 1
 
 
@@ -102,9 +100,9 @@ def model_terms(theta, term_int, term_sign, term_width, drift, forcing):
     n_dense = 0
     for i in range(term_int.shape[0]):
         n_dense += term_int[i, 1] <= D2LIN
-    columns = np.empty((n_dense, 3), dtype=np.int64)
-    factors = np.empty((n_dense, 5))
-    dense_columns(term_int, term_sign, drift, columns, factors)
+    columns = np.empty((n_dense, 4), dtype=np.int64)
+    signs = np.empty(n_dense)
+    dense_columns(term_int, term_sign, drift, theta.shape[0], columns, signs)
     others = np.empty(term_int.shape[0] - n_dense, dtype=np.int64)  # outside the dense sums
     n_others = 0
     for i in range(term_int.shape[0]):
@@ -112,7 +110,7 @@ def model_terms(theta, term_int, term_sign, term_width, drift, forcing):
             others[n_others] = i
             n_others += 1
     return (theta, dense, others, term_int, term_sign, term_width, drift, forcing, columns,
-            factors)  # fmt: skip
+            signs)  # fmt: skip
 
 
 @numba.njit(cache=True, _nrt=False, no_cpython_wrapper=True)
@@ -124,7 +122,7 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
     the indices of (A, f, phi) of a periodic forcing ``A sin(2 pi f t + phi)`` on that axis,
     or -1.
     """
-    theta, dense, others, term_int, term_sign, term_width, drift, forcing, columns, factors = terms
+    theta, dense, others, term_int, term_sign, term_width, drift, forcing, columns, signs = terms
     m = n_theta + 4
     a0, a2 = y[0], y[2]
     d2 = a0 * a0 + a2 * a2
@@ -134,9 +132,13 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
     acc0 = 0.0
     acc1 = 0.0
     # A[axis, k] = d(acceleration of axis)/d x_k; B[axis, j] = d(acceleration)/d theta_j,
-    # made only when the sensitivities to theta are integrated (A alone: the local rates)
+    # made only when the sensitivities to theta are integrated (A alone: the local rates).
+    # B holds the drift's, the other terms' and the forcing's columns only; the polynomial
+    # terms' own go straight into dy (see dense_columns)
     fill_b = sens and n_theta > 0
-    if fill_b:
+    fill_rest = fill_b and (drift >= 0 or others.shape[0] > 0 or forcing[0, 0] >= 0
+                            or forcing[1, 0] >= 0)  # fmt: skip
+    if fill_rest:
         B[:] = 0.0
     for axis in range(2):
         value = 0.0  # the polynomial terms' acceleration
@@ -163,12 +165,6 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
                     A[axis, k] += q * (dense[axis, 1, 1 + k] + d2 * dense[axis, 1, 5 + k])
             A[axis, 0] += 2.0 * a0 * lean
             A[axis, 2] += 2.0 * a2 * lean
-    if fill_b:
-        # the polynomial terms' columns of B (their A and drift column are in the sums above)
-        for k in range(columns.shape[0]):
-            g = factors[k, 2] + y[columns[k, 2]] * (factors[k, 3] + factors[k, 4] * d2)
-            scale = 1.0 + factors[k, 1] * (q - 1.0)
-            B[columns[k, 0], columns[k, 1]] += factors[k, 0] * scale * g
     for k in range(others.shape[0]):
         i = others[k]
         axis = term_int[i, 0]
@@ -222,9 +218,15 @@ def derivative(t, y, terms, n_theta, sens, A, B, dy):
             dy[4 + 2 * m + j] = s3
             dy[4 + m + j] = a00 * s0 + a01 * s1 + a02 * s2 + a03 * s3
             dy[4 + 3 * m + j] = a10 * s0 + a11 * s1 + a12 * s2 + a13 * s3
-        for j in range(n_theta):
-            dy[4 + m + j] += B[0, j]
-            dy[4 + 3 * m + j] += B[1, j]
+        if fill_b:
+            for k in range(columns.shape[0]):
+                kind = columns[k, 1]
+                g = 1.0 if kind == CONST else y[columns[k, 2]] * (d2 if kind == D2LIN else 1.0)
+                dy[columns[k, 0]] += signs[k] * (q if columns[k, 3] else 1.0) * g
+        if fill_rest:
+            for j in range(n_theta):
+                dy[4 + m + j] += B[0, j]
+                dy[4 + 3 * m + j] += B[1, j]
 
 
 @numba.njit(cache=True, inline="always")

@@ -192,6 +192,11 @@ def smooth(record):
     vandermonde = np.vander(local / span, POLYORDER + 1, increasing=True)
     coef, *_ = np.linalg.lstsq(vandermonde, np.column_stack(channels)[:window], rcond=None)
     first = np.array([coef[0, 0], coef[1, 0] / span, coef[0, 1], coef[1, 1] / span])
+    for axis, y in enumerate((record.alpha, record.beta)):
+        if not np.isfinite(y[0]) and np.isfinite(y).any():
+            # lost at the start: the resampled channel is flat there (held at its first
+            # measured value), so the polynomial goes through the measured samples instead
+            first[2 * axis : 2 * axis + 2] = _leading_state(t, y, local[-1])
     interior = np.zeros(n, dtype=bool)
     half = window // 2
     interior[half : n - half] = True
@@ -199,6 +204,23 @@ def smooth(record):
         near_gap = np.convolve(gaps.astype(float), np.ones(window), mode="same") > 0
         interior &= ~near_gap
     return Smoothed(grid, X, acc, interior, f, window, first)
+
+
+def _leading_state(t, y, length):
+    """Value and rate at t[0] of a channel whose first samples are lost.
+
+    The one-sided polynomial of :func:`smooth` through the first measured samples that
+    span ``length`` [s] (at least POLYORDER + 3 of them), taken back to t[0].
+    """
+    ok = np.flatnonzero(np.isfinite(y))
+    times = t[ok] - t[0]
+    n = max(int(np.searchsorted(times, times[0] + length, side="right")), POLYORDER + 3)
+    times, values = times[:n], y[ok[:n]]
+    span = float(np.max(np.abs(times))) or 1.0
+    order = min(POLYORDER, len(times) - 1)
+    vandermonde = np.vander(times / span, order + 1, increasing=True)
+    coef, *_ = np.linalg.lstsq(vandermonde, values, rcond=None)
+    return coef[0], (coef[1] / span if order >= 1 else 0.0)
 
 
 LINEAR_NAMES = frozenset({"K1", "K3", "K5", "K6", "K8", "K10"})

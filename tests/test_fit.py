@@ -62,6 +62,25 @@ def test_missing_samples_and_uneven_time(table1_truth):
         assert abs(estimate - value) < 3.5 * std, name
 
 
+@pytest.mark.parametrize("lost", [3, 50])
+def test_marks_lost_at_the_start_of_a_film_that_begins_mid_swing(lost):
+    # the film starts 0.1 s after the release (the model swinging at ~290 deg/s) and its
+    # first rows have no angles: the start's initial state is taken back to the first
+    # time from the measured samples, not from a resampled channel held flat there (whose
+    # start held delta^2 terms at zero, with 3 lost rows as with 50)
+    t = np.arange(775) / 250.0
+    X = reference_motion(TABLE1, t, np.radians([28.0, 0.0, 28.0, 0.0]))[25:]
+    record = noisy_record(t[25:], X, NOISE, seed=7)  # the seed of the Table-1 accuracy test
+    alpha, beta = record.alpha.copy(), record.beta.copy()
+    alpha[:lost] = beta[:lost] = np.nan
+    result = fitting.fit(fitting.record_from_arrays(record.t, alpha, beta), fitting.default_rig())
+    assert result.success, result.message
+    assert not result.held, result.held
+    for name, value in TABLE1.items():
+        estimate, std = result.coefficients[name]
+        assert abs(estimate - value) < 3 * std, name
+
+
 def test_sigma_columns_weight_the_channels(table1_truth):
     t, X = table1_truth
     rng = np.random.default_rng(11)

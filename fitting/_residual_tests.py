@@ -50,13 +50,22 @@ def analytic_signal(y):
 
 
 def _channels(result):
-    """(record index, channel, residual series with missing samples interpolated)."""
+    """(record index, channel, times, residual series, its measured samples or None).
+
+    A series with missing samples (lost marks, a film's unmeasured first rows) comes with
+    its measured mean removed and zero where a sample is missing, so that a missing sample
+    adds nothing to a lagged sum or a spectrum. Interpolated across, a gap was a smooth run
+    of residuals that the tests read as structure (a false finding on white residuals).
+    """
     for r, (t, res) in enumerate(zip(result.times, result.residuals, strict=True)):
         for c in range(2):
             v = res[:, c]
             ok = np.isfinite(v)
             if ok.sum() > WHITENESS_LAGS + 5:
-                yield r, c, t, np.interp(t, t[ok], v[ok])
+                if ok.all():
+                    yield r, c, t, v, None
+                else:
+                    yield r, c, t, np.where(ok, v - v[ok].mean(), 0.0), ok
 
 
 def modal_frequencies(result):
@@ -84,18 +93,34 @@ def modal_relation(f, modal_hz, resolution=0.0):
     return None
 
 
-def autocorrelation(v, lags):
-    """Normalised autocorrelation of v at lags 0..lags."""
-    v = v - v.mean()
+def autocorrelation(v, lags, measured=None):
+    """Normalised autocorrelation of v at lags 0..lags.
+
+    ``measured``: which samples are measured, or None for all; then ``v`` is zero where
+    one is missing and has its measured mean removed (see :func:`_channels`).
+    """
+    if measured is None:
+        v = v - v.mean()
     denom = np.dot(v, v)
     return np.array([np.dot(v[: len(v) - k], v[k:]) / denom for k in range(lags + 1)])
 
 
-def ljung_box(v, lags=WHITENESS_LAGS):
-    """Ljung-Box portmanteau statistic and its chi-square p-value."""
-    n = len(v)
-    rho = autocorrelation(v, lags)[1:]
-    q = n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1)))
+def ljung_box(v, lags=WHITENESS_LAGS, measured=None):
+    """Ljung-Box portmanteau statistic and its chi-square p-value.
+
+    With missing samples (``measured``, see :func:`autocorrelation`) each lag's
+    autocorrelation sums only the n_k pairs measured at both ends, and its term is weighed
+    by n (n + 2) / n_k with n the measured samples: under white residuals each term is then
+    chi-square with one degree of freedom, as n - k pairs make it without a gap.
+    """
+    n = len(v) if measured is None else int(measured.sum())
+    rho = autocorrelation(v, lags, measured)[1:]
+    if measured is None:
+        pairs = n - np.arange(1, lags + 1)
+    else:
+        m = measured.astype(float)
+        pairs = np.array([np.dot(m[: len(m) - k], m[k:]) for k in range(1, lags + 1)])
+    q = n * (n + 2) * np.sum(rho**2 / np.maximum(pairs, 1.0))
     return float(q), float(special.chdtrc(lags, q))  # P(chi2(lags) > q)
 
 
@@ -109,10 +134,10 @@ def whiteness(result):
         per-channel Q statistics, and the 95 % band of a single autocorrelation.
     """
     rows, ps, band = [], [], None
-    for r, c, _, v in _channels(result):
-        q, p = ljung_box(v)
-        rho = autocorrelation(v, WHITENESS_LAGS)
-        band = 1.96 / np.sqrt(len(v))
+    for r, c, _, v, measured in _channels(result):
+        q, p = ljung_box(v, measured=measured)
+        rho = autocorrelation(v, WHITENESS_LAGS, measured)
+        band = 1.96 / np.sqrt(len(v) if measured is None else measured.sum())
         rows.append(
             {
                 "record": result.record_names[r],
@@ -140,7 +165,7 @@ def spectrum(result, modal_hz):
         {"pitch": f_alpha, "yaw": f_beta} [Hz] (NaN where not oscillatory).
     """
     peaks = []
-    for r, c, t, v in _channels(result):
+    for r, c, t, v, _ in _channels(result):
         dt = float(np.median(np.diff(t)))
         f, pxx = periodogram(v, 1.0 / dt)  # (its mean removed there)
         f, pxx = f[1:], pxx[1:]
@@ -246,11 +271,11 @@ def characterise(result, budget=None):
         return out
     modal = modal_frequencies(result)
     best = None
-    for r, c, t, v in _channels(result):
+    for r, c, t, v, measured in _channels(result):
         # the series least like white noise carries the structure; a peak of its periodogram
         # smoothed over three bins (a decaying component spreads over neighbouring bins,
         # a noise spike does not)
-        _, p_white = ljung_box(v)
+        _, p_white = ljung_box(v, measured=measured)
         dt = float(np.median(np.diff(t)))
         f, pxx = periodogram(v, 1.0 / dt)  # (its mean removed there)
         pxx = np.convolve(pxx, np.ones(3) / 3, mode="same")

@@ -352,3 +352,25 @@ def test_the_whiteness_p_value_is_the_chi_square_tail():
     v = np.random.default_rng(3).normal(size=500)
     q, p = ljung_box(v, 20)
     assert p == pytest.approx(stats.chi2.sf(q, 20), rel=1e-12)
+
+
+def test_white_residuals_with_a_run_of_lost_samples_test_white():
+    # a lost mark leaves a run of missing residuals: the portmanteau test sums only the
+    # pairs measured at both ends of each lag, so on white residuals its p-values stay
+    # uniform (interpolated across, the 40-sample run read as structure: p ~ 1e-17)
+    from types import SimpleNamespace
+
+    from scipy import stats
+
+    from fitting._residual_tests import whiteness
+
+    rng = np.random.default_rng(0)
+    t = np.arange(750) / 250.0
+    p_values = []
+    for _ in range(200):
+        res = rng.normal(size=(750, 2))
+        res[300:340] = np.nan
+        result = SimpleNamespace(times=[t], residuals=[res], record_names=["r"])
+        p_values.extend(row["p_value"] for row in whiteness(result)["tests"])
+    # 400 p-values of a true null: a KS test rejects uniformity at 1e-3 once in a thousand
+    assert stats.kstest(p_values, "uniform").pvalue > 1e-3

@@ -37,7 +37,7 @@ from fitting._problem import Problem
 from fitting._records import Record, load_record
 from fitting._result import FitResult
 from fitting._rig import as_rigs, conditions, parameter_scales
-from fitting._solver import levenberg_marquardt, settle_stops, solve_damped
+from fitting._solver import hold_unexcited, levenberg_marquardt, settle_stops, solve_damped
 from fitting._terms import TRENDS
 from fitting._terms import effect as lookup_effect
 from stabfit_common import (
@@ -434,5 +434,6 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         problem, p, smoothed = _setup(records, effects, options, initial, rigs)
         outcome = levenberg_marquardt(problem, p, options, problem.start_plans)
         outcome = settle_stops(problem, outcome, options, smoothed)
+        outcome = hold_unexcited(problem, outcome, options)
         seconds = time.perf_counter() - started
         return FitResult.build(problem, rigs, outcome, seconds, options.coloured)

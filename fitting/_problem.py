@@ -61,7 +61,7 @@ class Problem:
                 for k in (2 * axis, 2 * axis + 1):
                     self.held[self.names[self.n_global + 4 * r + k]] = "axis locked"
         for axis in np.flatnonzero(~np.any([r.measured_axes for r in records], axis=0)):
-            for name in _axis_parameters(model, axis):
+            for name in axis_parameters(model, axis):
                 self.held[name] = f"no record measures {('alpha', 'beta')[axis]}"
         # largest delta^2 of the data: the yardstick of the delta^2 terms' identifiability
         self.delta2_max = max(
@@ -222,7 +222,7 @@ class Problem:
         return sandwich_covariance(middle, outcome.whitened_v, self.mask, information, correct)
 
 
-def _axis_parameters(model, axis):
+def axis_parameters(model, axis):
     """Names of the parameters that act on ``axis`` only (held when it is not measured)."""
     names = set()
     for i in range(len(model.term_int)):

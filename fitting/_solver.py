@@ -8,13 +8,14 @@ comes to rest from a window before the stop. The problem it works on is
 """
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from fitting._model import refine_plan
-from fitting._problem import Problem
+from fitting._problem import Problem, axis_parameters
 
 _log = logging.getLogger("fitting")
 
@@ -25,6 +26,14 @@ _DELTA2_PAIRS = {"K2": "K1", "K4": "K3", "K7": "K6", "K9": "K8"}
 # A scaled information matrix with an eigenvalue below this fraction of its largest has a
 # direction the data do not pin (at double precision, steps along it are noise).
 CONDITION_FLOOR = 1e-13
+# A measured axis is excited when its model explains its records: the fit must beat a
+# straight line through each record's samples of that axis (the motion of an axis whose
+# own terms are all zero) by this much in N ln(SRSQ_line / SRSQ_fit), twice the gain in
+# log-likelihood. Fitted to white noise, the best damped oscillator gains about what the
+# largest of the N/2 periodogram ordinates gives plus its few other parameters,
+# 2 ln(N/2) + ~7, under 40 up to N = 10^6 (with its frequency at 37 Hz a release's pure-noise
+# yaw channel reported Cnb0 18182 +- 1 %, against 40); a released axis gains thousands.
+EXCITATION_GAIN = 50.0
 
 
 @dataclass
@@ -80,6 +89,54 @@ def settle_stops(problem, outcome, options, smoothed):
         return outcome
     again = levenberg_marquardt(problem, early.p, options, early.plans)
     return again if _better(problem, again, outcome) else outcome
+
+
+def hold_unexcited(problem, outcome, options):
+    """Hold the parameters of each measured axis the records do not excite, and fit again.
+
+    The test is EXCITATION_GAIN's, on a converged outcome. An axis that fails it keeps its
+    initial conditions (a straight line through its noise) and its own parameters are held
+    at zero with the reason, as for an axis no record measures; the other axis is fitted
+    again without them.
+    """
+    if outcome.status != "converged" or "srsq" not in outcome.evaluation:
+        return outcome
+    newly = []
+    for axis, name in enumerate(("alpha", "beta")):
+        n = int(problem.n_obs[axis])
+        own = [p for p in axis_parameters(problem.model, axis) if p not in problem.held]
+        if n == 0 or not own:
+            continue
+        records = zip(problem.records, problem.z, problem.base, strict=True)
+        line = sum(_line_srsq(r.t, z[:, axis], w[:, axis]) for r, z, w in records)
+        fit = float(outcome.evaluation["srsq"][axis])
+        gain = n * math.log(max(line, 1e-300) / max(fit, 1e-300))
+        if gain < EXCITATION_GAIN:
+            reason = (
+                f"not excited: the records' {name} does not move above its noise (the fit gains "
+                f"{gain:.0f} over a straight line, N ln SRSQ ratio; {EXCITATION_GAIN:.0f} needed)"
+            )
+            newly += [(p, reason) for p in own]
+    if not newly:
+        return outcome
+    p = outcome.p.copy()
+    for name, reason in newly:
+        problem.held[name] = reason
+        p[problem.names.index(name)] = 0.0
+    return levenberg_marquardt(problem, p, options)
+
+
+def _line_srsq(t, z, w):
+    """Weighted sum of squares of z about its weighted least-squares line in t."""
+    sw = float(np.sum(w))
+    if sw <= 0:
+        return 0.0
+    tc = t - float(np.sum(w * t)) / sw
+    zc = z - float(np.sum(w * z)) / sw
+    stt = float(np.sum(w * tc * tc))
+    slope = float(np.sum(w * tc * zc)) / stt if stt > 0 else 0.0
+    e = zc - slope * tc
+    return float(np.sum(w * e * e))
 
 
 def _better(problem, a, b):

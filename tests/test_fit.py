@@ -81,6 +81,36 @@ def test_marks_lost_at_the_start_of_a_film_that_begins_mid_swing(lost):
         assert abs(estimate - value) < 3 * std, name
 
 
+def test_an_axis_that_never_moved_is_held_not_fitted_to_its_noise():
+    # pitch released from 28 deg, yaw never moving: its channel is 0.03 deg of noise, to
+    # which a 37 Hz "oscillation" fitted with Cnb0 = 18182 +- 1 % (truth 40). The yaw
+    # parameters are held as not excited; pitch is fitted as before
+    t = np.arange(750) / 250.0
+    X = reference_motion(TABLE1, t, np.radians([28.0, 0.0, 0.0, 0.0]))
+    assert np.all(X[:, 2:] == 0.0)
+    result = fitting.fit(noisy_record(t, X, NOISE, seed=21), fitting.default_rig())
+    assert result.success, result.message
+    for name in ("K6", "K8", "K9", "K10"):
+        assert result.held[name].startswith("not excited: the records' beta"), name
+    assert not any(name in result.held for name in ("K1", "K3", "K5"))
+    for name in ("Cma0", "Cma2", "Cmq0", "Cmq2"):
+        estimate, std = result.coefficients[name]
+        assert abs(estimate - TABLE1[name]) < 3 * std, name
+
+
+def test_an_axis_moving_a_few_noise_levels_is_still_fitted():
+    # yaw released from 0.5 deg beside pitch from 28 deg: 17x the 0.03 deg noise at the
+    # start, decaying; its model gains thousands over a straight line, far above the bar
+    t = np.arange(750) / 250.0
+    X = reference_motion(TABLE1, t, np.radians([28.0, 0.0, 0.5, 0.0]))
+    result = fitting.fit(noisy_record(t, X, NOISE, seed=21), fitting.default_rig())
+    assert result.success, result.message
+    assert not any(reason.startswith("not excited") for reason in result.held.values())
+    for name in ("Cnb0", "Cnr0"):
+        estimate, std = result.coefficients[name]
+        assert abs(estimate - TABLE1[name]) < 3 * std, name
+
+
 def test_sigma_columns_weight_the_channels(table1_truth):
     t, X = table1_truth
     rng = np.random.default_rng(11)

@@ -128,13 +128,55 @@ def _check_axes(records, model):
 
 
 def as_records(records):
+    """The records of a fit or diagnosis: loaded, each release once, with distinct names.
+
+    Parameters
+    ----------
+    records : Record, path, or sequence of them
+
+    Returns
+    -------
+    list of Record
+        Records that share a name are told apart by their position (``run_1``, ``run_2``).
+
+    Raises
+    ------
+    InputError
+        No records, or one release given twice: the same file, or records identical in
+        time and angles under other names (it would count twice, every sigma too small by
+        sqrt 2).
+    """
     if isinstance(records, Record | str | Path):
         records = [records]
-    out = []
+    out, labels, files = [], [], []
     for r in records:
         out.append(r if isinstance(r, Record) else load_record(r))
+        labels.append(f"record {r.name!r}" if isinstance(r, Record) else str(r))
+        files.append(None if isinstance(r, Record) else Path(r).resolve())
     if not out:
         raise InputError("no records to fit")
+    # a cheap key groups the records that may be equal; only those are compared in full
+    groups = {}
+    for i, r in enumerate(out):
+        key = (len(r), r.t[:1].tobytes(), r.t[-1:].tobytes())
+        for j in groups.setdefault(key, []):
+            pairs = ((r.t, out[j].t), (r.alpha, out[j].alpha), (r.beta, out[j].beta))
+            if not all(np.array_equal(a, b, equal_nan=True) for a, b in pairs):
+                continue
+            first, second = labels[j], labels[i]
+            if first == second:
+                first, second = f"{first} (input {j + 1})", f"{second} (input {i + 1})"
+            same_file = files[i] is not None and files[i] == files[j]
+            what = (
+                "are the same file"
+                if same_file
+                else "hold the same release (identical times and angles)"
+            )
+            raise InputError(
+                f"{first} and {second} {what}: fitted twice it would count double, every "
+                "sigma too small by sqrt 2; give each release once"
+            )
+        groups[key].append(i)
     names = [r.name for r in out]
     if len(set(names)) != len(names):
         out = [replace(r, name=f"{r.name}_{i + 1}") for i, r in enumerate(out)]

@@ -17,6 +17,23 @@ _PHYSICS_KEYS = {
     "model": {"reference_length": True, "reference_area": False, "Iy": True, "Iz": True},
 }
 
+#: Range of every physical constant of ``[flow]`` and ``[model]``, in its unit of ``system``.
+#: Real rigs lie many decades inside it (d from 1e-3 to 10, Iy from 1e-8 to 1e3, Q from 1
+#: to 1e6, in ft or m); outside it a value is a unit or typing error. Within it every
+#: product of the physics (Q = rho u^2 / 2, S = pi d^2 / 4, Q S d^2 / (2 u Iy), about
+#: 1e-110 to 1e110 at worst), its square and its reciprocal are normal floats: none
+#: underflows to zero or overflows (K = f C, C = K / f and their variances).
+PHYSICS_RANGE = (1e-12, 1e12)
+_PHYSICS_UNITS = {
+    "speed": "{length}/s",
+    "density": "{mass}/{length}^3",
+    "dynamic_pressure": "{force}/{length}^2",
+    "reference_length": "{length}",
+    "reference_area": "{length}^2",
+    "Iy": "{mass}·{length}^2",
+    "Iz": "{mass}·{length}^2",
+}
+
 UNIT_SYSTEMS = {
     "imperial": {"length": "ft", "mass": "slug", "force": "lbf", "torque": "ft·lbf"},
     "si": {"length": "m", "mass": "kg", "force": "N", "torque": "N·m"},
@@ -141,7 +158,8 @@ def load_rig(path):
     Raises
     ------
     InputError
-        Unreadable or garbled file, a missing, non-positive or unknown key.
+        Unreadable or garbled file, a missing, unknown or wrong-typed key, a physical
+        constant that is not positive or lies outside :data:`PHYSICS_RANGE`.
     """
     path = Path(path)
     try:
@@ -158,7 +176,14 @@ def load_rig(path):
 
 
 def rig_from_dict(data, source="rig"):
-    """Build a :class:`Rig` from the parsed tables of a rig.toml (see :func:`load_rig`)."""
+    """Build a :class:`Rig` from the parsed tables of a rig.toml (see :func:`load_rig`).
+
+    Raises
+    ------
+    InputError
+        A table that is not a table, a missing or unknown key, a unit that is not one of its
+        names, or a physical constant that is not a number in :data:`PHYSICS_RANGE`.
+    """
     for table, keys in _PHYSICS_KEYS.items():
         section = data.get(table, {})
         if not isinstance(section, dict):
@@ -174,30 +199,43 @@ def rig_from_dict(data, source="rig"):
                 raise InputError(f"{source}: missing key '{key}' in [{table}]")
     units = data.get("units", {})
     system = units.get("system", "imperial")
-    if system not in UNIT_SYSTEMS:
+    # a list or table is no name either (and is unhashable: test the type first)
+    if not isinstance(system, str) or system not in UNIT_SYSTEMS:
         raise InputError(f"{source}: [units] system = {system!r}; use 'imperial' or 'si'")
     angle = units.get("polynomial_angle", "rad")
-    if angle not in ANGLE_UNITS:
+    if not isinstance(angle, str) or angle not in ANGLE_UNITS:
         raise InputError(f"{source}: [units] polynomial_angle = {angle!r}; use 'rad' or 'deg'")
+    unit = UNIT_SYSTEMS[system]
 
-    def positive(table, key):
+    def physical(table, key):
         value = data[table][key]
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InputError(f"{source}: [{table}] {key} = {value!r} is not a number")
-        if not math.isfinite(value) or value <= 0:
+        if not math.isfinite(value):
+            raise InputError(f"{source}: [{table}] {key} = {value!r} is not a finite number")
+        if value <= 0:
             raise InputError(f"{source}: [{table}] {key} = {value!r} must be positive")
+        low, high = PHYSICS_RANGE
+        if not low <= value <= high:
+            name = _PHYSICS_UNITS[key].format(**unit)
+            raise InputError(
+                f"{source}: [{table}] {key} = {value!r} {name} is outside {low:g} to {high:g}, "
+                f"far from any tunnel rig; give it in {name} ([units] system = {system!r})"
+            )
         return float(value)
 
     flow, model = data["flow"], data["model"]
-    speed = positive("flow", "speed")
+    # every key given is checked, the ones that another key overrides too
+    given = {key: physical(table, key) for table in ("flow", "model") for key in data[table]}
+    speed = given["speed"]
     if "dynamic_pressure" in flow:
-        q = positive("flow", "dynamic_pressure")
+        q = given["dynamic_pressure"]
     elif "density" in flow:
-        q = 0.5 * positive("flow", "density") * speed**2
+        q = 0.5 * given["density"] * speed**2
     else:
         raise InputError(f"{source}: [flow] needs 'density' or 'dynamic_pressure'")
-    d = positive("model", "reference_length")
-    area = positive("model", "reference_area") if "reference_area" in model else math.pi * d**2 / 4
+    d = given["reference_length"]
+    area = given["reference_area"] if "reference_area" in model else math.pi * d**2 / 4
     return Rig(
         system=system,
         polynomial_angle=angle,
@@ -205,8 +243,8 @@ def rig_from_dict(data, source="rig"):
         dynamic_pressure=q,
         reference_length=d,
         reference_area=area,
-        Iy=positive("model", "Iy"),
-        Iz=positive("model", "Iz"),
+        Iy=given["Iy"],
+        Iz=given["Iz"],
     )
 
 

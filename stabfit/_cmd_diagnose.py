@@ -4,15 +4,9 @@ import json
 import sys
 from pathlib import Path
 
-from stabfit._cmd_fit import add_records_arguments, load_rigs, rig_files
+from stabfit._cmd_fit import add_records_arguments, check_angles_files, load_rigs, rig_files
 from stabfit._kernels import announce
-from stabfit_common import (
-    OutputExists,
-    atomic_directory,
-    check_input_file,
-    write_text_atomic,
-    writing,
-)
+from stabfit_common import OutputExists, atomic_directory, write_text_atomic, writing
 
 
 def register(sub):
@@ -42,8 +36,7 @@ def run(args):
     if args.report and Path(args.report).absolute() == Path(args.out).absolute():
         raise OutputExists(f"{args.report}: --report and --out must be different paths")
     paths = rig_files(args)
-    for path in args.angles:
-        check_input_file(path, "angles file")
+    check_angles_files(args.angles)
     inputs = [*dict.fromkeys(paths), *args.angles]
     with writing([args.out, args.report], args.force, inputs, ["file", "folder"]):
         return _diagnose(args, paths, check_records)

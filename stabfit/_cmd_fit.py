@@ -1,6 +1,7 @@
 """``stabfit fit ANGLES... --rig R [--rig R2 ...] --out fit.json [--effects a,b] [--force]``."""
 
 import json
+import os
 import sys
 from contextlib import nullcontext
 
@@ -80,6 +81,30 @@ def rig_files(args):
     return list(args.rig) if len(args.rig) > 1 else list(args.rig) * len(args.angles)
 
 
+def check_angles_files(paths):
+    """Refuse an ANGLES that is no regular file, or one file given twice (any spelling).
+
+    (Records identical in time and angles under other names are refused by the library,
+    ``fitting.fit`` and ``fitting.diagnose``, for every entry point.)
+    """
+    from stabfit._checks import InputError
+
+    seen = {}
+    for path in paths:
+        check_input_file(path, "angles file")
+        try:
+            info = os.stat(path)
+        except OSError:
+            continue  # the reader names what is wrong with the path
+        key = (info.st_dev, info.st_ino)
+        if key in seen:
+            raise InputError(
+                f"{seen[key]} and {path} are the same angles file: fitted twice it would "
+                "count double, every sigma too small by sqrt 2; give each file once"
+            )
+        seen[key] = path
+
+
 def load_rigs(paths):
     """The rigs of :func:`rig_files`, each file read once; returns (rigs, rig or list)."""
     import fitting
@@ -99,8 +124,7 @@ def run(args):
         modes = ", ".join(fitting.NOISE_MODES)
         raise InputError(f"--noise {args.noise}: expected one of {modes}")
     paths = rig_files(args)
-    for path in args.angles:
-        check_input_file(path, "angles file")
+    check_angles_files(args.angles)
     with writing([args.out], args.force, inputs=[*dict.fromkeys(paths), *args.angles]):
         rigs, rig_label = load_rigs(paths)
         records = load_records(args.angles)

@@ -40,6 +40,25 @@ def _column(header, base, path, required, rate=False):
     return f"{base}_{found[0]}", found[0].startswith("deg")
 
 
+def _check_angles(angles, path, numbers, column, degrees):
+    """Refuse an angle beyond half a turn: degrees in a ``_rad`` column, or a corrupt cell.
+
+    The bound is the angle records' (``fitting.MAX_ANGLE_RAD``, docs/contracts.md):
+    footage of a motion the fitter would refuse to read back is no test of it.
+    """
+    from fitting import MAX_ANGLE_RAD
+
+    beyond = np.abs(angles) > MAX_ANGLE_RAD
+    if not np.any(beyond):
+        return
+    i = int(np.flatnonzero(beyond)[0])
+    value = f"{np.degrees(angles[i]):.6g} deg" if degrees else f"{angles[i]:.6g} rad"
+    hint = "" if degrees else "; degrees in a _rad column? Name the column _deg for degrees"
+    raise InputError(
+        f"{path}: line {numbers[i]}, column '{column}': {value} is more than half a turn{hint}"
+    )
+
+
 def load_motion(path):
     """Read a motion file to render exactly.
 
@@ -60,8 +79,9 @@ def load_motion(path):
     Raises
     ------
     InputError
-        Unreadable file, missing columns, an empty or non-numeric cell, time not strictly
-        increasing, fewer than 2 rows.
+        Unreadable file, missing columns, an empty or non-numeric cell, an angle beyond half
+        a turn (``fitting.MAX_ANGLE_RAD``), time not strictly increasing, fewer than
+        2 rows.
     """
     path, header, rows, numbers = _read_motion_csv(path)
     if "t_s" not in header:
@@ -101,6 +121,8 @@ def load_motion(path):
             if not math.isfinite(out[r]):
                 raise InputError(f"{path}: line {numbers[r]}, column '{name}': not finite")
         values[key] = np.radians(out) if degrees else out
+        if key in ("alpha", "beta"):
+            _check_angles(values[key], path, numbers, name, degrees)
     t = values["t"]
     steps = check_increasing(
         t, lambda i: f"{path}: line {numbers[i]}", InputError, "; times must be strictly increasing"

@@ -22,6 +22,7 @@ from stabfit_common import check_table_keys, toml_document, toml_table
 from tracking._camera import Camera, fields_equal
 from tracking._disc_images import disc_images, rim_offsets
 from tracking._errors import InputError
+from tracking._rig_view import check_view
 
 GIMBAL_ORDERS = ("yaw-pitch",)
 POLARITIES = ("light", "dark")
@@ -451,7 +452,9 @@ def load_geometry(source):
     Raises
     ------
     InputError
-        One line naming the file, the table or key, and what would fix it.
+        One line naming the file, the table or key, and what would fix it; also when a mark
+        is not in front of the camera at zero incidence, or images too large for its
+        spot-fit window to fit in the frame (:func:`tracking._rig_view.check_view`).
     """
     data, label = _read_toml(source)
     cam = _table(data, "camera", label)
@@ -475,7 +478,7 @@ def load_geometry(source):
     model_marks = _parse_marks(marks["model"], f"{label}: marks.model")
     fiducials = _parse_marks(marks.get("fiducial", []), f"{label}: marks.fiducial")
     try:
-        return RigGeometry(
+        geometry = RigGeometry(
             camera=camera,
             model_marks=model_marks,
             fiducials=fiducials,
@@ -484,8 +487,12 @@ def load_geometry(source):
             zero_alpha=gimbal.get("zero_alpha", 0.0),
             zero_beta=gimbal.get("zero_beta", 0.0),
         )
+        # a camera that cannot see the marks is a mistake of this file: named here, where
+        # the file is known, before any tool reads a frame through it
+        check_view(geometry)
     except InputError as exc:
         raise InputError(f"{label}: {exc}") from None
+    return geometry
 
 
 _CAMERA_COMMENTS = {

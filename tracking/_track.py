@@ -53,6 +53,7 @@ from tracking._detect import DetectOptions
 from tracking._errors import InputError
 from tracking._geometry import RigGeometry, load_geometry
 from tracking._read_ahead import read_ahead, share_cores
+from tracking._rig_view import check_view
 from tracking._sources import open_source
 from tracking._src_array import ArraySource
 from tracking._src_base import FrameSource
@@ -188,9 +189,13 @@ def _open(source, frame_rate):
 
 
 def _geometry(rig):
-    if isinstance(rig, RigGeometry):
-        return rig
-    return load_geometry(rig)
+    if not isinstance(rig, RigGeometry):
+        return load_geometry(rig)  # checked there, naming the file
+    try:
+        check_view(rig)
+    except InputError as exc:
+        raise InputError(f"rig: {exc}") from None
+    return rig
 
 
 def _check(source, geometry):
@@ -382,7 +387,8 @@ def track(
     ------
     tracking.InputError
         Bad source (missing path, empty folder, mixed frame sizes), a rig without geometry,
-        or frames whose size is not the rig camera's.
+        a rig whose camera cannot see or measure its marks (checked before the source is
+        opened), or frames whose size is not the rig camera's.
     """
     geometry = _geometry(rig)
     options = options or TrackOptions()

@@ -88,12 +88,12 @@ def run(args):
 def _track(args):
     import fitting
     from stabfit._pipeline import angles_record
-    from tracking import TrackOptions, load_geometry, open_source, track, write_overlays
+    from stabfit._run_one import open_film
+    from tracking import TrackOptions, load_geometry, track, write_overlays
 
     geometry = load_geometry(args.rig)
-    rate = args.frame_rate or geometry.camera.frame_rate
     announce("track")
-    with open_source(args.source, frame_rate=rate) as source:
+    with open_film(args.source, geometry, args.frame_rate) as source:
         progress = None
         bar = None
         if not args.quiet:

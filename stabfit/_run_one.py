@@ -1,13 +1,14 @@
 """One film through the whole chain: track, fit, diagnose, report, into one run folder.
 
 :func:`run_one` is shared by ``stabfit run``, ``stabfit batch`` and ``stabfit demo``; the
-folder it fills is built by :mod:`stabfit._run_folder`. Nothing here prints; progress goes to
-``logging`` (logger ``stabfit.pipeline``) and to an optional callback for the command line.
+folder it fills is built by :mod:`stabfit._run_folder`. :func:`open_film`, which times the
+film and names where its rate came from, is ``stabfit track``'s too. Nothing here prints;
+progress goes to ``logging`` (logger ``stabfit.pipeline``) and to an optional callback for
+the command line.
 """
 
 import json
 import logging
-import os
 import time
 import traceback
 from pathlib import Path
@@ -63,12 +64,37 @@ def angles_record(result, name="angles"):
     )
 
 
+def open_film(source, geometry, frame_rate=None):
+    """Open a film timed as the command line promises, its summary naming the rate's origin.
+
+    Parameters
+    ----------
+    source : path-like
+        The film (see :func:`tracking.open_source`).
+    geometry : tracking.RigGeometry
+        The rig's geometry; its ``[camera] frame_rate`` times the film without ``frame_rate``.
+    frame_rate : float, optional
+        [frames/s] of ``--frame-rate``.
+
+    Returns
+    -------
+    tracking.FrameSource
+        Its ``time_source`` (angles.csv's header, run.log) says whether the frames are timed
+        by the rig, ``--frame-rate`` or the file's own header.
+    """
+    from tracking import open_source
+
+    if frame_rate is not None:
+        return open_source(source, frame_rate, rate_source="--frame-rate option")
+    return open_source(source, geometry.camera.frame_rate, rate_source="rig's [camera] frame_rate")
+
+
 def _process(source, rig, folder, row, frame_rate, workers, progress, written,
              track_progress=None):  # fmt: skip
     """Track, fit, diagnose and report into ``folder``; fills ``row``; raises on failure."""
     import fitting
     from fitting import write_report
-    from tracking import load_geometry, open_source, track
+    from tracking import load_geometry, track
 
     def stage(name, text):
         logger.info("%s: %s", name, text)
@@ -80,13 +106,8 @@ def _process(source, rig, folder, row, frame_rate, workers, progress, written,
     check_frame_names(source)
     geometry = load_geometry(rig)
     physics = fitting.load_rig(rig)
-    rate = frame_rate or geometry.camera.frame_rate
     started = time.perf_counter()
-    # FFmpeg would print a line per damaged video frame; those frames are flagged rows
-    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
-    with open_source(source, frame_rate=rate) as film:
-        if film.time_source == "frame_rate argument":  # say where the rate really came from
-            film.time_source = "--frame-rate option" if frame_rate else "rig's [camera] frame_rate"
+    with open_film(source, geometry, frame_rate) as film:
         stage("open", film.summary())
         wait_warming("tracking")  # a second process compiling the tracker's kernels (demo)
         result = track(film, geometry, workers=workers, progress=track_progress)

@@ -61,7 +61,7 @@ def _synth_frame_rate(folder):
     return check_frame_rate(camera["frame_rate"], what=f"{rig}: [camera] frame_rate")
 
 
-def open_source(path, frame_rate=None):
+def open_source(path, frame_rate=None, *, rate_source="frame_rate argument"):
     """Open a film as a stream of grey frames.
 
     Parameters
@@ -72,6 +72,10 @@ def open_source(path, frame_rate=None):
     frame_rate : float, optional
         Camera frame rate [frames/s] (the rig's ``[camera] frame_rate``), for sources whose
         files carry no camera timing. Ignored for ``.cine`` and Photron files.
+    rate_source : str
+        Where ``frame_rate`` came from (``"rig's [camera] frame_rate"``, ...): the source's
+        ``time_source`` when its frames are timed by ``frame_rate``, so that its
+        :meth:`~FrameSource.summary` names it.
 
     Returns
     -------
@@ -104,14 +108,14 @@ def open_source(path, frame_rate=None):
                 f"{folder}: a folder of frames carries no timing; pass frame_rate (the rig's"
                 " [camera] frame_rate)"
             )
-        return FolderSource(folder, frame_rate)
+        return FolderSource(folder, frame_rate, rate_source)
     suffix = path.suffix.lower()
     if suffix in PHANTOM_SUFFIXES:
         source = CineSource(path)
     elif suffix in PHOTRON_SUFFIXES:
         source = PhotronSource(path)
     elif suffix in VIDEO_SUFFIXES:
-        return VideoSource(path, frame_rate)
+        return VideoSource(path, frame_rate, rate_source)
     elif suffix in IMAGE_FORMATS:
         raise InputError(
             f"{path}: a single image is not a film; pass the folder that holds the frames"
@@ -123,9 +127,10 @@ def open_source(path, frame_rate=None):
         )
     if frame_rate is not None and not math.isclose(frame_rate, source.frame_rate, rel_tol=1e-6):
         logger.info(
-            "%s: using the header's %g frames/s, not the frame_rate argument %g",
+            "%s: using the header's %g frames/s, not the %s %g",
             path,
             source.frame_rate,
+            rate_source,
             frame_rate,
         )
     return source

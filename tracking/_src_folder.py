@@ -2,7 +2,9 @@
 
 Which files are frames: every file with an image suffix (``.png``, ``.tif``/``.tiff``,
 ``.jpg``/``.jpeg``, ``.bmp``, any case) whose name does not start with a dot; other files are
-ignored. One image format per folder.
+ignored. One image format per folder. An entry named like a frame that is no regular file (a
+folder, a symbolic link to nothing) is a frame too, and a flagged one: its name says a frame
+was there.
 
 Order and numbers: the frame number is the last run of digits in the file name that varies
 from file to file (``run3_frame0012.png`` -> 12, ``img_0012_8bit.png`` -> 12) and frames are
@@ -14,13 +16,15 @@ numbered and unnumbered names, is an error (two recordings in one folder).
 Checks at opening: each file's header (a few bytes: PNG IHDR, BMP info header, JPEG SOF,
 TIFF first page through tifffile) gives its size and bit depth; all readable frames must
 agree (else :class:`tracking.InputError`). A file whose header cannot be read, or whose
-pixels then fail to decode (truncated, not an image), becomes a flagged frame naming the file.
+pixels then fail to decode (truncated, not an image), becomes a flagged frame naming the file,
+as does an entry that is no file at all.
 
 Pixels are decoded by OpenCV (``imdecode`` of the file's bytes, so any path works); colour is
 converted to grey. ``bit_depth`` is the container depth (8 or 16): a 16-bit TIFF holding 12-bit
 camera data reports 16 and keeps its values 0..4095.
 """
 
+import os
 import re
 from collections import Counter
 from pathlib import Path
@@ -132,23 +136,47 @@ def _numbering_run(digits):
     return -1
 
 
-def list_frames(folder):
+def _not_a_file(path):
+    """Why a frame entry holds no image because it is no regular file, or None for a file."""
+    if path.is_file():
+        return None
+    if path.is_symlink() and not path.exists():
+        return f"a symbolic link to {os.readlink(path)}, which leads to no file"
+    if path.is_dir():
+        return "a folder, not an image file"
+    return "not a regular file (a pipe, socket or device)"
+
+
+def list_frames(folder, *, every_entry=False):
     """The frame files of a folder, in frame order, with their frame numbers.
 
     Parameters
     ----------
     folder : pathlib.Path
+    every_entry : bool
+        Also list the entries named like frames that are no regular file (a folder, a
+        symbolic link to nothing): frames without an image, which :class:`FolderSource`
+        flags. Without it the list holds the files whose bytes make up the film. The
+        numbers, and the checks on them, are the same either way.
 
     Returns
     -------
     files : list of pathlib.Path
     numbers : ndarray of shape (n,), int64
     """
+    files, numbers = _frame_entries(folder)
+    if every_entry:
+        return files, numbers
+    regular = np.array([p.is_file() for p in files], dtype=bool)
+    return [p for p, keep in zip(files, regular, strict=True) if keep], numbers[regular]
+
+
+def _frame_entries(folder):
     # Hidden files are skipped: copies from macOS carry "._frame_0001.png" resource forks.
     files = [
         p
         for p in folder.iterdir()
-        if p.suffix.lower() in IMAGE_FORMATS and not p.name.startswith(".") and p.is_file()
+        if p.suffix.lower() in IMAGE_FORMATS and not p.name.startswith(".")
     ]
     if not files:
         raise InputError(
@@ -202,12 +230,17 @@ class FolderSource(FrameSource):
 
     def __init__(self, folder, frame_rate, time_source="frame_rate argument"):
         folder = Path(folder)
-        self._files, numbers = list_frames(folder)
+        self._files, numbers = list_frames(folder, every_entry=True)
         self._format = IMAGE_FORMATS[self._files[0].suffix.lower()]
         reader = _HEADER_READERS[self._format]
         self._header_errors = {}
         geometry = {}
         for i, p in enumerate(self._files):
+            # never opened when no file: a pipe named like a frame would block the reading
+            problem = _not_a_file(p)
+            if problem is not None:
+                self._header_errors[i] = problem
+                continue
             try:
                 geometry[i] = reader(p)
             except (FrameError, OSError) as exc:

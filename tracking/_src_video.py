@@ -6,9 +6,16 @@ so the camera rate given as ``frame_rate`` wins; the container's rate is used on
 given, and the log says so. Iteration decodes sequentially; :meth:`VideoSource.read` of an
 arbitrary index seeks first. If the stream ends before the container's frame count, the
 missing frames are flagged.
+
+FFmpeg's own complaints about a damaged stream (a line on stderr per bad frame, such as
+``[mjpeg @ 0x...] overread 8``) are silenced: those frames are flagged frames already. The
+reader sets ``OPENCV_FFMPEG_LOGLEVEL=-8`` (FFmpeg's quiet level) unless it is set; OpenCV
+reads the variable when the process opens its first FFmpeg capture, so a script that opened
+one before should set it itself.
 """
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -26,11 +33,15 @@ class VideoSource(FrameSource):
         The video file.
     frame_rate : float or None
         Camera frame rate [1/s]; ``None`` falls back to the container's playback rate.
+    time_source : str
+        Where ``frame_rate`` came from, for provenance (unused without ``frame_rate``).
     """
 
     kind = "video"
 
-    def __init__(self, path, frame_rate=None):
+    def __init__(self, path, frame_rate=None, time_source="frame_rate argument"):
+        # before the capture opens: OpenCV takes FFmpeg's log level from the environment then
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         import cv2
 
         path = Path(path)
@@ -50,7 +61,7 @@ class VideoSource(FrameSource):
             self._cap.release()
             raise InputError(f"{path}: video holds no decodable frames; check the file")
         if frame_rate is not None:
-            rate, time_source = frame_rate, "frame_rate argument"
+            rate = frame_rate
         elif math.isfinite(container_fps) and container_fps > 0:
             rate, time_source = container_fps, "video container (playback rate)"
             logger.warning(

@@ -355,7 +355,11 @@ def _validated(arrays, source, rows):
             raise InputError(f"{source}: {key} holds a non-finite value")
         n_valid = int(np.sum(np.isfinite(values)))
         if n_valid == 0:
-            raise InputError(f"{source}: channel {key} has no values (all samples missing)")
+            axis = key.split("_")[0]
+            raise InputError(
+                f"{source}: channel {key} has no values (all samples missing); for a one-axis "
+                f"release leave the {axis} columns out of the file"
+            )
         if n_valid < MIN_SAMPLES:
             raise InputError(
                 f"{source}: channel {key} has {n_valid} samples; at least {MIN_SAMPLES} needed"

@@ -126,6 +126,24 @@ def hold_unexcited(problem, outcome, options):
     return levenberg_marquardt(problem, p, options)
 
 
+def _still_axes(problem):
+    """A hint for a singular fit: the measured axes whose every sample is the same value."""
+    still = []
+    for axis, name in enumerate(("alpha", "beta")):
+        values = [z[m[:, axis], axis] for z, m in zip(problem.z, problem.mask, strict=True)]
+        values = [v for v in values if len(v)]
+        if values and all(np.ptp(v) == 0 for v in values):
+            still.append(name)
+    if not still:
+        return ""
+    if len(still) == 2:
+        return " (alpha and beta never change: the records hold no motion)"
+    return (
+        f" ({still[0]} never changes: a locked axis is left out of the file, its columns "
+        "absent, for a one-axis release)"
+    )
+
+
 def _line_srsq(t, z, w):
     """Weighted sum of squares of z about its weighted least-squares line in t."""
     sw = float(np.sum(w))
@@ -273,8 +291,9 @@ def levenberg_marquardt(problem, p, options, plans=None):
             names = [n for n, f in zip(problem.names, free, strict=True) if f]
             blind = [n for n, di in zip(names, d, strict=True) if not di > 0]
             what = ", ".join(n for n in blind if n in problem.model.names) or "an initial condition"
-            return _Outcome(p, "singular", f"the data carry no information on {what}",
-                            iteration, ev, R, None, Jw, vw, plans, free)  # fmt: skip
+            message = f"the data carry no information on {what}" + _still_axes(problem)
+            return _Outcome(p, "singular", message, iteration, ev, R, None, Jw, vw, plans,
+                            free)  # fmt: skip
         # Convergence: the undamped Gauss-Newton step would hardly lower the objective.
         gn = solve_damped(Ms, gs, 1e-12)
         predicted = float(gs @ gn) if gn is not None else np.inf

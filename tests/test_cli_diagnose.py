@@ -83,7 +83,8 @@ def test_failed_baseline_exits_3_and_writes_nothing(inputs, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err == (
         "stabfit diagnose: error: No verdict: the baseline fit failed (the data carry no "
-        "information on K1, K2, K3, K4, K6, K7, K8, K9). Nothing written.\n"
+        "information on K1, K2, K3, K4, K6, K7, K8, K9 (alpha and beta never change: the "
+        "records hold no motion)). Nothing written.\n"
     )
     assert list(tmp_path.iterdir()) == []
 
@@ -129,7 +130,8 @@ def _bad_cases(src, angles, rig, tmp):
          "['time', 'alpha_rad', 'beta_rad']"),
         (text, "line 3, column 'beta_rad': 'zz' is not a number"),
         (few, "5 samples; at least 10 are needed"),
-        (no_beta_values, "channel beta_rad has no values (all samples missing)"),
+        (no_beta_values, "channel beta_rad has no values (all samples missing); for a "
+         "one-axis release leave the beta columns out of the file"),
         (src / "nope.csv", "angles file not found"),
     ]  # fmt: skip
     bad_rigs = [

@@ -196,3 +196,26 @@ def test_motion_angles_up_to_half_a_turn_are_read(tmp_path):
     motion.write_text("t_s,alpha_rad,beta_deg\n0,1.5,-180\n0.004,3.141592653589793,0\n")
     states = load_motion(motion).states
     assert states[1, 0] == np.pi and states[0, 2] == -np.pi
+
+
+def test_a_locked_axis_written_as_zeros_or_empty_says_to_leave_its_columns_out(
+    work, tmp_path, capsys
+):
+    # a pitch-only release whose beta column is kept: all empty (refused on reading) or all
+    # zeros (no information on the yaw terms); both messages say how a one-axis release is
+    # written, instead of only what is missing
+    record = fitting.load_record(work / "run1.csv")
+    out = tmp_path / "fit.json"
+    rows = "".join(f"{t:.17g},{a:.17g},\n" for t, a in zip(record.t, record.alpha, strict=True))
+    (tmp_path / "empty.csv").write_text("t_s,alpha_rad,beta_rad\n" + rows, encoding="utf-8")
+    argv = ["fit", tmp_path / "empty.csv", "--rig", work / "rig.toml", "--out", out]
+    expected = ["channel beta_rad has no values", "leave the beta columns out"]
+    _refused(argv, tmp_path, capsys, expected)
+    zeros = fitting.record_from_arrays(record.t, record.alpha, np.zeros(len(record.t)))
+    (tmp_path / "zeros.csv").write_text(fitting.record_csv(zeros), encoding="utf-8")
+    code = main(["fit", str(tmp_path / "zeros.csv"), "--rig", str(work / "rig.toml"),
+                 "--out", str(out)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 3 and err.count("\n") == 1, err
+    assert "beta never changes: a locked axis is left out of the file" in err
+    assert not out.exists()

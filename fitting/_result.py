@@ -221,7 +221,14 @@ class FitResult:
             if c_cov is not None
             else dict.fromkeys(COEFFICIENT_NAMES, np.nan)
         )
-        held = {n: why for n, why in problem.held.items()}
+        # the initial conditions under their fit.json names (<record>.beta_rad, ...), as in
+        # unknown_names and the correlation block
+        public = {
+            f"{record.name}.{state}": f"{record.name}.{key}"
+            for record in problem.records
+            for state, key in zip(STATE_NAMES, _IC_KEYS, strict=True)
+        }
+        held = {public.get(n, n): why for n, why in problem.held.items()}
         for c in COEFFICIENT_NAMES:
             k = COEFFICIENT_K[c]
             if k in held:

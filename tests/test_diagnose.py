@@ -252,7 +252,7 @@ def test_combined_fit_mixes_one_and_two_axis_records():
     result = fitting.fit([two, _one_axis_record("alpha", seed=32)], RIG)
     assert result, result.message
     assert not any(n.startswith("K") for n in result.held)  # both axes measured somewhere
-    assert set(result.held) == {"record.beta", "record.beta_dot"}
+    assert set(result.held) == {"record.beta_rad", "record.beta_dot_rad_s"}  # fit.json names
 
 
 def test_quiet_axis_driven_through_coupling():

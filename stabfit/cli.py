@@ -8,6 +8,7 @@ as a traceback.
 """
 
 import argparse
+import errno
 import importlib
 import logging
 import pkgutil
@@ -64,6 +65,10 @@ def build_parser():
     return parser
 
 
+#: errno of a write that found no room (no space, over quota, file too large)
+_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+
+
 def main(argv=None):
     """Entry point of the ``stabfit`` console script; returns the exit code."""
     from stabfit import _interrupt
@@ -104,6 +109,11 @@ def _main(argv, _interrupt):
         message = str(exc)
         if isinstance(exc, OSError) and exc.filename is not None:
             message = f"{exc.filename}: {exc.strerror}"
+        elif isinstance(exc, OSError) and exc.errno in _FULL:
+            # a write that ran out of room names no file: the command's output is where
+            out = getattr(args, "out", None) or getattr(args, "outdir", None)
+            where = f"{out}: " if out else ""
+            message = f"{where}{exc.strerror} while writing; free space there or write elsewhere"
         print(f"stabfit {args.command}: error: {message}", file=sys.stderr)
         return 2
     except Exception as exc:

@@ -613,3 +613,23 @@ def test_help_imports_no_numerical_package_and_version_answers():
     out = subprocess.run([sys.executable, "-m", "stabfit", "--version"], capture_output=True,
                          text=True)  # fmt: skip
     assert out.returncode == 0 and out.stdout.startswith("stabfit ")
+
+
+@pytest.mark.parametrize(("command", "option"), [("fit", "--out"), ("run", "--out")])
+def test_a_full_disk_names_the_output(tmp_path, capsys, monkeypatch, command, option):
+    # a write that runs out of room raises OSError without a file name: the one line names
+    # the command's output and what would fix it (it said only "[Errno 28] No space left")
+    import errno
+    import importlib
+
+    def full(args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(importlib.import_module(f"stabfit._cmd_{command}"), "run", full)
+    out = tmp_path / "out"
+    argv = [command, str(tmp_path / "in.csv"), "--rig", str(tmp_path / "r.toml"), option, str(out)]
+    assert main(argv) == 2
+    assert capsys.readouterr().err == (
+        f"stabfit {command}: error: {out}: No space left on device while writing; free space "
+        "there or write elsewhere\n"
+    )

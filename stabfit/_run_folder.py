@@ -293,7 +293,16 @@ def one_line(exc):
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         text = f"{exc.filename}: {exc.strerror}"
     known = _expected_errors()
-    return text if isinstance(exc, known) and text else f"{type(exc).__name__}: {text}"
+    if isinstance(exc, known) and text:
+        return text
+    # an unexpected error named with its package (OpenCV's is just "error")
+    kind = type(exc)
+    name = (
+        kind.__qualname__
+        if kind.__module__ == "builtins"
+        else f"{kind.__module__}.{kind.__qualname__}"
+    )
+    return f"{name}: {text}"
 
 
 def _expected_errors():

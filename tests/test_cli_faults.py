@@ -633,3 +633,13 @@ def test_a_full_disk_names_the_output(tmp_path, capsys, monkeypatch, command, op
         f"stabfit {command}: error: {out}: No space left on device while writing; free space "
         "there or write elsewhere\n"
     )
+
+
+def test_an_unexpected_error_is_named_with_its_package():
+    # OpenCV's exception class is called "error": a run's one line read "error: error: ..."
+    import cv2
+
+    from stabfit._run_folder import one_line
+
+    assert one_line(cv2.error("bad kernel size")).startswith("cv2.error: ")
+    assert one_line(ZeroDivisionError("division by zero")) == "ZeroDivisionError: division by zero"

@@ -144,3 +144,16 @@ def test_track_refuses_a_geometry_object_before_reading_a_frame():
     frames = ArraySource(grain, 250.0)
     with pytest.raises(InputError, match=r"^rig: \[camera\] rvec, tvec: marks.model entry 1"):
         track(frames, bad)
+
+
+def test_a_camera_larger_than_any_sensor_is_refused_before_synth_renders(tmp_path, capsys):
+    # width = 1e11 px (a typing error): synth failed allocating 698 TiB with a traceback
+    text = re.sub(r"(?m)^width = .*$", "width = 100000000000", _seed_rig_text(), count=1)
+    rig = tmp_path / "rig.toml"
+    rig.write_text(text, encoding="utf-8")
+    out = tmp_path / "film"
+    assert main(["synth", "--rig", str(rig), "--duration", "0.1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert "[camera] width: 100000000000 px is more than any camera's 65536 px" in err
+    assert not out.exists()

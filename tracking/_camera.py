@@ -18,6 +18,9 @@ import numpy as np
 from tracking._errors import InputError
 
 _DISTORTION_LENGTHS = (4, 5, 8, 12, 14)
+#: The largest width or height [px] a camera may have: 16 times the 4096 px side of
+#: today's largest high-speed sensors, and a 65536 x 65536 grey frame is already 4 GiB.
+MAX_SIDE = 65536
 
 
 def _frozen_array(value, shape, name):
@@ -85,6 +88,13 @@ class Camera:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
                 raise InputError(f"camera {name}: expected a positive integer, got {value!r}")
+            if value > MAX_SIDE:
+                # a typing error: one frame of it would not fit in memory (synth rendering
+                # it failed allocating terabytes)
+                raise InputError(
+                    f"camera {name}: {value} px is more than any camera's {MAX_SIDE} px; "
+                    "give the sensor's size in pixels"
+                )
             object.__setattr__(self, name, int(value))
         matrix = _frozen_array(self.matrix, (3, 3), "matrix")
         if matrix[0, 0] <= 0 or matrix[1, 1] <= 0:

@@ -10,7 +10,7 @@ import numpy as np
 
 from fitting._errors import InputError
 from fitting._units import to_rad
-from stabfit_common import check_increasing, csv_chunks
+from stabfit_common import QUALITY_FLAGS, TRACKED_FLAGS, check_increasing, csv_chunks
 from stabfit_common import read_csv_table as _read_csv_table
 
 MIN_SAMPLES = 10
@@ -85,6 +85,25 @@ class Record:
                 return None
             columns.append(s)
         return np.column_stack(columns)
+
+
+def _check_quality(quality, record, path, lines):
+    """Refuse an unknown quality flag, or angles in a row whose flag says it has none."""
+    known = np.isin(quality, QUALITY_FLAGS) | (quality == "")
+    if not known.all():
+        i = int(np.flatnonzero(~known)[0])
+        raise InputError(
+            f"{path}: line {lines[i]}, column 'quality': '{quality[i]}' is not a flag; "
+            f"expected one of {', '.join(QUALITY_FLAGS)} (or empty)"
+        )
+    angles = np.isfinite(record.alpha) | np.isfinite(record.beta)
+    contradicts = angles & ~np.isin(quality, TRACKED_FLAGS) & (quality != "")
+    if contradicts.any():
+        i = int(np.flatnonzero(contradicts)[0])
+        raise InputError(
+            f"{path}: line {lines[i]}: quality '{quality[i]}' says the frame has no angles, "
+            "but the row has some; empty its angle cells, or give the row its flag"
+        )
 
 
 def record_from_arrays(t, alpha, beta, sigma_alpha=None, sigma_beta=None, name="record"):
@@ -170,6 +189,8 @@ def load_record(path, progress=None):
     record = _validated(arrays, str(path), rows=line_numbers)
     frame = np.concatenate(extras["frame"]) if extras.get("frame") else None
     quality = np.concatenate(extras["quality"]) if extras.get("quality") else None
+    if quality is not None:
+        _check_quality(quality, record, path, line_numbers)
     return replace(record, quality=quality, frame=frame, name=path.stem, comments=tuple(comments))
 
 

@@ -9,7 +9,13 @@ themselves, worker processes that start and stop cleanly under Ctrl-C, and numba
 to every module a kernel is made from.
 """
 
-from stabfit_common._csv import check_increasing, csv_chunks, read_csv_table
+from stabfit_common._csv import (
+    QUALITY_FLAGS,
+    TRACKED_FLAGS,
+    check_increasing,
+    csv_chunks,
+    read_csv_table,
+)
 from stabfit_common._errors import InputError
 from stabfit_common._files import (
     OutputBusy,
@@ -70,6 +76,8 @@ from stabfit_common._workers import (
 
 __all__ = [
     "FILM_SUFFIXES",
+    "QUALITY_FLAGS",
+    "TRACKED_FLAGS",
     "IMAGE_FORMATS",
     "IMAGE_SUFFIXES",
     "PHANTOM_SUFFIXES",

@@ -18,6 +18,10 @@ from stabfit_common._errors import InputError
 #: Bytes of a CSV file read and parsed at a time: the text in memory at once (some
 #: 30 000 lines of an angles.csv), whatever the file's length.
 CHUNK_BYTES = 1 << 21
+#: angles.csv's ``quality`` flags (docs/tracking.md), and those of the rows that carry angles:
+#: a ``lost``, ``unreadable`` or ``duplicate`` row has empty angle cells.
+QUALITY_FLAGS = ("ok", "partial", "unregistered", "lost", "unreadable", "duplicate")
+TRACKED_FLAGS = ("ok", "partial", "unregistered")
 
 
 def csv_chunks(path, what, comments, progress=None, error=InputError, chunk_bytes=CHUNK_BYTES):
@@ -121,7 +125,7 @@ def read_csv_table(path, what, expected, error=InputError, chunk_bytes=CHUNK_BYT
     return header, rows[1:], numbers[1:], comments
 
 
-__all__ = ["CHUNK_BYTES", "csv_chunks", "read_csv_table"]
+__all__ = ["CHUNK_BYTES", "QUALITY_FLAGS", "TRACKED_FLAGS", "csv_chunks", "read_csv_table"]
 
 
 def check_increasing(t, where, error=InputError, advice=""):

@@ -20,13 +20,13 @@ def rows(n=12, fmt="{t},{a},{b}"):
 def test_radians_with_comments_missing_and_sigma(tmp_path):
     body = rows(12, "{t},{a},{b},1e-4,2e-4,ok")
     lines = body.splitlines()
-    lines[3] = "0.012,,-0.06,,2e-4,lost"
+    lines[3] = "0.012,,-0.06,,2e-4,partial"
     text = "# camera: synthetic\nt_s,alpha_rad,beta_rad,sigma_alpha_rad,sigma_beta_rad,quality\n"
     record = fitting.load_record(write(tmp_path, text + "\n".join(lines)))
     assert len(record) == 12
     assert np.isnan(record.alpha[3]) and record.beta[3] == pytest.approx(-0.06)
     assert record.sigma_alpha[0] == 1e-4 and record.sigma_beta[5] == 2e-4
-    assert record.quality[3] == "lost"
+    assert record.quality[3] == "partial"
     assert record.comments == ("camera: synthetic",)
     assert record.name == "angles"
 
@@ -254,3 +254,21 @@ def test_a_long_file_reads_behind_a_bar_on_a_terminal(tmp_path, monkeypatch):
     (record,) = stabfit._inputs.load_records([path])
     assert len(record) == 50
     assert "read angles.csv" in terminal.getvalue()
+
+
+@pytest.mark.parametrize(
+    ("cells", "expected"),
+    [
+        ("0.012,,,bogus", "line 5, column 'quality': 'bogus' is not a flag; expected one of ok"),
+        ("0.012,0.01,-0.06,lost", "line 5: quality 'lost' says the frame has no angles, but"),
+        ("0.012,,-0.06,duplicate", "line 5: quality 'duplicate' says the frame has no angles"),
+    ],
+)
+def test_quality_flags_are_the_trackers_and_agree_with_the_angles(tmp_path, cells, expected):
+    # an unknown flag, or angles in a row whose flag says the frame has none (a lost mark
+    # is an empty cell, never a value), were read and the row fitted
+    lines = rows(12, "{t},{a},{b},ok").splitlines()
+    lines[3] = cells
+    text = "t_s,alpha_rad,beta_rad,quality\n" + "\n".join(lines)
+    with pytest.raises(fitting.InputError, match=re.escape(expected)):
+        fitting.load_record(write(tmp_path, text))

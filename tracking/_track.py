@@ -40,6 +40,8 @@ from itertools import chain
 import numpy as np
 
 from stabfit_common import (
+    QUALITY_FLAGS,
+    TRACKED_FLAGS,
     boolean,
     checked_options,
     ignore_interrupts,
@@ -60,10 +62,6 @@ from tracking._src_base import FrameSource
 from tracking._tracker import Tracker, fiducial_gradients
 
 logger = logging.getLogger("tracking.track")
-
-QUALITY_FLAGS = ("ok", "partial", "unregistered", "lost", "unreadable", "duplicate")
-#: Flags of rows that carry angles.
-TRACKED_FLAGS = ("ok", "partial", "unregistered")
 
 
 @checked_options(

@@ -313,9 +313,12 @@ def _setup(records, effects, options, initial, rigs=None):
     n_unknowns -= len(problem.held)
     n_obs = int(problem.n_obs.sum())
     if n_obs < 2 * n_unknowns:
+        names = ("record " if len(records) == 1 else "records ") + ", ".join(
+            repr(r.name) for r in records
+        )
         raise InputError(
-            f"{n_obs} measured values for {n_unknowns} unknowns; a record this short cannot "
-            "be fitted (give at least twice as many samples as unknowns)"
+            f"{names}: {n_obs} measured values for {n_unknowns} unknowns; a record "
+            "this short cannot be fitted (give at least twice as many samples as unknowns)"
         )
     p = _starting_point(problem, smoothed, initial, options.hmax, options.warm_start_new)
     return problem, _zero_held(problem, p), smoothed

@@ -178,7 +178,7 @@ def load_record(path, progress=None):
         if "quality" in extras:
             extras["quality"].append(np.array([c.strip() for c in cells[header.index("quality")]]))
         if "frame" in extras:
-            extras["frame"].append(_frames(cells[header.index("frame")], path))
+            extras["frame"].append(_frames(cells[header.index("frame")], rows, path))
     if header is None:
         raise InputError(f"{path}: no header row; expected columns {_EXPECTED}")
     line_numbers = np.concatenate(numbers) if numbers else np.zeros(0, np.int64)
@@ -273,16 +273,22 @@ def _parses(cell):
     return True
 
 
-def _frames(cells, path):
-    """The ``frame`` column as int64 (-1 where empty)."""
+def _frames(cells, rows, path):
+    """The ``frame`` column as int64 (-1 where empty); ``rows``: the cells' line numbers."""
     try:
         return np.array(cells, dtype=np.int64)
     except (ValueError, OverflowError):
         pass
-    try:
-        return np.array([int(c) if c.strip() else -1 for c in cells], dtype=np.int64)
-    except (ValueError, OverflowError):
-        raise InputError(f"{path}: column 'frame' holds a non-integer cell") from None
+    out = np.empty(len(cells), dtype=np.int64)
+    for i, c in enumerate(cells):
+        try:
+            out[i] = int(c) if c.strip() else -1
+        except (ValueError, OverflowError):
+            raise InputError(
+                f"{path}: line {rows[i]}, column 'frame': {c.strip()!r} is not a whole "
+                "number (the camera's frame number)"
+            ) from None
+    return out
 
 
 def read_csv_table(path, what):

@@ -147,8 +147,8 @@ def _bad_cases(src, angles, rig, tmp):
         *(([str(path), "--rig", r, "--out", out], f"{path}: {message}")
           for path, message in bad_angles),
         ([str(tiny), "--rig", r, "--out", out],
-         "24 measured values for 14 unknowns; a record this short cannot be fitted (give at "
-         "least twice as many samples as unknowns)"),
+         f"record {tiny.stem!r}: 24 measured values for 14 unknowns; a record this short "
+         "cannot be fitted (give at least twice as many samples as unknowns)"),
         *(([a, "--rig", str(path), "--out", out], f"{path}: {message}")
           for path, message in bad_rigs),
         ([a, "--rig", r, "--out", str(exists)],

@@ -272,3 +272,10 @@ def test_quality_flags_are_the_trackers_and_agree_with_the_angles(tmp_path, cell
     text = "t_s,alpha_rad,beta_rad,quality\n" + "\n".join(lines)
     with pytest.raises(fitting.InputError, match=re.escape(expected)):
         fitting.load_record(write(tmp_path, text))
+
+
+def test_a_frame_number_that_is_not_whole_names_its_line(tmp_path):
+    text = "frame,t_s,alpha_rad,beta_rad\n" + rows(12, "7,{t},{a},{b}")
+    text = text.replace("\n7,0.008,", "\n7.5,0.008,", 1)
+    with pytest.raises(InputError, match=re.escape("line 4, column 'frame': '7.5' is not a whole")):
+        fitting.load_record(write(tmp_path, text))

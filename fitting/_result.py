@@ -490,8 +490,9 @@ class FitResult:
             f"{len(self.record_names)} record(s), {self.n_samples} samples, "
             f"{self.n_unknowns} unknowns, {self.iterations} iterations, {self.seconds * 1e3:.1f} ms"
         )
-        rms = np.degrees(self.residual_rms)
-        lines.append(f"residual RMS: alpha {rms[0]:.4f} deg, beta {rms[1]:.4f} deg")
+        degrees = np.degrees(self.residual_rms)
+        rms = [f"{v:.4f} deg" if np.isfinite(v) else "not measured" for v in degrees]
+        lines.append(f"residual RMS: alpha {rms[0]}, beta {rms[1]}")
         lines.append("")
         lines.append(fit_table(self.to_dict(), parameters="all"))
         for name, ic in zip(self.record_names, self.initial_conditions, strict=True):

@@ -20,6 +20,13 @@ FORCING_MAX_ITERATIONS = 25
 # Relative half-width of the bands around the modal frequencies and their harmonics where a
 # periodic forcing is not sought.
 LOCKED_BAND = 0.08
+# Periodic forcing is sought up to this many times the faster mode's frequency, whatever the
+# frame rate: the rig passes a disturbance there (f / f_mode)^2 = 3600 times weaker than at
+# its mode (71 dB), and the band is about what a 250 frames/s film of the seed rig (modes
+# ~2 Hz) sees. Searched up to the Nyquist frequency of a 50 000 frames/s film instead, a white
+# residual's largest ordinate of 500 000 lay at kHz, and each candidate then stepped that
+# forcing in thousands of substeps a second without converging (a diagnosis took 261 s).
+FORCING_BAND_MODES = 60.0
 
 
 def _channel_srsq(result):
@@ -87,9 +94,10 @@ def candidate_signals(result):
 def forcing_seed(current, axis):
     """A start for periodic forcing on ``axis`` from the current fit's residual.
 
-    The frequency is the peak of the zero-padded periodogram of the axis's residual, away
-    from the modal frequencies and their second and third harmonics (within LOCKED_BAND of
-    them a residual is what a missing dynamic term leaves, not a disturbance); the
+    The frequency is the peak of the zero-padded periodogram of the axis's residual, up to
+    FORCING_BAND_MODES times the faster mode and away from the modal frequencies and their
+    second and third harmonics (within LOCKED_BAND of them a residual is what a missing
+    dynamic term leaves, not a disturbance); the
     residual's sinusoid there is the forced response, so the forcing is that response times
     the axis's transfer denominator s^2 - K_damping s - K_stiffness at s = i 2 pi f.
 
@@ -129,6 +137,9 @@ def forcing_seed(current, axis):
         for fm in modal.values():
             for multiple in (1, 2, 3) if np.isfinite(fm) else ():
                 statistic[np.abs(freqs - multiple * fm) <= LOCKED_BAND * fm] = 0.0
+        finite = [fm for fm in modal.values() if np.isfinite(fm)]
+        if finite:
+            statistic[freqs > FORCING_BAND_MODES * max(finite)] = 0.0
         i = int(np.argmax(statistic))
         f, statistic = float(freqs[i]), float(statistic[i])
         basis = np.column_stack([np.sin(2 * np.pi * f * tt), np.cos(2 * np.pi * f * tt)])

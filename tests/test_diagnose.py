@@ -374,3 +374,26 @@ def test_white_residuals_with_a_run_of_lost_samples_test_white():
         p_values.extend(row["p_value"] for row in whiteness(result)["tests"])
     # 400 p-values of a true null: a KS test rejects uniformity at 1e-3 once in a thousand
     assert stats.kstest(p_values, "uniform").pvalue > 1e-3
+
+
+@pytest.mark.slow
+def test_forcing_is_sought_in_the_rigs_band_whatever_the_frame_rate():
+    # 1.5 s of a clean release at 20 000 frames/s: searched up to its Nyquist frequency, the
+    # forcing's seed was the white residual's largest ordinate (kHz) and each candidate
+    # stepped that forcing without converging; in the rig's band the seed is below 60 x
+    # the faster mode and the diagnosis needs no effect
+    from conftest import TABLE1, noisy_record, reference_motion
+    from fitting._candidates import FORCING_BAND_MODES, forcing_seed
+    from fitting._residual_tests import modal_frequencies
+
+    t = np.arange(30_000) / 20_000.0
+    X = reference_motion(TABLE1, t, np.radians([20.0, 0.0, 20.0, 0.0]))
+    record = noisy_record(t, X, NOISE_003, seed=3)
+    baseline = fitting.fit(record, RIG)
+    top = FORCING_BAND_MODES * max(modal_frequencies(baseline).values())
+    for axis, name in enumerate(("pitch", "yaw")):
+        seed, _ = forcing_seed(baseline, axis)
+        assert 0 < seed[f"periodic_forcing_{name}.f"] <= top
+    d = fitting.diagnose(record, RIG)
+    assert d.effects == (), d.report()
+    assert all(c["converged"] for c in d.to_dict()["candidates"] if c["fitted"]), d.report()

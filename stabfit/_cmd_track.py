@@ -1,10 +1,12 @@
 """``stabfit track SOURCE --rig R --out angles.csv [--overlay DIR] [--workers N] [--force]``."""
 
 import sys
+from pathlib import Path
 
 from stabfit._checks import add_film_arguments, add_frame_rate
 from stabfit._kernels import announce
 from stabfit_common import (
+    OutputExists,
     atomic_directory,
     check_input_path,
     escape_line,
@@ -80,6 +82,8 @@ def run(args):
     check_rig_file(args.rig)
     check_input_path(args.source, "film")
     check_frame_names(args.source)
+    if args.overlay and Path(args.overlay).absolute() == Path(args.out).absolute():
+        raise OutputExists(f"{args.overlay}: --overlay and --out must be different paths")
     outputs, inputs = [args.out, args.overlay], [args.source, args.rig]
     with writing(outputs, args.force, inputs, ["file", "folder"]):
         return _track(args)

@@ -220,3 +220,29 @@ def test_the_films_bytes_are_its_regular_files(footage, tmp_path, make):
     assert len(entries) == len(_frame_files(footage)) and entries[3] not in files
     np.testing.assert_array_equal(file_numbers, np.delete(numbers, 3))
     assert input_files(folder) == files
+
+
+def test_a_folder_holding_a_camera_file_says_to_pass_the_file(footage, tmp_path, capsys):
+    # a Photron recording's folder (.cih + .mraw, no frame images): the one line named
+    # only "point at the folder of frames"
+    folder = tmp_path / "recording"
+    folder.mkdir()
+    (folder / "run_1.cih").write_text("#Camera Information Header\n", encoding="utf-8")
+    (folder / "run_1.mraw").write_bytes(b"\0" * 16)
+    out = tmp_path / "angles.csv"
+    argv = ["track", str(folder), "--rig", str(footage / "rig.toml"), "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "it holds run_1.cih: pass that file" in err, err
+    assert not out.exists()
+
+
+def test_overlay_and_out_at_one_path_are_refused_as_such(footage, tmp_path, capsys):
+    # the same path for both: the lock said a writer (this very process) held it
+    same = tmp_path / "same"
+    argv = ["track", str(footage / "frames"), "--rig", str(footage / "rig.toml"),
+            "--out", str(same), "--overlay", str(same)]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err == f"stabfit track: error: {same}: --overlay and --out must be different paths\n"
+    assert not same.exists()

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stabfit_common import IMAGE_FORMATS
+from stabfit_common import FILM_SUFFIXES, IMAGE_FORMATS, VIDEO_SUFFIXES
 from tracking._errors import InputError
 from tracking._src_base import FrameError, FrameSource, to_grey
 
@@ -179,9 +179,15 @@ def _frame_entries(folder):
         if p.suffix.lower() in IMAGE_FORMATS and not p.name.startswith(".")
     ]
     if not files:
+        films = sorted(
+            p.name for p in folder.iterdir() if p.suffix.lower() in FILM_SUFFIXES + VIDEO_SUFFIXES
+        )
+        hint = (
+            f"; it holds {films[0]}: pass that file" if films else "; point at the folder of frames"
+        )
         raise InputError(
             f"{folder}: folder holds no frames (no .png, .tif, .tiff, .jpg, .jpeg or .bmp"
-            " files); point at the folder of frames"
+            f" files){hint}"
         )
     formats = sorted({IMAGE_FORMATS[p.suffix.lower()] for p in files})
     if len(formats) > 1:

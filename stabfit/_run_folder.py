@@ -136,12 +136,33 @@ def input_files(source):
 
 
 def input_hash(source):
-    """SHA-256 over the names, sizes and contents of a film's files (hex string)."""
+    """SHA-256 over the names, sizes and contents of a film's files (hex string).
+
+    A frame entry that holds no file (a dangling link, a folder named like a frame) is an
+    unreadable row of the film: its name counts too, so that adding one is a change.
+    """
     h = hashlib.sha256()
     for path in input_files(source):
         h.update(f"{path.name}\0{path.stat().st_size}\0".encode())
         h.update(bytes.fromhex(file_digest(path)))
+    for path in _entries_without_file(source):
+        h.update(f"{path.name}\0no file\0".encode())
     return h.hexdigest()
+
+
+def _entries_without_file(source):
+    """A frame folder's entries named like frames that are no regular file."""
+    from tracking import InputError, list_frames
+
+    source = Path(source)
+    if not source.is_dir():
+        return []
+    folder = source / "frames" if (source / "frames").is_dir() else source
+    try:
+        entries, _ = list_frames(folder, every_entry=True)
+    except InputError:
+        return []
+    return [p for p in entries if not p.is_file()]
 
 
 def rig_hash(rig):

@@ -246,3 +246,16 @@ def test_overlay_and_out_at_one_path_are_refused_as_such(footage, tmp_path, caps
     err = capsys.readouterr().err
     assert err == f"stabfit track: error: {same}: --overlay and --out must be different paths\n"
     assert not same.exists()
+
+
+def test_a_dangling_frame_entry_changes_the_films_hash(footage, tmp_path):
+    # the run's input hash counts the entries that are unreadable rows: adding one made a
+    # rerun say "unchanged" although the film gained a row
+    from stabfit._run_folder import input_hash
+
+    film = tmp_path / "film"
+    shutil.copytree(footage / "frames", film)
+    before = input_hash(film)
+    assert input_hash(film) == before
+    (film / "frame_000099.png").symlink_to(tmp_path / "nowhere.png")
+    assert input_hash(film) != before

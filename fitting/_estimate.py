@@ -479,6 +479,6 @@ def fit(records, rig, effects=(), *, initial=None, options=None, **kwargs):
         problem, p, smoothed = _setup(records, effects, options, initial, rigs)
         outcome = levenberg_marquardt(problem, p, options, problem.start_plans)
         outcome = settle_stops(problem, outcome, options, smoothed)
-        outcome = hold_unexcited(problem, outcome, options)
+        outcome = hold_unexcited(problem, outcome, options, p)
         seconds = time.perf_counter() - started
         return FitResult.build(problem, rigs, outcome, seconds, options.coloured)

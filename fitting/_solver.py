@@ -34,6 +34,10 @@ CONDITION_FLOOR = 1e-13
 # 2 ln(N/2) + ~7, under 40 up to N = 10^6 (with its frequency at 37 Hz a release's pure-noise
 # yaw channel reported Cnb0 18182 +- 1 %, against 40); a released axis gains thousands.
 EXCITATION_GAIN = 50.0
+# After a failed fit: an axis whose records scatter about a straight line by less than this
+# many times their noise variance has not moved (a motion of amplitude A adds ~A^2 / 4 to
+# the noise's 1: below 2, the motion is under twice the noise).
+NOISE_ONLY_RATIO = 2.0
 
 
 @dataclass
@@ -91,16 +95,19 @@ def settle_stops(problem, outcome, options, smoothed):
     return again if _better(problem, again, outcome) else outcome
 
 
-def hold_unexcited(problem, outcome, options):
+def hold_unexcited(problem, outcome, options, start):
     """Hold the parameters of each measured axis the records do not excite, and fit again.
 
-    The test is EXCITATION_GAIN's, on a converged outcome. An axis that fails it keeps its
-    initial conditions (a straight line through its noise) and its own parameters are held
-    at zero with the reason, as for an axis no record measures; the other axis is fitted
-    again without them.
+    On a converged outcome the test is EXCITATION_GAIN's. A fit that failed (a record of
+    noise alone can drive the search to a model that no longer integrates) is tested
+    without a model: an axis whose records scatter about a straight line by less than
+    NOISE_ONLY_RATIO times their noise (from the spread of successive differences) has
+    not moved. An axis that fails keeps its initial conditions (a straight line through its
+    noise) and its own parameters are held at zero with the reason, as for an axis no
+    record measures; the records are fitted again without them, from the converged
+    estimate or, after a failure, from ``start``.
     """
-    if outcome.status != "converged" or "srsq" not in outcome.evaluation:
-        return outcome
+    converged = outcome.status == "converged" and "srsq" in outcome.evaluation
     newly = []
     for axis, name in enumerate(("alpha", "beta")):
         n = int(problem.n_obs[axis])
@@ -109,21 +116,47 @@ def hold_unexcited(problem, outcome, options):
             continue
         records = zip(problem.records, problem.z, problem.base, strict=True)
         line = sum(_line_srsq(r.t, z[:, axis], w[:, axis]) for r, z, w in records)
-        fit = float(outcome.evaluation["srsq"][axis])
-        gain = n * math.log(max(line, 1e-300) / max(fit, 1e-300))
-        if gain < EXCITATION_GAIN:
-            reason = (
-                f"not excited: the records' {name} does not move above its noise (the fit gains "
-                f"{gain:.0f} over a straight line, N ln SRSQ ratio; {EXCITATION_GAIN:.0f} needed)"
-            )
-            newly += [(p, reason) for p in own]
+        if converged:
+            fit = float(outcome.evaluation["srsq"][axis])
+            gain = n * math.log(max(line, 1e-300) / max(fit, 1e-300))
+            if gain < EXCITATION_GAIN:
+                newly += [(p, f"not excited: the records' {name} does not move above its noise "
+                              f"(the fit gains {gain:.0f} over a straight line, N ln SRSQ "
+                              f"ratio; {EXCITATION_GAIN:.0f} needed)") for p in own]  # fmt: skip
+        else:
+            # (a channel that never changes has no noise to compare with: the failed fit
+            # says so itself, see _still_axes)
+            variance = _noise_variance(problem, axis)
+            ratio = line / (n * variance) if variance > 0 else np.inf
+            if ratio < NOISE_ONLY_RATIO:
+                newly += [(p, f"not excited: the records' {name} does not move above its noise "
+                              f"(it scatters about a straight line {ratio:.2f} times its noise "
+                              f"variance; {NOISE_ONLY_RATIO:g} needed)") for p in own]  # fmt: skip
     if not newly:
         return outcome
-    p = outcome.p.copy()
+    p = (outcome.p if converged else start).copy()
     for name, reason in newly:
         problem.held[name] = reason
         p[problem.names.index(name)] = 0.0
     return levenberg_marquardt(problem, p, options)
+
+
+def _noise_variance(problem, axis):
+    """The records' noise variance on ``axis`` from successive differences (robust: MAD).
+
+    For white noise the difference of two samples has twice its variance; a motion sampled
+    many times a period adds little to it.
+    """
+    steps = []
+    for z, w in zip(problem.z, problem.base, strict=True):
+        ok = w[:, axis] > 0
+        both = ok[1:] & ok[:-1]
+        steps.append(np.diff(z[:, axis])[both] * np.sqrt(w[1:, axis][both]))
+    steps = np.concatenate(steps) if steps else np.zeros(0)
+    if len(steps) < 2:
+        return 0.0
+    mad = 1.4826 * float(np.median(np.abs(steps - np.median(steps))))
+    return mad * mad / 2.0
 
 
 def _still_axes(problem):

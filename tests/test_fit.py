@@ -98,6 +98,18 @@ def test_an_axis_that_never_moved_is_held_not_fitted_to_its_noise():
         assert abs(estimate - TABLE1[name]) < 3 * std, name
 
 
+def test_a_record_of_noise_alone_holds_every_coefficient_instead_of_failing():
+    # a camera filming a model that never moved: the search on its noise ended in a model
+    # that no longer integrated ("the model stopped integrating"); the axes are found still
+    # from the records themselves and every coefficient is held as not excited
+    t = np.arange(750) / 250.0
+    record = noisy_record(t, np.zeros((750, 4)), NOISE, seed=22)
+    result = fitting.fit(record, fitting.default_rig())
+    assert result.success, result.message
+    for name in ("K1", "K3", "K6", "K8"):
+        assert result.held[name].startswith("not excited"), name
+
+
 def test_an_axis_moving_a_few_noise_levels_is_still_fitted():
     # yaw released from 0.5 deg beside pitch from 28 deg: 17x the 0.03 deg noise at the
     # start, decaying; its model gains thousands over a straight line, far above the bar

@@ -317,7 +317,8 @@ def as_rigs(rig, n_records):
     """
     if isinstance(rig, Rig | str | Path):
         return [rig if isinstance(rig, Rig) else load_rig(rig)] * n_records
-    rigs = [r if isinstance(r, Rig) else load_rig(r) for r in rig]
+    given = list(rig)
+    rigs = [r if isinstance(r, Rig) else load_rig(r) for r in given]
     if len(rigs) == 1:
         return rigs * n_records
     if len(rigs) != n_records:
@@ -326,12 +327,14 @@ def as_rigs(rig, n_records):
             "per record, in the records' order"
         )
     first = rigs[0]
-    for i, r in enumerate(rigs[1:], start=2):
+    names = [str(r) if isinstance(r, str | Path) else f"rig of record {i + 1}"
+             for i, r in enumerate(given)]  # fmt: skip
+    for i, r in enumerate(rigs[1:], start=1):
         if (r.system, r.polynomial_angle) != (first.system, first.polynomial_angle):
             raise InputError(
-                f"rig of record {i}: [units] system = {r.system!r}, polynomial_angle = "
-                f"{r.polynomial_angle!r}, but the first record's rig has {first.system!r}, "
-                f"{first.polynomial_angle!r}; give every rig in one unit system"
+                f"{names[i]}: [units] system = {r.system!r}, polynomial_angle = "
+                f"{r.polynomial_angle!r}, but {names[0]} (the first record's) has "
+                f"{first.system!r}, {first.polynomial_angle!r}; give every rig in one unit system"
             )
     return rigs
 

@@ -1,6 +1,7 @@
 """Campaigns across tunnel conditions: a rig per record, coefficients shared (issue 13)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -262,3 +263,16 @@ def test_parameter_scales_follow_the_physics():
     assert s["cross_coupling_yaw_from_pitch.k_q"] == pytest.approx(s["K6"])  # yaw damping
     assert s["axis_misalignment.phi"] == 1.0  # the camera's roll, whatever the flow
     assert s["cmq_varies_with_q.b"] == pytest.approx(s["K1"] * (q - 1.0))  # K1's times x
+
+
+def test_rig_files_in_two_unit_systems_are_named_by_their_files(tmp_path):
+    # given as files, the refusal names them (it said "rig of record 2")
+    from conftest import PHYSICS_RIG_TOML
+    from fitting._rig import as_rigs
+
+    imperial, si = tmp_path / "imperial.toml", tmp_path / "si.toml"
+    imperial.write_text(PHYSICS_RIG_TOML, encoding="utf-8")
+    si.write_text(PHYSICS_RIG_TOML.replace('system = "imperial"', 'system = "si"'), "utf-8")
+    with pytest.raises(fitting.InputError, match=f"^{re.escape(str(si))}: .* but "
+                       f"{re.escape(str(imperial))} \\(the first record's\\)"):  # fmt: skip
+        as_rigs([imperial, si], 2)

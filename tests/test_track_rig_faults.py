@@ -157,3 +157,12 @@ def test_a_camera_larger_than_any_sensor_is_refused_before_synth_renders(tmp_pat
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert "[camera] width: 100000000000 px is more than any camera's 65536 px" in err
     assert not out.exists()
+
+
+def test_a_mark_imaging_under_a_quarter_pixel_is_refused(tmp_path):
+    # a radius (or tvec, or focal length) in the wrong unit can also shrink the marks to
+    # nothing: the tracking then ended "no frame could be tracked", naming no key
+    rig = tmp_path / "rig.toml"
+    rig.write_text(_with_mark_radius(_seed_rig_text(), 0, 1e-5), encoding="utf-8")
+    with pytest.raises(InputError, match=r"below the 0\.25 px a mark must span to be found"):
+        load_geometry(rig)

@@ -13,6 +13,11 @@ import numpy as np
 from tracking._detect import mask_radius
 from tracking._errors import InputError
 
+#: The smallest image radius [px] of a mark the tracker can find: a quarter pixel, a spot
+#: of 0.2 px^2, is lost in one pixel's noise (the seed rig's marks image 3.5-4 px; a tvec in
+#: mm in a ft rig, or a focal length in mm, makes them image 0.007-0.04 px)
+MIN_IMAGE_RADIUS = 0.25
+
 
 def _entries(geometry):
     """(key, mark, centre in T at zero incidence) of every model mark, then every fiducial."""
@@ -68,6 +73,13 @@ def check_view(geometry):
     radii = cam.focal_length * np.array([mark.radius for _, mark, _ in entries]) / depth
     window = 2 * np.ceil(mask_radius(radii)) + 1
     for (key, mark, _), r, z, w in zip(entries, radii, depth, window, strict=True):
+        if r < MIN_IMAGE_RADIUS:
+            raise InputError(
+                f"{key}: mark {mark.name!r} radius: {mark.radius:.6g} [length] images "
+                f"{r:.3g} px in radius at zero incidence (depth {z:.6g}), below the "
+                f"{MIN_IMAGE_RADIUS} px a mark must span to be found; check the rig's length "
+                "unit (radius, position and [camera] tvec alike) and the focal length"
+            )
         if w > side:
             raise InputError(
                 f"{key}: mark {mark.name!r} radius: {mark.radius:.6g} [length] images "

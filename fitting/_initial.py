@@ -188,10 +188,8 @@ def smooth(record):
     # the first sample's value and rate, which seed the initial conditions, by a one-sided
     # fit: the first window's polynomial (both channels at once), at the record's first time
     local = grid[:window] - t[0]
-    span = float(np.max(np.abs(local))) or 1.0
-    vandermonde = np.vander(local / span, POLYORDER + 1, increasing=True)
-    coef, *_ = np.linalg.lstsq(vandermonde, np.column_stack(channels)[:window], rcond=None)
-    first = np.array([coef[0, 0], coef[1, 0] / span, coef[0, 1], coef[1, 1] / span])
+    value, rate = _one_sided(local, np.column_stack(channels)[:window], POLYORDER)
+    first = np.array([value[0], rate[0], value[1], rate[1]])
     for axis, y in enumerate((record.alpha, record.beta)):
         if not np.isfinite(y[0]) and np.isfinite(y).any():
             # lost at the start: the resampled channel is flat there (held at its first
@@ -206,6 +204,17 @@ def smooth(record):
     return Smoothed(grid, X, acc, interior, f, window, first)
 
 
+def _one_sided(times, values, order):
+    """Value and rate at time 0 of the least-squares polynomial of ``order`` through values.
+
+    ``times`` [s] from the instant wanted, (n,); ``values`` (n,) or (n, channels).
+    """
+    span = float(np.max(np.abs(times))) or 1.0
+    vandermonde = np.vander(times / span, order + 1, increasing=True)
+    coef, *_ = np.linalg.lstsq(vandermonde, values, rcond=None)
+    return coef[0], (coef[1] / span if order >= 1 else np.zeros_like(coef[0]))
+
+
 def _leading_state(t, y, length):
     """Value and rate at t[0] of a channel whose first samples are lost.
 
@@ -216,11 +225,7 @@ def _leading_state(t, y, length):
     times = t[ok] - t[0]
     n = max(int(np.searchsorted(times, times[0] + length, side="right")), POLYORDER + 3)
     times, values = times[:n], y[ok[:n]]
-    span = float(np.max(np.abs(times))) or 1.0
-    order = min(POLYORDER, len(times) - 1)
-    vandermonde = np.vander(times / span, order + 1, increasing=True)
-    coef, *_ = np.linalg.lstsq(vandermonde, values, rcond=None)
-    return coef[0], (coef[1] / span if order >= 1 else 0.0)
+    return _one_sided(times, values, min(POLYORDER, len(times) - 1))
 
 
 LINEAR_NAMES = frozenset({"K1", "K3", "K5", "K6", "K8", "K10"})

@@ -119,19 +119,20 @@ def hold_unexcited(problem, outcome, options, start):
         if converged:
             fit = float(outcome.evaluation["srsq"][axis])
             gain = n * math.log(max(line, 1e-300) / max(fit, 1e-300))
-            if gain < EXCITATION_GAIN:
-                newly += [(p, f"not excited: the records' {name} does not move above its noise "
-                              f"(the fit gains {gain:.0f} over a straight line, N ln SRSQ "
-                              f"ratio; {EXCITATION_GAIN:.0f} needed)") for p in own]  # fmt: skip
+            still = gain < EXCITATION_GAIN
+            why = (f"the fit gains {gain:.0f} over a straight line, N ln SRSQ ratio; "
+                   f"{EXCITATION_GAIN:.0f} needed")  # fmt: skip
         else:
             # (a channel that never changes has no noise to compare with: the failed fit
             # says so itself, see _still_axes)
             variance = _noise_variance(problem, axis)
             ratio = line / (n * variance) if variance > 0 else np.inf
-            if ratio < NOISE_ONLY_RATIO:
-                newly += [(p, f"not excited: the records' {name} does not move above its noise "
-                              f"(it scatters about a straight line {ratio:.2f} times its noise "
-                              f"variance; {NOISE_ONLY_RATIO:g} needed)") for p in own]  # fmt: skip
+            still = ratio < NOISE_ONLY_RATIO
+            why = (f"it scatters about a straight line {ratio:.2f} times its noise variance; "
+                   f"{NOISE_ONLY_RATIO:g} needed")  # fmt: skip
+        if still:
+            reason = f"not excited: the records' {name} does not move above its noise ({why})"
+            newly += [(p, reason) for p in own]
     if not newly:
         return outcome
     p = (outcome.p if converged else start).copy()

@@ -110,29 +110,43 @@ def input_files(source):
     list of pathlib.Path
         Empty for an empty folder or a missing path.
     """
+    return _film_entries(source)[0]
+
+
+def _film_entries(source):
+    """:func:`input_files` and the film's frame entries that hold no file, from one listing.
+
+    Only a folder has such entries: a dangling link, a folder named like a frame.
+    """
     from tracking import InputError, list_frames
 
     source = Path(source)
     if source.is_dir():
         folder = source / "frames" if (source / "frames").is_dir() else source
         try:
-            files, _ = list_frames(folder)
+            entries, _ = list_frames(folder, every_entry=True)
         except InputError:
             # no frames, or frames the tracker refuses: hash what is there, so that the
             # refusal is not repeated unless the folder changes
             files = sorted(
                 p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")
             )
-        return list(files)
+            return files, []
+        regular = [p.is_file() for p in entries]
+        return (
+            [p for p, keep in zip(entries, regular, strict=True) if keep],
+            [p for p, keep in zip(entries, regular, strict=True) if not keep],
+        )
     if source.is_file():
         if source.suffix.lower() in PHOTRON_SUFFIXES:
-            return sorted(
+            files = sorted(
                 p
                 for p in source.parent.iterdir()
                 if p.stem == source.stem and p.suffix.lower() in PHOTRON_SUFFIXES and p.is_file()
             )
-        return [source]
-    return []
+            return files, []
+        return [source], []
+    return [], []
 
 
 def input_hash(source):
@@ -142,27 +156,13 @@ def input_hash(source):
     unreadable row of the film: its name counts too, so that adding one is a change.
     """
     h = hashlib.sha256()
-    for path in input_files(source):
+    files, without_file = _film_entries(source)
+    for path in files:
         h.update(f"{path.name}\0{path.stat().st_size}\0".encode())
         h.update(bytes.fromhex(file_digest(path)))
-    for path in _entries_without_file(source):
+    for path in without_file:
         h.update(f"{path.name}\0no file\0".encode())
     return h.hexdigest()
-
-
-def _entries_without_file(source):
-    """A frame folder's entries named like frames that are no regular file."""
-    from tracking import InputError, list_frames
-
-    source = Path(source)
-    if not source.is_dir():
-        return []
-    folder = source / "frames" if (source / "frames").is_dir() else source
-    try:
-        entries, _ = list_frames(folder, every_entry=True)
-    except InputError:
-        return []
-    return [p for p in entries if not p.is_file()]
 
 
 def rig_hash(rig):

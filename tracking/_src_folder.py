@@ -173,14 +173,11 @@ def list_frames(folder, *, every_entry=False):
 
 def _frame_entries(folder):
     # Hidden files are skipped: copies from macOS carry "._frame_0001.png" resource forks.
-    files = [
-        p
-        for p in folder.iterdir()
-        if p.suffix.lower() in IMAGE_FORMATS and not p.name.startswith(".")
-    ]
+    listing = list(folder.iterdir())
+    files = [p for p in listing if p.suffix.lower() in IMAGE_FORMATS and not p.name.startswith(".")]
     if not files:
         films = sorted(
-            p.name for p in folder.iterdir() if p.suffix.lower() in FILM_SUFFIXES + VIDEO_SUFFIXES
+            p.name for p in listing if p.suffix.lower() in FILM_SUFFIXES + VIDEO_SUFFIXES
         )
         hint = (
             f"; it holds {films[0]}: pass that file" if films else "; point at the folder of frames"

@@ -90,6 +90,8 @@ def stop_pool(pool, grace):
     killed (it could not clean up after itself).
     """
     processes = list((pool._processes or {}).values())
+    # taken before the shutdown, which forgets it when it does not wait
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in processes:
         with contextlib.suppress(OSError, ValueError):
@@ -103,10 +105,11 @@ def stop_pool(pool, grace):
                 p.kill()
                 p.join(1.0)
                 killed = True
-    # The executor's manager thread closes its wake-up pipe on the way out; left running,
-    # it races the interpreter's exit hook, which writes to that pipe and prints "Bad file
-    # descriptor" on stderr. Wait for it to finish first.
-    manager = getattr(pool, "_executor_manager_thread", None)
+    # The executor's manager thread closes its wake-up pipe on the way out, and it holds the
+    # last references to the pool's queues, whose semaphores it then releases. Left
+    # running, it races the interpreter's exit: its exit hook writes to that pipe ("Bad file
+    # descriptor" on stderr), and an exit cutting a release short leaves multiprocessing's
+    # resource tracker warning of a "leaked semaphore". Wait for it to finish first.
     if manager is not None:
         manager.join(grace)
     return killed

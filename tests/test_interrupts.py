@@ -257,6 +257,37 @@ def _hold(started):
     time.sleep(60.0)
 
 
+def test_stopping_a_pool_waits_for_its_manager_thread(tmp_path, monkeypatch):
+    """The pool's manager thread holds the last references to its queues and releases their
+    semaphores as it ends: ``stop_pool`` returns only after it. (It once looked for the
+    thread after ``shutdown(wait=False)``, which forgets it, and never waited: an exit right
+    after a Ctrl-C could cut a release short, and multiprocessing's resource tracker then
+    printed "leaked semaphore objects" under the one-line message.)"""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import process as futures_process
+
+    from stabfit_common import stop_pool
+
+    slow_end = futures_process._ExecutorManagerThread.join_executor_internals
+
+    def join_slowly(self):  # the thread's last step, made slow as on a loaded machine
+        time.sleep(1.0)
+        slow_end(self)
+
+    monkeypatch.setattr(
+        futures_process._ExecutorManagerThread, "join_executor_internals", join_slowly
+    )
+    pool = ProcessPoolExecutor(1, multiprocessing.get_context("spawn"))
+    pool.submit(_hold, tmp_path / "started")
+    deadline = time.monotonic() + 120  # a guard against a hang: the worker must start
+    while not (tmp_path / "started").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    manager = pool._executor_manager_thread
+    stop_pool(pool, 5.0)
+    assert not manager.is_alive()
+
+
 def test_a_worker_killed_after_the_grace_leaves_no_temporaries(tmp_path, monkeypatch):
     # A worker inside a compiled kernel (or a numba compile) cannot run its SIGTERM handler;
     # once the grace is over it is killed before it can remove its temporary folder and

@@ -2,7 +2,7 @@
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +74,16 @@ class Rig:
         S [ft^2 | m^2], pi d^2 / 4 unless given.
     Iy, Iz : float
         Pitch and yaw moments of inertia [slug ft^2 | kg m^2].
+    source : str
+        Where the constants came from (the rig file :func:`load_rig` read), named by the
+        refusals that concern the rig; not compared.
+
+    Raises
+    ------
+    InputError
+        A unit that is not one of its names, or a constant that is not a positive number in
+        :data:`PHYSICS_RANGE` (built in Python as from a rig file: a rig in mm or g is
+        refused, not fitted).
     """
 
     system: str
@@ -84,6 +94,19 @@ class Rig:
     reference_area: float
     Iy: float
     Iz: float
+    source: str = field(default="", compare=False, repr=False)
+
+    def __post_init__(self):
+        source = self.source or "Rig"
+        if not isinstance(self.system, str) or self.system not in UNIT_SYSTEMS:
+            raise InputError(f"{source}: system = {self.system!r}; use 'imperial' or 'si'")
+        if not isinstance(self.polynomial_angle, str) or self.polynomial_angle not in ANGLE_UNITS:
+            raise InputError(
+                f"{source}: polynomial_angle = {self.polynomial_angle!r}; use 'rad' or 'deg'"
+            )
+        for key in _RIG_CONSTANTS:
+            value = _physical(source, key, key, getattr(self, key), self.system)
+            object.__setattr__(self, key, value)
 
     @property
     def units(self):
@@ -175,8 +198,10 @@ def load_rig(path):
     return rig_from_dict(data, source=str(path))
 
 
-def rig_from_dict(data, source="rig"):
+def rig_from_dict(data, source=None):
     """Build a :class:`Rig` from the parsed tables of a rig.toml (see :func:`load_rig`).
+
+    ``source`` names the file in the refusals (``Rig.source``); "rig" when None.
 
     Raises
     ------
@@ -184,56 +209,43 @@ def rig_from_dict(data, source="rig"):
         A table that is not a table, a missing or unknown key, a unit that is not one of its
         names, or a physical constant that is not a number in :data:`PHYSICS_RANGE`.
     """
+    label = source or "rig"
     for table, keys in _PHYSICS_KEYS.items():
         section = data.get(table, {})
         if not isinstance(section, dict):
-            raise InputError(f"{source}: [{table}] must be a table")
+            raise InputError(f"{label}: [{table}] must be a table")
         for key in section:
             if key not in keys:
                 raise InputError(
-                    f"{source}: unknown key '{key}' in [{table}]; expected one of "
+                    f"{label}: unknown key '{key}' in [{table}]; expected one of "
                     + ", ".join(keys)
                 )
         for key, required in keys.items():
             if required and key not in section:
-                raise InputError(f"{source}: missing key '{key}' in [{table}]")
+                raise InputError(f"{label}: missing key '{key}' in [{table}]")
     units = data.get("units", {})
     system = units.get("system", "imperial")
     # a list or table is no name either (and is unhashable: test the type first)
     if not isinstance(system, str) or system not in UNIT_SYSTEMS:
-        raise InputError(f"{source}: [units] system = {system!r}; use 'imperial' or 'si'")
+        raise InputError(f"{label}: [units] system = {system!r}; use 'imperial' or 'si'")
     angle = units.get("polynomial_angle", "rad")
     if not isinstance(angle, str) or angle not in ANGLE_UNITS:
-        raise InputError(f"{source}: [units] polynomial_angle = {angle!r}; use 'rad' or 'deg'")
-    unit = UNIT_SYSTEMS[system]
-
-    def physical(table, key):
-        value = data[table][key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"{source}: [{table}] {key} = {value!r} is not a number")
-        if not math.isfinite(value):
-            raise InputError(f"{source}: [{table}] {key} = {value!r} is not a finite number")
-        if value <= 0:
-            raise InputError(f"{source}: [{table}] {key} = {value!r} must be positive")
-        low, high = PHYSICS_RANGE
-        if not low <= value <= high:
-            name = _PHYSICS_UNITS[key].format(**unit)
-            raise InputError(
-                f"{source}: [{table}] {key} = {value!r} {name} is outside {low:g} to {high:g}, "
-                f"far from any tunnel rig; give it in {name} ([units] system = {system!r})"
-            )
-        return float(value)
+        raise InputError(f"{label}: [units] polynomial_angle = {angle!r}; use 'rad' or 'deg'")
 
     flow, model = data["flow"], data["model"]
     # every key given is checked, the ones that another key overrides too
-    given = {key: physical(table, key) for table in ("flow", "model") for key in data[table]}
+    given = {
+        key: _physical(label, f"[{table}] {key}", key, data[table][key], system)
+        for table in ("flow", "model")
+        for key in data[table]
+    }
     speed = given["speed"]
     if "dynamic_pressure" in flow:
         q = given["dynamic_pressure"]
     elif "density" in flow:
         q = 0.5 * given["density"] * speed**2
     else:
-        raise InputError(f"{source}: [flow] needs 'density' or 'dynamic_pressure'")
+        raise InputError(f"{label}: [flow] needs 'density' or 'dynamic_pressure'")
     d = given["reference_length"]
     area = given["reference_area"] if "reference_area" in model else math.pi * d**2 / 4
     return Rig(
@@ -245,7 +257,34 @@ def rig_from_dict(data, source="rig"):
         reference_area=area,
         Iy=given["Iy"],
         Iz=given["Iz"],
+        source=source or "",
     )
+
+
+#: The physical constants of a :class:`Rig`, each checked by :func:`_physical`.
+_RIG_CONSTANTS = ("speed", "dynamic_pressure", "reference_length", "reference_area", "Iy", "Iz")
+
+
+def _physical(source, label, key, value, system):
+    """``value`` of the constant ``key`` (named ``label``) as a float, or a refusal.
+
+    A number (not a bool), finite, positive and in :data:`PHYSICS_RANGE` in its unit of
+    ``system``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise InputError(f"{source}: {label} = {value!r} is not a number")
+    if not math.isfinite(value):
+        raise InputError(f"{source}: {label} = {value!r} is not a finite number")
+    if value <= 0:
+        raise InputError(f"{source}: {label} = {value!r} must be positive")
+    low, high = PHYSICS_RANGE
+    if not low <= value <= high:
+        name = _PHYSICS_UNITS[key].format(**UNIT_SYSTEMS[system])
+        raise InputError(
+            f"{source}: {label} = {value!r} {name} is outside {low:g} to {high:g}, "
+            f"far from any tunnel rig; give it in {name} ([units] system = {system!r})"
+        )
+    return float(value)
 
 
 def coefficients_to_K(coefficients, rig, trims=(0.0, 0.0)):
@@ -327,8 +366,10 @@ def as_rigs(rig, n_records):
             "per record, in the records' order"
         )
     first = rigs[0]
-    names = [str(r) if isinstance(r, str | Path) else f"rig of record {i + 1}"
-             for i, r in enumerate(given)]  # fmt: skip
+    names = [
+        str(g) if isinstance(g, str | Path) else r.source or f"rig of record {i + 1}"
+        for i, (g, r) in enumerate(zip(given, rigs, strict=True))
+    ]
     for i, r in enumerate(rigs[1:], start=1):
         if (r.system, r.polynomial_angle) != (first.system, first.polynomial_angle):
             raise InputError(

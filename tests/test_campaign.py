@@ -1,5 +1,6 @@
 """Campaigns across tunnel conditions: a rig per record, coefficients shared (issue 13)."""
 
+import dataclasses
 import json
 import re
 
@@ -276,3 +277,21 @@ def test_rig_files_in_two_unit_systems_are_named_by_their_files(tmp_path):
     with pytest.raises(fitting.InputError, match=f"^{re.escape(str(si))}: .* but "
                        f"{re.escape(str(imperial))} \\(the first record's\\)"):  # fmt: skip
         as_rigs([imperial, si], 2)
+
+
+def test_loaded_rigs_in_two_unit_systems_are_named_by_their_files(tmp_path):
+    # the command line hands the fit loaded rigs: each keeps its file's name for the refusal
+    # (it said "rig of record 2" there)
+    from conftest import PHYSICS_RIG_TOML
+    from fitting._rig import as_rigs
+
+    imperial, si = tmp_path / "imperial.toml", tmp_path / "si.toml"
+    imperial.write_text(PHYSICS_RIG_TOML, encoding="utf-8")
+    si.write_text(PHYSICS_RIG_TOML.replace('system = "imperial"', 'system = "si"'), "utf-8")
+    loaded = [fitting.load_rig(imperial), fitting.load_rig(si)]
+    assert loaded[1].source == str(si)
+    with pytest.raises(fitting.InputError, match=f"^{re.escape(str(si))}: .* but "
+                       f"{re.escape(str(imperial))} \\(the first record's\\)"):  # fmt: skip
+        as_rigs(loaded, 2)
+    # the file's name is provenance, not physics: the same constants are the same rig
+    assert dataclasses.replace(loaded[0], source="") == loaded[0]

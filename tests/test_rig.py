@@ -103,3 +103,26 @@ def test_bad_rig(tmp_path, text, message):
 def test_missing_rig_file(tmp_path):
     with pytest.raises(InputError, match="rig file not found"):
         fitting.load_rig(tmp_path / "nope.toml")
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"Iy": 5.1e14}, r"^Rig: Iy = 510000000000000\.0 slug·ft\^2 is outside 1e-12 to 1e\+12"),
+        ({"dynamic_pressure": 3e-300}, r"^Rig: dynamic_pressure = 3e-300 lbf/ft\^2 is outside"),
+        ({"reference_length": -0.08}, r"^Rig: reference_length = -0\.08 must be positive"),
+        ({"speed": float("nan")}, r"^Rig: speed = nan is not a finite number"),
+        ({"Iz": "4.5e-4"}, r"^Rig: Iz = '4\.5e-4' is not a number"),
+        ({"system": "metric"}, r"^Rig: system = 'metric'; use 'imperial' or 'si'"),
+        ({"polynomial_angle": "grad"}, r"^Rig: polynomial_angle = 'grad'; use 'rad' or 'deg'"),
+    ],
+)
+def test_a_rig_built_in_python_is_checked_like_a_rig_file(change, message):
+    # Rig(...) made in a script, not read from rig.toml: the same refusals (it was accepted,
+    # and a fit on it gave coefficients off by the unit's factor)
+    import dataclasses
+
+    rig = fitting.default_rig()
+    values = {f.name: getattr(rig, f.name) for f in dataclasses.fields(rig)}
+    with pytest.raises(fitting.InputError, match=message):
+        type(rig)(**(values | change))

@@ -217,8 +217,7 @@ def rig_from_dict(data, source=None):
         for key in section:
             if key not in keys:
                 raise InputError(
-                    f"{label}: unknown key '{key}' in [{table}]; expected one of "
-                    + ", ".join(keys)
+                    f"{label}: unknown key '{key}' in [{table}]; expected one of " + ", ".join(keys)
                 )
         for key, required in keys.items():
             if required and key not in section:

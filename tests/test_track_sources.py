@@ -70,3 +70,16 @@ def test_mjpg_video(footage16, tmp_path):
     assert result.tracked.mean() >= 0.95
     # JPEG blocks distort the spots: ~0.0017 deg measured; allow 0.01 (half the limit)
     assert np.all(rms_deg(result, folder) < 0.01)
+
+
+def test_the_summary_names_where_the_rate_came_from(footage16):
+    # a path or frames in memory, timed by the rig or by the argument: the summary (the
+    # header of angles.csv) says which (without frame_rate it said "frame_rate argument")
+    folder, images = footage16
+    geometry = load_geometry(folder / "rig.toml")
+    few = images[:12]
+    for source in (folder, few):
+        by_rig = track(source, geometry, stop=12).source
+        assert by_rig.endswith("frames/s from the rig's [camera] frame_rate"), by_rig
+        given = track(source, geometry, frame_rate=500.0, stop=12).source
+        assert given.endswith("500 frames/s from the frame_rate argument"), given

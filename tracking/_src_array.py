@@ -16,13 +16,15 @@ class ArraySource(FrameSource):
         [frames/s]; frame i is at time i / frame_rate.
     bit_depth : int, optional
         Significant bits (8 for uint8, 16 for uint16 unless given).
+    time_source : str
+        Where ``frame_rate`` came from, for the summary (e.g. the rig's camera).
     """
 
     kind = "memory"
     #: nothing to decode: a thread reading ahead would cost more than it overlaps
     reads_ahead = False
 
-    def __init__(self, frames, frame_rate, bit_depth=None):
+    def __init__(self, frames, frame_rate, bit_depth=None, time_source="frame_rate argument"):
         frames = np.asarray(frames)
         if frames.ndim != 3 or frames.dtype not in (np.uint8, np.uint16) or len(frames) == 0:
             raise InputError(
@@ -38,7 +40,7 @@ class ArraySource(FrameSource):
             bit_depth=bit_depth or (8 if frames.dtype == np.uint8 else 16),
             frame_numbers=np.arange(n),
             frame_rate=frame_rate,
-            time_source="frame_rate argument",
+            time_source=time_source,
             header={},
         )
 

@@ -178,12 +178,12 @@ class TrackResult:
         return f"{tracked} of {n} frames tracked ({pct:.1f} %)" + (f"; {flags}" if flags else "")
 
 
-def _open(source, frame_rate):
+def _open(source, frame_rate, rate_source):
     if isinstance(source, FrameSource):
         return source, False
     if isinstance(source, np.ndarray):
-        return ArraySource(source, frame_rate), True
-    return open_source(source, frame_rate=frame_rate), True
+        return ArraySource(source, frame_rate, time_source=rate_source), True
+    return open_source(source, frame_rate=frame_rate, rate_source=rate_source), True
 
 
 def _geometry(rig):
@@ -390,11 +390,12 @@ def track(
     """
     geometry = _geometry(rig)
     options = options or TrackOptions()
+    rate_source = "frame_rate argument"
     if frame_rate is None:
-        frame_rate = geometry.camera.frame_rate
+        frame_rate, rate_source = geometry.camera.frame_rate, "rig's [camera] frame_rate"
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"workers: expected a positive integer, got {workers!r}")
-    src, owned = _open(source, frame_rate)
+    src, owned = _open(source, frame_rate, rate_source)
     try:
         _check(src, geometry)
         n_all = src.n_frames

@@ -10,14 +10,16 @@ import numpy as np
 
 from fitting._errors import InputError
 from fitting._units import to_rad
-from stabfit_common import QUALITY_FLAGS, TRACKED_FLAGS, check_increasing, csv_chunks
+from stabfit_common import (
+    MAX_ANGLE_RAD,
+    QUALITY_FLAGS,
+    TRACKED_FLAGS,
+    check_increasing,
+    csv_chunks,
+)
 from stabfit_common import read_csv_table as _read_csv_table
 
 MIN_SAMPLES = 10
-#: Largest |angle| and sigma a record may hold [rad]: the gimbal turns less than half a
-#: revolution, so a larger value is a unit error (degrees in a ``_rad`` column) or a corrupt
-#: cell. The one bound of the library and the command line (docs/contracts.md).
-MAX_ANGLE_RAD = math.pi
 AXES = ("alpha", "beta")
 
 

@@ -76,7 +76,8 @@ def run_rig(args):
             raise InputError(f"--mark-sigma {args.mark_sigma}: expected a positive length")
     out = Path(args.out)
     report = Path(args.report) if args.report else out.with_name(out.stem + ".report.json")
-    if report.absolute() == out.absolute():
+    # resolved: out/x/../x/c.toml is out/x/c.toml (the lock would take it for a second writer)
+    if report.resolve() == out.resolve():
         raise InputError(f"--report {report}: must differ from --out")
     check_rig_file(args.rig)
     inputs = [args.rig, args.frames, angles, args.camera]
@@ -85,7 +86,7 @@ def run_rig(args):
 
 
 def _calibrate(args, out, report, angles, mark_sigma):
-    from stabfit_common import write_text_atomic
+    from stabfit_common import escape_line, write_text_atomic
     from tracking import (
         InputError,
         calibrate_rig,
@@ -104,10 +105,13 @@ def _calibrate(args, out, report, angles, mark_sigma):
             f"{args.frames}: the adjustment did not converge ({cal.message}); "
             "check the known angles against the frames"
         )
+    # paths are user data: escaped, a newline in one cannot end the comment
     note = [
-        f"geometry from `stabfit calibrate rig`: {len(cal.frames)} known-angle frames of "
-        f"{args.frames} ({angles}), prior {args.rig}"
-        + (f", intrinsics from {args.camera}" if args.camera else ""),
+        escape_line(
+            f"geometry from `stabfit calibrate rig`: {len(cal.frames)} known-angle frames of "
+            f"{args.frames} ({angles}), prior {args.rig}"
+            + (f", intrinsics from {args.camera}" if args.camera else "")
+        ),
     ]
     rig_text = rig_toml_with_geometry(text, cal.geometry, note=note)
     write_text_atomic(report, report_json(cal), force=args.force)

@@ -10,6 +10,7 @@ to every module a kernel is made from.
 """
 
 from stabfit_common._csv import (
+    MAX_ANGLE_RAD,
     QUALITY_FLAGS,
     TRACKED_FLAGS,
     check_increasing,
@@ -75,6 +76,7 @@ from stabfit_common._workers import (
 )
 
 __all__ = [
+    "MAX_ANGLE_RAD",
     "FILM_SUFFIXES",
     "QUALITY_FLAGS",
     "TRACKED_FLAGS",

@@ -9,6 +9,7 @@ increase, checked (and reported) the one way of :func:`check_increasing`.
 
 import csv
 import io
+import math
 import os
 import stat
 from pathlib import Path
@@ -22,6 +23,11 @@ CHUNK_BYTES = 1 << 21
 #: a ``lost``, ``unreadable`` or ``duplicate`` row has empty angle cells.
 QUALITY_FLAGS = ("ok", "partial", "unregistered", "lost", "unreadable", "duplicate")
 TRACKED_FLAGS = ("ok", "partial", "unregistered")
+#: Largest |angle| and sigma an angles table may hold [rad]: the gimbal turns less than half
+#: a revolution, so a larger value is a unit error (degrees in a ``_rad`` column) or a
+#: corrupt cell. The one bound of the library, the command line, synth's motion files and
+#: the rig calibration's known angles (docs/contracts.md; ``fitting.MAX_ANGLE_RAD``).
+MAX_ANGLE_RAD = math.pi
 
 
 def csv_chunks(path, what, comments, progress=None, error=InputError, chunk_bytes=CHUNK_BYTES):

@@ -256,6 +256,21 @@ def test_cli_with_intrinsics_file_and_a_fiducial_never_seen(footage, tmp_path):
     # (Tracked without it: the tracker would take a model mark passing its spot for it.)
     err, _ = _held_out_errors_deg(g.replace(fiducials=g.fiducials[:-1]), root)
     assert np.nanmax(np.abs(err)) <= 0.01
+    # the fiducial left out is said, with why: its position goes to the output unchecked
+    report = json.loads(out.with_name("rig.report.json").read_text())
+    assert [f["name"] for f in report["fiducials_left_out"]] == ["fid_hidden"]
+    # the frames' path is user data: a newline in it is escaped in the output's comment
+    # (written raw, it ended the comment and the output did not parse)
+    odd = tmp_path / "wind\noff = 3"
+    odd.symlink_to(root / "cal" / "wind_off", target_is_directory=True)
+    out2 = tmp_path / "rig2.toml"
+    code = main(
+        ["calibrate", "rig", "--rig", str(prior), "--frames", str(odd),
+         "--angles", str(root / "train.csv"), "--out", str(out2)]
+    )  # fmt: skip
+    assert code == 0
+    assert "wind\\noff = 3" in out2.read_text()
+    assert load_geometry(out2).fiducials == g.fiducials
 
 
 def test_identify_fiducials_under_rotation_shift_and_distractors():
@@ -388,6 +403,63 @@ def _bad_cases(root, tmp):
     cases["bad mark sigma"] = (
         ["--rig", seed, "--frames", frames, "--angles", train, "--mark-sigma", "-1"],
         "--mark-sigma -1: expected a positive length",
+    )
+    train_rows = [ln for ln in (root / "train.csv").read_text().splitlines()
+                  if not ln.startswith("#")]  # fmt: skip
+    head = train_rows[0].split(",")
+    ia, ib = head.index("alpha_rad"), head.index("beta_rad")
+
+    def rewritten(name, change):
+        """The training angles with each row's (alpha, beta) [rad] changed by ``change``."""
+        rows = [train_rows[0]]
+        for line in train_rows[1:]:
+            cells = line.split(",")
+            cells[ia], cells[ib] = (
+                repr(float(v)) for v in change(float(cells[ia]), float(cells[ib]))
+            )
+            rows.append(",".join(cells))
+        return csv(name, "\n".join(rows) + "\n")
+
+    cases["degrees in a _rad column"] = (
+        ["--rig", seed, "--frames", frames,
+         "--angles", rewritten("deg.csv", lambda a, b: (np.degrees(a), np.degrees(b)))],
+        "holds -25, beyond half a turn (3.14159 rad); degrees in a _rad column?",
+    )  # fmt: skip
+    # beta's sign the other way, or a mirror the rig does not declare: the marks are where
+    # the rig puts them only at beta = 0 (it calibrated on those frames and wrote the rig)
+    cases["beta's sign the other way"] = (
+        ["--rig", seed, "--frames", frames,
+         "--angles", rewritten("flip.csv", lambda a, b: (a, -b))],
+        "the model marks are where the rig puts them only in the frames at beta = 0 rad; "
+        "check the rig's [camera] mirrored",
+    )  # fmt: skip
+    unmirrored = tmp / "unmirrored.toml"
+    unmirrored.write_text(text.replace("mirrored = true", "mirrored = false"))
+    assert unmirrored.read_text() != text
+    cases["a mirror the rig does not declare"] = (
+        ["--rig", str(unmirrored), "--frames", frames, "--angles", train],
+        "check the rig's [camera] mirrored",
+    )
+    negative = tmp / "negative_variance.toml"
+    cov = np.diag([0.5, 0.5, 0.4, 0.4, 1e-6, 1e-5, 1e-8, 1e-8, 0.0])
+    cov[0, 0] = -1.0
+    cam = default_geometry().camera
+    negative.write_text(
+        f"[camera]\nwidth = 640\nheight = 480\nmatrix = {cam.matrix.tolist()}\n"
+        f"distortion = {cam.distortion.tolist()}\n\n[camera.calibration]\n"
+        'covariance_order = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]\n'
+        f"covariance = {cov.tolist()}\n"
+    )
+    cases["a covariance with a negative variance"] = (
+        ["--rig", seed, "--frames", frames, "--angles", train, "--camera", str(negative)],
+        "[camera.calibration] covariance is not a covariance",
+    )
+    # a prior of 1 m on marks some cm from the pivot: zero_alpha and the marks' turn about
+    # the pitch axis are held by it alone, so loosely that their variance is rounding noise
+    # (pinv gave it zero: zero_alpha +-7e-5 deg, 160 sigma from the truth)
+    cases["a mark prior of a metre"] = (
+        ["--rig", seed, "--frames", frames, "--angles", train, "--mark-sigma", "1"],
+        "the frames do not determine zero_alpha",
     )
     return cases
 
@@ -524,3 +596,36 @@ def test_reestimated_intrinsics_keep_the_cameras_other_distortion_terms():
         out = np.asarray(_with_intrinsics(c, v).distortion)
         np.testing.assert_array_equal(out[:5], v[4:])
         np.testing.assert_array_equal(out[5:], dist[5:])
+
+
+def test_the_intrinsics_prior_keeps_every_intrinsic_with_a_variance():
+    # px^2 beside the distortion's unitless squares: every intrinsic with a variance is
+    # re-estimated (a cut on the covariance's own eigenvalues held p1 and p2, variance
+    # 9e-10 against fx's 1e4, fixed at the camera file's values)
+    from tracking._rig_intrinsics import _intrinsics_basis
+
+    sd = np.array([100.0, 100.0, 10.0, 10.0, 0.01, 0.05, 3e-5, 3e-5, 0.0])
+    corr = np.eye(9)
+    corr[0, 1] = corr[1, 0] = 0.9  # fx with fy
+    corr[3, 6] = corr[6, 3] = -0.5  # cy with p1
+    cov = corr * np.outer(sd, sd)
+    basis = _intrinsics_basis(cov)
+    assert basis.shape == (9, 8)  # k3 (sd 0) is held
+    # compared in units of each pair's sds (k3's row, sd 0, must stay exactly zero)
+    unit = np.where(sd > 0, sd, 1.0)
+    np.testing.assert_allclose((basis @ basis.T) / np.outer(unit, unit),
+                               cov / np.outer(unit, unit), rtol=0, atol=1e-12)  # fmt: skip
+
+
+def test_a_camera_file_without_uncertainties_holds_the_intrinsics_exact(tmp_path):
+    # docs/calibration.md step 7: a [camera.calibration] table with neither a covariance nor
+    # standard deviations (it was refused as malformed)
+    from tracking._rig_intrinsics import _intrinsics_covariance
+
+    cam = default_geometry().camera
+    camera = tmp_path / "camera.toml"
+    camera.write_text(
+        f"[camera]\nwidth = 640\nheight = 480\nmatrix = {cam.matrix.tolist()}\n"
+        f"distortion = {cam.distortion.tolist()}\n\n[camera.calibration]\nrms_px = 0.2\n"
+    )
+    assert _intrinsics_covariance(camera) is None

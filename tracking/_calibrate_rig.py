@@ -56,7 +56,14 @@ from tracking._geometry import (
 )
 from tracking._known_angles import KnownAngles, load_known_angles
 from tracking._register import fit_registration
-from tracking._rig_adjustment import _F_SCALE, MIN_MARKS, _covariance, _Model, _solve_angles
+from tracking._rig_adjustment import (
+    _F_SCALE,
+    MIN_MARKS,
+    Undetermined,
+    _covariance,
+    _Model,
+    _solve_angles,
+)
 from tracking._rig_fiducials import (
     MIN_FIDUCIALS,
     _spots,
@@ -207,6 +214,7 @@ def calibrate_rig(
         raise InputError(
             f"{source}: fewer than {MIN_FIDUCIALS} of the rig's {f} fiducials found in any "
             "known-angle frame; check the rig's camera pose and [[marks.fiducial]]"
+            + ("" if camera is None else f", and that {camera} is this film's camera")
         )
     fids = np.full((len(images), f, 2), np.nan)
     got = np.all(np.isfinite(ident), axis=1)
@@ -228,6 +236,15 @@ def calibrate_rig(
         if np.all(np.isfinite(fids[:, k]), axis=1).sum() < 0.5 * n_read:
             fids[:, k] = np.nan  # seen in too few frames to be a tunnel fiducial
             median[k] = np.nan
+    fiducials_left_out = []
+    for mk, found, measured in zip(geometry.fiducials, got, np.isfinite(median[:, 0]),
+                                   strict=True):  # fmt: skip
+        if not found:
+            fiducials_left_out.append(
+                (mk.name, f"not within {fiducial_gate:g} px of where the rig puts it")
+            )
+        elif not measured:
+            fiducials_left_out.append((mk.name, "found in fewer than half the frames"))
     camera_pnp, pnp_rms = camera_pose_from_fiducials(cam0, geometry.fiducials_T, median)
     posed = geometry.replace(camera=camera_pnp)
     logger.info("camera pose from %d fiducials: rms %.4f px", int(got.sum()), pnp_rms)
@@ -265,6 +282,7 @@ def calibrate_rig(
             f"{source}: model marks found in {int(usable.sum())} known-angle frames, "
             f"calibration needs at least {MIN_FRAMES}; check the frames and the angles CSV"
         )
+    _check_marks_found(source, known, usable, np.array([im is not None for im in images]))
     if len({(a, b) for a, b in zip(known.alpha[usable], known.beta[usable], strict=True)}) < 3:
         raise InputError(
             f"{known.path}: fewer than 3 distinct (alpha, beta) among the usable frames; "
@@ -327,12 +345,14 @@ def calibrate_rig(
     # intrinsics are parameters with their camera file's prior, so their uncertainty is in
     # the covariance once (not again through an inflated noise scale)
     jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    names = model.names()
     try:
         cov = _covariance(model, jac, sol.fun)
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except Undetermined as exc:
+        raise InputError(_undetermined(source, exc.loadings, names, mark_sigma)) from None
     except np.linalg.LinAlgError:
         cov, std = None, np.full(len(x), np.nan)
-    names = model.names()
     parameters = {
         name: {"prior": float(x_prior[i]), "value": float(x[i]), "std": float(std[i])}
         for i, name in enumerate(names)
@@ -360,8 +380,63 @@ def calibrate_rig(
         message=str(sol.message),
         cost=float(sol.cost),
         rejected=tuple(rejected),
+        fiducials_left_out=tuple(fiducials_left_out),
         **_residual_report(model, x, x_prior, marks, calibrated, posed, geometry.model_marks),
     )
+
+
+def _check_marks_found(source, known, usable, read):
+    """Refuse frames whose marks are mostly not where the rig puts them at their angles.
+
+    Marks missed in a few frames are a film's (a glint, a mark out of view); missed in most
+    of the readable frames, or in every frame away from one axis's zero while the angles
+    file moves both axes, they are the rig's or the angles': a mirrored camera declared
+    unmirrored, beta's sign the other way, degrees for radians. The frames left would then
+    fit a geometry that holds only at the angles they happen to share.
+    """
+    n_read, n_used = int(read.sum()), int(usable.sum())
+    moved = [np.unique(a[read]).size > 1 for a in (known.alpha, known.beta)]
+    kept = [np.unique(a[usable]).size > 1 for a in (known.alpha, known.beta)]
+    lost_axis = [name for name, m, k in zip(("alpha", "beta"), moved, kept, strict=True)
+                 if m and not k]  # fmt: skip
+    if n_used * 2 >= n_read and not lost_axis:
+        return
+    if lost_axis:
+        at = float(getattr(known, lost_axis[0])[usable][0]) + 0.0  # not "-0"
+        what = f"only in the frames at {lost_axis[0]} = {at:g} rad"
+    else:
+        what = f"in only {n_used} of the {n_read} readable known-angle frames"
+    raise InputError(
+        f"{source}: the model marks are where the rig puts them {what}; check the rig's "
+        "[camera] mirrored, the sign of beta and the angles' unit (radians) in "
+        f"{known.path}"
+    )
+
+
+def _undetermined(source, loadings, names, mark_sigma):
+    """The refusal of an adjustment that leaves a combination of unknowns free.
+
+    Names the unknowns that carry it (weight over 0.1 of the unit vector; registrations and
+    intrinsics, which have no names, by their group) and, when model marks are among them,
+    the prior that alone would have held them.
+    """
+    weights = np.abs(loadings)
+    carried = []
+    for i in np.argsort(-weights):
+        if weights[i] < 0.1:
+            break
+        label = names[i] if i < len(names) else "the frames' registrations or the intrinsics"
+        if label not in carried:
+            carried.append(label)
+    marks = any("[" in n and not n.startswith(("rvec", "tvec", "pivot")) for n in carried)
+    prior = "" if mark_sigma is None else f" (--mark-sigma {mark_sigma:g})"
+    hint = (
+        f"only the marks' prior{prior} holds them, too loosely; give the model marks' "
+        "measured uncertainty (default: each mark's radius)"
+        if marks
+        else "check that the frames span several alpha and beta"
+    )
+    return f"{source}: the frames do not determine {', '.join(carried[:4])}: {hint}"
 
 
 def _angle_errors(geometry, registered, alpha, beta):

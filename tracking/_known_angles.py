@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stabfit_common import read_csv_table
+from stabfit_common import MAX_ANGLE_RAD, read_csv_table
 from tracking._errors import InputError
 
 
@@ -65,7 +65,8 @@ def load_known_angles(path):
     Raises
     ------
     InputError
-        Missing file, missing column, a cell that is not a number, a repeated frame, no rows.
+        Missing file, missing column, a cell that is not a number, an angle beyond half a
+        turn (degrees in a ``_rad`` column), a repeated frame, no rows.
     """
     path = Path(path)
     columns, cells, line_numbers, _ = read_csv_table(
@@ -88,6 +89,11 @@ def load_known_angles(path):
         for axis, (key, factor) in scale.items():
             v = _cell(row, key, where)
             values[axis] = None if v is None else v * factor
+            if v is not None and abs(values[axis]) > MAX_ANGLE_RAD:
+                raise InputError(
+                    f"{where}: column {key!r} holds {v:g}, beyond half a turn "
+                    f"({MAX_ANGLE_RAD:.6g} rad); degrees in a _rad column? name it {axis}_deg"
+                )
         number = _cell(row, "frame", where) if has_frame else float(i)
         if number is None or values["alpha"] is None or values["beta"] is None:
             continue

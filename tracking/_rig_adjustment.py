@@ -210,8 +210,47 @@ def _covariance(model, jac, fun):
     work = (np.asarray(fun) * (1.0 + (np.asarray(fun) / _F_SCALE) ** 2) ** -0.75)[:n_pix]
     scaled = np.array(jac, dtype=float)
     for _ in range(2):  # the hat matrix depends a little on s^2 itself
-        cov = np.linalg.pinv(scaled.T @ scaled)
+        cov = _inverse(scaled.T @ scaled)
         pix = scaled[:n_pix]
         dof = max(n_pix - float(np.sum((pix @ cov) * pix)), 1.0)
         scaled[:n_pix] = jac[:n_pix] / math.sqrt(float(np.sum(work**2)) / dof)
-    return np.linalg.pinv(scaled.T @ scaled)
+    return _inverse(scaled.T @ scaled)
+
+
+#: Smallest eigenvalue of the adjustment's scaled normal matrix, relative to its largest,
+#: that still determines a direction. A symmetric eigensolver's eigenvalues are exact to
+#: about n eps of the largest, 2e-14 for the ~100 unknowns of a rig: at 1e-12 the
+#: direction's variance is still right to 2 %; below, its inverse is rounding noise.
+#: (The seed rig's footage, marks' sd their radius: 7e-10; a --mark-sigma of 10 cm: 4e-13.)
+DETERMINED = 1e-12
+
+
+class Undetermined(np.linalg.LinAlgError):
+    """A combination of the adjustment's unknowns that the frames and priors do not fix.
+
+    ``loadings``: the unknowns' weights in it (a unit vector, each unknown scaled by the
+    square root of its diagonal: comparable across units).
+    """
+
+    def __init__(self, loadings):
+        super().__init__("the adjustment leaves a combination of its unknowns undetermined")
+        self.loadings = loadings
+
+
+def _inverse(normal):
+    """The inverse of a normal matrix, with each unknown scaled to unit diagonal first.
+
+    The unknowns come in unlike units (rad, m, px, the intrinsics' prior components): an
+    inverse cut relative to the largest eigenvalue of the unscaled matrix (``pinv``)
+    dropped a direction that a loose prior alone pins (``zero_alpha`` and the marks under
+    a ``--mark-sigma`` of metres) and gave it zero variance. Scaled, a direction whose
+    eigenvalue is under :data:`DETERMINED` of the largest is undetermined: raises
+    :class:`Undetermined`, not a variance.
+    """
+    d = np.sqrt(np.clip(np.diag(normal), 0.0, None))
+    d[d == 0] = 1.0
+    values, vectors = np.linalg.eigh(normal / np.outer(d, d))
+    small = values <= DETERMINED * float(values.max())
+    if small.any():
+        raise Undetermined(vectors[:, int(np.argmin(values))])
+    return (vectors / values) @ vectors.T / np.outer(d, d)

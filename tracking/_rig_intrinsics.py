@@ -44,18 +44,26 @@ def _with_intrinsics(camera, v):
 def _intrinsics_basis(covariance):
     """``B`` (9, R) with ``B @ B.T`` the intrinsics' covariance, or None when it is zero.
 
-    From the eigenvectors of the covariance: a fixed intrinsic (sd 0) and a direction the
-    covariance does not have (``fx`` moving with ``fy`` at a fixed aspect ratio) add no
-    parameter; every other one is re-estimated with its camera-file prior.
+    From the eigenvectors of the correlation matrix, scaled back by the standard
+    deviations: a fixed intrinsic (sd 0) and a direction the covariance does not have
+    (``fx`` moving with ``fy`` at a fixed aspect ratio) add no parameter; every other one is
+    re-estimated with its camera-file prior. (Eigenvectors of the covariance itself mix
+    px^2 with the distortion's unitless squares: a cut relative to its largest eigenvalue,
+    some 1e4 px^2, dropped the tangential coefficients' 1e-9 and held them fixed.)
     """
     if covariance is None:
         return None
     cov = 0.5 * (np.asarray(covariance, float) + np.asarray(covariance, float).T)
-    values, vectors = np.linalg.eigh(cov)
-    keep = values > 1e-12 * max(float(values.max()), 0.0)
-    if not keep.any() or not values.max() > 0:
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    free = sd > 0
+    if not free.any():
         return None
-    return vectors[:, keep] * np.sqrt(values[keep])
+    corr = cov[np.ix_(free, free)] / np.outer(sd[free], sd[free])
+    values, vectors = np.linalg.eigh(corr)
+    keep = values > 1e-12 * float(values.max())
+    basis = np.zeros((len(sd), int(keep.sum())))
+    basis[free] = sd[free, None] * vectors[:, keep] * np.sqrt(values[keep])
+    return basis
 
 
 def _intrinsics_covariance(source):
@@ -70,6 +78,10 @@ def _intrinsics_covariance(source):
         table = tomllib.loads(Path(source).read_text(encoding="utf-8"))["camera"]["calibration"]
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError):
         return None
+    if not isinstance(table, dict):
+        return None
+    if not {"covariance", "std_matrix", "std_distortion"} & table.keys():
+        return None  # a calibration table without uncertainties: the intrinsics held exact
     try:
         if table.get("covariance_order") == list(INTRINSICS):
             cov = np.array(table["covariance"], dtype=float)
@@ -86,7 +98,30 @@ def _intrinsics_covariance(source):
             f"{source}: [camera.calibration] covariance must be a finite 9x9 matrix "
             f"({', '.join(INTRINSICS)})"
         )
+    if not _positive_semidefinite(cov):
+        raise InputError(
+            f"{source}: [camera.calibration] covariance is not a covariance (a negative "
+            "variance, or correlations beyond +-1); give a `stabfit calibrate camera` output"
+        )
     return cov
+
+
+def _positive_semidefinite(cov):
+    """Whether ``cov`` is symmetric with no negative variance along any direction.
+
+    Tested on its correlation matrix (unitless), to the rounding of the nine digits or so
+    a camera file keeps.
+    """
+    if not np.allclose(cov, cov.T, rtol=1e-6, atol=0.0):
+        return False
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    if np.any(np.diag(cov) < 0):
+        return False
+    free = sd > 0
+    if np.any(cov[~free] != 0.0):  # a fixed intrinsic correlated with another
+        return False
+    corr = cov[np.ix_(free, free)] / np.outer(sd[free], sd[free])
+    return not free.any() or float(np.linalg.eigvalsh(corr).min()) > -1e-6
 
 
 def _intrinsics(camera, source):

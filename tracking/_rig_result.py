@@ -55,6 +55,11 @@ class RigCalibration:
     message : str
     cost : float
         Final value of the robust cost.
+    rejected : tuple of (int, str)
+        Frames of the known-angles file left out, with the reason.
+    fiducials_left_out : tuple of (str, str)
+        The rig's fiducials the camera pose was fitted without, with the reason: their rig
+        positions go to the output unchecked (a mis-surveyed fiducial is one).
     """
 
     geometry: RigGeometry
@@ -76,6 +81,7 @@ class RigCalibration:
     message: str
     cost: float
     rejected: tuple = field(default=())
+    fiducials_left_out: tuple = field(default=())
 
     def report(self):
         """A plain-text residual report."""
@@ -123,6 +129,8 @@ class RigCalibration:
             )
         for fr, why in self.rejected:
             lines.append(f"    frame {fr}: left out ({why})")
+        for name, why in self.fiducials_left_out:
+            lines.append(f"  fiducial {name}: left out ({why}); its position is not checked")
         return "\n".join(lines)
 
     def to_dict(self):
@@ -151,6 +159,9 @@ class RigCalibration:
                 for i, fr in enumerate(self.frames)
             ],
             "rejected": [{"frame": int(fr), "reason": why} for fr, why in self.rejected],
+            "fiducials_left_out": [
+                {"name": name, "reason": why} for name, why in self.fiducials_left_out
+            ],
             "parameters": {
                 k: {kk: _num(vv) for kk, vv in v.items()} for k, v in self.parameters.items()
             },

@@ -15,6 +15,9 @@ import stabfit
 
 logger = logging.getLogger(__name__)
 
+#: ``--dictionary`` of a ChArUco board when none is given (OpenCV's sample boards').
+_DICTIONARY = "DICT_6X6_250"
+
 _CAMERA_HELP = """\
 Calibrate the camera intrinsics from photos of a chessboard or ChArUco board and write the
 [camera] table of docs/rig.md (width, height, matrix, distortion) with a [camera.calibration]
@@ -50,7 +53,7 @@ def _register_camera(sub):
     board.add_argument("--square", metavar="S", help="square side (length unit of the rig)")
     board.add_argument("--marker", metavar="M", help="ChArUco marker side (same unit)")
     board.add_argument(
-        "--dictionary", metavar="NAME", default="DICT_6X6_250", help="ArUco dictionary"
+        "--dictionary", metavar="NAME", help=f"ChArUco's ArUco dictionary ({_DICTIONARY})"
     )
     board.add_argument(
         "--legacy-pattern",
@@ -84,7 +87,8 @@ def _register_camera(sub):
     p.add_argument(
         "--subpix-window",
         metavar="PX",
-        help="chessboard cornerSubPix half-window (default: a third of the corner spacing)",
+        help="chessboard cornerSubPix half-window, at most half the corner spacing (default: a "
+        "third of it)",
     )
     p.set_defaults(handler=run_camera)
 
@@ -99,8 +103,17 @@ def _number(text, option, kind=float):
     return value
 
 
+def _board_size(text, option, what):
+    from tracking import InputError, parse_board_size
+
+    size = parse_board_size(text, option)
+    if min(size) < 3:  # OpenCV's detectors need 3 (findChessboardCorners: "bigger than 2")
+        raise InputError(f"{option} {text}: each {what} count must be at least 3")
+    return size
+
+
 def _board_from_args(args):
-    from tracking import BoardSpec, InputError, parse_board_size
+    from tracking import BoardSpec, InputError
 
     if args.chessboard and args.charuco:
         raise InputError("give either --chessboard or --charuco, not both")
@@ -110,15 +123,27 @@ def _board_from_args(args):
         raise InputError("--square: the square side is required")
     square = _number(args.square, "--square")
     if args.chessboard:
-        if args.marker is not None:
-            raise InputError("--marker: a chessboard has no markers; did you mean --charuco?")
-        cols, rows = parse_board_size(args.chessboard, "--chessboard")
+        # the ChArUco options are refused rather than ignored: one given means the board was
+        # meant to be a ChArUco board, and a chessboard run would calibrate on the wrong spec
+        given = [
+            option
+            for option, value in (
+                ("--marker", args.marker is not None),
+                ("--dictionary", args.dictionary is not None),
+                ("--legacy-pattern", args.legacy_pattern),
+            )
+            if value
+        ]
+        if given:
+            raise InputError(f"{given[0]}: a chessboard has no markers; did you mean --charuco?")
+        cols, rows = _board_size(args.chessboard, "--chessboard", "inner-corner")
         return BoardSpec.chessboard(cols, rows, square)
-    sx, sy = parse_board_size(args.charuco, "--charuco")
+    sx, sy = _board_size(args.charuco, "--charuco", "square")
     if args.marker is None:
         raise InputError("--marker: a ChArUco board needs the marker side")
     marker = _number(args.marker, "--marker")
-    return BoardSpec.charuco(sx, sy, square, marker, args.dictionary, args.legacy_pattern)
+    dictionary = _DICTIONARY if args.dictionary is None else args.dictionary
+    return BoardSpec.charuco(sx, sy, square, marker, dictionary, args.legacy_pattern)
 
 
 def _expand_images(items):
@@ -152,9 +177,18 @@ def run_camera(args):
     min_images = _number(args.min_images, "--min-images", int)
     factor = _number(args.outlier_factor, "--outlier-factor")
     floor = _number(args.outlier_floor, "--outlier-floor")
-    window = (
-        None if args.subpix_window is None else _number(args.subpix_window, "--subpix-window", int)
-    )
+    window = None
+    if args.subpix_window is not None:
+        window = _number(args.subpix_window, "--subpix-window", int)
+        if window < 1:
+            raise InputError(
+                f"--subpix-window {args.subpix_window}: expected a half-size of at least 1 px"
+            )
+        if board.kind != "chessboard":  # refused rather than silently ignored
+            raise InputError(
+                "--subpix-window: only a chessboard's corners take it; OpenCV's ChArUco "
+                "detector refines its own"
+            )
     files = _expand_images(args.images)
     with writing([args.out], args.force, inputs=files):  # fail before the slow part
         return _calibrate_camera(args, files, board, window, factor, floor, min_images)

@@ -1,6 +1,8 @@
 """Camera intrinsics: real OpenCV photos, synthetic round trips, and a bad-input catalogue."""
 
 import dataclasses
+import shutil
+import struct
 import tomllib
 
 import cv2
@@ -14,6 +16,7 @@ from tracking._board_detect import board_pose, detect_board, detect_markers, loa
 from tracking._calibrate import calibrate_camera, calibrate_points
 from tracking._calibration_board import BoardSpec
 from tracking._errors import InputError
+from tracking._sources import open_source
 
 DATA = TEST_DATA
 # how to get it: README.md, "Real test data"
@@ -389,8 +392,16 @@ def test_toml_is_the_rig_camera_table(synthetic_views):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("chessboard", (9,), 0.025), r"board size: expected two counts of inner corners >= 2"),
+        (("chessboard", (9,), 0.025), r"board size: expected two counts of inner corners >= 3"),
         (("chessboard", (9, 1), 0.025), r"board size: expected two counts"),
+        # OpenCV's findChessboardCorners refuses a count of 2 (a cv2.error traceback before)
+        (("chessboard", (9, 2), 0.025), r"board size: expected two counts of inner corners >= 3"),
+        # a chessboard takes no ChArUco option, the legacy layout included
+        (("chessboard", (9, 6), 0.025, None, None, True), r"no marker size, dictionary or legacy"),
+        # outside any real board in any unit: 1e300 overflowed calibrateCamera's float32 points
+        (("chessboard", (9, 6), 1e300), r"board square: 1e\+300 is outside 1e-06 to 1e\+06"),
+        (("chessboard", (9, 6), 1e-9), r"board square: 1e-09 is outside"),
+        (("charuco", (5, 7), 0.04, 1e-7, "DICT_6X6_250"), r"board marker: 1e-07 is outside"),
         (("chessboard", (9, 6), 0.0), r"board square: expected a positive length, got 0.0"),
         (("chessboard", (9, 6), "abc"), r"board square: expected a positive length"),
         (("charuco", (5, 7), 0.04), r"board marker: a ChArUco board needs the marker side"),
@@ -443,8 +454,8 @@ def _bad_inputs(tmp):
     """(name, argv without --out, expected message) for each bad input."""
     blank = tmp / "blank"
     blank.mkdir()
-    for i in range(3):
-        cv2.imwrite(str(blank / f"b{i}.png"), np.full((120, 160), 128, np.uint8))
+    for i in range(3):  # not identical: a file given twice is refused before the search
+        cv2.imwrite(str(blank / f"b{i}.png"), np.full((120, 160), 128 + i, np.uint8))
     junk = tmp / "junk.png"
     junk.write_text("not an image")
     small = tmp / "small.png"
@@ -519,7 +530,8 @@ def _bad_inputs(tmp):
 
 
 @pytest.mark.skipif(not (CHESS.is_dir() and CHARUCO.is_dir()), reason=ABSENT)
-def test_cli_bad_input_catalogue(tmp_path, capsys):
+def test_cli_bad_input_catalogue(tmp_path, capfd):
+    # capfd, not capsys: a native library writing on file descriptor 2 breaks the one line too
     work = tmp_path / "in"
     work.mkdir()
     empty = tmp_path / "empty"
@@ -535,7 +547,7 @@ def test_cli_bad_input_catalogue(tmp_path, capsys):
     for name, argv, message in cases:
         out = tmp_path / f"{name.replace(' ', '_')}.toml"
         rc = main(["calibrate", "camera", *argv, "--out", str(out)])
-        captured = capsys.readouterr()
+        captured = capfd.readouterr()
         lines = captured.err.strip().splitlines()
         assert rc == 2, name
         assert len(lines) == 1, (name, lines)
@@ -545,5 +557,222 @@ def test_cli_bad_input_catalogue(tmp_path, capsys):
         assert list(tmp_path.glob(f".{out.name}*")) == [], name  # no temporary left behind
     # --out itself missing
     rc = main(["calibrate", "camera", str(CHESS), "--chessboard", "9x6", "--square", "0.025"])
-    lines = capsys.readouterr().err.strip().splitlines()
+    lines = capfd.readouterr().err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and "--out: give the output file" in lines[0]
+
+
+# ------------------------------------------------------------------------------------------
+# faults of `stabfit calibrate camera` (review): each refusal is one line on the terminal
+
+
+def exif_rotated_jpeg(path, image, orientation=6):
+    """Write ``image`` as a JPEG whose EXIF Orientation tag is ``orientation``.
+
+    6 says "turn 90 degrees clockwise to view", what a camera held upright writes. The APP1
+    segment is built by hand (a little-endian TIFF header and one IFD entry: tag 0x0112,
+    type SHORT, one value), so the test needs no EXIF library; the pixels stay as encoded.
+    """
+    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok
+    tiff = b"II*\x00" + struct.pack("<IH", 8, 1)
+    tiff += struct.pack("<HHIHH", 0x0112, 3, 1, orientation, 0) + struct.pack("<I", 0)
+    payload = b"Exif\x00\x00" + tiff
+    app1 = b"\xff\xe1" + struct.pack(">H", len(payload) + 2) + payload
+    data = data.tobytes()
+    path.write_bytes(data[:2] + app1 + data[2:])  # right after the SOI marker
+
+
+def test_load_image_ignores_exif_orientation_like_the_frame_reader(tmp_path):
+    # The tracker reads films with IMREAD_UNCHANGED, which ignores EXIF orientation; the
+    # calibration read with IMREAD_GRAYSCALE, which applies it, and so calibrated a 480x640
+    # camera (cx, cy swapped) for 640x480 films. Both must see the same pixels.
+    rng = np.random.default_rng(4)
+    image = rng.integers(0, 256, (60, 80), dtype=np.uint8)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    exif_rotated_jpeg(frames / "frame_000001.jpg", image)
+    assert cv2.imread(str(frames / "frame_000001.jpg"), cv2.IMREAD_GRAYSCALE).shape == (80, 60)
+    grey = load_image(frames / "frame_000001.jpg")
+    assert grey.shape == (60, 80)
+    with open_source(frames, frame_rate=100.0) as source:
+        np.testing.assert_array_equal(grey, source.read(0).image)  # the same decoder: exact
+
+
+def test_exif_rotated_photos_calibrate_in_sensor_order(tmp_path, synthetic_views):
+    # End to end: six synthetic 640x480 views saved as EXIF-rotated JPEGs must give a 640x480
+    # camera with the true centre. JPEG (quality 95) moves corners by a few hundredths of a
+    # pixel, so cx, cy within 3 px of the truth (reported std ~1 px for 6 views), against the
+    # 106 px the swap (cx = 235.6 for 342) put there.
+    _, images = synthetic_views
+    files = []
+    for i, image in enumerate(images[:6]):
+        exif_rotated_jpeg(tmp_path / f"v{i}.jpg", image)
+        files.append(tmp_path / f"v{i}.jpg")
+    cal = calibrate_camera(files, CHESS_BOARD)
+    assert cal.image_size == SIZE and cal.rejected == ()
+    assert abs(cal.matrix[0, 2] - TRUE_K[0, 2]) < 3 and abs(cal.matrix[1, 2] - TRUE_K[1, 2]) < 3
+
+
+def test_a_repeated_view_is_refused(synthetic_views):
+    # Counted twice, a view's corners pass for independent measurements and every sigma comes
+    # out sqrt 2 too small; arrays with the same pixels as a used view are refused too.
+    _, images = synthetic_views
+    views = [*images[:5], images[2].copy()]
+    with pytest.raises(InputError, match=r"^image\[5\]: the same pixels as image\[2\]; .*sqrt 2"):
+        calibrate_camera(views, CHESS_BOARD)
+    # a repeated image without the board does not enter the fit, and is no error
+    blank = np.full(images[0].shape, 128, np.uint8)
+    assert calibrate_camera([blank, *images[:5], blank], CHESS_BOARD).n_images == 5
+
+
+@needs_chess
+def test_subpix_window_bound_is_half_the_corner_spacing():
+    # left02.jpg's smallest corner spacing is 21.8 px: OpenCV's sample window of 11 px (half
+    # the spacing, to the nearest pixel) is allowed, 12 px is not; a 30 px window on these
+    # photos gave fx = 423 +- 17 px for ~533 at 9.6 px rms.
+    image = load_image(CHESS / "left02.jpg")
+    assert detect_board(image, CHESS_BOARD, subpix_half_window=11).n_corners == 54
+    with pytest.raises(InputError, match=r"corner spacing \(21\.8 px\).*at most 11 px") as info:
+        detect_board(image, CHESS_BOARD, subpix_half_window=12)
+    assert info.value.largest == 11
+
+
+def test_image_too_small_for_the_board_is_named(tmp_path):
+    tiny = tmp_path / "tiny.png"
+    cv2.imwrite(str(tiny), np.zeros((5, 5), np.uint8))
+    # a 10x7-square board at 4 px a square (the detector needs about 6) needs 40x28 px
+    with pytest.raises(InputError, match=r"tiny\.png: 5x5 px is too small for a chessboard 9x6"):
+        calibrate_camera([tiny], CHESS_BOARD)
+    with pytest.raises(InputError, match=r"tiny\.png: 39x39 px is too small .* at least 40x28"):
+        cv2.imwrite(str(tiny), np.zeros((39, 39), np.uint8))
+        calibrate_camera([tiny], CHESS_BOARD)
+    # a bare array: the message says it is small, not that it is not 2-D
+    with pytest.raises(InputError, match=r"image: 5x5 px is too small to find a board in"):
+        detect_board(np.zeros((5, 5), np.uint8), CHESS_BOARD)
+
+
+@needs_chess
+def test_corrupt_jpeg_is_listed_as_damaged_and_the_terminal_stays_quiet(tmp_path, capfd):
+    # libjpeg decodes a JPEG with corrupt data, filling what it lost with grey, and prints
+    # "Corrupt JPEG data: ..." on the process's stderr: the image must be listed as damaged
+    # (in the decoder's words), not used or listed as "no board found", and nothing but the
+    # report may reach the terminal.
+    data = bytearray((CHESS / "left01.jpg").read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 40] = b"\xff" * 40
+    bad = tmp_path / "corrupt.jpg"
+    bad.write_bytes(bytes(data))
+    out = tmp_path / "camera.toml"
+    argv = ["calibrate", "camera", str(bad), *map(str, chess_files()[1:])]
+    argv += ["--chessboard", "9x6", "--square", "0.025", "--out", str(out)]
+    assert main(argv) == 0
+    captured = capfd.readouterr()
+    assert captured.err == ""
+    assert "corrupt.jpg: rejected, damaged file (Corrupt JPEG data" in captured.out
+    cal = tomllib.loads(out.read_text())["camera"]["calibration"]
+    assert cal["images_used"] == 12
+    assert cal["rejected"][0]["reason"].startswith("damaged file (Corrupt JPEG data")
+    with pytest.raises(InputError, match=r"corrupt\.jpg: damaged image file \(Corrupt JPEG"):
+        load_image(bad)
+
+
+def _fault(tmp, case):
+    """(argv without --out, expected message) of one fault's input, built in ``tmp``."""
+    chess = [str(p) for p in chess_files()]
+    board = ["--chessboard", "9x6", "--square", "0.025"]
+    left01 = CHESS / "left01.jpg"
+    if case.startswith("duplicate"):
+        same = tmp / "same.jpg"
+        if case == "duplicate-symlink":
+            same.symlink_to(CHESS / "left05.jpg")
+        elif case == "duplicate-contents":
+            shutil.copyfile(CHESS / "left05.jpg", same)
+        elif case == "duplicate-spelling":
+            same = CHESS / ".." / CHESS.name / "left05.jpg"
+        else:
+            return [str(CHESS), str(CHESS), *board], "left01.jpg: given twice; a view counted twice"
+        how = "the same contents as" if case == "duplicate-contents" else "the same file as"
+        return [*chess, str(same), *board], f"{same}: {how} {CHESS / 'left05.jpg'}"
+    if case.startswith("chessboard-"):
+        size = case.split("-")[1]
+        message = f"--chessboard {size}: each inner-corner count must be at least 3"
+        return [*chess, "--chessboard", size, "--square", "0.025"], message
+    if case.startswith("subpix-"):
+        window = case.split("-")[1]
+        if window == "charuco":
+            argv = [chess[0], "--charuco", "5x7", "--square", "0.04", "--marker", "0.02"]
+            return [*argv, "--subpix-window", "5"], "--subpix-window: only a chessboard's"
+        # left02.jpg's spacing is the smallest, 21.8 px: the largest window all allow is 11;
+        # 12 is too large for it alone (the next smallest spacing is 25.3 px)
+        message = (
+            f"--subpix-window {window}: more than half the corner spacing in "
+            f"{1 if window == '12' else 13} of the 13 images with the board (smallest 21.8 px, "
+            f"in {CHESS / 'left02.jpg'}), so the corner search can slide onto the neighbouring "
+            "corner; give at most 11"
+        )
+        return [*chess, *board, "--subpix-window", window], message
+    if case.startswith("truncated-"):
+        suffix = case.split("-")[1]
+        if suffix == "png":
+            data = cv2.imencode(".png", load_image(left01))[1].tobytes()
+        else:
+            data = left01.read_bytes()
+        path = tmp / f"trunc.{suffix}"
+        path.write_bytes(data[: len(data) // 2])
+        # a truncated PNG made libpng print "libpng error: Read Error" first; a truncated
+        # JPEG was listed as "no board found"
+        return [str(path), *chess[1:], *board], f"trunc.{suffix}: cannot be read as an image, "
+    if case.startswith("square-"):
+        square = case.split("-", 1)[1]
+        return [*chess, "--chessboard", "9x6", "--square", square], "board square: "
+    if case == "tiny-image":
+        cv2.imwrite(str(tmp / "tiny.png"), np.zeros((5, 5), np.uint8))
+        return [str(tmp / "tiny.png"), *chess, *board], "tiny.png: 5x5 px is too small for a"
+    if case == "dictionary-with-chessboard":
+        argv = [*chess, *board, "--dictionary", "DICT_4X4_50"]
+        return argv, "--dictionary: a chessboard has no markers; did you mean --charuco?"
+    assert case == "legacy-with-chessboard"
+    argv = [*chess, *board, "--legacy-pattern"]
+    return argv, "--legacy-pattern: a chessboard has no markers; did you mean --charuco?"
+
+
+@needs_chess
+@pytest.mark.parametrize(
+    "case",
+    [
+        # 1: a view counted twice (every sigma too small by sqrt 2)
+        "duplicate-folder",
+        "duplicate-spelling",
+        "duplicate-symlink",
+        "duplicate-contents",
+        # 3: OpenCV's detector needs 3 inner corners each way (a cv2.error traceback before)
+        "chessboard-2x2",
+        "chessboard-3x2",
+        "chessboard-9x2",
+        # 4: cornerSubPix's window (1000: a cv2.error traceback; 30: fx 20 % off, silently)
+        "subpix-1000",
+        "subpix-30",
+        "subpix-12",
+        "subpix-charuco",
+        # 5: damaged files and a square outside any real board (a numpy warning before)
+        "truncated-png",
+        "truncated-jpg",
+        "square-1e300",
+        "square-1e-300",
+        # 6: an image too small for the board, named
+        "tiny-image",
+        # 7: ChArUco options with a chessboard, refused like --marker
+        "dictionary-with-chessboard",
+        "legacy-with-chessboard",
+    ],
+)
+def test_cli_fault_is_refused_in_one_line_on_the_terminal(tmp_path, capfd, case):
+    # capfd, not capsys: libpng and libjpeg write to file descriptor 2 directly
+    argv, message = _fault(tmp_path, case)
+    out = tmp_path / "camera.toml"
+    rc = main(["calibrate", "camera", *argv, "--out", str(out)])
+    lines = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("stabfit calibrate: error: "), lines
+    assert message in lines[0], lines[0]
+    assert not out.exists()

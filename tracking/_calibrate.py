@@ -19,7 +19,9 @@ board, :mod:`tracking._board_detect`; this module is the fit and its result.
 """
 
 import dataclasses
+import hashlib
 import logging
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +29,14 @@ import cv2
 import numpy as np
 
 from stabfit_common import toml_document, toml_table
-from tracking._board_detect import _unusable_reason, detect_board, load_image
+from tracking._board_detect import (
+    SubpixWindowTooLarge,
+    _unusable_reason,
+    check_image_size,
+    detect_board,
+    largest_subpix_half_window,
+    read_image,
+)
 from tracking._calibration_board import BoardSpec
 from tracking._errors import InputError
 
@@ -506,6 +515,48 @@ def calibrate_points(
     )
 
 
+#: What a decoder says of a file whose data end early (libjpeg's "Premature end of JPEG
+#: file", "Corrupt JPEG data: premature end of data segment"; libpng's "Read Error"): its
+#: missing part is filled with grey. Its other warnings (bytes between markers, which some
+#: cameras write) leave the pixels whole.
+_DAMAGED = re.compile(r"premature end|read error|truncat", re.IGNORECASE)
+
+# Why a repeated view is refused, in every message that refuses one: the fit would count its
+# corners twice, as if they were independent measurements, and every standard deviation would
+# come out too small by sqrt 2.
+_TWICE = "a view counted twice makes every sigma too small by sqrt 2; give each image once"
+
+
+def _refuse_repeated_files(images, names):
+    """Refuse an image file given twice: by one path, two spellings or two identical copies."""
+    by_inode, by_digest = {}, {}
+    for name, image in zip(names, images, strict=True):
+        if not isinstance(image, str | Path):
+            continue
+        path = Path(image)
+        if not path.is_file():
+            continue  # read_image says so, in order
+        stat = path.stat()
+        # (device, inode) is the file itself: the same path twice, a "./" or "../" spelling, a
+        # symbolic or a hard link all land on it
+        key = (stat.st_dev, stat.st_ino)
+        if key in by_inode:
+            other = by_inode[key]
+            how = "given twice" if name == other else f"the same file as {other}"
+            raise InputError(f"{name}: {how}; {_TWICE}")
+        by_inode[key] = name
+        digest = hashlib.sha256()
+        with path.open("rb") as f:
+            for chunk in iter(lambda f=f: f.read(1 << 20), b""):
+                digest.update(chunk)
+        digest = digest.digest()
+        if digest in by_digest:
+            raise InputError(
+                f"{name}: the same contents as {by_digest[digest]} (identical bytes); {_TWICE}"
+            )
+        by_digest[digest] = name
+
+
 def calibrate_camera(
     images, board, *, names=None, mirrored=False, subpix_half_window=None, **options
 ):
@@ -514,8 +565,13 @@ def calibrate_camera(
     Parameters
     ----------
     images : sequence of path-like or ndarray
-        Calibration images, all the same size: file paths (read with :func:`load_image`) or
-        arrays of shape (H, W) or (H, W, 3).
+        Calibration images, all the same size: file paths (read with
+        :func:`~tracking._board_detect.read_image`, which ignores a JPEG's EXIF orientation as
+        the tracker does) or arrays of shape (H, W) or (H, W, 3). A file given twice (by any
+        path, or as two copies of the same bytes) and an image with the same pixels as one
+        already used are refused: counted twice, every sigma would be too small by sqrt 2. A
+        damaged file (the decoder complained, e.g. a truncated JPEG) is rejected with the
+        decoder's words.
     board : BoardSpec
         The target.
     names : sequence of str, optional
@@ -525,7 +581,8 @@ def calibrate_camera(
         mirrored rig's virtual camera (docs/rig.md); flipping gives the virtual camera whether
         the photos were taken directly or through the mirror.
     subpix_half_window : int, optional
-        Passed to :func:`detect_board`.
+        Passed to :func:`detect_board`. One larger than half the corner spacing of any image
+        is refused, naming the largest every image allows.
     **options
         Passed to :func:`calibrate_points` (``fix_aspect_ratio``, ``zero_tangent``, ``k3``,
         ``outlier_factor``, ``outlier_floor_px``, ``min_images``).
@@ -546,15 +603,31 @@ def calibrate_camera(
     names = [str(n) for n in names]
     if len(names) != len(images):
         raise InputError(f"calibrate: {len(names)} names for {len(images)} images")
+    _refuse_repeated_files(images, names)  # before the slow part
     size = None
     first = None
     object_points, image_points, used, rejected = [], [], [], []
+    pixels_of = {}  # digest of each used view's pixels -> its name
+    too_large = []  # (spacing, name) of each image the given subpix window is too large for
+    n_found = 0
     for name, image in zip(names, images, strict=True):
-        image = load_image(image) if isinstance(image, str | Path) else np.asarray(image)
+        complaint = ""
+        if isinstance(image, str | Path):
+            image, complaint = read_image(image)
+        image = np.asarray(image)
         if image.ndim not in (2, 3):
             raise InputError(
                 f"{name}: expected a 2-D grey or colour image, got shape {image.shape}"
             )
+        if _DAMAGED.search(complaint):
+            # decoded, but the data ended early: a truncated JPEG's missing rows are filled
+            # with grey, and its corners are not the photo's
+            logger.info("%s: damaged (%s)", name, complaint)
+            rejected.append(RejectedImage(name, f"damaged file ({complaint})"))
+            continue
+        if complaint:  # e.g. "extraneous bytes before marker": some cameras write them
+            logger.info("%s: the decoder said: %s", name, complaint)
+        check_image_size(image.shape, board, name)
         this = (image.shape[1], image.shape[0])
         if size is None:
             size, first = this, name
@@ -565,16 +638,38 @@ def calibrate_camera(
             )
         if mirrored:
             image = image[:, ::-1]
-        detection = detect_board(image, board, subpix_half_window=subpix_half_window)
+        try:
+            detection = detect_board(image, board, subpix_half_window=subpix_half_window)
+        except SubpixWindowTooLarge as exc:
+            # go on: the message names the largest window every image allows, in one run
+            too_large.append((exc.spacing, name))
+            n_found += 1
+            continue
         reason = _unusable_reason(detection, board)
         if reason is not None:
             logger.info("%s: %s", name, reason)
             rejected.append(RejectedImage(name, reason))
             continue
+        n_found += 1
+        digest = hashlib.sha256(
+            f"{image.shape} {image.dtype}".encode() + np.ascontiguousarray(image).tobytes()
+        ).digest()
+        if digest in pixels_of:
+            raise InputError(f"{name}: the same pixels as {pixels_of[digest]}; {_TWICE}")
+        pixels_of[digest] = name
         logger.info("%s: %d corners", name, detection.n_corners)
         object_points.append(detection.object_points)
         image_points.append(detection.corners)
         used.append(name)
+    if too_large:
+        spacing, name = min(too_large)
+        raise InputError(
+            f"--subpix-window {int(subpix_half_window)}: more than half the corner spacing in "
+            f"{len(too_large)} of the {n_found} images with the board (smallest {spacing:.1f} "
+            f"px, in {name}), so the corner search can slide onto the neighbouring corner; "
+            f"give at most {largest_subpix_half_window(spacing)}, or leave it out (a third of "
+            "each image's spacing)"
+        )
     if not used:
         hint = (
             "COLSxROWS counts inner corners, e.g. 9x6 for a 10x7-square board"

@@ -23,6 +23,17 @@ DICTIONARIES = {
 # calibrateCamera needs 4 non-collinear points, 6 leaves a margin against a bad one.
 MIN_CHARUCO_CORNERS = 6
 
+# Fewest inner corners each way of a chessboard: OpenCV's findChessboardCorners refuses a
+# pattern of 2 in either direction ("should have bigger than 2").
+MIN_CHESSBOARD_CORNERS = 3
+
+# Square and marker sides a real board can have in any length unit, from a 1 mm square given
+# in km (1e-6) to a 1 m square given in micrometres (1e6). Outside it the side is a typo, and
+# the fit breaks on it: the board coordinates go to calibrateCamera as float32, which
+# overflows near 3e38 (a square of 1e300 raised numpy's overflow warning, then OpenCV's
+# assertion on a zero homography scale).
+LENGTH_RANGE = (1e-6, 1e6)
+
 
 def _positive(value, name):
     try:
@@ -31,6 +42,12 @@ def _positive(value, name):
         raise InputError(f"board {name}: expected a positive length, got {value!r}") from None
     if not np.isfinite(value) or value <= 0:
         raise InputError(f"board {name}: expected a positive length, got {value!r}")
+    lo, hi = LENGTH_RANGE
+    if not lo <= value <= hi:
+        raise InputError(
+            f"board {name}: {value:g} is outside {lo:g} to {hi:g}, the range of a real board "
+            f"in any length unit (a typo in --{name}?)"
+        )
     return value
 
 
@@ -44,9 +61,9 @@ class BoardSpec:
         Type of target.
     size : tuple of (int, int)
         Chessboard: inner corners ``(cols, rows)`` (OpenCV's ``patternSize``, e.g. ``(9, 6)``).
-        ChArUco: squares ``(squares_x, squares_y)`` (e.g. ``(5, 7)``).
+        ChArUco: squares ``(squares_x, squares_y)`` (e.g. ``(5, 7)``). At least 3 each way.
     square : float
-        Side of one square [length unit of the caller, e.g. m].
+        Side of one square [length unit of the caller, e.g. m], within :data:`LENGTH_RANGE`.
     marker : float, optional
         ChArUco only: side of one ArUco marker, smaller than ``square`` [same unit].
     dictionary : str, optional
@@ -70,7 +87,7 @@ class BoardSpec:
             size = tuple(int(n) for n in self.size)
         except (TypeError, ValueError):
             raise InputError(f"board size: expected two integers, got {self.size!r}") from None
-        smallest = 2 if self.kind == "chessboard" else 3
+        smallest = MIN_CHESSBOARD_CORNERS if self.kind == "chessboard" else 3
         what = "inner corners" if self.kind == "chessboard" else "squares"
         if len(size) != 2 or min(size) < smallest:
             raise InputError(
@@ -79,8 +96,10 @@ class BoardSpec:
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "square", _positive(self.square, "square"))
         if self.kind == "chessboard":
-            if self.marker is not None or self.dictionary is not None:
-                raise InputError("board: a chessboard takes no marker size or dictionary")
+            if self.marker is not None or self.dictionary is not None or self.legacy_pattern:
+                raise InputError(
+                    "board: a chessboard takes no marker size, dictionary or legacy pattern"
+                )
             return
         if self.marker is None:
             raise InputError("board marker: a ChArUco board needs the marker side (--marker)")

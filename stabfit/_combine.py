@@ -67,13 +67,16 @@ def combine_runs(angle_files, rig, outdir, *, force=False, progress=None):
     files = [Path(f) for f in angle_files]
     rigs = [Path(r) for r in rig] if isinstance(rig, list | tuple) else [Path(rig)] * len(files)
     distinct = list(dict.fromkeys(rigs))
-    if len(distinct) == 1:
+    if not distinct:  # no run with results: the row says so (work's refusal)
+        rig, rig_sha = "", hashlib.sha256(b"").hexdigest()
+    elif len(distinct) == 1:
         rig, rig_sha = distinct[0], rig_hash(distinct[0])
     else:
         # the identity covers every run's rig, in the runs' order
         digests = b"".join(bytes.fromhex(rig_hash(r)) for r in rigs)
         rig, rig_sha = distinct[0], hashlib.sha256(digests).hexdigest()
-    row = empty_row(outdir.name, f"{len(files)} runs: " + " ".join(f.parent.name for f in files))
+    names = " ".join(f.parent.name for f in files)
+    row = empty_row(outdir.name, f"{len(files)} runs" + (f": {names}" if files else ""))
     h = hashlib.sha256()
     for f in files:
         h.update(f"{f.parent.name}\0".encode() + bytes.fromhex(file_digest(f)))

@@ -11,6 +11,7 @@ import pytest
 from test_pipeline import make_campaign, read_summary
 
 from stabfit.cli import main
+from synth._output import resolve_rig
 
 
 @pytest.fixture(scope="module")
@@ -213,3 +214,22 @@ def test_an_interrupt_right_after_the_outdir_is_made_leaves_its_summary(tmp_path
     lines = (out / "summary.csv").read_text(encoding="utf-8").splitlines()
     assert len(lines) == 1 and lines[0].startswith("run,")
     assert sorted(p.name for p in out.iterdir()) == ["summary.csv"]
+
+
+def test_a_combined_fit_without_any_run_with_results_is_a_failed_row(tmp_path, capsys):
+    # every run failed: the combined row says why, and summary.csv is written (an
+    # IndexError traceback lost it)
+    camp = tmp_path / "campaign"
+    (camp / "empty").mkdir(parents=True)
+    (camp / "junk").mkdir()
+    (camp / "junk" / "frame_000001.png").write_bytes(b"not a picture")
+    rig = tmp_path / "rig.toml"
+    rig.write_text(resolve_rig(None).to_toml(header=("seed rig",)), encoding="utf-8")
+    out = tmp_path / "out"
+    code = main(["batch", str(camp), "--rig", str(rig), "--out", str(out), "--combine"])
+    err = capsys.readouterr().err
+    assert code == 3 and "Traceback" not in err, err
+    rows = read_summary(out / "summary.csv")
+    assert rows["_combined"]["status"] == "failed"
+    assert rows["_combined"]["message"] == "a combined fit needs at least two runs with results"
+    assert rows["_combined"]["source"] == "0 runs"

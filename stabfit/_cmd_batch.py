@@ -37,8 +37,9 @@ def register(sub):
     p.add_argument(
         "--combine",
         action="store_true",
-        help="also fit all runs with results together (one tunnel condition: the rig's) into "
-        "OUTDIR/_combined/",
+        help="also fit all runs with results together into OUTDIR/_combined/ (each run at "
+        "its own rig.toml's tunnel condition, else the campaign's rig; the coefficients refer "
+        "to the first run's rig)",
     )
     p.add_argument("--force", action="store_true", help="redo runs whose outputs exist")
     p.set_defaults(handler=run)
@@ -71,8 +72,11 @@ def run(args):
     """Run the campaign, write summary.csv; exit 0, or 3 when any run failed."""
     from stabfit._cmd_run import check_rig, quiet_console
     from stabfit._pipeline import discover, run_campaign
+    from tracking import InputError
 
     quiet_console()
+    if args.workers is not None and args.workers < 1:  # before the header announces them
+        raise InputError(f"--workers: expected a positive integer, got {args.workers}")
     check_rig(args.rig)
     entries = discover(args.campaign, exclude=(args.out, args.rig))
     runs = sum(1 for _, _, reason in entries if reason is None)

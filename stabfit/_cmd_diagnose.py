@@ -33,8 +33,15 @@ def run(args):
     """Diagnose and write diagnosis.json (and the report); nothing is written on failure."""
     from stabfit._checks import check_records
 
-    if args.report and Path(args.report).absolute() == Path(args.out).absolute():
-        raise OutputExists(f"{args.report}: --report and --out must be different paths")
+    if args.report:
+        report, out = Path(args.report).resolve(), Path(args.out).resolve()
+        if report == out:
+            raise OutputExists(f"{args.report}: --report and --out must be different paths")
+        if report in out.parents:  # the report's folder is written whole, over what it held
+            raise OutputExists(
+                f"--out {args.out}: inside --report {args.report}, which the report replaces "
+                "whole; write diagnosis.json outside the report folder"
+            )
     paths = rig_files(args)
     check_angles_files(args.angles)
     inputs = [*dict.fromkeys(paths), *args.angles]

@@ -161,6 +161,12 @@ def _bad_cases(src, angles, rig, tmp):
          f"{tmp / 'no' / 'rep'}: folder {tmp / 'no'} does not exist; create it first"),
         ([a, "--rig", r, "--out", out, "--report", out],
          f"{out}: --report and --out must be different paths"),
+        # diagnosis.json inside the report folder, which --force replaces whole: it was
+        # written into the folder the report then replaced, and lost (exit 0)
+        ([a, "--rig", r, "--out", str(existing_report / "d.json"), "--report",
+          str(existing_report), "--force"],
+         f"--out {existing_report / 'd.json'}: inside --report {existing_report}, which the "
+         "report replaces whole; write diagnosis.json outside the report folder"),
         # an existing output is refused before anything is read: the bad angles never matter
         ([str(text), "--rig", r, "--out", str(exists)],
          f"{exists}: already exists; pass --force to replace it"),

@@ -233,3 +233,15 @@ def test_a_combined_fit_without_any_run_with_results_is_a_failed_row(tmp_path, c
     assert rows["_combined"]["status"] == "failed"
     assert rows["_combined"]["message"] == "a combined fit needs at least two runs with results"
     assert rows["_combined"]["source"] == "0 runs"
+
+
+@pytest.mark.parametrize("workers", ["0", "-1"])
+def test_refused_workers_are_not_announced_first(inputs, tmp_path, capsys, workers):
+    # "batch: 2 run(s) ... on -1 local process(es)" was printed before the refusal
+    argv = ["batch", str(inputs["campaign"]), "--rig", str(inputs["rig"]),
+            "--out", str(tmp_path / "out"), "--workers", workers]  # fmt: skip
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and f"--workers: expected a positive integer, got {workers}" in (
+        captured.err
+    )

@@ -279,3 +279,18 @@ def test_a_frame_number_that_is_not_whole_names_its_line(tmp_path):
     text = text.replace("\n7,0.008,", "\n7.5,0.008,", 1)
     with pytest.raises(InputError, match=re.escape("line 4, column 'frame': '7.5' is not a whole")):
         fitting.load_record(write(tmp_path, text))
+
+
+def test_a_one_axis_record_with_lost_rows_is_read(tmp_path):
+    # docs/contracts.md: a one-axis release leaves out the locked axis's columns, and a lost
+    # row is empty angle cells with its flag; the locked axis's zeros were taken for angles
+    # in that row ("quality 'lost' says the frame has no angles, but the row has some")
+    lines = rows(12, "{t},{a},ok").splitlines()
+    lines[3] = lines[3].split(",")[0] + ",,lost"
+    record = fitting.load_record(write(tmp_path, "t_s,alpha_rad,quality\n" + "\n".join(lines)))
+    assert record.axes == ("alpha",) and np.isnan(record.alpha[3])
+    assert np.count_nonzero(np.isnan(record.alpha)) == 1
+    # and a lost row that keeps its measured axis's angle is still refused
+    lines[3] = lines[3].replace(",,lost", ",0.01,lost")
+    with pytest.raises(fitting.InputError, match="quality 'lost' says the frame has no angles"):
+        fitting.load_record(write(tmp_path, "t_s,alpha_rad,quality\n" + "\n".join(lines)))

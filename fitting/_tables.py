@@ -70,13 +70,17 @@ def sigma_percent(value, std):
 def max_delta(result):
     """Largest total angle delta = sqrt(alpha^2 + beta^2) measured in any record of a fit [rad].
 
-    The measured angles are the fit's predictions plus its residuals (NaN where missing).
+    The measured angles are the fit's predictions plus its residuals (NaN where missing). An
+    axis without a value in a sample (the locked axis of a one-axis release, which has no
+    residuals) counts as zero there: the hypot of the two, NaN, made the first such record's
+    peak NaN and the figure's range with it.
     """
     peaks = []
     for predicted, residuals in zip(result.predicted, result.residuals, strict=True):
         m = predicted + residuals
-        if np.any(np.isfinite(m)):
-            peaks.append(np.nanmax(np.hypot(m[:, 0], m[:, 1])))
+        seen = np.isfinite(m).any(axis=1)
+        if seen.any():
+            peaks.append(float(np.sqrt(np.nansum(m[seen] ** 2, axis=1)).max()))
     return float(max(peaks)) if peaks else float("nan")
 
 

@@ -492,3 +492,21 @@ def test_screenshot_of_a_two_record_report_in_chromium(two_record_page, tmp_path
     assert share((255, 127, 14)) > 1e-4  # tab:orange
     assert share((31, 119, 180)) > 1e-3  # tab:blue
     assert share((238, 244, 250)) > 1e-3  # .verdict background
+
+
+def test_a_one_axis_release_draws_its_measured_curves(recwarn):
+    # the locked axis has no residuals: the delta range came out NaN (an all-NaN nanmax
+    # warning on stderr) and coefficients.png was four empty axes over 0..1
+    motion = simulate(TABLE1_SIMULATION, rig=RIG, initial=(np.radians(20.0), 0.0, 0.0, 0.0),
+                      frame_rate=250.0, duration=3.0)  # fmt: skip
+    rng = np.random.default_rng(5)
+    alpha = motion.alpha + rng.normal(0.0, np.radians(0.03), len(motion.t))
+    result = fitting.fit(fitting.record_from_arrays(motion.t, alpha, None), RIG)
+    assert result
+    assert max_delta(result) == pytest.approx(np.max(np.abs(alpha)), rel=1e-12)
+    fig = coefficient_figure(result)
+    pitch = {ax.get_ylabel().split(" [")[0]: ax for ax in fig.axes if ax.lines}
+    cma = next(ax for label, ax in pitch.items() if label == CURVES["Cma"][2])
+    assert np.isfinite(cma.lines[0].get_ydata()).all()
+    assert cma.get_xlim()[1] == pytest.approx(np.max(np.abs(alpha)))  # rad rig
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

@@ -38,9 +38,9 @@ def axes_status(baseline, records):
     values = dict(zip(baseline.names, baseline.values, strict=True))
     stds = dict(zip(baseline.names, baseline.std, strict=True))
     modal = modal_frequencies(baseline)
-    duration = max(r.t[-1] - r.t[0] for r in records)
     out = {}
     for axis, name in enumerate(AXES):
+        duration = _measured_span(records, axis)
         entry = {"measured": bool(measured[axis]), "judged": False, "reason": None,
                  "frequency_hz": None, "cycles": None, "motion_over_noise": None}  # fmt: skip
         if not measured[axis]:
@@ -77,6 +77,20 @@ def axes_status(baseline, records):
             entry["judged"] = True
         out[name] = entry
     return out
+
+
+def _measured_span(records, axis):
+    """Longest time [s] from the first to the last measured sample of ``axis`` in a record.
+
+    Lost rows at either end are not motion the fit saw: counted, 325 trailing lost frames
+    doubled a 1.2 s record's cycles and had it judged.
+    """
+    spans = [0.0]
+    for r in records:
+        seen = np.flatnonzero(np.isfinite(r.measured[:, axis])) if r.measured_axes[axis] else []
+        if len(seen):
+            spans.append(float(r.t[seen[-1]] - r.t[seen[0]]))
+    return max(spans)
 
 
 def set_outliers_aside(baseline, records):

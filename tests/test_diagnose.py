@@ -397,3 +397,19 @@ def test_forcing_is_sought_in_the_rigs_band_whatever_the_frame_rate():
     d = fitting.diagnose(record, RIG)
     assert d.effects == (), d.report()
     assert all(c["converged"] for c in d.to_dict()["candidates"] if c["fitted"]), d.report()
+
+
+def test_lost_rows_at_the_end_do_not_make_a_short_record_judgeable():
+    # 1 s of motion (1.7 cycles of the yaw mode) followed by 2 s of lost frames: the cycles
+    # counted over the whole time column made it "judged" (and its verdict a finding)
+    short = hidden_record({}, seed=6, duration=1.0)
+    n = 3 * len(short.t)
+    t = np.arange(n) / 250.0
+    pad = np.full(n - len(short.t), np.nan)
+    padded = fitting.record_from_arrays(
+        t, np.r_[short.alpha, pad], np.r_[short.beta, pad], name="padded"
+    )
+    alone, with_tail = fitting.diagnose(short, RIG), fitting.diagnose(padded, RIG)
+    assert not alone.judged and not with_tail.judged
+    for axis in ("alpha", "beta"):
+        assert with_tail.axes[axis]["cycles"] == pytest.approx(alone.axes[axis]["cycles"])

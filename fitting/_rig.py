@@ -379,10 +379,17 @@ def as_rigs(rig, n_records):
     return rigs
 
 
+#: Relative difference under which two rigs' constants are one condition: the rounding of
+#: a dynamic pressure given as a number against the same one made from density and speed
+#: (2.97125 against 0.5 * 0.002377 * 50**2 = 2.9712500000000004), far under any real
+#: change of tunnel condition.
+SAME_CONDITION = 1e-9
+
+
 def conditions(rigs):
     """How many distinct dynamic pressures the rigs hold (relative difference above 1e-9)."""
     qs = sorted(r.dynamic_pressure for r in rigs)
-    return 1 + sum(1 for a, b in zip(qs, qs[1:], strict=False) if b - a > 1e-9 * b)
+    return 1 + sum(1 for a, b in zip(qs, qs[1:], strict=False) if b - a > SAME_CONDITION * b)
 
 
 def parameter_scales(parameters, rigs):
@@ -403,12 +410,20 @@ def parameter_scales(parameters, rigs):
     -------
     ndarray of shape (n_records, n_parameters)
         All ones when every record has the reference rig's physics (and no trend parameter).
+        A ratio within :data:`SAME_CONDITION` of one is one (and such a ``Q_r / Q_ref - 1``
+        zero), as :func:`conditions` counts them: a rig giving the same physics in other
+        words fits exactly as the reference's.
     """
     ref = rigs[0].physics_factors()
     out = np.empty((len(rigs), len(parameters)))
     for r, rig in enumerate(rigs):
         own = rig.physics_factors()
-        x = rig.dynamic_pressure / rigs[0].dynamic_pressure - 1.0
+        x = _same(rig.dynamic_pressure / rigs[0].dynamic_pressure) - 1.0
         for i, p in enumerate(parameters):
-            out[r, i] = own[p.scaling] / ref[p.scaling] * (x if p.trend else 1.0)
+            out[r, i] = _same(own[p.scaling] / ref[p.scaling]) * (x if p.trend else 1.0)
     return out
+
+
+def _same(ratio):
+    """``ratio``, or exactly 1 within :data:`SAME_CONDITION`."""
+    return 1.0 if abs(ratio - 1.0) <= SAME_CONDITION else ratio

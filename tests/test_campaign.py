@@ -295,3 +295,20 @@ def test_loaded_rigs_in_two_unit_systems_are_named_by_their_files(tmp_path):
         as_rigs(loaded, 2)
     # the file's name is provenance, not physics: the same constants are the same rig
     assert dataclasses.replace(loaded[0], source="") == loaded[0]
+
+
+def test_a_rig_stating_the_same_dynamic_pressure_is_the_same_condition():
+    # docs/contracts.md: rigs of the same physics give exactly the one-rig fit.json. A Q
+    # written out (2.97125) against the same one made from density and speed
+    # (2.9712500000000004) made "two conditions": a records block and other last digits,
+    # while --effects cmq_varies_with_q on the same pair said "one tunnel condition"
+    made = rig_at(50.0)
+    stated = fitting.rig_from_dict(
+        {"flow": {"speed": 50.0, "dynamic_pressure": 2.97125},
+         "model": {"reference_length": 1.0 / 12.0, "Iy": 5.1e-4, "Iz": 4.5e-4}})  # fmt: skip
+    assert stated.dynamic_pressure != made.dynamic_pressure
+    records = [release(made, noise=np.radians(0.03), seed=s, name=f"r{s}") for s in (1, 2)]
+    one = fitting.fit(records, made).to_dict()
+    two = fitting.fit(records, [made, stated]).to_dict()
+    assert "records" not in two
+    assert two["coefficients"] == one["coefficients"]

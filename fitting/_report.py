@@ -95,24 +95,39 @@ MOVED_SIGMAS = 2.0
 MOVED_PERCENT = 1.0
 
 
+def _physics(rig):
+    """One rig's physical constants, in its units, for the provenance."""
+    q_unit = "lbf/ft²" if rig.system == "imperial" else "Pa"
+    length = rig.units["length"]
+    return (
+        f"Q = {fmt(rig.dynamic_pressure)} {q_unit}, u = {fmt(rig.speed)} {length}/s, "
+        f"d = {fmt(rig.reference_length)} {length}, Iy = {fmt(rig.Iy)}, Iz = {fmt(rig.Iz)} "
+        f"{rig.units['mass']}·{length}²; δ of the *2 coefficients in {rig.polynomial_angle}"
+    )
+
+
 def _provenance_html(diagnosis, about):
     base = diagnosis.baseline
     items = []
     if about.get("sources"):
         items.append(("source", "<br>".join(esc(s) for s in about["sources"])))
-    if about.get("rig"):
-        items.append(("rig", esc(about["rig"])))
+    rig_files = about.get("rig")
+    if rig_files:
+        # one file, or one per record (a campaign across tunnel conditions): listed, not
+        # printed as a Python list
+        listed = [rig_files] if isinstance(rig_files, str) else list(rig_files)
+        items.append(("rig", "<br>".join(esc(str(r)) for r in listed)))
     if base is not None:
-        rig = base.rig
-        q_unit = "lbf/ft²" if rig.system == "imperial" else "Pa"
         items.append(("records", ", ".join(esc(n) for n in base.record_names)
                       + f" ({base.n_samples} samples)"))  # fmt: skip
-        items.append(("rig physics", f"Q = {fmt(rig.dynamic_pressure)} {q_unit}, "
-                      f"u = {fmt(rig.speed)} {rig.units['length']}/s, "
-                      f"d = {fmt(rig.reference_length)} {rig.units['length']}, "
-                      f"Iy = {fmt(rig.Iy)}, Iz = {fmt(rig.Iz)} "
-                      f"{rig.units['mass']}·{rig.units['length']}²; δ of the *2 coefficients "
-                      f"in {rig.polynomial_angle}"))  # fmt: skip
+        if base.record_scales is None:
+            items.append(("rig physics", _physics(base.rig)))
+        else:
+            # each record's own condition; the coefficients are the first record's rig's
+            for name, rig in zip(base.record_names, base.rigs, strict=True):
+                items.append((f"rig physics of {esc(name)}", _physics(rig)))
+            items.append(("coefficients", "refer to the first record's rig; each record's "
+                          "own K and condition are in fit.json's records block"))  # fmt: skip
     flagged = about.get("flagged_frames")
     if flagged:
         items.append(("flagged frames", ", ".join(f"{esc(k)}: {int(v)}"

@@ -67,8 +67,8 @@ COEFFICIENTS = ("Cma0", "Cma2", "Cmq0", "Cmq2", "Cnb0", "Cnb2", "Cnr0", "Cnr2")
 COLUMNS = (
     ("run", "source", "status", "frames", "tracked", "flagged", "flags", "effects", "verdict")
     + tuple(c for name in COEFFICIENTS for c in (name, f"{name}_sigma"))
-    + ("effect_parameters", "residual_rms_alpha_rad", "residual_rms_beta_rad", "seconds")
-    + ("message",)
+    + ("polynomial_angle", "effect_parameters")
+    + ("residual_rms_alpha_rad", "residual_rms_beta_rad", "seconds", "message")
 )
 
 
@@ -340,6 +340,8 @@ def fit_columns(row, result):
         value, std = coefficients[name]
         row[name] = _num(value)
         row[f"{name}_sigma"] = _num(std)
+    # the unit of delta in the *2 columns, the run's rig's: a campaign's runs may differ
+    row["polynomial_angle"] = result.rig.polynomial_angle
     effect_params = [
         f"{n}={_num(v)}±{_num(s)}"
         for n, (v, s) in result.parameters.items()

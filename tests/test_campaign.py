@@ -241,8 +241,14 @@ def test_diagnosis_names_a_cmq_that_changes_with_speed(tmp_path):
     # an honest bound: within 3 sigma of the true slope (and far above its threshold)
     assert abs(reading["value"] - slope) < 3 * reading["std"]
     assert reading["times_threshold"] > 5
-    fitting.write_report(d, tmp_path)
-    assert "cmq_varies_with_q" in (tmp_path / "report.html").read_text(encoding="utf-8")
+    fitting.write_report(d, tmp_path, provenance={"rig": ["r40.toml", "r60.toml"]})
+    page = (tmp_path / "report.html").read_text(encoding="utf-8")
+    assert "cmq_varies_with_q" in page
+    # each record's condition is on the page (only the first rig's was, and the rig files
+    # as a Python list literal)
+    assert "rig physics of u40</dt><dd>Q = 1.902 lbf/ft², u = 40 ft/s" in page
+    assert "rig physics of u60</dt><dd>Q = 4.279 lbf/ft², u = 60 ft/s" in page
+    assert "r40.toml<br>r60.toml" in page and "[&#x27;r40.toml" not in page
 
 
 def test_parameter_scales_follow_the_physics():
@@ -312,3 +318,22 @@ def test_a_rig_stating_the_same_dynamic_pressure_is_the_same_condition():
     two = fitting.fit(records, [made, stated]).to_dict()
     assert "records" not in two
     assert two["coefficients"] == one["coefficients"]
+
+
+def test_the_summary_row_says_the_unit_of_its_polynomial_coefficients():
+    # a campaign's runs may have rigs in rad or in deg: Cma2 3.05e-5 (per deg^2) and 0.100
+    # (per rad^2) sat in one column without a word
+    from stabfit._run_folder import fit_columns
+
+    deg = fitting.rig_from_dict(
+        {"units": {"polynomial_angle": "deg"}, "flow": {"speed": 50.0, "density": 0.002377},
+         "model": {"reference_length": 1.0 / 12.0, "Iy": 5.1e-4, "Iz": 4.5e-4}})  # fmt: skip
+    record = release(rig_at(50.0), noise=np.radians(0.03), seed=3)
+    rows = {}
+    for rig in (rig_at(50.0), deg):
+        rows[rig.polynomial_angle] = row = {}
+        fit_columns(row, fitting.fit(record, rig))
+    assert rows["rad"]["polynomial_angle"] == "rad" and rows["deg"]["polynomial_angle"] == "deg"
+    # one optimum in two units: the fits agree to their convergence tolerance (~1e-8)
+    ratio = float(rows["rad"]["Cma2"]) / float(rows["deg"]["Cma2"])
+    assert ratio == pytest.approx(np.degrees(1.0) ** 2, rel=1e-6)

@@ -115,6 +115,7 @@ def test_campaign_summary(local, capsys):
         row = rows[name]
         assert row["status"] == "ok", row["message"]
         assert row["tracked"] == row["frames"]
+        assert row["polynomial_angle"] == "rad"  # the unit of delta in the *2 columns
         for c, truth in TABLE1.items():
             value, sigma = float(row[c]), float(row[f"{c}_sigma"])
             # the tracker works at its Cramer-Rao bound and the fit's sigma is honest (the

@@ -24,7 +24,7 @@ from scipy import special
 # the diagnosis's selection level and the power of its detection threshold
 from fitting._diagnose import DETECTION_POWER_Z, LEVEL
 from fitting._errors import InputError
-from fitting._model import build_model
+from fitting._model import DP5_COST, DP5_STEP_ACCURACY, RK4_STEP_ACCURACY, build_model
 from fitting._problem import Problem
 from fitting._records import record_from_arrays
 from fitting._rig import (
@@ -45,6 +45,29 @@ KINDS = ("combined", "single-axis")
 #: release, 35 deg [rad] (the detection benchmark releases from 20-35 deg).
 DEFAULT_NOISE = float(np.radians(0.03))
 DEFAULT_MAX_AMPLITUDE = float(np.radians(35.0))
+#: The fewest frames of a release.
+MIN_FRAMES = 10
+#: Analysis-grid points per period of the fastest motion (the prior's fastest mode, or the
+#: detection benchmark's 9 Hz forcing). A film with more frames than that is computed on
+#: this grid, each point weighing the frames it stands for (:func:`_grid`): the bounds come
+#: from the sensitivities, which the coarser grid resolves as well. The error of the
+#: trapezoid rule falls as the grid step squared; at 32 points a period (288/s at Table 1)
+#: every sigma is within 0.06 % and every threshold within 0.2 % of the sum over 5000
+#: frames/s (tests/test_plan.py::test_analysis_grid_matches_every_frame).
+GRID_PER_PERIOD = 32
+#: Most analysis samples plus integration substeps one candidate may cost (the cost of a
+#: plan is this times its 40-130 predictions: candidates, the Note's release and the
+#: thresholds). At Table 1 (528 a second of film at 250 frames/s or more) that is a 380 s
+#: film, which takes about 20 s on one core (40 s with releases up to 89°);
+#: once the motion has decayed (about 5 s at Table 1) a longer film adds no information.
+MAX_PLAN_STEPS = 200_000
+#: Condition number of the (unit-diagonal) information matrix above which its inverse
+#: keeps fewer than 3 digits (relative error ~ condition x 2.2e-16): such a schedule
+#: pins nothing, and its sigma are inf rather than round-off (or a negative variance).
+MAX_CONDITION = 1e13
+#: The axes: name, inertia key, the damping K (the delta^2 damping, the stiffness and its
+#: delta^2 term follow it in K_NAMES), and the coefficients of the damping and the stiffness.
+_AXES = (("pitch", "Iy", "K1", "Cmq0", "Cma0"), ("yaw", "Iz", "K6", "Cnr0", "Cnb0"))
 
 
 @dataclass(frozen=True)
@@ -207,18 +230,39 @@ def _describe(schedule):
     return "; ".join(parts)
 
 
-def _records_and_state(schedule, rigs, model, theta_ref, frame_rate):
-    """Placeholder records (every sample measured, values unused) and the start vector."""
-    records, x0 = [], []
+def _grid(n, frame_rate, grid_rate):
+    """Analysis times of a release of n frames and the frames each one stands for.
+
+    The frames themselves (weight 1) unless ``grid_rate`` is below the frame rate; then
+    evenly spaced times over the same span, each weighing the frames between it and its
+    neighbours (the trapezoid rule: half at the ends, plus the half frame the frame sum
+    counts there), so that the weights add up to n exactly and the weighted sum of J^T J
+    is the frames' sum to the trapezoid rule's accuracy (see :data:`GRID_PER_PERIOD`).
+    """
+    if grid_rate is None or grid_rate >= frame_rate:
+        return np.arange(n) / frame_rate, np.ones(n)
+    m = max(MIN_FRAMES, int(np.ceil((n - 1) * grid_rate / frame_rate)) + 1)
+    if m >= n:
+        return np.arange(n) / frame_rate, np.ones(n)
+    step = (n - 1) / (m - 1)  # frames per grid interval
+    weights = np.full(m, step)
+    weights[[0, -1]] = step / 2 + 0.5
+    return np.linspace(0.0, (n - 1) / frame_rate, m), weights
+
+
+def _records_and_state(schedule, rigs, model, theta_ref, frame_rate, grid_rate=None):
+    """Placeholder records (every sample measured, values unused), weights and start vector."""
+    records, weights, x0 = [], [], []
     for i, rel in enumerate(schedule.releases):
         n = int(round(rel.duration * frame_rate))
-        if n < 10:
+        if n < MIN_FRAMES:
             raise InputError(
                 f"release {i + 1} of {schedule.name!r}: {rel.duration} s at {frame_rate} "
-                "frames/s is under 10 frames"
+                f"frames/s is under {MIN_FRAMES} frames"
             )
-        t = np.arange(n) / frame_rate
-        zeros = np.zeros(n)
+        t, w = _grid(n, frame_rate, grid_rate)
+        weights.append(np.repeat(w[:, None], 2, axis=1))
+        zeros = np.zeros(len(t))
         records.append(
             record_from_arrays(
                 t,
@@ -229,35 +273,41 @@ def _records_and_state(schedule, rigs, model, theta_ref, frame_rate):
         )
         x0 += [rel.alpha or 0.0, 0.0, rel.beta or 0.0, 0.0]
     chosen = [rigs[r.condition] for r in schedule.releases]
-    problem = Problem(records, model, [np.ones((len(r), 2)) for r in records], True,
+    problem = Problem(records, model, weights, True,
                        scales=parameter_scales(model.parameters, chosen))  # fmt: skip
     return problem, np.r_[theta_ref, x0], chosen
 
 
-def _covariance(schedule, rigs, effects, values, noise, frame_rate):
+def _covariance(schedule, rigs, effects, values, noise, frame_rate, grid_rate=None):
     """Cramér-Rao covariance of the global parameters (n_global, n_global), and the model.
 
-    Unknowns the schedule gives no information on have infinite variance.
+    Unknowns the schedule gives no information on have infinite variance; so have all of
+    them when the information matrix is singular to round-off (:data:`MAX_CONDITION`).
     """
     model = build_model(effects)
     theta = model.vector(values, default=0.0)
-    problem, p, _ = _records_and_state(schedule, rigs, model, theta, frame_rate)
+    problem, p, _ = _records_and_state(schedule, rigs, model, theta, frame_rate, grid_rate)
     plans = problem.plan(p)
     ev = problem.evaluate(p, plans, sens=True)
-    if not ev["ok"]:
+    if not ev["ok"] or max(np.abs(X[:, [0, 2]]).max() for X in ev["X"]) >= np.pi / 2:
+        # a release the gimbal cannot follow: the bounds of such a motion mean nothing
+        growing = [f"{k} = {values[k]:+.3g} 1/s is negative {axis} damping"
+                   for axis, _, k, _, _ in _AXES if values[k] > 0]  # fmt: skip
         raise InputError(
-            f"schedule {schedule.name!r}: the prior model does not integrate (a divergent "
-            "motion); check the prior coefficients"
+            f"schedule {schedule.name!r}: the motion at the prior coefficients diverges (it "
+            f"leaves ±90° within the film{''.join('; ' + g for g in growing)}); check the "
+            "prior coefficients"
         )
     M, _, _, _ = problem.normal_equations(ev, np.full(2, noise**2))
     free = problem.free() & (np.diag(M) > 0)
     cov = np.full((problem.n, problem.n), np.nan)
     Mf = M[np.ix_(free, free)]
     d = np.sqrt(np.diag(Mf))
-    try:
-        inv = np.linalg.inv(Mf / np.outer(d, d)) / np.outer(d, d)
-    except np.linalg.LinAlgError:
+    scaled = Mf / np.outer(d, d)
+    if scaled.size and np.linalg.cond(scaled) > MAX_CONDITION:
         inv = np.full(Mf.shape, np.inf)
+    else:
+        inv = np.linalg.inv(scaled) / np.outer(d, d)
     cov[np.ix_(free, free)] = inv
     n = problem.n_global
     cov = cov[:n, :n]
@@ -291,8 +341,12 @@ def _searched(schedule, rigs):
     return out
 
 
-def predict(schedule, rigs, prior, noise, frame_rate, thresholds=False):
+def predict(schedule, rigs, prior, noise, frame_rate, thresholds=False, grid_rate=None):
     """Predicted bounds of one schedule (see :func:`plan` for the arguments).
+
+    ``grid_rate`` [1/s]: integrate on an analysis grid that coarse when it is below the
+    frame rate, the information scaled to the frames (:func:`analysis_rate`); None
+    integrates every frame.
 
     Returns
     -------
@@ -301,7 +355,7 @@ def predict(schedule, rigs, prior, noise, frame_rate, thresholds=False):
     # the reference rig is the first release's; the coefficients are rig-independent
     ref = rigs[schedule.releases[0].condition]
     values = coefficients_to_K(prior, ref)
-    cov, _ = _covariance(schedule, rigs, (), values, noise, frame_rate)
+    cov, _ = _covariance(schedule, rigs, (), values, noise, frame_rate, grid_rate)
     scales = ref.k_scales()
     sigma = {
         c: float(np.sqrt(cov[i, i]) / abs(scales[c]))
@@ -319,10 +373,121 @@ def predict(schedule, rigs, prior, noise, frame_rate, thresholds=False):
             effect = _effect(name)
             # the parameters that are not sizes at the detection benchmark's values
             extra = effect.detection.fixed if effect.detection else {}
-            cov_e, model = _covariance(schedule, rigs, (name,), values | extra, noise, frame_rate)
+            cov_e, model = _covariance(schedule, rigs, (name,), values | extra, noise,
+                                       frame_rate, grid_rate)  # fmt: skip
             i = model.names.index(effect.parameters[0].name)
             found[name] = float(z * np.sqrt(cov_e[i, i]))
     return Prediction(schedule, sigma, relative, found)
+
+
+def _modes(rig, prior, max_amplitude):
+    """The linear motion of each axis at the prior, at delta = 0 and at the largest release.
+
+    Returns
+    -------
+    list of (axis, delta2, damping, stiffness, rates)
+        ``damping`` [1/s] and ``stiffness`` [1/s^2] the K of ``x'' = c x' + k x`` at
+        ``delta2`` [rad^2] (0, or both angles at ``max_amplitude``), ``rates`` its two
+        eigenvalues [1/s].
+    """
+    K = coefficients_to_K(prior, rig)
+    out = []
+    for axis, _, first, _, _ in _AXES:
+        i = K_NAMES.index(first)
+        for delta2 in (0.0, 2.0 * max_amplitude**2):
+            c = K[K_NAMES[i]] + K[K_NAMES[i + 1]] * delta2
+            k = K[K_NAMES[i + 2]] + K[K_NAMES[i + 3]] * delta2
+            out.append((axis, delta2, c, k, np.roots([1.0, -c, -k])))
+    return out
+
+
+def _fastest_rate(rigs, prior, max_amplitude):
+    """Largest |eigenvalue| [1/s] of the prior's motion over the rigs and the release range."""
+    return max(float(np.max(np.abs(m[4]))) for r in rigs for m in _modes(r, prior, max_amplitude))
+
+
+def analysis_rate(rigs, prior, max_amplitude=DEFAULT_MAX_AMPLITUDE):
+    """Samples per second that resolve the sensitivities: :data:`GRID_PER_PERIOD` a period.
+
+    The period is that of the fastest motion: the prior's fastest mode (its largest
+    |eigenvalue| / 2 pi, over the rigs and the release range) or the detection
+    benchmark's forcing frequency.
+    """
+    forcing = [v for e in EFFECTS.values() if e.detection
+               for k, v in e.detection.fixed.items() if k.endswith(".f")]  # fmt: skip
+    fastest = max([_fastest_rate(rigs, prior, max_amplitude) / (2 * np.pi), *forcing])
+    return GRID_PER_PERIOD * fastest
+
+
+def _rig_name(rig, i):
+    return rig.source or f"rig {i + 1}"
+
+
+def _inertia(rig, key):
+    """``Iy = 0.00051 slug·ft²``: the inertia ``key`` of the rig, with its unit."""
+    u = rig.units
+    return f"{key} = {getattr(rig, key):.3g} {u['mass']}·{u['length']}²"
+
+
+def _check_motion(rigs, prior, frame_rate, film_seconds, max_amplitude):
+    """Refuse a prior and rig whose releases give no usable bounds, naming the cause.
+
+    A bound needs a motion the film follows: one that oscillates about zero (a restoring
+    moment over the release range), is slower than the frames' Nyquist frequency, and
+    completes a cycle within the film (over a fraction of a cycle the sensitivities to
+    stiffness, damping and the initial state are nearly proportional, and the information
+    matrix singular to round-off).
+    """
+    for i, rig in enumerate(rigs):
+        name = _rig_name(rig, i)
+        for axis, delta2, _, k, rates in _modes(rig, prior, max_amplitude):
+            _, inertia, _, _, stiffness = next(a for a in _AXES if a[0] == axis)
+            if k >= 0:
+                given = (stiffness, stiffness[:-1] + "2")[: 1 + bool(delta2)]
+                verb = "give" if delta2 else "gives"
+                given = ", ".join(f"{c} = {prior.get(c, 0.0):g}" for c in given)
+                raise InputError(
+                    f"prior: {given} {verb} no restoring moment in {axis} at δ = "
+                    f"{np.degrees(np.sqrt(delta2)):.0f}° ({name}: stiffness {k:+.3g} 1/s²): a "
+                    "release would diverge, not oscillate; give a prior of a stable model"
+                )
+            fastest = float(np.max(np.abs(rates)))
+            nyquist = frame_rate / 2
+            if fastest / (2 * np.pi) > nyquist:
+                raise InputError(
+                    f"{name}: the {axis} motion at the prior is faster than the frames: rate "
+                    f"{fastest:.3g} 1/s ({fastest / (2 * np.pi):.3g} Hz) against the Nyquist "
+                    f"frequency {nyquist:.3g} Hz of {frame_rate:g} frames/s "
+                    f"({_inertia(rig, inertia)}); check {inertia} or film faster"
+                )
+            cycles = film_seconds * np.sqrt(-k) / (2 * np.pi)
+            if delta2 == 0.0 and cycles < 1.0:
+                raise InputError(
+                    f"{name}: the {axis} mode at the prior ({np.sqrt(-k) / (2 * np.pi):.3g} "
+                    f"Hz) completes {cycles:.2g} of a cycle in the {film_seconds:g} s film: "
+                    "too little motion to tell stiffness from damping; film at least "
+                    f"{2 * np.pi / np.sqrt(-k):.3g} s or check {_inertia(rig, inertia)}"
+                )
+
+
+def _check_cost(rigs, prior, frame_rate, grid_rate, max_amplitude, film_seconds):
+    """Refuse, before any work, a film whose candidates would cost over MAX_PLAN_STEPS each.
+
+    A candidate integrates its film on the analysis grid (the frames, or the coarser
+    :func:`analysis_rate` grid) with the integrator's substeps, which the fastest mode
+    sets (``fitting._model``: the cheaper of RK4 and DP5 at their step accuracies).
+    """
+    fastest = _fastest_rate(rigs, prior, max_amplitude)
+    substeps = fastest * min(1.0 / RK4_STEP_ACCURACY, DP5_COST / DP5_STEP_ACCURACY)
+    rate = min(frame_rate, grid_rate) + substeps
+    steps = film_seconds * rate
+    if steps > MAX_PLAN_STEPS:
+        raise InputError(
+            f"a film of {film_seconds:g} s: a candidate would cost {steps:.3g} samples and "
+            f"integration steps ({rate:.3g} a second of film), over the plan's limit "
+            f"{MAX_PLAN_STEPS:.3g}; plan at most {MAX_PLAN_STEPS / rate:.3g} s (film_seconds, "
+            "--film-seconds)"
+        )
 
 
 def _score(prediction, target):
@@ -406,7 +571,11 @@ def plan(rig, prior, *, noise=DEFAULT_NOISE, frame_rate=250.0, film_seconds=3.0,
     Raises
     ------
     InputError
-        Bad noise, frame rate, film length, amplitude, prior or target.
+        Bad noise, frame rate, film length, amplitude, prior or target; a prior and rig
+        whose releases give no usable bounds (no restoring moment, a motion faster than the
+        frames' Nyquist frequency, under a cycle in the film, a divergent motion, no
+        candidate that pins the target); a film whose candidates would cost over
+        :data:`MAX_PLAN_STEPS` each (checked before any work).
     """
     rigs = tuple(as_rigs(rig, 1) if not isinstance(rig, list | tuple) else as_rigs(rig, len(rig)))
     prior = dict(prior)
@@ -435,18 +604,34 @@ def plan(rig, prior, *, noise=DEFAULT_NOISE, frame_rate=250.0, film_seconds=3.0,
         raise InputError(
             f"target {', '.join(bad) or '(empty)'}: choose from {', '.join(COEFFICIENT_NAMES)}"
         )
+    _check_motion(rigs, prior, frame_rate, film_seconds, max_amplitude)
+    zero = [t for t in target if not prior.get(t)]
+    if zero:
+        raise InputError(
+            f"target {', '.join(zero)}: the prior is 0, so the relative σ the recommendation "
+            "minimises is undefined; give a prior with it or choose another target"
+        )
     if schedules is None:
         schedules = candidate_schedules(len(rigs), film_seconds, max_amplitude)
+    grid_rate = analysis_rate(rigs, prior, max_amplitude)
+    _check_cost(rigs, prior, frame_rate, grid_rate, max_amplitude,
+                max([film_seconds, *(s.film_seconds for s in schedules)]))  # fmt: skip
     predictions = []
     for s in schedules:
-        p = predict(s, rigs, prior, noise, frame_rate)
+        p = predict(s, rigs, prior, noise, frame_rate, grid_rate=grid_rate)
         predictions.append(Prediction(s, p.sigma, p.relative, {}, _score(p, target)))
     best = min(predictions, key=lambda p: p.score)
+    if not np.isfinite(best.score):
+        raise InputError(
+            f"prior and rig: no candidate schedule of {film_seconds:g} s pins "
+            f"{', '.join(target)} (the information on them is zero or singular to "
+            "round-off); check the prior coefficients, or film longer"
+        )
     reference = note_schedule(film_seconds)
-    ref = predict(reference, rigs, prior, noise, frame_rate, thresholds)
+    ref = predict(reference, rigs, prior, noise, frame_rate, thresholds, grid_rate)
     ref = Prediction(reference, ref.sigma, ref.relative, ref.thresholds, _score(ref, target))
     if thresholds:
-        full = predict(best.schedule, rigs, prior, noise, frame_rate, True)
+        full = predict(best.schedule, rigs, prior, noise, frame_rate, True, grid_rate)
         best = Prediction(best.schedule, best.sigma, best.relative, full.thresholds, best.score)
         predictions = [best if p.schedule is best.schedule else p for p in predictions]
     return Plan(tuple(predictions), best, ref, target, float(noise), float(frame_rate), rigs)

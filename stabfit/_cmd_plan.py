@@ -73,14 +73,20 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
-def _prior(spec):
-    """Prior coefficients from 'table1' or a fit.json (InputError naming the file and key)."""
+def _prior(spec, unit):
+    """Prior coefficients from 'table1' or a fit.json (InputError naming the file and key).
+
+    The ``*2`` coefficients are returned per ``unit`` (the plan rig's ``polynomial_angle``):
+    Table 1's are per rad², a fit.json's per its own rig's ``polynomial_angle``.
+    """
+    from fitting import COEFFICIENT_NAMES
+    from fitting._units import ANGLE_UNITS
     from stabfit._checks import InputError
 
     if spec == "table1":
         from synth import TABLE1_SIMULATION
 
-        return dict(TABLE1_SIMULATION)
+        return _per_unit(dict(TABLE1_SIMULATION), "rad", unit)
     check_input_file(spec, "prior fit.json")
     try:
         data = json.loads(Path(spec).read_text(encoding="utf-8"))
@@ -100,7 +106,30 @@ def _prior(spec):
         ):
             raise InputError(f"{spec}: coefficients.{name}.value = {value!r} is not a number")
         out[name] = float(value)
-    return out
+    missing = [n for n in COEFFICIENT_NAMES if n not in out]
+    if missing:
+        # a coefficient left out would be planned as zero (an axis without damping)
+        raise InputError(f"{spec}: no {', '.join('coefficients.' + n for n in missing)} (a "
+                         f"fit.json has all of {', '.join(COEFFICIENT_NAMES)}); use a complete "
+                         "fit.json or --prior table1")  # fmt: skip
+    rig = data.get("rig")
+    own = rig.get("polynomial_angle") if isinstance(rig, dict) else None
+    if own is None and not any(out[n] for n in COEFFICIENT_NAMES if n.endswith("2")):
+        own = unit  # no delta^2 term: the unit changes nothing
+    if own is None:
+        raise InputError(f"{spec}: no rig.polynomial_angle, the unit of δ in its *2 "
+                         "coefficients (a fit.json records it); add 'rad' or 'deg'")  # fmt: skip
+    if not isinstance(own, str) or own not in ANGLE_UNITS:
+        raise InputError(f"{spec}: rig.polynomial_angle = {own!r}; expected 'rad' or 'deg'")
+    return _per_unit(out, own, unit)
+
+
+def _per_unit(coefficients, own, unit):
+    """The ``*2`` coefficients, per ``own``², restated per ``unit``² (the plan rig's)."""
+    from fitting._units import polynomial_scale
+
+    factor = polynomial_scale(own) / polynomial_scale(unit)
+    return {n: v * factor if n.endswith("2") else v for n, v in coefficients.items()}
 
 
 def _noise(args):
@@ -148,9 +177,9 @@ def run(args):
     with writing([args.out, args.plot], args.force, inputs):
         import fitting
 
-        prior = _prior(args.prior)
-        noise = _noise(args)
         rigs = [fitting.load_rig(p) for p in args.rig]
+        prior = _prior(args.prior, rigs[0].polynomial_angle)
+        noise = _noise(args)
         result = fitting.plan(rigs, prior, noise=noise, frame_rate=args.frame_rate,
                               film_seconds=args.film_seconds,
                               max_amplitude=math.radians(args.max_amplitude_deg),

@@ -9,6 +9,7 @@ import importlib
 
 # exported name -> the module that defines it
 _EXPORTS = {
+    "ANGLE_UNITS": "fitting._units",
     "COEFFICIENT_NAMES": "fitting._rig",
     "EFFECTS": "fitting.effects",
     "K_NAMES": "fitting._rig",
@@ -45,6 +46,7 @@ _EXPORTS = {
     "plot_residual_spectrum": "fitting._plots",
     "plot_residuals": "fitting._plots",
     "plot_time_history": "fitting._plots",
+    "polynomial_scale": "fitting._units",
     "predict": "fitting._plan",
     "provenance": "fitting._provenance",
     "read_csv_table": "fitting._records",
@@ -55,6 +57,7 @@ _EXPORTS = {
 }
 
 __all__ = [
+    "ANGLE_UNITS",
     "COEFFICIENT_NAMES",
     "EFFECTS",
     "K_NAMES",
@@ -91,6 +94,7 @@ __all__ = [
     "plot_residual_spectrum",
     "plot_residuals",
     "plot_time_history",
+    "polynomial_scale",
     "predict",
     "provenance",
     "read_csv_table",

@@ -79,8 +79,7 @@ def _prior(spec, unit):
     The ``*2`` coefficients are returned per ``unit`` (the plan rig's ``polynomial_angle``):
     Table 1's are per rad², a fit.json's per its own rig's ``polynomial_angle``.
     """
-    from fitting import COEFFICIENT_NAMES
-    from fitting._units import ANGLE_UNITS
+    from fitting import ANGLE_UNITS, COEFFICIENT_NAMES
     from stabfit._checks import InputError
 
     if spec == "table1":
@@ -126,7 +125,7 @@ def _prior(spec, unit):
 
 def _per_unit(coefficients, own, unit):
     """The ``*2`` coefficients, per ``own``², restated per ``unit``² (the plan rig's)."""
-    from fitting._units import polynomial_scale
+    from fitting import polynomial_scale
 
     factor = polynomial_scale(own) / polynomial_scale(unit)
     return {n: v * factor if n.endswith("2") else v for n, v in coefficients.items()}

@@ -259,3 +259,22 @@ def test_a_dangling_frame_entry_changes_the_films_hash(footage, tmp_path):
     assert input_hash(film) == before
     (film / "frame_000099.png").symlink_to(tmp_path / "nowhere.png")
     assert input_hash(film) != before
+
+
+@pytest.mark.parametrize(("fourcc", "warned"), [("mp4v", True), ("MJPG", False)])
+def test_an_inter_frame_video_is_said_to_understate_sigma(footage, tmp_path, caplog, fourcc,
+                                                           warned):  # fmt: skip
+    # an mp4v re-encoding of a seed film: RMS error 3.2x the median sigma, without a word
+    # (MJPG, one JPEG a frame, stayed at or below 1x)
+    path = tmp_path / "clip.mp4"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 250.0, (640, 480),
+                             isColor=False)  # fmt: skip
+    if not writer.isOpened():
+        pytest.skip(f"this OpenCV build cannot write {fourcc}")
+    for f in _frame_files(footage):
+        writer.write(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+    writer.release()
+    with caplog.at_level("WARNING", logger="tracking"), open_source(path, 250.0):
+        pass  # (FFmpeg reads mp4v back as FMP4, its own name for it)
+    said = [r.getMessage() for r in caplog.records if "inter-frame codec" in r.getMessage()]
+    assert bool(said) is warned, said

@@ -23,6 +23,15 @@ import numpy as np
 from tracking._errors import InputError
 from tracking._src_base import FrameError, FrameSource, logger, to_grey
 
+#: FourCC codes (lower case) of codecs that predict frames from their neighbours (MPEG-4
+#: Part 2, H.264, H.265, VP8/VP9, AV1, MPEG-1/2, WMV). On one seed film re-encoded as
+#: mp4v the tracker's RMS error was 3.2x its median sigma (key frames 0.8x, predicted
+#: frames 3.2x); the intra-frame MJPG stayed at or below 1x.
+INTER_FRAME_CODECS = frozenset(
+    {"mp4v", "xvid", "divx", "dx50", "fmp4", "3iv2", "h264", "avc1", "x264", "h265", "hevc",
+     "hev1", "hvc1", "vp80", "vp90", "vp09", "av01", "mpg1", "mpg2", "wmv1", "wmv2", "wmv3"}
+)  # fmt: skip
+
 
 class VideoSource(FrameSource):
     """Frames of a video file through ``cv2.VideoCapture``.
@@ -88,6 +97,16 @@ class VideoSource(FrameSource):
             header={"frame_count": count, "container_fps": container_fps, "fourcc": self._fourcc()},
         )
         self._position = 0
+        codec = self.header["fourcc"]
+        if codec.lower() in INTER_FRAME_CODECS:
+            logger.warning(
+                "%s: %s is an inter-frame codec: each frame is predicted from its neighbours, "
+                "and errors carried that way do not show in one frame's residuals, so the "
+                "tracker's sigma can be several times too small (3x measured on MPEG-4 "
+                "Part 2); for sigma you can trust, give the frames, MJPG or lossless video",
+                path,
+                codec,
+            )
 
     def _fourcc(self):
         import cv2

@@ -166,3 +166,27 @@ def test_a_mark_imaging_under_a_quarter_pixel_is_refused(tmp_path):
     rig.write_text(_with_mark_radius(_seed_rig_text(), 0, 1e-5), encoding="utf-8")
     with pytest.raises(InputError, match=r"below the 0\.25 px a mark must span to be found"):
         load_geometry(rig)
+
+
+def test_a_film_mirrored_against_the_rig_is_refused(tmp_path):
+    # a film saved without the mirror's flip, tracked with the rig's mirrored = true: the
+    # model's mirror image matched most marks, every frame was partial and beta came out
+    # with its sign reversed (-0.474 rad for +0.489) at a sigma of 3e-5 rad, exit 0
+    from synth import scenario
+    from synth._output import render
+
+    out = tmp_path / "run"
+    render(scenario("seed-table1-sim", duration=0.06), out, defects="default", seed=5)
+    frames = sorted((out / "frames").glob("*.png"))
+    flipped = tmp_path / "flipped"
+    flipped.mkdir()
+    for f in frames:
+        cv2.imwrite(str(flipped / f.name), cv2.imread(str(f), cv2.IMREAD_UNCHANGED)[:, ::-1])
+    rig = load_geometry(out / "rig.toml")
+    assert rig.camera.mirrored
+    with pytest.raises(InputError, match="the film is the mirror image of what the rig says: "
+                       r"with \[camera\] mirrored = false every mark is found"):  # fmt: skip
+        track(flipped, rig)
+    # the film as the rig says it is: tracked as before
+    result = track(out, rig)
+    assert (result.quality == "ok").mean() > 0.9

@@ -434,12 +434,49 @@ def track(
                 )
                 for k in parts[0]
             }
+        cols["quality"] = cols["quality"].astype(str)
+        _check_mirror(src, geometry, options, cols["quality"], start)
     finally:
         if owned:
             src.close()
-    cols["quality"] = cols["quality"].astype(str)
     cols["messages"] = tuple(cols["messages"])
     return TrackResult(**cols, source=summary)
+
+
+#: Share of a film's solved frames that, when partial, has it tried with the rig's mirror the
+#: other way (a film saved without the mirror's flip finds the marks of the model's mirror
+#: image: every frame partial, beta's sign reversed, a small sigma).
+MIRROR_CHECK_SHARE = 0.5
+#: Frames tried with the mirror the other way.
+MIRROR_CHECK_FRAMES = 8
+
+
+def _check_mirror(src, geometry, options, quality, start):
+    """Refuse a film whose images are mirrored against the rig's ``[camera] mirrored``.
+
+    Only a film whose poses are mostly partial is tried: the first
+    :data:`MIRROR_CHECK_FRAMES` of its solved frames are tracked again with the camera's
+    mirror the other way. When that finds every mark in most of them, and in more than
+    twice as many as the rig as given, the film is the mirror image of what the rig says.
+    """
+    solved = np.isin(quality, TRACKED_FLAGS)
+    if solved.sum() < MIRROR_CHECK_FRAMES or (quality == "partial").sum() < (
+        MIRROR_CHECK_SHARE * solved.sum()
+    ):
+        return
+    lo = start + int(np.flatnonzero(solved)[0])
+    hi = min(lo + MIRROR_CHECK_FRAMES, src.n_frames)
+    cam = geometry.camera
+    other = geometry.replace(camera=cam.replace(mirrored=not cam.mirrored))
+    theirs = int((_run_range(src, other, options, lo, hi)["quality"].astype(str) == "ok").sum())
+    mine = int((quality[lo - start : hi - start] == "ok").sum())
+    if theirs >= 0.75 * (hi - lo) and theirs > 2 * mine:
+        raise InputError(
+            f"{src.path}: the film is the mirror image of what the rig says: with [camera] "
+            f"mirrored = {str(not cam.mirrored).lower()} every mark is found in {theirs} of "
+            f"frames {lo}..{hi - 1}, as given in {mine} (most frames partial, beta's sign "
+            "reversed); set mirrored in the rig to match the film, or flip the film"
+        )
 
 
 def default_overlay_rows(result, n=8):

@@ -327,6 +327,64 @@ def test_folder_numbers_from_the_varying_digit_run(tmp_path):
         assert [f.image[0, f.number % 32] for f in src] == [255, 255, 255]
 
 
+@pytest.mark.parametrize(
+    "names, numbers",
+    [
+        # a sign: the names differ by it, or it doubles a separator
+        (["run_0000", "run_+0001", "run_+0002"], [0, 1, 2]),
+        (["Cine1_+00000", "Cine1_+00001", "Cine1_+00002"], [0, 1, 2]),
+        (["-12", "-11", "-10"], [-12, -11, -10]),
+        # a separator: in every name, after a letter or digit
+        (["frame-0012", "frame-0013", "frame-0100"], [12, 13, 100]),
+        (["take-3_0012", "take-3_0013", "take-3_0014"], [12, 13, 14]),  # before another run
+        (["a-b-1", "a-b-2", "a-b-3"], [1, 2, 3]),
+    ],
+)
+def test_folder_sign_or_separator_before_the_number(tmp_path, names, numbers):
+    for k, name in enumerate(names):
+        cv2.imwrite(str(tmp_path / f"{name}.png"), ramp_image(k))
+    if min(numbers) < 0:  # read as signed, then refused (angles.csv has no negative frames)
+        with pytest.raises(InputError, match="signed frame numbers"):
+            open_source(tmp_path, frame_rate=10)
+        return
+    with open_source(tmp_path, frame_rate=10) as src:
+        np.testing.assert_array_equal(src.frame_numbers, numbers)
+        assert [p.stem for p in src.files] == names
+
+
+def test_folder_12bit_data_in_16bit_files_set_the_full_scale(tmp_path):
+    # 10-, 12- and 14-bit cameras store unshifted levels in 16-bit files; the tracker's
+    # thresholds are fractions of full_scale, which must be the data's range
+    for top, bits in ((1023, 10), (1000, 10), (4095, 12), (4096, 14), (16383, 14), (16384, 16)):
+        folder = tmp_path / str(top)
+        folder.mkdir()
+        for n in range(3):
+            cv2.imwrite(str(folder / f"f_{n}.png"), ramp_image(n, top=top))
+        with open_source(folder, frame_rate=10) as src:
+            assert (src.bit_depth, src.full_scale, src.dtype) == (bits, 2**bits - 1, np.uint16)
+            assert src.header["file_bit_depth"] == 16
+            if bits < 16:
+                assert f"{bits}-bit (levels up to {top} in 16-bit PNG files)" in src.summary()
+            else:
+                assert ", 16-bit, " in src.summary()
+            np.testing.assert_array_equal(src.read(1).image, ramp_image(1, top=top))  # kept
+
+
+def test_folder_level_above_the_sampled_range_warns_once(tmp_path, caplog):
+    # 40 frames, 16 sampled (0, 3, 5, 8, ...): frame 1 is not, and exceeds 12 bits
+    for n in range(40):
+        cv2.imwrite(
+            str(tmp_path / f"f_{n:02d}.png"), ramp_image(n, top=5000 if n in (1, 2) else 4095)
+        )
+    with open_source(tmp_path, frame_rate=10) as src:
+        assert src.bit_depth == 12
+        with caplog.at_level("WARNING", logger="tracking.sources"):
+            frames = list(src)
+    assert all(f.ok for f in frames)  # tracked as they are
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 1 and "levels up to 5000, above the 12-bit range (0..4095)" in warned[0]
+
+
 def test_folder_without_numbers_uses_natural_order(tmp_path):
     for k, name in enumerate(["b.png", "a.png", "c.png"]):
         cv2.imwrite(str(tmp_path / name), ramp_image(k))
@@ -359,7 +417,9 @@ def test_folder_formats_and_bit_depths(tmp_path, suffix, top, writer, lossless):
     for n in range(3):
         writer(tmp_path / f"img_{n:04d}{suffix}", ramp_image(n, top=top))
     with open_source(tmp_path, frame_rate=100) as src:
-        assert src.bit_depth == (8 if top == 255 else 16)
+        # the significant depth: 12-bit data stored unshifted in 16-bit files say 12
+        assert src.bit_depth == {255: 8, 4095: 12, 65535: 16}[top]
+        assert src.full_scale == top
         assert src.dtype == (np.uint8 if top == 255 else np.uint16)
         for f in src:
             expected = ramp_image(f.number, top=top).astype(float)
@@ -521,6 +581,21 @@ def _duplicate_numbers(d):  # two cameras' frames in one folder
             cv2.imwrite(str(d / f"cam{cam}_{n:04d}.png"), ramp_image(n))
 
 
+def _phantom_pre_trigger(d):  # Phantom numbers its images from the trigger: -3 .. 0
+    for n in range(-3, 1):
+        cv2.imwrite(str(d / f"run_{n}.png"), ramp_image(n + 3))
+
+
+def _phantom_around_trigger(d):  # "%+05d" with an unsigned zero: -0002 .. 00000 .. +0002
+    for n in range(-2, 3):
+        name = f"run_{n:+05d}.png" if n else "run_00000.png"
+        cv2.imwrite(str(d / name), ramp_image(n + 2))
+
+
+def _tiff_stack(d):  # ImageJ saves a film as one TIFF of many pages
+    tifffile.imwrite(d / "stack.tif", np.stack([ramp_image(n) for n in range(5)]), imagej=True)
+
+
 def _unnumbered(d):
     cv2.imwrite(str(d / "f1.png"), ramp_image(0))
     cv2.imwrite(str(d / "f2.png"), ramp_image(1))
@@ -589,6 +664,36 @@ BAD_INPUTS = [
         100,
         "{d}: cam1_0007.png and cam2_0007.png both carry frame number 7; keep one recording per"
         " folder",
+    ),
+    (
+        # the signs are read (the film was tracked backwards: run_0 was frame 0), but
+        # angles.csv writes no negative frame number: the files are to be renamed
+        "signed numbers before the trigger",
+        _phantom_pre_trigger,
+        ".",
+        100,
+        "{d}: the names carry signed frame numbers (-3 .. 0, numbered from the trigger) and"
+        " angles.csv holds none below 0; rename the files to count from 0 (add 3 to each:"
+        " run_-3.png -> run_0.png)",
+    ),
+    (
+        # was "run_+0001.png and run_-0001.png both carry frame number 1"
+        "signed numbers around the trigger",
+        _phantom_around_trigger,
+        ".",
+        100,
+        "{d}: the names carry signed frame numbers (-2 .. 2, numbered from the trigger) and"
+        " angles.csv holds none below 0; rename the files to count from 0 (add 2 to each:"
+        " run_-0002.png -> run_0000.png)",
+    ),
+    (
+        # was a film of one frame (OpenCV decodes the first page)
+        "TIFF stack",
+        _tiff_stack,
+        ".",
+        100,
+        "{d}/stack.tif: holds 5 pages: a stack, not a frame; export one file per frame"
+        " (ImageJ: File > Save As > Image Sequence)",
     ),
     (
         "unnumbered frame among numbered",

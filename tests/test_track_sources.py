@@ -83,3 +83,23 @@ def test_the_summary_names_where_the_rate_came_from(footage16):
         assert by_rig.endswith("frames/s from the rig's [camera] frame_rate"), by_rig
         given = track(source, geometry, frame_rate=500.0, stop=12).source
         assert given.endswith("500 frames/s from the frame_rate argument"), given
+
+
+def test_12bit_data_unshifted_in_16bit_png(footage16, tmp_path):
+    # 10- to 14-bit cameras store their levels unshifted in 16-bit files: read at a full scale
+    # of 65535, the 12-bit film sat at 6 % of it, under the acquisition threshold's floor
+    # (3 % of full scale), and no frame was tracked
+    folder, images = footage16
+    with open_source(folder) as src:
+        assert src.bit_depth == 16  # the full-range film keeps its depth (peak > 2^14 - 1)
+        names = [p.name for p in src.files]
+    film = tmp_path / "cam12"
+    film.mkdir()
+    for name, im in zip(names, images, strict=True):
+        assert cv2.imwrite(str(film / name), im >> 4)
+    geometry = load_geometry(folder / "rig.toml")
+    result = track(film, geometry)
+    assert "12-bit (levels up to" in result.source
+    assert result.tracked.all()
+    # as the .mraw of the same 12-bit levels: grain-limited ~0.0013 deg, allow 4x
+    assert np.all(rms_deg(result, folder) < 0.005)

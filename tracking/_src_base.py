@@ -279,8 +279,12 @@ class FrameSource:
         """One line describing the source, for logs and reports."""
         return (
             f"{self.path} ({self.kind}): {self.n_frames} frames of {self.width}x{self.height} px,"
-            f" {self.bit_depth}-bit, {self.frame_rate:g} frames/s from the {self.time_source}"
+            f" {self._depth_text()}, {self.frame_rate:g} frames/s from the {self.time_source}"
         )
+
+    def _depth_text(self):
+        """The bit depth as :meth:`summary` gives it (a source that inferred it says how)."""
+        return f"{self.bit_depth}-bit"
 
     # -- for subclasses -------------------------------------------------------------------
 

@@ -190,3 +190,20 @@ def test_a_film_mirrored_against_the_rig_is_refused(tmp_path):
     # the film as the rig says it is: tracked as before
     result = track(out, rig)
     assert (result.quality == "ok").mean() > 0.9
+
+
+def test_a_negative_film_is_said_to_be_one(tmp_path):
+    # light marks recorded dark on light (a negative, or the rig's polarity the other way):
+    # no mark was found and the run ended with the generic "no frame could be tracked"
+    from synth import scenario
+    from synth._output import render
+
+    out = tmp_path / "run"
+    render(scenario("seed-table1-sim", duration=0.06), out, defects="default", seed=5)
+    negative = tmp_path / "negative"
+    negative.mkdir()
+    for f in sorted((out / "frames").glob("*.png")):
+        cv2.imwrite(str(negative / f.name), 255 - cv2.imread(str(f), cv2.IMREAD_UNCHANGED))
+    with pytest.raises(InputError, match="no mark is found as the rig draws them, but with "
+                       "every mark's polarity the other way"):  # fmt: skip
+        track(negative, load_geometry(out / "rig.toml"))

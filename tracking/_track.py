@@ -34,7 +34,7 @@ import logging
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import closing
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import chain
 
 import numpy as np
@@ -436,11 +436,42 @@ def track(
             }
         cols["quality"] = cols["quality"].astype(str)
         _check_mirror(src, geometry, options, cols["quality"], start)
+        _check_polarity(src, geometry, options, cols["quality"], start)
     finally:
         if owned:
             src.close()
     cols["messages"] = tuple(cols["messages"])
     return TrackResult(**cols, source=summary)
+
+
+def _check_polarity(src, geometry, options, quality, start):
+    """Refuse a film none of whose frames is solved when its marks show the other polarity.
+
+    A negative film (or a rig whose marks' ``polarity`` is the other way) finds no mark:
+    the first :data:`MIRROR_CHECK_FRAMES` readable frames are tracked again with every
+    mark's polarity swapped, and a film solved in most of them that way is refused saying
+    so (it ended "no frame could be tracked", as any film without its marks does).
+    """
+    if np.isin(quality, TRACKED_FLAGS).any():
+        return
+    readable = np.flatnonzero(quality != "unreadable")
+    if len(readable) < MIRROR_CHECK_FRAMES:
+        return
+    lo = start + int(readable[0])
+    hi = min(lo + MIRROR_CHECK_FRAMES, src.n_frames)
+    swap = {"light": "dark", "dark": "light"}
+    other = geometry.replace(
+        model_marks=tuple(replace(m, polarity=swap[m.polarity]) for m in geometry.model_marks),
+        fiducials=tuple(replace(m, polarity=swap[m.polarity]) for m in geometry.fiducials),
+    )
+    solved = int(np.isin(_run_range(src, other, options, lo, hi)["quality"].astype(str),
+                         TRACKED_FLAGS).sum())  # fmt: skip
+    if solved >= 0.75 * (hi - lo):
+        raise InputError(
+            f"{src.path}: no mark is found as the rig draws them, but with every mark's "
+            f"polarity the other way {solved} of frames {lo}..{hi - 1} are solved: a "
+            "negative film? invert the film, or swap polarity in the rig's marks"
+        )
 
 
 #: Share of a film's solved frames that, when partial, has it tried with the rig's mirror the

@@ -278,3 +278,34 @@ def test_an_inter_frame_video_is_said_to_understate_sigma(footage, tmp_path, cap
         pass  # (FFmpeg reads mp4v back as FMP4, its own name for it)
     said = [r.getMessage() for r in caplog.records if "inter-frame codec" in r.getMessage()]
     assert bool(said) is warned, said
+
+
+def test_sigmas_below_the_films_own_scatter_are_said_to_be(tmp_path, caplog):
+    # a film smoothed after capture (a Gaussian of 0.8 px on the finished frames: the noise
+    # is no longer independent from pixel to pixel) was tracked at an RMS error 2.3x its
+    # sigma without a word; its angles' frame-to-frame scatter says so (the film as rendered
+    # scatters at ~1x and is not warned of)
+    from tracking import track
+
+    out = tmp_path / "run"
+    render(scenario("seed-table1-sim", duration=0.4), out, defects="default", seed=6)
+    smoothed = tmp_path / "smoothed"
+    smoothed.mkdir()
+    for f in sorted((out / "frames").glob("*.png")):
+        image = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(smoothed / f.name), cv2.GaussianBlur(image, (0, 0), 0.8))
+    rig = out / "rig.toml"
+
+    def warned(film):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="tracking"):
+            track(film, rig)
+        return [
+            r.getMessage() for r in caplog.records if "frame-to-frame scatter" in r.getMessage()
+        ]
+
+    assert warned(out) == []
+    said = warned(smoothed)
+    assert len(said) == 2 and "alpha's" in said[0] and "beta's" in said[1], said
+    ratios = [float(m.split("scatter is ")[1].split("x")[0]) for m in said]
+    assert all(1.5 < r < 4.0 for r in ratios), ratios  # the truth's: 2.3 and 2.2

@@ -31,6 +31,7 @@ iterations start from other points, writes the same file as a single process.
 """
 
 import logging
+import math
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import closing
@@ -437,11 +438,76 @@ def track(
         cols["quality"] = cols["quality"].astype(str)
         _check_mirror(src, geometry, options, cols["quality"], start)
         _check_polarity(src, geometry, options, cols["quality"], start)
+        _check_sigma(src.path, cols)
     finally:
         if owned:
             src.close()
     cols["messages"] = tuple(cols["messages"])
     return TrackResult(**cols, source=summary)
+
+
+#: Order of the differences whose scatter gives an angle's frame-to-frame noise: white noise
+#: grows by sqrt(C(2k, k)) in them (30x at k = 6), a motion sampled many times a period
+#: shrinks as (omega dt)^k (the seed film's: 1e-7 rad against 6e-4 rad of its noise).
+SCATTER_ORDER = 6
+#: Fewest such differences for the scatter to be worth comparing (the MAD of ~60 loses
+#: some 15 % of precision, under the margin below).
+SCATTER_MIN = 60
+#: Scatter over the median sigma above which the sigmas are said to be too small. On one
+#: seed film re-delivered 70 ways it tracked the truth's RMS error over sigma: 1.1 / 0.8 as
+#: rendered, 2.2 after a Gaussian smoothing, 3.4 / 2.9 as mp4v video, 22 after an
+#: auto-levels stretch that clips (truth: 1.05 / 0.94, 2.3, 3.2, 26).
+SCATTER_WARN = 1.5
+
+
+def _scatter(t, x, k=SCATTER_ORDER):
+    """Robust frame-to-frame noise [rad] of ``x``: the k-th differences' MAD over sqrt(C(2k,k)).
+
+    Over runs of consecutive measured samples evenly spaced in time (a gap or a dropped
+    frame ends a run). Also returns the count of differences. NaN when there are none.
+    """
+    ok = np.isfinite(x)
+    if ok.sum() <= k:
+        return np.nan, 0
+    dt = np.diff(t)
+    step = float(np.median(dt[ok[1:] & ok[:-1]])) if (ok[1:] & ok[:-1]).any() else 0.0
+    link = ok[1:] & ok[:-1] & (np.abs(dt - step) <= 0.01 * step)
+    edges = np.flatnonzero(~link) + 1
+    runs = [r for r in np.split(np.arange(len(x)), edges) if len(r) > k and ok[r[0]]]
+    if not runs:
+        return np.nan, 0
+    d = np.concatenate([np.diff(x[r], k) for r in runs])
+    mad = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+    return mad / math.sqrt(math.comb(2 * k, k)), len(d)
+
+
+def _check_sigma(path, cols):
+    """Warn when an angle's frame-to-frame scatter is well above the tracker's sigma.
+
+    The sigma is the spot fits' propagated pixel noise, modelled as independent pixels of
+    a variance that follows the level. A film processed after capture (smoothing, a tone
+    curve, clipped levels, an inter-frame codec) breaks that model; the scatter of its
+    angles from frame to frame does not depend on it. A scatter that differs between the
+    orders 4 and 8 holds motion as well as noise, and is not compared.
+    """
+    for axis in ("alpha", "beta"):
+        t, x, sigma = cols["t_s"], cols[axis], cols[f"sigma_{axis}"]
+        scatter, n = _scatter(t, x)
+        if n < SCATTER_MIN or not np.isfinite(sigma).any():
+            continue
+        low, high = _scatter(t, x, SCATTER_ORDER - 2)[0], _scatter(t, x, SCATTER_ORDER + 2)[0]
+        if not abs(low / high - 1.0) < 0.3:
+            continue
+        ratio = scatter / float(np.nanmedian(sigma))
+        if ratio > SCATTER_WARN:
+            logger.warning(
+                "%s: %s's frame-to-frame scatter is %.1fx its median sigma: the film's noise "
+                "is not what the tracker models (smoothing, a tone curve, clipped levels or "
+                "compression after capture?), and its sigmas are too small by about that",
+                path,
+                axis,
+                ratio,
+            )
 
 
 def _check_polarity(src, geometry, options, quality, start):

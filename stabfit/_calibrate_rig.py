@@ -54,7 +54,7 @@ def register(sub):
 def run_rig(args):
     """Handler of ``stabfit calibrate rig``; returns the exit code."""
     from stabfit._checks import check_rig_file
-    from stabfit_common import writing
+    from stabfit_common import resolved_path, writing
     from tracking import InputError
 
     for option, value in (("--rig", args.rig), ("--frames", args.frames), ("--out", args.out)):
@@ -77,7 +77,7 @@ def run_rig(args):
     out = Path(args.out)
     report = Path(args.report) if args.report else out.with_name(out.stem + ".report.json")
     # resolved: out/x/../x/c.toml is out/x/c.toml (the lock would take it for a second writer)
-    if report.resolve() == out.resolve():
+    if resolved_path(report) == resolved_path(out):
         raise InputError(f"--report {report}: must differ from --out")
     check_rig_file(args.rig)
     inputs = [args.rig, args.frames, angles, args.camera]

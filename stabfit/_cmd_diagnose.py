@@ -2,11 +2,16 @@
 
 import json
 import sys
-from pathlib import Path
 
 from stabfit._cmd_fit import add_records_arguments, check_angles_files, load_rigs, rig_files
 from stabfit._kernels import announce
-from stabfit_common import OutputExists, atomic_directory, write_text_atomic, writing
+from stabfit_common import (
+    OutputExists,
+    atomic_directory,
+    resolved_path,
+    write_text_atomic,
+    writing,
+)
 
 
 def register(sub):
@@ -34,7 +39,7 @@ def run(args):
     from stabfit._checks import check_records
 
     if args.report:
-        report, out = Path(args.report).resolve(), Path(args.out).resolve()
+        report, out = resolved_path(args.report), resolved_path(args.out)
         if report == out:
             raise OutputExists(f"{args.report}: --report and --out must be different paths")
         if report in out.parents:  # the report's folder is written whole, over what it held

@@ -13,6 +13,7 @@ from pathlib import Path
 from stabfit._checks import frame_rate
 from stabfit_common import (
     check_input_file,
+    resolved_path,
     write_bytes_atomic,
     write_text_atomic,
     writing,
@@ -161,7 +162,7 @@ def run(args):
 
     for path in dict.fromkeys(args.rig):
         check_rig_file(path)
-    if args.plot and args.out and Path(args.plot).absolute() == Path(args.out).absolute():
+    if args.plot and args.out and resolved_path(args.plot) == resolved_path(args.out):
         raise InputError(f"{args.plot}: --plot and --out must be different paths")
     for label, value in (("--film-seconds", args.film_seconds),
                          ("--max-amplitude-deg", args.max_amplitude_deg)):  # fmt: skip

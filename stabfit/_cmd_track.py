@@ -1,7 +1,6 @@
 """``stabfit track SOURCE --rig R --out angles.csv [--overlay DIR] [--workers N] [--force]``."""
 
 import sys
-from pathlib import Path
 
 from stabfit._checks import add_film_arguments, add_frame_rate
 from stabfit._kernels import announce
@@ -10,6 +9,7 @@ from stabfit_common import (
     atomic_directory,
     check_input_path,
     escape_line,
+    resolved_path,
     write_text_atomic,
     writing,
 )
@@ -82,7 +82,7 @@ def run(args):
     check_rig_file(args.rig)
     check_input_path(args.source, "film")
     check_frame_names(args.source)
-    if args.overlay and Path(args.overlay).absolute() == Path(args.out).absolute():
+    if args.overlay and resolved_path(args.overlay) == resolved_path(args.out):
         raise OutputExists(f"{args.overlay}: --overlay and --out must be different paths")
     outputs, inputs = [args.out, args.overlay], [args.source, args.rig]
     with writing(outputs, args.force, inputs, ["file", "folder"]):

@@ -10,6 +10,7 @@ from stabfit_common import (
     IMAGE_FORMATS,
     PHOTRON_SUFFIXES,
     VIDEO_SUFFIXES,
+    resolved_path,
 )
 
 
@@ -45,9 +46,13 @@ def discover(campaign, exclude=()):
         raise InputError(
             f"{campaign}: a campaign is a folder of runs; for one film use stabfit run"
         )
-    skip = {_resolved(p) for p in exclude}
+    skip = {resolved_path(p) for p in exclude}
     entries = sorted(
-        (p for p in campaign.iterdir() if not p.name.startswith(".") and _resolved(p) not in skip),
+        (
+            p
+            for p in campaign.iterdir()
+            if not p.name.startswith(".") and resolved_path(p) not in skip
+        ),  # fmt: skip
         key=lambda p: natural_key(p.name),
     )
     images = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_FORMATS]
@@ -104,10 +109,3 @@ def run_name(entry):
         digest = hashlib.sha256(str(entry).encode()).hexdigest()[:8]
         name = f"{name[: MAX_NAME - 9]}-{digest}"
     return name
-
-
-def _resolved(path):
-    try:
-        return Path(path).resolve()
-    except (OSError, RuntimeError):  # a symbolic link loop
-        return Path(path).absolute()

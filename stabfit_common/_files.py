@@ -86,7 +86,11 @@ def check_writable(path, force, kind=None):
         raise OutputExists(f"{path}: folder {parent} does not exist; create it first")
 
 
-def _resolved(path):
+def resolved_path(path):
+    """``path`` resolved (links followed, ``..`` folded): the one way paths are compared.
+
+    A symbolic link loop, which ``resolve`` refuses, gives the literal absolute path.
+    """
     try:
         return Path(path).resolve()
     except (OSError, RuntimeError):  # a symlink loop: compare the literal path
@@ -105,11 +109,11 @@ def check_not_input(outputs, inputs):
     for out in outputs:
         if out is None:
             continue
-        o = _resolved(out)
+        o = resolved_path(out)
         for item in inputs:
             if item is None:
                 continue
-            i = _resolved(item)
+            i = resolved_path(item)
             if o == i:
                 raise OutputExists(f"{out}: is the input {item}; write the output elsewhere")
             if i.is_relative_to(o):

@@ -54,16 +54,24 @@ def _intrinsics_basis(covariance):
     if covariance is None:
         return None
     cov = 0.5 * (np.asarray(covariance, float) + np.asarray(covariance, float).T)
-    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    free = sd > 0
+    sd, free, corr = _correlation(cov)
     if not free.any():
         return None
-    corr = cov[np.ix_(free, free)] / np.outer(sd[free], sd[free])
     values, vectors = np.linalg.eigh(corr)
     keep = values > 1e-12 * float(values.max())
     basis = np.zeros((len(sd), int(keep.sum())))
     basis[free] = sd[free, None] * vectors[:, keep] * np.sqrt(values[keep])
     return basis
+
+
+def _correlation(cov):
+    """Standard deviations, which of them are non-zero, and the correlation matrix of those.
+
+    The scale-free form of a covariance whose entries mix px^2 with unitless squares.
+    """
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    free = sd > 0
+    return sd, free, cov[np.ix_(free, free)] / np.outer(sd[free], sd[free])
 
 
 def _intrinsics_covariance(source):
@@ -114,13 +122,11 @@ def _positive_semidefinite(cov):
     """
     if not np.allclose(cov, cov.T, rtol=1e-6, atol=0.0):
         return False
-    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     if np.any(np.diag(cov) < 0):
         return False
-    free = sd > 0
+    _, free, corr = _correlation(cov)
     if np.any(cov[~free] != 0.0):  # a fixed intrinsic correlated with another
         return False
-    corr = cov[np.ix_(free, free)] / np.outer(sd[free], sd[free])
     return not free.any() or float(np.linalg.eigvalsh(corr).min()) > -1e-6
 
 

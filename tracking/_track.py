@@ -460,23 +460,31 @@ SCATTER_MIN = 60
 SCATTER_WARN = 1.5
 
 
-def _scatter(t, x, k=SCATTER_ORDER):
-    """Robust frame-to-frame noise [rad] of ``x``: the k-th differences' MAD over sqrt(C(2k,k)).
+def _even_runs(t, x):
+    """Runs (index arrays) of consecutive measured samples of ``x`` evenly spaced in ``t``.
 
-    Over runs of consecutive measured samples evenly spaced in time (a gap or a dropped
-    frame ends a run). Also returns the count of differences. NaN when there are none.
+    A lost, duplicate or dropped frame, or a gap in the numbering, ends a run.
     """
     ok = np.isfinite(x)
-    if ok.sum() <= k:
-        return np.nan, 0
+    both = ok[1:] & ok[:-1]
+    if not both.any():
+        return []
     dt = np.diff(t)
-    step = float(np.median(dt[ok[1:] & ok[:-1]])) if (ok[1:] & ok[:-1]).any() else 0.0
-    link = ok[1:] & ok[:-1] & (np.abs(dt - step) <= 0.01 * step)
-    edges = np.flatnonzero(~link) + 1
-    runs = [r for r in np.split(np.arange(len(x)), edges) if len(r) > k and ok[r[0]]]
-    if not runs:
+    step = float(np.median(dt[both]))
+    link = both & (np.abs(dt - step) <= 0.01 * step)
+    return [r for r in np.split(np.arange(len(x)), np.flatnonzero(~link) + 1) if ok[r[0]]]
+
+
+def _scatter(x, runs, k=SCATTER_ORDER):
+    """Robust frame-to-frame noise [rad] of ``x``: the k-th differences' MAD over sqrt(C(2k,k)).
+
+    Over the ``runs`` of :func:`_even_runs`. Also returns the count of differences; NaN and
+    0 when no run is longer than k.
+    """
+    d = [np.diff(x[r], k) for r in runs if len(r) > k]
+    if not d:
         return np.nan, 0
-    d = np.concatenate([np.diff(x[r], k) for r in runs])
+    d = np.concatenate(d)
     mad = 1.4826 * float(np.median(np.abs(d - np.median(d))))
     return mad / math.sqrt(math.comb(2 * k, k)), len(d)
 
@@ -491,11 +499,12 @@ def _check_sigma(path, cols):
     orders 4 and 8 holds motion as well as noise, and is not compared.
     """
     for axis in ("alpha", "beta"):
-        t, x, sigma = cols["t_s"], cols[axis], cols[f"sigma_{axis}"]
-        scatter, n = _scatter(t, x)
+        x, sigma = cols[axis], cols[f"sigma_{axis}"]
+        runs = _even_runs(cols["t_s"], x)
+        scatter, n = _scatter(x, runs)
         if n < SCATTER_MIN or not np.isfinite(sigma).any():
             continue
-        low, high = _scatter(t, x, SCATTER_ORDER - 2)[0], _scatter(t, x, SCATTER_ORDER + 2)[0]
+        low, high = (_scatter(x, runs, SCATTER_ORDER + k)[0] for k in (-2, 2))
         if not abs(low / high - 1.0) < 0.3:
             continue
         ratio = scatter / float(np.nanmedian(sigma))
@@ -523,15 +532,13 @@ def _check_polarity(src, geometry, options, quality, start):
     readable = np.flatnonzero(quality != "unreadable")
     if len(readable) < MIRROR_CHECK_FRAMES:
         return
-    lo = start + int(readable[0])
-    hi = min(lo + MIRROR_CHECK_FRAMES, src.n_frames)
     swap = {"light": "dark", "dark": "light"}
     other = geometry.replace(
         model_marks=tuple(replace(m, polarity=swap[m.polarity]) for m in geometry.model_marks),
         fiducials=tuple(replace(m, polarity=swap[m.polarity]) for m in geometry.fiducials),
     )
-    solved = int(np.isin(_run_range(src, other, options, lo, hi)["quality"].astype(str),
-                         TRACKED_FLAGS).sum())  # fmt: skip
+    lo, hi, theirs = _tried(src, other, options, start + int(readable[0]))
+    solved = int(np.isin(theirs, TRACKED_FLAGS).sum())
     if solved >= 0.75 * (hi - lo):
         raise InputError(
             f"{src.path}: no mark is found as the rig draws them, but with every mark's "
@@ -548,6 +555,15 @@ MIRROR_CHECK_SHARE = 0.5
 MIRROR_CHECK_FRAMES = 8
 
 
+def _tried(src, other, options, lo):
+    """Frames lo .. lo + MIRROR_CHECK_FRAMES - 1 tracked again through ``other``.
+
+    Returns (lo, hi, their quality flags) for the frames lo .. hi - 1 the source has.
+    """
+    hi = min(lo + MIRROR_CHECK_FRAMES, src.n_frames)
+    return lo, hi, _run_range(src, other, options, lo, hi)["quality"].astype(str)
+
+
 def _check_mirror(src, geometry, options, quality, start):
     """Refuse a film whose images are mirrored against the rig's ``[camera] mirrored``.
 
@@ -561,11 +577,10 @@ def _check_mirror(src, geometry, options, quality, start):
         MIRROR_CHECK_SHARE * solved.sum()
     ):
         return
-    lo = start + int(np.flatnonzero(solved)[0])
-    hi = min(lo + MIRROR_CHECK_FRAMES, src.n_frames)
     cam = geometry.camera
     other = geometry.replace(camera=cam.replace(mirrored=not cam.mirrored))
-    theirs = int((_run_range(src, other, options, lo, hi)["quality"].astype(str) == "ok").sum())
+    lo, hi, tried = _tried(src, other, options, start + int(np.flatnonzero(solved)[0]))
+    theirs = int((tried == "ok").sum())
     mine = int((quality[lo - start : hi - start] == "ok").sum())
     if theirs >= 0.75 * (hi - lo) and theirs > 2 * mine:
         raise InputError(

@@ -100,9 +100,7 @@ def _check_quality(quality, record, path, lines):
         )
     # a one-axis release's locked axis holds exact zeros, not measurements: its own cells
     # are what a lost row must leave empty
-    measured = [v for axis, v in zip(AXES, (record.alpha, record.beta), strict=True)
-                if axis in record.axes]  # fmt: skip
-    angles = np.any([np.isfinite(v) for v in measured], axis=0)
+    angles = np.isfinite(record.measured[:, record.measured_axes]).any(axis=1)
     contradicts = angles & ~np.isin(quality, TRACKED_FLAGS) & (quality != "")
     if contradicts.any():
         i = int(np.flatnonzero(contradicts)[0])

@@ -266,6 +266,8 @@ def test_an_inter_frame_video_is_said_to_understate_sigma(footage, tmp_path, cap
                                                            warned):  # fmt: skip
     # an mp4v re-encoding of a seed film: RMS error 3.2x the median sigma, without a word
     # (MJPG, one JPEG a frame, stayed at or below 1x)
+    from tracking import track
+
     path = tmp_path / "clip.mp4"
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 250.0, (640, 480),
                              isColor=False)  # fmt: skip
@@ -274,10 +276,12 @@ def test_an_inter_frame_video_is_said_to_understate_sigma(footage, tmp_path, cap
     for f in _frame_files(footage):
         writer.write(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
     writer.release()
-    with caplog.at_level("WARNING", logger="tracking"), open_source(path, 250.0):
-        pass  # (FFmpeg reads mp4v back as FMP4, its own name for it)
+    with caplog.at_level("WARNING", logger="tracking"):
+        # (FFmpeg reads mp4v back as FMP4, its own name for it); said by track, once for
+        # the film: a reader opened in each worker said it again
+        track(path, footage / "rig.toml", frame_rate=250.0, workers=2)
     said = [r.getMessage() for r in caplog.records if "inter-frame codec" in r.getMessage()]
-    assert bool(said) is warned, said
+    assert len(said) == int(warned), said
 
 
 def test_sigmas_below_the_films_own_scatter_are_said_to_be(tmp_path, caplog):

@@ -97,16 +97,11 @@ class VideoSource(FrameSource):
             header={"frame_count": count, "container_fps": container_fps, "fourcc": self._fourcc()},
         )
         self._position = 0
-        codec = self.header["fourcc"]
-        if codec.lower() in INTER_FRAME_CODECS:
-            logger.warning(
-                "%s: %s is an inter-frame codec: each frame is predicted from its neighbours, "
-                "and errors carried that way do not show in one frame's residuals, so the "
-                "tracker's sigma can be several times too small (3x measured on MPEG-4 "
-                "Part 2); for sigma you can trust, give the frames, MJPG or lossless video",
-                path,
-                codec,
-            )
+
+    @property
+    def inter_frame(self):
+        """Whether the codec predicts frames from their neighbours (:data:`INTER_FRAME_CODECS`)."""
+        return self.header["fourcc"].lower() in INTER_FRAME_CODECS
 
     def _fourcc(self):
         import cv2

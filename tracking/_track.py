@@ -399,6 +399,7 @@ def track(
     src, owned = _open(source, frame_rate, rate_source)
     try:
         _check(src, geometry)
+        _check_codec(src)
         n_all = src.n_frames
         stop = n_all if stop is None else min(int(stop), n_all)
         start = max(int(start), 0)
@@ -517,6 +518,23 @@ def _check_sigma(path, cols):
                 axis,
                 ratio,
             )
+
+
+def _check_codec(src):
+    """Warn, once for the film (not in each worker), of a video whose codec hides errors.
+
+    An inter-frame codec predicts each frame from its neighbours: errors carried that way do
+    not show in one frame's residuals, which the sigma comes from.
+    """
+    if getattr(src, "inter_frame", False):
+        logger.warning(
+            "%s: %s is an inter-frame codec: each frame is predicted from its neighbours, "
+            "and errors carried that way do not show in one frame's residuals, so the "
+            "tracker's sigma can be several times too small (3x measured on MPEG-4 "
+            "Part 2); for sigma you can trust, give the frames, MJPG or lossless video",
+            src.path,
+            src.header["fourcc"],
+        )
 
 
 def _check_polarity(src, geometry, options, quality, start):
